@@ -1,0 +1,1 @@
+"""reponet: see README.md."""
