@@ -1,0 +1,149 @@
+"""``posebench leaderboard add|check|show``: leaderboards that CI guards against regressions.
+
+Exit codes of ``check``: 0 when nothing regressed, 1 when a tracked metric dropped by more than
+the tolerance, a tracked value or a board entry disappeared, or a protocol version changed; 2 for
+bad input (unreadable files, a score file of another dataset or protocol than the board).
+"""
+from __future__ import annotations
+
+
+def register(sub):
+    p = sub.add_parser("leaderboard", help="record scores on a leaderboard, or check for "
+                                           "regressions (what CI runs)")
+    lsub = p.add_subparsers(dest="leaderboard_command", metavar="ACTION")
+
+    def common(q):
+        q.add_argument("--board", default=None, metavar="FILE",
+                       help="the board (default: BOARDS_DIR/<dataset>-<protocol>.json of the "
+                            "scores)")
+        q.add_argument("--boards-dir", default="results/leaderboards", metavar="DIR",
+                       help="folder of the default boards (default results/leaderboards)")
+
+    a = lsub.add_parser("add", help="add or replace the entries of these score files")
+    a.add_argument("scores", nargs="+", metavar="SCORES.json")
+    a.add_argument("--name", action="append", default=[], metavar="NAME",
+                   help="method name per score file, in order (default: meta.method, else the "
+                        "file stem)")
+    a.add_argument("--date", default=None, help="date to record (default: now, UTC, ISO 8601)")
+    common(a)
+    a.set_defaults(func=run_add)
+
+    c = lsub.add_parser("check", help="fail (exit 1) naming method and metric when a tracked "
+                                      "metric dropped by more than the tolerance or an entry "
+                                      "has no score file")
+    c.add_argument("scores", nargs="+", metavar="SCORES.json")
+    c.add_argument("--name", action="append", default=[], metavar="NAME")
+    c.add_argument("--tolerance", type=float, default=0.1,
+                   help="allowed drop in percentage points (default 0.1)")
+    c.add_argument("--quiet", action="store_true", help="print only problems")
+    common(c)
+    c.set_defaults(func=run_check)
+
+    s = lsub.add_parser("show", help="print a board as a table")
+    s.add_argument("--board", required=True, metavar="FILE")
+    s.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
+    s.add_argument("--category", default="mean")
+    s.set_defaults(func=run_show)
+
+    p.set_defaults(func=lambda args: _no_action(p))
+    return p
+
+
+def _no_action(parser) -> int:
+    parser.print_help()
+    return 2
+
+
+def _board_for(args, scores):
+    """Group score files by the board they belong to: ``{path: [Scores, ...]}``."""
+    from pathlib import Path
+
+    from posebench.leaderboard import default_board_path
+
+    groups = {}
+    for s in scores:
+        path = Path(args.board) if args.board else \
+            default_board_path(s.dataset, s.protocol, args.boards_dir)
+        groups.setdefault(path, []).append(s)
+    return groups
+
+
+def run_add(args) -> int:
+    from posebench.errors import PosebenchError
+    from posebench.leaderboard import (add_entry, check_compatible, load_board, make_entry,
+                                       new_board, save_board)
+    from posebench.tables import load_many
+
+    scores = load_many(args.scores, args.name)
+    for path, group in _board_for(args, scores).items():
+        board = load_board(path) if path.exists() else \
+            new_board(group[0].dataset, group[0].protocol)
+        for s in group:
+            check_compatible(board, s, path)
+            entry = make_entry(s, args.date)
+            old = add_entry(board, entry)
+            verb = "replaced" if old else "added"
+            print(f"{verb} {s.method!r} on {path} ({board['dataset']}, {board['protocol']})")
+            if entry["hash_of"] == "score-metrics":
+                print(f"  note: {s.path} carries no predictions hash; recorded a hash of its "
+                      "metrics instead")
+            if old:
+                for cat, vals in entry["scores"].items():
+                    for k in board["tracked_metrics"]:
+                        a, b = old["scores"].get(cat, {}).get(k), vals.get(k)
+                        if a is not None and b is not None and abs(a - b) > 1e-9:
+                            print(f"  {cat}/{k}: {a:.2f} -> {b:.2f} ({b - a:+.2f})")
+        try:
+            save_board(board, path)
+        except OSError as err:
+            raise PosebenchError(f"cannot write: {err.strerror or err}", file=path) from None
+    return 0
+
+
+def run_check(args) -> int:
+    from posebench.leaderboard import check, check_compatible, load_board
+    from posebench.tables import load_many
+
+    scores = load_many(args.scores, args.name)
+    n_fail = 0
+    for path, group in _board_for(args, scores).items():
+        board = load_board(path)
+        for s in group:
+            check_compatible(board, s, path)
+        findings = check(board, group, args.tolerance)
+        fails = [f for f in findings if f.failed]
+        n_fail += len(fails)
+        if not args.quiet:
+            print(f"{path} ({board['dataset']}, {board['protocol']}): "
+                  f"{len(board['entries'])} entries, tolerance {args.tolerance:g}")
+        for f in findings:
+            if f.failed or not args.quiet:
+                tag = "FAIL" if f.failed else f.kind
+                print(f"{tag:<9} {f.method}: {f.message}")
+    if n_fail:
+        print(f"leaderboard check failed: {n_fail} problem{'s' if n_fail > 1 else ''}")
+        return 1
+    if not args.quiet:
+        print("leaderboard check passed")
+    return 0
+
+
+def run_show(args) -> int:
+    from posebench.leaderboard import load_board
+    from posebench.tables import Scores, build_table, render
+
+    from pathlib import Path
+
+    path = Path(args.board)
+    board = load_board(path)
+    rows = [Scores(path=path, method=e["method"], dataset=board["dataset"],
+                   protocol=board["protocol"], protocol_version=e.get("protocol_version"),
+                   posebench_version=e.get("posebench_version"), metrics=e["scores"], raw=e)
+            for e in board["entries"]]
+    if not rows:
+        print(f"{path}: no entries")
+        return 0
+    table = build_table(rows, layout="custom", columns=list(board["tracked_metrics"]),
+                        category=args.category, allow_mixed_protocols=True)
+    print(render(table, args.format), end="")
+    return 0

@@ -1,0 +1,67 @@
+"""``posebench table``: the paper's tables from score files, next to published numbers."""
+from __future__ import annotations
+
+
+def register(sub):
+    p = sub.add_parser(
+        "table", help="make a paper-style table from score files and published numbers",
+        description="One row per method: published rows (marked 'paper') first, then one row per "
+                    "score file, columns in the paper's order, best value per column in bold. "
+                    "Refuses to mix protocols unless --allow-mixed-protocols.")
+    p.add_argument("scores", nargs="*", metavar="SCORES.json",
+                   help="score files written by `posebench score`")
+    p.add_argument("--published", action="append", default=[], metavar="NAME",
+                   help="add the rows of a published table (results/published/NAME.csv, or a "
+                        "path to such a CSV); repeatable")
+    p.add_argument("--layout", default="custom",
+                   choices=["reponet-real275", "reponet-wild6d", "custom"],
+                   help="column order (default custom)")
+    p.add_argument("--columns", default=None, metavar="KEY,KEY",
+                   help="metric keys for --layout custom (default: all headline metrics)")
+    p.add_argument("--category", default="mean",
+                   help="which entry of the score files' metrics to show (default mean)")
+    p.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"],
+                   help="output format (default markdown)")
+    p.add_argument("--out", default=None, metavar="FILE", help="write here instead of stdout")
+    p.add_argument("--name", action="append", default=[], metavar="NAME",
+                   help="method name for each score file, in order (default: meta.method, else "
+                        "the file stem)")
+    p.add_argument("--allow-mixed-protocols", action="store_true",
+                   help="allow rows of different protocols; each row is footnoted")
+    p.add_argument("--decimals", type=int, default=1,
+                   help="decimals for computed values (default 1; published values as printed)")
+    p.add_argument("--published-dir", default=None, metavar="DIR",
+                   help="folder of published CSVs (default: the repository's results/published)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from posebench.errors import PosebenchError
+    from posebench.published import load_published
+    from posebench.tables import build_table, load_many, render
+
+    if not args.scores and not args.published:
+        raise PosebenchError("give at least one score file or --published NAME")
+    scores = load_many(args.scores, args.name)
+    published = [load_published(n, args.published_dir) for n in args.published]
+    columns = None
+    if args.columns is not None:
+        columns = [c.strip() for c in args.columns.split(",") if c.strip()]
+    table = build_table(scores, published, layout=args.layout, columns=columns,
+                        category=args.category, allow_mixed_protocols=args.allow_mixed_protocols,
+                        decimals=args.decimals)
+    text = render(table, args.format)
+    if args.out:
+        from posebench.leaderboard import atomic_write_text
+
+        try:
+            atomic_write_text(Path(args.out), text)
+        except OSError as err:
+            raise PosebenchError(f"cannot write: {err.strerror or err}", file=args.out) from None
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
+    return 0

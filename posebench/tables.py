@@ -1,0 +1,510 @@
+"""Paper-style tables from score files and published numbers (``posebench table``).
+
+A table has one row per method: published rows (from ``results/published/``, marked with their
+source) first, then one row per score file. Columns follow a *layout*: the paper's column order
+(``reponet-real275``, ``reponet-wild6d``) or a chosen list (``custom``). The best value per
+column is bold. Numbers of different protocols never share a table unless the caller allows it,
+and then every row carries a footnote naming its protocol. Nothing here imports numpy or torch.
+
+Score files are the JSON written by ``posebench score`` (issue 3)::
+
+    {"posebench_version", "protocol", "protocol_version", "dataset",
+     "metrics": {<category>: {"iou25", ..., "10deg10cm"}, ..., "mean": {...}},
+     "counts": {...}, "meta": {"method": ...}, "curves": {...}}
+
+with values in percent; :func:`load_scores` reads and validates them (also used by
+``posebench.leaderboard`` and ``posebench.plots``).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from posebench.errors import PosebenchError
+from posebench.published import POSE_METRICS, UNITS, PublishedTable
+
+FORMATS = ("markdown", "latex", "csv")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A column order. ``columns`` is empty for ``custom`` (chosen by the caller)."""
+
+    name: str
+    columns: tuple[str, ...]
+    description: str
+
+
+LAYOUTS: dict[str, Layout] = {
+    "reponet-real275": Layout("reponet-real275", ("iou50", "5deg2cm", "5deg5cm", "10deg5cm"),
+                              "Fu & Wang 2022, Table 5 (REAL275 comparison)"),
+    "reponet-wild6d": Layout("reponet-wild6d", ("iou50", "5deg2cm", "5deg5cm", "10deg5cm"),
+                             "Fu & Wang 2022, Table 6 (Wild6D comparison)"),
+    "custom": Layout("custom", (), "columns given with --columns (default: every headline metric)"),
+}
+
+_HEAD_MD = {"iou25": "IoU25", "iou50": "IoU50", "iou75": "IoU75", "5deg2cm": "5°2cm",
+            "5deg5cm": "5°5cm", "10deg2cm": "10°2cm", "10deg5cm": "10°5cm",
+            "10deg10cm": "10°10cm", "mean": "Avg"}
+_HEAD_TEX = {"iou25": r"IoU$_{25}$", "iou50": r"IoU$_{50}$", "iou75": r"IoU$_{75}$",
+             "5deg2cm": r"5$^\circ$2\,cm", "5deg5cm": r"5$^\circ$5\,cm",
+             "10deg2cm": r"10$^\circ$2\,cm", "10deg5cm": r"10$^\circ$5\,cm",
+             "10deg10cm": r"10$^\circ$10\,cm", "mean": "Avg"}
+_QUAL_MD = {"<=": "≤", ">=": "≥", "<": "<", ">": ">"}
+_QUAL_TEX = {"<=": r"$\leq$", ">=": r"$\geq$", "<": "$<$", ">": "$>$"}
+
+
+# --------------------------------------------------------------------------------------------
+# Score files
+
+
+@dataclass(frozen=True)
+class Scores:
+    """A validated score file.
+
+    Attributes:
+        path: the file.
+        method: display name (``--name``, else ``meta.method``, else the file stem).
+        dataset, protocol: as written by ``posebench score``.
+        protocol_version, posebench_version: as written (``None`` when absent).
+        metrics: ``{category: {metric: percent or None}}``, including ``"mean"``.
+        raw: the whole parsed JSON (``counts``, ``curves``, ``meta``, ...).
+    """
+
+    path: Path
+    method: str
+    dataset: str
+    protocol: str
+    protocol_version: str | None
+    posebench_version: str | None
+    metrics: dict
+    raw: dict
+
+    @property
+    def categories(self) -> tuple[str, ...]:
+        """The per-category keys of ``metrics`` (everything but ``mean``), in file order."""
+        return tuple(k for k in self.metrics if k != "mean")
+
+    @property
+    def protocol_id(self) -> str:
+        """``protocol`` with its version, e.g. ``"exact v1"`` (just the name without one)."""
+        return self.protocol if self.protocol_version is None else \
+            f"{self.protocol} v{self.protocol_version}"
+
+
+def load_scores(path: str | Path, name: str | None = None) -> Scores:
+    """Read and validate one ``posebench score`` JSON file.
+
+    Args:
+        path: the score file.
+        name: the method name to show; default ``meta.method``, else the file stem.
+
+    Raises :class:`PosebenchError` (naming file and field) when the file is missing, is not
+    JSON, lacks ``protocol``/``dataset``/``metrics``/``metrics.mean``, or holds a metric value
+    that is not a finite number (``null`` is accepted as "not available").
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise PosebenchError("no such score file", file=path) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise PosebenchError(f"cannot read: {err}", file=path) from None
+    try:
+        data = json.loads(text, parse_constant=_reject_constant)
+    except ValueError as err:
+        raise PosebenchError(f"not a score file (invalid JSON: {err})", file=path) from None
+    if not isinstance(data, dict):
+        raise PosebenchError("not a score file (expected a JSON object)", file=path)
+    for key in ("protocol", "dataset"):
+        if not isinstance(data.get(key), str) or not data[key]:
+            raise PosebenchError("missing or not a string; is this a posebench score file?",
+                                 file=path, field=key)
+    metrics = data.get("metrics")
+    if not isinstance(metrics, dict) or not isinstance(metrics.get("mean"), dict):
+        raise PosebenchError("missing 'metrics' with a 'mean' entry; is this a posebench score "
+                             "file?", file=path, field="metrics")
+    clean = {}
+    for cat, vals in metrics.items():
+        if not isinstance(vals, dict):
+            raise PosebenchError("expected an object of metric values", file=path,
+                                 field=f"metrics.{cat}")
+        out = {}
+        for k, v in vals.items():
+            if v is None:
+                out[k] = None
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise PosebenchError(f"{v!r} is not a finite number", file=path,
+                                     field=f"metrics.{cat}.{k}")
+            else:
+                out[k] = float(v)
+        clean[str(cat)] = out
+    meta = data.get("meta") if isinstance(data.get("meta"), dict) else {}
+    if name is None:
+        name = meta.get("method") if isinstance(meta.get("method"), str) and meta.get("method") \
+            else path.stem
+    pv = data.get("protocol_version")
+    return Scores(path=path, method=str(name), dataset=data["dataset"], protocol=data["protocol"],
+                  protocol_version=None if pv is None else str(pv),
+                  posebench_version=None if data.get("posebench_version") is None
+                  else str(data["posebench_version"]),
+                  metrics=clean, raw=data)
+
+
+def _reject_constant(name):
+    raise ValueError(f"{name} is not allowed")
+
+
+def load_many(paths, names=None) -> list[Scores]:
+    """:func:`load_scores` for several files; ``names`` (optional) matches ``paths`` one to one."""
+    paths = list(paths)
+    names = list(names or [])
+    if names and len(names) != len(paths):
+        raise PosebenchError(f"{len(names)} --name values for {len(paths)} score files; give one "
+                             "per file, in the same order")
+    return [load_scores(p, names[i] if names else None) for i, p in enumerate(paths)]
+
+
+# --------------------------------------------------------------------------------------------
+# The table model
+
+
+@dataclass
+class Cell:
+    """One value as shown: ``text`` (without qualifier; ``""`` = missing), ``value`` (the shown
+    number, used to rank), ``qualifier`` (``"<="`` etc. for a published bound), ``best``."""
+
+    text: str
+    value: float | None
+    qualifier: str = ""
+    best: bool = False
+
+
+@dataclass
+class Row:
+    """One table row. ``source`` is ``"paper"`` or ``"scored"``; ``origin`` says where the
+    numbers come from (file, or file and row); ``notes`` are footnote keys into
+    :attr:`Table.footnotes`."""
+
+    label: str
+    source: str
+    source_text: str
+    protocol: str
+    protocol_version: str | None
+    protocol_basis: str
+    categories: tuple[str, ...]
+    cells: dict
+    origin: str
+    notes: list = field(default_factory=list)
+
+
+@dataclass
+class Table:
+    """A built table, ready to render with :func:`render`."""
+
+    layout: str
+    columns: tuple[str, ...]
+    rows: list
+    dataset: str
+    aggregate: str
+    higher_is_better: bool
+    unit: str
+    mixed_protocols: bool
+    footnotes: dict  # marker -> text, in marker order
+    lines: list  # notes printed under the table
+
+
+def _protocol_note(row: Row, posebench_version: str | None = None) -> str:
+    if row.source == "paper":
+        if row.protocol == "unknown":
+            return "protocol unknown (the paper does not say which evaluation code produced " \
+                   "these numbers)"
+        return f"protocol {row.protocol}, {row.protocol_basis} " + (
+            "from the evaluation code the numbers most likely came from (see "
+            "results/published/README.md)" if row.protocol_basis == "inferred" else
+            "by the paper")
+    v = f", posebench {posebench_version}" if posebench_version else ""
+    return f"protocol {_protocol_id(row)} (computed{v})"
+
+
+def _protocol_id(row: Row) -> str:
+    return row.protocol if row.protocol_version is None else \
+        f"{row.protocol} v{row.protocol_version}"
+
+
+def build_table(scores: list[Scores], published: list[PublishedTable] | None = None, *,
+                layout: str = "custom", columns: list[str] | None = None,
+                category: str = "mean", allow_mixed_protocols: bool = False,
+                decimals: int = 1) -> Table:
+    """Assemble a table.
+
+    Args:
+        scores: score files, one row each, in this order (after the published rows).
+        published: published tables whose rows come first, marked as such.
+        layout: a key of :data:`LAYOUTS`.
+        columns: metric keys for ``custom`` (default: the published table's columns when there
+            are no score files, else every headline metric present); refused for other layouts.
+        category: which entry of each score file's ``metrics`` to show (``mean`` or a category);
+            published rows must report that aggregate.
+        allow_mixed_protocols: permit rows of different protocols (each then footnoted).
+        decimals: decimals for scored values; published values are shown as printed.
+
+    Raises :class:`PosebenchError` for mixed datasets or units, mixed protocols (unless
+    allowed), duplicate method names, unknown columns or a missing category.
+    """
+    published = list(published or [])
+    if layout not in LAYOUTS:
+        raise PosebenchError(f"unknown layout {layout!r}; choose from {', '.join(LAYOUTS)}")
+    if not scores and not published:
+        raise PosebenchError("nothing to tabulate: give score files and/or --published")
+    if not 0 <= decimals <= 6:
+        raise PosebenchError("--decimals must be between 0 and 6")
+    lay = LAYOUTS[layout]
+    if lay.columns:
+        if columns:
+            raise PosebenchError(f"--columns only applies to --layout custom (layout {layout} "
+                                 "has the paper's columns)")
+        cols = lay.columns
+    elif columns:
+        cols = tuple(columns)
+    elif scores:
+        cols = tuple(m for m in POSE_METRICS if any(m in s.metrics.get(category, {})
+                                                    for s in scores))
+    else:
+        cols = tuple(dict.fromkeys(m for p in published for m in p.metrics))
+    if len(set(cols)) != len(cols):
+        raise PosebenchError("a column is listed twice in --columns")
+    if not cols:
+        raise PosebenchError("no columns to show")
+
+    units = {r.unit for p in published for r in p.rows} | ({"percent"} if scores else set())
+    if len(units) > 1:
+        raise PosebenchError(f"cannot put {' and '.join(sorted(units))} values in one table")
+    unit = units.pop()
+
+    rows: list[Row] = []
+    for p in published:
+        for r in p.rows:
+            if r.aggregate != category:
+                what = "the mean over several categories" if r.aggregate == "mean" \
+                    else f"{r.aggregate} only"
+                raise PosebenchError(
+                    f"reports {what}, the table shows {category}; use --category "
+                    f"{r.aggregate}", file=p.path, row=r.line, field="categories")
+            cells = {}
+            for c in cols:
+                v = r.values.get(c)
+                cells[c] = Cell("", None) if v is None else Cell(v.text, v.value, v.qualifier)
+            short = r.table.split(" (")[0]
+            rows.append(Row(label=r.label, source="paper", source_text=f"paper, {short}",
+                            protocol=r.protocol, protocol_version=None,
+                            protocol_basis=r.protocol_basis,
+                            categories=r.categories, cells=cells,
+                            origin=f"{p.path.name} row {r.line}"))
+    for s in scores:
+        if category not in s.metrics:
+            raise PosebenchError(f"no metrics for {category!r} (has: {', '.join(s.metrics)})",
+                                 file=s.path, field="metrics")
+        vals = s.metrics[category]
+        cells = {}
+        for c in cols:
+            v = vals.get(c)
+            if v is None:
+                cells[c] = Cell("", None)
+            else:
+                text = f"{v:.{decimals}f}"
+                if text.lstrip("-").strip("0.") == "":  # -0.0 -> 0.0
+                    text = text.lstrip("-")
+                cells[c] = Cell(text, float(text))
+        cats = s.categories if category == "mean" else (category,)
+        rows.append(Row(label=s.method, source="scored", source_text="scored",
+                        protocol=s.protocol, protocol_version=s.protocol_version,
+                        protocol_basis="computed", categories=cats,
+                        cells=cells, origin=str(s.path)))
+
+    for c in cols:
+        if all(c not in (p.metrics) for p in published) and \
+                all(c not in s.metrics[category] for s in scores):
+            raise PosebenchError(f"unknown column {c!r}: no score file or published table has it")
+
+    # one dataset, one row per method and source
+    datasets = {}
+    for p in published:
+        datasets.setdefault(p.rows[0].dataset, str(p.path))
+    for s in scores:
+        datasets.setdefault(s.dataset, str(s.path))
+    if len(datasets) > 1:
+        what = "; ".join(f"{d} ({f})" for d, f in datasets.items())
+        raise PosebenchError(f"cannot put numbers of different datasets in one table: {what}")
+    dataset = next(iter(datasets))
+    seen = {}
+    for r in rows:
+        key = (r.label, r.source)
+        if key in seen:
+            hint = "; name them with --name" if r.source == "scored" else ""
+            raise PosebenchError(f"method {r.label!r} appears twice ({seen[key]} and "
+                                 f"{r.origin}){hint}")
+        seen[key] = r.origin
+
+    # protocols: names must agree, and so must versions among scored rows
+    names = {r.protocol for r in rows}
+    scored_ids = {_protocol_id(r) for r in rows if r.source == "scored"}
+    scored_names = {r.protocol for r in rows if r.source == "scored"}
+    mixed = len(names) > 1 or len(scored_ids) > len(scored_names)
+    if mixed and not allow_mixed_protocols:
+        listing = "; ".join(f"{r.label}: {_protocol_id(r)}" for r in rows)
+        raise PosebenchError(f"refusing to put numbers of different protocols in one table "
+                             f"({listing}); pass --allow-mixed-protocols to show them together, "
+                             f"each row footnoted with its protocol")
+
+    footnotes: dict[str, str] = {}
+    by_text: dict[str, str] = {}
+
+    def note(row: Row, text: str):
+        if text not in by_text:
+            by_text[text] = _marker(len(by_text))
+            footnotes[by_text[text]] = text
+        row.notes.append(by_text[text])
+
+    versions = {str(s.path): s.posebench_version for s in scores}
+    if mixed:
+        for r in rows:
+            note(r, _protocol_note(r, versions.get(r.origin)))
+    if category == "mean" and len(rows) > 1:
+        ref = next((r.categories for r in rows if r.source == "scored"), rows[0].categories)
+        for r in rows:
+            if set(r.categories) != set(ref):
+                note(r, f"mean over {len(r.categories)} categories ({', '.join(r.categories)}), "
+                        f"not the {len(ref)} of the other rows")
+
+    higher = UNITS[unit]
+    for c in cols:
+        cand = [r.cells[c] for r in rows if r.cells[c].value is not None and
+                not r.cells[c].qualifier]
+        if len(cand) >= 2:
+            best = (max if higher else min)(x.value for x in cand)
+            for x in cand:
+                x.best = x.value == best
+
+    lines = []
+    what = "AP (%)" if unit == "percent" else "Chamfer distance (x1e-3)"
+    agg = "mean over categories" if category == "mean" else f"category {category}"
+    better = "higher" if higher else "lower"
+    lines.append(f"Dataset {dataset}; {what}, {agg}; best per column in bold ({better} is better).")
+    if not mixed:
+        proto = next(iter(scored_ids or names))
+        extra = ""
+        if any(r.source == "paper" and r.protocol_basis == "inferred" for r in rows):
+            extra = " (for published rows as inferred from their evaluation code)"
+        lines.append(f"Protocol: {proto} for every row{extra}.")
+    if published:
+        srcs = "; ".join(f"{p.rows[0].paper}, {p.rows[0].table} "
+                         f"(results/published/{p.path.name})" for p in published)
+        lines.append(f"paper: numbers as printed in {srcs}; missing: not reported.")
+    if scores:
+        vs = sorted({s.posebench_version or "unknown version" for s in scores})
+        lines.append(f"scored: computed by posebench {', '.join(vs)} from the score files.")
+    return Table(layout=layout, columns=cols, rows=rows, dataset=dataset, aggregate=category,
+                 higher_is_better=higher, unit=unit, mixed_protocols=mixed, footnotes=footnotes,
+                 lines=lines)
+
+
+def _marker(i: int) -> str:
+    letters = "abcdefghijklmnopqrstuvwxyz"
+    return letters[i] if i < 26 else f"{letters[i // 26 - 1]}{letters[i % 26]}"
+
+
+# --------------------------------------------------------------------------------------------
+# Rendering
+
+
+def render(table: Table, fmt: str = "markdown") -> str:
+    """The table as ``markdown``, ``latex`` or ``csv`` text (ends with a newline)."""
+    if fmt == "markdown":
+        return _render_markdown(table)
+    if fmt == "latex":
+        return _render_latex(table)
+    if fmt == "csv":
+        return _render_csv(table)
+    raise PosebenchError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
+
+
+def _md_escape(s: str) -> str:
+    return s.replace("\\", "\\\\").replace("|", "\\|").replace("*", "\\*").replace("_", "\\_")
+
+
+def _render_markdown(t: Table) -> str:
+    head = ["Method", "Source"] + [_HEAD_MD.get(c, c) for c in t.columns]
+    out = ["| " + " | ".join(head) + " |",
+           "|" + "|".join([":---", ":---"] + ["---:"] * len(t.columns)) + "|"]
+    for r in t.rows:
+        label = _md_escape(r.label) + "".join(f"[^{m}]" for m in r.notes)
+        cells = []
+        for c in t.columns:
+            x = r.cells[c]
+            if x.value is None:
+                cells.append("–")
+                continue
+            s = _QUAL_MD[x.qualifier] + x.text if x.qualifier else x.text
+            cells.append(f"**{s}**" if x.best else s)
+        out.append("| " + " | ".join([label, r.source_text] + cells) + " |")
+    out.append("")
+    out.extend(t.lines)
+    if t.footnotes:
+        out.append("")
+        out.extend(f"[^{m}]: {text}" for m, text in t.footnotes.items())
+    return "\n".join(out) + "\n"
+
+
+_TEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#",
+                "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
+                "^": r"\textasciicircum{}"}
+
+
+def _tex_escape(s: str) -> str:
+    return "".join(_TEX_SPECIAL.get(ch, ch) for ch in s)
+
+
+def _render_latex(t: Table) -> str:
+    out = [r"\begin{tabular}{ll|" + "c" * len(t.columns) + "}", r"\hline",
+           " & ".join(["Method", "Source"] + [_HEAD_TEX.get(c, _tex_escape(c))
+                                              for c in t.columns]) + r" \\", r"\hline"]
+    prev = None
+    for r in t.rows:
+        if prev is not None and r.source != prev:
+            out.append(r"\hline")
+        prev = r.source
+        label = _tex_escape(r.label) + (f"$^{{{','.join(r.notes)}}}$" if r.notes else "")
+        cells = []
+        for c in t.columns:
+            x = r.cells[c]
+            if x.value is None:
+                cells.append("--")
+                continue
+            s = x.text
+            s = rf"\textbf{{{s}}}" if x.best else s
+            cells.append(_QUAL_TEX[x.qualifier] + s if x.qualifier else s)
+        out.append(" & ".join([label, _tex_escape(r.source_text)] + cells) + r" \\")
+    out.append(r"\hline")
+    out.append(r"\end{tabular}")
+    notes = [_tex_escape(line) for line in t.lines]
+    notes += [f"$^{{{m}}}$ {_tex_escape(text)}" for m, text in t.footnotes.items()]
+    out.append(r"\par\smallskip{\footnotesize " + (r" \\" + "\n").join(notes) + "}")
+    return "\n".join(out) + "\n"
+
+
+def _render_csv(t: Table) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["method", "source", "dataset", "aggregate", "categories", "protocol",
+                "protocol_version", "protocol_basis"] + list(t.columns))
+    for r in t.rows:
+        cells = [(x.qualifier + x.text) if x.value is not None else "" for x in
+                 (r.cells[c] for c in t.columns)]
+        w.writerow([r.label, r.source_text, t.dataset, t.aggregate, " ".join(r.categories),
+                    r.protocol, r.protocol_version or "", r.protocol_basis] + cells)
+    return buf.getvalue()
