@@ -6,17 +6,21 @@ methods overlaid in the same colour across panels; plus ``overview``: the three 
 side. Every figure is written as PNG and PDF, drawn with matplotlib's Agg canvas (no pyplot, no
 global backend switch, no display).
 
-Curves are read from the score file's ``curves`` object (values in percent)::
+Curves are read from the score file's ``curves`` object as ``posebench score`` writes it
+(``posebench/scoring/report.py``; values in percent, ``null`` leaves a gap)::
 
     "curves": {
-      "iou":            {"thresholds": [0, 1, ..., 100], "<category>": [...], ..., "mean": [...]},
-      "rotation_deg":   {"thresholds": [0, 1, ..., 60],  ...},
-      "translation_cm": {"thresholds": [0, 0.5, ..., 10], ...}
+      "thresholds": {"iou": [0, 0.01, ..., 1], "degree": [0, 1, ..., 60, 360],
+                     "cm": [0, 0.5, ..., 10, 100]},
+      "ap":  {"iou":    {<category>: [...], ..., "mean": [...]},   # AP at each IoU threshold
+              "degree": {...},   # AP at each rotation threshold, translation unbounded
+              "cm":     {...},   # AP at each translation threshold, rotation unbounded
+              "pose":   {...}},  # the 2-D grid (not plotted)
+      "acc": {...}, "ap_gated": {...}, "acc_gated": {...}
     }
 
-``thresholds`` is the x axis; every other key is a category (or ``mean``) holding one value per
-threshold (``null`` leaves a gap). Families with other names are plotted too, with their key as
-the axis label. Confidence intervals: see :data:`CI_NOTE`.
+A last threshold more than twice the one before it (360 degrees, 100 cm: "unbounded") is not
+drawn. Confidence intervals: see :data:`CI_NOTE`.
 """
 from __future__ import annotations
 
@@ -26,12 +30,15 @@ from pathlib import Path
 from posebench.errors import PosebenchError
 from posebench.tables import Scores
 
-#: Known families: key -> (x-axis label, title).
+#: Plotted families: key -> (x-axis label, title suffix).
 FAMILIES: dict[str, tuple[str, str]] = {
-    "iou": ("3D IoU threshold", "AP vs 3D IoU"),
-    "rotation_deg": ("rotation error threshold (degrees)", "AP vs rotation error"),
-    "translation_cm": ("translation error threshold (cm)", "AP vs translation error"),
+    "iou": ("3D IoU threshold", "3D IoU"),
+    "degree": ("rotation error threshold (degrees)", "rotation error"),
+    "cm": ("translation error threshold (cm)", "translation error"),
 }
+#: Curve kinds of a score file: key -> what the y axis shows (in percent).
+KINDS: dict[str, str] = {"ap": "AP", "acc": "accuracy", "ap_gated": "AP (gated)",
+                         "acc_gated": "accuracy (gated)"}
 
 CI_NOTE = ("no confidence intervals: bootstrapping over images or videos needs the per-image "
            "matching records (scores and true-positive flags per prediction, GT counts per "
@@ -43,40 +50,51 @@ COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#00
 LINESTYLES = ("-", "--", "-.", ":")
 
 
-def read_curves(scores: Scores) -> dict:
-    """The validated ``curves`` of a score file: ``{family: {"thresholds": [...],
-    <category>: [...]}}`` with floats (``nan`` for ``null``). ``{}`` when it has none.
+def read_curves(scores: Scores, kind: str = "ap") -> dict:
+    """The validated curves of one kind (``ap``, ``acc``, ...) of a score file:
+    ``{family: {"thresholds": [...], <category>: [...], "mean": [...]}}`` for the families of
+    :data:`FAMILIES` it has, floats (``nan`` for ``null``), the unbounded last threshold
+    dropped. ``{}`` when the file has no such curves.
 
     Raises :class:`PosebenchError` naming the field for a malformed curve.
     """
     raw = scores.raw.get("curves")
     if raw is None:
         return {}
-    if not isinstance(raw, dict):
-        raise PosebenchError("expected an object of curve families", file=scores.path,
+    if not isinstance(raw, dict) or not isinstance(raw.get("thresholds", {}), dict):
+        raise PosebenchError("expected {'thresholds': {...}, 'ap': {...}, ...}", file=scores.path,
                              field="curves")
+    block = raw.get(kind)
+    if block is None:
+        return {}
+    if not isinstance(block, dict):
+        raise PosebenchError("expected an object of curve families", file=scores.path,
+                             field=f"curves.{kind}")
     out = {}
-    for fam, body in raw.items():
-        where = f"curves.{fam}"
-        if not isinstance(body, dict) or "thresholds" not in body:
-            raise PosebenchError("expected {'thresholds': [...], <category>: [...]}",
-                                 file=scores.path, field=where)
-        xs = _numbers(body["thresholds"], scores.path, f"{where}.thresholds", allow_null=False)
+    for fam in FAMILIES:
+        if fam not in block:
+            continue
+        body = block[fam]
+        where = f"curves.{kind}.{fam}"
+        if not isinstance(body, dict):
+            raise PosebenchError("expected {<category>: [...]}", file=scores.path, field=where)
+        xs = _numbers(raw.get("thresholds", {}).get(fam), scores.path,
+                      f"curves.thresholds.{fam}", allow_null=False)
         if not xs:
-            raise PosebenchError("no thresholds", file=scores.path, field=f"{where}.thresholds")
-        if any(b < a for a, b in zip(xs, xs[1:])):
-            raise PosebenchError("thresholds must be in increasing order", file=scores.path,
-                                 field=f"{where}.thresholds")
-        fam_out = {"thresholds": xs}
+            raise PosebenchError("no thresholds", file=scores.path,
+                                 field=f"curves.thresholds.{fam}")
+        if any(b <= a for a, b in zip(xs, xs[1:])):
+            raise PosebenchError("thresholds must increase", file=scores.path,
+                                 field=f"curves.thresholds.{fam}")
+        keep = len(xs) - 1 if len(xs) >= 3 and xs[-1] > 2 * xs[-2] > 0 else len(xs)
+        fam_out = {"thresholds": xs[:keep]}
         for cat, ys in body.items():
-            if cat == "thresholds":
-                continue
             vals = _numbers(ys, scores.path, f"{where}.{cat}", allow_null=True)
             if len(vals) != len(xs):
                 raise PosebenchError(f"{len(vals)} values for {len(xs)} thresholds",
                                      file=scores.path, field=f"{where}.{cat}")
-            fam_out[str(cat)] = vals
-        out[str(fam)] = fam_out
+            fam_out[str(cat)] = vals[:keep]
+        out[fam] = fam_out
     return out
 
 
@@ -105,12 +123,14 @@ def _panels(curves_by_method: list[dict], family: str) -> list[str]:
     return (["mean"] if has_mean else []) + cats
 
 
-def plot_scores(scores: list[Scores], out_dir: str | Path, *, formats=("png", "pdf"),
-                allow_mixed_protocols: bool = False, dpi: int = 120) -> list[Path]:
+def plot_scores(scores: list[Scores], out_dir: str | Path, *, kind: str = "ap",
+                formats=("png", "pdf"), allow_mixed_protocols: bool = False,
+                dpi: int = 120) -> list[Path]:
     """Write the figures for ``scores`` into ``out_dir``; returns the files written.
 
-    Files: ``<family>.<fmt>`` for every curve family present (panels: mean, then each
-    category) and ``overview.<fmt>`` (the mean of each family side by side).
+    Files (``<p>`` is ``kind`` and a dash, empty for ``ap``): ``<p><family>.<fmt>`` for every
+    curve family present (panels: mean, then each category) and ``<p>overview.<fmt>`` (the
+    mean of each family side by side), e.g. ``iou.png``, ``degree.pdf``, ``overview.png``.
 
     Raises :class:`PosebenchError` when no score file has curves, for different datasets, for
     different protocols unless ``allow_mixed_protocols`` (the legend then names each method's
@@ -118,6 +138,8 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, formats=("png", "p
     """
     if not scores:
         raise PosebenchError("no score files")
+    if kind not in KINDS:
+        raise PosebenchError(f"unknown curve kind {kind!r}; choose from {', '.join(KINDS)}")
     for f in formats:
         if f not in ("png", "pdf", "svg"):
             raise PosebenchError(f"unknown image format {f!r}; use png, pdf or svg")
@@ -136,14 +158,14 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, formats=("png", "p
     if dup:
         raise PosebenchError(f"method {sorted(dup)[0]!r} appears twice; name the files with "
                              "--name")
-    curves = [read_curves(s) for s in scores]
-    families = []
-    for c in curves:
-        families += [f for f in c if f not in families]
-    families.sort(key=lambda f: (list(FAMILIES).index(f) if f in FAMILIES else len(FAMILIES), f))
+    curves = [read_curves(s, kind) for s in scores]
+    families = [f for f in FAMILIES if any(f in c for c in curves)]
     if not families:
-        raise PosebenchError("no curves in any score file ('curves' is missing or empty); "
-                             "posebench score writes them", file=scores[0].path, field="curves")
+        raise PosebenchError(f"no {kind} curves in any score file (curves.{kind} is missing or "
+                             "empty); posebench score writes them", file=scores[0].path,
+                             field="curves")
+    prefix = "" if kind == "ap" else f"{kind}-"
+    what = KINDS[kind]
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -173,9 +195,8 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, formats=("png", "p
                 continue
             ax.plot(body["thresholds"], body[panel], label=labels[i], **style(i))
             drawn = True
-        xlabel = FAMILIES.get(family, (family, family))[0]
-        ax.set_xlabel(xlabel, fontsize=8)
-        ax.set_ylabel("AP (%)", fontsize=8)
+        ax.set_xlabel(FAMILIES[family][0], fontsize=8)
+        ax.set_ylabel(f"{what} (%)", fontsize=8)
         ax.set_ylim(-2, 102)
         ax.grid(True, alpha=0.3)
         ax.tick_params(labelsize=7)
@@ -193,7 +214,7 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, formats=("png", "p
                     handles.append(h)
                     labs.append(lab)
         if handles:
-            fig.legend(handles, labs, loc="lower center", ncol=min(4, len(handles)),
+            fig.legend(handles, labs, loc="outside lower center", ncol=min(4, len(handles)),
                        fontsize=8, frameon=False)
         for fmt in formats:
             path = out_dir / f"{stem}.{fmt}"
@@ -205,27 +226,24 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, formats=("png", "p
                     from None
             written.append(path)
 
-    legend_h = 0.5 + 0.22 * math.ceil(len(scores) / 4)
+    legend_h = 0.25 * math.ceil(len(scores) / 4)
     for family in families:
         panels = _panels(curves, family)
         ncols = min(4, len(panels))
         nrows = math.ceil(len(panels) / ncols)
-        fig = Figure(figsize=(3.0 * ncols, 2.6 * nrows + legend_h))
-        title = FAMILIES.get(family, (family, family))[1]
-        fig.suptitle(f"{title} ({subtitle})", fontsize=10)
+        fig = Figure(figsize=(3.0 * ncols, 2.6 * nrows + 0.4 + legend_h), layout="constrained")
+        fig.suptitle(f"{what} vs {FAMILIES[family][1]} ({subtitle})", fontsize=10)
         for k, panel in enumerate(panels):
             draw(fig.add_subplot(nrows, ncols, k + 1), family, panel)
-        fig.tight_layout(rect=(0, legend_h / (2.6 * nrows + legend_h), 1, 0.95))
-        save(fig, family)
+        save(fig, prefix + family)
 
     mean_fams = [f for f in families if "mean" in _panels(curves, f)]
     if mean_fams:
-        fig = Figure(figsize=(3.4 * len(mean_fams), 3.0 + legend_h))
-        fig.suptitle(f"mean AP ({subtitle})", fontsize=10)
+        fig = Figure(figsize=(3.4 * len(mean_fams), 3.0 + 0.4 + legend_h), layout="constrained")
+        fig.suptitle(f"mean {what} ({subtitle})", fontsize=10)
         for k, family in enumerate(mean_fams):
             ax = fig.add_subplot(1, len(mean_fams), k + 1)
             draw(ax, family, "mean")
-            ax.set_title(FAMILIES.get(family, (family, family))[1], fontsize=9)
-        fig.tight_layout(rect=(0, legend_h / (3.0 + legend_h), 1, 0.93))
-        save(fig, "overview")
+            ax.set_title(f"mean vs {FAMILIES[family][1]}", fontsize=9)
+        save(fig, prefix + "overview")
     return written

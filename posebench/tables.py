@@ -68,7 +68,8 @@ class Scores:
 
     Attributes:
         path: the file.
-        method: display name (``--name``, else ``meta.method``, else the file stem).
+        method: display name (``--name``, else ``meta.method``, else ``method``, else the
+            file stem).
         dataset, protocol: as written by ``posebench score``.
         protocol_version, posebench_version: as written (``None`` when absent).
         metrics: ``{category: {metric: percent or None}}``, including ``"mean"``.
@@ -101,7 +102,8 @@ def load_scores(path: str | Path, name: str | None = None) -> Scores:
 
     Args:
         path: the score file.
-        name: the method name to show; default ``meta.method``, else the file stem.
+        name: the method name to show; default ``meta.method``, else the top-level ``method``,
+            else the file stem.
 
     Raises :class:`PosebenchError` (naming file and field) when the file is missing, is not
     JSON, lacks ``protocol``/``dataset``/``metrics``/``metrics.mean``, or holds a metric value
@@ -145,8 +147,8 @@ def load_scores(path: str | Path, name: str | None = None) -> Scores:
         clean[str(cat)] = out
     meta = data.get("meta") if isinstance(data.get("meta"), dict) else {}
     if name is None:
-        name = meta.get("method") if isinstance(meta.get("method"), str) and meta.get("method") \
-            else path.stem
+        cands = [meta.get("method"), data.get("method")]
+        name = next((c for c in cands if isinstance(c, str) and c.strip()), path.stem)
     pv = data.get("protocol_version")
     return Scores(path=path, method=str(name), dataset=data["dataset"], protocol=data["protocol"],
                   protocol_version=None if pv is None else str(pv),

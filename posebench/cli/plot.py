@@ -15,6 +15,8 @@ def register(sub):
                         "file stem)")
     p.add_argument("--formats", default="png,pdf", metavar="FMT,FMT",
                    help="image formats (default png,pdf; svg also possible)")
+    p.add_argument("--kind", default="ap", choices=["ap", "acc", "ap_gated", "acc_gated"],
+                   help="which curves: AP (default), accuracy, or their IoU-gated variants")
     p.add_argument("--allow-mixed-protocols", action="store_true",
                    help="overlay curves of different protocols (the legend names each)")
     p.set_defaults(func=run)
@@ -27,7 +29,7 @@ def run(args) -> int:
 
     scores = load_many(args.scores, args.name)
     formats = tuple(f.strip().lower() for f in args.formats.split(",") if f.strip())
-    written = plot_scores(scores, args.out, formats=formats,
+    written = plot_scores(scores, args.out, kind=args.kind, formats=formats,
                           allow_mixed_protocols=args.allow_mixed_protocols)
     for path in written:
         print(f"wrote {path}")
