@@ -1,0 +1,75 @@
+"""Object categories and their symmetries, as data.
+
+Every protocol (``nocs``, ``nocs-fixed``, ``exact``) takes the symmetry of a ground-truth object
+from this table, so the rule lives in exactly one place.
+
+Convention: object frame as NOCS / Wild6D (y up; for mugs the handle points along +x). A
+*continuous* symmetry about ``y`` means the object is invariant under any rotation about its own
+y axis; the errors then ignore the rotation about y (the angle between the y axes, as NOCS does)
+and the IoU is maximised over rotations of the prediction about its own y axis.
+
+``SYMMETRY[category]`` is one of:
+
+- ``"none"``: no symmetry (camera, laptop);
+- ``"y"``: continuous symmetry about y (bottle, bowl, can);
+- ``"y-if-handle-hidden"``: continuous about y only for ground-truth objects whose handle is not
+  visible (``BoxTable.handle_visible == False``), none otherwise (mug).
+
+The symmetry is decided by the **ground truth** (its category and handle visibility), never by the
+prediction, exactly as in the NOCS-lineage evaluation code.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: category -> symmetry rule (see the module docstring).
+SYMMETRY: dict[str, str] = {
+    "bottle": "y",
+    "bowl": "y",
+    "camera": "none",
+    "can": "y",
+    "laptop": "none",
+    "mug": "y-if-handle-hidden",
+}
+
+#: The axis of every continuous symmetry above (object frame).
+SYMMETRY_AXIS = "y"
+
+#: Rules understood by :func:`is_symmetric`.
+_RULES = ("none", "y", "y-if-handle-hidden")
+
+
+def known_categories() -> tuple[str, ...]:
+    """The category names that have a symmetry entry, sorted."""
+    return tuple(sorted(SYMMETRY))
+
+
+def is_symmetric(category, handle_visible) -> np.ndarray:
+    """Whether each ground-truth object is treated as continuously symmetric about y.
+
+    Args:
+        category: ``(N,)`` category names (str), or a single name.
+        handle_visible: ``(N,)`` bool (or 0/1), the GT handle visibility; only mugs use it.
+
+    Returns:
+        ``(N,)`` bool array (0-d for scalar input).
+
+    Raises:
+        ValueError: for a category without an entry in :data:`SYMMETRY`.
+    """
+    cat = np.asarray(category, dtype=object)
+    vis = np.asarray(handle_visible)
+    cat_b, vis_b = np.broadcast_arrays(cat, vis)
+    out = np.zeros(cat_b.shape, dtype=bool)
+    for name in set(cat_b.ravel().tolist()):
+        rule = SYMMETRY.get(name)
+        if rule is None:
+            raise ValueError(f"unknown category {name!r} (known: {', '.join(known_categories())})")
+        if rule not in _RULES:  # pragma: no cover - guards edits of the table
+            raise ValueError(f"bad symmetry rule {rule!r} for category {name!r}")
+        sel = cat_b == name
+        if rule == "y":
+            out[sel] = True
+        elif rule == "y-if-handle-hidden":
+            out[sel] = ~vis_b[sel].astype(bool)
+    return out

@@ -1,0 +1,45 @@
+"""Named, versioned scoring protocols.
+
+``PROTOCOLS`` maps a name to the module defining it (imported on first use, so nothing is done
+at import time). Each module defines ``PROTOCOL``, a :class:`posebench.protocols.base.Protocol`
+with ``name``, ``version`` and ``description``. ``exact`` is the default.
+
+- ``exact``: posebench's own exact evaluation (:mod:`posebench.protocols.exact`).
+- ``nocs``: bit-compatible NOCS / Shape-Prior evaluation (:mod:`posebench.protocols.nocs`).
+- ``nocs-fixed``: the same with the axis-1 IoU fix (:mod:`posebench.protocols.nocs_fixed`).
+
+See ``docs/protocols.md``.
+"""
+from __future__ import annotations
+
+import importlib
+
+#: name -> module path. Add a line here when adding a protocol.
+PROTOCOLS: dict[str, str] = {
+    "exact": "posebench.protocols.exact",
+    "nocs": "posebench.protocols.nocs",
+    "nocs-fixed": "posebench.protocols.nocs_fixed",
+}
+
+DEFAULT_PROTOCOL = "exact"
+
+
+def get_protocol(name: str):
+    """The protocol called ``name``; unknown names raise ``PosebenchError``."""
+    from posebench.errors import PosebenchError
+
+    if not isinstance(name, str) or name not in PROTOCOLS:
+        raise PosebenchError(
+            f"unknown protocol {name!r}; choose one of: {', '.join(PROTOCOLS)}")
+    proto = importlib.import_module(PROTOCOLS[name]).PROTOCOL
+    assert proto.name == name, (proto.name, name)
+    return proto
+
+
+def list_protocols() -> list[dict]:
+    """``[{name, version, description}, ...]`` for every registered protocol."""
+    out = []
+    for name in PROTOCOLS:
+        p = get_protocol(name)
+        out.append({"name": p.name, "version": p.version, "description": p.description})
+    return out

@@ -1,0 +1,113 @@
+"""The NOCS-lineage protocols (``nocs``, ``nocs-fixed``): shared implementation.
+
+Reproduces the evaluation of NOCS / Shape-Prior (object-deformnet ``lib/utils.py``
+``compute_mAP`` with ``use_matches_for_pose=True``, as run by its ``evaluate.py``) exactly as
+specified in ``/work/shared/specs/legacy-protocols.md``; the two protocols differ only in the
+legacy "IoU" (``axis=0`` for ``nocs``, ``axis=1`` for ``nocs-fixed``).
+
+Floating point, as in that code:
+
+- the IoU matrix is stored as **float32**; the comparison with the threshold (a Python float
+  ``i/100``) is made as NumPy 1.x made it for a float32 scalar against a Python float, i.e. in
+  float64 on the float32-rounded IoU (NumPy >= 2 would compare in float32; the two differ only
+  when the float32 IoU equals the float32-rounded threshold exactly);
+- IoU matching is strict (``IoU > threshold``); pose matching accepts a pair unless
+  ``deg > d or cm > c`` (so a NaN error would pass, as in the original);
+- rotation errors with the cosine clipped to [-1, 1] (SPD), translation in cm;
+- AP with float32 recall (``metrics.average_precision_voc(..., legacy=True)``).
+
+Tie rule (build-independent; the original ``np.argsort(x)[::-1]`` is not stable, so its order
+among equal values depends on the NumPy build and the array length): every ``argsort(x)[::-1]``
+of the original is replaced by ``argsort(x, kind="stable")[::-1]``, every ``argsort(x)`` by
+``argsort(x, kind="stable")``. Concretely: within an image and category, predictions with equal
+scores are matched *later row first*; for one prediction, GTs with equal IoU are tried *later GT
+first*, GTs with equal ``deg + cm`` *earlier GT first*; the AP sorts the class's predictions
+(concatenated image by image in the order of ``EvalSet.frames``) the same way. This coincides
+with the original whenever NumPy's default sort happens to be stable for the array at hand
+(e.g. the insertion sort NumPy uses for short arrays on builds without AVX-512 sorting), and with
+any build when scores are distinct.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from posebench.protocols.base import PairValues, Protocol
+from posebench.records import BoxTable
+
+_CHUNK = 8192
+
+
+@dataclass(frozen=True)
+class LegacyProtocol(Protocol):
+    """A NOCS-lineage protocol; ``axis`` selects the legacy "IoU" (0 or 1)."""
+
+    axis: int = 0
+
+    def pair_values(self, pred: BoxTable, gt: BoxTable, pi, gi, symmetric, progress=None):
+        import metrics
+
+        iou_fn = metrics.legacy_iou_axis0 if self.axis == 0 else metrics.legacy_iou_axis1
+        k = len(pi)
+        iou = np.zeros(k, dtype=np.float64)
+        deg = np.zeros(k, dtype=np.float64)
+        cm = np.zeros(k, dtype=np.float64)
+        for a in range(0, k, _CHUNK):
+            sl = slice(a, min(k, a + _CHUNK))
+            p, g, sym = pi[sl], gi[sl], symmetric[sl]
+            RT1, RT2 = pred.RT[p], gt.RT[g]
+            v = np.asarray(iou_fn(RT1, pred.scale[p], RT2, gt.scale[g], symmetric=sym),
+                           dtype=np.float64)
+            # The original stores the IoU matrix as float32.
+            iou[sl] = v.astype(np.float32).astype(np.float64)
+            d, c = metrics.legacy_pose_error(RT1, RT2, symmetric=sym, clip=True)
+            deg[sl] = d
+            cm[sl] = c
+            if progress is not None:
+                progress(sl.stop - sl.start)
+        return PairValues(iou=iou, deg=deg, cm=cm)
+
+    def iou_cond(self, iou, thresholds):
+        thr = np.asarray(thresholds, dtype=np.float64).reshape((-1,) + (1,) * np.ndim(iou))
+        return np.asarray(iou)[None] > thr  # strict; NaN never matches
+
+    def pose_cond(self, deg, cm, degrees, cms):
+        nd = np.ndim(deg)
+        d = np.asarray(degrees, dtype=np.float64).reshape((-1, 1) + (1,) * nd)
+        c = np.asarray(cms, dtype=np.float64).reshape((1, -1) + (1,) * nd)
+        out = ~((np.asarray(deg)[None, None] > d) | (np.asarray(cm)[None, None] > c))
+        return out.reshape((-1,) + np.shape(deg))
+
+    def iou_pref(self, iou, gt_rank):
+        # argsort(row, stable)[::-1]: descending IoU, equal IoU -> later GT first.
+        return (-np.asarray(gt_rank), -np.asarray(iou))
+
+    def pose_pref(self, deg, cm, gt_rank):
+        # argsort(deg + cm, stable): ascending, equal -> earlier GT first, NaN last.
+        s = np.asarray(deg) + np.asarray(cm)
+        nan = np.isnan(s)
+        return (np.asarray(gt_rank), np.where(nan, np.inf, s), nan)
+
+    def pred_sort_keys(self, pred):
+        # argsort(scores, stable)[::-1]: descending score, equal score -> later row first.
+        pos = np.arange(len(pred))
+        return (-pos, -pred.score)
+
+    def gt_sort_keys(self, gt):
+        return (np.arange(len(gt)),)
+
+    def average_precision(self, scores, is_tp, n_gt):
+        import metrics
+
+        return np.asarray(metrics.average_precision_voc(scores, is_tp, n_gt, legacy=True),
+                          dtype=np.float64)
+
+
+LEGACY_THRESHOLD_RULE = (
+    "IoU: match iff float32(IoU) > t (strict); pose: match unless deg > d or cm > c; "
+    "pose numbers only over predictions and GTs matched at IoU 0.1")
+LEGACY_TIE_RULE = (
+    "argsort(x)[::-1] read as argsort(x, kind='stable')[::-1]: equal scores -> later row first "
+    "(per image, and per class over images concatenated in frame order); equal IoU -> later GT "
+    "first; equal deg+cm -> earlier GT first")

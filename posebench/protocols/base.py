@@ -1,0 +1,167 @@
+"""What a protocol is: the per-pair quantities, the match rules, the orders and the AP.
+
+A protocol is *data plus a few small functions*; the machinery that applies it (pairing,
+greedy matching, AP aggregation, the report) lives in :mod:`posebench.scoring` and is the same
+for every protocol. This keeps "what is computed" apart from "how it is computed fast".
+
+Vocabulary used throughout (shapes: ``K`` candidate pairs, ``T`` thresholds, ``M`` predictions):
+
+- a *pair* is one (prediction, ground truth) of the same image and the same category;
+- ``iou (K,)`` and ``deg (K,)``, ``cm (K,)`` are the pair quantities (:meth:`Protocol.pair_values`);
+- ``iou_cond`` / ``pose_cond`` say which pairs *may* match at each threshold;
+- ``iou_pref`` / ``pose_pref`` give, for one prediction, the order in which it tries its
+  candidate GTs (the greedy matching takes the first unmatched GT that satisfies the condition);
+- predictions are matched in the order given by :meth:`Protocol.pred_sort_keys`.
+
+Convention: see ``docs/conventions.md``. Metric quantities come from the ``R``, ``t``, ``size``
+columns of :class:`posebench.records.BoxTable`; legacy ones from ``RT``, ``scale``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from posebench.records import BoxTable
+
+#: The SPD (object-deformnet) threshold grids, shared by every protocol so that curves compare.
+IOU_THRESHOLDS = np.array([i / 100 for i in range(101)], dtype=np.float64)
+DEGREE_THRESHOLDS = np.array(list(range(0, 61)) + [360], dtype=np.float64)
+CM_THRESHOLDS = np.array([i / 2 for i in range(21)] + [100], dtype=np.float64)
+
+#: The eight headline columns: key -> ("iou", iou) or ("pose", deg, cm).
+HEADLINE: dict[str, tuple] = {
+    "iou25": ("iou", 0.25),
+    "iou50": ("iou", 0.50),
+    "iou75": ("iou", 0.75),
+    "5deg2cm": ("pose", 5.0, 2.0),
+    "5deg5cm": ("pose", 5.0, 5.0),
+    "10deg2cm": ("pose", 10.0, 2.0),
+    "10deg5cm": ("pose", 10.0, 5.0),
+    "10deg10cm": ("pose", 10.0, 10.0),
+}
+
+
+@dataclass
+class PairValues:
+    """Per-pair quantities of one protocol (``K`` pairs).
+
+    Attributes:
+        iou: ``(K,)`` the IoU used for matching (float64; legacy protocols hold float32 values).
+        deg: ``(K,)`` rotation error in degrees (float64; may be NaN only in legacy protocols).
+        cm: ``(K,)`` translation error in centimetres (float64).
+    """
+
+    iou: np.ndarray
+    deg: np.ndarray
+    cm: np.ndarray
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A named, versioned scoring protocol (see ``docs/protocols.md``).
+
+    Subclasses implement :meth:`pair_values`, :meth:`iou_cond`, :meth:`pose_cond`,
+    :meth:`iou_pref`, :meth:`pose_pref`, :meth:`pred_sort_keys`, :meth:`gt_sort_keys` and
+    :meth:`average_precision`. The attributes are plain data, written into every output.
+
+    Attributes:
+        name: the protocol name (``exact``, ``nocs``, ``nocs-fixed``).
+        version: version string; bumped whenever a number it produces could change.
+        description: one line for listings and the JSON.
+        gate_pose: pose matching uses only predictions and GTs matched at IoU ``gate_iou``
+            (the NOCS-lineage rule); the others are dropped from the pose numbers.
+        report_gated: additionally report the gated pose numbers under separate keys.
+        gate_iou: the IoU threshold of the gate.
+        threshold_rule: human-readable statement of the match rule (goes into the JSON).
+        tie_rule: human-readable statement of the tie policy (goes into the JSON).
+    """
+
+    name: str
+    version: str
+    description: str
+    gate_pose: bool
+    report_gated: bool
+    gate_iou: float = 0.1
+    threshold_rule: str = ""
+    tie_rule: str = ""
+    iou_thresholds: np.ndarray = field(default_factory=lambda: IOU_THRESHOLDS.copy(),
+                                       compare=False, repr=False)
+    degree_thresholds: np.ndarray = field(default_factory=lambda: DEGREE_THRESHOLDS.copy(),
+                                          compare=False, repr=False)
+    cm_thresholds: np.ndarray = field(default_factory=lambda: CM_THRESHOLDS.copy(),
+                                      compare=False, repr=False)
+
+    # ----- per-pair quantities -------------------------------------------------------------
+    def pair_values(self, pred: BoxTable, gt: BoxTable, pi: np.ndarray, gi: np.ndarray,
+                    symmetric: np.ndarray, progress=None) -> PairValues:
+        """Quantities of the pairs ``(pred[pi[k]], gt[gi[k]])``.
+
+        Args:
+            pred, gt: the tables; ``pi``, ``gi``: ``(K,)`` row indices.
+            symmetric: ``(K,)`` bool, the GT of the pair is continuously symmetric about y.
+            progress: optional callable ``progress(n)`` advanced by the number of pairs done.
+        """
+        raise NotImplementedError
+
+    # ----- match rules ---------------------------------------------------------------------
+    def iou_cond(self, iou: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+        """``(T, *iou.shape)`` bool: may the pair match at IoU threshold ``thresholds[t]``."""
+        raise NotImplementedError
+
+    def pose_cond(self, deg: np.ndarray, cm: np.ndarray, degrees: np.ndarray,
+                  cms: np.ndarray) -> np.ndarray:
+        """``(D * C, *deg.shape)`` bool, threshold pairs in row-major (degree, cm) order."""
+        raise NotImplementedError
+
+    # ----- orders --------------------------------------------------------------------------
+    def iou_pref(self, iou: np.ndarray, gt_rank: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Sort keys (``np.lexsort`` order: last key primary, ascending = tried first) giving
+        the order in which a prediction tries its candidate GTs for IoU matching.
+        ``gt_rank`` is the GT's position in its (image, category) group."""
+        raise NotImplementedError
+
+    def pose_pref(self, deg: np.ndarray, cm: np.ndarray,
+                  gt_rank: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Like :meth:`iou_pref`, for pose matching."""
+        raise NotImplementedError
+
+    def pred_sort_keys(self, pred: BoxTable) -> tuple[np.ndarray, ...]:
+        """Sort keys (``np.lexsort`` order) that order the predictions *within* one
+        (image, category) group: the order of the greedy matching."""
+        raise NotImplementedError
+
+    def gt_sort_keys(self, gt: BoxTable) -> tuple[np.ndarray, ...]:
+        """Sort keys ordering the GTs within one (image, category) group (``gt_rank``)."""
+        raise NotImplementedError
+
+    # ----- AP ------------------------------------------------------------------------------
+    def average_precision(self, scores: np.ndarray, is_tp: np.ndarray, n_gt: int) -> np.ndarray:
+        """AP in [0, 1] (NaN where undefined) for ``is_tp (..., M)`` given ``scores (M,)``,
+        the predictions of one category in matching order (image by image)."""
+        raise NotImplementedError
+
+    # ----- description ---------------------------------------------------------------------
+    def info(self) -> dict:
+        """The protocol as JSON-ready data."""
+        return {
+            "name": self.name,
+            "version": self.version,
+            "description": self.description,
+            "threshold_rule": self.threshold_rule,
+            "tie_rule": self.tie_rule,
+            "pose_gating": (f"IoU match at {self.gate_iou:g}" if self.gate_pose else "none"),
+        }
+
+
+def content_keys(table: BoxTable) -> tuple[np.ndarray, ...]:
+    """Sort keys over a box's content (t, size, R, handle visibility), least significant first.
+
+    Two rows with equal keys are the same box, so any order between them gives the same
+    numbers: ordering by these keys makes results independent of row and file order.
+    """
+    cols = [table.handle_visible.astype(np.float64)]
+    cols += [table.R[:, i, j] for i in (2, 1, 0) for j in (2, 1, 0)]
+    cols += [table.size[:, i] for i in (2, 1, 0)]
+    cols += [table.t[:, i] for i in (2, 1, 0)]
+    return tuple(cols)

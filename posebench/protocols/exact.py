@@ -1,0 +1,120 @@
+"""Protocol ``exact`` (the default): posebench's own, geometrically exact evaluation.
+
+- IoU: the exact volume IoU of the oriented boxes (``metrics.iou_3d``); for a GT that is
+  continuously symmetric about y (:mod:`posebench.categories`) the maximum over rotations of the
+  prediction about its own y axis (``metrics.iou_3d_symmetric``, continuous). Computed from the
+  metric ``R, t, size`` columns, in float64. Pairs whose circumscribed spheres do not overlap
+  have IoU 0 and are not evaluated further.
+- Rotation error: ``metrics.rotation_error_deg`` (stable, exact at 0; ``symmetry="y"``, the
+  angle between the y axes, for symmetric GTs); translation error ``metrics.translation_error_cm``.
+- Threshold rule: a pair may match at IoU threshold ``t`` iff ``IoU >= t`` and ``IoU > 0``
+  (boxes that do not overlap never match); at pose threshold ``(d, c)`` iff ``deg <= d`` and
+  ``cm <= c``.
+- No gating: every GT is in the denominator and every prediction is ranked for the pose numbers.
+  The gated variant (pose matching over the predictions and GTs matched at IoU 0.1 only, as the
+  NOCS lineage does) is reported under separate keys.
+- Tie policy: the greedy matching processes the predictions of an image and category by
+  descending score, equal scores ordered by box content (``t``, then ``size``, then ``R``,
+  lexicographically); a prediction tries GTs by descending IoU (ascending ``deg + cm`` for pose),
+  equal values ordered by GT content. Equal-content boxes are interchangeable, so no result
+  depends on row or file order. The AP groups equal scores (``metrics.average_precision_voc``
+  with ``legacy=False``): precision/recall points only at group boundaries.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from posebench.protocols.base import PairValues, Protocol, content_keys
+from posebench.records import BoxTable
+
+_CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class ExactProtocol(Protocol):
+    """The ``exact`` protocol (see the module docstring)."""
+
+    def pair_values(self, pred: BoxTable, gt: BoxTable, pi, gi, symmetric, progress=None):
+        import metrics
+
+        k = len(pi)
+        iou = np.zeros(k, dtype=np.float64)
+        deg = np.zeros(k, dtype=np.float64)
+        cm = np.zeros(k, dtype=np.float64)
+        for a in range(0, k, _CHUNK):
+            sl = slice(a, min(k, a + _CHUNK))
+            p, g, sym = pi[sl], gi[sl], np.asarray(symmetric[sl], dtype=bool)
+            R1, t1, s1 = pred.R[p], pred.t[p], pred.size[p]
+            R2, t2, s2 = gt.R[g], gt.t[g], gt.size[g]
+            # Circumscribed spheres disjoint (or touching) -> no overlap -> IoU 0.
+            dist = np.linalg.norm(t1 - t2, axis=-1)
+            reach = 0.5 * (np.linalg.norm(s1, axis=-1) + np.linalg.norm(s2, axis=-1))
+            near = dist < reach
+            v = np.zeros(len(p))
+            for mask, fn in ((near & sym, "sym"), (near & ~sym, "plain")):
+                if not mask.any():
+                    continue
+                if fn == "sym":
+                    v[mask] = metrics.iou_3d_symmetric(R1[mask], t1[mask], s1[mask],
+                                                       R2[mask], t2[mask], s2[mask], axis="y")
+                else:
+                    v[mask] = metrics.iou_3d(R1[mask], t1[mask], s1[mask],
+                                             R2[mask], t2[mask], s2[mask])
+            iou[sl] = v
+            d = np.zeros(len(p))
+            if sym.any():
+                d[sym] = metrics.rotation_error_deg(R1[sym], R2[sym], symmetry="y")
+            if (~sym).any():
+                d[~sym] = metrics.rotation_error_deg(R1[~sym], R2[~sym], symmetry="none")
+            deg[sl] = d
+            cm[sl] = metrics.translation_error_cm(t1, t2)
+            if progress is not None:
+                progress(sl.stop - sl.start)
+        return PairValues(iou=iou, deg=deg, cm=cm)
+
+    def iou_cond(self, iou, thresholds):
+        iou = np.asarray(iou)
+        thr = np.asarray(thresholds, dtype=np.float64).reshape((-1,) + (1,) * iou.ndim)
+        return (iou[None] >= thr) & (iou[None] > 0)
+
+    def pose_cond(self, deg, cm, degrees, cms):
+        nd = np.ndim(deg)
+        d = np.asarray(degrees, dtype=np.float64).reshape((-1, 1) + (1,) * nd)
+        c = np.asarray(cms, dtype=np.float64).reshape((1, -1) + (1,) * nd)
+        out = (np.asarray(deg)[None, None] <= d) & (np.asarray(cm)[None, None] <= c)
+        return out.reshape((-1,) + np.shape(deg))
+
+    def iou_pref(self, iou, gt_rank):
+        return (np.asarray(gt_rank), -np.asarray(iou))
+
+    def pose_pref(self, deg, cm, gt_rank):
+        return (np.asarray(gt_rank), np.asarray(deg) + np.asarray(cm))
+
+    def pred_sort_keys(self, pred):
+        return content_keys(pred) + (-pred.score,)
+
+    def gt_sort_keys(self, gt):
+        return content_keys(gt)
+
+    def average_precision(self, scores, is_tp, n_gt):
+        import metrics
+
+        return np.asarray(metrics.average_precision_voc(scores, is_tp, n_gt, legacy=False),
+                          dtype=np.float64)
+
+
+PROTOCOL = ExactProtocol(
+    name="exact",
+    version="1.0",
+    description="exact oriented-box IoU with continuous symmetry, stable rotation error, "
+                "every GT counted (no gating), order-independent ties",
+    gate_pose=False,
+    report_gated=True,
+    threshold_rule="IoU: match iff IoU >= t and IoU > 0; pose: match iff deg <= d and cm <= c; "
+                   "no gating (gated variant reported separately)",
+    tie_rule="matching: descending score, equal scores by box content (t, size, R); candidate "
+             "GTs by descending IoU / ascending deg+cm, equal values by GT content; AP: equal "
+             "scores form one group (points only at group boundaries)",
+)

@@ -1,0 +1,88 @@
+"""Greedy matching of predictions to GTs, for many thresholds at once (no geometry, no AP).
+
+The rule (NOCS lineage, and posebench's ``exact`` protocol with its own conditions and orders):
+within each (image, category) group, predictions are processed in matching order; each one
+takes the *first* GT in its own preference order that is still unmatched and satisfies the
+threshold condition, or nothing. Every threshold is an independent matching.
+
+Vectorisation: groups are bucketed by their number of GTs ``n``; in a bucket, step ``k``
+processes the ``k``-th prediction of every group that has one, for all thresholds at once, on
+``(T, groups, n)`` boolean arrays. The Python loop runs over buckets and prediction ranks only.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from posebench.scoring.pairs import Layout
+
+
+def greedy_match(layout: Layout, pref_keys: tuple[np.ndarray, ...],
+                 cond: Callable[[np.ndarray], np.ndarray], n_thr: int):
+    """Match at ``n_thr`` thresholds simultaneously.
+
+    Args:
+        layout: the pairing (:func:`posebench.scoring.pairs.build_layout`).
+        pref_keys: sort keys over the pairs (``np.lexsort`` convention: last key primary,
+            ascending), giving each prediction's order of preference among its candidate GTs.
+        cond: ``cond(pair_ids)`` with ``pair_ids`` an int array of any shape ``S`` returns a
+            bool array ``(n_thr, *S)``: whether each pair may match at each threshold.
+        n_thr: the number of thresholds ``T``.
+
+    Returns:
+        ``(tp, gt_hit)``: ``tp (T, M)`` bool, the prediction is matched (a true positive);
+        ``gt_hit (T, N)`` bool, the GT is matched.
+    """
+    M, N = layout.n_pred, layout.n_gt
+    tp = np.zeros((n_thr, M), dtype=bool)
+    gt_hit = np.zeros((n_thr, N), dtype=bool)
+    if layout.n_pairs == 0:
+        return tp, gt_hit
+
+    pair_pred, pair_gt = layout.pair_pred, layout.pair_gt
+    order = np.lexsort(tuple(pref_keys) + (pair_pred,))  # by prediction, then preference
+    # Each prediction with candidates owns a contiguous run of `order` of length n_gt(group).
+    n_cand = np.bincount(pair_pred, minlength=M)
+    seg_start = np.cumsum(n_cand) - n_cand
+    gt_rank = layout.gt_rank
+
+    has = n_cand > 0
+    for n in np.unique(n_cand[has]):
+        preds = np.nonzero(n_cand == n)[0]                       # sorted by (group, rank)
+        grp = layout.pred_group[preds]
+        rank = layout.pred_rank[preds]
+        ug, g_first, g_size = np.unique(grp, return_index=True, return_counts=True)
+        # Groups by descending number of predictions, so the active groups are a prefix.
+        by_p = np.argsort(-g_size, kind="stable")
+        slot = np.empty(len(ug), dtype=np.int64)
+        slot[by_p] = np.arange(len(ug))
+        g_of_pred = slot[np.searchsorted(ug, grp)]
+        B, P = len(ug), int(g_size.max())
+        n = int(n)
+        PI = np.zeros((B, P, n), dtype=np.int64)                 # pair ids
+        PR = np.full((B, P), -1, dtype=np.int64)                 # prediction ids
+        cand = order[seg_start[preds][:, None] + np.arange(n)]   # (n_preds, n) pair ids
+        PI[g_of_pred, rank] = cand
+        PR[g_of_pred, rank] = preds
+        GL = gt_rank[pair_gt[PI]]                                # local GT index in group
+        # Global GT ids of each group's GTs, by local index.
+        g0 = pair_gt[PI[:, 0, 0]]                                # any GT of the group
+        GID = (g0 - gt_rank[g0])[:, None] + np.arange(n)
+        hit = np.zeros((n_thr, B, n), dtype=bool)
+        for k in range(P):
+            a = int(np.count_nonzero(g_size > k))               # the first `a` slots
+            pk = PI[:a, k, :]
+            gl = GL[:a, k, :]
+            c = cond(pk)                                         # (T, a, n)
+            used = np.take_along_axis(hit[:, :a, :], gl[None], axis=2)
+            elig = c & ~used
+            anyy = elig.any(axis=2)
+            if not anyy.any():
+                continue
+            first = elig.argmax(axis=2)                          # (T, a)
+            tt, aa = np.nonzero(anyy)
+            hit[tt, aa, gl[aa, first[tt, aa]]] = True
+            tp[tt, PR[aa, k]] = True
+        gt_hit[:, GID.ravel()] = hit.reshape(n_thr, -1)
+    return tp, gt_hit

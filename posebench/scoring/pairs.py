@@ -1,0 +1,150 @@
+"""Pairing: which predictions and GTs meet, and in which order (no geometry, no AP).
+
+Predictions and GTs are grouped by (category, evaluation frame); every (prediction, GT) of the
+same group is a candidate *pair*. The tables are re-ordered once, so that
+
+- a category's predictions are one contiguous block, frame by frame in ``EvalSet.frames`` order,
+  and within a frame in the protocol's matching order (:meth:`Protocol.pred_sort_keys`);
+- a category's GTs likewise, within a frame in the protocol's GT order.
+
+This order is also the order in which the NOCS-lineage code concatenates a class's predictions
+before its AP, which the legacy protocols rely on.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from posebench.errors import PosebenchError
+from posebench.records import BoxTable, EvalSet
+
+
+@dataclass
+class Layout:
+    """The sorted predictions and GTs of one evaluation, and their candidate pairs.
+
+    Attributes (``M`` predictions, ``N`` GTs, ``K`` pairs, ``C`` categories, all kept rows):
+        categories: the dataset's categories (the columns of every result).
+        frames: the evaluation frame ids.
+        pred, gt: the kept rows, sorted as described in the module docstring.
+        pred_cat, gt_cat: ``(M,)``, ``(N,)`` category index into ``categories``.
+        pred_frame, gt_frame: ``(M,)``, ``(N,)`` frame index into ``frames``.
+        pred_group, gt_group: ``(M,)``, ``(N,)`` group id ``cat * len(frames) + frame``
+            (non-decreasing).
+        pred_rank, gt_rank: ``(M,)``, ``(N,)`` position within the group (0-based).
+        gt_symmetric: ``(N,)`` bool, continuous symmetry about y (:mod:`posebench.categories`).
+        pair_pred, pair_gt: ``(K,)`` indices into ``pred`` / ``gt`` of every candidate pair,
+            ordered by prediction.
+        pred_slices, gt_slices: per category, the ``slice`` of its rows in ``pred`` / ``gt``.
+        counts: rows dropped here (category not in ``categories``, frame not an evaluation frame).
+    """
+
+    categories: tuple[str, ...]
+    frames: list[str]
+    pred: BoxTable
+    gt: BoxTable
+    pred_cat: np.ndarray
+    gt_cat: np.ndarray
+    pred_frame: np.ndarray
+    gt_frame: np.ndarray
+    pred_group: np.ndarray
+    gt_group: np.ndarray
+    pred_rank: np.ndarray
+    gt_rank: np.ndarray
+    gt_symmetric: np.ndarray
+    pair_pred: np.ndarray
+    pair_gt: np.ndarray
+    pred_slices: list[slice]
+    gt_slices: list[slice]
+    counts: dict = field(default_factory=dict)
+
+    @property
+    def n_pred(self) -> int:
+        return len(self.pred)
+
+    @property
+    def n_gt(self) -> int:
+        return len(self.gt)
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.pair_pred.shape[0])
+
+
+def _index(values: np.ndarray, mapping: dict) -> np.ndarray:
+    return np.fromiter((mapping.get(v, -1) for v in values.tolist()), dtype=np.int64,
+                       count=len(values))
+
+
+def _ranks(group: np.ndarray) -> np.ndarray:
+    """Position of each row within its run of equal (sorted) ``group`` values."""
+    n = len(group)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    start = np.ones(n, dtype=bool)
+    start[1:] = group[1:] != group[:-1]
+    first = np.maximum.accumulate(np.where(start, np.arange(n), 0))
+    return np.arange(n) - first
+
+
+def _slices(cat: np.ndarray, n_cat: int) -> list[slice]:
+    bounds = np.searchsorted(cat, np.arange(n_cat + 1), side="left")
+    return [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(n_cat)]
+
+
+def build_layout(evalset: EvalSet, protocol) -> Layout:
+    """Sort and pair the rows of ``evalset`` for ``protocol`` (see :class:`Layout`)."""
+    from posebench import categories as cats_mod
+
+    categories = tuple(evalset.categories)
+    frames = list(evalset.frames)
+    cat_index = {c: i for i, c in enumerate(categories)}
+    frame_index = {f: i for i, f in enumerate(frames)}
+    if len(frame_index) != len(frames):
+        raise PosebenchError("duplicate frame ids in the evaluation set")
+    n_frames = max(len(frames), 1)
+    counts: dict = {}
+
+    def prepare(table: BoxTable, kind: str, sort_keys_fn):
+        c = _index(table.category, cat_index)
+        f = _index(table.image_id, frame_index)
+        bad_cat = c < 0
+        bad_frame = (f < 0) & ~bad_cat
+        counts[f"{kind}_ignored_category"] = int(bad_cat.sum())
+        counts[f"{kind}_ignored_not_eval_frame"] = int(bad_frame.sum())
+        keep = ~(bad_cat | bad_frame)
+        if not keep.all():
+            table, c, f = table.take(keep), c[keep], f[keep]
+        order = np.lexsort(tuple(sort_keys_fn(table)) + (f, c))
+        table, c, f = table.take(order), c[order], f[order]
+        group = c * n_frames + f
+        return table, c, f, group, _ranks(group)
+
+    pred, pc, pf, pg, pr = prepare(evalset.pred, "pred", protocol.pred_sort_keys)
+    gt, gc, gf, gg, gr = prepare(evalset.gt, "gt", protocol.gt_sort_keys)
+
+    try:
+        gt_sym = cats_mod.is_symmetric(gt.category, gt.handle_visible) if len(gt) else \
+            np.zeros(0, dtype=bool)
+    except ValueError as exc:
+        raise PosebenchError(str(exc), field="category") from None
+
+    # Candidate pairs: every GT of the prediction's group.
+    lo = np.searchsorted(gg, pg, side="left")
+    hi = np.searchsorted(gg, pg, side="right")
+    n = (hi - lo).astype(np.int64)
+    k = int(n.sum())
+    pair_pred = np.repeat(np.arange(len(pred), dtype=np.int64), n)
+    offs = np.arange(k, dtype=np.int64) - np.repeat(np.cumsum(n) - n, n)
+    pair_gt = np.repeat(lo.astype(np.int64), n) + offs
+
+    return Layout(
+        categories=categories, frames=frames, pred=pred, gt=gt,
+        pred_cat=pc, gt_cat=gc, pred_frame=pf, gt_frame=gf,
+        pred_group=pg, gt_group=gg, pred_rank=pr, gt_rank=gr,
+        gt_symmetric=np.asarray(gt_sym, dtype=bool),
+        pair_pred=pair_pred, pair_gt=pair_gt,
+        pred_slices=_slices(pc, len(categories)), gt_slices=_slices(gc, len(categories)),
+        counts=counts,
+    )

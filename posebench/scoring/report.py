@@ -1,0 +1,152 @@
+"""The score report: JSON-ready dict and the printed table (no computation beyond formatting).
+
+Values are percent, unrounded; undefined values (NaN) become ``null``. Keys are documented in
+``docs/protocols.md`` ("Output").
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from posebench.protocols.base import HEADLINE
+from posebench.scoring.aggregate import mean_over_categories
+
+HEADLINE_KEYS = tuple(HEADLINE)
+POSE_KEYS = tuple(k for k, v in HEADLINE.items() if v[0] == "pose")
+TABLE_TITLES = ("IoU25", "IoU50", "IoU75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm",
+                "10deg10cm")
+
+
+def _pct(x) -> float | None:
+    x = float(x)
+    return None if math.isnan(x) else 100.0 * x
+
+
+def _pct_list(a) -> list:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 0:
+        return _pct(a)
+    return [_pct_list(v) for v in a]
+
+
+def _idx(grid, value) -> int:
+    return int(np.nonzero(np.isclose(grid, value, rtol=0, atol=1e-12))[0][0])
+
+
+def _headline(proto, iou_row, pose_mat, keys=HEADLINE_KEYS) -> dict:
+    D, Cm, I = proto.degree_thresholds, proto.cm_thresholds, proto.iou_thresholds
+    out = {}
+    for key in keys:
+        spec = HEADLINE[key]
+        if spec[0] == "iou":
+            out[key] = _pct(iou_row[_idx(I, spec[1])])
+        else:
+            out[key] = _pct(pose_mat[_idx(D, spec[1]), _idx(Cm, spec[2])])
+    return out
+
+
+def _table(scores, kind: str, pose: dict, keys=HEADLINE_KEYS) -> dict:
+    proto = scores.protocol
+    iou = scores.iou[kind]
+    out = {}
+    for c, cat in enumerate(scores.categories):
+        out[cat] = _headline(proto, iou[c], pose[kind][c], keys)
+    mi, mp = mean_over_categories(iou), mean_over_categories(pose[kind])
+    out["mean"] = _headline(proto, mi, mp, keys)
+    return out
+
+
+def _curves(scores, pose: dict, with_iou: bool = True) -> dict:
+    out = {}
+    cats = list(scores.categories)
+    for kind in ("ap", "acc"):
+        block = {}
+        p = pose[kind]
+        pm = mean_over_categories(p)
+        if with_iou:
+            i = scores.iou[kind]
+            im = mean_over_categories(i)
+            block["iou"] = {**{c: _pct_list(i[k]) for k, c in enumerate(cats)}, "mean": _pct_list(im)}
+        block["degree"] = {**{c: _pct_list(p[k][:, -1]) for k, c in enumerate(cats)},
+                           "mean": _pct_list(pm[:, -1])}
+        block["cm"] = {**{c: _pct_list(p[k][-1, :]) for k, c in enumerate(cats)},
+                       "mean": _pct_list(pm[-1, :])}
+        block["pose"] = {**{c: _pct_list(p[k]) for k, c in enumerate(cats)}, "mean": _pct_list(pm)}
+        out[kind] = block
+    return out
+
+
+def to_json(scores, *, meta: dict | None = None) -> dict:
+    """The report of :class:`~posebench.scoring.evaluate.Scores` as a JSON-ready dict."""
+    from posebench import __version__
+
+    proto = scores.protocol
+    meta = dict(meta or {})
+    rep = {
+        "posebench_version": __version__,
+        "protocol": proto.name,
+        "protocol_version": proto.version,
+        "dataset": scores.dataset,
+        "method": meta.get("method"),
+        "metrics": _table(scores, "ap", scores.pose),
+        "accuracy": _table(scores, "acc", scores.pose),
+        "recall": _table(scores, "recall", scores.pose),
+        "counts": scores.counts,
+        "categories": list(scores.categories),
+        "protocol_info": proto.info(),
+        "meta": meta,
+    }
+    if scores.pose_gated is not None:
+        rep["metrics_gated"] = _table(scores, "ap", scores.pose_gated, POSE_KEYS)
+        rep["accuracy_gated"] = _table(scores, "acc", scores.pose_gated, POSE_KEYS)
+    rep["curves"] = {
+        "thresholds": {
+            "iou": [float(x) for x in proto.iou_thresholds],
+            "degree": [float(x) for x in proto.degree_thresholds],
+            "cm": [float(x) for x in proto.cm_thresholds],
+        },
+        **_curves(scores, scores.pose),
+    }
+    if scores.pose_gated is not None:
+        g = _curves(scores, scores.pose_gated, with_iou=False)
+        rep["curves"]["ap_gated"] = g["ap"]
+        rep["curves"]["acc_gated"] = g["acc"]
+    if scores.per_video is not None:
+        rep["per_video"] = {
+            v: {**{k: e[k] for k in ("category", "frames", "gt", "pred")},
+                "metrics": {k: _pct(x) for k, x in e["ap"].items()},
+                "accuracy": {k: _pct(x) for k, x in e["acc"].items()}}
+            for v, e in scores.per_video.items()
+        }
+    return rep
+
+
+def dumps(report: dict) -> str:
+    """Serialise a report (strict JSON: no NaN)."""
+    return json.dumps(report, indent=1, allow_nan=False)
+
+
+def format_table(report: dict) -> str:
+    """The printed table: one row per category plus the mean, the eight headline columns,
+    the protocol named in the title."""
+    title = (f"posebench {report['posebench_version']} | protocol {report['protocol']} "
+             f"v{report['protocol_version']} | dataset {report['dataset']}")
+    if report.get("method"):
+        title += f" | method {report['method']}"
+    rows = [k for k in report["metrics"] if k != "mean"] + ["mean"]
+    w0 = max([8] + [len(r) for r in rows])
+    head = f"{'category':<{w0}} " + " ".join(f"{t:>9}" for t in TABLE_TITLES)
+    lines = [title, f"AP (%) under protocol '{report['protocol']}'", head, "-" * len(head)]
+    for r in rows:
+        vals = report["metrics"][r]
+        cells = " ".join(f"{'-' if vals[k] is None else format(vals[k], '.1f'):>9}"
+                         for k in HEADLINE_KEYS)
+        if r == "mean":
+            lines.append("-" * len(head))
+        lines.append(f"{r:<{w0}} {cells}")
+    c = report["counts"]
+    lines.append(f"{c['frames']} frames ({c['frames_without_gt']} without GT), "
+                 f"{c['gt']['total']} GT objects, {c['pred']['total']} predictions")
+    return "\n".join(lines)
