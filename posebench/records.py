@@ -112,6 +112,10 @@ class EvalSet:
         gt: ground-truth boxes (only on ``frames``).
         pred: predictions on ``frames`` (predictions on other frames are dropped and counted).
         counts: bookkeeping reported to the user, e.g. ``{"pred_ignored_not_eval_frame": 3}``.
+        meta: the submission's ``meta.json`` (``method``, ``dataset``, ``split``, ``notes``, ...),
+            empty if none (filled by ``posebench.datasets.load_eval_set``).
+        info: how the set was loaded: ``format``, ``preds``, ``data_root``, ``files`` (read),
+            ``skipped`` (not read), ``notes`` (human-readable remarks); see ``docs/format.md``.
     """
 
     dataset: str
@@ -120,3 +124,5 @@ class EvalSet:
     gt: BoxTable
     pred: BoxTable
     counts: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)

@@ -1,0 +1,65 @@
+"""``posebench validate PREDS --dataset D [--data-root DIR] [--format ...]``: check, don't score.
+
+Lists every problem of a submission, one line each (``error: <file>, row <n>, field '<col>':
+<what is wrong>``), then warnings about what will be ignored (predictions on frames that are not
+evaluation frames, skipped files, ...), then one summary line. Exit code 2 if there is any
+problem, 0 otherwise. Problems go to stdout (they are the report); a fatal error (unknown
+dataset, missing folder) is the usual single ``posebench: error: ...`` line on stderr.
+"""
+from __future__ import annotations
+
+
+def register(sub):
+    p = sub.add_parser(
+        "validate", help="check a predictions folder without scoring it",
+        description="Check a predictions folder (standard CSV format or NOCS-style results "
+                    "pickles) and list every problem: file, row, column, what is wrong. "
+                    "Exit code 2 if there is any problem, 0 otherwise.")
+    p.add_argument("preds", metavar="PREDS", help="predictions folder or file")
+    p.add_argument("--dataset", required=True,
+                   help="wild6d, synth, real275 or camera25")
+    p.add_argument("--data-root", metavar="DIR", default=None,
+                   help="dataset folder with the ground truth (for CSV predictions; without it "
+                        "the predictions are checked on their own)")
+    p.add_argument("--format", dest="fmt", default="auto", metavar="FMT",
+                   help="auto (default), csv or nocs-pkl")
+    p.add_argument("--max-problems", type=int, default=0, metavar="N",
+                   help="print at most N problems (default 0 = all); the summary counts all")
+    p.add_argument("--quiet", action="store_true", help="print only the summary line")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from posebench.datasets import check_submission
+
+    problems, es = check_submission(args.dataset, args.preds, data_root=args.data_root,
+                                    fmt=args.fmt)
+    c = es.counts
+    if not args.quiet:
+        shown = problems if args.max_problems <= 0 else problems[: args.max_problems]
+        for err in shown:
+            print(f"error: {err}")
+        if len(shown) < len(problems):
+            print(f"error: ... and {len(problems) - len(shown)} more problems")
+        for note in es.info.get("notes", []):
+            print(f"warning: {' '.join(str(note).split())}")
+    files = {str(getattr(e, "file", None)) for e in problems if getattr(e, "file", None)}
+    parts = [f"{len(es.info.get('files', []))} file(s) read ({es.info.get('format')})"]
+    if "pred_rows_read" in c:
+        parts.append(f"{c['pred_rows_read']} prediction rows")
+    parts.append(f"{c.get('predictions', 0)} predictions kept on {c.get('frames', 0)} evaluation "
+                 f"frames with {c.get('gt_objects', 0)} GT objects")
+    ignored = sum(int(c.get(k, 0)) for k in ("pred_ignored_not_eval_frame",
+                                             "pred_ignored_unknown_frame",
+                                             "pred_ignored_category",
+                                             "pred_ignored_background"))
+    if ignored:
+        parts.append(f"{ignored} predictions ignored")
+    if c.get("files_skipped"):
+        parts.append(f"{c['files_skipped']} file(s) skipped")
+    if problems:
+        print(f"FAILED: {len(problems)} problem(s) in {len(files)} file(s); " + "; ".join(parts))
+        return 2
+    print("OK: no problems; " + "; ".join(parts))
+    return 0

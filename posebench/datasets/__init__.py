@@ -1,0 +1,293 @@
+"""Datasets: their categories and defaults, and turning files on disk into an :class:`EvalSet`.
+
+:func:`load_eval_set` is the entry point of ``posebench score`` / ``posebench validate``:
+
+- ``wild6d`` / ``synth``: GT from the ``test_set/`` layout under ``data_root``
+  (:mod:`posebench.datasets.wild6d`, :mod:`posebench.datasets.synth`), predictions from the
+  standard CSV format (:mod:`posebench.formats.predictions`) — or, with ``fmt="nocs-pkl"``, from
+  Wild6D-style per-image results pickles that carry their own GT.
+- ``real275`` / ``camera25``: per-image results pickles carrying their own GT
+  (``fmt="nocs-pkl"``, :mod:`posebench.formats.nocs_pkl`; every image in the folder is an
+  evaluation frame), or CSV predictions with GT from the Shape-Prior label pickles under
+  ``data_root`` (:mod:`posebench.datasets.shape_prior`).
+
+Nothing is dropped silently: predictions on frames that are not evaluation frames, listed frames
+without annotation, skipped files etc. are counted in ``EvalSet.counts`` and described in
+``EvalSet.info["notes"]`` (the keys are listed in ``docs/format.md``).
+
+Imports stay light: the loaders are imported when used.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from posebench.datasets.ids import SCHEMES, canonical_image_id
+from posebench.errors import PosebenchError
+from posebench.records import NOCS_CATEGORIES, EvalSet
+
+__all__ = ["DatasetInfo", "DATASETS", "FORMATS", "get_dataset", "resolve_format",
+           "load_eval_set", "check_submission", "canonical_image_id"]
+
+#: Accepted values of ``fmt`` / ``--format``.
+FORMATS: tuple[str, ...] = ("auto", "csv", "nocs-pkl")
+
+
+@dataclass(frozen=True)
+class DatasetInfo:
+    """A dataset known to posebench.
+
+    Attributes:
+        name: the ``--dataset`` name.
+        categories: the categories the mean is taken over, in table order.
+        split: the evaluated split.
+        default_format: the format ``auto`` falls back to for an empty predictions folder.
+        data_root: what ``--data-root`` must point at (for CSV predictions).
+        image_id: the frame-id scheme with an example.
+        description: one line for ``--help`` and the docs.
+    """
+
+    name: str
+    categories: tuple
+    split: str
+    default_format: str
+    data_root: str
+    image_id: str
+    description: str
+
+
+DATASETS: dict[str, DatasetInfo] = {
+    "wild6d": DatasetInfo(
+        "wild6d", ("bottle", "bowl", "camera", "laptop", "mug"), "test", "csv",
+        "the Wild6D test_set/ folder (test_list_<cat>.txt, pkl_annotations/)", SCHEMES["wild6d"],
+        "Wild6D test set (Fu & Wang, NeurIPS 2022): 5 categories, GT from the released layout"),
+    "synth": DatasetInfo(
+        "synth", NOCS_CATEGORIES, "test", "csv",
+        "the test_set/ folder written by `posebench synth` (synth.json in it or its parent)",
+        SCHEMES["synth"],
+        "posebench's procedural benchmark in the Wild6D layout; categories from synth.json"),
+    "real275": DatasetInfo(
+        "real275", NOCS_CATEGORIES, "test", "nocs-pkl",
+        "the Shape-Prior data/ folder (Real/test_list.txt, Real/test/scene_*/*_label.pkl)",
+        SCHEMES["real275"],
+        "NOCS REAL275 test split: 6 categories; GT in the results pickles or Shape-Prior labels"),
+    "camera25": DatasetInfo(
+        "camera25", NOCS_CATEGORIES, "val", "nocs-pkl",
+        "the Shape-Prior data/ folder (CAMERA/val_list.txt, CAMERA/val/*/*_label.pkl)",
+        SCHEMES["camera25"],
+        "NOCS CAMERA25 validation split: 6 categories; GT in the results pickles or labels"),
+}
+
+
+def get_dataset(name: str) -> DatasetInfo:
+    """The :class:`DatasetInfo` of ``name`` (case-insensitive); unknown -> PosebenchError."""
+    key = str(name).strip().lower()
+    if key not in DATASETS:
+        raise PosebenchError(f"unknown dataset '{name}' (known: {', '.join(DATASETS)})",
+                             field="dataset")
+    return DATASETS[key]
+
+
+def resolve_format(dataset: str, preds, fmt: str = "auto", data_root=None) -> str:
+    """``"csv"`` or ``"nocs-pkl"`` for ``preds``.
+
+    ``auto``: a ``.csv`` file or a folder with ``*.csv`` -> ``csv``; a ``.pkl`` file or a folder
+    with ``results_*.pkl`` (searched recursively) -> ``nocs-pkl``; both in one folder is an error
+    (pass ``--format``); an empty folder -> ``csv`` when GT comes from ``data_root``
+    (``wild6d``, ``synth``, or any dataset with ``data_root`` given), else ``nocs-pkl``.
+    """
+    info = get_dataset(dataset)
+    f = str(fmt).strip().lower()
+    if f not in FORMATS:
+        raise PosebenchError(f"unknown format '{fmt}' (known: {', '.join(FORMATS)})",
+                             field="format")
+    p = Path(preds)
+    if not p.exists():
+        raise PosebenchError("no such file or folder", file=p)
+    if f != "auto":
+        return f
+    if p.is_file():
+        suffix = p.suffix.lower()
+        if suffix == ".csv":
+            return "csv"
+        if suffix == ".pkl":
+            return "nocs-pkl"
+        raise PosebenchError("neither a CSV file (.csv) nor a pickle (.pkl) nor a folder of them",
+                             file=p)
+    has_csv = any(q.is_file() and q.suffix.lower() == ".csv" for q in p.iterdir())
+    has_pkl = any(q.is_file() for q in p.rglob("results_*.pkl"))
+    if has_csv and has_pkl:
+        raise PosebenchError("holds both *.csv files and results_*.pkl pickles: pass --format csv "
+                             "or --format nocs-pkl", file=p)
+    if has_csv:
+        return "csv"
+    if has_pkl:
+        return "nocs-pkl"
+    other_pkl = [q.name for q in p.rglob("*.pkl")]
+    if other_pkl:
+        raise PosebenchError(
+            f"holds .pkl files ({', '.join(other_pkl[:3])}) but none named results_*.pkl, the "
+            "name the NOCS-lineage scripts give per-image results; rename them or pass one file",
+            file=p)
+    if info.name in ("wild6d", "synth") or data_root is not None:
+        return "csv"
+    return info.default_format
+
+
+def load_eval_set(dataset: str, preds, *, data_root=None, fmt: str = "auto",
+                  problems: list | None = None) -> EvalSet:
+    """Load ground truth and predictions of one submission.
+
+    Args:
+        dataset: ``wild6d``, ``synth``, ``real275`` or ``camera25`` (unknown -> PosebenchError).
+        preds: a predictions folder or file (CSV or NOCS-style results pickles).
+        data_root: the dataset folder GT is read from (required for CSV predictions; ignored,
+            with a note, for ``nocs-pkl``, whose pickles carry their own GT).
+        fmt: ``auto``, ``csv`` or ``nocs-pkl`` (see :func:`resolve_format`).
+        problems: ``None`` (default) raises the first bad-input problem as a
+            :class:`PosebenchError`; a list collects every problem instead (the offending rows are
+            dropped and counted) — used by ``posebench validate``. Fatal problems (unknown
+            dataset, missing folders, missing ``data_root``) always raise.
+
+    Returns:
+        :class:`posebench.records.EvalSet`: ``frames`` in legacy order (sorted legacy results-file
+        names for CSV input; file order for pickles), ``gt`` / ``pred`` grouped by frame in that
+        order (within a frame: GT in annotation order, predictions in input order), ``counts``,
+        ``meta`` (``meta.json``), ``info``.
+    """
+    return _load(dataset, preds, data_root=data_root, fmt=fmt, problems=problems,
+                 require_gt=True)
+
+
+def check_submission(dataset: str, preds, *, data_root=None, fmt: str = "auto"):
+    """Validate a submission without scoring: ``(problems, evalset)``.
+
+    Every problem found is returned (a list of :class:`PosebenchError`, in file / row order).
+    Without ``data_root``, CSV predictions are checked on their own (format, numbers,
+    categories, image-id scheme) and ``evalset`` has no GT; ``evalset.info["notes"]`` says so.
+    """
+    problems: list = []
+    es = _load(dataset, preds, data_root=data_root, fmt=fmt, problems=problems, require_gt=False)
+    return problems, es
+
+
+def _load_gt(info: DatasetInfo, data_root, problems):
+    if info.name == "wild6d":
+        from posebench.datasets.wild6d import load_wild6d
+        return load_wild6d(data_root, categories=info.categories, problems=problems)
+    if info.name == "synth":
+        from posebench.datasets.synth import load_synth
+        return load_synth(data_root, problems=problems)
+    from posebench.datasets.shape_prior import load_shape_prior
+    return load_shape_prior(data_root, info.name, problems=problems)
+
+
+def _load(dataset, preds, *, data_root, fmt, problems, require_gt) -> EvalSet:
+    from posebench.datasets.common import group_order
+    from posebench.formats.predictions import read_meta
+
+    info = get_dataset(dataset)
+    name = info.name
+    f = resolve_format(name, preds, fmt, data_root)
+    p = Path(preds)
+    notes: list[str] = []
+    load_info = {"format": f, "preds": str(p),
+                 "data_root": None if data_root is None else str(data_root),
+                 "files": [], "skipped": [], "notes": notes}
+    counts: dict = {}
+
+    if f == "nocs-pkl":
+        from posebench.formats.nocs_pkl import read_results
+
+        meta = {}
+        if p.is_dir() and (p / "meta.json").is_file():
+            meta = read_meta(p / "meta.json", dataset=name, problems=problems)
+        if data_root is not None:
+            notes.append("--data-root is not used with --format nocs-pkl: the results pickles "
+                         "carry their own ground truth")
+        res = read_results(p, dataset=name, categories=info.categories, problems=problems)
+        frames, gt, pred = res.frames, res.gt, res.pred
+        counts.update(res.counts)
+        counts["pred_ignored_not_eval_frame"] = 0
+        counts["pred_ignored_unknown_frame"] = 0
+        notes.extend(res.notes)
+        load_info["files"], load_info["skipped"] = res.files, res.skipped
+        categories = info.categories
+        if name == "synth":
+            present = set(gt.category)
+            categories = tuple(c for c in NOCS_CATEGORIES if c in present) or NOCS_CATEGORIES
+    else:
+        from posebench.formats.predictions import read_predictions
+
+        gtset = None
+        if data_root is None:
+            if require_gt:
+                raise PosebenchError(
+                    f"--data-root is required for {name} with CSV predictions: it must be "
+                    f"{info.data_root}" + (" (or pass --format nocs-pkl with per-image results "
+                                           "pickles)" if name in ("real275", "camera25") else ""),
+                    field="data-root")
+            notes.append("no --data-root: ground truth not read; predictions were checked on "
+                         "their own (image ids are not matched to evaluation frames)")
+        else:
+            gtset = _load_gt(info, data_root, problems)
+            counts.update(gtset.counts)
+            notes.extend(gtset.notes)
+            load_info.update({k: v for k, v in gtset.info.items()})
+        pf = read_predictions(p, dataset=name, categories=info.categories,
+                              image_id=partial(canonical_image_id, name), problems=problems)
+        meta = pf.meta
+        counts.update(pf.counts)
+        notes.extend(pf.notes)
+        load_info["files"], load_info["skipped"] = pf.files, pf.skipped
+        boxes = pf.boxes
+        if gtset is None:
+            categories = info.categories
+            frames, gt = [], _empty_gt()
+            pred = boxes
+            counts.update({"frames": 0, "gt_objects": 0})
+        else:
+            categories = tuple(gtset.categories)
+            frames, gt = gtset.frames, gtset.gt
+            fset = set(frames)
+            ids = boxes.image_id
+            in_eval = np.fromiter((x in fset for x in ids), dtype=bool, count=len(ids))
+            in_known = np.fromiter((x in gtset.known_frames for x in ids), dtype=bool,
+                                   count=len(ids)) & ~in_eval
+            unknown = ~in_eval & ~in_known
+            cat_ok = np.isin(boxes.category, np.array(categories, dtype=object))
+            counts["pred_ignored_not_eval_frame"] = int(in_known.sum())
+            counts["pred_ignored_unknown_frame"] = int(unknown.sum())
+            counts["pred_ignored_category"] = int((in_eval & ~cat_ok).sum())
+            if unknown.any():
+                ex = sorted(set(ids[unknown]))
+                notes.append(f"{int(unknown.sum())} prediction(s) on {len(ex)} image id(s) that "
+                             f"the {name} ground truth does not list, ignored: "
+                             + ", ".join(ex[:3]) + (" ..." if len(ex) > 3 else ""))
+            if in_known.any():
+                notes.append(f"{int(in_known.sum())} prediction(s) on listed frames that are not "
+                             "evaluation frames (no annotation), ignored")
+            if (in_eval & ~cat_ok).any():
+                notes.append(f"{int((in_eval & ~cat_ok).sum())} prediction(s) of categories not "
+                             f"evaluated on this dataset ({', '.join(categories)}), ignored")
+            pred = boxes.take(np.flatnonzero(in_eval & cat_ok))
+            pred = pred.take(group_order(pred.image_id, frames))
+
+    if isinstance(meta.get("split"), str) and meta["split"].strip().lower() != info.split:
+        notes.append(f"meta.json says split '{meta['split']}'; posebench evaluates the "
+                     f"{info.split} split of {name}")
+    counts["frames"] = len(frames)
+    counts["gt_objects"] = len(gt)
+    counts["predictions"] = len(pred)
+    if problems is not None:
+        counts["problems"] = len(problems)
+    return EvalSet(dataset=name, categories=tuple(categories), frames=list(frames), gt=gt,
+                   pred=pred, counts=counts, meta=meta, info=load_info)
+
+
+def _empty_gt():
+    from posebench.records import BoxTable
+    return BoxTable.empty()

@@ -1,0 +1,311 @@
+"""Wild6D test-set ground truth from the released ``test_set/`` layout (annotations only).
+
+Layout read (``--data-root`` = the ``test_set/`` folder; images are never opened)::
+
+    test_set/
+      test_list_<cat>.txt                      one frame per line, in its old spelling
+                                               data/UCSD_POSE_RGBD/test_set/<cat>/<obj>/<seq>/rgbd/<frame>.jpg
+      pkl_annotations/<cat>/<cat>-<obj>-<seq>.pkl   {'annotations': [entry for frame 0, 1, ...]}
+
+Each annotation entry is a dict with ``rotation (3, 3)``, ``translation (3,)`` metres, ``size
+(3,)`` metres (full extents), ``name`` (``<cat>/<obj>/<seq>/<frame>``; some mug files say
+``cup``) and ``class_id`` (unreliable, ignored: the category comes from the folder).
+
+Evaluation frames (the rule, exactly):
+    a frame is an evaluation frame iff it is listed in ``test_list_<cat>.txt`` (``<cat>`` one of
+    the evaluated categories), its video has an annotation file, and its frame number is
+    ``< len(annotations)``. This is the set of frames for which the official
+    ``evaluate_wild6d.py`` writes a results file, except that the official script also skips a
+    listed frame whose ``-mask.png`` is missing, which posebench cannot know without looking at
+    the images (it does not); such a frame stays an evaluation frame here.
+
+    Listed frames of a video without annotation file, and listed frames past the end of the
+    annotation list, are *not* evaluation frames; they are counted
+    (``frames_no_annotation_file``, ``frames_past_annotation_end``) and predictions on them are
+    ignored and counted. An entry that is ``None`` or ``{}`` gives an evaluation frame with empty
+    GT (``frames_empty_gt``; every prediction there is a false positive). An entry may also be a
+    list of object dicts (several objects in one frame).
+
+GT boxes: ``RT = [rotation | translation]`` and ``scale = size`` exactly as stored (what the
+official script puts into ``gt_RTs`` / ``gt_scales``), metric ``R = rotation / cbrt(det)``,
+``size = size * cbrt(det)`` (identical to the stored values for a proper rotation). Every GT handle
+counts as visible (the official script sets ``gt_handle_visibility = 1``: mug is never symmetric),
+unless ``handle_from_annotation`` is set and the entry has ``handle_visibility``.
+
+image_id: ``<cat>/<obj>/<seq>/<frame>`` with ``<obj>``, ``<seq>`` the folder names from the test
+list and ``<frame>`` the frame number without leading zeros, e.g. ``bottle/0001/1/12``.
+Frame order: sorted legacy results-file names (``results_bottle_0001_1_12.pkl``), the order of
+the official evaluation's ``sorted(glob(...))``.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from posebench.datasets.common import Collector, GroundTruth, as_vector, group_order
+from posebench.datasets.ids import canonical_category, frame_sort_key
+from posebench.errors import PosebenchError
+from posebench.formats.checks import box_problems, metric_from_legacy
+from posebench.formats.safe_pickle import safe_load
+from posebench.records import BoxTable
+
+#: The five Wild6D categories, in the order of the official tables.
+WILD6D_CATEGORIES: tuple[str, ...] = ("bottle", "bowl", "camera", "laptop", "mug")
+
+_FRAME_FILE = re.compile(r"^(\d+)\.(?:jpg|jpeg|png)$", re.IGNORECASE)
+
+
+def parse_test_list_line(line: str, category: str) -> tuple[str, str, int]:
+    """``(obj, seq, frame)`` from one test-list line; ``ValueError`` if malformed.
+
+    Accepts ``.../<cat>/<obj>/<seq>/rgbd/<frame>.jpg`` (the released spelling) and ``images``
+    instead of ``rgbd`` (what the official script rewrites it to), with any leading prefix.
+    """
+    parts = [p for p in line.strip().replace("\\", "/").split("/") if p]
+    if len(parts) < 5:
+        raise ValueError(f"expected .../<cat>/<obj>/<seq>/rgbd/<frame>.jpg, got '{line.strip()}'")
+    cat, obj, seq, mid, fname = parts[-5:]
+    if mid not in ("rgbd", "images"):
+        raise ValueError(f"expected .../<cat>/<obj>/<seq>/rgbd/<frame>.jpg, got '{line.strip()}'")
+    m = _FRAME_FILE.match(fname)
+    if not m:
+        raise ValueError(f"frame file name '{fname}' is not <number>.jpg")
+    if canonical_category(cat) != category:
+        raise ValueError(f"lists a '{cat}' frame in the {category} test list: '{line.strip()}'")
+    return obj, seq, int(m.group(1))
+
+
+def annotation_path(root, category: str, obj: str, seq: str) -> Path:
+    """``<root>/pkl_annotations/<cat>/<cat>-<obj>-<seq>.pkl``."""
+    return Path(root) / "pkl_annotations" / category / f"{category}-{obj}-{seq}.pkl"
+
+
+def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
+                dataset: str = "wild6d", problems: list | None = None,
+                handle_from_annotation: bool = False) -> GroundTruth:
+    """Read the GT of a Wild6D-layout ``test_set/`` folder.
+
+    Args:
+        data_root: the ``test_set/`` folder.
+        categories: the categories to read (one ``test_list_<cat>.txt`` each). A missing list is
+            counted (``test_lists_missing``) and noted; if none exists that is an error.
+        dataset: name stamped on the result (``wild6d`` or ``synth``).
+        problems: ``None`` to raise the first problem, or a list collecting every problem.
+        handle_from_annotation: take mug handle visibility from an entry's
+            ``handle_visibility`` key when present (``synth``); Wild6D: always visible.
+
+    Returns:
+        :class:`posebench.datasets.common.GroundTruth`.
+    """
+    col = Collector(problems)
+    root = Path(data_root)
+    if not root.is_dir():
+        raise PosebenchError("--data-root is not a folder (expected the Wild6D test_set/ folder "
+                             "holding test_list_<cat>.txt and pkl_annotations/)", file=root)
+    cats = tuple(categories)
+    counts = {"test_lists_read": 0, "test_lists_missing": 0, "frames_listed": 0,
+              "test_list_duplicates": 0, "annotation_files_missing": 0,
+              "frames_no_annotation_file": 0, "frames_past_annotation_end": 0, "frames": 0,
+              "frames_empty_gt": 0, "gt_objects": 0, "annotation_name_mismatch": 0,
+              "annotated_frames_not_listed": 0, "gt_objects_invalid": 0}
+    notes: list[str] = []
+
+    # 1. test lists -> listed frames, grouped by video
+    videos: dict[tuple, list] = {}  # (cat, obj, seq) -> [frame numbers]
+    listed: set[str] = set()
+    missing_lists = []
+    for cat in cats:
+        lp = root / f"test_list_{cat}.txt"
+        if not lp.is_file():
+            missing_lists.append(lp.name)
+            continue
+        counts["test_lists_read"] += 1
+        try:
+            text = lp.read_text(encoding="utf-8-sig")
+        except (OSError, UnicodeDecodeError) as exc:
+            col.add(PosebenchError(f"cannot read the test list ({exc})", file=lp))
+            continue
+        for lineno, line in enumerate(text.splitlines(), start=1):
+            if not line.strip():
+                continue
+            try:
+                obj, seq, frame = parse_test_list_line(line, cat)
+            except ValueError as exc:
+                col.add(PosebenchError(str(exc), file=lp, row=lineno, field="path"))
+                continue
+            iid = f"{cat}/{obj}/{seq}/{frame}"
+            if iid in listed:
+                counts["test_list_duplicates"] += 1
+                continue
+            listed.add(iid)
+            videos.setdefault((cat, obj, seq), []).append(frame)
+    counts["test_lists_missing"] = len(missing_lists)
+    if missing_lists:
+        notes.append(f"{root}: no {', '.join(missing_lists)}: those categories have no GT")
+    if counts["test_lists_read"] == 0:
+        raise PosebenchError(
+            f"no test list (test_list_<cat>.txt for {', '.join(cats)}) in this folder: "
+            "--data-root must be the Wild6D test_set/ folder", file=root)
+    counts["frames_listed"] = len(listed)
+
+    # 2. annotation files, one per video
+    frames: list[str] = []
+    known: set[str] = set()
+    rows = {"iid": [], "cat": [], "M": [], "t": [], "size": [], "hv": [], "src": [],
+            "file": [], "prefix": []}
+    missing_files = []
+    for (cat, obj, seq), frame_list in sorted(videos.items()):
+        ap = annotation_path(root, cat, obj, seq)
+        ids = [f"{cat}/{obj}/{seq}/{fr}" for fr in frame_list]
+        if not ap.is_file():
+            missing_files.append(str(ap.relative_to(root)))
+            counts["annotation_files_missing"] += 1
+            counts["frames_no_annotation_file"] += len(frame_list)
+            known.update(ids)
+            continue
+        try:
+            content = safe_load(ap)
+        except PosebenchError as err:
+            col.add(err)
+            known.update(ids)
+            continue
+        anns = content.get("annotations") if isinstance(content, dict) else None
+        if not isinstance(anns, (list, tuple)):
+            what = ("a dict without 'annotations'" if isinstance(content, dict)
+                    else type(content).__name__)
+            col.add(PosebenchError(f"expected {{'annotations': [...]}} indexed by frame, got {what}",
+                                   file=ap, field="annotations"))
+            known.update(ids)
+            continue
+        counts["annotated_frames_not_listed"] += max(0, len(anns) - sum(
+            1 for fr in frame_list if fr < len(anns)))
+        for fr, iid in zip(frame_list, ids):
+            if fr >= len(anns):
+                counts["frames_past_annotation_end"] += 1
+                known.add(iid)
+                continue
+            objs = _objects(anns[fr], ap, fr, col)
+            if objs is None:
+                known.add(iid)
+                continue
+            frames.append(iid)
+            if not objs:
+                counts["frames_empty_gt"] += 1
+            for j, o in enumerate(objs):
+                prefix = f"annotations[{fr}]" + (f"[{j}]" if isinstance(anns[fr], (list, tuple)) else "")
+                vals = _read_object(o, ap, prefix, col)
+                if vals is None:
+                    counts["gt_objects_invalid"] += 1
+                    continue
+                M, t, size = vals
+                if _name_mismatch(o.get("name"), cat, obj, seq, fr):
+                    if counts["annotation_name_mismatch"] == 0:
+                        notes.append(f"{ap}: {prefix}.name is {o.get('name')!r}, expected "
+                                     f"{iid} (names are informational; the folder path is used)")
+                    counts["annotation_name_mismatch"] += 1
+                hv = True
+                if handle_from_annotation:
+                    for key in ("handle_visibility", "handle_visible"):
+                        if key in o:
+                            try:
+                                hv = bool(float(np.asarray(o[key]).reshape(-1)[0]) != 0)
+                            except (TypeError, ValueError, IndexError):
+                                col.add(PosebenchError("must be 0 or 1", file=ap,
+                                                       field=f"{prefix}.{key}"))
+                            break
+                rows["iid"].append(iid)
+                rows["cat"].append(cat)
+                rows["M"].append(M)
+                rows["t"].append(t)
+                rows["size"].append(size)
+                rows["hv"].append(hv)
+                rows["src"].append(f"{ap}:{prefix}")
+                rows["file"].append(ap)
+                rows["prefix"].append(prefix)
+    if counts["frames_past_annotation_end"]:
+        notes.append(f"{counts['frames_past_annotation_end']} listed frame(s) lie past the end of "
+                     "their video's annotation list: they are not evaluation frames")
+    if missing_files:
+        shown = ", ".join(missing_files[:3]) + (f" and {len(missing_files) - 3} more"
+                                                if len(missing_files) > 3 else "")
+        notes.append(f"{len(missing_files)} listed video(s) have no annotation file ({shown}): "
+                     "their frames are not evaluation frames")
+
+    n = len(rows["iid"])
+    RT = np.tile(np.eye(4), (n, 1, 1))
+    if n:
+        RT[:, :3, :3] = np.stack(rows["M"])
+        RT[:, :3, 3] = np.stack(rows["t"])
+    scale = np.stack(rows["size"]) if n else np.zeros((0, 3))
+    R, t, size, pose_probs = metric_from_legacy(RT, scale)
+    fieldname = {"RT": "rotation", "R": "rotation", "t": "translation", "size": "size"}
+    bad = np.zeros(n, dtype=bool)
+    for i, fld, msg in sorted(pose_probs + box_problems(R, t, size), key=lambda p: p[0]):
+        if fld == "R" and any(p[0] == i for p in pose_probs):
+            continue
+        col.add(PosebenchError(msg, file=rows["file"][i],
+                               field=f"{rows['prefix'][i]}.{fieldname[fld]}"))
+        bad[i] = True
+    counts["gt_objects_invalid"] += int(bad.sum())
+    keep = np.flatnonzero(~bad)
+    gt = BoxTable.from_poses(
+        [rows["iid"][i] for i in keep], [rows["cat"][i] for i in keep], R[keep], t[keep],
+        size[keep], handle_visible=np.asarray(rows["hv"], dtype=bool)[keep] if n else None,
+        RT=RT[keep], scale=scale[keep], source=[rows["src"][i] for i in keep])
+
+    frames.sort(key=lambda f: frame_sort_key(dataset, f))
+    gt = gt.take(group_order(gt.image_id, frames))
+    counts["frames"] = len(frames)
+    counts["gt_objects"] = len(gt)
+    if listed and not frames:
+        col.add(PosebenchError(
+            f"none of the {len(listed)} listed frames has an annotation (is pkl_annotations/ "
+            "there?)", file=root))
+    return GroundTruth(dataset=dataset, categories=cats, frames=frames, gt=gt,
+                       known_frames=known, counts=counts, notes=notes)
+
+
+def _objects(entry, file, frame, col):
+    """The object dicts of one annotation entry (``[]`` = empty GT); ``None`` after a problem."""
+    if entry is None:
+        return []
+    if isinstance(entry, dict):
+        return [entry] if entry else []
+    if isinstance(entry, (list, tuple)) and all(isinstance(o, dict) for o in entry):
+        return [o for o in entry if o]
+    col.add(PosebenchError(f"expected a dict (or a list of dicts), got {type(entry).__name__}",
+                           file=file, field=f"annotations[{frame}]"))
+    return None
+
+
+def _read_object(o: dict, file, prefix, col):
+    vals = []
+    ok = True
+    for key, shape in (("rotation", (3, 3)), ("translation", (3,)), ("size", (3,))):
+        if key not in o:
+            col.add(PosebenchError(f"missing key (keys present: {', '.join(sorted(map(str, o)))})",
+                                   file=file, field=f"{prefix}.{key}"))
+            ok = False
+            continue
+        a = as_vector(o[key], shape, file=file, fld=f"{prefix}.{key}", col=col)
+        ok = ok and a is not None
+        vals.append(a)
+    return tuple(vals) if ok else None
+
+
+def _name_mismatch(name, cat, obj, seq, frame) -> bool:
+    if not isinstance(name, str):
+        return False
+    parts = name.strip().replace("\\", "/").split("/")
+    if len(parts) != 4:
+        return True
+    c, o, s, f = parts
+    try:
+        same_frame = int(f) == frame
+    except ValueError:
+        return True
+    same_obj = o == obj or (o.isdigit() and obj.isdigit() and int(o) == int(obj))
+    return not (canonical_category(c) == cat and same_obj and s == seq and same_frame)

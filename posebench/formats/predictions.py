@@ -1,0 +1,544 @@
+"""The standard CSV prediction format: reading and writing (``docs/format.md``).
+
+A predictions folder holds one or more ``*.csv`` files and an optional ``meta.json``. Each CSV has
+a header and the columns (names case-insensitive, order free, other columns ignored):
+
+========== =====================================================================================
+image_id   the dataset's frame id (``posebench.datasets.ids``), e.g. ``bottle/0001/1/12``
+category   a category name of the dataset, e.g. ``mug``
+score      confidence, a finite float (higher is more confident)
+R          9 floats separated by spaces, row-major, object-to-camera rotation
+t          3 floats separated by spaces, metres, camera frame (the box centre)
+size       3 floats separated by spaces, metres, full box extents along the object axes
+time       optional: seconds spent on the image (empty cell = not given)
+========== =====================================================================================
+
+Reading parses whole columns with numpy and falls back to a per-row pass only to locate the exact
+offending row when a vectorised parse fails, so 10,000 rows take a few tens of milliseconds.
+
+Errors are :class:`posebench.errors.PosebenchError` naming the file, the 1-based data row (the
+header is not counted; blank lines are skipped and not counted; the physical line is given in the
+message) and the column. With ``problems=[]`` the readers collect every problem instead of raising
+the first one and drop the offending rows.
+
+Convention: ``docs/conventions.md`` (``x_cam = R @ x_obj + t``, metres, full extents).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Mapping
+
+import numpy as np
+
+from posebench.errors import PosebenchError
+from posebench.formats.checks import box_problems
+from posebench.records import NOCS_CATEGORIES, BoxTable
+
+#: Required columns, in the order the writer emits them.
+REQUIRED_COLUMNS: tuple[str, ...] = ("image_id", "category", "score", "R", "t", "size")
+#: Optional columns understood by the reader.
+OPTIONAL_COLUMNS: tuple[str, ...] = ("time",)
+#: Keys of ``meta.json`` that posebench interprets (others are kept as they are).
+META_KEYS: tuple[str, ...] = ("method", "dataset", "split", "notes")
+
+_VECTOR_LEN = {"R": 9, "t": 3, "size": 3}
+_FIELD_ORDER = {c: i for i, c in enumerate(REQUIRED_COLUMNS + OPTIONAL_COLUMNS)}
+
+
+@dataclass
+class PredictionFiles:
+    """What :func:`read_predictions` found.
+
+    Attributes:
+        boxes: all valid prediction rows, files in sorted name order, rows in file order.
+        meta: the content of ``meta.json`` (empty if there is none).
+        files: the CSV files read, in order.
+        skipped: folder entries that were not read (neither ``*.csv`` nor ``meta.json``).
+        counts: ``files_read``, ``files_skipped``, ``pred_rows_read``, ``pred_rows_invalid``.
+        notes: human-readable remarks (ignored columns, skipped files, ...).
+    """
+
+    boxes: BoxTable
+    meta: dict = field(default_factory=dict)
+    files: list = field(default_factory=list)
+    skipped: list = field(default_factory=list)
+    counts: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+
+class _Collector:
+    """Raise the first problem, or collect all of them when a list is given."""
+
+    def __init__(self, problems):
+        self.problems = problems
+
+    def add(self, err: PosebenchError):
+        if self.problems is None:
+            raise err
+        self.problems.append(err)
+
+
+# ----------------------------------------------------------------------------------------------
+# reading
+
+
+def read_predictions(path, *, dataset: str | None = None, categories: Iterable[str] | None = None,
+                     image_id: Callable[[str], str] | None = None,
+                     problems: list | None = None) -> PredictionFiles:
+    """Read a predictions folder (every ``*.csv`` in it, plus ``meta.json``) or one CSV file.
+
+    Args:
+        path: a folder or a ``.csv`` file. Folders are not searched recursively.
+        dataset: the ``--dataset`` name; a ``meta.json`` naming another dataset is refused.
+        categories: the accepted category names (default: the six NOCS classes).
+        image_id: canonicaliser for image ids (raises ``ValueError`` on a malformed id), e.g.
+            ``functools.partial(posebench.datasets.ids.canonical_image_id, "wild6d")``.
+        problems: ``None`` to raise the first problem, or a list that collects every problem
+            (offending rows are then dropped and counted).
+
+    Returns:
+        :class:`PredictionFiles`.
+    """
+    p = Path(path)
+    counts = {"files_read": 0, "files_skipped": 0, "pred_rows_read": 0, "pred_rows_invalid": 0}
+    notes: list[str] = []
+    meta: dict = {}
+    skipped: list[str] = []
+    if not p.exists():
+        raise PosebenchError("no such file or folder", file=p)
+    if p.is_dir():
+        entries = sorted(p.iterdir(), key=lambda e: e.name)
+        files = [e for e in entries if e.is_file() and e.suffix.lower() == ".csv"]
+        meta_path = p / "meta.json"
+        if meta_path.is_file():
+            meta = read_meta(meta_path, dataset=dataset, problems=problems)
+        skipped = [e.name + ("/" if e.is_dir() else "") for e in entries
+                   if e not in files and e.name != "meta.json"]
+        if skipped:
+            notes.append(f"{p}: not read (neither *.csv nor meta.json): {', '.join(skipped)}")
+    elif p.suffix.lower() == ".csv":
+        files = [p]
+    else:
+        raise PosebenchError(
+            "neither a CSV file (.csv) nor a folder of CSV files; for NOCS-style results pickles "
+            "use --format nocs-pkl", file=p)
+    tables = []
+    for f in files:
+        table, info = read_csv(f, categories=categories, image_id=image_id, problems=problems)
+        tables.append(table)
+        counts["pred_rows_read"] += info["rows"]
+        counts["pred_rows_invalid"] += info["rows"] - len(table)
+        notes.extend(info["notes"])
+    counts["files_read"] = len(files)
+    counts["files_skipped"] = len(skipped)
+    return PredictionFiles(boxes=BoxTable.concat(tables), meta=meta, files=[str(f) for f in files],
+                           skipped=skipped, counts=counts, notes=notes)
+
+
+def read_meta(path, *, dataset: str | None = None, problems: list | None = None) -> dict:
+    """Read ``meta.json``: a JSON object with optional ``method``, ``dataset``, ``split``, ``notes``.
+
+    ``method``, ``dataset`` and ``split`` must be strings; ``notes`` may be any JSON value; other
+    keys are kept. If ``dataset`` is given and ``meta.json`` names a different dataset
+    (case-insensitive), that is an error.
+    """
+    col = _Collector(problems)
+    src = str(path)
+    try:
+        text = Path(path).read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        col.add(PosebenchError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", file=src))
+        return {}
+    except OSError as exc:
+        col.add(PosebenchError(f"cannot read file ({exc.strerror or exc})", file=src))
+        return {}
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as exc:
+        col.add(PosebenchError(f"invalid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})",
+                               file=src))
+        return {}
+    if not isinstance(meta, dict):
+        col.add(PosebenchError(f"must hold a JSON object, got {type(meta).__name__}", file=src))
+        return {}
+    ok = True
+    for key in ("method", "dataset", "split"):
+        if key in meta and not isinstance(meta[key], str):
+            col.add(PosebenchError(f"must be a string, got {json.dumps(meta[key])[:60]}",
+                                   file=src, field=key))
+            ok = False
+    if ok and dataset is not None and "dataset" in meta:
+        if meta["dataset"].strip().lower() != str(dataset).strip().lower():
+            col.add(PosebenchError(
+                f"meta.json says the predictions are for dataset '{meta['dataset']}' but "
+                f"--dataset is '{dataset}'; refusing to score them against the wrong ground truth",
+                file=src, field="dataset"))
+    return meta
+
+
+def _decode_text(raw: bytes, src: str) -> str:
+    if raw.startswith(b"\x80") or b"\x00" in raw[:4096]:
+        hint = (" (it looks like a pickle: use --format nocs-pkl and name it *.pkl)"
+                if raw.startswith(b"\x80") else "")
+        raise PosebenchError(f"not a CSV text file: binary content{hint}", file=src)
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise PosebenchError(f"not a CSV text file: not UTF-8 ({exc.reason} at byte {exc.start})",
+                             file=src) from None
+
+
+def read_csv(path, *, categories: Iterable[str] | None = None,
+             image_id: Callable[[str], str] | None = None,
+             problems: list | None = None) -> tuple[BoxTable, dict]:
+    """Read one predictions CSV.
+
+    Args: as :func:`read_predictions`.
+
+    Returns:
+        ``(boxes, info)``: the valid rows as a :class:`BoxTable` (``source`` = ``"file:row"``,
+        ``RT = [R|t]``, ``scale = size``, ``time`` NaN where not given) and
+        ``info = {"rows": <data rows read>, "notes": [...]}``.
+    """
+    src = str(path)
+    col = _Collector(problems)
+    info = {"rows": 0, "notes": []}
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        col.add(PosebenchError(f"cannot read file ({exc.strerror or exc})", file=src))
+        return BoxTable.empty(), info
+    try:
+        text = _decode_text(raw, src)
+    except PosebenchError as err:
+        col.add(err)
+        return BoxTable.empty(), info
+    if not text.strip():
+        col.add(PosebenchError("empty file: a predictions CSV needs at least the header line "
+                               "(image_id,category,score,R,t,size)", file=src))
+        return BoxTable.empty(), info
+
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = None
+        for header in reader:
+            if header and any(h.strip() for h in header):
+                break
+        records, lines = [], []
+        for rec in reader:
+            if not rec or (len(rec) == 1 and not rec[0].strip()):
+                continue  # blank line
+            records.append(rec)
+            lines.append(reader.line_num)
+    except csv.Error as exc:
+        col.add(PosebenchError(f"malformed CSV near line {reader.line_num}: {exc}", file=src))
+        return BoxTable.empty(), info
+
+    names = [h.strip().lower() for h in header]
+    want = {c.lower(): c for c in REQUIRED_COLUMNS + OPTIONAL_COLUMNS}
+    index: dict[str, int] = {}
+    header_ok = True
+    for j, name in enumerate(names):
+        if name in want:
+            c = want[name]
+            if c in index:
+                col.add(PosebenchError(f"duplicate column '{header[j].strip()}' in the header",
+                                       file=src, field=c))
+                header_ok = False
+            index[c] = j
+    missing = [c for c in REQUIRED_COLUMNS if c not in index]
+    for c in missing:
+        hint = ""
+        if len(header) == 1 and (";" in header[0] or "\t" in header[0]):
+            hint = "; the header has a single column: separate columns with commas"
+        col.add(PosebenchError(
+            f"missing column '{c}' (header has: {', '.join(h.strip() for h in header)}){hint}",
+            file=src, field=c))
+        header_ok = False
+    ignored = [header[j].strip() for j, nm in enumerate(names) if nm not in want]
+    if ignored:
+        info["notes"].append(f"{src}: ignored columns: {', '.join(ignored)}")
+    info["rows"] = len(records)
+    if not header_ok:
+        return BoxTable.empty(), info
+
+    n = len(records)
+    found: dict[int, list] = {}  # row index -> [(field, message)]
+
+    def bad(i, fld, msg):
+        found.setdefault(i, []).append((fld, msg))
+
+    width = len(header)
+    rows_ok = np.ones(n, dtype=bool)
+    for i, rec in enumerate(records):
+        if len(rec) != width:
+            bad(i, None, f"has {len(rec)} fields, the header has {width}")
+            rows_ok[i] = False
+    good = np.flatnonzero(rows_ok)
+    recs = [records[i] for i in good]
+
+    def column(c):
+        j = index[c]
+        return [r[j] for r in recs]
+
+    cats = set(categories) if categories is not None else set(NOCS_CATEGORIES)
+
+    # image_id: canonicalise each distinct value once.
+    ids_raw = column("image_id")
+    id_cache: dict[str, object] = {}
+    ids = []
+    for k, s in enumerate(ids_raw):
+        v = id_cache.get(s)
+        if v is None:
+            st = s.strip()
+            if not st:
+                v = ValueError("empty image_id")
+            elif image_id is None:
+                v = st
+            else:
+                try:
+                    v = image_id(st)
+                except ValueError as exc:
+                    v = exc
+            id_cache[s] = v
+        if isinstance(v, ValueError):
+            bad(int(good[k]), "image_id", str(v))
+            ids.append("")
+        else:
+            ids.append(v)
+
+    cat_cache: dict[str, object] = {}
+    cat_vals = []
+    for k, s in enumerate(column("category")):
+        v = cat_cache.get(s)
+        if v is None:
+            c = s.strip().lower()
+            if not c:
+                v = ValueError("empty category")
+            elif c in cats:
+                v = c
+            else:
+                hint = " (the NOCS/Wild6D name is 'mug')" if c == "cup" and "mug" in cats else ""
+                v = ValueError(f"unknown category '{s.strip()}'{hint}; expected one of: "
+                               f"{', '.join(sorted(cats))}")
+            cat_cache[s] = v
+        if isinstance(v, ValueError):
+            bad(int(good[k]), "category", str(v))
+            cat_vals.append("")
+        else:
+            cat_vals.append(v)
+
+    ok_f: dict = {}
+    score, ok_f["score"] = _parse_scalars(column("score"), "score", good, bad)
+    vec = {}
+    for c, k in _VECTOR_LEN.items():
+        vec[c], ok_f[c] = _parse_vectors(column(c), k, c, good, bad)
+    if "time" in index:
+        tcol = column("time")
+        empty = np.array([not s.strip() for s in tcol], dtype=bool)
+        tvals, ok_t = _parse_scalars(["nan" if e else s for s, e in zip(tcol, empty)], "time",
+                                     good, bad)
+        for k in np.flatnonzero(ok_t & ~empty & ~(np.isfinite(tvals) & (tvals >= 0))):
+            bad(int(good[k]), "time", f"must be a finite number of seconds >= 0, got {tcol[k].strip()}")
+        tvals = np.where(empty, np.nan, tvals)
+    else:
+        tvals = np.full(len(good), np.nan)
+
+    # Value checks on every field that parsed (unparsed fields get a harmless placeholder and
+    # their placeholder problems are dropped).
+    R = vec["R"].reshape(-1, 3, 3)
+    Rc = np.where(ok_f["R"][:, None, None], R, np.eye(3))
+    tc = np.where(ok_f["t"][:, None], vec["t"], 0.0)
+    sc = np.where(ok_f["size"][:, None], vec["size"], 1.0)
+    scc = np.where(ok_f["score"], score, 0.0)
+    for i, fld, msg in box_problems(Rc, tc, sc, score=scc):
+        if ok_f[fld][i]:
+            bad(int(good[i]), fld, msg)
+
+    # Report in row order; raise the first or collect all.
+    for i in sorted(found):
+        for fld, msg in sorted(found[i], key=lambda fm: _FIELD_ORDER.get(fm[0], -1)):
+            col.add(PosebenchError(f"{msg} (line {lines[i]})", file=src, row=i + 1, field=fld))
+
+    keep_mask = np.array([int(g) not in found for g in good], dtype=bool)
+    keep = np.flatnonzero(keep_mask)
+    rows = good[keep]
+    table = BoxTable.from_poses(
+        [ids[k] for k in keep], [cat_vals[k] for k in keep], R[keep], vec["t"][keep],
+        vec["size"][keep], score=score[keep], time=tvals[keep],
+        source=[f"{src}:{int(r) + 1}" for r in rows],
+    )
+    return table, info
+
+
+def _parse_scalars(strings: list, fld: str, good, bad):
+    """Parse a column of numbers; returns ``(values (n,), ok mask (n,))``."""
+    n = len(strings)
+    try:
+        vals = np.array(strings, dtype=np.float64) if n else np.zeros(0)
+        return vals, np.ones(n, dtype=bool)
+    except ValueError:
+        pass
+    vals = np.zeros(n)
+    ok = np.ones(n, dtype=bool)
+    for k, s in enumerate(strings):
+        try:
+            vals[k] = float(s)
+        except ValueError:
+            ok[k] = False
+            st = s.strip()
+            bad(int(good[k]), fld, f"not a number: '{st}'" if st else "empty cell, expected a number")
+    return vals, ok
+
+
+def _parse_vectors(strings: list, k: int, fld: str, good, bad):
+    """Parse a column of ``k`` space-separated numbers; returns ``(values (n, k), ok (n,))``."""
+    n = len(strings)
+    toks = [s.split() for s in strings]
+    lens = np.fromiter((len(t) for t in toks), dtype=np.int64, count=n)
+    ok = lens == k
+    for j in np.flatnonzero(~ok):
+        s = strings[j].strip()
+        if not s:
+            msg = f"empty cell, expected {k} numbers separated by spaces"
+        else:
+            hint = " (separate the numbers with spaces)" if ("," in s or ";" in s) else ""
+            msg = f"expected {k} numbers separated by spaces, got {lens[j]}: '{_short(s)}'{hint}"
+        bad(int(good[j]), fld, msg)
+    vals = np.zeros((n, k))
+    idx = np.flatnonzero(ok)
+    flat = [x for j in idx for x in toks[j]]
+    try:
+        vals[idx] = np.array(flat, dtype=np.float64).reshape(-1, k)
+        return vals, ok
+    except ValueError:
+        pass
+    for j in idx:
+        try:
+            vals[j] = [float(x) for x in toks[j]]
+        except ValueError:
+            ok[j] = False
+            badtok = next(x for x in toks[j] if not _is_float(x))
+            bad(int(good[j]), fld, f"not a number: '{_short(badtok)}' in '{_short(strings[j].strip())}'")
+    return vals, ok
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _short(s: str, n: int = 60) -> str:
+    return s if len(s) <= n else s[: n - 3] + "..."
+
+
+# ----------------------------------------------------------------------------------------------
+# writing
+
+
+def write_predictions(path, boxes, *, meta: Mapping | None = None,
+                      filename: str = "predictions.csv") -> Path:
+    """Write predictions in the standard CSV format (and ``meta.json`` if ``meta`` is given).
+
+    Args:
+        path: a folder (created if needed; the CSV is ``<path>/<filename>``) or a ``.csv`` path
+            (``meta.json`` then goes next to it).
+        boxes: a :class:`BoxTable`, or a mapping with ``image_id (N,)``, ``category (N,)``,
+            ``score (N,)``, ``R (N, 3, 3)``, ``t (N, 3)``, ``size (N, 3)`` and optionally
+            ``time (N,)`` (NaN = not given).
+        meta: optional ``meta.json`` content (``method``, ``dataset``, ``split``, ``notes``, ...).
+
+    Returns:
+        The path of the CSV written. Floats are written with ``repr`` (shortest round-trip form),
+        so reading the file back gives bit-identical float64 values. The ``time`` column is
+        written only if some row has a time.
+
+    Raises:
+        PosebenchError: a row that the reader would refuse (non-rotation, non-positive size, NaN,
+            millimetre-looking values, empty ids); nothing is written then.
+    """
+    p = Path(path)
+    if p.suffix.lower() == ".csv":
+        csv_path, folder = p, p.parent
+    else:
+        folder, csv_path = p, p / filename
+    if isinstance(boxes, BoxTable):
+        image_id, category, score = boxes.image_id, boxes.category, boxes.score
+        R, t, size, time = boxes.R, boxes.t, boxes.size, boxes.time
+    else:
+        m = dict(boxes)
+        try:
+            image_id, category, score = m["image_id"], m["category"], m["score"]
+            R, t, size = m["R"], m["t"], m["size"]
+        except KeyError as exc:
+            raise PosebenchError(f"write_predictions: missing key {exc.args[0]!r}") from None
+        time = m.get("time")
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    n = R.shape[0]
+    try:
+        t = np.asarray(t, dtype=np.float64).reshape(n, 3)
+        size = np.asarray(size, dtype=np.float64).reshape(n, 3)
+        score = np.asarray(score, dtype=np.float64).reshape(n)
+        time = (np.full(n, np.nan) if time is None
+                else np.asarray(time, dtype=np.float64).reshape(n))
+        image_id = [str(x) for x in np.asarray(image_id, dtype=object).reshape(n)]
+        category = [str(x) for x in np.asarray(category, dtype=object).reshape(n)]
+    except ValueError as exc:
+        raise PosebenchError(f"write_predictions: inconsistent array shapes ({exc})") from None
+    dest = str(csv_path)
+    for i in range(n):
+        for fld, v in (("image_id", image_id[i]), ("category", category[i])):
+            if not v.strip() or "\n" in v or "\r" in v:
+                raise PosebenchError(f"must be a non-empty single-line string, got {v!r}",
+                                     file=dest, row=i + 1, field=fld)
+    probs = box_problems(R, t, size, score=score)
+    if probs:
+        i, fld, msg = probs[0]
+        raise PosebenchError(msg, file=dest, row=i + 1, field=fld)
+    bad_time = ~np.isnan(time) & ~(np.isfinite(time) & (time >= 0))
+    if bad_time.any():
+        i = int(np.flatnonzero(bad_time)[0])
+        raise PosebenchError(f"must be a finite number of seconds >= 0, got {time[i]}",
+                             file=dest, row=i + 1, field="time")
+    with_time = bool((~np.isnan(time)).any())
+
+    def vec(a):
+        return " ".join(repr(float(x)) for x in a)
+
+    Rf = R.reshape(n, 9).tolist()
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(list(REQUIRED_COLUMNS) + (["time"] if with_time else []))
+    for i in range(n):
+        row = [image_id[i], category[i], repr(float(score[i])), vec(Rf[i]), vec(t[i].tolist()),
+               vec(size[i].tolist())]
+        if with_time:
+            row.append("" if math.isnan(time[i]) else repr(float(time[i])))
+        w.writerow(row)
+    folder.mkdir(parents=True, exist_ok=True)
+    csv_path.write_text(buf.getvalue(), encoding="utf-8")
+    if meta is not None:
+        write_meta(folder / "meta.json", meta)
+    return csv_path
+
+
+def write_meta(path, meta: Mapping) -> Path:
+    """Write ``meta.json`` (UTF-8, indented)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(dict(meta), indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    return p
+
+
+__all__ = [
+    "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "META_KEYS", "PredictionFiles", "read_predictions",
+    "read_csv", "read_meta", "write_predictions", "write_meta",
+]
