@@ -398,11 +398,17 @@ def build_table(scores: list[Scores], published: list[PublishedTable] | None = N
     better = "higher" if higher else "lower"
     lines.append(f"Dataset {dataset}; {what}, {agg}; best per column in bold ({better} is better).")
     if not mixed:
-        proto = next(iter(scored_ids or names))
-        extra = ""
-        if any(r.source == "paper" and r.protocol_basis == "inferred" for r in rows):
-            extra = " (for published rows as inferred from their evaluation code)"
-        lines.append(f"Protocol: {proto} for every row{extra}.")
+        parts = []
+        version = next((r.protocol_version for r in rows if r.source == "scored"), None)
+        if version is not None:
+            parts.append(f"scored rows: version {version}")
+        bases = {r.protocol_basis for r in rows if r.source == "paper"} - {"unknown"}
+        if bases:
+            how = " or ".join(sorted("stated by the paper" if b == "stated" else
+                                     "inferred from their evaluation code" for b in bases))
+            parts.append(f"published rows: {how}")
+        extra = f" ({'; '.join(parts)})" if parts else ""
+        lines.append(f"Protocol: {next(iter(names))} for every row{extra}.")
     if published:
         srcs = "; ".join(f"{p.rows[0].paper}, {p.rows[0].table} "
                          f"(results/published/{p.path.name})" for p in published)
