@@ -20,7 +20,7 @@ from metrics.rotation import (
     rotmat_geodesic_distance,
     translation_error_cm,
 )
-from metrics.alignment import RansacResult, ransac_umeyama, umeyama
+from metrics.alignment import RansacResult, ransac_umeyama, ransac_umeyama_batch, umeyama
 from metrics.ap import accuracy, average_precision_coco, average_precision_voc
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "translation_error_cm",
     "umeyama",
     "ransac_umeyama",
+    "ransac_umeyama_batch",
     "RansacResult",
     "average_precision_voc",
     "average_precision_coco",
