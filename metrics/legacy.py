@@ -298,8 +298,8 @@ def legacy_pose_error(RT1, RT2, symmetric=False, clip=True):
     [-1, 1] (typically a perfect rotation, ``trace`` a hair above 3) gives ``arccos = NaN``. The
     legacy matching skips a GT only ``if deg > d or cm > c``, and every comparison with NaN is
     False, so **a NaN error passes every threshold** in NOCS. This function returns the NaN
-    unchanged; reproducing the pass is the job of the protocol's matching step (posebench's
-    ``nocs`` protocol writes its comparisons the same way). With ``clip=True`` (SPD and its
+    unchanged; reproducing the pass is the job of the protocol's matching step (it must write
+    its comparisons as NOCS does: skip only ``if deg > d or cm > c``). With ``clip=True`` (SPD and its
     forks, Wild6D) the cosine is clipped to [-1, 1] first, so only a singular block gives NaN.
 
     Args:
