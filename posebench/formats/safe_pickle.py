@@ -6,7 +6,8 @@ module loads pickles with an allow-list: a pickle may only build
 
 - plain containers and scalars, which the pickle protocol encodes natively (``dict``, ``list``,
   ``tuple``, ``str``, ``bytes``, ``int``, ``float``, ``bool``, ``None``), plus the few builtins that
-  older protocols build by calling them: ``set``, ``frozenset``, ``complex``, ``bytearray`` (both
+  older protocols build by calling them: ``set``, ``frozenset``, ``complex``, ``bytearray``,
+  ``bytes`` (both
   the ``builtins`` and the python-2 ``__builtin__`` spelling) and ``collections.OrderedDict``;
 - ``_codecs.encode(text, "latin1")``, which python 3 uses for ``bytes`` under protocols 0-2
   (only that codec is accepted);
@@ -84,7 +85,7 @@ def _builtin_globals() -> dict:
     out = {}
     for mod in ("builtins", "__builtin__"):
         for name, obj in (("set", set), ("frozenset", frozenset), ("complex", complex),
-                          ("bytearray", bytearray)):
+                          ("bytearray", bytearray), ("bytes", bytes)):
             out[(mod, name)] = obj
     out[("collections", "OrderedDict")] = collections.OrderedDict
     out[("_codecs", "encode")] = _safe_codecs_encode
@@ -103,7 +104,7 @@ _ALLOWED: dict | None = None
 
 #: Human-readable allow-list, for documentation and error messages.
 ALLOWED_GLOBALS: tuple[str, ...] = (
-    "builtins/__builtin__: set, frozenset, complex, bytearray",
+    "builtins/__builtin__: set, frozenset, complex, bytearray, bytes",
     "collections.OrderedDict",
     "_codecs.encode (latin1 only)",
     "numpy.ndarray, numpy.dtype",
@@ -165,6 +166,20 @@ def safe_load(path, *, source=None):
     return _load(io.BytesIO(data), src, len(data))
 
 
+def _raise_if_text(fh, source):
+    """A failed load of something that reads as plain text (a CSV, a log) is 'not a pickle'."""
+    head = fh.getvalue()[:4096]
+    if head[:1] == b"\x80" or b"\x00" in head:
+        return
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:
+        return
+    first = " ".join(text.splitlines()[0].split())[:40] if text.strip() else ""
+    hint = "; a CSV must be named *.csv" if "," in first else ""
+    raise PickleReadError(f"not a pickle file: it holds text ('{first}'){hint}", file=source)
+
+
 def _load(fh, source, nbytes):
     if nbytes == 0:
         raise PickleReadError("empty file, not a pickle", file=source)
@@ -183,6 +198,7 @@ def _load(fh, source, nbytes):
         if "truncated" in msg:
             raise PickleReadError("truncated pickle (the data ends before the STOP opcode); "
                                   "re-create or re-download the file", file=source) from None
+        _raise_if_text(fh, source)
         if "invalid load key" in msg:
             raise PickleReadError(f"not a pickle file ({msg})", file=source) from None
         raise PickleReadError(f"corrupt pickle ({msg})", file=source) from None
@@ -192,6 +208,7 @@ def _load(fh, source, nbytes):
         raise PickleReadError("corrupt pickle (asks for more memory than available)",
                               file=source) from None
     except Exception as exc:  # TypeError, ValueError, ... raised by allowed constructors
+        _raise_if_text(fh, source)
         raise PickleReadError(f"corrupt pickle ({type(exc).__name__}: {exc})", file=source) from None
     # Like pickle.load (and so the legacy evaluators), bytes after the STOP opcode are ignored.
     return obj

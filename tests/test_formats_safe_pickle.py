@@ -1,0 +1,259 @@
+"""The restricted unpickler: real numpy pickles load, malicious ones are refused and never run."""
+from __future__ import annotations
+
+import collections
+import io
+import os
+import pickle
+import struct
+import sys
+import types
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from posebench.errors import PosebenchError
+from posebench.formats.safe_pickle import PickleReadError, UnsafePickleError, safe_load, safe_loads
+
+
+def _sample():
+    return {
+        "gt_class_ids": np.array([1, 6, 3], dtype=np.int32),
+        "gt_RTs": np.tile(np.eye(4, dtype=np.float32), (3, 1, 1)),
+        "f64": np.linspace(0, 1, 7),
+        "fortran": np.asfortranarray(np.arange(6.0).reshape(2, 3)),
+        "bool": np.array([True, False]),
+        "u8": np.arange(5, dtype=np.uint8),
+        "strs": np.array(["ab", "c"]),
+        "objs": np.array(["x", None, 3], dtype=object),
+        "rec": np.zeros(2, dtype=[("x", "<f4"), ("y", ">i2")]),
+        "empty": np.zeros((0, 4, 4)),
+        "scalar_f32": np.float32(1.5),
+        "scalar_i64": np.int64(-3),
+        "scalar_bool": np.bool_(True),
+        "np_str": np.str_("hi"),
+        "dtype": np.dtype("<f8"),
+        "dtype_struct": np.dtype([("a", "u1"), ("b", "<f8", (2,))]),
+        "py": [1, 2.5, "s", None, True, (1, 2), {"k": b"bytes"}],
+        "set": {1, 2}, "frozenset": frozenset({"a"}), "complex": 1 + 2j,
+        "bytearray": bytearray(b"qq"), "ordered": collections.OrderedDict(a=1, b=2),
+        "big": 2 ** 100,
+    }
+
+
+def _assert_same(a, b):
+    assert type(a) is type(b), (type(a), type(b))
+    if isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        assert a.flags.f_contiguous == b.flags.f_contiguous
+        if a.dtype == object:
+            assert list(a) == list(b)
+        else:
+            np.testing.assert_array_equal(a, b)
+    elif isinstance(a, dict):
+        assert list(a) == list(b)
+        for k in a:
+            _assert_same(a[k], b[k])
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            _assert_same(x, y)
+    else:
+        assert a == b
+
+
+class _Numpy1Pickler(pickle._Pickler):
+    """Writes numpy globals with the numpy 1.x module spelling (``numpy.core.*``)."""
+
+    def save_global(self, obj, name=None):
+        name = name or getattr(obj, "__qualname__", None) or obj.__name__
+        mod = pickle.whichmodule(obj, name)
+        if mod.startswith("numpy._core"):
+            mod = "numpy.core" + mod[len("numpy._core"):]
+            if self.proto >= 4:
+                self.save(mod)
+                self.save(name)
+                self.write(pickle.STACK_GLOBAL)
+            else:
+                self.write(pickle.GLOBAL + f"{mod}\n{name}\n".encode())
+            self.memoize(obj)
+            return
+        super().save_global(obj, name)
+
+    dispatch = dict(pickle._Pickler.dispatch)
+    dispatch[types.FunctionType] = save_global  # python functions bypass self.save_global
+
+
+def _dumps_numpy1(obj, protocol):
+    buf = io.BytesIO()
+    _Numpy1Pickler(buf, protocol=protocol).dump(obj)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("protocol", range(0, pickle.HIGHEST_PROTOCOL + 1))
+def test_numpy2_pickles_roundtrip_all_protocols(protocol):
+    obj = _sample()
+    data = pickle.dumps(obj, protocol=protocol)
+    _assert_same(obj, safe_loads(data))
+
+
+@pytest.mark.parametrize("protocol", range(0, pickle.HIGHEST_PROTOCOL + 1))
+def test_numpy1_module_spelling_loads(protocol):
+    obj = _sample()
+    data = _dumps_numpy1(obj, protocol)
+    assert b"numpy.core.multiarray" in data and b"numpy._core" not in data
+    _assert_same(obj, safe_loads(data))
+
+
+def test_python2_era_pickle_with_latin1_buffers():
+    # Hand-assembled exactly as python 2 + numpy 1.x wrote a results dict (protocol 2): py2 str
+    # (SHORT_BINSTRING) keys and array buffers, numpy.core globals.
+    data = struct.pack("<2d", 1.5, -2.0)
+    dtype_f8 = (b"cnumpy\ndtype\nU\x02f8K\x00K\x01\x87R"
+                b"(K\x03U\x01<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tb")
+    arr = (b"cnumpy.core.multiarray\n_reconstruct\ncnumpy\nndarray\nK\x00\x85U\x01b\x87R"
+           b"(K\x01K\x02\x85" + dtype_f8 + b"\x89U\x10" + data + b"tb")
+    scal = b"cnumpy.core.multiarray\nscalar\n" + dtype_f8 + b"U\x08" + struct.pack("<d", 0.25) + b"\x86R"
+    pkl = b"\x80\x02}(U\x0bpred_scores" + arr + b"U\x05score" + scal + b"U\x04nameU\x03cupu."
+    out = safe_loads(pkl)
+    assert set(out) == {"pred_scores", "score", "name"}
+    np.testing.assert_array_equal(out["pred_scores"], [1.5, -2.0])
+    assert out["pred_scores"].dtype == np.float64
+    assert out["score"] == 0.25 and isinstance(out["score"], np.float64)
+    assert out["name"] == "cup"
+    # Plain pickle with the default ASCII decoding cannot read such a file: the latin1 matters.
+    bad = pkl.replace(b"U\x10" + data, b"U\x10" + b"\xff" * 16)
+    with pytest.raises(UnicodeDecodeError):
+        pickle.loads(bad)
+    assert safe_loads(bad)["pred_scores"].shape == (2,)
+
+
+class _Evil:
+    def __init__(self, func, *args):
+        self.func, self.args = func, args
+
+    def __reduce__(self):
+        return self.func, self.args
+
+
+def _payloads(marker):
+    import subprocess
+    cmd = f"touch {marker}"
+    code = f"open({str(marker)!r}, 'w').write('pwned')"
+    return {
+        "os.system": pickle.dumps(_Evil(os.system, cmd), protocol=2),
+        "eval": pickle.dumps(_Evil(eval, code), protocol=4),
+        "exec": pickle.dumps(_Evil(exec, code), protocol=0),
+        "subprocess": pickle.dumps(_Evil(subprocess.call, ["touch", str(marker)]), protocol=3),
+        # forbidden global nested deep inside an otherwise legitimate results dict
+        "nested": pickle.dumps({"gt_RTs": np.eye(4)[None], "x": [{"y": _Evil(eval, code)}]},
+                               protocol=5),
+    }
+
+
+@pytest.mark.parametrize("kind", ["os.system", "eval", "exec", "subprocess", "nested"])
+def test_malicious_pickles_are_refused_and_nothing_runs(tmp_path, kind):
+    marker = tmp_path / f"marker_{kind.replace('.', '_')}"
+    data = _payloads(marker)[kind]
+    path = tmp_path / "results_evil.pkl"
+    path.write_bytes(data)
+    with pytest.raises(UnsafePickleError) as ei:
+        safe_load(path)
+    msg = str(ei.value)
+    assert "\n" not in msg and str(path) in msg and "nothing in the file was run" in msg
+    assert isinstance(ei.value, PosebenchError) and ei.value.file == str(path)
+    assert not marker.exists()
+    # The payload is real: plain pickle does run it (this is what the unpickler prevents).
+    pickle.loads(data)
+    assert marker.exists()
+
+
+@pytest.mark.parametrize("module,name", [
+    ("builtins", "getattr"), ("builtins", "__import__"), ("posix", "system"),
+    ("numpy", "load"), ("numpy.testing._private.utils", "runstring"),
+    ("numpy", "ndarray.__reduce__"), ("numpy._core.multiarray", "_reconstruct.__globals__"),
+    ("copyreg", "_reconstructor"), ("collections", "namedtuple"), ("__main__", "Anything"),
+])
+def test_other_globals_are_refused_before_lookup(module, name):
+    data = b"\x80\x02c" + module.encode() + b"\n" + name.encode() + b"\n)R."
+    with pytest.raises(UnsafePickleError, match=f"'{module}.{name}'"):
+        safe_loads(data, source="x.pkl")
+
+
+def test_persistent_ids_are_refused():
+    data = b"\x80\x02U\x03abcQ."  # BINPERSID
+    with pytest.raises(UnsafePickleError, match="persistent id"):
+        safe_loads(data)
+
+
+def test_codecs_encode_only_latin1():
+    ok = b"\x80\x02c_codecs\nencode\nX\x02\x00\x00\x00abX\x06\x00\x00\x00latin1\x86R."
+    assert safe_loads(ok) == b"ab"
+    bad = ok.replace(b"X\x06\x00\x00\x00latin1", b"X\x0a\x00\x00\x00zlib_codec")
+    with pytest.raises(UnsafePickleError, match="_codecs.encode"):
+        safe_loads(bad, source="f.pkl")
+
+
+@pytest.mark.parametrize("protocol", [2, 4, 5])
+def test_every_truncation_gives_a_clear_error(tmp_path, protocol):
+    data = pickle.dumps(_sample(), protocol=protocol)
+    cuts = sorted(set(np.linspace(1, len(data) - 1, 60).astype(int).tolist()))
+    for cut in cuts:
+        with pytest.raises(PickleReadError) as ei:
+            safe_loads(data[:cut], source="results_x.pkl")
+        msg = str(ei.value)
+        assert msg.startswith("results_x.pkl: ") and "\n" not in msg
+        assert "truncated" in msg or "corrupt" in msg, msg
+    # most cuts are recognised as truncation specifically
+    n_trunc = 0
+    for cut in cuts:
+        try:
+            safe_loads(data[:cut])
+        except PickleReadError as err:
+            n_trunc += "truncated" in str(err)
+    assert n_trunc >= 0.8 * len(cuts)
+
+
+def test_not_a_pickle_and_empty_and_missing(tmp_path):
+    p = tmp_path / "results_a.pkl"
+    p.write_text("image_id,category\nx,y\n")
+    with pytest.raises(PickleReadError, match="not a pickle"):
+        safe_load(p)
+    p.write_bytes(b"")
+    with pytest.raises(PickleReadError, match="empty file"):
+        safe_load(p)
+    with pytest.raises(PickleReadError, match="cannot read"):
+        safe_load(tmp_path / "missing.pkl")
+
+
+def test_file_objects_are_accepted():
+    buf = io.BytesIO(pickle.dumps({"a": np.arange(3)}))
+    np.testing.assert_array_equal(safe_load(buf)["a"], np.arange(3))
+
+
+_scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(allow_nan=False),
+                     st.text(max_size=5), st.binary(max_size=5))
+_arrays = st.builds(lambda n, dt, seed: np.random.default_rng(seed).normal(size=n).astype(dt),
+                    st.integers(0, 5), st.sampled_from(["f4", "f8", "i4", "u1", "c16"]),
+                    st.integers(0, 1000))
+_values = st.recursive(st.one_of(_scalars, _arrays),
+                       lambda ch: st.one_of(st.lists(ch, max_size=3),
+                                            st.dictionaries(st.text(max_size=3), ch, max_size=3),
+                                            st.tuples(ch, ch)), max_leaves=12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_values, st.integers(0, pickle.HIGHEST_PROTOCOL))
+def test_property_allowed_content_roundtrips(value, protocol):
+    _assert_same(value, safe_loads(pickle.dumps(value, protocol=protocol)))
+    _assert_same(value, safe_loads(_dumps_numpy1(value, protocol)))
+
+
+def test_module_does_no_work_at_import():
+    import subprocess
+    code = ("import sys, posebench.formats.safe_pickle as sp; "
+            "assert sp._ALLOWED is None; assert 'numpy' not in sys.modules, 'numpy imported'; "
+            "sp.safe_loads(__import__('pickle').dumps({1}, protocol=2)); assert sp._ALLOWED")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
