@@ -319,6 +319,23 @@ def test_vectorised_equals_literal_legacy(seed, nocs, spread):
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0)
 
 
+def test_bit_identical_to_literal_legacy():
+    # The vectorised code issues the same numpy/BLAS operations per box as the literal reference,
+    # so on one machine the floats are identical, not merely close. This pins details that 1e-12
+    # cannot see, e.g. SPD's `arccos(..) * 180 / pi` versus NOCS's `theta *= 180 / pi`.
+    for nocs in (False, True):
+        RT1, s1, RT2, s2, sym = random_pairs(2024 + nocs, 150, nocs, 0.3)
+        for axis, f in IOU.items():
+            got = f(RT1, s1, RT2, s2, symmetric=sym)
+            ref = [slow_iou(RT1[i], s1[i], RT2[i], s2[i], sym[i], axis) for i in range(150)]
+            np.testing.assert_array_equal(got, ref)
+        for clip in (True, False):
+            deg, cm = legacy_pose_error(RT1, RT2, symmetric=sym, clip=clip)
+            ref = np.array([slow_pose_error(RT1[i], RT2[i], sym[i], clip) for i in range(150)])
+            np.testing.assert_array_equal(deg, ref[:, 0])
+            np.testing.assert_array_equal(cm, ref[:, 1])
+
+
 @settings(max_examples=15, deadline=None)
 @given(seed=SEEDS, nocs=st.booleans())
 def test_vectorised_equals_pure_python_loops(seed, nocs):
