@@ -205,6 +205,19 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, kind: str = "ap",
             ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes,
                     color="0.5")
 
+    legend_rows = math.ceil(len(scores) / 4)
+
+    def figure(nrows, ncols, panel_w, panel_h, title):
+        """A figure with fixed margins in inches (cheaper than a layout engine, and uniform
+        panels need nothing more): title on top, room for the legend below."""
+        top, bottom, left, right = 0.7, 0.55 + 0.22 * legend_rows, 0.55, 0.15
+        w, h = panel_w * ncols, panel_h * nrows + top + bottom
+        fig = Figure(figsize=(w, h))
+        fig.subplots_adjust(left=left / w, right=1 - right / w, top=1 - top / h,
+                            bottom=bottom / h, wspace=0.3, hspace=0.5)
+        fig.suptitle(title, fontsize=10, y=1 - 0.12 / h, va="top")
+        return fig
+
     def save(fig, stem):
         FigureCanvasAgg(fig)
         handles, labs = [], []
@@ -214,8 +227,8 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, kind: str = "ap",
                     handles.append(h)
                     labs.append(lab)
         if handles:
-            fig.legend(handles, labs, loc="outside lower center", ncol=min(4, len(handles)),
-                       fontsize=8, frameon=False)
+            fig.legend(handles, labs, loc="lower center", ncol=min(4, len(handles)),
+                       fontsize=8, frameon=False, bbox_to_anchor=(0.5, 0.0))
         for fmt in formats:
             path = out_dir / f"{stem}.{fmt}"
             meta = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt, {})
@@ -226,21 +239,18 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, kind: str = "ap",
                     from None
             written.append(path)
 
-    legend_h = 0.25 * math.ceil(len(scores) / 4)
     for family in families:
         panels = _panels(curves, family)
         ncols = min(4, len(panels))
         nrows = math.ceil(len(panels) / ncols)
-        fig = Figure(figsize=(3.0 * ncols, 2.6 * nrows + 0.4 + legend_h), layout="constrained")
-        fig.suptitle(f"{what} vs {FAMILIES[family][1]} ({subtitle})", fontsize=10)
+        fig = figure(nrows, ncols, 3.0, 2.6, f"{what} vs {FAMILIES[family][1]} ({subtitle})")
         for k, panel in enumerate(panels):
             draw(fig.add_subplot(nrows, ncols, k + 1), family, panel)
         save(fig, prefix + family)
 
     mean_fams = [f for f in families if "mean" in _panels(curves, f)]
     if mean_fams:
-        fig = Figure(figsize=(3.4 * len(mean_fams), 3.0 + 0.4 + legend_h), layout="constrained")
-        fig.suptitle(f"mean {what} ({subtitle})", fontsize=10)
+        fig = figure(1, len(mean_fams), 3.4, 2.9, f"mean {what} ({subtitle})")
         for k, family in enumerate(mean_fams):
             ax = fig.add_subplot(1, len(mean_fams), k + 1)
             draw(ax, family, "mean")
