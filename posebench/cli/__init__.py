@@ -20,6 +20,7 @@ import sys
 # name -> module. Add a line here when adding a command module.
 COMMANDS: dict[str, str] = {
     "demo": "posebench.cli.demo",
+    "score": "posebench.cli.score",
     "validate": "posebench.cli.validate",
     "table": "posebench.cli.table",
     "leaderboard": "posebench.cli.leaderboard",

@@ -1,0 +1,80 @@
+"""``posebench score PREDS --dataset D``: score a predictions folder under a named protocol.
+
+Prints the table (per category and the mean, the eight headline columns, the protocol in the
+title) and, with ``--out``, writes the JSON report (``docs/protocols.md``, "Output").
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub):
+    p = sub.add_parser(
+        "score", help="score predictions against a dataset's ground truth under a protocol",
+        description="Score a predictions folder (or file) against a dataset's ground truth. "
+                    "Prints the per-category table and optionally writes the JSON report.")
+    p.add_argument("preds", metavar="PREDS", help="predictions folder (*.csv + meta.json), a CSV "
+                   "file, or a folder of NOCS-style results_*.pkl (--format nocs-pkl)")
+    p.add_argument("--dataset", required=True, metavar="D",
+                   help="dataset name: wild6d, synth, real275, camera25")
+    p.add_argument("--data-root", metavar="DIR", default=None,
+                   help="dataset root (e.g. Wild6D's test_set/); not needed for nocs-pkl input")
+    p.add_argument("--protocol", metavar="P", default="exact",
+                   help="exact (default), nocs, nocs-fixed; see docs/protocols.md")
+    p.add_argument("--format", dest="fmt", choices=("auto", "csv", "nocs-pkl"), default="auto",
+                   help="input format (default: auto)")
+    p.add_argument("--out", metavar="FILE.json", default=None, help="write the JSON report here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no table; without --out the JSON report goes to stdout")
+    p.add_argument("--no-per-video", dest="per_video", action="store_false",
+                   help="skip the per-video breakdown")
+    p.set_defaults(func=run)
+    return p
+
+
+def _meta(evalset, args) -> dict:
+    meta = getattr(evalset, "meta", None)
+    if isinstance(meta, dict):
+        return dict(meta)
+    from pathlib import Path
+
+    path = Path(args.preds) / "meta.json"
+    if path.is_file():
+        from posebench.formats.predictions import read_meta
+
+        return dict(read_meta(path, dataset=args.dataset))
+    return {}
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+    from pathlib import Path
+
+    from posebench.errors import PosebenchError
+    from posebench.protocols import get_protocol
+
+    proto = get_protocol(args.protocol)  # unknown protocol: fail before reading anything
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and out.is_dir():
+        raise PosebenchError("--out must be a file path, not a folder", file=out)
+
+    from posebench.datasets import load_eval_set
+    from posebench.scoring import dumps, evaluate, format_table, to_json
+
+    evalset = load_eval_set(args.dataset, args.preds, data_root=args.data_root, fmt=args.fmt)
+    scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
+    report = to_json(scores, meta=_meta(evalset, args))
+    text = dumps(report)
+    if out is not None:
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(text + "\n", encoding="utf-8")
+        except OSError as exc:
+            raise PosebenchError(f"cannot write the report ({exc.strerror or exc})",
+                                 file=out) from None
+    if not args.quiet:
+        print(format_table(report))
+        if out is not None:
+            print(f"report written to {out}")
+    elif out is None:
+        print(text, file=sys.stdout)
+    return 0
