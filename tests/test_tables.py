@@ -273,3 +273,52 @@ def test_library_api_matches_cli(capsys):
     assert render(t, "markdown") == (GOLDEN / "wild6d-exact.md").read_text(encoding="utf-8")
     with pytest.raises(PosebenchError, match="unknown format"):
         render(t, "html")
+
+
+def test_headline_keys_agree_with_the_protocols():
+    from posebench.protocols.base import HEADLINE
+    from posebench.published import POSE_METRICS
+
+    assert POSE_METRICS == tuple(HEADLINE)
+
+
+def test_reads_what_posebench_score_writes(tmp_path, capsys):
+    """End to end on a real report of the harness: table, leaderboard and curves read it."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from posebench.leaderboard import check, make_entry, new_board
+    from posebench.plots import read_curves
+    from posebench.records import BoxTable, EvalSet
+    from posebench.scoring import dumps, score
+
+    rng = np.random.default_rng(3)
+    cats = ("bottle", "bowl", "camera", "laptop", "mug")
+    ids = [f"{c}/0001/1/{i}" for i in range(6) for c in cats]
+    cat = [i.split("/")[0] for i in ids]
+    n = len(ids)
+    R = Rotation.random(n, random_state=3).as_matrix()
+    t = np.c_[rng.uniform(-0.2, 0.2, (n, 2)), rng.uniform(0.5, 1.0, n)]
+    size = rng.uniform(0.05, 0.3, (n, 3))
+    gt = BoxTable.from_poses(ids, cat, R, t, size)
+    dR = Rotation.from_rotvec(rng.normal(scale=np.deg2rad(5), size=(n, 3))).as_matrix()
+    pred = BoxTable.from_poses(ids, cat, dR @ R, t + rng.normal(scale=0.01, size=(n, 3)),
+                               size * 1.05, score=rng.uniform(size=n))
+    report = score(EvalSet("wild6d", cats, sorted(set(ids)), gt, pred), "nocs-fixed",
+                   meta={"method": "tiny"})
+    path = tmp_path / "tiny.json"
+    path.write_text(dumps(report))
+
+    s = load_scores(path)
+    assert s.method == "tiny" and s.protocol == "nocs-fixed" and s.dataset == "wild6d"
+    assert set(s.categories) == set(cats)
+    code, out, err = run_cli(capsys, str(path), "--published", "reponet-wild6d", "--layout",
+                             "reponet-wild6d", "--format", "csv")
+    assert code == 0, err
+    row = next(r for r in csv.DictReader(io.StringIO(out)) if r["method"] == "tiny")
+    assert float(row["iou50"]) == pytest.approx(report["metrics"]["mean"]["iou50"], abs=0.051)
+    curves = read_curves(s)
+    assert set(curves) == {"iou", "degree", "cm"} and "mean" in curves["iou"]
+    board = new_board("wild6d", "nocs-fixed")
+    board["entries"].append(make_entry(s))
+    assert not any(f.failed for f in check(board, [s], 0.1))
