@@ -19,6 +19,9 @@ MAX_TRANSLATION_M = 20.0
 #: A box extent above this (metres) is refused as "looks like millimetres".
 MAX_SIZE_M = 5.0
 
+#: ``|det M - 1|`` below which ``M`` is taken as a pure rotation (``s = 1`` exactly).
+DET_ONE_TOL = 1e-9
+
 Problem = tuple  # (row_index: int, field: str, message: str)
 
 
@@ -108,7 +111,9 @@ def metric_from_legacy(RT, scale):
 
     Convention: ``RT[:3, :3] = s * R`` (NOCS-normalised ``scale``, ``s`` = metric diagonal) or
     ``R`` itself (metric ``scale``, ``s = 1``); both give ``R = M / cbrt(det M)``,
-    ``size = scale * cbrt(det M)``, ``t = RT[:3, 3]``.
+    ``size = scale * cbrt(det M)``, ``t = RT[:3, 3]``. When ``|det M - 1| <=``
+    :data:`DET_ONE_TOL` the matrix is taken as a pure rotation and ``R = M``, ``size = scale``
+    bit for bit.
 
     Args:
         RT: ``(N, 4, 4)``. scale: ``(N, 3)``.
@@ -139,6 +144,8 @@ def metric_from_legacy(RT, scale):
             msg = f"not a pose: bottom row is {_fmt(RT[i, 3])}, expected [0 0 0 1]"
         problems.append((int(i), "RT", msg))
     c = np.cbrt(np.where(ok, det, 1.0))
+    # A pure rotation (det 1 to rounding) is kept bit for bit: metric scales stay as stored.
+    c = np.where(np.abs(det - 1.0) <= DET_ONE_TOL, 1.0, c)
     R = np.where(ok[:, None, None], Mf / c[:, None, None], np.eye(3))
     t = RT[:, :3, 3].copy()
     size = scale * c[:, None]
