@@ -10,7 +10,6 @@ for pose metrics; a missing cell is ``None``, never 0; a bound such as ``<=22.3`
 from __future__ import annotations
 
 import csv
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -137,10 +136,7 @@ def parse_cell(text: str, *, file=None, row=None, field=None) -> PublishedValue 
             f"cannot read {text!r}: write a number as printed (e.g. 12.3), a bound (e.g. <=22.3), "
             "or leave the cell empty when the paper reports nothing", file=file, row=row,
             field=field)
-    value = float(m.group(2))
-    if not math.isfinite(value):  # pragma: no cover - the pattern only admits finite decimals
-        raise PosebenchError("number is not finite", file=file, row=row, field=field)
-    return PublishedValue(value=value, text=m.group(2), qualifier=m.group(1) or "")
+    return PublishedValue(value=float(m.group(2)), text=m.group(2), qualifier=m.group(1) or "")
 
 
 def available(directory: str | Path | None = None) -> list[str]:

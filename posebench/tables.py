@@ -92,9 +92,13 @@ class Scores:
 
     @property
     def protocol_id(self) -> str:
-        """``protocol`` with its version, e.g. ``"exact v1"`` (just the name without one)."""
-        return self.protocol if self.protocol_version is None else \
-            f"{self.protocol} v{self.protocol_version}"
+        """``protocol`` with its version, e.g. ``"exact v1"`` (see :func:`protocol_label`)."""
+        return protocol_label(self.protocol, self.protocol_version)
+
+
+def protocol_label(protocol: str, version: str | None) -> str:
+    """``"exact v1"``; just the name when the version is unknown (published numbers)."""
+    return protocol if version is None else f"{protocol} v{version}"
 
 
 def load_scores(path: str | Path, name: str | None = None) -> Scores:
@@ -201,6 +205,7 @@ class Row:
     categories: tuple[str, ...]
     cells: dict
     origin: str
+    posebench_version: str | None = None
     notes: list = field(default_factory=list)
 
 
@@ -220,7 +225,7 @@ class Table:
     lines: list  # notes printed under the table
 
 
-def _protocol_note(row: Row, posebench_version: str | None = None) -> str:
+def _protocol_note(row: Row) -> str:
     if row.source == "paper":
         if row.protocol == "unknown":
             return "protocol unknown (the paper does not say which evaluation code produced " \
@@ -229,13 +234,12 @@ def _protocol_note(row: Row, posebench_version: str | None = None) -> str:
             "from the evaluation code the numbers most likely came from (see "
             "results/published/README.md)" if row.protocol_basis == "inferred" else
             "by the paper")
-    v = f", posebench {posebench_version}" if posebench_version else ""
+    v = f", posebench {row.posebench_version}" if row.posebench_version else ""
     return f"protocol {_protocol_id(row)} (computed{v})"
 
 
 def _protocol_id(row: Row) -> str:
-    return row.protocol if row.protocol_version is None else \
-        f"{row.protocol} v{row.protocol_version}"
+    return protocol_label(row.protocol, row.protocol_version)
 
 
 def build_table(scores: list[Scores], published: list[PublishedTable] | None = None, *,
@@ -319,17 +323,17 @@ def build_table(scores: list[Scores], published: list[PublishedTable] | None = N
                 cells[c] = Cell("", None)
             else:
                 text = f"{v:.{decimals}f}"
-                if text.lstrip("-").strip("0.") == "":  # -0.0 -> 0.0
-                    text = text.lstrip("-")
+                if float(text) == 0.0:
+                    text = text.lstrip("-")  # never show -0.0
                 cells[c] = Cell(text, float(text))
         cats = s.categories if category == "mean" else (category,)
         rows.append(Row(label=s.method, source="scored", source_text="scored",
                         protocol=s.protocol, protocol_version=s.protocol_version,
                         protocol_basis="computed", categories=cats,
-                        cells=cells, origin=str(s.path)))
+                        cells=cells, origin=str(s.path), posebench_version=s.posebench_version))
 
     for c in cols:
-        if all(c not in (p.metrics) for p in published) and \
+        if all(c not in p.metrics for p in published) and \
                 all(c not in s.metrics[category] for s in scores):
             raise PosebenchError(f"unknown column {c!r}: no score file or published table has it")
 
@@ -372,10 +376,9 @@ def build_table(scores: list[Scores], published: list[PublishedTable] | None = N
             footnotes[by_text[text]] = text
         row.notes.append(by_text[text])
 
-    versions = {str(s.path): s.posebench_version for s in scores}
     if mixed:
         for r in rows:
-            note(r, _protocol_note(r, versions.get(r.origin)))
+            note(r, _protocol_note(r))
     if category == "mean" and len(rows) > 1:
         ref = next((r.categories for r in rows if r.source == "scored"), rows[0].categories)
         for r in rows:

@@ -124,7 +124,7 @@ def test_add_replaces_and_reports_changes(board, tmp_path, capsys):
         d["metrics"]["mean"]["iou50"] += 1.25
     code, out, _ = lb(capsys, "add", str(edited(tmp_path, A, "a.json", better)), "--board",
                       str(board), "--date", "2024-01-02")
-    assert code == 0 and "replaced 'Baseline-A'" in out and "mean/iou50:" in out
+    assert code == 0 and "replaced 'Baseline-A'" in out and "mean/iou50 rose" in out
     data = load_board(board)
     assert [e["method"] for e in data["entries"]] == ["Baseline-A", "RePoNet-repro"]
     a = data["entries"][0]

@@ -70,8 +70,8 @@ def _board_for(args, scores):
 
 def run_add(args) -> int:
     from posebench.errors import PosebenchError
-    from posebench.leaderboard import (add_entry, check_compatible, load_board, make_entry,
-                                       new_board, save_board)
+    from posebench.leaderboard import (add_entry, check, check_compatible, load_board,
+                                       make_entry, new_board, save_board)
     from posebench.tables import load_many
 
     scores = load_many(args.scores, args.name)
@@ -80,19 +80,18 @@ def run_add(args) -> int:
             new_board(group[0].dataset, group[0].protocol)
         for s in group:
             check_compatible(board, s, path)
+            old = [e for e in board["entries"] if e["method"] == s.method]
+            # what changed: the findings of a zero-tolerance check against the old entry
+            changes = [f for f in check({**board, "entries": old}, [s], 0.0) if f.metric]
             entry = make_entry(s, args.date)
-            old = add_entry(board, entry)
+            add_entry(board, entry)
             verb = "replaced" if old else "added"
             print(f"{verb} {s.method!r} on {path} ({board['dataset']}, {board['protocol']})")
             if entry["hash_of"] == "score-metrics":
                 print(f"  note: {s.path} carries no predictions hash; recorded a hash of its "
                       "metrics instead")
-            if old:
-                for cat, vals in entry["scores"].items():
-                    for k in board["tracked_metrics"]:
-                        a, b = old["scores"].get(cat, {}).get(k), vals.get(k)
-                        if a is not None and b is not None and abs(a - b) > 1e-9:
-                            print(f"  {cat}/{k}: {a:.2f} -> {b:.2f} ({b - a:+.2f})")
+            for f in changes:
+                print(f"  {f.message.split(';')[0]}")
         try:
             save_board(board, path)
         except OSError as err:
@@ -129,10 +128,10 @@ def run_check(args) -> int:
 
 
 def run_show(args) -> int:
+    from pathlib import Path
+
     from posebench.leaderboard import load_board
     from posebench.tables import Scores, build_table, render
-
-    from pathlib import Path
 
     path = Path(args.board)
     board = load_board(path)
