@@ -56,6 +56,7 @@ _HEAD_TEX = {"iou25": r"IoU$_{25}$", "iou50": r"IoU$_{50}$", "iou75": r"IoU$_{75
              "10deg10cm": r"10$^\circ$10\,cm", "mean": "Avg"}
 _QUAL_MD = {"<=": "≤", ">=": "≥", "<": "<", ">": ">"}
 _QUAL_TEX = {"<=": r"$\leq$", ">=": r"$\geq$", "<": "$<$", ">": "$>$"}
+_QUAL_CSV = {q: q for q in _QUAL_MD}  # the published CSV notation
 
 
 # --------------------------------------------------------------------------------------------
@@ -444,6 +445,16 @@ def render(table: Table, fmt: str = "markdown") -> str:
     raise PosebenchError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
 
 
+def _format_cell(x: Cell, missing: str, qualifiers: dict, bold: str) -> str:
+    """A cell's text: ``missing`` when there is no value, else the number, wrapped in the
+    ``bold`` format string when it is the column's best, prefixed with its qualifier's
+    rendering (bounds are never best)."""
+    if x.value is None:
+        return missing
+    text = bold.format(x.text) if x.best else x.text
+    return qualifiers[x.qualifier] + text if x.qualifier else text
+
+
 def _md_escape(s: str) -> str:
     return s.replace("\\", "\\\\").replace("|", "\\|").replace("*", "\\*").replace("_", "\\_")
 
@@ -454,14 +465,7 @@ def _render_markdown(t: Table) -> str:
            "|" + "|".join([":---", ":---"] + ["---:"] * len(t.columns)) + "|"]
     for r in t.rows:
         label = _md_escape(r.label) + "".join(f"[^{m}]" for m in r.notes)
-        cells = []
-        for c in t.columns:
-            x = r.cells[c]
-            if x.value is None:
-                cells.append("–")
-                continue
-            s = _QUAL_MD[x.qualifier] + x.text if x.qualifier else x.text
-            cells.append(f"**{s}**" if x.best else s)
+        cells = [_format_cell(r.cells[c], "–", _QUAL_MD, "**{}**") for c in t.columns]
         out.append("| " + " | ".join([label, r.source_text] + cells) + " |")
     out.append("")
     out.extend(t.lines)
@@ -490,15 +494,7 @@ def _render_latex(t: Table) -> str:
             out.append(r"\hline")
         prev = r.source
         label = _tex_escape(r.label) + (f"$^{{{','.join(r.notes)}}}$" if r.notes else "")
-        cells = []
-        for c in t.columns:
-            x = r.cells[c]
-            if x.value is None:
-                cells.append("--")
-                continue
-            s = x.text
-            s = rf"\textbf{{{s}}}" if x.best else s
-            cells.append(_QUAL_TEX[x.qualifier] + s if x.qualifier else s)
+        cells = [_format_cell(r.cells[c], "--", _QUAL_TEX, r"\textbf{{{}}}") for c in t.columns]
         out.append(" & ".join([label, _tex_escape(r.source_text)] + cells) + r" \\")
     out.append(r"\hline")
     out.append(r"\end{tabular}")
@@ -514,8 +510,7 @@ def _render_csv(t: Table) -> str:
     w.writerow(["method", "source", "dataset", "aggregate", "categories", "protocol",
                 "protocol_version", "protocol_basis"] + list(t.columns))
     for r in t.rows:
-        cells = [(x.qualifier + x.text) if x.value is not None else "" for x in
-                 (r.cells[c] for c in t.columns)]
+        cells = [_format_cell(r.cells[c], "", _QUAL_CSV, "{}") for c in t.columns]
         w.writerow([r.label, r.source_text, t.dataset, t.aggregate, " ".join(r.categories),
                     r.protocol, r.protocol_version or "", r.protocol_basis] + cells)
     return buf.getvalue()
