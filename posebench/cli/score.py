@@ -72,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
             raise PosebenchError(f"cannot write the report ({exc.strerror or exc})",
                                  file=out) from None
     if not args.quiet:
+        for note in report["notes"]:
+            print(f"posebench: note: {note}", file=sys.stderr)
         print(format_table(report))
         if out is not None:
             print(f"report written to {out}")

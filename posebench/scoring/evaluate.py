@@ -36,6 +36,7 @@ class Scores:
             ``"pose_gated_gt"``, ``"pose_gated_pred"`` when ``pose_gated`` is set.
         per_video: ``{video: {...}}`` headline numbers per video (Wild6D-style ids), or ``None``.
         counts: the report's ``counts`` (see ``docs/protocols.md``).
+        notes: the loader's notes (``EvalSet.info["notes"]``: what was ignored and why).
         timings: seconds per stage (not part of the report).
     """
 
@@ -48,6 +49,7 @@ class Scores:
     n: dict
     per_video: dict | None
     counts: dict
+    notes: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
 
     def mean(self, table: dict) -> dict:
@@ -194,9 +196,11 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
     timings["per_video"] = time.perf_counter() - t0
 
     counts = _counts(evalset, lay, n, gate_pred, gate_gt, proto)
+    info = getattr(evalset, "info", None) or {}
+    notes = [str(x) for x in info.get("notes", [])]
     return Scores(protocol=proto, dataset=evalset.dataset, categories=lay.categories,
                   iou=iou, pose=pose, pose_gated=pose_g, n=n, per_video=videos,
-                  counts=counts, timings=timings)
+                  counts=counts, notes=notes, timings=timings)
 
 
 def _headline_indices(proto) -> dict:

@@ -94,6 +94,7 @@ def to_json(scores, *, meta: dict | None = None) -> dict:
         "accuracy": _table(scores, "acc", scores.pose),
         "recall": _table(scores, "recall", scores.pose),
         "counts": scores.counts,
+        "notes": list(scores.notes),
         "categories": list(scores.categories),
         "protocol_info": proto.info(),
         "meta": meta,
