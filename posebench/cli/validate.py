@@ -2,9 +2,10 @@
 
 Lists every problem of a submission, one line each (``error: <file>, row <n>, field '<col>':
 <what is wrong>``), then warnings about what will be ignored (predictions on frames that are not
-evaluation frames, skipped files, ...), then one summary line. Exit code 2 if there is any
-problem, 0 otherwise. Problems go to stdout (they are the report); a fatal error (unknown
-dataset, missing folder) is the usual single ``posebench: error: ...`` line on stderr.
+evaluation frames, skipped files, ...), then one summary line (``OK: ...`` / ``FAILED: ...``), all
+on stdout. Exit code 2 if there is any problem, 0 otherwise; with problems, stderr gets the
+usual single ``posebench: error: ...`` line (their number and the first one). A fatal error
+(unknown dataset, missing folder, unreadable data root) is that single stderr line alone.
 """
 from __future__ import annotations
 
@@ -31,6 +32,8 @@ def register(sub):
 
 
 def run(args) -> int:
+    import sys
+
     from posebench.datasets import check_submission
 
     problems, es = check_submission(args.dataset, args.preds, data_root=args.data_root,
@@ -60,6 +63,9 @@ def run(args) -> int:
         parts.append(f"{c['files_skipped']} file(s) skipped")
     if problems:
         print(f"FAILED: {len(problems)} problem(s) in {len(files)} file(s); " + "; ".join(parts))
+        sys.stdout.flush()
+        print(f"posebench: error: validation failed with {len(problems)} problem(s); first: "
+              f"{problems[0]}", file=sys.stderr)
         return 2
     print("OK: no problems; " + "; ".join(parts))
     return 0
