@@ -150,7 +150,7 @@ def resolve(name_or_path: str | Path, directory: str | Path | None = None) -> Pa
     p = Path(name_or_path)
     if p.suffix.lower() == ".csv" or p.is_file():
         if not p.is_file():
-            raise PosebenchError("no such file", file=p)
+            raise PosebenchError("not a file" if p.exists() else "no such file", file=p)
         return p
     d = Path(directory) if directory is not None else PUBLISHED_DIR
     cand = d / f"{name_or_path}.csv"
@@ -184,6 +184,8 @@ def load_published(name_or_path: str | Path, directory: str | Path | None = None
             records = list(reader)
     except UnicodeDecodeError as err:
         raise PosebenchError(f"not UTF-8 text ({err.reason})", file=path) from None
+    except OSError as err:
+        raise PosebenchError(f"cannot read: {err.strerror or err}", file=path) from None
     except csv.Error as err:
         raise PosebenchError(f"malformed CSV: {err}", file=path) from None
 

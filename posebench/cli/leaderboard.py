@@ -78,6 +78,7 @@ def run_add(args) -> int:
     for path, group in _board_for(args, scores).items():
         board = load_board(path) if path.exists() else \
             new_board(group[0].dataset, group[0].protocol)
+        report = []  # printed once the board is safely written
         for s in group:
             check_compatible(board, s, path)
             old = [e for e in board["entries"] if e["method"] == s.method]
@@ -86,16 +87,17 @@ def run_add(args) -> int:
             entry = make_entry(s, args.date)
             add_entry(board, entry)
             verb = "replaced" if old else "added"
-            print(f"{verb} {s.method!r} on {path} ({board['dataset']}, {board['protocol']})")
+            report.append(f"{verb} {s.method!r} on {path} ({board['dataset']}, "
+                          f"{board['protocol']})")
             if entry["hash_of"] == "score-metrics":
-                print(f"  note: {s.path} carries no predictions hash; recorded a hash of its "
-                      "metrics instead")
-            for f in changes:
-                print(f"  {f.message.split(';')[0]}")
+                report.append(f"  note: {s.path} carries no predictions hash; recorded a hash of "
+                              "its metrics instead")
+            report += [f"  {f.message.split(';')[0]}" for f in changes]
         try:
             save_board(board, path)
         except OSError as err:
             raise PosebenchError(f"cannot write: {err.strerror or err}", file=path) from None
+        print("\n".join(report))
     return 0
 
 
