@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "table": "posebench.cli.table",
     "leaderboard": "posebench.cli.leaderboard",
     "plot": "posebench.cli.plot",
+    "synth": "posebench.cli.synth",
 }
 
 

@@ -20,3 +20,7 @@ Convention: see ``docs/conventions.md`` and ``docs/synth.md``. Object frame as N
 centred on the tight box, mug handle along +x), pose ``x_cam = R @ x_obj + t`` in the OpenCV
 camera frame, metres, pixel centres at integer ``(u, v)``.
 """
+
+#: Default number of videos per category and frames per video of ``posebench synth``.
+DEFAULT_VIDEOS = 2
+DEFAULT_FRAMES = 6

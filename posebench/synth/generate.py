@@ -31,7 +31,7 @@ import numpy as np
 
 from posebench.errors import PosebenchError
 from posebench.records import NOCS_CATEGORIES
-from posebench.synth import layout
+from posebench.synth import DEFAULT_FRAMES, DEFAULT_VIDEOS, layout
 
 __all__ = ["DEFAULTS", "GenerationReport", "generate", "default_split", "SYNTH_FORMAT_VERSION"]
 
@@ -39,7 +39,7 @@ __all__ = ["DEFAULTS", "GenerationReport", "generate", "default_split", "SYNTH_F
 SYNTH_FORMAT_VERSION = 1
 
 #: Default number of videos per category and frames per video.
-DEFAULTS = {"videos": 2, "frames": 6}
+DEFAULTS = {"videos": DEFAULT_VIDEOS, "frames": DEFAULT_FRAMES}
 
 _SPLIT_CODE = {"train": 0, "test": 1}
 

@@ -1,0 +1,70 @@
+"""``posebench synth OUT --preset camera|wild``: generate the procedural benchmark; or
+``posebench synth --preview PATH``: write a PNG contact sheet of generated data.
+
+The data is written in the Wild6D layout (``docs/synth.md``): the test split to
+``OUT/test_set/`` (score it with ``posebench score PREDS --dataset synth --data-root
+OUT/test_set``), the train split to ``OUT/<cat>/...``; ``OUT/synth.json`` records how.
+"""
+from __future__ import annotations
+
+
+def register(sub):
+    from posebench.synth import DEFAULT_FRAMES, DEFAULT_VIDEOS
+
+    p = sub.add_parser(
+        "synth", help="generate the procedural synth benchmark (Wild6D layout), or preview it",
+        description="Generate posebench's procedural RGB-D benchmark in the Wild6D file layout: "
+                    "the 'camera' preset (clean, fully labelled; the CAMERA25 stand-in) or the "
+                    "'wild' preset (cluttered, noisy, videos; the Wild6D stand-in). Or, with "
+                    "--preview, write a PNG contact sheet of generated data.")
+    p.add_argument("out", nargs="?", metavar="OUT", help="output folder")
+    p.add_argument("--preset", default="wild", metavar="NAME",
+                   help="camera or wild (default wild)")
+    p.add_argument("--split", default=None, metavar="SPLIT",
+                   help="train or test (default: train for camera, test for wild); test goes "
+                        "to OUT/test_set/, train to OUT/<cat>/")
+    p.add_argument("--videos", type=int, default=None, metavar="N",
+                   help=f"videos per category (default {DEFAULT_VIDEOS})")
+    p.add_argument("--frames", type=int, default=None, metavar="F",
+                   help=f"frames per video (default {DEFAULT_FRAMES})")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    p.add_argument("--categories", nargs="+", default=None, metavar="CAT",
+                   help="categories (space or comma separated; default: camera all six NOCS "
+                        "categories, wild the five Wild6D ones)")
+    p.add_argument("--force", action="store_true",
+                   help="replace this split if OUT already holds it")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--preview", metavar="PATH", default=None,
+                   help="instead of generating: write a contact sheet of the videos under PATH")
+    p.add_argument("-o", "--output", metavar="PNG", default=None,
+                   help="contact sheet file for --preview (default synth-preview.png)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from posebench.errors import PosebenchError
+
+    if args.preview is not None:
+        if args.out is not None:
+            raise PosebenchError("give either OUT (to generate) or --preview PATH, not both",
+                                 field="preview")
+        from posebench.synth.preview import contact_sheet
+
+        path = contact_sheet(args.preview, args.output)
+        print(f"wrote the contact sheet {path}")
+        return 0
+    if args.out is None:
+        raise PosebenchError("missing the output folder OUT (or pass --preview PATH)",
+                             field="OUT")
+    cats = None
+    if args.categories is not None:
+        cats = [c.strip().lower() for arg in args.categories for c in arg.split(",") if c.strip()]
+    from posebench.synth.generate import generate
+
+    rep = generate(args.out, args.preset, args.split, args.videos, args.frames, args.seed, cats,
+                   force=args.force, progress=not args.quiet)
+    print(rep.summary())
+    if rep.split == "test":
+        print(f"score predictions with: posebench score PREDS --dataset synth --data-root {rep.root}")
+    return 0
