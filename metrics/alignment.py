@@ -570,8 +570,10 @@ def _ransac_group(srcs, dsts, rngs, P: _Params) -> list:
         done = (n_drawn >= need) | (n_drawn >= P.max_iterations)
         active[act[done]] = False
 
-    # Local optimisation: refit on the inliers; a refit is accepted while the truncated
-    # quadratic cost at the current model's (dst-side) threshold does not increase.
+    # Local optimisation: refit on the inliers until the inlier set is a fixed point (the
+    # model is then the least-squares fit of exactly the inliers it reports). At a fixed
+    # threshold a refit cannot increase the truncated quadratic cost sum_i min(r_i^2, T^2)
+    # (majorise-minimise); the check below only guards against rounding and degeneracy.
     have = np.isfinite(best_cost)
     cur_s, cur_R, cur_t = best_s, best_R, best_t
     refining = have.copy()
@@ -579,16 +581,16 @@ def _ransac_group(srcs, dsts, rngs, P: _Params) -> list:
     for _ in range(P.refine_iterations):
         if not refining.any():
             break
-        thr2 = (k2 * cur_s ** 2)[:, None]
+        thr2 = (k2 * cur_s ** 2)[:, None]  # the current model's dst-side threshold
         mask = (Q < thr2) & valid
         cost_cur = np.minimum(Q, thr2).sum(axis=1)
         s2, R2, t2, ok2 = _moments_solve(F, mask.astype(np.float64), P.with_scale, fixed)
         if P.with_scale:
             ok2 &= (s2 > _SCALE_RANGE[0]) & (s2 < _SCALE_RANGE[1])
         Q2 = np.matmul(_coefficients(s2, R2, t2, per_source_unit=False)[:, None, :], F)[:, 0]
-        mask2 = (Q2 < thr2) & valid
         cost_new = np.minimum(Q2, thr2).sum(axis=1)
-        accept = refining & ok2 & (cost_new <= cost_cur)
+        accept = refining & ok2 & (cost_new <= cost_cur * (1 + 1e-12))
+        mask2 = (Q2 < (k2 * s2 ** 2)[:, None]) & valid  # the new model's own inliers
         cur_s = np.where(accept, s2, cur_s)
         cur_R = np.where(accept[:, None, None], R2, cur_R)
         cur_t = np.where(accept[:, None], t2, cur_t)
