@@ -26,7 +26,6 @@ def _compare(got, ref):
         np.testing.assert_allclose(100 * np.mean(got, axis=0), 100 * ref[-1], atol=1e-9, rtol=0)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("ties", [False, True])
 def test_golden_against_loop_reference(ties):
     es = results_to_evalset(make_results(707 + ties, n_images=8, ties=ties, max_objects=4))

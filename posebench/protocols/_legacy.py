@@ -72,12 +72,12 @@ class LegacyProtocol(Protocol):
         thr = np.asarray(thresholds, dtype=np.float64).reshape((-1,) + (1,) * np.ndim(iou))
         return np.asarray(iou)[None] > thr  # strict; NaN never matches
 
-    def pose_cond(self, deg, cm, degrees, cms):
+    def pose_factors(self, deg, cm, degrees, cms):
+        # "if deg > d or cm > c: continue" -> a pair passes unless one test fails (NaN passes).
         nd = np.ndim(deg)
-        d = np.asarray(degrees, dtype=np.float64).reshape((-1, 1) + (1,) * nd)
-        c = np.asarray(cms, dtype=np.float64).reshape((1, -1) + (1,) * nd)
-        out = ~((np.asarray(deg)[None, None] > d) | (np.asarray(cm)[None, None] > c))
-        return out.reshape((-1,) + np.shape(deg))
+        d = np.asarray(degrees, dtype=np.float64).reshape((-1,) + (1,) * nd)
+        c = np.asarray(cms, dtype=np.float64).reshape((-1,) + (1,) * nd)
+        return ~(np.asarray(deg)[None] > d), ~(np.asarray(cm)[None] > c)
 
     def iou_pref(self, iou, gt_rank):
         # argsort(row, stable)[::-1]: descending IoU, equal IoU -> later GT first.

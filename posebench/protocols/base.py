@@ -109,10 +109,18 @@ class Protocol:
         """``(T, *iou.shape)`` bool: may the pair match at IoU threshold ``thresholds[t]``."""
         raise NotImplementedError
 
+    def pose_factors(self, deg: np.ndarray, cm: np.ndarray, degrees: np.ndarray,
+                     cms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pose condition is a conjunction of a rotation and a translation test:
+        returns ``(deg_ok (D, *deg.shape), cm_ok (C, *cm.shape))`` bool."""
+        raise NotImplementedError
+
     def pose_cond(self, deg: np.ndarray, cm: np.ndarray, degrees: np.ndarray,
                   cms: np.ndarray) -> np.ndarray:
-        """``(D * C, *deg.shape)`` bool, threshold pairs in row-major (degree, cm) order."""
-        raise NotImplementedError
+        """``(D * C, *deg.shape)`` bool: may the pair match at threshold pair ``(d, c)``;
+        pairs in row-major (degree, cm) order."""
+        a, b = self.pose_factors(deg, cm, degrees, cms)
+        return (a[:, None] & b[None, :]).reshape((-1,) + np.shape(deg))
 
     # ----- orders --------------------------------------------------------------------------
     def iou_pref(self, iou: np.ndarray, gt_rank: np.ndarray) -> tuple[np.ndarray, ...]:

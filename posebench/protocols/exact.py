@@ -79,12 +79,11 @@ class ExactProtocol(Protocol):
         thr = np.asarray(thresholds, dtype=np.float64).reshape((-1,) + (1,) * iou.ndim)
         return (iou[None] >= thr) & (iou[None] > 0)
 
-    def pose_cond(self, deg, cm, degrees, cms):
+    def pose_factors(self, deg, cm, degrees, cms):
         nd = np.ndim(deg)
-        d = np.asarray(degrees, dtype=np.float64).reshape((-1, 1) + (1,) * nd)
-        c = np.asarray(cms, dtype=np.float64).reshape((1, -1) + (1,) * nd)
-        out = (np.asarray(deg)[None, None] <= d) & (np.asarray(cm)[None, None] <= c)
-        return out.reshape((-1,) + np.shape(deg))
+        d = np.asarray(degrees, dtype=np.float64).reshape((-1,) + (1,) * nd)
+        c = np.asarray(cms, dtype=np.float64).reshape((-1,) + (1,) * nd)
+        return np.asarray(deg)[None] <= d, np.asarray(cm)[None] <= c
 
     def iou_pref(self, iou, gt_rank):
         return (np.asarray(gt_rank), -np.asarray(iou))

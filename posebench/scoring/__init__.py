@@ -17,7 +17,7 @@ Typical use::
 """
 from __future__ import annotations
 
-from posebench.scoring.evaluate import Scores, evaluate
+from posebench.scoring.engine import Scores, evaluate
 from posebench.scoring.report import dumps, format_table, to_json
 
 

@@ -9,6 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 
+#: Above this many thresholds, identical true-positive rows are evaluated once.
+_DEDUP_MIN_ROWS = 32
+
+
 def _ratio(num: np.ndarray, den) -> np.ndarray:
     num = np.asarray(num, dtype=np.float64)
     if den == 0:
@@ -31,8 +35,17 @@ def category_numbers(protocol, scores: np.ndarray, tp: np.ndarray, n_gt: int) ->
     """
     tp = np.asarray(tp, dtype=bool)
     n_tp = tp.sum(axis=-1)
-    ap = protocol.average_precision(np.asarray(scores, dtype=np.float64), tp, int(n_gt))
-    ap = np.broadcast_to(np.asarray(ap, dtype=np.float64), n_tp.shape).copy()
+    scores = np.asarray(scores, dtype=np.float64)
+    if tp.ndim == 2 and tp.shape[0] > _DEDUP_MIN_ROWS and tp.shape[1] > 0:
+        # Many thresholds give the same true positives: compute each distinct row once.
+        packed = np.ascontiguousarray(np.packbits(tp, axis=1))
+        keys = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        ap = np.asarray(protocol.average_precision(scores, tp[first], int(n_gt)),
+                        dtype=np.float64)[inverse.ravel()]
+    else:
+        ap = protocol.average_precision(scores, tp, int(n_gt))
+        ap = np.broadcast_to(np.asarray(ap, dtype=np.float64), n_tp.shape).copy()
     return {
         "ap": ap,
         "acc": _ratio(n_tp, tp.shape[-1]),

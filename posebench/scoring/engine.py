@@ -135,12 +135,14 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
     n_pose = len(D) * len(Cm)
     pose_pref = proto.pose_pref(pv.deg, pv.cm, gt_rank_p)
 
-    def pose_cond(pk):
-        return proto.pose_cond(pv.deg[pk], pv.cm[pk], D, Cm)
+    def pose_cond(pk, gated=False):
+        a, b = proto.pose_factors(pv.deg[pk], pv.cm[pk], D, Cm)
+        if gated:
+            a &= (gate_pred[lay.pair_pred[pk]] & gate_gt[lay.pair_gt[pk]])[None]
+        return (a[:, None] & b[None, :]).reshape((n_pose,) + np.shape(pk))
 
     def gated_pose_cond(pk):
-        ok = gate_pred[lay.pair_pred[pk]] & gate_gt[lay.pair_gt[pk]]
-        return pose_cond(pk) & ok[None]
+        return pose_cond(pk, gated=True)
 
     tp_pose, _ = greedy_match(lay, pose_pref, gated_pose_cond if proto.gate_pose else pose_cond,
                               n_pose)

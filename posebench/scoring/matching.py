@@ -69,6 +69,16 @@ def greedy_match(layout: Layout, pref_keys: tuple[np.ndarray, ...],
         # Global GT ids of each group's GTs, by local index.
         g0 = pair_gt[PI[:, 0, 0]]                                # any GT of the group
         GID = (g0 - gt_rank[g0])[:, None] + np.arange(n)
+        if n == 1:
+            # One GT per group: the first prediction (in order) whose condition holds takes it.
+            taken = np.zeros((n_thr, B), dtype=bool)
+            for k in range(P):
+                a = int(np.count_nonzero(g_size > k))           # the first `a` slots
+                c = cond(PI[:a, k, 0])                          # (T, a)
+                tp[:, PR[:a, k]] = c & ~taken[:, :a]
+                taken[:, :a] |= c
+            gt_hit[:, GID[:, 0]] = taken
+            continue
         hit = np.zeros((n_thr, B, n), dtype=bool)
         for k in range(P):
             a = int(np.count_nonzero(g_size > k))               # the first `a` slots
@@ -83,6 +93,6 @@ def greedy_match(layout: Layout, pref_keys: tuple[np.ndarray, ...],
             first = elig.argmax(axis=2)                          # (T, a)
             tt, aa = np.nonzero(anyy)
             hit[tt, aa, gl[aa, first[tt, aa]]] = True
-            tp[tt, PR[aa, k]] = True
+            tp[:, PR[:a, k]] = anyy
         gt_hit[:, GID.ravel()] = hit.reshape(n_thr, -1)
     return tp, gt_hit

@@ -79,7 +79,7 @@ def _curves(scores, pose: dict, with_iou: bool = True) -> dict:
 
 
 def to_json(scores, *, meta: dict | None = None) -> dict:
-    """The report of :class:`~posebench.scoring.evaluate.Scores` as a JSON-ready dict."""
+    """The report of :class:`~posebench.scoring.engine.Scores` as a JSON-ready dict."""
     from posebench import __version__
 
     proto = scores.protocol
