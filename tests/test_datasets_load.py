@@ -233,3 +233,26 @@ def test_rotations_from_random_csv_survive_unchanged(tmp_path, wild):
     order = {f: i for i, f in enumerate(base.frames)}
     idx = [order[f] for f in es.pred.image_id]
     assert np.array_equal(es.pred.R, R[idx])
+
+
+def test_loaders_import_without_torch_and_without_work():
+    import subprocess
+    import sys
+    import textwrap
+    code = textwrap.dedent("""
+        import sys
+        class _Block:
+            def find_spec(self, name, path=None, target=None):
+                if name == "torch" or name.startswith("torch."):
+                    raise ImportError("torch is blocked")
+        sys.meta_path.insert(0, _Block())
+        import posebench.datasets, posebench.cli.validate
+        assert "posebench.datasets.wild6d" not in sys.modules  # loaders imported when used
+        import posebench.formats.predictions, posebench.formats.nocs_pkl
+        import posebench.formats.safe_pickle, posebench.datasets.wild6d
+        import posebench.datasets.synth, posebench.datasets.shape_prior
+        heavy = [m for m in ("torch", "pandas", "matplotlib", "trimesh", "cv2") if m in sys.modules]
+        assert not heavy, heavy
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr

@@ -295,3 +295,24 @@ def test_synth_layout(tmp_path):
     (root / "synth.json").write_text("{oops")
     with pytest.raises(PosebenchError, match="cannot read synth.json"):
         load_synth(root)
+
+
+def test_reads_what_posebench_synth_writes(tmp_path):
+    """Integration with the generator (posebench/synth): its test split loads as synth and wild6d."""
+    from posebench.synth.generate import generate
+
+    rep = generate(tmp_path / "out", preset="wild", split="test", videos=1, frames=2, seed=0,
+                   categories=["mug", "bottle"], image_size=(24, 32), progress=False)
+    root = rep.root
+    g = load_synth(root)
+    assert g.categories == ("bottle", "mug")
+    assert g.frames == ["bottle/0001/1/0", "bottle/0001/1/1", "mug/0001/1/0", "mug/0001/1/1"]
+    assert len(g.gt) == 4 and g.counts["gt_objects_invalid"] == 0
+    # the annotation pickles' values are what the loader returns
+    with open(root / "pkl_annotations/mug/mug-0001-1.pkl", "rb") as fh:
+        anns = pickle.load(fh)["annotations"]  # our own generator's file: plain pickle is fine here
+    rows = np.flatnonzero(g.gt.image_id == "mug/0001/1/1")
+    assert np.array_equal(g.gt.RT[rows[0], :3, :3], anns[1]["rotation"])
+    assert g.gt.handle_visible[rows[0]] == bool(anns[1].get("handle_visibility", 1))
+    w = load_wild6d(root)
+    assert w.frames == g.frames and w.counts["test_lists_missing"] == 3

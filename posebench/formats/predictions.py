@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 from dataclasses import dataclass, field
@@ -365,7 +366,8 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         for fld, msg in sorted(found[i], key=lambda fm: _FIELD_ORDER.get(fm[0], -1)):
             col.add(PosebenchError(f"{msg} (line {lines[i]})", file=src, row=i + 1, field=fld))
 
-    keep_mask = np.array([int(g) not in found for g in good], dtype=bool)
+    keep_mask = (np.array([int(g) not in found for g in good], dtype=bool) if found
+                 else np.ones(len(good), dtype=bool))
     keep = np.flatnonzero(keep_mask)
     rows = good[keep]
     table = BoxTable.from_poses(
@@ -379,8 +381,8 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
 def _parse_scalars(strings: list, fld: str, good, bad):
     """Parse a column of numbers; returns ``(values (n,), ok mask (n,))``."""
     n = len(strings)
-    try:
-        vals = np.array(strings, dtype=np.float64) if n else np.zeros(0)
+    try:  # python's float() over a list is several times faster than numpy's string casting
+        vals = np.fromiter(map(float, strings), dtype=np.float64, count=n)
         return vals, np.ones(n, dtype=bool)
     except ValueError:
         pass
@@ -412,9 +414,10 @@ def _parse_vectors(strings: list, k: int, fld: str, good, bad):
         bad(int(good[j]), fld, msg)
     vals = np.zeros((n, k))
     idx = np.flatnonzero(ok)
-    flat = [x for j in idx for x in toks[j]]
+    flat = itertools.chain.from_iterable(toks) if len(idx) == n else (
+        x for j in idx for x in toks[j])
     try:
-        vals[idx] = np.array(flat, dtype=np.float64).reshape(-1, k)
+        vals[idx] = np.fromiter(map(float, flat), dtype=np.float64, count=len(idx) * k).reshape(-1, k)
         return vals, ok
     except ValueError:
         pass

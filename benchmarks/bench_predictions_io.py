@@ -1,0 +1,108 @@
+"""Speed of reading (and writing) the standard CSV prediction format.
+
+Workload: a REAL275-sized submission, 10,000 prediction rows (random rotations, metres) in one
+CSV written by ``write_predictions`` (full ``repr`` precision, ~2 MB), plus a 50,000-row file.
+
+Figures printed (best of a few repeats, all measured in this run):
+  * ``read_csv`` (the vectorised reader, with all its checks: rotations, sizes, NaN, units,
+    categories, image-id canonicalisation);
+  * the baseline: a straightforward per-row reader doing the same checks one row at a time
+    (``csv.DictReader``, ``float()`` per cell, ``metrics._checks.check_rotation`` per row), as a
+    first implementation would;
+  * ``write_predictions``.
+Target: 10,000 rows read well under 1 s.
+
+Run: ``.venv/bin/python benchmarks/bench_predictions_io.py [--rows 10000] [--repeats 3]``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import tempfile
+import time
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from metrics._checks import check_rotation, check_size, check_translation
+from posebench.datasets.ids import canonical_image_id
+from posebench.formats.predictions import read_csv, write_predictions
+from posebench.records import NOCS_CATEGORIES, BoxTable
+
+
+def make_table(n: int, seed: int = 0) -> BoxTable:
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                  2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                  2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+                 axis=1).reshape(n, 3, 3)
+    ids = [f"scene_{1 + i % 6}/{(i // 6) % 500:04d}" for i in range(n)]
+    cats = [NOCS_CATEGORIES[i % 6] for i in range(n)]
+    return BoxTable.from_poses(ids, cats, R, rng.uniform([-0.3, -0.3, 0.4], [0.3, 0.3, 1.5], (n, 3)),
+                               rng.uniform(0.05, 0.4, (n, 3)), score=rng.uniform(0, 1, n))
+
+
+def baseline_read(path, image_id, categories):
+    """Per-row reader with the same checks, one row at a time."""
+    rows = []
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            iid = image_id(row["image_id"])
+            cat = row["category"].strip().lower()
+            if cat not in categories:
+                raise ValueError(cat)
+            score = float(row["score"])
+            if not np.isfinite(score):
+                raise ValueError("score")
+            R = check_rotation(np.array([float(v) for v in row["R"].split()]).reshape(3, 3))
+            t = check_translation(np.array([float(v) for v in row["t"].split()]))
+            s = check_size(np.array([float(v) for v in row["size"].split()]))
+            if np.linalg.norm(t) > 20 or (s > 5).any():
+                raise ValueError("units")
+            rows.append((iid, cat, score, R, t, s))
+    return rows
+
+
+def best_of(fn, repeats):
+    best = float("inf")
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rows", type=int, default=10_000)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    image_id = partial(canonical_image_id, "real275")
+    cats = set(NOCS_CATEGORIES)
+    with tempfile.TemporaryDirectory() as d:
+        for n in (args.rows, 5 * args.rows):
+            tab = make_table(n)
+            path = Path(d) / f"p{n}.csv"
+            t_write, _ = best_of(lambda: write_predictions(path, tab), args.repeats)
+            t_fast, (got, _) = best_of(lambda: read_csv(path, image_id=image_id, categories=cats),
+                                       args.repeats)
+            assert len(got) == n and np.array_equal(got.R, tab.R)
+            reps = max(1, args.repeats - 1) if n > args.rows else args.repeats
+            t_base, rows = best_of(lambda: baseline_read(path, image_id, cats), reps)
+            assert len(rows) == n
+            mb = path.stat().st_size / 1e6
+            print(f"{n:>7} rows ({mb:.1f} MB): read_csv {t_fast * 1e3:7.1f} ms "
+                  f"({n / t_fast:,.0f} rows/s) | per-row baseline {t_base * 1e3:7.1f} ms | "
+                  f"ratio {t_base / t_fast:5.1f}x | write_predictions {t_write * 1e3:7.1f} ms")
+            if n == args.rows:
+                verdict = "OK" if t_fast < 1.0 else "TOO SLOW"
+                print(f"target: {n} rows read well under 1 s -> {t_fast:.3f} s [{verdict}]")
+
+
+if __name__ == "__main__":
+    main()
