@@ -6,7 +6,8 @@ centred), dst = their camera-frame positions (object diagonal 0.15-0.35 m, 0.5-1
 camera) plus 2-3 mm Gaussian noise; 40% outliers (half mispredicted NOCS coordinates, half
 background depth points).
 
-Figures printed (instances per second, best of a few repeats, all measured in this run):
+Figures printed (instances per second, best of a few interleaved repeats, all measured in
+this run):
   * ``ransac_umeyama`` called once per instance;
   * the baseline: a straightforward RANSAC loop, one sample, one Umeyama fit (SVD), one scoring
     per iteration, with the *same* rules (3-point samples, threshold relative to the source
@@ -118,13 +119,17 @@ def baseline_ransac(src, dst, seed, k=0.1, confidence=0.99, max_iterations=1000,
 
 # ---- measurement ----------------------------------------------------------------------------
 
-def best_time(fn, repeats):
-    times = []
+def interleaved_best_times(fns, repeats):
+    """Best-of-``repeats`` wall time of each function, the functions taking turns in every
+    repeat so that a shared, loaded machine penalises them alike. Returns (times, outputs)."""
+    times = [math.inf] * len(fns)
+    outs = [None] * len(fns)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            outs[i] = fn()
+            times[i] = min(times[i], time.perf_counter() - t0)
+    return times, outs
 
 
 def accuracy(models, truths):
@@ -142,7 +147,7 @@ def accuracy(models, truths):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--instances", type=int, default=100)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     rng = np.random.default_rng(2024)
     data = [make_instance(rng) for _ in range(args.instances)]
@@ -153,15 +158,14 @@ def main():
     print(f"bench_alignment: {m} instances x 1024 correspondences, 40% outliers, 2-3 mm noise")
 
     ransac_umeyama(S[0], D[0], seed=0)  # warm-up
-    t_ours, res = best_time(lambda: [ransac_umeyama(s, d, seed=i)
-                                     for i, (s, d) in enumerate(zip(S, D))], args.repeats)
-    t_base, base = best_time(lambda: [baseline_ransac(s, d, seed=i)
-                                      for i, (s, d) in enumerate(zip(S, D))], args.repeats)
-    t_nocs, nocs = best_time(lambda: [baseline_ransac(s, d, seed=i, sample_size=5,
-                                                      adaptive=False, max_iterations=100,
-                                                      refits=1)
-                                      for i, (s, d) in enumerate(zip(S, D))], args.repeats)
-    t_batch, bres = best_time(lambda: ransac_umeyama_batch(S, D, seed=0), args.repeats)
+    (t_ours, t_base, t_nocs, t_batch), (res, base, nocs, bres) = interleaved_best_times([
+        lambda: [ransac_umeyama(s, d, seed=i) for i, (s, d) in enumerate(zip(S, D))],
+        lambda: [baseline_ransac(s, d, seed=i) for i, (s, d) in enumerate(zip(S, D))],
+        lambda: [baseline_ransac(s, d, seed=i, sample_size=5, adaptive=False,
+                                 max_iterations=100, refits=1)
+                 for i, (s, d) in enumerate(zip(S, D))],
+        lambda: ransac_umeyama_batch(S, D, seed=0),
+    ], args.repeats)
 
     ours = [(r.scale, r.rotation, r.translation) if r.success else None for r in res]
     batch = [(r.scale, r.rotation, r.translation) if r.success else None for r in bres]

@@ -7,9 +7,9 @@ dimensions are ``(N, 3)`` (one point per row), so in array form ``dst ~ s * src 
 frame) and ``dst`` the back-projected camera-frame points in metres; then ``R, t`` is the
 object-to-camera pose and ``s`` the object's metric diagonal.
 
-The legacy NOCS aligner (``aligning.py`` of NOCS_CVPR2019) returns the *transpose* of this
-``R`` (it is meant for row vectors, ``dst = src @ (s R) + t``) and its callers transpose it
-back; :func:`umeyama` returns the column-vector rotation directly.
+The legacy NOCS aligner (``aligning.py`` of NOCS_CVPR2019) returns ``R_nocs = R.T`` instead,
+the matrix for row vectors (``dst = s * src @ R_nocs + t``), and its callers transpose it back;
+:func:`umeyama` returns the column-vector rotation directly.
 
 No file I/O, no torch, float64 throughout.
 """
@@ -27,7 +27,7 @@ from metrics._checks import as_float_array
 #: ``rms_spread(src) * rms_spread(dst)`` has rank < 2: the rotation is not determined.
 _RANK_TOL = 1e-10
 #: Minimal samples whose triangle (in extent-normalised coordinates) has twice-area below this,
-#: or whose smallest-angle sine is below ``_SIN_TOL``, are skipped as degenerate.
+#: or whose angle at the first vertex has a sine below ``_SIN_TOL``, are skipped as degenerate.
 _AREA_TOL = 1e-10
 _SIN_TOL = 1e-6
 #: Hypotheses whose normalised scale falls outside this range are skipped as absurd.
@@ -41,6 +41,13 @@ _PAD = 1e30
 # --------------------------------------------------------------------------------------------
 # Umeyama
 # --------------------------------------------------------------------------------------------
+
+def _det3(M):
+    """Determinants of ``(..., 3, 3)`` matrices (closed form; cheaper than LAPACK for small M)."""
+    return (M[..., 0, 0] * (M[..., 1, 1] * M[..., 2, 2] - M[..., 1, 2] * M[..., 2, 1])
+            - M[..., 0, 1] * (M[..., 1, 0] * M[..., 2, 2] - M[..., 1, 2] * M[..., 2, 0])
+            + M[..., 0, 2] * (M[..., 1, 0] * M[..., 2, 1] - M[..., 1, 1] * M[..., 2, 0]))
+
 
 def _solve_from_moments(mx, my, Sigma, var_x, var_y, enough, with_scale, fixed_scale=None):
     """Umeyama's closed form from centred second moments (all batched over ``...``).
@@ -56,7 +63,7 @@ def _solve_from_moments(mx, my, Sigma, var_x, var_y, enough, with_scale, fixed_s
         ``s, R, t, ok`` (``ok`` False where the rotation is not determined: rank(Sigma) < 2).
     """
     U, D, Vh = np.linalg.svd(Sigma)
-    d = np.where(np.linalg.det(U) * np.linalg.det(Vh) < 0.0, -1.0, 1.0)
+    d = np.where(_det3(U) * _det3(Vh) < 0.0, -1.0, 1.0)  # U, Vh orthogonal: det = +-1
     U[..., :, 2] *= d[..., None]  # U @ diag(1, 1, d): the reflection-safe correction
     R = np.matmul(U, Vh)
     with np.errstate(invalid="ignore"):
@@ -331,11 +338,17 @@ def _check_params(inlier_threshold, max_iterations, confidence, batch_size, refi
             raise ValueError(f"{name}: must be an integer >= {lo}, got {x!r}")
         return int(x)
 
+    def number(x, name):
+        try:
+            return float(x)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected a number, got {x!r}") from None
+
     k = finite_pos(inlier_threshold, "inlier_threshold")
-    conf = float(confidence)
+    conf = number(confidence, "confidence")
     if not (0.0 < conf < 1.0):
         raise ValueError(f"confidence: must be in (0, 1), got {confidence!r}")
-    ratio = float(min_inlier_ratio)
+    ratio = number(min_inlier_ratio, "min_inlier_ratio")
     if not (0.0 <= ratio <= 1.0):
         raise ValueError(f"min_inlier_ratio: must be in [0, 1], got {min_inlier_ratio!r}")
     ext = None if extent is None else finite_pos(extent, "extent")
@@ -645,9 +658,9 @@ _DOC_PARAMS = """
         confidence: adaptive stopping: stop once ``n >= log(1 - confidence) / log(1 - w^3)``
             hypotheses were drawn, ``w`` being the inlier ratio of the best model so far.
         batch_size: hypotheses drawn and scored together (vectorised) per round.
-        refine_iterations: maximum number of refits on the inliers (0 = no refit; the default
-            iterates until the inlier set is stable). A refit is accepted while the truncated
-            quadratic (MSAC) cost, at the current model's threshold, does not increase.
+        refine_iterations: maximum number of least-squares refits on the inliers (0 = none).
+            Refits stop when the inlier set is a fixed point; the returned model is then the
+            least-squares fit of exactly the inliers it reports (in practice 1-3 refits).
         min_inlier_ratio, min_inliers: success requires at least
             ``max(min_inliers, ceil(min_inlier_ratio * N))`` inliers.
         with_scale: estimate the scale (similarity); False fixes ``s = 1`` (rigid).
@@ -666,15 +679,16 @@ def ransac_umeyama(src, dst, *, seed, inlier_threshold: float = 0.1, max_iterati
     Hypotheses are exact least-squares similarities of random triplets of distinct
     correspondences (closed-form planar Umeyama, vectorised), drawn and scored ``batch_size`` at
     a time; each is scored by the MSAC cost ``sum_i min(e_i^2, T^2)`` with ``e_i`` the residual
-    in source units (scale-fair across hypotheses); the best is refined by refits on its
-    inliers (:func:`umeyama`, iterated), and the returned inlier mask is that of the final
-    model. Degenerate samples (collinear or coincident points) are skipped.
+    in source units (scale-fair across hypotheses); the best is refined by least-squares
+    refits on its inliers until the inlier set is a fixed point, and the returned inlier mask
+    is that of the final model. Degenerate samples (collinear or coincident points) are
+    skipped. Details and the reasoning behind the threshold: ``docs/metrics.md``.
 
     Args:
         src: ``(N, 3)`` source points.
         dst: ``(N, 3)`` destination points, row i corresponding to ``src[i]``.
-        seed: int, ``np.random.SeedSequence`` or ``np.random.Generator``; the same seed gives
-            the same result.
+        seed: int, ``np.random.SeedSequence`` or ``np.random.Generator`` (which is advanced);
+            the same int or SeedSequence gives the same result.
 {params}
 
     Returns:
@@ -724,9 +738,10 @@ def ransac_umeyama_batch(src_list: Sequence, dst_list: Sequence, *, seed,
     Args:
         src_list: sequence of ``(N_i, 3)`` source arrays.
         dst_list: sequence of ``(N_i, 3)`` destination arrays (same length as ``src_list``).
-        seed: an int (instance i uses child i of ``np.random.SeedSequence(seed).spawn(M)``),
-            a ``Generator`` (its ``spawn(M)`` children), or a sequence of ``M`` per-instance
-            seeds (ints, SeedSequences or Generators) as accepted by :func:`ransac_umeyama`.
+        seed: an int or SeedSequence (instance i uses child i of
+            ``np.random.SeedSequence(seed).spawn(M)``), a ``Generator`` (advanced: M child
+            seeds are drawn from it), or a sequence of ``M`` per-instance seeds (ints,
+            SeedSequences or Generators) as accepted by :func:`ransac_umeyama`.
 {params}
 
     Returns:
@@ -744,7 +759,7 @@ def ransac_umeyama_batch(src_list: Sequence, dst_list: Sequence, *, seed,
         raise ValueError(f"ransac_umeyama_batch: {m} src arrays but {len(dst_list)} dst arrays")
     pairs = [_check_pair(s, d, f"[{i}]") for i, (s, d) in enumerate(zip(src_list, dst_list))]
     if isinstance(seed, np.random.Generator):
-        rngs = seed.spawn(m)
+        rngs = [np.random.default_rng(int(c)) for c in seed.integers(0, 2**63, size=m)]
     elif isinstance(seed, (int, np.integer, np.random.SeedSequence)) and not isinstance(
             seed, bool):
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(

@@ -503,6 +503,7 @@ def test_ransac_result_is_frozen_and_read_only():
     (dict(inlier_threshold=0.0), "inlier_threshold"),
     (dict(inlier_threshold=float("nan")), "inlier_threshold"),
     (dict(confidence=1.0), "confidence"),
+    (dict(confidence="high"), "confidence"),
     (dict(max_iterations=0), "max_iterations"),
     (dict(batch_size=2.5), "batch_size"),
     (dict(refine_iterations=-1), "refine_iterations"),
@@ -583,3 +584,17 @@ def test_batch_validation():
     with pytest.raises(ValueError, match=r"src\[1\]"):
         ransac_umeyama_batch([src, src[:, :2]], [dst, dst[:, :2]], seed=0)
     assert ransac_umeyama_batch([], [], seed=0) == []
+
+
+def test_batch_accepts_a_generator_and_a_seed_sequence():
+    insts = [make_instance(70 + i, n=300) for i in range(3)]
+    S = [x[0] for x in insts]
+    D = [x[1] for x in insts]
+    a = ransac_umeyama_batch(S, D, seed=np.random.default_rng(4))
+    b = ransac_umeyama_batch(S, D, seed=np.random.default_rng(4))
+    c = ransac_umeyama_batch(S, D, seed=np.random.SeedSequence(4))
+    d = ransac_umeyama_batch(S, D, seed=4)
+    for x, y, z, w, inst in zip(a, b, c, d, insts):
+        assert x.success and np.array_equal(x.rotation, y.rotation)
+        assert np.array_equal(z.rotation, w.rotation)
+        assert rot_err_deg(x.rotation, inst[2][1]) < 0.5
