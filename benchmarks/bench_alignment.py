@@ -141,7 +141,8 @@ def accuracy(models, truths):
             continue
         rot.append(float(rotation_error_deg(m[1], R)))
         tr.append(float(np.linalg.norm(m[2] - t) * 1000))
-    return f"rotation error mean {np.mean(rot):.3f} deg, translation error mean {np.mean(tr):.2f} mm"
+    return (f"rotation error mean {np.mean(rot):.3f} deg, "
+            f"translation error mean {np.mean(tr):.2f} mm")
 
 
 def main():
