@@ -39,7 +39,7 @@ def test_registry():
     assert get_dataset("REAL275").name == "real275"
     with pytest.raises(PosebenchError) as ei:
         get_dataset("nocs")
-    assert ei.value.field == "dataset" and "known: wild6d" in str(ei.value)
+    assert str(ei.value) == "unknown dataset 'nocs' (known: wild6d, synth, real275, camera25)"
 
 
 def test_gt_as_predictions_plus_ignored_predictions(tmp_path, wild):
@@ -113,9 +113,8 @@ def test_csv_needs_data_root(tmp_path):
 def test_unknown_dataset_and_format(tmp_path):
     with pytest.raises(PosebenchError, match="unknown dataset 'kitti'"):
         load_eval_set("kitti", tmp_path)
-    with pytest.raises(PosebenchError, match="unknown format 'json'") as ei:
+    with pytest.raises(PosebenchError, match="unknown format 'json'"):
         load_eval_set("wild6d", tmp_path, fmt="json")
-    assert ei.value.field == "format"
 
 
 def test_format_detection(tmp_path):

@@ -317,3 +317,50 @@ def test_writer_then_reader_for_wild6d_names(tmp_path):
     assert paths[0].name == "results_bottle_0001_1_12.pkl"
     out = read_results(tmp_path, dataset="wild6d")
     assert out.frames == ["bottle/0001/1/12"] and len(out.pred) == 1
+
+
+# --- properties of the metric-box rule and of the box checks ---------------------------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+from metrics._checks import ROTATION_TOL, check_rotation  # noqa: E402
+from posebench.formats.checks import box_problems, metric_from_legacy  # noqa: E402
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.floats(0.01, 10.0), st.integers(1, 6))
+def test_property_both_conventions_decode_to_the_same_metric_box(seed, s, n):
+    rng = np.random.default_rng(seed)
+    R0, t0, size0 = make_boxes(rng, n, seed % 1000)
+    # the sR encoding with an arbitrary positive s (not only the diagonal)
+    RT = np.tile(np.eye(4), (n, 1, 1))
+    RT[:, :3, :3] = s * R0
+    RT[:, :3, 3] = t0
+    R1, t1, size1, p1 = metric_from_legacy(RT, size0 / s)
+    RT2, sc2 = legacy_matrices(R0, t0, size0, "Rt", np.float64)
+    R2, t2, size2, p2 = metric_from_legacy(RT2, sc2)
+    assert p1 == [] and p2 == []
+    np.testing.assert_allclose(R1, R0, atol=1e-12)
+    np.testing.assert_allclose(size1, size0, rtol=1e-12)
+    assert np.array_equal(t1, t0)
+    # the pure-rotation convention keeps the stored floats bit for bit
+    assert np.array_equal(R2, R0) and np.array_equal(size2, size0)
+    # the decoded box maps the box corners like the legacy matrix does
+    corners = np.array([[x, y, z] for x in (-.5, .5) for y in (-.5, .5) for z in (-.5, .5)])
+    legacy = np.einsum("nij,nkj->nki", RT[:, :3, :3], corners[None] * (size0 / s)[:, None]) + t0[:, None]
+    metric = np.einsum("nij,nkj->nki", R1, corners[None] * size1[:, None]) + t1[:, None]
+    np.testing.assert_allclose(metric, legacy, atol=1e-12)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1), st.floats(0.0, 4 * ROTATION_TOL))
+def test_property_rotation_flag_agrees_with_metrics_check_rotation(seed, eps):
+    rng = np.random.default_rng(seed)
+    R = Rotation.random(random_state=seed % 100000).as_matrix() + eps * rng.normal(size=(3, 3))
+    try:
+        check_rotation(R)
+        oracle_ok = True
+    except ValueError:
+        oracle_ok = False
+    flagged = [p for p in box_problems(R[None], [[0, 0, 1]], [[0.1, 0.1, 0.1]]) if p[1] == "R"]
+    assert (not flagged) == oracle_ok

@@ -86,8 +86,7 @@ def get_dataset(name: str) -> DatasetInfo:
     """The :class:`DatasetInfo` of ``name`` (case-insensitive); unknown -> PosebenchError."""
     key = str(name).strip().lower()
     if key not in DATASETS:
-        raise PosebenchError(f"unknown dataset '{name}' (known: {', '.join(DATASETS)})",
-                             field="dataset")
+        raise PosebenchError(f"unknown dataset '{name}' (known: {', '.join(DATASETS)})")
     return DATASETS[key]
 
 
@@ -102,8 +101,7 @@ def resolve_format(dataset: str, preds, fmt: str = "auto", data_root=None) -> st
     info = get_dataset(dataset)
     f = str(fmt).strip().lower()
     if f not in FORMATS:
-        raise PosebenchError(f"unknown format '{fmt}' (known: {', '.join(FORMATS)})",
-                             field="format")
+        raise PosebenchError(f"unknown format '{fmt}' (known: {', '.join(FORMATS)})")
     p = Path(preds)
     if not p.exists():
         raise PosebenchError("no such file or folder", file=p)
@@ -228,8 +226,7 @@ def _load(dataset, preds, *, data_root, fmt, problems, require_gt) -> EvalSet:
                 raise PosebenchError(
                     f"--data-root is required for {name} with CSV predictions: it must be "
                     f"{info.data_root}" + (" (or pass --format nocs-pkl with per-image results "
-                                           "pickles)" if name in ("real275", "camera25") else ""),
-                    field="data-root")
+                                           "pickles)" if name in ("real275", "camera25") else ""))
             notes.append("no --data-root: ground truth not read; predictions were checked on "
                          "their own (image ids are not matched to evaluation frames)")
         else:

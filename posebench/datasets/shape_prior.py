@@ -109,7 +109,7 @@ def load_shape_prior(data_root, dataset: str, *, problems: list | None = None) -
 
     frames: list[str] = []
     known: set[str] = set()
-    parts = []
+    labels = []  # (image_id, label path, ids, poses, size, hv)
     for iid, lp, _prov in entries:
         if not lp.is_file():
             counts["frames_no_annotation_file"] += 1
@@ -121,18 +121,16 @@ def load_shape_prior(data_root, dataset: str, *, problems: list | None = None) -
             col.add(err)
             known.add(iid)
             continue
-        table = _parse_label(label, iid, lp, counts, col)
-        if table is None:
+        arrays = _extract_label(label, lp, col)
+        if arrays is None:
             known.add(iid)
             continue
         frames.append(iid)
-        if len(table) == 0:
-            counts["frames_empty_gt"] += 1
-        parts.append(table)
+        labels.append((iid, lp) + arrays)
+    gt = _finish(labels, counts, col)
     if counts["frames_no_annotation_file"]:
         notes.append(f"{counts['frames_no_annotation_file']} listed image(s) have no _label.pkl: "
                      "they are not evaluation frames")
-    gt = BoxTable.concat(parts)
     frames.sort(key=lambda f: frame_sort_key(dataset, f))
     gt = gt.take(group_order(gt.image_id, frames))
     counts["frames"] = len(frames)
@@ -141,7 +139,8 @@ def load_shape_prior(data_root, dataset: str, *, problems: list | None = None) -
                        known_frames=known, counts=counts, notes=notes)
 
 
-def _parse_label(label, iid, lp, counts, col) -> BoxTable | None:
+def _extract_label(label, lp, col):
+    """Structural checks of one label dict: ``(ids, poses, size, hv)`` or ``None``."""
     src = str(lp)
     if not isinstance(label, dict):
         col.add(PosebenchError(f"expected a dict, got {type(label).__name__}", file=src))
@@ -176,27 +175,42 @@ def _parse_label(label, iid, lp, counts, col) -> BoxTable | None:
             col.add(PosebenchError(f"expected shape {shape} for {n} class ids, got {a.shape}",
                                    file=src, field=key))
             return None
-    ids_i = np.where(np.isfinite(ids), np.round(ids), -1).astype(np.int64)
+    return ids, poses, size, hv
+
+
+def _finish(labels, counts, col) -> BoxTable:
+    """Class ids, metric boxes and value checks of all labels at once (one vectorised pass)."""
+    lens = np.array([len(x[2]) for x in labels], dtype=np.int64)
+    n = int(lens.sum())
+    if n == 0:
+        counts["frames_empty_gt"] += len(labels)
+        return BoxTable.empty()
+    counts["frames_empty_gt"] += int((lens == 0).sum())
+    ent = np.repeat(np.arange(len(labels)), lens)
+    local = np.arange(n) - np.repeat(np.cumsum(lens) - lens, lens)
+    ids = np.concatenate([x[2] for x in labels])
+    poses = np.concatenate([x[3] for x in labels])
+    size = np.concatenate([x[4] for x in labels])
+    hv = np.concatenate([x[5] for x in labels])
+    ids_i = np.where(np.isfinite(ids), np.round(np.nan_to_num(ids)), -1).astype(np.int64)
     bg = ids_i == 0
     counts["gt_ignored_background"] += int(bg.sum())
     bad = np.zeros(n, dtype=bool)
-    for i in np.flatnonzero(~bg & ((ids_i < 1) | (ids_i > 6) | (ids != np.round(ids)))):
-        col.add(PosebenchError(f"class id {ids[i]} is not a NOCS class (1..6 = "
-                               f"{', '.join(NOCS_CATEGORIES)})", file=src, row=int(i) + 1,
-                               field="class_ids"))
-        bad[i] = True
+    probs = [(int(i), "class_ids", f"class id {ids[i]} is not a NOCS class (1..6 = "
+              f"{', '.join(NOCS_CATEGORIES)})")
+             for i in np.flatnonzero(~bg & ((ids_i < 1) | (ids_i > 6) | (ids != np.round(ids))))]
     R, t, msize, pose_probs = metric_from_legacy(poses, size)
-    for i, fld, msg in sorted(pose_probs + box_problems(R, t, msize,
-                                                        names={"R": "poses", "t": "poses"}),
-                              key=lambda p: p[0]):
+    probs += pose_probs + box_problems(R, t, msize, names={"R": "poses", "t": "poses"})
+    for i, fld, msg in sorted(probs, key=lambda p: p[0]):
         if bg[i]:
             continue
-        col.add(PosebenchError(msg, file=src, row=int(i) + 1,
+        col.add(PosebenchError(msg, file=labels[ent[i]][1], row=int(local[i]) + 1,
                                field="poses" if fld in ("RT", "poses") else fld))
         bad[i] = True
     counts["gt_objects_invalid"] += int(bad.sum())
     keep = np.flatnonzero(~bg & ~bad)
-    names = [NOCS_CATEGORIES[int(ids_i[i]) - 1] for i in keep]
-    return BoxTable.from_poses([iid] * len(keep), names, R[keep], t[keep], msize[keep],
-                               handle_visible=hv[keep] != 0, RT=poses[keep], scale=size[keep],
-                               source=[f"{src}:{int(i)}" for i in keep])
+    lut = np.array([""] + list(NOCS_CATEGORIES), dtype=object)
+    return BoxTable.from_poses(
+        [labels[ent[i]][0] for i in keep], lut[np.clip(ids_i[keep], 0, 6)], R[keep], t[keep],
+        msize[keep], handle_visible=hv[keep] != 0, RT=poses[keep], scale=size[keep],
+        source=[f"{labels[ent[i]][1]}:{int(local[i])}" for i in keep])

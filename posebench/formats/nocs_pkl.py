@@ -79,16 +79,6 @@ class NocsResults:
     notes: list = field(default_factory=list)
 
 
-class _Collector:
-    def __init__(self, problems):
-        self.problems = problems
-
-    def add(self, err):
-        if self.problems is None:
-            raise err
-        self.problems.append(err)
-
-
 def find_result_files(path) -> tuple[list[Path], list[str]]:
     """``(files, skipped)``: the ``results_*.pkl`` under ``path`` (recursive, sorted by relative
     path) and the other files found there (relative paths; ``meta.json`` is not listed).
@@ -118,13 +108,16 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
         dataset: ``real275``, ``camera25``, ``wild6d`` or ``synth`` (id scheme and class rules).
         categories: categories kept (default: the six NOCS classes); boxes of other classes are
             ignored and counted (``*_ignored_category``).
-        problems: ``None`` to raise the first problem, or a list collecting every problem
-            (offending boxes are then dropped and counted).
+        problems: ``None`` to raise the first problem (in file order), or a list collecting
+            every problem (offending boxes are then dropped and counted).
 
     Returns:
         :class:`NocsResults`.
+
+    Files are unpickled and their structure checked one by one; the pose and value checks and
+    the metric conversion then run once, vectorised, over all boxes of all files (2754 REAL275
+    files load in well under a second).
     """
-    col = _Collector(problems)
     files, skipped = find_result_files(path)
     counts = {"files_read": 0, "files_skipped": len(skipped), "frames": 0, "gt_objects": 0,
               "predictions": 0, "gt_ignored_background": 0, "pred_ignored_background": 0,
@@ -135,48 +128,50 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
         shown = ", ".join(skipped[:5]) + (f" and {len(skipped) - 5} more" if len(skipped) > 5 else "")
         notes.append(f"{path}: not read (not results_*.pkl): {shown}")
     cats = tuple(categories) if categories is not None else NOCS_CATEGORIES
-    frames: list[str] = []
+    found = _Found()
     seen: dict[str, str] = {}
-    gts, preds = [], []
-    for f in files:
+    entries: list[_Entry] = []
+    for fi, f in enumerate(files):
         src = str(f)
         try:
             obj = safe_load(f)
         except PosebenchError as err:
-            col.add(err)
+            found.add((fi, -1), err)
             continue
         counts["files_read"] += 1
         if isinstance(obj, dict):
-            entries, is_list = [obj], False
+            dicts, is_list = [obj], False
         elif isinstance(obj, (list, tuple)):
-            entries, is_list = list(obj), True
+            dicts, is_list = list(obj), True
         else:
-            col.add(PosebenchError(f"expected a dict of NOCS results (or a list of such dicts), "
-                                   f"got {type(obj).__name__}", file=src))
+            found.add((fi, -1), PosebenchError(
+                f"expected a dict of NOCS results (or a list of such dicts), got "
+                f"{type(obj).__name__}", file=src))
             continue
-        for k, d in enumerate(entries):
+        for k, d in enumerate(dicts):
             prefix = f"[{k}]." if is_list else ""
             if not isinstance(d, dict):
-                col.add(PosebenchError(f"expected a dict of NOCS results, got {type(d).__name__}",
-                                       file=src, field=f"[{k}]"))
+                found.add((fi, k), PosebenchError(
+                    f"expected a dict of NOCS results, got {type(d).__name__}", file=src,
+                    field=f"[{k}]"))
                 continue
             iid, how = _image_id(dataset, f, d, k, is_list)
             if how == "stem":
                 counts["image_id_from_stem"] += 1
             if iid in seen:
-                col.add(PosebenchError(f"image '{iid}' appears twice (also in {seen[iid]})",
-                                       file=src, field=prefix.rstrip(".") or None))
+                found.add((fi, k), PosebenchError(f"image '{iid}' appears twice (also in "
+                                                  f"{seen[iid]})", file=src,
+                                                  field=prefix.rstrip(".") or None))
                 continue
-            parsed = parse_result(d, dataset=dataset, image_id=iid, source=src, categories=cats,
-                                  counts=counts, problems=problems, field_prefix=prefix)
-            if parsed is None:
+            entry = _extract(d, dataset=dataset, image_id=iid, source=src, prefix=prefix,
+                             key=(fi, k), found=found)
+            if entry is None:
                 continue
             seen[iid] = src
-            frames.append(iid)
-            gts.append(parsed[0])
-            preds.append(parsed[1])
-    gt = BoxTable.concat(gts)
-    pred = BoxTable.concat(preds)
+            entries.append(entry)
+    gt, pred = _finish(entries, cats, counts, found)
+    found.report(problems)
+    frames = [e.image_id for e in entries]
     counts["frames"] = len(frames)
     counts["gt_objects"] = len(gt)
     counts["predictions"] = len(pred)
@@ -186,6 +181,203 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
                      "their image_id is the file name without 'results_'")
     return NocsResults(frames=frames, gt=gt, pred=pred, files=[str(f) for f in files],
                        skipped=skipped, counts=counts, notes=notes)
+
+
+def parse_result(d: dict, *, dataset: str, image_id: str, source: str,
+                 categories: Iterable[str] = NOCS_CATEGORIES, counts: dict | None = None,
+                 problems: list | None = None, field_prefix: str = ""):
+    """Turn one results dict into ``(gt, pred)`` :class:`BoxTable` s for frame ``image_id``.
+
+    Same rules as :func:`read_results`. Returns ``None`` if the dict is unusable (with
+    ``problems``: the problem was collected).
+    """
+    counts = counts if counts is not None else {}
+    found = _Found()
+    entry = _extract(d, dataset=dataset, image_id=image_id, source=source, prefix=field_prefix,
+                     key=(0, 0), found=found)
+    out = _finish([entry] if entry is not None else [], tuple(categories), counts, found)
+    found.report(problems)
+    return None if entry is None else out
+
+
+class _Found:
+    """Problems keyed for file order: ``(file index, entry, side, row)``; report sorted."""
+
+    def __init__(self):
+        self.items: list = []
+
+    def add(self, key, err):
+        self.items.append((tuple(key), len(self.items), err))
+
+    def report(self, problems):
+        ordered = [err for _, _, err in sorted(self.items, key=lambda x: (x[0], x[1]))]
+        if problems is None:
+            if ordered:
+                raise ordered[0]
+            return
+        problems.extend(ordered)
+
+
+@dataclass
+class _Entry:
+    image_id: str
+    source: str
+    prefix: str
+    key: tuple
+    folder_cat: str | None
+    sides: dict  # "gt" / "pred" -> {"RT", "scale", "ids", "hv", "score"}
+
+
+def _extract(d: dict, *, dataset, image_id, source, prefix, key, found) -> _Entry | None:
+    """Structural checks of one results dict; the arrays of both sides, or ``None``."""
+    missing = [k for k in REQUIRED_KEYS if k not in d]
+    if missing:
+        for k in missing:
+            found.add(key, PosebenchError(
+                f"missing key in the results dict (keys present: {', '.join(sorted(map(str, d)))})",
+                file=source, field=prefix + k))
+        return None
+    folder_cat = None
+    if dataset == "wild6d":
+        folder_cat = canonical_category(image_id.split("/")[0]) if "/" in image_id else None
+        if folder_cat not in NOCS_CATEGORIES:
+            found.add(key, PosebenchError(
+                f"cannot take the category from the file name (image_id '{image_id}'); Wild6D "
+                "results files are named results_<cat>_<obj>_<seq>_<frame>.pkl", file=source))
+            return None
+    col = _KeyedCollector(found, key)
+    sides = {}
+    for side in ("gt", "pred"):
+        RT = _array(d, f"{side}_RTs", source, prefix + f"{side}_RTs", col, kind="RT")
+        sc = _array(d, f"{side}_scales", source, prefix + f"{side}_scales", col, kind="scale")
+        ids = _array(d, f"{side}_class_ids", source, prefix + f"{side}_class_ids", col, kind="per")
+        if RT is False or sc is False or ids is False:
+            return None
+        RT = np.zeros((0, 4, 4)) if RT is None else RT
+        sc = np.zeros((0, 3)) if sc is None else sc
+        ids = np.zeros(0) if ids is None else ids
+        n = RT.shape[0]
+        if sc.shape[0] != n:
+            col.add(PosebenchError(f"has {sc.shape[0]} entries but {side}_RTs has {n}",
+                                   file=source, field=prefix + f"{side}_scales"))
+            return None
+        if n == 0 and ids.ndim == 1 and ids.size:
+            col.add(PosebenchError(f"{ids.size} class ids but no {side}_RTs", file=source,
+                                   field=prefix + f"{side}_RTs"))
+            return None
+        ids = _broadcast(ids, n, source, prefix + f"{side}_class_ids", col)
+        if ids is None:
+            return None
+        if side == "gt":
+            hv = _array(d, "gt_handle_visibility", source, prefix + "gt_handle_visibility", col,
+                        kind="per")
+            if hv is False:
+                return None
+            hv = np.ones(n) if hv is None else _broadcast(hv, n, source,
+                                                          prefix + "gt_handle_visibility", col)
+            if hv is None:
+                return None
+            score = np.ones(n)
+        else:
+            sco = _array(d, "pred_scores", source, prefix + "pred_scores", col, kind="per")
+            if sco is None:
+                col.add(PosebenchError("is None", file=source, field=prefix + "pred_scores"))
+                return None
+            if sco is False:
+                return None
+            score = _broadcast(sco, n, source, prefix + "pred_scores", col)
+            if score is None:
+                return None
+            hv = np.ones(n)
+        sides[side] = {"RT": RT, "scale": sc, "ids": ids, "hv": hv, "score": score}
+    return _Entry(image_id, source, prefix, key, folder_cat, sides)
+
+
+class _KeyedCollector:
+    def __init__(self, found, key):
+        self.found, self.key = found, key
+
+    def add(self, err):
+        self.found.add(self.key, err)
+
+
+def _finish(entries: list, cats: tuple, counts: dict, found) -> tuple:
+    """Class ids, metric boxes and value checks for all boxes at once; ``(gt, pred)``."""
+    out = []
+    for s_i, side in enumerate(("gt", "pred")):
+        parts = [e.sides[side] for e in entries]
+        lens = np.array([p["RT"].shape[0] for p in parts], dtype=np.int64)
+        n = int(lens.sum())
+        ent = np.repeat(np.arange(len(entries)), lens)
+        local = np.arange(n) - np.repeat(np.cumsum(lens) - lens, lens)
+
+        def cat(key, shape):
+            return (np.concatenate([p[key] for p in parts]) if parts
+                    else np.zeros((0,) + shape))
+
+        RT, sc = cat("RT", (4, 4)), cat("scale", (3,))
+        ids, hv, score = cat("ids", ()), cat("hv", ()), cat("score", ())
+        folder = np.array([e.folder_cat for e in entries], dtype=object)[ent] if n else \
+            np.zeros(0, dtype=object)
+
+        def add(i, fld, msg):
+            e = entries[ent[i]]
+            found.add(e.key + (s_i, int(local[i])),
+                      PosebenchError(msg, file=e.source, row=int(local[i]) + 1,
+                                     field=e.prefix + fld))
+
+        ignored = np.zeros(n, dtype=bool)
+        invalid = np.zeros(n, dtype=bool)
+        use_folder = np.array([f is not None for f in folder], dtype=bool)
+        nonint = ~use_folder & (~np.isfinite(ids) | (ids != np.round(ids)))
+        for i in np.flatnonzero(nonint):
+            add(i, f"{side}_class_ids", f"class id must be an integer, got {ids[i]}")
+        invalid |= nonint
+        ids_i = np.where(np.isfinite(ids) & ~nonint, np.round(np.nan_to_num(ids)), -1).astype(np.int64)
+        bg = ~use_folder & ~invalid & (ids_i == 0)
+        counts[f"{side}_ignored_background"] = (counts.get(f"{side}_ignored_background", 0)
+                                                + int(bg.sum()))
+        ignored |= bg
+        oor = ~use_folder & ~invalid & ~ignored & ((ids_i < 0) | (ids_i > len(NOCS_CATEGORIES)))
+        for i in np.flatnonzero(oor):
+            add(i, f"{side}_class_ids", f"class id {ids_i[i]} is not a NOCS class (1..6 = "
+                f"{', '.join(NOCS_CATEGORIES)}; 0 = background)")
+        invalid |= oor
+        lut = np.array([""] + list(NOCS_CATEGORIES), dtype=object)
+        names = np.where(use_folder, folder, lut[np.clip(ids_i, 0, len(NOCS_CATEGORIES))])
+        if side == "gt":
+            hv = np.where(use_folder, 1.0, hv)  # Wild6D: every handle visible (official script)
+        other = ~invalid & ~ignored & ~np.isin(names, np.array(cats, dtype=object))
+        counts[f"{side}_ignored_category"] = (counts.get(f"{side}_ignored_category", 0)
+                                              + int(other.sum()))
+        ignored |= other
+
+        R, t, size, pose_probs = metric_from_legacy(RT, sc)
+        rt_fld = f"{side}_RTs"
+        nm = {"R": rt_fld, "t": rt_fld, "size": f"{side}_scales", "score": "pred_scores"}
+        probs = [(i, rt_fld, m) for i, _, m in pose_probs]
+        probs += box_problems(R, t, size, score=score if side == "pred" else None, names=nm)
+        if side == "gt":
+            probs += [(int(i), "gt_handle_visibility", "must be 0 or 1")
+                      for i in np.flatnonzero(~np.isfinite(hv))]
+        for i, fld, msg in probs:
+            if not ignored[i]:
+                add(i, fld, msg)
+                invalid[i] = True
+        keep = ~ignored & ~invalid
+        if side == "pred":
+            ident = keep & np.all(RT == np.eye(4), axis=(1, 2))
+            counts["pred_identity_pose"] = counts.get("pred_identity_pose", 0) + int(ident.sum())
+        invalid_key = "gt_objects_invalid" if side == "gt" else "pred_rows_invalid"
+        counts[invalid_key] = counts.get(invalid_key, 0) + int(invalid.sum())
+        idx = np.flatnonzero(keep)
+        image_ids = [entries[ent[i]].image_id for i in idx]
+        sources = [f"{entries[ent[i]].source}:{entries[ent[i]].prefix}{side}[{int(local[i])}]"
+                   for i in idx]
+        out.append(BoxTable.from_poses(image_ids, names[idx], R[idx], t[idx], size[idx],
+                                       score=score[idx], handle_visible=(hv[idx] != 0),
+                                       RT=RT[idx], scale=sc[idx], source=sources))
+    return out[0], out[1]
 
 
 def _example(dataset):
@@ -254,141 +446,6 @@ def _broadcast(a, n, src, fld, col):
                                field=fld))
         return None
     return a
-
-
-def parse_result(d: dict, *, dataset: str, image_id: str, source: str,
-                 categories: Iterable[str] = NOCS_CATEGORIES, counts: dict | None = None,
-                 problems: list | None = None, field_prefix: str = ""):
-    """Turn one results dict into ``(gt, pred)`` :class:`BoxTable` s for frame ``image_id``.
-
-    Returns ``None`` if the dict is unusable (a problem was reported / collected).
-    """
-    col = _Collector(problems)
-    counts = counts if counts is not None else {}
-    cats = tuple(categories)
-    missing = [k for k in REQUIRED_KEYS if k not in d]
-    if missing:
-        for k in missing:
-            col.add(PosebenchError("missing key in the results dict (keys present: "
-                                   f"{', '.join(sorted(map(str, d)))})", file=source,
-                                   field=field_prefix + k))
-        return None
-    folder_cat = None
-    if dataset == "wild6d":
-        folder_cat = canonical_category(image_id.split("/")[0]) if "/" in image_id else None
-        if folder_cat not in NOCS_CATEGORIES:
-            col.add(PosebenchError(
-                f"cannot take the category from the file name (image_id '{image_id}'); Wild6D "
-                "results files are named results_<cat>_<obj>_<seq>_<frame>.pkl", file=source))
-            return None
-    out = []
-    for side in ("gt", "pred"):
-        RT = _array(d, f"{side}_RTs", source, field_prefix + f"{side}_RTs", col, kind="RT")
-        sc = _array(d, f"{side}_scales", source, field_prefix + f"{side}_scales", col, kind="scale")
-        ids = _array(d, f"{side}_class_ids", source, field_prefix + f"{side}_class_ids", col,
-                     kind="per")
-        if RT is False or sc is False or ids is False:
-            return None
-        if RT is None:
-            RT = np.zeros((0, 4, 4))
-        if sc is None:
-            sc = np.zeros((0, 3))
-        n = RT.shape[0]
-        if ids is None:
-            ids = np.zeros(0)
-        if sc.shape[0] != n:
-            col.add(PosebenchError(f"has {sc.shape[0]} entries but {side}_RTs has {n}",
-                                   file=source, field=field_prefix + f"{side}_scales"))
-            return None
-        if n == 0 and ids.ndim == 1 and ids.size:
-            col.add(PosebenchError(f"{ids.size} class ids but no {side}_RTs", file=source,
-                                   field=field_prefix + f"{side}_RTs"))
-            return None
-        ids = _broadcast(ids, n, source, field_prefix + f"{side}_class_ids", col)
-        if ids is None:
-            return None
-        if side == "gt":
-            hv = _array(d, "gt_handle_visibility", source, field_prefix + "gt_handle_visibility",
-                        col, kind="per")
-            if hv is False:
-                return None
-            hv = np.ones(n) if hv is None else _broadcast(hv, n, source,
-                                                          field_prefix + "gt_handle_visibility", col)
-            if hv is None:
-                return None
-            score = np.ones(n)
-        else:
-            sco = _array(d, "pred_scores", source, field_prefix + "pred_scores", col, kind="per")
-            if sco is False or sco is None:
-                if sco is None:
-                    col.add(PosebenchError("is None", file=source, field=field_prefix + "pred_scores"))
-                return None
-            score = _broadcast(sco, n, source, field_prefix + "pred_scores", col)
-            if score is None:
-                return None
-            hv = np.ones(n)
-
-        ignored = np.zeros(n, dtype=bool)
-        invalid = np.zeros(n, dtype=bool)
-        kfld = field_prefix + f"{side}_class_ids"
-        nonint = ~np.isfinite(ids) | (ids != np.round(ids))
-        for i in np.flatnonzero(nonint):
-            col.add(PosebenchError(f"class id must be an integer, got {ids[i]}", file=source,
-                                   row=int(i) + 1, field=kfld))
-        invalid |= nonint
-        ids_i = np.where(nonint, -1, np.round(np.where(np.isfinite(ids), ids, -1))).astype(np.int64)
-        if folder_cat is not None:
-            names = np.full(n, folder_cat, dtype=object)
-            if side == "gt":
-                hv = np.ones(n)
-        else:
-            bg = ~invalid & (ids_i == 0)
-            counts[f"{side}_ignored_background"] = (counts.get(f"{side}_ignored_background", 0)
-                                                    + int(bg.sum()))
-            ignored |= bg
-            out_of_range = ~invalid & ~ignored & ((ids_i < 0) | (ids_i > len(NOCS_CATEGORIES)))
-            for i in np.flatnonzero(out_of_range):
-                col.add(PosebenchError(f"class id {ids_i[i]} is not a NOCS class (1..6 = "
-                                       f"{', '.join(NOCS_CATEGORIES)}; 0 = background)",
-                                       file=source, row=int(i) + 1, field=kfld))
-            invalid |= out_of_range
-            names = np.array([NOCS_CATEGORIES[j - 1] if 1 <= j <= 6 else "" for j in ids_i],
-                             dtype=object)
-        other = ~invalid & ~ignored & ~np.isin(names, np.array(cats, dtype=object))
-        counts[f"{side}_ignored_category"] = (counts.get(f"{side}_ignored_category", 0)
-                                              + int(other.sum()))
-        ignored |= other
-
-        # Pose and value checks, reported for every box that is not ignored.
-        R, t, size, pose_probs = metric_from_legacy(RT, sc)
-        rt_fld = field_prefix + f"{side}_RTs"
-        nm = {"R": rt_fld, "t": rt_fld, "size": field_prefix + f"{side}_scales",
-              "score": field_prefix + "pred_scores"}
-        bad_pose = {i for i, _, _ in pose_probs}
-        probs = [(i, rt_fld, m) for i, _, m in pose_probs]
-        probs += [pr for pr in box_problems(R, t, size, score=score if side == "pred" else None,
-                                            names=nm)
-                  if not (pr[0] in bad_pose and pr[1] == rt_fld)]
-        if side == "gt":
-            for i in np.flatnonzero(~np.isfinite(hv)):
-                probs.append((int(i), field_prefix + "gt_handle_visibility", "must be 0 or 1"))
-        for i, fld, msg in sorted(probs, key=lambda pr: pr[0]):
-            if not ignored[i]:
-                col.add(PosebenchError(msg, file=source, row=int(i) + 1, field=fld))
-                invalid[i] = True
-        keep = ~ignored & ~invalid
-        if side == "pred":
-            ident = keep & np.all(RT == np.eye(4), axis=(1, 2))
-            counts["pred_identity_pose"] = counts.get("pred_identity_pose", 0) + int(ident.sum())
-        invalid_key = "gt_objects_invalid" if side == "gt" else "pred_rows_invalid"
-        counts[invalid_key] = counts.get(invalid_key, 0) + int(invalid.sum())
-        idx = np.flatnonzero(keep)
-        out.append(BoxTable.from_poses(
-            [image_id] * len(idx), names[idx], R[idx], t[idx], size[idx], score=score[idx],
-            handle_visible=(hv[idx] != 0), RT=RT[idx], scale=sc[idx],
-            source=[f"{source}:{field_prefix}{side}[{int(i)}]" for i in idx],
-        ))
-    return out[0], out[1]
 
 
 def write_results(folder, dataset: str, frames: Iterable[str], gt: BoxTable, pred: BoxTable,
