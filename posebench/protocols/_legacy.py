@@ -36,7 +36,7 @@ import numpy as np
 from posebench.protocols.base import PairValues, Protocol
 from posebench.records import BoxTable
 
-_CHUNK = 8192
+_CHUNK = 4096
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ import numpy as np
 from posebench.protocols.base import PairValues, Protocol, content_keys
 from posebench.records import BoxTable
 
-_CHUNK = 4096
+_CHUNK = 2048
 
 
 @dataclass(frozen=True)

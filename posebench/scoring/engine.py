@@ -19,7 +19,7 @@ from posebench.scoring.matching import greedy_match
 from posebench.scoring.pairs import Layout, build_layout
 
 #: Below this many pairs no progress bar is shown even on a terminal.
-PROGRESS_MIN_PAIRS = 20000
+PROGRESS_MIN_PAIRS = 2000
 
 
 @dataclass
