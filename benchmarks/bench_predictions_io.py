@@ -1,7 +1,8 @@
-"""Speed of reading (and writing) the standard CSV prediction format.
+"""Speed of reading submissions: the standard CSV format and NOCS-style results pickles.
 
 Workload: a REAL275-sized submission, 10,000 prediction rows (random rotations, metres) in one
-CSV written by ``write_predictions`` (full ``repr`` precision, ~2 MB), plus a 50,000-row file.
+CSV written by ``write_predictions`` (full ``repr`` precision, ~3 MB), plus a 50,000-row file;
+and 2754 per-image results pickles (3 GT, 4 predictions each, float32 sR GT as NOCS writes).
 
 Figures printed (best of a few repeats, all measured in this run):
   * ``read_csv`` (the vectorised reader, with all its checks: rotations, sizes, NaN, units,
@@ -9,7 +10,10 @@ Figures printed (best of a few repeats, all measured in this run):
   * the baseline: a straightforward per-row reader doing the same checks one row at a time
     (``csv.DictReader``, ``float()`` per cell, ``metrics._checks.check_rotation`` per row), as a
     first implementation would;
-  * ``write_predictions``.
+  * ``write_predictions``;
+  * ``read_results`` on the 2754 pickles (structure per file, value checks in one vectorised
+    pass) against the baseline of the same reader checking each file on its own
+    (``parse_result`` per dict, after the same safe unpickling).
 Target: 10,000 rows read well under 1 s.
 
 Run: ``.venv/bin/python benchmarks/bench_predictions_io.py [--rows 10000] [--repeats 3]``.
@@ -67,6 +71,40 @@ def baseline_read(path, image_id, categories):
     return rows
 
 
+def write_pickles(folder: Path, n_images: int = 2754, seed: int = 0) -> None:
+    import pickle
+
+    rng = np.random.default_rng(seed)
+    for i in range(n_images):
+        g = make_table(3, seed=seed + 2 * i)
+        p = make_table(4, seed=seed + 2 * i + 1)
+        s = np.linalg.norm(g.size, axis=1)
+        RT = np.tile(np.eye(4), (3, 1, 1))
+        RT[:, :3, :3] = s[:, None, None] * g.R
+        RT[:, :3, 3] = g.t
+        res = {"gt_class_ids": rng.integers(1, 7, 3).astype(np.int32),
+               "gt_bboxes": np.zeros((3, 4), np.int32), "gt_RTs": RT.astype(np.float32),
+               "gt_scales": (g.size / s[:, None]).astype(np.float32),
+               "gt_handle_visibility": np.ones(3, np.int64),
+               "pred_class_ids": rng.integers(1, 7, 4).astype(np.int32),
+               "pred_bboxes": np.zeros((4, 4), np.int32), "pred_scores": p.score.astype(np.float32),
+               "pred_RTs": p.RT, "pred_scales": p.scale}
+        with open(folder / f"results_test_scene_{1 + i % 6}_{i:04d}.pkl", "wb") as fh:
+            pickle.dump(res, fh, protocol=4)
+
+
+def baseline_read_pickles(folder: Path):
+    from posebench.formats.nocs_pkl import find_result_files, parse_result
+    from posebench.formats.safe_pickle import safe_load
+
+    files, _ = find_result_files(folder)
+    out = []
+    for f in files:
+        iid = f.stem  # the id rule is not what is being measured
+        out.append(parse_result(safe_load(f), dataset="real275", image_id=iid, source=str(f)))
+    return out
+
+
 def best_of(fn, repeats):
     best = float("inf")
     out = None
@@ -102,6 +140,17 @@ def main():
             if n == args.rows:
                 verdict = "OK" if t_fast < 1.0 else "TOO SLOW"
                 print(f"target: {n} rows read well under 1 s -> {t_fast:.3f} s [{verdict}]")
+        from posebench.formats.nocs_pkl import read_results
+
+        folder = Path(d) / "pkl"
+        folder.mkdir()
+        write_pickles(folder)
+        t_pk, res = best_of(lambda: read_results(folder, dataset="real275"), args.repeats)
+        t_pb, base = best_of(lambda: baseline_read_pickles(folder), max(1, args.repeats - 1))
+        assert len(res.frames) == len(base) == 2754
+        print(f"   2754 results pickles ({len(res.gt)} GT, {len(res.pred)} predictions): "
+              f"read_results {t_pk * 1e3:7.1f} ms | per-file-check baseline {t_pb * 1e3:7.1f} ms | "
+              f"ratio {t_pb / t_pk:5.1f}x")
 
 
 if __name__ == "__main__":

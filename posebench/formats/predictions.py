@@ -230,12 +230,7 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         for header in reader:
             if header and any(h.strip() for h in header):
                 break
-        records, lines = [], []
-        for rec in reader:
-            if not rec or (len(rec) == 1 and not rec[0].strip()):
-                continue  # blank line
-            records.append(rec)
-            lines.append(reader.line_num)
+        records = [rec for rec in reader if rec and not (len(rec) == 1 and not rec[0].strip())]
     except csv.Error as exc:
         col.add(PosebenchError(f"malformed CSV near line {reader.line_num}: {exc}", file=src))
         return BoxTable.empty(), info
@@ -362,6 +357,7 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
             bad(int(good[i]), fld, msg)
 
     # Report in row order; raise the first or collect all.
+    lines = _line_numbers(text) if found else []
     for i in sorted(found):
         for fld, msg in sorted(found[i], key=lambda fm: _FIELD_ORDER.get(fm[0], -1)):
             col.add(PosebenchError(f"{msg} (line {lines[i]})", file=src, row=i + 1, field=fld))
@@ -376,6 +372,16 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         source=[f"{src}:{int(r) + 1}" for r in rows],
     )
     return table, info
+
+
+def _line_numbers(text: str) -> list[int]:
+    """Physical line of each data row (re-parses; only needed for error messages)."""
+    reader = csv.reader(io.StringIO(text, newline=""))
+    for header in reader:
+        if header and any(h.strip() for h in header):
+            break
+    return [reader.line_num for rec in reader
+            if rec and not (len(rec) == 1 and not rec[0].strip())]
 
 
 def _parse_scalars(strings: list, fld: str, good, bad):
