@@ -293,8 +293,11 @@ def _naive_match(lay, keys, cond_matrix):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(0, 10 ** 6), st.integers(1, 5), st.integers(0, 6), st.integers(0, 7))
-def test_greedy_match_equals_naive_loop(seed, n_frames, max_gt, max_pred):
+@given(st.integers(0, 10 ** 6), st.integers(1, 5), st.integers(0, 6), st.integers(0, 7),
+       st.sampled_from([1, 2, 4096]))
+def test_greedy_match_equals_naive_loop(seed, n_frames, max_gt, max_pred, chunk):
+    from posebench.scoring import matching
+
     rng = np.random.default_rng(seed)
     rows = {"gt": [], "pred": []}
     for f in range(n_frames):
@@ -313,7 +316,11 @@ def test_greedy_match_equals_naive_loop(seed, n_frames, max_gt, max_pred):
     vals = rng.integers(0, 4, size=K).astype(float)  # many ties on purpose
     keys = (lay.gt_rank[lay.pair_gt], -vals)
     cond_matrix = rng.random((T, K)) < 0.6
-    tp, hit = greedy_match(lay, keys, lambda pk: cond_matrix[:, pk], T)
+    old, matching._GROUP_CHUNK = matching._GROUP_CHUNK, chunk  # also across chunk borders
+    try:
+        tp, hit = greedy_match(lay, keys, lambda pk: cond_matrix[:, pk], T)
+    finally:
+        matching._GROUP_CHUNK = old
     want = _naive_match(lay, keys, cond_matrix)
     np.testing.assert_array_equal(tp, want)
     assert (hit.sum(axis=1) == tp.sum(axis=1)).all()  # one GT per TP
