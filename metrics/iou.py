@@ -1,13 +1,691 @@
-"""Exact IoU of oriented 3D boxes. (Placeholder: being written.)"""
+"""Exact intersection-over-union of oriented 3D boxes.
+
+Convention (as everywhere in posebench, ``docs/conventions.md``): a box is ``(R, t, size)``,
+the set ``{R @ p + t : |p_i| <= size_i / 2}``; ``R`` is a proper rotation (object to camera),
+``t`` the box centre and ``size`` the *full* extents along the object's x, y, z axes, in metres.
+All functions take leading dimensions, ``R (..., 3, 3)``, ``t (..., 3)``, ``size (..., 3)``, that
+broadcast against each other, and compute in float64 whatever the input dtype.
+
+Algorithm (design note; details in ``docs/metrics.md``, "Exact 3D IoU"):
+
+* Everything is computed in the frame of box 1, where box 1 is the axis-aligned box
+  ``[-a, a]`` (``a = size1 / 2``) and box 2 has rotation ``R = R1^T R2`` and centre
+  ``c = R1^T (t2 - t1)``: relative coordinates keep full precision for small boxes far from the
+  origin.
+* The intersection ``P`` is a convex polyhedron bounded by (some of) the 12 face planes. Its
+  volume follows from the divergence theorem applied twice (faces, then edges of each face)::
+
+      V = 1/6 * sum over edges e of P of  len(e) * (h_f h_fe + h_g h_ge)
+
+  where ``f, g`` are the two planes meeting at ``e``, ``h_f`` is the distance of a reference
+  point ``o`` from plane ``f`` and ``h_fe`` the in-plane distance of ``o`` from the edge's line.
+  The weight depends only on the two planes (``= [2 h_f h_g - cos(th) (h_f^2 + h_g^2)] / sin(th)``
+  with ``th`` the angle between their normals), so the whole computation is: for each of the 60
+  candidate lines (12 edges of box 1, 12 edges of box 2, 36 intersections of a face plane of box 1
+  with one of box 2), clip the line against the slabs of the boxes (an interval intersection) and
+  add ``len * weight``. Fixed-size, branch-free, vectorised over pairs.
+* Degenerate configurations are made exact before that: plane pairs within ``_SNAP_SIN`` (1e-9
+  rad) of parallel are made exactly parallel (the relative rotation is snapped and
+  re-orthonormalised); of two coincident same-orientation planes only box 1's is used; boxes that
+  touch (overlap below a relative 1e-12 along one of the 6 face axes) have intersection 0. Pairs
+  where a line runs within a hair of a third plane at a grazing angle (three planes through one
+  line: inscribed boxes, edges lying in faces) are detected and recomputed with a second, robust
+  algorithm: Sutherland-Hodgman clipping of the 12 faces (each face of one box clipped by the
+  six half-spaces of the other), ``V = 1/3 sum_f h_f area_f``.
+* The batch is processed in chunks of ``_CHUNK`` pairs; disjoint pairs (separated along a face
+  axis) are dropped early.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from metrics._checks import ROTATION_TOL, as_float_array, check_rotation, check_size, check_translation
+
+__all__ = ["iou_3d", "iou_3d_symmetric", "intersection_volume_3d"]
+
+#: Pairs processed at once (bounds the memory: about 60 MB of temporaries per chunk).
+_CHUNK = 4096
+#: Plane pairs closer than this to parallel (sine of the angle) are made exactly parallel.
+_SNAP_SIN = 1e-9
+#: Lines meeting a plane at a grazing angle below this (sine) are checked for degeneracy.
+_GRAZE = 1e-6
+#: Coincidence / touching tolerance, relative to the pair's coordinate scale.
+_REL_TOL = 1e-12
+#: Stand-in for a zero slope: turns a parallel constraint into a huge (pass) or empty interval.
+_TINY = 1e-150
+#: Rotations whose orthonormality error exceeds this are projected onto SO(3) before use.
+_ORTHO_CLEAN = 1e-13
+
+_NX = np.array([1, 2, 0])  # k -> k + 1 (mod 3)
+_PV = np.array([2, 0, 1])  # k -> k + 2 (mod 3)
+_SIGN_PROD = np.array([[1.0, -1.0], [-1.0, 1.0]])  # s * sigma for s, sigma in (+1, -1)
+
+
+# ----------------------------------------------------------------------------------------------
+# input handling
+# ----------------------------------------------------------------------------------------------
+
+def _rotations(R, name: str) -> np.ndarray:
+    """Validate rotations ``(..., 3, 3)`` (via :mod:`metrics._checks`) and project them onto SO(3).
+
+    The check is the one of :func:`metrics._checks.check_rotation` (same tolerance), computed here
+    in a vectorised layout; on failure ``check_rotation`` itself raises the error message.
+    Matrices that pass but are orthonormal only to worse than ``_ORTHO_CLEAN`` (e.g. float32
+    input) are replaced by their nearest rotation (polar factor, Newton-Schulz iterations).
+    """
+    R = as_float_array(R, name, (3, 3))
+    flat = R.reshape(-1, 9)
+    if flat.shape[0] == 0:
+        return R
+    m = np.ascontiguousarray(flat.T)  # (9, N): m[3*i + k] = R[i, k]
+    row = (m[0:3], m[3:6], m[6:9])  # row[i][k] = R[i, k], (3, N) blocks
+    orth = np.zeros(flat.shape[0])
+    for k in range(3):  # (R^T R)[k, l], as check_rotation
+        for l in range(k, 3):
+            g = row[0][k] * row[0][l] + row[1][k] * row[1][l] + row[2][k] * row[2][l]
+            np.maximum(orth, np.abs(g - (1.0 if k == l else 0.0)), out=orth)
+    det = (m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6])
+           + m[2] * (m[3] * m[7] - m[4] * m[6]))
+    bad = (orth > ROTATION_TOL) | (np.abs(det - 1.0) > ROTATION_TOL)
+    if bad.any():
+        check_rotation(R, name)  # raises the canonical message
+    dirty = orth > _ORTHO_CLEAN
+    if dirty.any():
+        X = flat[dirty].reshape(-1, 3, 3)
+        eye3 = 3.0 * np.eye(3)
+        for _ in range(4):
+            X = 0.5 * (X @ (eye3 - np.swapaxes(X, -1, -2) @ X))
+        flat = flat.copy()
+        flat[dirty] = X.reshape(-1, 9)
+        R = flat.reshape(R.shape)
+    return R
+
+
+def _prepare(fname, R1, t1, size1, R2, t2, size2):
+    """Validate, broadcast and flatten. Returns ``lead_shape`` and SoA arrays.
+
+    SoA layout (pairs on the last axis): ``R (3, 3, N)``, ``t (3, N)``, ``size (3, N)``.
+    """
+    R1 = _rotations(R1, "R1")
+    R2 = _rotations(R2, "R2")
+    t1 = check_translation(t1, "t1")
+    t2 = check_translation(t2, "t2")
+    size1 = check_size(size1, "size1")
+    size2 = check_size(size2, "size2")
+    try:
+        lead = np.broadcast_shapes(R1.shape[:-2], t1.shape[:-1], size1.shape[:-1],
+                                   R2.shape[:-2], t2.shape[:-1], size2.shape[:-1])
+    except ValueError:
+        raise ValueError(
+            f"{fname}: leading dimensions do not broadcast: R1 {R1.shape}, t1 {t1.shape}, "
+            f"size1 {size1.shape}, R2 {R2.shape}, t2 {t2.shape}, size2 {size2.shape}"
+        ) from None
+    n = int(np.prod(lead, dtype=np.int64))
+
+    def soa(x, trailing):
+        x = np.broadcast_to(x, lead + trailing).reshape((n,) + trailing)
+        return np.ascontiguousarray(np.moveaxis(x, 0, -1))
+
+    return (lead, soa(R1, (3, 3)), soa(t1, (3,)), soa(size1, (3,)),
+            soa(R2, (3, 3)), soa(t2, (3,)), soa(size2, (3,)))
+
+
+# ----------------------------------------------------------------------------------------------
+# geometry kernels (SoA: pairs on the last axis; all inputs already validated)
+# ----------------------------------------------------------------------------------------------
+
+def _snap(R: np.ndarray):
+    """Make box-1/box-2 face-normal pairs within ``_SNAP_SIN`` of parallel exactly parallel.
+
+    ``R (3, 3, n)`` relative rotations. An entry ``R[k, m]`` whose column has sine
+    ``< _SNAP_SIN`` with respect to axis ``k`` becomes exactly ``+-1``, the rest of its row and
+    column exactly 0, and the remaining block is re-orthonormalised (Newton-Schulz iterations
+    preserve the exact zeros).
+
+    Returns:
+        ``(R, parallel)``: the snapped rotations and the ``(3, 3, n)`` bool mask of exactly
+        parallel axis pairs (entry ``+-1`` with exact zeros in its row and column).
+    """
+    def parallel_mask(X):
+        sq = X * X
+        return (sq[_NX] + sq[_PV] < _SNAP_SIN ** 2) & (sq > 0.25)
+
+    snap = parallel_mask(R)
+    if snap.any():
+        idx = np.flatnonzero(snap.any(axis=(0, 1)))
+        X = np.moveaxis(R[:, :, idx], -1, 0).copy()  # (ns, 3, 3)
+        eye3 = 3.0 * np.eye(3)
+        for _ in range(3):  # a second snap can appear once the first is exact (90-degree turns)
+            S = np.moveaxis(parallel_mask(np.moveaxis(X, 0, -1)), -1, 0)
+            zero = (S.any(axis=2)[:, :, None] | S.any(axis=1)[:, None, :]) & ~S
+            X[zero] = 0.0
+            X[S] = np.sign(X[S])
+            for _ in range(2):
+                X = 0.5 * (X @ (eye3 - np.swapaxes(X, -1, -2) @ X))
+            X[S] = np.sign(X[S])
+            X[zero] = 0.0
+        R = R.copy()
+        R[:, :, idx] = np.moveaxis(X, 0, -1)
+    sq = R * R
+    return R, (sq[_NX] + sq[_PV] == 0) & (sq > 0.25)
+
+
+def _edge_lines(M, own, oth, off, H, keep, tol):
+    """``1/6 sum len * weight`` over the 12 edges of one box, computed in that box's frame.
+
+    Args:
+        M: ``(3, 3, n)``; the other box's coordinate m of an own-frame point x is
+            ``sum_k M[k, m] x_k + off[m]`` (``M = R`` for box 1, ``R^T`` for box 2).
+        own, oth: ``(3, n)`` half extents of this box and of the other one.
+        off: ``(3, n)`` this box's centre in the other box's frame.
+        H: ``(2, 3, n)`` heights of the reference point below this box's planes, ``H[s, k]`` for
+            the plane ``sign_s * x_k = own_k`` (``s = 0`` is +, ``s = 1`` is -).
+        keep: ``(2, 3, n)`` float mask of this box's planes that carry their face (or None).
+        tol: ``(n,)`` coincidence tolerance.
+
+    The edge along own axis j lies on the planes ``x_k = +-own_k``, ``x_l = +-own_l``
+    (``k = j+1, l = j+2``); its parameter is ``t = x_j`` in ``[-own_j, own_j]``; the other
+    box's coordinate m along it is ``y0_m + t M[j, m]``. Two perpendicular planes: the weight is
+    ``2 h_k h_l``. Returns ``(n,)``.
+    """
+    y0 = _edge_starts(M, own, off)                # (3j, 2sk, 2sl, 3m, n)
+    par = M == 0                                  # slope of other coordinate m along axis j
+    if par.any():
+        inv = 1.0 / np.where(par, _TINY, M)
+        hw = np.abs(inv) * np.where(par, (oth + tol)[None], oth[None])
+    else:
+        inv = 1.0 / M
+        hw = np.abs(inv) * oth[None]
+    np.multiply(y0, (-inv)[:, None, None], out=y0)  # interval centres
+    hw = hw[:, None, None]
+    lo = np.max(y0 - hw, axis=3)
+    y0 += hw
+    hi = np.min(y0, axis=3)
+    ext = own[:, None, None]
+    np.minimum(hi, ext, out=hi)
+    np.maximum(lo, -ext, out=lo)
+    hi -= lo
+    np.maximum(hi, 0.0, out=hi)                   # (3j, 2sk, 2sl, n) lengths
+    HK = H[:, _NX].transpose(1, 0, 2)             # (3j, 2, n)
+    HL = H[:, _PV].transpose(1, 0, 2)
+    if keep is not None:
+        HK = HK * keep[:, _NX].transpose(1, 0, 2)
+        HL = HL * keep[:, _PV].transpose(1, 0, 2)
+    return np.einsum("jabn,jan,jbn->n", hi, HK, HL) / 3.0
+
+
+def _edge_starts(M, own, off):
+    """``y0[j, sk, sl, m]``: other-frame coordinate m of the edge point at ``t = 0``."""
+    PA = M * own[:, None, :]                      # PA[k, m] = M[k, m] own_k
+    PK = PA[_NX]
+    PL = PA[_PV]
+    n = own.shape[-1]
+    y0 = np.empty((3, 2, 2, 3, n))
+    t = off + PK
+    np.add(t, PL, out=y0[:, 0, 0])
+    np.subtract(t, PL, out=y0[:, 0, 1])
+    t = off - PK
+    np.add(t, PL, out=y0[:, 1, 0])
+    np.subtract(t, PL, out=y0[:, 1, 1])
+    return y0
+
+
+def _cross_setup(R, a, b, cp):
+    """Geometry of the 36 lines ``plane(box 1) & plane(box 2)`` (see :func:`_cross_lines`).
+
+    Returns a dict of arrays: ``par (3k, 3m, n)`` (parallel planes, no line), ``sin2``,
+    ``isin``, ``f2 = sin / (1 + |cos|)``, ``g0 (3, 3, 2s, n)`` and, for the 4 clipping
+    coordinates stacked on a leading axis, ``S`` (slopes), ``bound`` (half extents), ``Ag``, and
+    for the last two ``A0``, ``A1``: the coordinate at ``t = 0`` is ``A0 + s A1 + gamma Ag``.
+    """
+    Ra = R[_NX]                                   # alpha = R[k+1, m]
+    Rb = R[_PV]                                   # beta  = R[k+2, m]
+    sin2 = Ra * Ra + Rb * Rb
+    par = sin2 == 0
+    sin2e = np.where(par, 1.0, sin2) if par.any() else sin2
+    i2 = 1.0 / sin2e
+    isin = np.sqrt(i2)
+    Rm1 = R[:, _NX]                               # R[k, m+1]
+    Rm2 = R[:, _PV]                               # R[k, m+2]
+    PA = R * a[:, None, :]                        # R[k, m] a_k
+    RR = R * i2
+    n = R.shape[-1]
+    g0 = np.empty((3, 3, 2, n))                   # gamma = g0[s] + sigma b_m
+    np.subtract(-cp[None], PA, out=g0[:, :, 0])
+    np.add(-cp[None], PA, out=g0[:, :, 1])
+    return dict(
+        par=par, sin2=sin2, isin=isin, f2=sin2e * isin / (1.0 + np.abs(R)), g0=g0,
+        S=np.stack((-Rb * isin, Ra * isin, Rm2 * isin, -Rm1 * isin)),
+        bound=np.stack(np.broadcast_arrays(a[_NX][:, None], a[_PV][:, None], b[_NX][None],
+                                           b[_PV][None])),
+        Ag=np.stack((Ra * i2, Rb * i2, -Rm1 * RR, -Rm2 * RR)),
+        A0=np.stack(np.broadcast_arrays(cp[_NX][None], cp[_PV][None])),
+        A1=np.stack((PA[:, _NX], PA[:, _PV])),
+    )
+
+
+def _cross_lines(R, a, b, cp, H1, H2, keep2, tol):
+    """``1/6 sum len * weight`` over the 36 lines ``plane(box 1) & plane(box 2)``.
+
+    In box 1's frame: the line on box-1 plane ``s x_k = a_k`` and box-2 plane
+    ``sigma r_m . (x - c) = b_m`` (``r_m = R[:, m]``), parametrised by arc length ``t`` along
+    ``d = e_k x r_m / sin`` from the foot point of box 1's centre in the plane ``x_k = s a_k``.
+    It is clipped by box 1's coordinates ``k+1, k+2`` and box 2's coordinates ``m+1, m+2``: each
+    is ``A + t S`` with ``|A + t S| <= bound``, i.e. ``t`` in ``center -+ hw`` with
+    ``center = -A / S``, ``hw = bound / |S|``. ``A`` is affine in the line's in-plane offset
+    ``gamma = sigma b_m - cp_m - s R[k, m] a_k`` (and in ``s``), so ``center = E[s] + sigma F``.
+    Weight ``[2 hf hg - cos (hf^2 + hg^2)] / sin`` with ``cos = s sigma R[k, m]``, evaluated as
+    ``rho (f2 (hf^2 + hg^2) - (hf - rho hg)^2 / sin)``, ``rho = sign(cos)`` (stable for small and
+    large angles). Line arrays are ``(3k, 3m, 2s, 2sigma, n)``. Returns ``(n,)``.
+    """
+    g = _cross_setup(R, a, b, cp)
+    S, bound, g0 = g["S"], g["bound"], g["g0"]
+    p = S == 0
+    if p.any():
+        inv = 1.0 / np.where(p, _TINY, S)
+        hw = np.abs(inv) * np.where(p, bound + tol, bound)
+    else:
+        inv = 1.0 / S
+        hw = np.abs(inv) * bound
+    q = -g["Ag"] * inv                            # d center / d gamma, (4, 3, 3, n)
+    E = g0[None] * q[:, :, :, None]               # (4, 3, 3, 2s, n)
+    C = g["A0"] * inv[2:]
+    D = g["A1"] * inv[2:]
+    E[2:, :, :, 0] -= C + D
+    E[2:, :, :, 1] -= C - D
+    F = b[None, None] * q                         # sigma b_m q
+    n = R.shape[-1]
+    Fpm = np.empty((4, 3, 3, 1, 2, n))
+    Fpm[:, :, :, 0, 0] = F
+    np.negative(F, out=Fpm[:, :, :, 0, 1])
+    hw = hw[:, :, :, None]
+    lo = np.max((E - hw)[:, :, :, :, None] + Fpm, axis=0)     # (3, 3, 2s, 2sig, n)
+    E += hw
+    hi = np.min(E[:, :, :, :, None] + Fpm, axis=0)
+    hi -= lo
+    np.maximum(hi, 0.0, out=hi)                   # lengths
+
+    keep = np.where(g["par"], 0.0, 1.0)
+    sgn = np.where(R < 0, -keep, keep)            # sign(R[k, m]), 0 for parallel pairs
+    hfT = H1.transpose(1, 0, 2)                   # (3k, 2s, n)
+    hgT = H2.transpose(1, 0, 2)                   # (3m, 2sig, n)
+    G = sgn[:, :, None] * (hgT * _SIGN_PROD[0][None, :, None])[None]   # sigma sgn hg
+    d = lo                                        # reuse: hf - rho hg, rho = s sigma sgn
+    np.subtract(hfT[:, None, 0, None], G, out=d[:, :, 0])
+    np.add(hfT[:, None, 1, None], G, out=d[:, :, 1])
+    np.multiply(d, d, out=d)
+    d *= (g["isin"] * sgn)[:, :, None, None]
+    w = (hfT * hfT)[:, None, :, None] + (hgT * hgT)[None, :, None, :]
+    w *= (g["f2"] * sgn)[:, :, None, None]
+    w -= d                                        # = w / (s sigma)
+    Z = _SIGN_PROD[None, :, :, None] * keep2.transpose(1, 0, 2)[:, None]  # (3m, 2s, 2sig, n)
+    return np.einsum("kmabn,kmabn,mabn->n", hi, w, Z) / 6.0
+
+
+def _degenerate(R, c, a, b, cp, snap, tol, lscale):
+    """Pairs with a line running within a hair of a third plane at a grazing angle.
+
+    Such lines make the edge formula all-or-nothing (three planes through one line, a plane
+    nearly containing an edge); those pairs are recomputed by face clipping. Exactly parallel
+    (snapped) plane pairs are handled exactly and do not count. Near-parallel plane pairs that
+    were not snapped (``_SNAP_SIN <= sin < _GRAZE``) always count. Returns ``(n,)`` bool.
+    """
+    flag = np.zeros(a.shape[-1], dtype=bool)
+    RT = np.ascontiguousarray(R.transpose(1, 0, 2))
+    # edges of box 1 (along j) against box-2 slab m, edges of box 2 against box-1 slab k
+    for M, own, oth, off, oth_snapped in ((R, a, b, cp, snap.any(axis=0)),
+                                          (RT, b, a, c, snap.any(axis=1))):
+        small = (np.abs(M) < _GRAZE) & ~((M == 0) & oth_snapped[None])
+        if small.any():
+            gap = np.abs(np.abs(_edge_starts(M, own, off)) - oth[None, None, None])
+            lim = 4.0 * lscale * np.abs(M) + tol
+            flag |= (small[:, None, None] & (gap <= lim[:, None, None])).any(axis=(0, 1, 2, 3))
+    g = _cross_setup(R, a, b, cp)
+    ok = ~g["par"]
+    flag |= (ok & (g["sin2"] < _GRAZE * _GRAZE)).any(axis=(0, 1))
+    resolved = np.stack((snap[_NX], snap[_PV], snap[:, _NX], snap[:, _PV]))
+    small = (np.abs(g["S"]) < _GRAZE) & ok[None] & ~resolved           # (4, 3, 3, n)
+    if small.any():
+        gam = np.concatenate((g["g0"][:, :, :, None] + b[None, :, None, None],
+                              g["g0"][:, :, :, None] - b[None, :, None, None]), axis=3)
+        A = gam[None] * g["Ag"][:, :, :, None, None]                  # (4, 3, 3, 2s, 2sig, n)
+        A[2:] += (g["A0"][:, :, :, None] + np.stack((g["A1"], -g["A1"]), axis=3))[:, :, :, :, None]
+        gap = np.abs(np.abs(A) - g["bound"][:, :, :, None, None])
+        lim = (4.0 * lscale * np.abs(g["S"]) + tol)[:, :, :, None, None]
+        flag |= (small[:, :, :, None, None] & (gap <= lim)).any(axis=(0, 1, 2, 3, 4))
+    return flag
+
+
+def _clip_faces(R, c, a, b, cp, H1, H2, keep2):
+    """Robust volume by Sutherland-Hodgman clipping of the 12 faces. Same arguments as
+    :func:`_volume_chunk`'s internals; returns ``V (n,)``.
+
+    Each face of a box is a rectangle in that box's frame, clipped by the six half-planes that
+    the other box's slabs cut on its plane; ``V = 1/3 sum_f h_f area_f``.
+    """
+    n = a.shape[-1]
+    RT = np.ascontiguousarray(R.transpose(1, 0, 2))
+    areas = []
+    for M, own, oth, off in ((R, a, b, cp), (RT, b, a, c)):
+        for k in range(3):
+            i, j = (k + 1) % 3, (k + 2) % 3
+            for s in (1.0, -1.0):
+                U = np.stack((own[i], -own[i], -own[i], own[i]), axis=1)
+                V = np.stack((own[j], own[j], -own[j], -own[j]), axis=1)
+                count = np.full(n, 4)
+                for m in range(3):
+                    for sg in (1.0, -1.0):
+                        c0 = sg * (M[k, m] * s * own[k] + off[m]) - oth[m]
+                        U, V, count = _sh_step(U, V, count, c0, sg * M[i, m], sg * M[j, m])
+                areas.append(_shoelace(U, V, count))
+    area = np.stack(areas).reshape(2, 3, 2, n)  # (box, k, s, n)
+    vol = (H1.transpose(1, 0, 2) * area[0]).sum(axis=(0, 1))
+    vol += (H2.transpose(1, 0, 2) * keep2.transpose(1, 0, 2) * area[1]).sum(axis=(0, 1))
+    return vol / 3.0
+
+
+def _sh_step(U, V, count, c0, cu, cv):
+    """Clip convex polygons ``(U, V) (n, W)`` (first ``count`` vertices valid) by
+    ``c0 + cu u + cv v <= 0``. Returns the clipped polygons, compacted."""
+    n, W = U.shape
+    ar = np.arange(W)
+    valid = ar[None] < count[:, None]
+    d = c0[:, None] + cu[:, None] * U + cv[:, None] * V
+    nxt = ar[None] + 1
+    nxt = np.where(nxt >= count[:, None], 0, nxt)
+    dn = np.take_along_axis(d, nxt, axis=1)
+    Un = np.take_along_axis(U, nxt, axis=1)
+    Vn = np.take_along_axis(V, nxt, axis=1)
+    inside = d <= 0
+    emit_v = valid & inside
+    emit_x = valid & (inside != (dn <= 0))
+    den = np.where(emit_x, d - dn, 1.0)
+    tt = np.where(emit_x, d / den, 0.0)
+    XU = U + tt * (Un - U)
+    XV = V + tt * (Vn - V)
+    flags = np.stack((emit_v, emit_x), axis=2).reshape(n, 2 * W)
+    cu_ = np.stack((U, XU), axis=2).reshape(n, 2 * W)
+    cv_ = np.stack((V, XV), axis=2).reshape(n, 2 * W)
+    new_count = flags.sum(axis=1)
+    W2 = max(int(new_count.max(initial=0)), 1)
+    order = np.argsort(~flags, axis=1, kind="stable")[:, :W2]
+    return (np.take_along_axis(cu_, order, axis=1), np.take_along_axis(cv_, order, axis=1),
+            new_count)
+
+
+def _shoelace(U, V, count):
+    """Unsigned area of polygons ``(n, W)`` with ``count`` valid vertices."""
+    n, W = U.shape
+    ar = np.arange(W)
+    valid = ar[None] < count[:, None]
+    nxt = ar[None] + 1
+    nxt = np.where(nxt >= count[:, None], 0, nxt)
+    Un = np.take_along_axis(U, nxt, axis=1)
+    Vn = np.take_along_axis(V, nxt, axis=1)
+    cross = np.where(valid, U * Vn - Un * V, 0.0)
+    return 0.5 * np.abs(cross.sum(axis=1))
+
+
+def _volume_chunk(R, c, a, b, method="auto"):
+    """Intersection volume of box 1 = ``[-a, a]`` and box 2 = ``(R, c, b)`` in box 1's frame.
+
+    Args:
+        R: ``(3, 3, n)`` relative rotation ``R1^T R2`` (orthonormal; snapped here).
+        c: ``(3, n)`` box-2 centre in box 1's frame. a, b: ``(3, n)`` half extents.
+        method: ``"auto"`` (edge formula, clipping for flagged degenerate pairs), ``"edges"``
+            (edge formula only), ``"clip"`` (face clipping only). Testing aid.
+
+    Returns:
+        ``(n,)`` volumes, clamped to ``[0, min(vol1, vol2)]``.
+    """
+    n = a.shape[-1]
+    out = np.zeros(n)
+    if n == 0:
+        return out
+    R, snap = _snap(R)
+    absR = np.abs(R)
+    cp = -(R[0] * c[0] + R[1] * c[1] + R[2] * c[2])           # box-1 centre in box 2's frame
+    e2 = (absR * b[None]).sum(axis=1)                           # box-2 AABB half extents (frame 1)
+    e1 = (absR * a[:, None]).sum(axis=0)                        # box-1 AABB half extents (frame 2)
+    lo1 = np.maximum(-a, c - e2)
+    hi1 = np.minimum(a, c + e2)
+    lo2 = np.maximum(-b, cp - e1)
+    hi2 = np.minimum(b, cp + e1)
+    scale = a.max(axis=0) + b.max(axis=0) + np.abs(c).max(axis=0)
+    tol = _REL_TOL * scale
+    live = ((hi1 - lo1).min(axis=0) > tol) & ((hi2 - lo2).min(axis=0) > tol)
+    all_live = bool(live.all())
+    if not all_live:
+        idx = np.flatnonzero(live)
+        if idx.size == 0:
+            return out
+        if idx.size < 0.75 * n:
+            out[idx] = _volume_chunk(R[:, :, idx], c[:, idx], a[:, idx], b[:, idx], method)
+            return out
+
+    o = 0.5 * (lo1 + hi1)                                       # reference point, inside-ish P
+    op = R[0] * o[0] + R[1] * o[1] + R[2] * o[2] + cp           # the same point in frame 2
+    H1 = np.stack((a - o, a + o))                               # (2s, 3k, n)
+    H2 = np.stack((b - op, b + op))                             # (2sigma, 3m, n)
+
+    keep2 = np.ones((2, 3, n))
+    if snap.any():
+        # box-2 plane (m, sigma) coincident with the same-orientation box-1 plane (k, s = sigma R[k,m])
+        for sgi, sg in ((0, 1.0), (1, -1.0)):
+            s_pos = sg * R > 0                                  # s = +1 for this (k, m)?
+            h1 = np.where(s_pos, H1[0][:, None], H1[1][:, None])  # (3k, 3m, n)
+            same = snap & (np.abs(h1 - H2[sgi][None]) <= tol)
+            keep2[sgi] = np.where(same.any(axis=0), 0.0, 1.0)
+    lscale = 2.0 * scale
+
+    if method == "clip":
+        vol = _clip_faces(R, c, a, b, cp, H1, H2, keep2)
+    else:
+        RT = np.ascontiguousarray(R.transpose(1, 0, 2))
+        vol = _edge_lines(R, a, b, cp, H1, None, tol)
+        vol += _edge_lines(RT, b, a, c, H2, keep2, tol)
+        vol += _cross_lines(R, a, b, cp, H1, H2, keep2, tol)
+        if method == "auto":
+            # grazing constraints need a closer look (entries of R near 0, except exact zeros
+            # in a snapped row and column, which are exact parallels)
+            both = snap.any(axis=1)[:, None] & snap.any(axis=0)[None]
+            sus = ((absR < _GRAZE) & ~both).any(axis=(0, 1))
+            if sus.any():
+                s = np.flatnonzero(sus)
+                f = s[_degenerate(R[:, :, s], c[:, s], a[:, s], b[:, s], cp[:, s],
+                                  snap[:, :, s], tol[s], lscale[s])]
+                if f.size:
+                    vol[f] = _clip_faces(R[:, :, f], c[:, f], a[:, f], b[:, f], cp[:, f],
+                                         H1[:, :, f], H2[:, :, f], keep2[:, :, f])
+    vmax = np.minimum(a.prod(axis=0), b.prod(axis=0)) * 8.0
+    vol = np.clip(vol, 0.0, vmax)
+    if not all_live:
+        vol[~live] = 0.0
+    return vol
+
+
+def _volume_soa(R1, t1, size1, R2, t2, size2, method="auto"):
+    """Intersection volumes ``(N,)`` for validated SoA inputs (``R (3, 3, N)``, ``t (3, N)``)."""
+    N = t1.shape[-1]
+    out = np.empty(N)
+    for lo in range(0, N, _CHUNK):
+        hi = min(lo + _CHUNK, N)
+        A = R1[:, :, lo:hi]
+        B = R2[:, :, lo:hi]
+        R = A[0][:, None] * B[0][None] + A[1][:, None] * B[1][None] + A[2][:, None] * B[2][None]
+        d = t2[:, lo:hi] - t1[:, lo:hi]
+        c = A[0] * d[0] + A[1] * d[1] + A[2] * d[2]
+        out[lo:hi] = _volume_chunk(R, c, 0.5 * size1[:, lo:hi], 0.5 * size2[:, lo:hi], method)
+    return out
+
+
+def _finish(x, lead):
+    x = x.reshape(lead)
+    return x[()] if x.ndim == 0 else x
+
+
+# ----------------------------------------------------------------------------------------------
+# public API
+# ----------------------------------------------------------------------------------------------
+
+def intersection_volume_3d(R1, t1, size1, R2, t2, size2):
+    """Exact volume (m^3) of the intersection of two oriented boxes.
+
+    Args:
+        R1, R2: ``(..., 3, 3)`` rotations (object to camera; proper rotations within
+            ``metrics._checks.ROTATION_TOL``, projected onto SO(3) before use).
+        t1, t2: ``(..., 3)`` box centres, metres.
+        size1, size2: ``(..., 3)`` full extents along the box's own x, y, z axes, metres, ``> 0``.
+        All leading dimensions broadcast against each other; any float dtype is accepted.
+
+    Returns:
+        float64 array of the broadcast leading shape ``(...)``; a numpy float64 scalar when all
+        inputs are unbatched.
+
+    Convention: box ``i`` is ``{R_i @ p + t_i : |p_k| <= size_i[k] / 2}``.
+
+    Raises:
+        ValueError: non-finite values, wrong trailing shapes, leading dimensions that do not
+            broadcast, non-rotation matrices, non-positive extents.
+    """
+    lead, R1, t1, s1, R2, t2, s2 = _prepare("intersection_volume_3d", R1, t1, size1, R2, t2, size2)
+    return _finish(_volume_soa(R1, t1, s1, R2, t2, s2), lead)
 
 
 def iou_3d(R1, t1, size1, R2, t2, size2):
-    raise NotImplementedError
+    """Exact intersection-over-union of two oriented boxes: ``V / (V1 + V2 - V)``.
+
+    ``V`` is the volume of the intersection polyhedron (see :func:`intersection_volume_3d`),
+    ``V1 = prod(size1)``, ``V2 = prod(size2)``. Symmetric in the two boxes.
+
+    Args:
+        R1, R2: ``(..., 3, 3)`` rotations; t1, t2: ``(..., 3)`` centres (m); size1, size2:
+            ``(..., 3)`` full extents (m, ``> 0``). Leading dimensions broadcast, e.g.
+            ``R1[:, None], ..., R2[None], ...`` gives an ``(M, N)`` matrix.
+
+    Returns:
+        float64 IoU in ``[0, 1]`` of the broadcast leading shape ``(...)`` (a numpy float64
+        scalar for unbatched input). Touching boxes (shared face, edge or vertex) give 0.
+
+    Convention: box ``i`` is ``{R_i @ p + t_i : |p_k| <= size_i[k] / 2}`` (``docs/conventions.md``).
+
+    Precision: about 1e-13 absolute in general position (relative coordinates, float64);
+    faces within 1e-9 rad of coplanar are treated as coplanar (see ``docs/metrics.md``).
+
+    Raises:
+        ValueError: non-finite values, wrong shapes, non-rotations, non-positive extents.
+    """
+    lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d", R1, t1, size1, R2, t2, size2)
+    return _finish(_iou_soa(R1, t1, s1, R2, t2, s2), lead)
 
 
-def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y"):
-    raise NotImplementedError
+def _iou_soa(R1, t1, s1, R2, t2, s2, method="auto"):
+    vol = _volume_soa(R1, t1, s1, R2, t2, s2, method)
+    v1 = s1.prod(axis=0)
+    v2 = s2.prod(axis=0)
+    union = v1 + v2 - vol
+    return np.clip(vol / union, 0.0, 1.0)
 
 
-def intersection_volume_3d(R1, t1, size1, R2, t2, size2):
-    raise NotImplementedError
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def _axis_rotation(axis: int, theta: np.ndarray) -> np.ndarray:
+    """Rotations about coordinate axis ``axis`` by ``theta (...)``, SoA ``(3, 3, ...)``."""
+    c, s = np.cos(theta), np.sin(theta)
+    z, o = np.zeros_like(theta), np.ones_like(theta)
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    M = np.empty((3, 3) + np.shape(theta))
+    M[axis, axis], M[axis, i], M[axis, j] = o, z, z
+    M[i, axis], M[j, axis] = z, z
+    M[i, i], M[i, j], M[j, i], M[j, j] = c, -s, s, c
+    return M
+
+
+def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False):
+    """Maximum exact IoU over rotations of box 1 about its own axis ``axis``.
+
+    ``max over theta of iou_3d(R1 @ Rot_axis(theta), t1, size1, R2, t2, size2)``: the score of
+    a prediction (box 1) of an object that is rotationally symmetric about its ``axis`` (NOCS
+    bottles, bowls, cans: ``"y"``). Continuous, not sampled: a box is invariant under a half turn
+    about its own axis, so ``theta`` ranges over ``[0, pi)`` (``[0, pi/2)`` when the two other
+    extents of box 1 are equal); a 64-point scan of that range plus the angles aligning box 1's
+    other axes with the projections of box 2's axes gives starting brackets, the three best are
+    refined by vectorised golden-section search to about 1e-9 rad. Within 1e-4 of a dense scan
+    (tested against 3600 angles + local refinement) and never below ``iou_3d`` at ``theta = 0``.
+
+    Args:
+        R1, t1, size1, R2, t2, size2: as :func:`iou_3d` (leading dimensions broadcast).
+        axis: ``"x"``, ``"y"`` or ``"z"``, box 1's own symmetry axis.
+        return_angle: also return the maximising ``theta`` (radians, in the range above).
+
+    Returns:
+        IoU ``(...)`` float64, or ``(iou, theta)`` if ``return_angle``.
+
+    Convention: rotation ``Rot_axis(theta)`` is right-handed about box 1's own axis, applied on
+    the right: ``R1 @ Rot_axis(theta)`` (the legacy ``RT @ Ry`` of the NOCS code).
+    """
+    if axis not in _AXES:
+        raise ValueError(f"axis: expected 'x', 'y' or 'z', got {axis!r}")
+    ax = _AXES[axis]
+    lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d_symmetric", R1, t1, size1, R2, t2, size2)
+    N = t1.shape[-1]
+    if N == 0:
+        e = np.zeros(lead)
+        return (_finish(e, lead), _finish(e.copy(), lead)) if return_angle else _finish(e, lead)
+    i, j = (ax + 1) % 3, (ax + 2) % 3
+    square = np.isclose(s1[i], s1[j], rtol=1e-12, atol=0.0)
+    period = np.where(square, 0.5 * np.pi, np.pi)              # (N,)
+
+    def evaluate(theta):
+        """IoU for angles ``theta (N, K)``."""
+        K = theta.shape[1]
+        Rot = _axis_rotation(ax, theta.T.reshape(-1))          # (3, 3, K*N), pair fastest
+        R1r = np.tile(R1, (1, 1, K))
+        R1t = (R1r[:, 0][:, None] * Rot[0][None] + R1r[:, 1][:, None] * Rot[1][None]
+               + R1r[:, 2][:, None] * Rot[2][None])
+        val = _iou_soa(R1t, np.tile(t1, (1, K)), np.tile(s1, (1, K)),
+                       np.tile(R2, (1, K)), np.tile(t2, (1, K)), np.tile(s2, (1, K)))
+        return val.reshape(K, N).T
+
+    n_grid = 64
+    grid = (np.arange(n_grid) / n_grid)[None] * period[:, None]    # (N, 64)
+    # alignment candidates: box 1's axis i along the projection of box 2's axis m on its plane
+    Rrel = np.einsum("ikn,imn->kmn", R1, R2)
+    cand = np.arctan2(Rrel[j], Rrel[i]).T                          # (N, 3): rotate e_i onto it
+    cand = np.concatenate((cand, cand + 0.5 * np.pi), axis=1) % period[:, None]
+    theta = np.concatenate((grid, cand), axis=1)
+    val = evaluate(theta)
+    best_val = val.max(axis=1)
+    best_th = theta[np.arange(N), val.argmax(axis=1)]
+    # refine around the three best starting points with golden-section search
+    step = period / n_grid
+    order = np.argsort(-val, axis=1, kind="stable")[:, :3]
+    starts = np.take_along_axis(theta, order, axis=1)             # (N, 3)
+    lo = starts - step[:, None]
+    hi = starts + step[:, None]
+    invphi = (np.sqrt(5.0) - 1.0) / 2.0
+    x1 = hi - invphi * (hi - lo)
+    x2 = lo + invphi * (hi - lo)
+    f1 = evaluate(x1)
+    f2 = evaluate(x2)
+    for _ in range(40):
+        left = f1 >= f2                                            # maximum in [lo, x2]
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        nx1 = np.where(left, hi - invphi * (hi - lo), x2)
+        nx2 = np.where(left, x1, lo + invphi * (hi - lo))
+        newx = np.where(left, nx1, nx2)
+        fn = evaluate(newx)
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        x1, x2 = nx1, nx2
+        for xs, fs in ((x1, f1), (x2, f2)):
+            k = fs.argmax(axis=1)
+            v = fs[np.arange(N), k]
+            better = v > best_val
+            best_val = np.where(better, v, best_val)
+            best_th = np.where(better, xs[np.arange(N), k], best_th)
+    best_th = best_th % period
+    if return_angle:
+        return _finish(best_val, lead), _finish(best_th, lead)
+    return _finish(best_val, lead)

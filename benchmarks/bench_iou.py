@@ -1,0 +1,149 @@
+"""Throughput of the exact 3D box IoU against a straightforward per-pair scipy implementation.
+
+Run: ``.venv/bin/python benchmarks/bench_iou.py [--pairs 200000] [--baseline-pairs 1500]``
+
+Workload: realistic prediction/ground-truth pairs: object-sized boxes (extents 5-40 cm), a
+random ground-truth pose 0.5-3 m in front of the camera, the prediction a few degrees
+(3 deg rms per axis) and a few centimetres (2 cm rms per axis) off, extents within +-15 %.
+
+Baselines, measured in the same run on the first ``--baseline-pairs`` pairs:
+
+* ``scipy (midpoint)``: the 12 half-spaces, ``scipy.spatial.HalfspaceIntersection`` with the
+  midpoint of the two centres as interior point (falling back to a Chebyshev centre from
+  ``scipy.optimize.linprog`` when the midpoint is not strictly inside both boxes, and 0 when
+  there is none), ``ConvexHull(...).volume``. The faster of the two baselines: the ratio is
+  computed against it.
+* ``scipy (linprog)``: the same with the interior point always from ``linprog`` (the recipe of
+  scipy's documentation), for reference.
+
+Prints pairs/s of each, the ratio, the agreement (max |IoU difference|) on the baseline pairs,
+the throughput of ``iou_3d_symmetric``, and the peak memory of traced numpy allocations for the
+whole batch. Exits 1 if ``iou_3d`` is under 100x the faster baseline.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from metrics import iou_3d, iou_3d_symmetric  # noqa: E402
+
+
+def realistic_pairs(n: int, seed: int = 0):
+    """``(R1, t1, size1, R2, t2, size2)``: box 1 the prediction, box 2 the ground truth."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    R2 = Rotation.random(n, random_state=seed).as_matrix()
+    t2 = np.column_stack([rng.uniform(-0.4, 0.4, n), rng.uniform(-0.3, 0.3, n),
+                          rng.uniform(0.5, 3.0, n)])
+    size2 = rng.uniform(0.05, 0.40, (n, 3))
+    dR = Rotation.from_rotvec(rng.normal(0.0, np.radians(3.0), (n, 3))).as_matrix()
+    R1 = R2 @ dR
+    t1 = t2 + rng.normal(0.0, 0.02, (n, 3))
+    size1 = size2 * rng.uniform(0.85, 1.15, (n, 3))
+    return R1, t1, size1, R2, t2, size2
+
+
+def _halfspaces(R, t, size):
+    h = size / 2
+    return np.hstack([np.concatenate([R.T, -R.T]),
+                      -np.concatenate([R.T @ t + h, -(R.T @ t) + h])[:, None]])
+
+
+def _chebyshev_centre(H):
+    from scipy.optimize import linprog
+
+    norm = np.linalg.norm(H[:, :3], axis=1)
+    res = linprog(np.r_[0.0, 0.0, 0.0, -1.0], A_ub=np.hstack([H[:, :3], norm[:, None]]),
+                  b_ub=-H[:, 3], bounds=[(None, None)] * 3 + [(0, None)], method="highs")
+    if res.status != 0 or res.x[3] <= 1e-12:
+        return None
+    return res.x[:3]
+
+
+def scipy_iou_pair(R1, t1, s1, R2, t2, s2, interior="midpoint"):
+    """One pair, the straightforward way (see the module docstring)."""
+    from scipy.spatial import ConvexHull, HalfspaceIntersection
+
+    H = np.vstack([_halfspaces(R1, t1, s1), _halfspaces(R2, t2, s2)])
+    p = None
+    if interior == "midpoint":
+        m = 0.5 * (t1 + t2)
+        if np.all(H[:, :3] @ m + H[:, 3] < 0):
+            p = m
+    if p is None:
+        p = _chebyshev_centre(H)
+        if p is None:
+            return 0.0
+    v = ConvexHull(HalfspaceIntersection(H, p).intersections).volume
+    return v / (np.prod(s1) + np.prod(s2) - v)
+
+
+def time_baseline(pairs, n, interior):
+    R1, t1, s1, R2, t2, s2 = (x[:n] for x in pairs)
+    out = np.empty(n)
+    t0 = time.perf_counter()
+    for i in range(n):
+        out[i] = scipy_iou_pair(R1[i], t1[i], s1[i], R2[i], t2[i], s2[i], interior)
+    return n / (time.perf_counter() - t0), out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=200_000)
+    ap.add_argument("--baseline-pairs", type=int, default=1500)
+    ap.add_argument("--symmetric-pairs", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args(argv)
+
+    pairs = realistic_pairs(args.pairs)
+    iou_3d(*(x[:1000] for x in pairs))  # warm-up
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        ours = iou_3d(*pairs)
+        times.append(time.perf_counter() - t0)
+    ours_rate = args.pairs / min(times)
+
+    mid_rate, mid = time_baseline(pairs, args.baseline_pairs, "midpoint")
+    lp_n = max(args.baseline_pairs // 3, 1)
+    lp_rate, lp = time_baseline(pairs, lp_n, "linprog")
+    agree = max(np.abs(mid - ours[:args.baseline_pairs]).max(), np.abs(lp - ours[:lp_n]).max())
+
+    ns = min(args.symmetric_pairs, args.pairs)
+    t0 = time.perf_counter()
+    iou_3d_symmetric(*(x[:ns] for x in pairs), axis="y")
+    sym_rate = ns / (time.perf_counter() - t0)
+
+    tracemalloc.start()
+    iou_3d(*pairs)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+
+    base = max(mid_rate, lp_rate)
+    ratio = ours_rate / base
+    print(f"workload: {args.pairs} realistic pairs (5-40 cm boxes, ~3 deg / ~2 cm apart), "
+          f"mean IoU {ours.mean():.4f}")
+    print(f"iou_3d                      : {ours_rate:12,.0f} pairs/s  (best of {args.repeats}: "
+          f"{min(times):.3f} s for {args.pairs} pairs)")
+    print(f"scipy baseline (midpoint)   : {mid_rate:12,.0f} pairs/s  ({args.baseline_pairs} pairs)")
+    print(f"scipy baseline (linprog)    : {lp_rate:12,.0f} pairs/s  ({lp_n} pairs)")
+    print(f"ratio vs faster baseline    : {ratio:12,.1f} x   (vs linprog: {ours_rate / lp_rate:,.0f} x)")
+    print(f"agreement with the baselines: max |dIoU| = {agree:.2e}")
+    print(f"iou_3d_symmetric (axis y)   : {sym_rate:12,.0f} pairs/s  ({ns} pairs)")
+    print(f"peak traced memory, {args.pairs} pairs: {peak / 2**20:.0f} MiB")
+    if ratio < 100:
+        print("FAIL: iou_3d is under 100x the scipy baseline")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
