@@ -316,3 +316,14 @@ def test_reads_what_posebench_synth_writes(tmp_path):
     assert g.gt.handle_visible[rows[0]] == bool(anns[1].get("handle_visibility", 1))
     w = load_wild6d(root)
     assert w.frames == g.frames and w.counts["test_lists_missing"] == 3
+
+
+def test_nan_translation_is_named_translation(tmp_path):
+    root = tmp_path / "test_set"
+    rng = np.random.default_rng(6)
+    e = _entry(rng, "mug/0001/1/0", 6)
+    e["translation"] = np.array([0.0, np.nan, 0.5])
+    write_wild6d(root, {("mug", "0001", "1"): [e]}, {"mug": ["0001/1/rgbd/0.jpg"]})
+    with pytest.raises(PosebenchError) as ei:
+        load_wild6d(root)
+    assert ei.value.field == "annotations[0].translation" and "NaN" in str(ei.value)

@@ -243,9 +243,8 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
     R, t, size, pose_probs = metric_from_legacy(RT, scale)
     fieldname = {"RT": "rotation", "R": "rotation", "t": "translation", "size": "size"}
     bad = np.zeros(n, dtype=bool)
+    # (rows in pose_probs have R = identity, so box_problems does not report R for them again)
     for i, fld, msg in sorted(pose_probs + box_problems(R, t, size), key=lambda p: p[0]):
-        if fld == "R" and any(p[0] == i for p in pose_probs):
-            continue
         col.add(PosebenchError(msg, file=rows["file"][i],
                                field=f"{rows['prefix'][i]}.{fieldname[fld]}"))
         bad[i] = True

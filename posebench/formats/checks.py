@@ -120,16 +120,18 @@ def metric_from_legacy(RT, scale):
 
     Returns:
         ``(R (N,3,3), t (N,3), size (N,3), problems)`` where ``problems`` lists rows whose matrix
-        is not a pose at all (non-finite, ``det M <= 0``, or a bottom row other than
-        ``[0, 0, 0, 1]``) as ``(i, "RT", message)``; their ``R`` is set to identity so that further
-        checks stay quiet about them.
+        is not a pose at all (a non-finite 3x3 block or bottom row, ``det M <= 0``, or a bottom
+        row other than ``[0, 0, 0, 1]``) as ``(i, "RT", message)``; their ``R`` is set to identity
+        so that further checks stay quiet about them (a non-finite translation is reported by
+        :func:`box_problems` as ``t``).
     """
     RT = np.asarray(RT, dtype=np.float64).reshape(-1, 4, 4)
     n = RT.shape[0]
     scale = np.asarray(scale, dtype=np.float64).reshape(n, 3)
     M = RT[:, :3, :3]
     problems: list[Problem] = []
-    finite = np.isfinite(RT).all(axis=(1, 2))
+    # (a non-finite translation is left to box_problems, which names it)
+    finite = np.isfinite(M).all(axis=(1, 2)) & np.isfinite(RT[:, 3, :]).all(axis=1)
     Mf = np.where(finite[:, None, None], M, np.eye(3))
     det = np.linalg.det(Mf)
     bottom_ok = np.abs(np.where(finite[:, None], RT[:, 3, :], 0.0) - [0, 0, 0, 1]).max(axis=1) <= 1e-6

@@ -256,7 +256,8 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
             f"missing column '{c}' (header has: {', '.join(h.strip() for h in header)}){hint}",
             file=src, field=c))
         header_ok = False
-    ignored = [header[j].strip() for j, nm in enumerate(names) if nm not in want]
+    ignored = [header[j].strip() or f"(unnamed column {j + 1})" for j, nm in enumerate(names)
+               if nm not in want]
     if ignored:
         info["notes"].append(f"{src}: ignored columns: {', '.join(ignored)}")
     info["rows"] = len(records)
