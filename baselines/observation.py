@@ -1,0 +1,319 @@
+"""One frame's observation in the Wild6D layout: RGB-D, the provided mask, intrinsics, points.
+
+Files read (the layout of the Wild6D ``test_set/`` and of ``posebench synth``)::
+
+    <root>/test_list_<cat>.txt                      .../<cat>/<obj>/<seq>/rgbd/<frame>.jpg
+    <root>/<cat>/<obj>/<seq>/metadata               JSON {"K": 9 numbers, column-major, "w", "h"}
+    <root>/<cat>/<obj>/<seq>/images/<frame>.jpg     RGB (read only on request)
+    <root>/<cat>/<obj>/<seq>/images/<frame>-depth.png   uint16 millimetres, 0 = no depth
+    <root>/<cat>/<obj>/<seq>/images/<frame>-mask.png    the provided (segmenter) mask
+    <root>/<cat>/<obj>/<seq>/images/<frame>-nocs.png    GT NOCS map (synth only)
+
+Reading follows the official Wild6D evaluation script: ``K = np.array(meta['K']).reshape(3,
+3).T``; the mask is channel 2 of ``cv2.imread`` (a single-channel PNG is used as is) and a pixel
+is the object where it is non-zero; depth is ``cv2.imread(path, -1) / 1000`` metres and a pixel
+is used only where it is ``> 0``. The frame's file name is taken from the test list as listed
+(``12.jpg`` and ``0012.jpg`` both work); ``image_id`` is ``<cat>/<obj>/<seq>/<frame number>``.
+
+Which frames: :func:`evaluation_frames` returns the dataset's evaluation frames, exactly the
+frames ``posebench score`` evaluates (listed in a test list, with an annotation entry; see
+:mod:`posebench.datasets.wild6d`), so baselines run where they are scored and nowhere else.
+
+A problem with one frame's files (missing or unreadable depth, mask or metadata, shapes that do
+not fit) raises :class:`FrameFailure`; the driver records it and goes on. Problems with the
+dataset itself (no test list, unknown category) raise :class:`posebench.errors.PosebenchError`.
+
+Convention: OpenCV camera (x right, y down, z forward), metres, pixel centres at integer
+``(u, v)`` = (column, row): ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from posebench.errors import PosebenchError
+
+__all__ = ["FrameFailure", "FrameRef", "Observation", "read_metadata", "read_depth",
+           "read_mask", "read_nocs", "backproject", "evaluation_frames", "load_observation",
+           "MetaCache"]
+
+
+class FrameFailure(Exception):
+    """A frame that cannot be processed (recorded as a failure, not a crash).
+
+    Attributes:
+        reason: a short machine-readable code (``too_few_points``, ``missing_depth``, ...).
+        detail: a human-readable explanation.
+        n_points: the number of usable points, if known.
+    """
+
+    def __init__(self, reason: str, detail: str = "", n_points: int | None = None):
+        self.reason = reason
+        self.detail = detail
+        self.n_points = n_points
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+@dataclass(frozen=True)
+class FrameRef:
+    """Where one evaluation frame lives.
+
+    Attributes:
+        image_id: ``<cat>/<obj>/<seq>/<frame>`` (the harness' id).
+        category: the category (from the folder).
+        video: the video folder ``<root>/<cat>/<obj>/<seq>``.
+        stem: the frame's file stem as listed (``12`` or ``0012``).
+    """
+
+    image_id: str
+    category: str
+    video: Path
+    stem: str
+
+    def path(self, kind: str = "rgb") -> Path:
+        """``images/<stem>.jpg`` (``rgb``) or ``images/<stem>-depth|mask|nocs.png``."""
+        suffix = {"rgb": ".jpg", "depth": "-depth.png", "mask": "-mask.png", "nocs": "-nocs.png"}
+        return self.video / "images" / f"{self.stem}{suffix[kind]}"
+
+
+@dataclass
+class Observation:
+    """What a baseline sees of one frame.
+
+    Attributes:
+        ref: the :class:`FrameRef`.
+        depth: ``(H, W)`` float64 metres, 0 where there is no depth.
+        mask: ``(H, W)`` bool, the provided object mask.
+        K: ``(3, 3)`` float64 intrinsics.
+        notes: remarks (e.g. depth resized to the mask resolution).
+    """
+
+    ref: FrameRef
+    depth: np.ndarray
+    mask: np.ndarray
+    K: np.ndarray
+    notes: list = field(default_factory=list)
+
+    @property
+    def image_id(self) -> str:
+        return self.ref.image_id
+
+    @property
+    def category(self) -> str:
+        return self.ref.category
+
+    @property
+    def valid(self) -> np.ndarray:
+        """``(H, W)`` bool: mask and depth > 0 (the pixels the official script uses)."""
+        return self.mask & (self.depth > 0)
+
+    def points(self, where: np.ndarray | None = None) -> np.ndarray:
+        """``(N, 3)`` camera-frame points of ``where`` (default :attr:`valid`), row-major order."""
+        return backproject(self.depth, self.K, self.valid if where is None else where)[0]
+
+    def rgb(self) -> np.ndarray:
+        """``(H, W, 3)`` uint8 RGB, read on demand (the geometric baselines do not need it)."""
+        import cv2
+
+        img = cv2.imread(str(self.ref.path("rgb")), cv2.IMREAD_COLOR)
+        if img is None:
+            raise FrameFailure("missing_rgb", f"cannot read {self.ref.path('rgb')}")
+        return np.ascontiguousarray(img[..., ::-1])
+
+
+def read_metadata(path) -> dict:
+    """``{"K": (3, 3) float64, "w", "h", ...}`` from a per-video ``metadata`` JSON file.
+
+    ``K`` is stored flat and column-major (the official script: ``reshape(3, 3).T``).
+
+    Raises:
+        PosebenchError: missing file, invalid JSON, or a ``K`` that is not 9 finite numbers with
+            positive focal lengths.
+    """
+    p = Path(path)
+    try:
+        meta = json.loads(p.read_text(encoding="utf-8-sig"))
+    except FileNotFoundError:
+        raise PosebenchError("no such metadata file", file=p) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PosebenchError(f"cannot read the video metadata ({exc})", file=p) from None
+    if not isinstance(meta, dict) or "K" not in meta:
+        raise PosebenchError("expected a JSON object with 'K'", file=p, field="K")
+    try:
+        K = np.asarray(meta["K"], dtype=np.float64).reshape(3, 3).T
+    except (TypeError, ValueError):
+        raise PosebenchError(f"expected 9 numbers, got {str(meta['K'])[:60]}", file=p,
+                             field="K") from None
+    if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise PosebenchError(f"not pinhole intrinsics: {K.tolist()}", file=p, field="K")
+    out = dict(meta)
+    out["K"] = K
+    return out
+
+
+def read_depth(path) -> np.ndarray:
+    """``(H, W)`` float64 metres from a uint16 millimetre PNG; :class:`FrameFailure` if unreadable."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise FrameFailure("missing_depth", f"cannot read {path}")
+    if img.ndim == 3:
+        img = img[..., 0]
+    return img.astype(np.float64) / 1000.0
+
+
+def read_mask(path) -> np.ndarray:
+    """``(H, W)`` bool from a mask PNG: channel 2 of a colour image (as the official script),
+    non-zero = object; :class:`FrameFailure` if unreadable."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise FrameFailure("missing_mask", f"cannot read {path}")
+    if img.ndim == 3:
+        img = img[..., 2] if img.shape[2] >= 3 else img[..., 0]
+    return img > 0
+
+
+def read_nocs(path) -> np.ndarray:
+    """``(H, W, 3)`` float64 NOCS (x, y, z) in [0, 1] from a 16-bit NOCS PNG (file channels
+    R, G, B = x, y, z; background 0); :class:`FrameFailure` if unreadable."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise FrameFailure("missing_nocs", f"cannot read {path} (nocs-oracle needs the GT NOCS "
+                           "maps of the synthetic benchmark)")
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise FrameFailure("bad_nocs", f"{path} is not a 3-channel NOCS map")
+    scale = 65535.0 if img.dtype == np.uint16 else 255.0
+    return img[..., 2::-1].astype(np.float64) / scale
+
+
+def backproject(depth: np.ndarray, K: np.ndarray, where: np.ndarray | None = None):
+    """Back-project depth pixels to camera-frame points.
+
+    Args:
+        depth: ``(H, W)`` metres (0 = no depth).
+        K: ``(3, 3)`` intrinsics.
+        where: ``(H, W)`` bool selection (default: every pixel with depth > 0); pixels without
+            depth are always excluded.
+
+    Returns:
+        ``(points (N, 3) float64, (rows (N,), cols (N,)))`` in row-major pixel order.
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    sel = depth > 0 if where is None else (np.asarray(where, dtype=bool) & (depth > 0))
+    rows, cols = np.nonzero(sel)
+    z = depth[rows, cols]
+    x = (cols - K[0, 2]) * z / K[0, 0]
+    y = (rows - K[1, 2]) * z / K[1, 1]
+    return np.stack([x, y, z], axis=1), (rows, cols)
+
+
+def evaluation_frames(data_root, dataset: str, categories=None) -> tuple[list[FrameRef], dict]:
+    """The evaluation frames of a Wild6D-layout test set, with their file locations.
+
+    Args:
+        data_root: the ``test_set/`` folder.
+        dataset: ``wild6d`` or ``synth`` (which loader decides the evaluation frames).
+        categories: restrict to these categories (default: all of the dataset's).
+
+    Returns:
+        ``(frames, info)``: :class:`FrameRef` s in the harness' frame order, and
+        ``info = {"categories": (...), "counts": {...}, "notes": [...]}`` from the GT loader.
+
+    Raises:
+        PosebenchError: not a test set of that dataset, unknown or unavailable categories.
+    """
+    from posebench.datasets import get_dataset
+    from posebench.datasets.wild6d import parse_test_list_line
+
+    ds = get_dataset(dataset)
+    root = Path(data_root)
+    if ds.name == "synth":
+        from posebench.datasets.synth import load_synth
+
+        gt = load_synth(root)
+    elif ds.name == "wild6d":
+        from posebench.datasets.wild6d import load_wild6d
+
+        gt = load_wild6d(root, categories=ds.categories)
+    else:
+        raise PosebenchError(f"the baselines read RGB-D frames in the Wild6D layout (wild6d, "
+                             f"synth); {ds.name} images are not in that layout", field="dataset")
+    cats = tuple(gt.categories)
+    if categories:
+        want = [str(c).strip().lower() for c in categories]
+        unknown = [c for c in want if c not in cats]
+        if unknown:
+            raise PosebenchError(f"categor{'y' if len(unknown) == 1 else 'ies'} "
+                                 f"{', '.join(unknown)} not in this {ds.name} test set "
+                                 f"(it has: {', '.join(cats)})", field="categories")
+        cats = tuple(c for c in cats if c in want)
+    stems: dict[str, str] = {}
+    for cat in cats:
+        lp = root / f"test_list_{cat}.txt"
+        if not lp.is_file():
+            continue
+        for line in lp.read_text(encoding="utf-8-sig").splitlines():
+            if not line.strip():
+                continue
+            try:
+                obj, seq, frame = parse_test_list_line(line, cat)
+            except ValueError:
+                continue  # the GT loader has already refused or counted it
+            name = line.strip().replace("\\", "/").rsplit("/", 1)[-1]
+            stems.setdefault(f"{cat}/{obj}/{seq}/{frame}", name.rsplit(".", 1)[0])
+    frames = []
+    for iid in gt.frames:
+        cat, obj, seq, frame = iid.split("/")
+        if cat not in cats:
+            continue
+        frames.append(FrameRef(iid, cat, root / cat / obj / seq, stems.get(iid, frame)))
+    return frames, {"categories": cats, "counts": dict(gt.counts), "notes": list(gt.notes)}
+
+
+class MetaCache:
+    """Per-video intrinsics, read once per video (one cache per run)."""
+
+    def __init__(self):
+        self.cache: dict = {}
+
+    def K(self, video: Path) -> np.ndarray:
+        if video not in self.cache:
+            try:
+                self.cache[video] = read_metadata(video / "metadata")["K"]
+            except PosebenchError as err:
+                self.cache[video] = err
+        v = self.cache[video]
+        if isinstance(v, PosebenchError):
+            raise FrameFailure("missing_metadata", str(v))
+        return v
+
+
+def load_observation(ref: FrameRef, *, meta_cache: "MetaCache | None" = None) -> Observation:
+    """Read one frame's depth, mask and intrinsics.
+
+    Depth of a different resolution than the mask (a sensor at a lower resolution) is resized
+    to the mask's with nearest-neighbour interpolation (noted); ``K`` refers to the mask / RGB
+    resolution, as in the Wild6D metadata.
+
+    Raises:
+        FrameFailure: missing or unreadable files.
+    """
+    K = (meta_cache if meta_cache is not None else MetaCache()).K(ref.video)
+    depth = read_depth(ref.path("depth"))
+    mask = read_mask(ref.path("mask"))
+    notes = []
+    if depth.shape != mask.shape:
+        import cv2
+
+        depth = cv2.resize(depth, (mask.shape[1], mask.shape[0]), interpolation=cv2.INTER_NEAREST)
+        notes.append(f"depth resized to the mask resolution {mask.shape[1]}x{mask.shape[0]}")
+    return Observation(ref=ref, depth=depth, mask=mask, K=np.asarray(K, dtype=np.float64),
+                       notes=notes)

@@ -1,0 +1,599 @@
+"""``pca-box``: a box from the masked depth, the supporting plane and category-aware PCA.
+
+No learning, no weights: back-project the masked depth, reject outliers, find the up axis, and
+fit the box with per-category rules that know what a camera looking at an object on a table sees.
+
+Pipeline (:func:`pca_box` on an :class:`~baselines.observation.Observation`,
+:func:`pca_box_points` on bare point clouds):
+
+1. **Points**: the mask's pixels with depth, back-projected (at most ``max_points``, a seeded
+   random subset).
+2. **Outliers**: (a) depth gate: points farther than the category's plausible extent from the
+   median depth (background seen through a dilated mask); (b) clusters: a radius graph
+   (``cluster_radius`` or 4x the median point spacing) keeps the components holding at least
+   ``cluster_min_frac`` of the points (a laptop whose mask misses the hinge stays whole,
+   background slivers go); (c) statistical outliers: mean distance to the ``knn`` nearest
+   neighbours above mean + ``sor_std`` std (flying pixels at depth edges).
+3. **Up axis from the supporting plane**: objects in Wild6D (and ``synth``) stand on a table,
+   and the depth image sees the table around the object. A RANSAC plane is fitted to the depth
+   pixels in a ring around the (dilated) mask. It is accepted if its normal is within
+   ``max_tilt_deg`` of the image's up direction (the phone is held upright; a wall behind the
+   object is rejected), if almost all object points lie above it and if the object's lowest
+   points touch it. The plane gives the up axis (``y``), the bottom of the box (the object rests
+   on the plane, so the invisible underside does not shrink the box) and removes the table
+   fringe of a dilated mask (points within the plane's noise band). Fallback when no plane is
+   accepted: up = the image's up direction (``-y`` of the camera), replaced by the principal
+   axis for elongated categories (bottle, can) when that axis is within 45 degrees of it; the
+   bottom is then the lowest visible point (so the height is underestimated when the bottom is
+   hidden).
+4. **Height**: the ``top_percentile`` of the heights above the plane.
+5. **Footprint** (points projected on the plane), per category:
+
+   - *bottle, bowl, can* (surfaces of revolution, axis = y): a camera sees at most the near half
+     of the side wall, so the centroid of the points is biased towards the camera and the
+     footprint's PCA extents are wrong along the viewing direction. Instead a circle is fitted
+     (algebraic least squares, trimmed) to the vertices of the footprint's convex hull: the
+     outline of a seen arc, the rim of a bowl or mug seen from above and the two silhouette
+     tangent points all lie on the widest circle. Size ``(2r, H, 2r)``; ``x`` is the horizontal
+     direction perpendicular to the viewing ray (arbitrary for a symmetric object; the
+     protocols do not penalise it).
+   - *mug*: the body circle as above (the trimmed fit ignores the handle's hull vertices), then
+     the handle: footprint points clearly outside the body circle. If there are enough of them,
+     ``+x`` points at their mean direction and the box reaches their (robust) farthest point. If
+     not, the handle is most likely hidden behind the body: ``+x`` points away from the camera
+     and the reach is the prior's (``handle_ratio`` x body diameter).
+   - *laptop*: the screen is the part above ``screen_frac`` of the height; the hinge (``x``) is
+     the principal axis of the screen's footprint (a thin wide strip, even when the base is
+     deeper than wide), ``+z`` points from the screen towards the base (the display faces
+     ``+z``); extents are robust percentiles of the footprint along those axes.
+   - *camera*: the body's upper part (above ``camera_top_frac`` of the height, above the lens)
+     gives the body's footprint; its principal axis is ``x`` (cameras are wider than deep). The
+     lens is the part of the footprint sticking out of the body along ``z``; ``+z`` points to
+     it. If no lens is seen it is most likely hidden behind the body: ``+z`` points away from
+     the camera and the box is extended by the prior lens length (``lens_ratio`` x width).
+
+6. **Score**: a heuristic confidence in (0, 1]: the kept fraction of points, times 0.6 without a
+   supporting plane, times ``n / (n + 200)``.
+
+Limits (documented in ``docs/baselines.md``): only the visible part is measured, so sizes along
+hidden directions are rules, not measurements (mug handle, camera lens); a symmetric object's
+yaw is arbitrary; the laptop rule assumes an open laptop with its base on the table; objects
+not standing on a visible plane (hand-held, on a cluttered heap) fall back to the camera's up
+direction; a mask that includes a neighbouring object merges the two.
+
+Convention: OpenCV camera, metres, boxes ``(R, t, size)`` with ``x_cam = R @ x_obj + t``,
+object frame as NOCS (y up, mug handle +x, camera lens +z, laptop display +z).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from baselines.observation import FrameFailure
+
+__all__ = ["PCABoxParams", "Support", "BoxEstimate", "pca_box", "pca_box_points",
+           "remove_outliers", "fit_support_plane", "fallback_support", "support_ring",
+           "estimate_box", "fit_circle", "fit_circle_ransac", "MAX_EXTENT", "Prepared",
+           "prepare_points", "box_from_prepared"]
+
+#: Plausible largest extent (metres) of an object of each category, generous (depth gate).
+MAX_EXTENT: dict[str, float] = {"bottle": 0.45, "bowl": 0.40, "camera": 0.35, "can": 0.35,
+                                "laptop": 0.65, "mug": 0.30}
+_REVOLUTION = ("bottle", "bowl", "can", "mug")
+
+
+@dataclass(frozen=True)
+class PCABoxParams:
+    """Knobs of :func:`pca_box` (metres unless stated; defaults used for the reported figures)."""
+
+    min_points: int = 50
+    max_points: int = 3000
+    knn: int = 8
+    sor_std: float = 2.5
+    cluster_radius: float | None = None
+    cluster_min_frac: float = 0.15
+    ring_gap_px: int = 6
+    ring_margin: float = 0.6
+    ring_max_points: int = 3000
+    plane_iterations: int = 256
+    plane_min_inliers: int = 150
+    max_tilt_deg: float = 75.0
+    top_percentile: float = 99.5
+    extent_percentiles: tuple = (0.5, 99.5)
+    screen_frac: float = 0.35
+    camera_top_frac: float = 0.75
+    #: prior lens length / body width and handle reach / body diameter (posebench synth means)
+    lens_ratio: float = 0.34
+    handle_ratio: float = 0.31
+
+
+@dataclass
+class Support:
+    """A supporting plane ``height(x) = normal . x + d`` (``d > 0``: the camera is above it).
+
+    Attributes: normal ``(3,)`` unit; d; source ``plane`` (fitted) or ``fallback``; inliers;
+    threshold (the plane's noise band, metres).
+    """
+
+    normal: np.ndarray
+    d: float
+    source: str
+    inliers: int = 0
+    threshold: float = 0.0
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.normal + self.d
+
+
+@dataclass
+class BoxEstimate:
+    """A box estimate: ``R (3, 3)``, ``t (3,)``, ``size (3,)``, ``score``, ``n_points`` used,
+    ``info`` (how it was obtained: support source, handle/lens seen, ...)."""
+
+    R: np.ndarray
+    t: np.ndarray
+    size: np.ndarray
+    score: float
+    n_points: int
+    info: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------------------------
+# points
+
+
+def remove_outliers(points: np.ndarray, category: str, rng: np.random.Generator,
+                    params: PCABoxParams = PCABoxParams()) -> np.ndarray:
+    """The inlier subset of ``points (N, 3)`` (module docstring, step 2); ``(M, 3)``, M <= N."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points, dtype=np.float64)
+    if len(P) < params.min_points:
+        return P
+    zmed = np.median(P[:, 2])
+    P = P[np.abs(P[:, 2] - zmed) < MAX_EXTENT.get(category, 0.5)]
+    if len(P) < params.min_points:
+        return P
+    tree = cKDTree(P)
+    k = min(params.knn + 1, len(P))
+    dist, _ = tree.query(P, k=k)
+    spacing = float(np.median(dist[:, 1])) if k > 1 else 0.0
+    radius = params.cluster_radius or max(0.01, 4.0 * spacing)
+    pairs = tree.query_pairs(radius, output_type="ndarray")
+    n = len(P)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    ncomp, labels = connected_components(graph, directed=False)
+    if ncomp > 1:
+        sizes = np.bincount(labels)
+        keep_lab = np.flatnonzero(sizes >= params.cluster_min_frac * n)
+        if len(keep_lab) == 0:
+            keep_lab = np.array([int(np.argmax(sizes))])
+        sel = np.isin(labels, keep_lab)
+        P, dist = P[sel], dist[sel]
+    if k > 1 and len(P) > params.knn:
+        md = dist[:, 1:].mean(axis=1)
+        P = P[md <= md.mean() + params.sor_std * md.std()]
+    return P
+
+
+def support_ring(obs, params: PCABoxParams = PCABoxParams(), rng=None) -> np.ndarray:
+    """``(M, 3)`` points of the depth image around the object: inside the mask's bounding box
+    grown by ``ring_margin`` of its size on each side, outside the mask dilated by
+    ``ring_gap_px`` pixels (the candidates for the supporting plane)."""
+    import cv2
+
+    mask = obs.mask
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        return np.zeros((0, 3))
+    H, W = mask.shape
+    r0, r1, c0, c1 = rows.min(), rows.max(), cols.min(), cols.max()
+    mh, mw = params.ring_margin * (r1 - r0 + 1), params.ring_margin * (c1 - c0 + 1)
+    m = max(mh, mw, 20)
+    R0, R1 = int(max(0, r0 - m)), int(min(H, r1 + m + 1))
+    C0, C1 = int(max(0, c0 - m)), int(min(W, c1 + m + 1))
+    g = max(1, int(params.ring_gap_px * max(H, W) / 640))
+    dil = cv2.dilate(mask.astype(np.uint8), np.ones((2 * g + 1, 2 * g + 1), np.uint8)) > 0
+    sel = np.zeros_like(mask)
+    sel[R0:R1, C0:C1] = True
+    sel &= ~dil
+    from baselines.observation import backproject
+
+    P = backproject(obs.depth, obs.K, sel)[0]
+    if len(P) > params.ring_max_points:
+        rng = rng if rng is not None else np.random.default_rng(0)
+        P = P[np.sort(rng.choice(len(P), params.ring_max_points, replace=False))]
+    return P
+
+
+def _plane_threshold(z: float) -> float:
+    return 0.004 + 0.005 * z * z
+
+
+def fit_support_plane(ring: np.ndarray, obj: np.ndarray, rng: np.random.Generator,
+                      params: PCABoxParams = PCABoxParams()) -> Support | None:
+    """RANSAC plane through ``ring (M, 3)`` that supports ``obj (N, 3)``, or None.
+
+    Acceptance (module docstring, step 3): at least ``plane_min_inliers`` inliers; normal
+    (oriented towards the camera) within ``max_tilt_deg`` of the image's up ``(0, -1, 0)``;
+    >= 85 % of the object points above ``-threshold``; the object's 2nd-percentile height
+    below ``max(0.03, 0.25 * its height range)``. Up to three planes are tried (the inliers
+    of a rejected plane are removed).
+    """
+    ring = np.asarray(ring, dtype=np.float64)
+    obj = np.asarray(obj, dtype=np.float64)
+    if len(ring) < params.plane_min_inliers or len(obj) == 0:
+        return None
+    thr = _plane_threshold(float(np.median(obj[:, 2])))
+    cos_tilt = np.cos(np.deg2rad(params.max_tilt_deg))
+    pts = ring
+    for _attempt in range(3):
+        if len(pts) < params.plane_min_inliers:
+            return None
+        m = params.plane_iterations
+        idx = rng.integers(0, len(pts), size=(m, 3))
+        a, b, c = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
+        nrm = np.cross(b - a, c - a)
+        ln = np.linalg.norm(nrm, axis=1)
+        ok = ln > 1e-9
+        if not ok.any():
+            return None
+        nrm = nrm[ok] / ln[ok, None]
+        dd = -np.einsum("ij,ij->i", nrm, a[ok])
+        dist = np.abs(pts @ nrm.T + dd)
+        counts = (dist < thr).sum(axis=0)
+        best = int(np.argmax(counts))
+        inl = dist[:, best] < thr
+        for _ in range(2):  # least-squares refinement on the inliers
+            Q = pts[inl]
+            cen = Q.mean(axis=0)
+            n = np.linalg.svd(Q - cen, full_matrices=False)[2][2]
+            d = -float(n @ cen)
+            inl = np.abs(pts @ n + d) < thr
+        if inl.sum() < params.plane_min_inliers:
+            return None
+        if d < 0:
+            n, d = -n, -d
+        h = obj @ n + d
+        hr = float(np.percentile(h, 99) - np.percentile(h, 1))
+        good = (n @ np.array([0.0, -1.0, 0.0]) > cos_tilt
+                and np.mean(h > -thr) >= 0.85
+                and np.percentile(h, 2) < max(0.03, 0.25 * hr))
+        if good:
+            return Support(normal=n, d=d, source="plane", inliers=int(inl.sum()), threshold=thr)
+        pts = pts[~inl]
+    return None
+
+
+def fallback_support(points: np.ndarray, category: str) -> Support:
+    """Up = the image's up ``(0, -1, 0)`` or, for bottle / can, the principal axis when within
+    45 degrees of it; the plane passes through the lowest (1st-percentile) point."""
+    P = np.asarray(points, dtype=np.float64)
+    up = np.array([0.0, -1.0, 0.0])
+    if category in ("bottle", "can") and len(P) >= 10:
+        C = np.cov((P - P.mean(axis=0)).T)
+        w, V = np.linalg.eigh(C)
+        if w[2] > 1.8 * w[1]:
+            a = V[:, 2] * np.sign(V[:, 2] @ up or 1.0)
+            if a @ up > np.cos(np.deg2rad(45)):
+                up = a
+    h = P @ up
+    d = -float(np.percentile(h, 1)) if len(P) else 0.0
+    return Support(normal=up / np.linalg.norm(up), d=d, source="fallback", threshold=0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# footprint geometry
+
+
+def fit_circle(q: np.ndarray, iterations: int = 4) -> tuple[np.ndarray, float]:
+    """Trimmed algebraic (Kasa) circle fit to ``q (N, 2)``: ``(centre (2,), radius)``.
+
+    Each iteration drops points whose radial residual exceeds ``max(2 mm, 2.5 x 1.4826 x MAD)``
+    and refits. Raises ``ValueError`` for fewer than 3 points or a degenerate fit.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    keep = np.ones(len(q), dtype=bool)
+    c, r = None, None
+    for _ in range(max(1, iterations)):
+        Q = q[keep]
+        if len(Q) < 3:
+            break
+        A = np.c_[2.0 * Q, np.ones(len(Q))]
+        b = (Q * Q).sum(axis=1)
+        sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+        cc = sol[:2]
+        rr2 = sol[2] + cc @ cc
+        if not np.isfinite(rr2) or rr2 <= 0:
+            break
+        c, r = cc, float(np.sqrt(rr2))
+        res = np.abs(np.linalg.norm(q - c, axis=1) - r)
+        mad = np.median(np.abs(res[keep] - np.median(res[keep])))
+        new = res <= max(0.002, 2.5 * 1.4826 * mad)
+        if new.sum() < 3 or np.array_equal(new, keep):
+            break
+        keep = new
+    if c is None:
+        raise ValueError("degenerate circle fit")
+    return c, r
+
+
+def fit_circle_ransac(q: np.ndarray, rng: np.random.Generator, *, tol: float = 0.004,
+                      max_radius: float = 0.25, outside_allowance: float = 0.25,
+                      samples: int = 400, max_eval: int = 2000) -> tuple[np.ndarray, float, int]:
+    """The outer circle of a footprint ``q (N, 2)``: ``(centre (2,), radius, n_inliers)``.
+
+    Candidates are circles through triplets of boundary points (convex-hull vertices and the
+    farthest point of each of 90 angular sectors around the median). A candidate scores the
+    number of points within ``tol`` of it (the side wall at its widest) minus three times the
+    points beyond ``r + tol`` in excess of ``outside_allowance * N`` (a handle, leftover table
+    fringe). The best is refined by :func:`fit_circle` on its inliers. Raises ``ValueError``
+    when no candidate is valid.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    if len(q) < 3:
+        raise ValueError("fewer than 3 points")
+    Q = q if len(q) <= max_eval else q[rng.choice(len(q), max_eval, replace=False)]
+    med = np.median(q, axis=0)
+    d = q - med
+    ang = np.floor((np.arctan2(d[:, 1], d[:, 0]) + np.pi) / (2 * np.pi) * 90).astype(int) % 90
+    rad = np.hypot(d[:, 0], d[:, 1])
+    order = np.lexsort((rad, ang))
+    last = np.r_[ang[order][1:] != ang[order][:-1], True]
+    boundary = np.unique(np.r_[order[last], _hull_index(q)])
+    B = q[boundary]
+    if len(B) < 3:
+        raise ValueError("degenerate footprint")
+    idx = rng.integers(0, len(B), size=(samples, 3))
+    a, b, c = B[idx[:, 0]], B[idx[:, 1]], B[idx[:, 2]]
+    # circumcentre of each triplet
+    ax, ay, bx, by, cx, cy = a[:, 0], a[:, 1], b[:, 0], b[:, 1], c[:, 0], c[:, 1]
+    den = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    ok = np.abs(den) > 1e-12
+    den = np.where(ok, den, 1.0)
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / den
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / den
+    r = np.hypot(ax - ux, ay - uy)
+    ok &= (r > 0.005) & (r < max_radius)
+    if not ok.any():
+        raise ValueError("no valid circle")
+    ux, uy, r = ux[ok], uy[ok], r[ok]
+    dist = np.hypot(Q[:, None, 0] - ux[None], Q[:, None, 1] - uy[None])
+    inl = (np.abs(dist - r[None]) < tol).sum(axis=0)
+    out = (dist > r[None] + tol).sum(axis=0)
+    score = inl - 3.0 * np.maximum(0.0, out - outside_allowance * len(Q))
+    best = int(np.argmax(score))
+    cen, rr = np.array([ux[best], uy[best]]), float(r[best])
+    on = np.abs(np.hypot(*(q - cen).T) - rr) < tol
+    if on.sum() >= 3:
+        try:
+            c_ref, r_ref = fit_circle(q[on], iterations=2)
+            if abs(r_ref - rr) < 3 * tol and np.linalg.norm(c_ref - cen) < 3 * tol:
+                cen, rr = c_ref, r_ref
+        except ValueError:
+            pass
+    return cen, rr, int(on.sum())
+
+
+def _hull_index(q: np.ndarray) -> np.ndarray:
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return ConvexHull(q).vertices
+    except (QhullError, ValueError):
+        return np.arange(len(q))
+
+
+def _major_axis(q: np.ndarray) -> np.ndarray:
+    qc = q - q.mean(axis=0)
+    w, V = np.linalg.eigh(qc.T @ qc)
+    a = V[:, 1]
+    return a / np.linalg.norm(a)
+
+
+def _perp(a: np.ndarray) -> np.ndarray:
+    return np.array([-a[1], a[0]])
+
+
+def _range(x: np.ndarray, pct) -> tuple[float, float]:
+    lo, hi = np.percentile(x, pct)
+    return float(lo), float(hi)
+
+
+def estimate_box(points: np.ndarray, category: str, support: Support,
+                 rng: np.random.Generator, params: PCABoxParams = PCABoxParams()
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Box ``(R, t, size, info)`` of cleaned ``points (N, 3)`` standing on ``support``
+    (module docstring, steps 4 and 5); ``rng`` drives the circle RANSAC."""
+    n = support.normal / np.linalg.norm(support.normal)
+    h = points @ n + support.d
+    if len(points) < params.min_points:
+        raise FrameFailure("too_few_points", f"{len(points)} points above the support plane",
+                           n_points=len(points))
+    if support.source == "fallback":
+        h = h - np.percentile(h, 1)
+    H = max(float(np.percentile(h, params.top_percentile)), 1e-3)
+    # in-plane basis: e1 = the camera's x projected on the plane
+    e1 = np.array([1.0, 0.0, 0.0]) - n[0] * n
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.array([0.0, 0.0, 1.0]) - n[2] * n
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    q = np.c_[points @ e1, points @ e2]
+    qmid = np.median(q, axis=0)
+    view = qmid / (np.linalg.norm(qmid) or 1.0)  # horizontal viewing direction (away from camera)
+    pct = params.extent_percentiles
+    info: dict = {"support": support.source, "height": H}
+
+    if category in _REVOLUTION:
+        try:
+            c, r, _ = fit_circle_ransac(q, rng, tol=max(0.003, support.threshold),
+                                        max_radius=0.5 * MAX_EXTENT[category])
+            ext = np.ptp(q, axis=0).max()
+            if not (0.15 * ext <= r <= 1.2 * ext):
+                raise ValueError("implausible radius")
+            info["circle"] = "fit"
+        except ValueError:
+            side = _perp(view)
+            lo, hi = _range(q @ side, pct)
+            r = 0.5 * (hi - lo)
+            near = float(np.percentile(q @ view, pct[0]))
+            c = side * 0.5 * (lo + hi) + view * (near + r)
+            info["circle"] = "fallback"
+        if category == "mug":
+            dq = q - c
+            dist = np.linalg.norm(dq, axis=1)
+            cand = ((dist > r + max(0.006, 0.1 * r)) & (h > 0.15 * H) & (h < 0.95 * H))
+            if cand.sum() >= max(15, 0.01 * len(q)):
+                u = (dq[cand] / dist[cand, None]).mean(axis=0)
+                xdir = u / (np.linalg.norm(u) or 1.0)
+                reach = max(float(np.percentile(dist[cand], 98)) - r, 0.0)
+                info["handle"] = "seen"
+            else:
+                xdir = view
+                reach = params.handle_ratio * 2.0 * r
+                info["handle"] = "hidden"
+            size = np.array([2.0 * r + reach, H, 2.0 * r])
+            c2 = c + 0.5 * reach * xdir
+        else:
+            xdir = _perp(view)
+            size = np.array([2.0 * r, H, 2.0 * r])
+            c2 = c
+        zdir = None
+    elif category == "laptop":
+        screen = h > params.screen_frac * H
+        ax = _major_axis(q[screen]) if screen.sum() >= 30 else _major_axis(q)
+        zdir = _perp(ax)
+        if screen.sum() >= 30 and (~screen).sum() >= 30:
+            if (q[~screen].mean(axis=0) - q[screen].mean(axis=0)) @ zdir < 0:
+                zdir = -zdir
+            info["screen_side"] = "measured"
+        else:
+            if zdir @ view > 0:  # assume we look at the display: +z towards the camera
+                zdir = -zdir
+            info["screen_side"] = "assumed"
+        xdir = None
+    elif category == "camera":
+        top = h > params.camera_top_frac * H
+        qt = q[top] if top.sum() >= 30 else q
+        ax = _major_axis(qt)
+        zdir = _perp(ax)
+        lo_b, hi_b = _range(qt @ zdir, (2, 98))
+        pz = q @ zdir
+        m = max(0.005, 0.1 * (hi_b - lo_b))
+        plus, minus = int((pz > hi_b + m).sum()), int((pz < lo_b - m).sum())
+        if max(plus, minus) >= max(10, 0.02 * len(q)) and max(plus, minus) > 2 * min(plus, minus):
+            if minus > plus:
+                zdir, lo_b, hi_b = -zdir, -hi_b, -lo_b
+            info["lens"] = "seen"
+        else:
+            if zdir @ view < 0:  # lens hidden behind the body: it points away from the camera
+                zdir, lo_b, hi_b = -zdir, -hi_b, -lo_b
+            info["lens"] = "hidden"
+        xdir = None
+    else:
+        raise ValueError(f"unknown category {category!r}")
+
+    if zdir is not None:  # laptop, camera: x = y x z in the plane's 2D frame (y = up)
+        xdir = _perp(zdir)
+        xlo, xhi = _range(q @ xdir, pct)
+        zlo, zhi = _range(q @ zdir, pct)
+        if category == "camera" and info["lens"] == "hidden":
+            zlo, zhi = lo_b, hi_b + params.lens_ratio * (xhi - xlo)
+        size = np.array([xhi - xlo, H, zhi - zlo])
+        c2 = xdir * 0.5 * (xlo + xhi) + zdir * 0.5 * (zlo + zhi)
+    x3 = xdir[0] * e1 + xdir[1] * e2
+    x3 /= np.linalg.norm(x3)
+    z3 = np.cross(x3, n)
+    R = np.stack([x3, n, z3], axis=1)
+    t = c2[0] * e1 + c2[1] * e2 + (0.5 * H - support.d) * n
+    size = np.maximum(size, 1e-3)
+    return R, t, size, info
+
+
+# ----------------------------------------------------------------------------------------------
+# pipelines
+
+
+@dataclass
+class Prepared:
+    """Cleaned object points and their support (shared by ``pca-box`` and ``prior-icp``).
+
+    Attributes: points ``(N, 3)`` (outliers and table fringe removed); support; n_masked (masked
+    pixels with depth); n_sampled (after subsampling).
+    """
+
+    points: np.ndarray
+    support: Support
+    n_masked: int
+    n_sampled: int
+
+
+def prepare_points(points: np.ndarray, category: str, rng: np.random.Generator, *,
+                   ring: np.ndarray | None = None,
+                   params: PCABoxParams = PCABoxParams()) -> Prepared:
+    """Steps 1-3 of the module docstring: subsample, reject outliers, find the support and drop
+    the table fringe (points within the plane's noise band).
+
+    Raises:
+        FrameFailure: fewer than ``min_points`` usable points at any stage.
+    """
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    P = P[np.isfinite(P).all(axis=1)]
+    n0 = len(P)
+    if n0 < params.min_points:
+        raise FrameFailure("too_few_points", f"{n0} masked pixels with depth", n_points=n0)
+    if n0 > params.max_points:
+        P = P[np.sort(rng.choice(n0, params.max_points, replace=False))]
+    n_sub = len(P)
+    P = remove_outliers(P, category, rng, params)
+    if len(P) < params.min_points:
+        raise FrameFailure("too_few_points", f"{len(P)} points after outlier rejection",
+                           n_points=len(P))
+    support = None
+    if ring is not None and len(ring):
+        support = fit_support_plane(ring, P, rng, params)
+    if support is None:
+        support = fallback_support(P, category)
+    else:
+        keep = support.height(P) > 1.5 * support.threshold  # the table fringe of a dilated mask
+        if keep.sum() < params.min_points:
+            raise FrameFailure("too_few_points", f"{int(keep.sum())} points above the support "
+                               "plane", n_points=int(keep.sum()))
+        P = P[keep]
+    return Prepared(points=P, support=support, n_masked=n0, n_sampled=n_sub)
+
+
+def pca_box_points(points: np.ndarray, category: str, rng: np.random.Generator, *,
+                   ring: np.ndarray | None = None,
+                   params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
+    """:func:`pca_box` on bare points: ``points (N, 3)`` of the object (camera frame) and
+    optionally ``ring (M, 3)`` of the surroundings (for the supporting plane).
+
+    Raises:
+        FrameFailure: fewer than ``min_points`` usable points.
+    """
+    prep = prepare_points(points, category, rng, ring=ring, params=params)
+    return box_from_prepared(prep, category, rng, params)
+
+
+def box_from_prepared(prep: Prepared, category: str, rng: np.random.Generator,
+                      params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
+    """Steps 4-6 of the module docstring on :func:`prepare_points`' output."""
+    R, t, size, info = estimate_box(prep.points, category, prep.support, rng, params)
+    kept = len(prep.points) / max(prep.n_sampled, 1)
+    n0 = prep.n_masked
+    score = kept * (1.0 if prep.support.source == "plane" else 0.6) * n0 / (n0 + 200.0)
+    info.update({"points_masked": n0, "points_kept": len(prep.points)})
+    return BoxEstimate(R=R, t=t, size=size, score=float(np.clip(score, 1e-6, 1.0)),
+                       n_points=len(prep.points), info=info)
+
+
+def pca_box(obs, rng: np.random.Generator, params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
+    """The ``pca-box`` estimate of one :class:`~baselines.observation.Observation`."""
+    ring = support_ring(obs, params, rng)
+    return pca_box_points(obs.points(), obs.category, rng, ring=ring, params=params)

@@ -1,0 +1,74 @@
+"""``posebench baseline NAME --dataset D --data-root DIR --out PREDS``: run a baseline.
+
+Runs one of the weight-free baselines of :mod:`baselines.run` (``pca-box``, ``prior-icp``,
+``nocs-oracle``) on the evaluation frames of a Wild6D-layout test set (``wild6d`` or ``synth``)
+and writes a standard predictions folder that ``posebench score`` reads. Prints a progress bar
+and a one-line summary (predictions, failures by reason, time); failures (frames with too few
+points, missing files) are recorded in ``meta.json``, never fatal. ``docs/baselines.md``.
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub):
+    p = sub.add_parser(
+        "baseline", help="run a weight-free baseline (pca-box, prior-icp, nocs-oracle)",
+        description="Run a baseline on the evaluation frames of a Wild6D-layout test set "
+                    "(RGB-D, intrinsics and the provided masks) and write standard predictions.")
+    p.add_argument("name", metavar="NAME", nargs="?", default=None,
+                   help="pca-box, prior-icp or nocs-oracle (--list describes them)")
+    p.add_argument("--dataset", metavar="D", default=None, help="wild6d or synth")
+    p.add_argument("--data-root", metavar="DIR", default=None,
+                   help="the test_set/ folder (Wild6D layout)")
+    p.add_argument("--out", metavar="PREDS", default=None, help="predictions folder to write")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--categories", nargs="+", metavar="CAT", default=None,
+                   help="only these categories (default: all of the dataset's)")
+    p.add_argument("--limit", type=int, default=None, metavar="N",
+                   help="run only the first N evaluation frames")
+    p.add_argument("--noise", type=float, default=None, metavar="SIGMA",
+                   help="nocs-oracle: Gaussian noise on the NOCS coordinates (NOCS units, "
+                        "default 0)")
+    p.add_argument("--outliers", type=float, default=None, metavar="FRAC",
+                   help="nocs-oracle: fraction of pixels with random NOCS (default 0)")
+    p.add_argument("--yaw-starts", type=int, default=None, metavar="K",
+                   help="prior-icp: number of yaw starts about the up axis (default 8)")
+    p.add_argument("--force", action="store_true", help="replace an existing predictions.csv")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--list", action="store_true", help="list the baselines and exit")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from baselines.run import BASELINES, run_baseline
+    from posebench.errors import PosebenchError
+
+    if args.list:
+        for k, v in BASELINES.items():
+            print(f"{k:12s} {v}")
+        return 0
+    for flag, val in (("NAME", args.name), ("--dataset", args.dataset),
+                      ("--data-root", args.data_root), ("--out", args.out)):
+        if val is None:
+            raise PosebenchError(f"{flag} is required (posebench baseline NAME --dataset D "
+                                 "--data-root DIR --out PREDS)")
+    key = args.name.strip().lower()
+    options = {}
+    given = {"noise": args.noise, "outliers": args.outliers, "yaw_starts": args.yaw_starts}
+    owner = {"noise": "nocs-oracle", "outliers": "nocs-oracle", "yaw_starts": "prior-icp"}
+    for opt, val in given.items():
+        if val is None:
+            continue
+        if key != owner[opt]:
+            raise PosebenchError(f"--{opt.replace('_', '-')} applies to {owner[opt]} only",
+                                 field=opt.replace("_", "-"))
+        options[opt] = val
+    report = run_baseline(key, args.dataset, args.data_root, args.out, seed=args.seed,
+                          categories=args.categories, options=options, limit=args.limit,
+                          progress=not args.quiet, overwrite=args.force)
+    for note in report.notes:
+        print(f"note: {' '.join(str(note).split())}")
+    print(report.summary())
+    return 0
