@@ -87,6 +87,11 @@ def test_gt_as_predictions_scores_100_every_category(protocol):
     for c in list(cats) + ["mean"]:
         for k in HEAD:
             assert rep["metrics"][c][k] == pytest.approx(100.0, abs=1e-9), (c, k)
+        # Every point of the curves too, up to IoU 0.99 (the legacy rule is strict: IoU 1 does
+        # not pass t = 1) and from 1 degree / 0.5 cm (legacy errors of equal matrices are
+        # rounding noise, not exactly 0).
+        assert np.allclose(rep["curves"]["ap"]["iou"][c][:100], 100.0)
+        assert np.allclose(np.array(rep["curves"]["ap"]["pose"][c])[1:, 1:], 100.0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -376,3 +381,27 @@ def test_no_progress_output_when_not_a_tty(scene, capsys):
     evaluate(scene, "exact", progress=True)
     out, err = capsys.readouterr()
     assert out == "" and err == ""
+
+
+@pytest.mark.parametrize("protocol", ALL)
+def test_wild6d_frames_belong_to_their_video_category(protocol):
+    # Only the video's object is annotated in Wild6D (and the official script evaluates one
+    # category at a time): a laptop predicted on a bottle video is not a laptop false positive.
+    es = _wild6d_like()
+    base = score(es, protocol)
+    f = next(x for x in es.frames if x.startswith("bottle/"))
+    extra = BoxTable.from_poses([f], ["laptop"], np.eye(3)[None], [[0, 0, 1.0]],
+                                [[0.3, 0.02, 0.2]], score=[0.999])
+    laptop_gt = BoxTable.from_poses(["mug/0003/2/2"], ["laptop"], np.eye(3)[None],
+                                    [[0, 0, 1.0]], [[0.3, 0.02, 0.2]])
+    es2 = EvalSet("wild6d", es.categories, es.frames, es.gt,
+                  BoxTable.concat([es.pred, extra]))
+    rep = score(es2, protocol)
+    assert rep["counts"]["pred_ignored_other_category_video"] == 1
+    assert rep["metrics"] == base["metrics"]
+    # GT of another category on a video (not in the Wild6D format) is set aside the same way.
+    es3 = EvalSet("wild6d", es.categories, es.frames, BoxTable.concat([es.gt, laptop_gt]), es.pred)
+    assert score(es3, protocol)["counts"]["gt_ignored_other_category_video"] == 1
+    # Elsewhere (REAL275-style scenes, fully annotated) it is a false positive like any other.
+    es4 = EvalSet("real275", es.categories, es.frames, es.gt, BoxTable.concat([es.pred, extra]))
+    assert score(es4, protocol)["counts"]["pred"]["laptop"] == base["counts"]["pred"]["laptop"] + 1

@@ -9,6 +9,12 @@ same group is a candidate *pair*. The tables are re-ordered once, so that
 
 This order is also the order in which the NOCS-lineage code concatenates a class's predictions
 before its AP, which the legacy protocols rely on.
+
+Wild6D-layout datasets (:data:`VIDEO_CATEGORY_DATASETS`): a frame with an id of the form
+``<cat>/<obj>/<seq>/<frame>`` is an evaluation frame of category ``<cat>`` only. Only the video's own object is annotated
+(other objects in view are not), and the official Wild6D script evaluates one category at a time
+over that category's test list; so a row of another category on such a frame is not scored but
+counted (``pred_ignored_other_category_video`` / ``gt_ignored_other_category_video``).
 """
 from __future__ import annotations
 
@@ -18,6 +24,10 @@ import numpy as np
 
 from posebench.errors import PosebenchError
 from posebench.records import BoxTable, EvalSet
+
+
+#: Datasets whose frames belong to one category (the first component of the frame id).
+VIDEO_CATEGORY_DATASETS = ("wild6d", "synth")
 
 
 @dataclass
@@ -77,6 +87,11 @@ def _index(values: np.ndarray, mapping: dict) -> np.ndarray:
                        count=len(values))
 
 
+def _video_category(frame_id) -> str | None:
+    parts = str(frame_id).split("/")
+    return parts[0] if len(parts) == 4 and all(parts) else None
+
+
 def _ranks(group: np.ndarray) -> np.ndarray:
     """Position of each row within its run of equal (sorted) ``group`` values."""
     n = len(group)
@@ -106,6 +121,11 @@ def build_layout(evalset: EvalSet, protocol) -> Layout:
     n_frames = max(len(frames), 1)
     counts: dict = {}
 
+    frame_cat = None
+    if evalset.dataset in VIDEO_CATEGORY_DATASETS:
+        # Only frame ids of the form <cat>/<obj>/<seq>/<frame> carry a category.
+        frame_cat = np.array([_video_category(f) for f in frames] + [None], dtype=object)
+
     def prepare(table: BoxTable, kind: str, sort_keys_fn):
         c = _index(table.category, cat_index)
         f = _index(table.image_id, frame_index)
@@ -114,6 +134,11 @@ def build_layout(evalset: EvalSet, protocol) -> Layout:
         counts[f"{kind}_ignored_category"] = int(bad_cat.sum())
         counts[f"{kind}_ignored_not_eval_frame"] = int(bad_frame.sum())
         keep = ~(bad_cat | bad_frame)
+        if frame_cat is not None:
+            fc = frame_cat[f]
+            other = keep & (fc != None) & (fc != table.category)  # noqa: E711
+            counts[f"{kind}_ignored_other_category_video"] = int(other.sum())
+            keep &= ~other
         if not keep.all():
             table, c, f = table.take(keep), c[keep], f[keep]
         order = np.lexsort(tuple(sort_keys_fn(table)) + (f, c))
