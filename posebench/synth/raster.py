@@ -170,7 +170,7 @@ def render(meshes, poses, K, image_size, *, cull_backfaces: bool = True, near: f
 
     zbuf = np.full(H * W, np.inf)
     owner = np.full(H * W, -1, dtype=np.int64)     # index into the kept triangles
-    b01 = np.zeros((H * W, 2))
+    b01 = np.empty((H * W, 2))                    # read only where a triangle won
     # chunk the triangles so that at most ~max_pairs pairs exist at once
     csum = np.cumsum(counts)
     start = 0
@@ -202,6 +202,8 @@ def render(meshes, poses, K, image_size, *, cull_backfaces: bool = True, near: f
 
 
 def _raster_chunk(start, stop, counts, csum, base, bw, umin, vmin, coef, iz, W, zbuf, owner, b01):
+    """Test the (triangle, pixel) pairs of triangles ``start:stop`` and fold them into the
+    z-buffer. Ties in depth go to the larger triangle index (later chunks hold larger ones)."""
     c = counts[start:stop]
     n = int(csum[stop - 1] - base)
     tid = np.repeat(np.arange(start, stop), c)
@@ -220,22 +222,15 @@ def _raster_chunk(start, stop, counts, csum, base, bw, umin, vmin, coef, iz, W, 
     pix = py[inside] * W + px[inside]
     izt = iz[tid]
     d = 1.0 / (b0 * izt[:, 0] + b1 * izt[:, 1] + (1.0 - b0 - b1) * izt[:, 2])
-    # nearest per pixel within the chunk (ties: the larger triangle index)
-    local = np.full(zbuf.shape, np.inf)
-    np.minimum.at(local, pix, d)
-    win = d == local[pix]
-    best = np.full(zbuf.shape, -1, dtype=np.int64)
-    np.maximum.at(best, pix[win], tid[win])
-    win &= tid == best[pix]
-    pix, d, tid, b0, b1 = pix[win], d[win], tid[win], b0[win], b1[win]
-    # merge with the previous chunks (same tie rule)
-    cur = zbuf[pix]
-    better = (d < cur) | ((d == cur) & (tid > owner[pix]))
-    pix = pix[better]
-    zbuf[pix] = d[better]
-    owner[pix] = tid[better]
-    b01[pix, 0] = b0[better]
-    b01[pix, 1] = b1[better]
+    np.minimum.at(zbuf, pix, d)
+    win = d == zbuf[pix]
+    # the owner of a pixel whose depth this chunk reached or tied: the largest such triangle
+    # (every earlier owner has a smaller index, and a strictly nearer one wins no pair here)
+    np.maximum.at(owner, pix[win], tid[win])
+    win &= tid == owner[pix]
+    pw = pix[win]
+    b01[pw, 0] = b0[win]
+    b01[pw, 1] = b1[win]
 
 
 def backproject(depth, K) -> np.ndarray:

@@ -208,8 +208,10 @@ def _rot_y(a: float) -> np.ndarray:
 
 def look_at(eye, target, roll: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """World-to-camera ``(R (3, 3), t (3,))`` of an OpenCV camera at ``eye`` looking at
-    ``target`` with the world's +y up in the image (rotated by ``roll`` radians about the
-    optical axis). ``x_cam = R @ x_world + t``."""
+    ``target`` with the world's +y up in the image. ``x_cam = R @ x_world + t``.
+
+    ``roll`` (radians) turns the camera about its optical axis: the world's up direction then
+    leans by ``roll`` towards -u (image left) for ``roll > 0``."""
     eye = np.asarray(eye, dtype=np.float64)
     fwd = np.asarray(target, dtype=np.float64) - eye
     fwd /= np.linalg.norm(fwd)
@@ -551,24 +553,30 @@ def _background_albedo(look, room, sid, px, py, pz):
 
     xmin, xmax, zmin, zmax, ceil = room
     size, ang = look["floor_frame"]
-    c, s = math.cos(ang), math.sin(ang)
+    x, y, z = (a.astype(np.float32) for a in (px, py, pz))
     scale = _TILE / size
-    fu = np.mod((c * px + s * pz) * scale, _TILE).astype(np.float32)
-    fv = np.mod((-s * px + c * pz) * scale, _TILE).astype(np.float32)
-    floor = cv2.remap(look["floor"], fu, fv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    c, s = np.float32(math.cos(ang) * scale), np.float32(math.sin(ang) * scale)
+    T, iT = np.float32(_TILE), np.float32(1.0 / _TILE)
+    fu = c * x + s * z
+    fu -= np.floor(fu * iT) * T                               # wrap into the periodic tile
+    fv = c * z - s * x
+    fv -= np.floor(fv * iT) * T
+    alb = cv2.remap(look["floor"], fu, fv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     smap, x0, z0, cell = look["shadow"]
-    shadow = cv2.remap(smap, ((px - x0) / cell).astype(np.float32),
-                       ((pz - z0) / cell).astype(np.float32), cv2.INTER_LINEAR,
-                       borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+    inv = np.float32(1.0 / cell)
+    shadow = cv2.remap(smap, (x - np.float32(x0)) * inv, (z - np.float32(z0)) * inv,
+                       cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
     atlas, rows, cols = look["wall_atlas"]
-    k = np.clip(sid.astype(np.int64) - 2, 0, 3)
-    along = np.where(k < 2, pz - zmin, px - xmin) / 0.01
-    wu = np.clip(along, 0, cols[k] - 1).astype(np.float32)
-    wv = (np.clip(py / 0.01, 0, rows - 1) + k * rows).astype(np.float32)
-    wall = cv2.remap(atlas, wu, wv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    alb = np.where((sid == 0)[..., None], floor, np.where((sid >= 2)[..., None], wall,
-                                                          np.float32(0.9)))
-    return alb, np.where(sid == 0, shadow, np.float32(1.0))
+    k = np.clip(sid, 2, 5).astype(np.intp) - 2                # wall index (junk off the walls)
+    along = np.where(k < 2, z - np.float32(zmin), x - np.float32(xmin)) * np.float32(100.0)
+    wu = np.minimum(np.maximum(along, 0), (cols - 1).astype(np.float32)[k])
+    wv = np.minimum(np.maximum(y * np.float32(100.0), 0), np.float32(rows - 1)) + (k * rows).astype(np.float32)
+    wall = cv2.remap(atlas, wu, wv.astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+    np.copyto(alb, wall, where=(sid >= 2)[..., None])
+    np.copyto(alb, np.float32(0.9), where=(sid == 1)[..., None])
+    np.copyto(shadow, np.float32(1.0), where=sid != 0)
+    return alb, shadow
 
 
 def _room_hit(eye, dx, dy, dz, room):

@@ -103,7 +103,8 @@ def iphone_depth(depth, rng: np.random.Generator, params: DepthNoise = DepthNois
     z[drop] = 0.0
     if params.hole_fraction > 0:
         field = smooth_noise((H, W), rng, cells=max(4, int(round(max(H, W) / 24))))
-        z[field > np.quantile(field, 1.0 - params.hole_fraction)] = 0.0
+        thr = np.quantile(field[::3, ::3], 1.0 - params.hole_fraction)   # a subsample suffices
+        z[field > thr] = 0.0
     valid = z > 0
     sigma = params.sigma0 + params.sigma2 * z ** 2
     z = z + valid * (rng.standard_normal((H, W)) * sigma
