@@ -12,6 +12,7 @@ Baseline, measured in the same run: the slow literal re-implementations from the
 for ``exact``) on a subset of the images, extrapolated linearly to the full input (their cost is
 per image). On the subset the fast ``nocs`` numbers are also checked against the reference.
 
+Every figure (fast and baseline) is the best of ``--repeat`` runs: the machine is shared.
 Prints the figures, the per-stage breakdown and the ratios; exits 1 if a target is missed.
 Usage: ``python benchmarks/bench_score.py [--subset N] [--repeat R] [--skip-exact]``.
 """
@@ -86,11 +87,14 @@ def make_real275_like(seed: int = 0):
 
 
 def _time(fn, repeat):
+    """Best wall time of ``repeat`` runs (the machine is shared) and that run's result."""
     best, out = float("inf"), None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
+        res = fn()
+        secs = time.perf_counter() - t0
+        if secs < best:
+            best, out = secs, res
     return best, out
 
 
@@ -131,9 +135,7 @@ def main(argv=None) -> int:
     sub = args.subset
     sub_res = results[:sub]
     sub_es = results_to_evalset(sub_res, frame_ids=es.frames[:sub])
-    t0 = time.perf_counter()
-    ref = legacy_compute_map(sub_res, axis=0)
-    t_ref = time.perf_counter() - t0
+    t_ref, ref = _time(lambda: legacy_compute_map(sub_res, axis=0), args.repeat)
     fast = evaluate(sub_es, "nocs")
     diff = max(np.nanmax(np.abs(fast.iou["ap"] - ref["iou_aps"][:-1])),
                np.nanmax(np.abs(fast.pose["ap"] - ref["pose_aps"][:-1]))) * 100
@@ -146,9 +148,8 @@ def main(argv=None) -> int:
         sym = lambda c, h: bool(categories.is_symmetric([c], [h])[0])  # noqa: E731
         n_ex = max(5, sub // 4)
         ex_es = results_to_evalset(results[:n_ex], frame_ids=es.frames[:n_ex])
-        t0 = time.perf_counter()
-        exact_compute_map(ex_es.frames, ex_es.gt, ex_es.pred, ex_es.categories, sym)
-        t_ex = time.perf_counter() - t0
+        t_ex, _ = _time(lambda: exact_compute_map(ex_es.frames, ex_es.gt, ex_es.pred,
+                                                  ex_es.categories, sym), args.repeat)
         ext_ex = t_ex * N_IMAGES / n_ex
         print(f"baseline exact (loop reference, {n_ex} images): {t_ex:.2f} s -> {ext_ex:.0f} s "
               f"for {N_IMAGES} images")
