@@ -102,10 +102,7 @@ def _rotations(R, name: str) -> np.ndarray:
 
 
 def _prepare(fname, R1, t1, size1, R2, t2, size2):
-    """Validate, broadcast and flatten. Returns ``lead_shape`` and SoA arrays.
-
-    SoA layout (pairs on the last axis): ``R (3, 3, N)``, ``t (3, N)``, ``size (3, N)``.
-    """
+    """Validate, broadcast and flatten: ``lead_shape`` and ``R (N, 3, 3)``, ``t, size (N, 3)``."""
     R1 = _rotations(R1, "R1")
     R2 = _rotations(R2, "R2")
     t1 = check_translation(t1, "t1")
@@ -122,12 +119,11 @@ def _prepare(fname, R1, t1, size1, R2, t2, size2):
         ) from None
     n = int(np.prod(lead, dtype=np.int64))
 
-    def soa(x, trailing):
-        x = np.broadcast_to(x, lead + trailing).reshape((n,) + trailing)
-        return np.ascontiguousarray(np.moveaxis(x, 0, -1))
+    def flat(x, trailing):
+        return np.broadcast_to(x, lead + trailing).reshape((n,) + trailing)
 
-    return (lead, soa(R1, (3, 3)), soa(t1, (3,)), soa(size1, (3,)),
-            soa(R2, (3, 3)), soa(t2, (3,)), soa(size2, (3,)))
+    return (lead, flat(R1, (3, 3)), flat(t1, (3,)), flat(size1, (3,)),
+            flat(R2, (3, 3)), flat(t2, (3,)), flat(size2, (3,)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -170,7 +166,27 @@ def _snap(R: np.ndarray):
     return R, (sq[_NX] + sq[_PV] == 0) & (sq > 0.25)
 
 
-def _edge_lines(M, own, oth, off, H, keep, tol):
+class _Workspace:
+    """Reusable scratch buffers for one call: the kernels write their large temporaries into
+    these (``out=``), so that every chunk reuses the same memory instead of allocating fresh
+    arrays (which glibc may hand back to the OS and page-fault in again, chunk after chunk)."""
+
+    def __init__(self):
+        self._bufs = {}
+
+    def __call__(self, name, shape):
+        size = int(np.prod(shape))
+        buf = self._bufs.get(name)
+        if buf is None or buf.size < size:
+            buf = self._bufs[name] = np.empty(size)
+        return buf[:size].reshape(shape)
+
+
+def _scratch(ws, name, shape):
+    return np.empty(shape) if ws is None else ws(name, shape)
+
+
+def _edge_lines(M, own, oth, off, H, keep, tol, ws=None):
     """``1/6 sum len * weight`` over the 12 edges of one box, computed in that box's frame.
 
     Args:
@@ -181,14 +197,15 @@ def _edge_lines(M, own, oth, off, H, keep, tol):
         H: ``(2, 3, n)`` heights of the reference point below this box's planes, ``H[s, k]`` for
             the plane ``sign_s * x_k = own_k`` (``s = 0`` is +, ``s = 1`` is -).
         keep: ``(2, 3, n)`` float mask of this box's planes that carry their face (or None).
-        tol: ``(n,)`` coincidence tolerance.
+        tol: ``(n,)`` coincidence tolerance. ws: optional :class:`_Workspace`.
 
     The edge along own axis j lies on the planes ``x_k = +-own_k``, ``x_l = +-own_l``
     (``k = j+1, l = j+2``); its parameter is ``t = x_j`` in ``[-own_j, own_j]``; the other
     box's coordinate m along it is ``y0_m + t M[j, m]``. Two perpendicular planes: the weight is
     ``2 h_k h_l``. Returns ``(n,)``.
     """
-    y0 = _edge_starts(M, own, off)                # (3j, 2sk, 2sl, 3m, n)
+    n = own.shape[-1]
+    y0 = _edge_starts(M, own, off, ws)            # (3j, 2sk, 2sl, 3m, n)
     par = M == 0                                  # slope of other coordinate m along axis j
     if par.any():
         inv = 1.0 / np.where(par, _TINY, M)
@@ -198,9 +215,13 @@ def _edge_lines(M, own, oth, off, H, keep, tol):
         hw = np.abs(inv) * oth[None]
     np.multiply(y0, (-inv)[:, None, None], out=y0)  # interval centres
     hw = hw[:, None, None]
-    lo = np.max(y0 - hw, axis=3)
-    y0 += hw
-    hi = np.min(y0, axis=3)
+    tmp = _scratch(ws, "e_tmp", y0.shape)
+    lo = _scratch(ws, "e_lo", (3, 2, 2, n))
+    hi = _scratch(ws, "e_hi", (3, 2, 2, n))
+    np.subtract(y0, hw, out=tmp)
+    np.max(tmp, axis=3, out=lo)
+    np.add(y0, hw, out=tmp)
+    np.min(tmp, axis=3, out=hi)
     ext = own[:, None, None]
     np.minimum(hi, ext, out=hi)
     np.maximum(lo, -ext, out=lo)
@@ -214,13 +235,13 @@ def _edge_lines(M, own, oth, off, H, keep, tol):
     return np.einsum("jabn,jan,jbn->n", hi, HK, HL) / 3.0
 
 
-def _edge_starts(M, own, off):
+def _edge_starts(M, own, off, ws=None):
     """``y0[j, sk, sl, m]``: other-frame coordinate m of the edge point at ``t = 0``."""
     PA = M * own[:, None, :]                      # PA[k, m] = M[k, m] own_k
     PK = PA[_NX]
     PL = PA[_PV]
     n = own.shape[-1]
-    y0 = np.empty((3, 2, 2, 3, n))
+    y0 = _scratch(ws, "e_y0", (3, 2, 2, 3, n))
     t = off + PK
     np.add(t, PL, out=y0[:, 0, 0])
     np.subtract(t, PL, out=y0[:, 0, 1])
@@ -230,7 +251,7 @@ def _edge_starts(M, own, off):
     return y0
 
 
-def _cross_setup(R, a, b, cp):
+def _cross_setup(R, a, b, cp, ws=None):
     """Geometry of the 36 lines ``plane(box 1) & plane(box 2)`` (see :func:`_cross_lines`).
 
     Returns a dict of arrays: ``par (3k, 3m, n)`` (parallel planes, no line), ``sin2``,
@@ -238,6 +259,7 @@ def _cross_setup(R, a, b, cp):
     coordinates stacked on a leading axis, ``S`` (slopes), ``bound`` (half extents), ``Ag``, and
     for the last two ``A0``, ``A1``: the coordinate at ``t = 0`` is ``A0 + s A1 + gamma Ag``.
     """
+    n = R.shape[-1]
     Ra = R[_NX]                                   # alpha = R[k+1, m]
     Rb = R[_PV]                                   # beta  = R[k+2, m]
     sin2 = Ra * Ra + Rb * Rb
@@ -249,22 +271,39 @@ def _cross_setup(R, a, b, cp):
     Rm2 = R[:, _PV]                               # R[k, m+2]
     PA = R * a[:, None, :]                        # R[k, m] a_k
     RR = R * i2
-    n = R.shape[-1]
-    g0 = np.empty((3, 3, 2, n))                   # gamma = g0[s] + sigma b_m
+    g0 = _scratch(ws, "c_g0", (3, 3, 2, n))       # gamma = g0[s] + sigma b_m
     np.subtract(-cp[None], PA, out=g0[:, :, 0])
     np.add(-cp[None], PA, out=g0[:, :, 1])
-    return dict(
-        par=par, sin2=sin2, isin=isin, f2=sin2e * isin / (1.0 + np.abs(R)), g0=g0,
-        S=np.stack((-Rb * isin, Ra * isin, Rm2 * isin, -Rm1 * isin)),
-        bound=np.stack(np.broadcast_arrays(a[_NX][:, None], a[_PV][:, None], b[_NX][None],
-                                           b[_PV][None])),
-        Ag=np.stack((Ra * i2, Rb * i2, -Rm1 * RR, -Rm2 * RR)),
-        A0=np.stack(np.broadcast_arrays(cp[_NX][None], cp[_PV][None])),
-        A1=np.stack((PA[:, _NX], PA[:, _PV])),
-    )
+    S = _scratch(ws, "c_S", (4, 3, 3, n))
+    np.multiply(Rb, isin, out=S[0])
+    np.negative(S[0], out=S[0])
+    np.multiply(Ra, isin, out=S[1])
+    np.multiply(Rm2, isin, out=S[2])
+    np.multiply(Rm1, isin, out=S[3])
+    np.negative(S[3], out=S[3])
+    bound = _scratch(ws, "c_bound", (4, 3, 3, n))
+    bound[0] = a[_NX][:, None]
+    bound[1] = a[_PV][:, None]
+    bound[2] = b[_NX][None]
+    bound[3] = b[_PV][None]
+    Ag = _scratch(ws, "c_Ag", (4, 3, 3, n))
+    np.multiply(Ra, i2, out=Ag[0])
+    np.multiply(Rb, i2, out=Ag[1])
+    np.multiply(Rm1, RR, out=Ag[2])
+    np.negative(Ag[2], out=Ag[2])
+    np.multiply(Rm2, RR, out=Ag[3])
+    np.negative(Ag[3], out=Ag[3])
+    A0 = _scratch(ws, "c_A0", (2, 3, 3, n))
+    A0[0] = cp[_NX][None]
+    A0[1] = cp[_PV][None]
+    A1 = _scratch(ws, "c_A1", (2, 3, 3, n))
+    A1[0] = PA[:, _NX]
+    A1[1] = PA[:, _PV]
+    return dict(par=par, sin2=sin2, isin=isin, f2=sin2e * isin / (1.0 + np.abs(R)), g0=g0,
+                S=S, bound=bound, Ag=Ag, A0=A0, A1=A1)
 
 
-def _cross_lines(R, a, b, cp, H1, H2, keep2, tol):
+def _cross_lines(R, a, b, cp, H1, H2, keep2, tol, ws=None):
     """``1/6 sum len * weight`` over the 36 lines ``plane(box 1) & plane(box 2)``.
 
     In box 1's frame: the line on box-1 plane ``s x_k = a_k`` and box-2 plane
@@ -278,30 +317,44 @@ def _cross_lines(R, a, b, cp, H1, H2, keep2, tol):
     ``rho (f2 (hf^2 + hg^2) - (hf - rho hg)^2 / sin)``, ``rho = sign(cos)`` (stable for small and
     large angles). Line arrays are ``(3k, 3m, 2s, 2sigma, n)``. Returns ``(n,)``.
     """
-    g = _cross_setup(R, a, b, cp)
+    n = R.shape[-1]
+    g = _cross_setup(R, a, b, cp, ws)
     S, bound, g0 = g["S"], g["bound"], g["g0"]
+    inv = _scratch(ws, "c_inv", S.shape)
+    hw = _scratch(ws, "c_hw", S.shape)
     p = S == 0
     if p.any():
-        inv = 1.0 / np.where(p, _TINY, S)
-        hw = np.abs(inv) * np.where(p, bound + tol, bound)
+        np.divide(1.0, np.where(p, _TINY, S), out=inv)
+        np.multiply(np.abs(inv), np.where(p, bound + tol, bound), out=hw)
     else:
-        inv = 1.0 / S
-        hw = np.abs(inv) * bound
-    q = -g["Ag"] * inv                            # d center / d gamma, (4, 3, 3, n)
-    E = g0[None] * q[:, :, :, None]               # (4, 3, 3, 2s, n)
-    C = g["A0"] * inv[2:]
-    D = g["A1"] * inv[2:]
+        np.divide(1.0, S, out=inv)
+        np.abs(inv, out=hw)
+        hw *= bound
+    q = g["Ag"]
+    q *= inv
+    np.negative(q, out=q)                         # d center / d gamma, (4, 3, 3, n)
+    E = _scratch(ws, "c_E", (4, 3, 3, 2, n))
+    np.multiply(g0[None], q[:, :, :, None], out=E)
+    C = g["A0"]
+    C *= inv[2:]
+    D = g["A1"]
+    D *= inv[2:]
     E[2:, :, :, 0] -= C + D
     E[2:, :, :, 1] -= C - D
-    F = b[None, None] * q                         # sigma b_m q
-    n = R.shape[-1]
-    Fpm = np.empty((4, 3, 3, 1, 2, n))
-    Fpm[:, :, :, 0, 0] = F
-    np.negative(F, out=Fpm[:, :, :, 0, 1])
+    Fpm = _scratch(ws, "c_F", (4, 3, 3, 1, 2, n))
+    np.multiply(b[None, None], q, out=Fpm[:, :, :, 0, 0])   # sigma b_m q
+    np.negative(Fpm[:, :, :, 0, 0], out=Fpm[:, :, :, 0, 1])
     hw = hw[:, :, :, None]
-    lo = np.max((E - hw)[:, :, :, :, None] + Fpm, axis=0)     # (3, 3, 2s, 2sig, n)
+    big = _scratch(ws, "c_big", (4, 3, 3, 2, 2, n))
+    lo = _scratch(ws, "c_lo", (3, 3, 2, 2, n))
+    hi = _scratch(ws, "c_hi", (3, 3, 2, 2, n))
+    E -= hw
+    np.add(E[:, :, :, :, None], Fpm, out=big)
+    np.max(big, axis=0, out=lo)
     E += hw
-    hi = np.min(E[:, :, :, :, None] + Fpm, axis=0)
+    E += hw
+    np.add(E[:, :, :, :, None], Fpm, out=big)
+    np.min(big, axis=0, out=hi)
     hi -= lo
     np.maximum(hi, 0.0, out=hi)                   # lengths
 
@@ -315,7 +368,8 @@ def _cross_lines(R, a, b, cp, H1, H2, keep2, tol):
     np.add(hfT[:, None, 1, None], G, out=d[:, :, 1])
     np.multiply(d, d, out=d)
     d *= (g["isin"] * sgn)[:, :, None, None]
-    w = (hfT * hfT)[:, None, :, None] + (hgT * hgT)[None, :, None, :]
+    w = big[0]
+    np.add((hfT * hfT)[:, None, :, None], (hgT * hgT)[None, :, None, :], out=w)
     w *= (g["f2"] * sgn)[:, :, None, None]
     w -= d                                        # = w / (s sigma)
     Z = _SIGN_PROD[None, :, :, None] * keep2.transpose(1, 0, 2)[:, None]  # (3m, 2s, 2sig, n)
@@ -426,7 +480,7 @@ def _shoelace(U, V, count):
     return 0.5 * np.abs(cross.sum(axis=1))
 
 
-def _volume_chunk(R, c, a, b, method="auto"):
+def _volume_chunk(R, c, a, b, method="auto", ws=None):
     """Intersection volume of box 1 = ``[-a, a]`` and box 2 = ``(R, c, b)`` in box 1's frame.
 
     Args:
@@ -460,7 +514,7 @@ def _volume_chunk(R, c, a, b, method="auto"):
         if idx.size == 0:
             return out
         if idx.size < 0.75 * n:
-            out[idx] = _volume_chunk(R[:, :, idx], c[:, idx], a[:, idx], b[:, idx], method)
+            out[idx] = _volume_chunk(R[:, :, idx], c[:, idx], a[:, idx], b[:, idx], method, ws)
             return out
 
     o = 0.5 * (lo1 + hi1)                                       # reference point, inside-ish P
@@ -482,9 +536,9 @@ def _volume_chunk(R, c, a, b, method="auto"):
         vol = _clip_faces(R, c, a, b, cp, H1, H2, keep2)
     else:
         RT = np.ascontiguousarray(R.transpose(1, 0, 2))
-        vol = _edge_lines(R, a, b, cp, H1, None, tol)
-        vol += _edge_lines(RT, b, a, c, H2, keep2, tol)
-        vol += _cross_lines(R, a, b, cp, H1, H2, keep2, tol)
+        vol = _edge_lines(R, a, b, cp, H1, None, tol, ws)
+        vol += _edge_lines(RT, b, a, c, H2, keep2, tol, ws)
+        vol += _cross_lines(R, a, b, cp, H1, H2, keep2, tol, ws)
         if method == "auto":
             # grazing constraints need a closer look (entries of R near 0, except exact zeros
             # in a snapped row and column, which are exact parallels)
@@ -504,19 +558,34 @@ def _volume_chunk(R, c, a, b, method="auto"):
     return vol
 
 
-def _volume_soa(R1, t1, size1, R2, t2, size2, method="auto"):
-    """Intersection volumes ``(N,)`` for validated SoA inputs (``R (3, 3, N)``, ``t (3, N)``)."""
-    N = t1.shape[-1]
+def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto"):
+    """Intersection volumes ``(N,)`` of validated pairs ``R (N, 3, 3)``, ``t, size (N, 3)``.
+
+    Chunk by chunk: the inputs are brought into the pairs-last layout of the kernels, and
+    ``R = R1^T R2``, ``c = R1^T (t2 - t1)`` (box 2 in box 1's frame) are formed.
+    """
+    N = t1.shape[0]
     out = np.empty(N)
+    ws = _Workspace()
     for lo in range(0, N, _CHUNK):
         hi = min(lo + _CHUNK, N)
-        A = R1[:, :, lo:hi]
-        B = R2[:, :, lo:hi]
+        A = np.ascontiguousarray(R1[lo:hi].transpose(1, 2, 0))   # A[i, k] = R1[i, k], (3, 3, n)
+        B = np.ascontiguousarray(R2[lo:hi].transpose(1, 2, 0))
         R = A[0][:, None] * B[0][None] + A[1][:, None] * B[1][None] + A[2][:, None] * B[2][None]
-        d = t2[:, lo:hi] - t1[:, lo:hi]
+        d = (t2[lo:hi] - t1[lo:hi]).T
         c = A[0] * d[0] + A[1] * d[1] + A[2] * d[2]
-        out[lo:hi] = _volume_chunk(R, c, 0.5 * size1[:, lo:hi], 0.5 * size2[:, lo:hi], method)
+        a = np.ascontiguousarray(0.5 * size1[lo:hi].T)
+        b = np.ascontiguousarray(0.5 * size2[lo:hi].T)
+        out[lo:hi] = _volume_chunk(R, c, a, b, method, ws)
     return out
+
+
+def _iou_flat(R1, t1, s1, R2, t2, s2, method="auto"):
+    """IoU ``(N,)`` of validated pairs (layout of :func:`_volume_flat`)."""
+    vol = _volume_flat(R1, t1, s1, R2, t2, s2, method)
+    v1 = s1.prod(axis=1)
+    v2 = s2.prod(axis=1)
+    return np.clip(vol / (v1 + v2 - vol), 0.0, 1.0)
 
 
 def _finish(x, lead):
@@ -549,7 +618,7 @@ def intersection_volume_3d(R1, t1, size1, R2, t2, size2):
             broadcast, non-rotation matrices, non-positive extents.
     """
     lead, R1, t1, s1, R2, t2, s2 = _prepare("intersection_volume_3d", R1, t1, size1, R2, t2, size2)
-    return _finish(_volume_soa(R1, t1, s1, R2, t2, s2), lead)
+    return _finish(_volume_flat(R1, t1, s1, R2, t2, s2), lead)
 
 
 def iou_3d(R1, t1, size1, R2, t2, size2):
@@ -576,29 +645,22 @@ def iou_3d(R1, t1, size1, R2, t2, size2):
         ValueError: non-finite values, wrong shapes, non-rotations, non-positive extents.
     """
     lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d", R1, t1, size1, R2, t2, size2)
-    return _finish(_iou_soa(R1, t1, s1, R2, t2, s2), lead)
-
-
-def _iou_soa(R1, t1, s1, R2, t2, s2, method="auto"):
-    vol = _volume_soa(R1, t1, s1, R2, t2, s2, method)
-    v1 = s1.prod(axis=0)
-    v2 = s2.prod(axis=0)
-    union = v1 + v2 - vol
-    return np.clip(vol / union, 0.0, 1.0)
+    return _finish(_iou_flat(R1, t1, s1, R2, t2, s2), lead)
 
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
 def _axis_rotation(axis: int, theta: np.ndarray) -> np.ndarray:
-    """Rotations about coordinate axis ``axis`` by ``theta (...)``, SoA ``(3, 3, ...)``."""
+    """Right-handed rotations about coordinate axis ``axis`` by ``theta (...)``: ``(..., 3, 3)``."""
     c, s = np.cos(theta), np.sin(theta)
-    z, o = np.zeros_like(theta), np.ones_like(theta)
     i, j = (axis + 1) % 3, (axis + 2) % 3
-    M = np.empty((3, 3) + np.shape(theta))
-    M[axis, axis], M[axis, i], M[axis, j] = o, z, z
-    M[i, axis], M[j, axis] = z, z
-    M[i, i], M[i, j], M[j, i], M[j, j] = c, -s, s, c
+    M = np.zeros(np.shape(theta) + (3, 3))
+    M[..., axis, axis] = 1.0
+    M[..., i, i] = c
+    M[..., i, j] = -s
+    M[..., j, i] = s
+    M[..., j, j] = c
     return M
 
 
@@ -629,30 +691,30 @@ def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False)
         raise ValueError(f"axis: expected 'x', 'y' or 'z', got {axis!r}")
     ax = _AXES[axis]
     lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d_symmetric", R1, t1, size1, R2, t2, size2)
-    N = t1.shape[-1]
+    N = t1.shape[0]
     if N == 0:
         e = np.zeros(lead)
         return (_finish(e, lead), _finish(e.copy(), lead)) if return_angle else _finish(e, lead)
     i, j = (ax + 1) % 3, (ax + 2) % 3
-    square = np.isclose(s1[i], s1[j], rtol=1e-12, atol=0.0)
+    square = np.isclose(s1[:, i], s1[:, j], rtol=1e-12, atol=0.0)
     period = np.where(square, 0.5 * np.pi, np.pi)              # (N,)
 
     def evaluate(theta):
         """IoU for angles ``theta (N, K)``."""
         K = theta.shape[1]
-        Rot = _axis_rotation(ax, theta.T.reshape(-1))          # (3, 3, K*N), pair fastest
-        R1r = np.tile(R1, (1, 1, K))
-        R1t = (R1r[:, 0][:, None] * Rot[0][None] + R1r[:, 1][:, None] * Rot[1][None]
-               + R1r[:, 2][:, None] * Rot[2][None])
-        val = _iou_soa(R1t, np.tile(t1, (1, K)), np.tile(s1, (1, K)),
-                       np.tile(R2, (1, K)), np.tile(t2, (1, K)), np.tile(s2, (1, K)))
-        return val.reshape(K, N).T
+        Rot = _axis_rotation(ax, theta)                        # (N, K, 3, 3)
+        R1t = (R1[:, None] @ Rot).reshape(N * K, 3, 3)
+
+        def rep(x):
+            return np.broadcast_to(x[:, None], (N, K) + x.shape[1:]).reshape((N * K,) + x.shape[1:])
+
+        return _iou_flat(R1t, rep(t1), rep(s1), rep(R2), rep(t2), rep(s2)).reshape(N, K)
 
     n_grid = 64
     grid = (np.arange(n_grid) / n_grid)[None] * period[:, None]    # (N, 64)
     # alignment candidates: box 1's axis i along the projection of box 2's axis m on its plane
-    Rrel = np.einsum("ikn,imn->kmn", R1, R2)
-    cand = np.arctan2(Rrel[j], Rrel[i]).T                          # (N, 3): rotate e_i onto it
+    Rrel = np.swapaxes(R1, -1, -2) @ R2                            # box 2's axes in box 1's frame
+    cand = np.arctan2(Rrel[:, j], Rrel[:, i])                      # (N, 3): rotate e_i onto them
     cand = np.concatenate((cand, cand + 0.5 * np.pi), axis=1) % period[:, None]
     theta = np.concatenate((grid, cand), axis=1)
     val = evaluate(theta)
