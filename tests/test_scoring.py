@@ -6,7 +6,6 @@ Golden tests against the literal references are in ``test_protocol_nocs.py`` and
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ from hypothesis import given, settings, strategies as st
 
 from posebench.protocols import PROTOCOLS, get_protocol
 from posebench.records import BoxTable, EvalSet
-from posebench.scoring import dumps, evaluate, format_table, score, to_json
+from posebench.scoring import dumps, evaluate, format_table, score
 from posebench.scoring.matching import greedy_match
 from posebench.scoring.pairs import build_layout
 

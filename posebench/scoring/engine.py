@@ -197,7 +197,7 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
         videos = _per_video(proto, lay, tp_iou, tp_pose, gate_pred, gate_gt)
     timings["per_video"] = time.perf_counter() - t0
 
-    counts = _counts(evalset, lay, n, gate_pred, gate_gt, proto)
+    counts = _counts(evalset, lay, n)
     info = getattr(evalset, "info", None) or {}
     notes = [str(x) for x in info.get("notes", [])]
     return Scores(protocol=proto, dataset=evalset.dataset, categories=lay.categories,
@@ -253,7 +253,7 @@ def _per_video(proto, lay: Layout, tp_iou, tp_pose, gate_pred, gate_gt) -> dict 
     return out
 
 
-def _counts(evalset: EvalSet, lay: Layout, n: dict, gate_pred, gate_gt, proto) -> dict:
+def _counts(evalset: EvalSet, lay: Layout, n: dict) -> dict:
     cats = lay.categories
     frames_with_gt = int(len(np.unique(lay.gt_frame))) if lay.n_gt else 0
     per_cat = {k: {c: int(v[i]) for i, c in enumerate(cats)} for k, v in n.items()}
