@@ -617,7 +617,8 @@ def sample_video(preset: Preset, category: str, target_mesh, rng: np.random.Gene
         n_frames: number of frames F >= 1.
         image_size: ``(width, height)`` override of the preset's size (tests use small images;
             the focal length scales with the width).
-        max_tries: layouts are resampled until the target is well visible in every frame.
+        max_tries: layouts are resampled until the target is in view and at least 60 %
+            unoccluded in every frame; the last try has no distractors.
     """
     from posebench.synth.shapes import CATEGORIES
 
@@ -629,12 +630,14 @@ def sample_video(preset: Preset, category: str, target_mesh, rng: np.random.Gene
     r_bound = 0.5 * float(np.linalg.norm(e))
     centre = np.array([0.0, e[1] / 2, 0.0])
     others = [c for c in CATEGORIES if c != category]
-    for _ in range(max_tries):
+    for attempt in range(max_tries):
         R0, t0 = _standing(target_mesh, 0.0, 0.0, rng.uniform(0, 2 * np.pi))
         objects = [SceneObject(target_mesh, category, R0, t0)]
         extra = [(others[rng.integers(len(others))], None)
                  for _ in range(rng.integers(preset.n_distractors[0], preset.n_distractors[1] + 1))]
         extra += [(None, None)] * int(rng.integers(preset.n_clutter[0], preset.n_clutter[1] + 1))
+        if attempt == max_tries - 1:
+            extra = []          # last resort: nothing can hide the target
         meshes = [sample_object(preset, c, rng) if c else _clutter_mesh(rng) for c, _ in extra]
         spots = _place([_footprint(m) for m in meshes], _footprint(target_mesh), rng)
         for (c, _), m, xz in zip(extra, meshes, spots):
