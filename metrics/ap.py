@@ -24,8 +24,9 @@ Convention:
     With all scores equal (Wild6D's official script sets every score to 1.0) only ``"group"``
     gives an order-free number; the legacy numbers depend on the listing order.
 
-    ``n_gt == 0``: the AP is undefined and posebench returns NaN (its protocols leave such a
-    class out of the mean, and say so). With ``legacy=True`` the legacy behaviour is reproduced
+    ``n_gt == 0``: the AP is undefined and posebench returns NaN (the protocols report it as
+    ``null`` and the mean over the dataset's categories is then ``null`` too, as in the legacy
+    code: a mean over fewer categories would not be comparable). With ``legacy=True`` the legacy behaviour is reproduced
     instead: NaN when there is at least one prediction (its recall is 0/0 or x/0), 0.0 when there
     are none. No predictions with ``n_gt > 0`` gives AP 0 everywhere.
 """
