@@ -1,0 +1,246 @@
+"""RePoNet's learning objectives (paper: Sec. 3.2, Eqs. 4-9, and the supplementary regulariser).
+
+Per-sample terms (each returns ``(B,)``):
+
+* :func:`rotation_loss` -- the point-matching rotation loss ``L_R = avg_x ||R x - R* x||_2`` over
+  the object's model points (Eq. 6), symmetry aware: for objects with a continuous symmetry about
+  their y axis (bottle, bowl, can) ``R*`` is replaced by the member of ``{R* R_y(theta)}`` closest
+  to ``R`` (:func:`closest_symmetric_rotation`, closed form), so the loss ignores the rotation
+  about y exactly (the PoseCNN / GDR-Net strategy of a minimum over the symmetry group, taken in
+  the continuum limit). An up/down flip is not forgiven.
+* :func:`pose_loss` -- Eq. (5), ``L_pose = L_R + L_center + L_z + L_S`` with L1 on the image-plane
+  centre (in box-normalised units, i.e. on the head's offset ``(d_x, d_y)``), on ``t_z`` (metres)
+  and on the scale ``S`` (metres).
+* :func:`nocs_loss` -- Eq. (7), smooth-L1 between predicted and ground-truth NOCS coordinates.
+* :func:`chamfer_loss` -- Eq. (8), the symmetric Chamfer distance (squared distances) between the
+  deformed prior and the ground-truth model, averaged over each point set.
+* :func:`neg_iou_loss` -- the silhouette matching loss ``1 - IoU`` of the soft rendered mask and
+  the observed mask.
+* :func:`deformation_regulariser` -- ``L_reg = 1/N_v sum_i ||m_delta^i||`` (supplementary).
+
+:func:`reponet_loss` combines them as Eq. (9) (the semi-supervised objective) with a per-sample
+labelled indicator; Eq. (8)'s fully supervised objective is the special case where every sample is
+labelled.
+
+Conventions: rotations object-to-camera ``(B, 3, 3)``; model points, NOCS and shapes in the
+NOCS-normalised object frame (centred, unit box diagonal; NOCS coordinates are ``x / S + 0.5``);
+translations and scales in metres; masks ``(B, H, W)`` in ``[0, 1]``.
+"""
+from __future__ import annotations
+
+import torch
+
+from reponet.config import LossWeights
+from reponet.pose_net import box_center_size, project_center
+
+__all__ = [
+    "SYMMETRIC_CATEGORIES",
+    "symmetric_flags",
+    "rotation_y",
+    "closest_symmetric_rotation",
+    "rotation_loss",
+    "pose_targets",
+    "pose_loss",
+    "nocs_loss",
+    "chamfer_loss",
+    "neg_iou_loss",
+    "deformation_regulariser",
+    "reponet_loss",
+]
+
+#: Categories whose rotation loss ignores the rotation about the object's y axis.
+SYMMETRIC_CATEGORIES = ("bottle", "bowl", "can")
+
+
+def symmetric_flags(categories, device=None) -> torch.Tensor:
+    """``(B,)`` bool: which category names (a sequence of str) are symmetric about y."""
+    return torch.tensor([str(c) in SYMMETRIC_CATEGORIES for c in categories], dtype=torch.bool, device=device)
+
+
+def rotation_y(theta: torch.Tensor) -> torch.Tensor:
+    """Rotations about y ``(..., 3, 3)`` by angles ``theta (...)`` (radians)."""
+    c, s = torch.cos(theta), torch.sin(theta)
+    z, o = torch.zeros_like(c), torch.ones_like(c)
+    return torch.stack([c, z, s, z, o, z, -s, z, c], dim=-1).view(theta.shape + (3, 3))
+
+
+def closest_symmetric_rotation(R: torch.Tensor, R_gt: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """The member ``R_gt R_y(theta*)`` of the ground truth's symmetry orbit closest to ``R``.
+
+    ``theta*`` minimises ``sum_x ||R x - R_gt R_y(theta) x||^2`` over the model points ``x``. With
+    ``N = R_gt^T R C``, ``C = sum_x x x^T``, the sum is ``const - 2 tr(R_y(theta)^T N)`` and
+    ``tr(R_y^T N) = cos(theta)(N_00 + N_22) + sin(theta)(N_02 - N_20) + N_11``, so
+    ``theta* = atan2(N_02 - N_20, N_00 + N_22)``. ``theta*`` is detached (it is a choice of target).
+
+    Args:
+        R: ``(B, 3, 3)`` predicted rotations.
+        R_gt: ``(B, 3, 3)`` ground-truth rotations.
+        points: ``(B, P, 3)`` or ``(P, 3)`` model points (object frame).
+
+    Returns:
+        ``(B, 3, 3)``.
+    """
+    with torch.no_grad():
+        pts = points if points.dim() == 3 else points.unsqueeze(0)
+        C = pts.transpose(1, 2) @ pts                                   # (B|1, 3, 3)
+        Nm = R_gt.transpose(1, 2) @ R @ C
+        theta = torch.atan2(Nm[:, 0, 2] - Nm[:, 2, 0], Nm[:, 0, 0] + Nm[:, 2, 2])
+    return R_gt @ rotation_y(theta.to(R_gt.dtype))
+
+
+def rotation_loss(R: torch.Tensor, R_gt: torch.Tensor, points: torch.Tensor, symmetric=None) -> torch.Tensor:
+    """Point-matching rotation loss ``avg_x ||R x - R* x||_2`` (Eq. 6), ``(B,)``.
+
+    Args:
+        R, R_gt: ``(B, 3, 3)``.
+        points: ``(B, P, 3)`` or ``(P, 3)`` model points (NOCS-normalised object frame).
+        symmetric: ``(B,)`` bool or None; where True, ``R*`` is the closest member of the y-orbit
+            of ``R_gt`` (:func:`closest_symmetric_rotation`).
+    """
+    if symmetric is not None:
+        symmetric = torch.as_tensor(symmetric, dtype=torch.bool, device=R.device)
+        if bool(symmetric.any()):
+            R_sym = closest_symmetric_rotation(R, R_gt, points)
+            R_gt = torch.where(symmetric[:, None, None], R_sym, R_gt)
+    pts = points if points.dim() == 3 else points.unsqueeze(0).expand(R.shape[0], -1, -1)
+    diff = pts @ (R - R_gt).transpose(1, 2)                             # (B, P, 3) rows (R - R*) x
+    return diff.square().sum(-1).clamp_min(1e-24).sqrt().mean(-1)
+
+
+def pose_targets(R: torch.Tensor, t: torch.Tensor, scale: torch.Tensor, K: torch.Tensor, box: torch.Tensor,
+                 z_ref: torch.Tensor, s_ref: torch.Tensor) -> dict:
+    """Ground-truth values of the heads' quantities (inverting Eq. 2 and the parameterisation of
+    :mod:`reponet.pose_net`).
+
+    Args:
+        R: ``(B, 3, 3)``; t: ``(B, 3)`` metres; scale: ``(B,)`` the NOCS scale ``||size||``;
+        K: ``(B, 3, 3)`` or ``(3, 3)``; box: ``(B, 4)``; z_ref, s_ref: ``(B,)`` from the model output.
+
+    Returns:
+        dict with ``R``, ``T``, ``scale``, ``center (B, 2)`` pixels, ``center_offset (B, 2)``,
+        ``t_z (B,)``, ``depth_offset (B,)``, ``log_scale (B,)``.
+    """
+    o, t_z = project_center(t, K)
+    c, wh = box_center_size(box.to(t.dtype))
+    return {
+        "R": R, "T": t, "scale": scale, "center": o, "t_z": t_z,
+        "center_offset": (o - c) / wh,
+        "depth_offset": (t_z - z_ref) / s_ref,
+        "log_scale": torch.log(scale / s_ref),
+    }
+
+
+def pose_loss(out: dict, target: dict, points: torch.Tensor, symmetric=None) -> dict:
+    """The disentangled pose loss (Eq. 5), per sample.
+
+    Args:
+        out: model output (uses ``R``, ``center_offset``, ``t_z``, ``scale``).
+        target: :func:`pose_targets` of the ground truth (uses the same keys).
+        points: ``(B, P, 3)`` / ``(P, 3)`` ground-truth model points, NOCS-normalised frame.
+        symmetric: ``(B,)`` bool or None.
+
+    Returns:
+        dict of ``(B,)``: ``rot``, ``center`` (L1 over the two box-normalised coordinates), ``z``,
+        ``scale`` and their sum ``pose``.
+    """
+    l_r = rotation_loss(out["R"], target["R"], points, symmetric)
+    l_c = (out["center_offset"] - target["center_offset"]).abs().sum(-1)
+    l_z = (out["t_z"] - target["t_z"]).abs()
+    l_s = (out["scale"] - target["scale"]).abs()
+    return {"rot": l_r, "center": l_c, "z": l_z, "scale": l_s, "pose": l_r + l_c + l_z + l_s}
+
+
+def nocs_loss(pred: torch.Tensor, gt: torch.Tensor, beta: float = 0.1) -> torch.Tensor:
+    """Smooth-L1 NOCS loss (Eq. 7): ``(B, N, 3)`` each -> ``(B,)``, the mean over points of the sum
+    over the three coordinates of ``0.5 d^2 / beta`` if ``|d| < beta`` else ``|d| - 0.5 beta``."""
+    d = (pred - gt).abs()
+    per = torch.where(d < beta, 0.5 * d * d / beta, d - 0.5 * beta)
+    return per.sum(-1).mean(-1)
+
+
+def chamfer_loss(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Symmetric Chamfer distance (Eq. 8, with means instead of sums): ``a (B, M, 3)``, ``b (B, P, 3)``
+    (or ``(P, 3)``) -> ``(B,)`` ``mean_x min_y ||x - y||^2 + mean_y min_x ||x - y||^2``."""
+    if b.dim() == 2:
+        b = b.unsqueeze(0).expand(a.shape[0], -1, -1)
+    d = (a.square().sum(-1)[:, :, None] + b.square().sum(-1)[:, None, :]
+         - 2.0 * a @ b.transpose(1, 2)).clamp_min(0.0)                 # (B, M, P)
+    return d.min(dim=2).values.mean(-1) + d.min(dim=1).values.mean(-1)
+
+
+def neg_iou_loss(pred: torch.Tensor, mask: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """Negative IoU silhouette loss ``1 - sum(p m) / sum(p + m - p m)`` per sample.
+
+    ``pred``, ``mask``: ``(B, H, W)`` in ``[0, 1]`` (soft render, observed mask) -> ``(B,)``.
+    """
+    if pred.shape != mask.shape:
+        raise ValueError(f"silhouette {tuple(pred.shape)} and mask {tuple(mask.shape)} differ in shape")
+    mask = mask.to(pred.dtype)
+    inter = (pred * mask).flatten(1).sum(-1)
+    union = (pred + mask - pred * mask).flatten(1).sum(-1)
+    return 1.0 - inter / (union + eps)
+
+
+def deformation_regulariser(deltas: torch.Tensor) -> torch.Tensor:
+    """Mean per-vertex offset magnitude ``(B, M, 3) -> (B,)`` (supplementary ``L_reg``)."""
+    return deltas.square().sum(-1).clamp_min(1e-24).sqrt().mean(-1)
+
+
+def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.Tensor, labelled,
+                 symmetric=None, weights: LossWeights = LossWeights()) -> tuple[torch.Tensor, dict]:
+    """The semi-supervised objective (Eq. 9), averaged over the batch.
+
+    ``L = mean_b [ 1[b labelled] (l_pose L_pose + l_nocs L_nocs + l_recon L_recon)
+    + l_mask L_mask + l_reg L_reg ]``. The labelled terms are computed on the labelled samples
+    only, so the targets of unlabelled samples may hold anything (zeros, NaN).
+
+    Args:
+        out: :meth:`reponet.model.RePoNet.forward` output.
+        target: ground truth, rows of unlabelled samples ignored: ``R (B, 3, 3)``, ``t (B, 3)``,
+            ``scale (B,)`` NOCS scale in metres, ``nocs (B, N, 3)``, ``model (B, P, 3)`` model points
+            in the NOCS-normalised frame, ``K (B, 3, 3)`` or ``(3, 3)``, ``box (B, 4)``.
+        silhouette: ``(B, H, W)`` rendered soft mask of ``out``.
+        mask: ``(B, H, W)`` observed mask (all samples).
+        labelled: ``(B,)`` bool indicator ``1[d in D_syn]``.
+        symmetric: ``(B,)`` bool or None (see :func:`rotation_loss`).
+        weights: the lambdas.
+
+    Returns:
+        ``(total, parts)``: the scalar loss and a dict of detached batch means of every term
+        (``rot``, ``center``, ``z``, ``scale``, ``pose``, ``nocs``, ``recon`` over the labelled
+        samples, NaN when there is none; ``mask``, ``reg`` over all samples; ``total``).
+    """
+    B = silhouette.shape[0]
+    labelled = torch.as_tensor(labelled, dtype=torch.bool, device=silhouette.device).reshape(-1)
+    if labelled.shape[0] != B:
+        raise ValueError(f"labelled must have {B} entries, got {labelled.shape[0]}")
+    l_mask = neg_iou_loss(silhouette, mask)
+    l_reg = deformation_regulariser(out["deltas"])
+    total = (weights.mask * l_mask + weights.reg * l_reg).sum()
+    parts = {"mask": l_mask.mean().detach(), "reg": l_reg.mean().detach()}
+    idx = torch.nonzero(labelled, as_tuple=False)[:, 0]
+    nan = torch.tensor(float("nan"), dtype=total.dtype, device=total.device)
+    if idx.numel():
+        def sel(x):
+            return x.index_select(0, idx)
+
+        o = {k: sel(out[k]) for k in ("R", "center_offset", "t_z", "scale", "nocs", "shape", "z_ref", "s_ref")}
+        K = torch.as_tensor(target["K"], dtype=o["R"].dtype, device=o["R"].device)
+        K = K.expand(B, 3, 3) if K.shape == (3, 3) else K
+        tgt = pose_targets(sel(target["R"]), sel(target["t"]), sel(target["scale"]), sel(K), sel(target["box"]),
+                           o["z_ref"], o["s_ref"])
+        model = target["model"]
+        model = sel(model) if model.dim() == 3 else model
+        sym = None if symmetric is None else sel(torch.as_tensor(symmetric, dtype=torch.bool, device=idx.device))
+        lp = pose_loss(o, tgt, model, sym)
+        l_nocs = nocs_loss(o["nocs"], sel(target["nocs"]), weights.nocs_beta)
+        l_recon = chamfer_loss(o["shape"], model)
+        total = total + (weights.pose * lp["pose"] + weights.nocs * l_nocs + weights.recon * l_recon).sum()
+        parts.update({k: v.mean().detach() for k, v in lp.items()})
+        parts["nocs"] = l_nocs.mean().detach()
+        parts["recon"] = l_recon.mean().detach()
+    else:
+        parts.update({k: nan for k in ("rot", "center", "z", "scale", "pose", "nocs", "recon")})
+    total = total / B
+    parts["total"] = total.detach()
+    return total, parts
