@@ -27,42 +27,17 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+# the baseline is the tests' slow readable reference: one Python iteration per triangle
+from test_synth_reference import reference_render as naive_render  # noqa: E402
+
 TARGET_S = 0.2
-
-
-def naive_render(meshes, poses, K, width, height):
-    """Per-triangle loop z-buffer (the baseline): ``(depth, instance)``."""
-    depth = np.full((height, width), np.inf)
-    inst = np.full((height, width), -1)
-    for i, (mesh, (R, t)) in enumerate(zip(meshes, poses)):
-        V = np.asarray(mesh.vertices) @ R.T + t
-        for face in np.asarray(mesh.faces):
-            P = V[face]
-            u = K[0, 0] * P[:, 0] / P[:, 2] + K[0, 2]
-            v = K[1, 1] * P[:, 1] / P[:, 2] + K[1, 2]
-            j0, j1 = max(int(np.ceil(u.min())), 0), min(int(np.floor(u.max())), width - 1)
-            i0, i1 = max(int(np.ceil(v.min())), 0), min(int(np.floor(v.max())), height - 1)
-            if j1 < j0 or i1 < i0:
-                continue
-            area = (u[1] - u[0]) * (v[2] - v[0]) - (v[1] - v[0]) * (u[2] - u[0])
-            if area == 0:
-                continue
-            jj, ii = np.meshgrid(np.arange(j0, j1 + 1), np.arange(i0, i1 + 1))
-            b0 = ((u[1] - jj) * (v[2] - ii) - (v[1] - ii) * (u[2] - jj)) / area
-            b1 = ((u[2] - jj) * (v[0] - ii) - (v[2] - ii) * (u[0] - jj)) / area
-            b2 = 1.0 - b0 - b1
-            inside = (b0 >= -1e-10) & (b1 >= -1e-10) & (b2 >= -1e-10)
-            z = 1.0 / (b0 / P[0, 2] + b1 / P[1, 2] + b2 / P[2, 2])
-            sd, si = depth[i0:i1 + 1, j0:j1 + 1], inst[i0:i1 + 1, j0:j1 + 1]
-            closer = inside & (z < sd)
-            sd[closer] = z[closer]
-            si[closer] = i
-    depth[~np.isfinite(depth)] = 0.0
-    return depth, inst
 
 
 def _median_time(fn, repeats):
@@ -101,8 +76,9 @@ def main() -> int:
 
     raster.render(meshes, poses, K, (640, 480))       # warm-up
     t_fast, w_fast = _median_time(lambda: raster.render(meshes, poses, K, (640, 480)), args.repeats)
-    t_naive, w_naive = _median_time(lambda: naive_render(meshes, poses, K, 640, 480), 1)
+    c0, w0 = time.process_time(), time.perf_counter()
     d_ref, i_ref = naive_render(meshes, poses, K, 640, 480)
+    t_naive, w_naive = time.process_time() - c0, time.perf_counter() - w0
     res = raster.render(meshes, poses, K, (640, 480))
     same = res.instance == i_ref
     both = same & (i_ref >= 0)

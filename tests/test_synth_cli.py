@@ -72,7 +72,7 @@ def test_preview_writes_a_contact_sheet(generated, tmp_path, capsys):
     (["synth"], "missing the output folder"),
     (["synth", "OUT", "--preview", "x"], "not both"),
     (["synth", "{tmp}/o", "--preset", "studio"], "unknown preset 'studio'"),
-    (["synth", "{tmp}/o", "--categories", "mug", "cup"], "unknown category 'cup'"),
+    (["synth", "{tmp}/o", "--categories", "mug", "teapot"], "unknown category 'teapot'"),
     (["synth", "{tmp}/o", "--videos", "0"], "field 'videos'"),
     (["synth", "{tmp}/o", "--split", "val"], "unknown split 'val'"),
     (["synth", "--preview", "{tmp}/nothing"], "no such file or folder"),

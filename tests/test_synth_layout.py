@@ -339,7 +339,7 @@ def test_existing_split_other_preset_and_foreign_folders(tmp_path):
 
 @pytest.mark.parametrize("kw, field", [
     ({"preset": "studio"}, "preset"), ({"split": "val"}, "split"), ({"videos": 0}, "videos"),
-    ({"frames": 1.5}, "frames"), ({"seed": -1}, "seed"), ({"categories": ["cup"]}, "categories"),
+    ({"frames": 1.5}, "frames"), ({"seed": -1}, "seed"), ({"categories": ["teapot"]}, "categories"),
     ({"categories": []}, "categories"),
 ])
 def test_bad_arguments_name_their_field(tmp_path, kw, field):

@@ -80,7 +80,10 @@ def _check_args(preset, split, videos, frames, seed, categories):
             raise PosebenchError(f"must be a whole number >= 1, got {val!r}", field=name)
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise PosebenchError(f"must be a whole number >= 0, got {seed!r}", field="seed")
-    cats = PRESETS[preset].categories if categories is None else tuple(categories)
+    from posebench.datasets.ids import canonical_category
+
+    cats = PRESETS[preset].categories if categories is None else tuple(
+        canonical_category(c) for c in categories)
     if not cats:
         raise PosebenchError("no categories given", field="categories")
     unknown = [c for c in cats if c not in NOCS_CATEGORIES]

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from posebench.datasets.wild6d import annotation_path  # the reader's path is the writer's
 from posebench.records import NOCS_CATEGORIES
 
 __all__ = [
@@ -92,10 +93,6 @@ def frame_path(root, cat: str, obj: str, seq: str, frame: int, kind: str = "rgb"
 
 def metadata_path(root, cat: str, obj: str, seq: str) -> Path:
     return video_dir(root, cat, obj, seq) / "metadata"
-
-
-def annotation_path(root, cat: str, obj: str, seq: str) -> Path:
-    return Path(root) / "pkl_annotations" / cat / f"{cat}-{obj}-{seq}.pkl"
 
 
 def mesh_path(root, cat: str, obj: str) -> Path:

@@ -28,15 +28,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from posebench.datasets.wild6d import WILD6D_CATEGORIES
 from posebench.synth import raster
 from posebench.synth.sensor import (DepthNoise, MaskNoise, iphone_depth, phone_rgb,
                                     segmenter_mask)
 
 __all__ = ["Preset", "PRESETS", "Video", "Frame", "SceneObject", "look_at", "intrinsics",
            "sample_object", "sample_video", "render_frame", "nocs_map", "corner_normals"]
-
-WILD6D_CATEGORIES: tuple[str, ...] = ("bottle", "bowl", "camera", "laptop", "mug")
-
 
 @dataclass(frozen=True)
 class Preset:
