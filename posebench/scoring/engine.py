@@ -15,6 +15,7 @@ import numpy as np
 from posebench.records import EvalSet
 from posebench.protocols.base import HEADLINE
 from posebench.scoring.aggregate import category_numbers, mean_over_categories
+from posebench.scoring.fingerprint import predictions_fingerprint
 from posebench.scoring.matching import greedy_match
 from posebench.scoring.pairs import Layout, build_layout
 
@@ -38,6 +39,8 @@ class Scores:
         counts: the report's ``counts`` (see ``docs/protocols.md``).
         notes: the loader's notes (``EvalSet.info["notes"]``: what was ignored and why).
         timings: seconds per stage (not part of the report).
+        predictions_sha256: content hash of the counted predictions
+            (:func:`~posebench.scoring.fingerprint.predictions_fingerprint`).
     """
 
     protocol: object
@@ -51,6 +54,7 @@ class Scores:
     counts: dict
     notes: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    predictions_sha256: str = ""
 
     def mean(self, table: dict) -> dict:
         """``{key: mean over categories}`` of one of ``iou`` / ``pose`` / ``pose_gated``."""
@@ -202,7 +206,8 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
     notes = [str(x) for x in info.get("notes", [])]
     return Scores(protocol=proto, dataset=evalset.dataset, categories=lay.categories,
                   iou=iou, pose=pose, pose_gated=pose_g, n=n, per_video=videos,
-                  counts=counts, notes=notes, timings=timings)
+                  counts=counts, notes=notes, timings=timings,
+                  predictions_sha256=predictions_fingerprint(evalset.pred))
 
 
 def _headline_indices(proto) -> dict:

@@ -90,6 +90,7 @@ def to_json(scores, *, meta: dict | None = None) -> dict:
         "protocol_version": proto.version,
         "dataset": scores.dataset,
         "method": meta.get("method"),
+        "predictions_sha256": scores.predictions_sha256,
         "metrics": _table(scores, "ap", scores.pose),
         "accuracy": _table(scores, "acc", scores.pose),
         "recall": _table(scores, "recall", scores.pose),
