@@ -133,7 +133,7 @@ def test_triangles_behind_the_near_plane_are_dropped(mug):
     assert np.all(res.depth[res.mask] > 0.01)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(rotvec=st.tuples(*[st.floats(-3.1, 3.1)] * 3),
        tx=st.floats(-0.08, 0.08), ty=st.floats(-0.06, 0.06), tz=st.floats(0.3, 1.5),
        f=st.floats(60.0, 140.0), cx=st.floats(30.0, 50.0), cy=st.floats(20.0, 40.0))

@@ -426,9 +426,9 @@ def _floor_tile(style, c1, c2, rng) -> np.ndarray:
     s, t = np.meshgrid(np.arange(T) / T, np.arange(T) / T)
     grids = [rng.uniform(0, 1, (g, g)) for g in (4, 8, 32, 128)]
 
-    def noise(k, fs, ft=None):        # periodic: integer number of cells per tile
+    def noise(k, fs):                 # periodic: an integer number of cells per tile
         g = grids[k]
-        return _vnoise(g, s * g.shape[0] * fs, t * g.shape[0] * (fs if ft is None else ft))
+        return _vnoise(g, s * g.shape[0] * fs, t * g.shape[0] * fs)
 
     c1, c2 = c1[None, None, :], c2[None, None, :]
     if style == "plain":
