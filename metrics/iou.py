@@ -410,12 +410,15 @@ def _degenerate(R, c, a, b, cp, snap, tol, lscale):
     return flag
 
 
-def _clip_faces(R, c, a, b, cp, H1, H2, keep2):
+def _clip_faces(R, c, a, b, cp, H1, H2, keep2, tol):
     """Robust volume by Sutherland-Hodgman clipping of the 12 faces. Same arguments as
     :func:`_volume_chunk`'s internals; returns ``V (n,)``.
 
     Each face of a box is a rectangle in that box's frame, clipped by the six half-planes that
-    the other box's slabs cut on its plane; ``V = 1/3 sum_f h_f area_f``.
+    the other box's slabs cut on its plane; ``V = 1/3 sum_f h_f area_f``. A plane exactly
+    parallel to the face (after snapping) is a pass/fail test decided with ``tol``, so that a
+    face lying in a coincident plane of the other box is kept whole (the other box's copy is
+    dropped via ``keep2``).
     """
     n = a.shape[-1]
     RT = np.ascontiguousarray(R.transpose(1, 0, 2))
@@ -430,7 +433,9 @@ def _clip_faces(R, c, a, b, cp, H1, H2, keep2):
                 for m in range(3):
                     for sg in (1.0, -1.0):
                         c0 = sg * (M[k, m] * s * own[k] + off[m]) - oth[m]
-                        U, V, count = _sh_step(U, V, count, c0, sg * M[i, m], sg * M[j, m])
+                        cu, cv = sg * M[i, m], sg * M[j, m]
+                        c0 = np.where((cu == 0) & (cv == 0), c0 - tol, c0)
+                        U, V, count = _sh_step(U, V, count, c0, cu, cv)
                 areas.append(_shoelace(U, V, count))
     area = np.stack(areas).reshape(2, 3, 2, n)  # (box, k, s, n)
     vol = (H1.transpose(1, 0, 2) * area[0]).sum(axis=(0, 1))
@@ -533,7 +538,7 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
     lscale = 2.0 * scale
 
     if method == "clip":
-        vol = _clip_faces(R, c, a, b, cp, H1, H2, keep2)
+        vol = _clip_faces(R, c, a, b, cp, H1, H2, keep2, tol)
     else:
         RT = np.ascontiguousarray(R.transpose(1, 0, 2))
         vol = _edge_lines(R, a, b, cp, H1, None, tol, ws)
@@ -550,7 +555,7 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
                                   snap[:, :, s], tol[s], lscale[s])]
                 if f.size:
                     vol[f] = _clip_faces(R[:, :, f], c[:, f], a[:, f], b[:, f], cp[:, f],
-                                         H1[:, :, f], H2[:, :, f], keep2[:, :, f])
+                                         H1[:, :, f], H2[:, :, f], keep2[:, :, f], tol[f])
     vmax = np.minimum(a.prod(axis=0), b.prod(axis=0)) * 8.0
     vol = np.clip(vol, 0.0, vmax)
     if not all_live:

@@ -1,0 +1,578 @@
+"""Tests of the exact oriented-box IoU: ``metrics.iou_3d``, ``intersection_volume_3d``,
+``iou_3d_symmetric``.
+
+Oracles (``tests/_iou_reference.py``): exact rational arithmetic, the scipy half-space
+construction, Monte Carlo; plus closed forms and hypothesis properties. The module's two
+internal algorithms (edge formula, face clipping) are also checked against each other.
+"""
+from __future__ import annotations
+
+from fractions import Fraction as Fr
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.optimize import minimize_scalar
+from scipy.spatial.transform import Rotation
+
+from _iou_reference import (
+    exact_volume,
+    monte_carlo_volume,
+    rational_rotation,
+    scipy_iou,
+    scipy_volume,
+    to_float_box,
+)
+from metrics import intersection_volume_3d, iou_3d, iou_3d_symmetric
+from metrics import iou as iou_mod
+
+I3 = np.eye(3)
+ORIGIN = np.zeros(3)
+
+
+def rot(axis: str, deg: float) -> np.ndarray:
+    return Rotation.from_euler(axis, deg, degrees=True).as_matrix()
+
+
+def volume_by(method, R1, t1, s1, R2, t2, s2):
+    """Intersection volumes with one of the module's internal algorithms."""
+    lead, *flat = iou_mod._prepare("test", R1, t1, s1, R2, t2, s2)
+    return iou_mod._volume_flat(*flat, method=method).reshape(lead)
+
+
+def random_pairs(n, seed, spread=0.3, size_lo=0.05, size_hi=0.6):
+    rng = np.random.default_rng(seed)
+    R1 = Rotation.random(n, random_state=seed).as_matrix()
+    R2 = Rotation.random(n, random_state=seed + 1000).as_matrix()
+    t1 = rng.normal(0, spread, (n, 3))
+    t2 = t1 + rng.normal(0, spread, (n, 3))
+    s1 = rng.uniform(size_lo, size_hi, (n, 3))
+    s2 = rng.uniform(size_lo, size_hi, (n, 3))
+    return R1, t1, s1, R2, t2, s2
+
+
+def realistic_pairs(n, seed):
+    """Prediction/GT-like pairs: 5-40 cm boxes, a few degrees and centimetres apart."""
+    rng = np.random.default_rng(seed)
+    R2 = Rotation.random(n, random_state=seed).as_matrix()
+    R1 = R2 @ Rotation.from_rotvec(rng.normal(0, np.radians(3), (n, 3))).as_matrix()
+    t2 = rng.uniform(-0.5, 0.5, (n, 3)) + [0, 0, 1.5]
+    t1 = t2 + rng.normal(0, 0.02, (n, 3))
+    s2 = rng.uniform(0.05, 0.4, (n, 3))
+    s1 = s2 * rng.uniform(0.85, 1.15, (n, 3))
+    return R1, t1, s1, R2, t2, s2
+
+
+# ----------------------------------------------------------------------------------------------
+# hypothesis strategies: generic boxes and boxes built to hit degeneracies (exact rotations,
+# grid-aligned centres and extents, so faces coincide, touch and nest)
+# ----------------------------------------------------------------------------------------------
+
+SPECIAL_ROTATIONS = [I3, rot("z", 90), rot("x", 90), rot("y", 180), rot("z", 45), rot("x", -45),
+                     rot("zyx", [90, 90, 0]), Rotation.from_rotvec([1, 1, 1]).as_matrix(),
+                     rot("y", 1e-12), rot("z", 1e-7)]
+
+quaternions = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 4).filter(
+    lambda q: sum(x * x for x in q) > 1e-2)
+rotations = st.one_of(quaternions.map(lambda q: Rotation.from_quat(q).as_matrix()),
+                      st.sampled_from(SPECIAL_ROTATIONS))
+grid = st.sampled_from([-0.5, -0.25, 0.0, 0.25, 0.5])
+centres = st.one_of(st.tuples(*[st.floats(-0.5, 0.5, allow_nan=False)] * 3),
+                    st.tuples(grid, grid, grid)).map(np.array)
+extents = st.one_of(st.tuples(*[st.floats(0.02, 1.0)] * 3),
+                    st.tuples(*[st.sampled_from([0.25, 0.5, 1.0])] * 3)).map(np.array)
+boxes = st.tuples(rotations, centres, extents)
+PROP = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@PROP
+@given(boxes, boxes)
+def test_symmetric_in_arguments_and_bounded(b1, b2):
+    v12 = iou_3d(*b1, *b2)
+    v21 = iou_3d(*b2, *b1)
+    assert np.isfinite(v12) and 0.0 <= v12 <= 1.0
+    assert abs(v12 - v21) <= 1e-9
+    vol = intersection_volume_3d(*b1, *b2)
+    v1, v2 = np.prod(b1[2]), np.prod(b2[2])
+    assert 0.0 <= vol <= min(v1, v2) * (1 + 1e-12)
+    assert v12 <= min(v1, v2) / max(v1, v2) * (1 + 1e-12)
+
+
+@PROP
+@given(boxes, boxes, rotations, st.tuples(*[st.floats(-50, 50)] * 3).map(np.array))
+def test_invariant_under_common_rigid_motion(b1, b2, Q, u):
+    (R1, t1, s1), (R2, t2, s2) = b1, b2
+    moved = iou_3d(Q @ R1, Q @ t1 + u, s1, Q @ R2, Q @ t2 + u, s2)
+    assert abs(moved - iou_3d(*b1, *b2)) <= 1e-9
+
+
+@PROP
+@given(boxes, boxes, st.floats(1e-3, 1e3))
+def test_invariant_under_uniform_scaling(b1, b2, lam):
+    (R1, t1, s1), (R2, t2, s2) = b1, b2
+    scaled = iou_3d(R1, lam * t1, lam * s1, R2, lam * t2, lam * s2)
+    assert abs(scaled - iou_3d(*b1, *b2)) <= 1e-9
+    vol = intersection_volume_3d(R1, lam * t1, lam * s1, R2, lam * t2, lam * s2)
+    assert abs(vol - lam ** 3 * intersection_volume_3d(*b1, *b2)) <= (
+        1e-9 * lam ** 3 * min(np.prod(s1), np.prod(s2)))
+
+
+@PROP
+@given(boxes)
+def test_identical_boxes_give_one(b):
+    assert iou_3d(*b, *b) == pytest.approx(1.0, abs=1e-12)
+
+
+@PROP
+@given(boxes, boxes, quaternions)
+def test_separated_boxes_give_zero(b1, b2, q):
+    (R1, t1, s1), (R2, _, s2) = b1, b2
+    direction = np.asarray(q[:3]) / (np.linalg.norm(q[:3]) + 1e-300)
+    if not np.all(np.isfinite(direction)) or np.linalg.norm(direction) < 0.5:
+        direction = np.array([1.0, 0.0, 0.0])
+    gap = (np.linalg.norm(s1) + np.linalg.norm(s2)) / 2 * 1.0001   # beyond the bounding spheres
+    t2 = t1 + gap * direction
+    assert iou_3d(R1, t1, s1, R2, t2, s2) == 0.0
+    assert intersection_volume_3d(R1, t1, s1, R2, t2, s2) == 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# closed forms
+# ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("d", [0.0, 0.1, 0.5, 0.999, 1.0, 1.5])
+def test_shifted_unit_cubes(axis, d):
+    Q = Rotation.random(random_state=7 + axis).as_matrix()   # common rotation: same answer
+    t0 = np.array([0.3, -2.0, 5.0])
+    t2 = t0 + d * Q[:, axis]
+    expected = max(0.0, 1.0 - d) / (1.0 + min(d, 1.0)) if d < 1 else 0.0
+    assert iou_3d(Q, t0, np.ones(3), Q, t2, np.ones(3)) == pytest.approx(expected, abs=1e-13)
+    assert iou_3d(I3, ORIGIN, np.ones(3), I3, d * I3[axis], np.ones(3)) == pytest.approx(
+        expected, abs=1e-15)
+
+
+def test_product_formula_for_boxes_with_a_common_rotation():
+    rng = np.random.default_rng(3)
+    n = 400
+    Q = Rotation.random(n, random_state=3).as_matrix()
+    p1 = rng.uniform(-0.3, 0.3, (n, 3))                    # centres in the common frame
+    p2 = p1 + rng.uniform(-0.4, 0.4, (n, 3))
+    p2[:50] = p1[:50]                                      # some concentric (nested / shared)
+    s1 = rng.choice([0.2, 0.4, 0.6], (n, 3))
+    s2 = rng.choice([0.2, 0.4, 0.6], (n, 3))
+    overlap = np.clip(np.minimum(p1 + s1 / 2, p2 + s2 / 2) - np.maximum(p1 - s1 / 2, p2 - s2 / 2),
+                      0, None)
+    expected = overlap.prod(axis=1)
+    t1 = np.einsum("nij,nj->ni", Q, p1)
+    t2 = np.einsum("nij,nj->ni", Q, p2)
+    got = intersection_volume_3d(Q, t1, s1, Q, t2, s2)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-14)
+    assert (expected == 0).sum() > 10 and (expected > 0).sum() > 100
+
+
+def test_nested_boxes():
+    rng = np.random.default_rng(4)
+    R1 = Rotation.random(50, random_state=4).as_matrix()
+    R2 = Rotation.random(50, random_state=5).as_matrix()
+    s1 = rng.uniform(1.0, 2.0, (50, 3))
+    s2 = rng.uniform(0.05, 0.2, (50, 3))
+    t1 = rng.normal(size=(50, 3))
+    t2 = t1 + np.einsum("nij,nj->ni", R1, rng.uniform(-0.1, 0.1, (50, 3)))  # deep inside
+    vol = intersection_volume_3d(R1, t1, s1, R2, t2, s2)
+    np.testing.assert_allclose(vol, s2.prod(axis=1), rtol=1e-12)
+    np.testing.assert_allclose(iou_3d(R1, t1, s1, R2, t2, s2),
+                               s2.prod(axis=1) / s1.prod(axis=1), rtol=1e-12)
+
+
+@pytest.mark.parametrize("h2", [0.5, 1.0, 2.0])
+def test_45_degree_square_prism(h2):
+    s, h = 0.3, 1.0
+    V = 2 * (np.sqrt(2) - 1) * s * s * min(h, h2)        # regular octagon times the height
+    Q = Rotation.random(random_state=11).as_matrix()
+    t = np.array([1.0, 2.0, 3.0])
+    got = intersection_volume_3d(Q, t, [s, s, h], Q @ rot("z", 45), t, [s, s, h2])
+    assert got == pytest.approx(V, rel=1e-13)
+    assert iou_3d(I3, ORIGIN, [s, s, h], rot("z", 45), ORIGIN, [s, s, h2]) == pytest.approx(
+        V / (s * s * h + s * s * h2 - V), rel=1e-13)
+
+
+@given(st.floats(0.0, 90.0))
+@settings(max_examples=60, deadline=None)
+def test_rotated_square_prism_any_angle(deg):
+    # square of half side h against itself turned by theta: four corner triangles are lost,
+    # each of area h^2 t (1 - t) / (1 + t) with t = tan(theta / 2)
+    h = 0.2
+    t = np.tan(np.radians(deg) / 2)
+    area = 4 * h * h * (1 - t * (1 - t) / (1 + t))
+    got = intersection_volume_3d(I3, ORIGIN, [2 * h, 2 * h, 0.7], rot("z", deg), ORIGIN,
+                                 [2 * h, 2 * h, 0.7])
+    # near 0 the side faces are nearly parallel: their crossing is conditioned like 1 / theta
+    theta = max(np.radians(deg), 1e-9)
+    assert got == pytest.approx(area * 0.7, rel=1e-12 + 1e-15 / theta, abs=1e-15)
+
+
+# ----------------------------------------------------------------------------------------------
+# independent oracles
+# ----------------------------------------------------------------------------------------------
+
+def test_monte_carlo():
+    R1, t1, s1, R2, t2, s2 = random_pairs(6, seed=21, spread=0.12)
+    vol = intersection_volume_3d(R1, t1, s1, R2, t2, s2)
+    checked = 0
+    for i in range(6):
+        est, se = monte_carlo_volume(R1[i], t1[i], s1[i], R2[i], t2[i], s2[i], n=400_000,
+                                     seed=i)
+        assert abs(vol[i] - est) <= 5 * se + 1e-12, (i, vol[i], est, se)
+        checked += est > 0
+    assert checked >= 4
+
+
+def test_against_scipy_reference_random_pairs():
+    R1, t1, s1, R2, t2, s2 = random_pairs(150, seed=1)
+    got = intersection_volume_3d(R1, t1, s1, R2, t2, s2)
+    ref = np.array([scipy_volume(R1[i], t1[i], s1[i], R2[i], t2[i], s2[i]) for i in range(150)])
+    assert (ref > 0).sum() > 40 and (ref == 0).sum() > 10
+    np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-13)
+
+
+def test_against_scipy_reference_realistic_pairs():
+    pairs = realistic_pairs(100, seed=2)
+    got = iou_3d(*pairs)
+    ref = np.array([scipy_iou(*(x[i] for x in pairs)) for i in range(100)])
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)
+
+
+def test_edge_formula_and_face_clipping_agree():
+    pairs = random_pairs(3000, seed=5, size_lo=0.01, size_hi=1.0)
+    edges = volume_by("edges", *pairs)
+    clip = volume_by("clip", *pairs)
+    auto = intersection_volume_3d(*pairs)
+    scale = np.minimum(pairs[2].prod(axis=1), pairs[5].prod(axis=1))
+    assert np.max(np.abs(edges - clip) / scale) < 1e-11
+    assert np.max(np.abs(auto - clip) / scale) < 1e-11
+
+
+def _exact_case(q1, t1, s1, q2, t2, s2):
+    R1, R2 = rational_rotation(*q1), rational_rotation(*q2)
+    exact = float(exact_volume(R1, t1, s1, R2, t2, s2))
+    return to_float_box(R1, t1, s1), to_float_box(R2, t2, s2), exact
+
+
+ID = (1, 0, 0, 0)
+Q345 = (2, 0, 0, 1)      # rotation about z with cos = 3/5, sin = 4/5 (exactly rational)
+PLATE = (Fr(3, 10), Fr(1, 1000), Fr(3, 10))     # a 1 mm x 30 cm x 30 cm laptop screen
+EXACT_CASES = {
+    "identical": (ID, (0, 0, 0), (1, 1, 1), ID, (0, 0, 0), (1, 1, 1)),
+    "shifted half": (ID, (0, 0, 0), (1, 1, 1), ID, (Fr(1, 2), 0, 0), (1, 1, 1)),
+    "face touching": (ID, (0, 0, 0), (1, 1, 1), ID, (1, 0, 0), (1, 1, 1)),
+    "face touching, offset": (ID, (0, 0, 0), (1, 2, 1), ID, (1, Fr(1, 3), Fr(1, 5)), (1, 1, 1)),
+    "edge touching": (ID, (0, 0, 0), (1, 1, 1), ID, (1, 1, 0), (1, 1, 1)),
+    "vertex touching": (ID, (0, 0, 0), (1, 1, 1), ID, (1, 1, 1), (1, 1, 1)),
+    "nested, one shared face": (ID, (0, 0, 0), (1, 1, 1), ID, (Fr(1, 4), 0, 0), (Fr(1, 2), 1, 1)),
+    "nested, three shared faces": (ID, (0, 0, 0), (1, 1, 1), ID, (Fr(1, 4),) * 3, (Fr(1, 2),) * 3),
+    "coplanar top faces": (ID, (0, 0, 0), (1, 1, 1), (1, 0, 0, 1), (Fr(1, 3), Fr(1, 5), 0), (1, 1, 1)),
+    "quarter turn": (ID, (0, 0, 0), (1, 2, 3), (1, 0, 0, 1), (0, 0, 0), (1, 2, 3)),
+    "half turn, nested": (ID, (0, 0, 0), (1, 2, 3), (0, 1, 0, 0), (Fr(1, 10), 0, 0), (Fr(1, 2), 2, 3)),
+    "inscribed (edges in faces)": (ID, (0, 0, 0), (Fr(7, 5), Fr(7, 5), 1), Q345, (0, 0, 0), (1, 1, 1)),
+    "inscribed, taller": (ID, (0, 0, 0), (Fr(7, 5), Fr(7, 5), 1), Q345, (0, 0, 0), (1, 1, 2)),
+    "inscribed, shifted": (ID, (0, 0, 0), (Fr(7, 5), Fr(7, 5), 1), Q345, (0, 0, Fr(1, 3)), (1, 1, 1)),
+    "edge touching a face": (ID, (0, 0, 0), (1, 1, 1), Q345, (Fr(6, 5), 0, 0), (1, 1, 1)),
+    "edge touching a face, offset": (ID, (0, 0, 0), (1, 1, 1), Q345, (Fr(6, 5), Fr(1, 5), Fr(1, 2)),
+                                     (1, 1, 1)),
+    "general rotation vs itself": ((3, 1, 2, 5), (0, 0, 0), (1, 2, 3), (3, 1, 2, 5), (0, 0, 0),
+                                   (1, 2, 3)),
+    "general, shifted": (Q345, (Fr(1, 7), 0, 0), (1, 2, 3), Q345, (0, Fr(1, 3), 0), (1, 2, 3)),
+    "general pair": ((3, 1, 2, 5), (0, 0, 0), (1, 2, 3), (5, 1, 2, 1), (Fr(1, 5), Fr(-1, 3), 0),
+                     (2, 1, 1)),
+    "thin plates, turned": (ID, (0, 0, 0), PLATE, (7, 0, 1, 0), (0, 0, 0), PLATE),
+    "thin plates, tilted": (ID, (0, 0, 0), PLATE, (50, 1, 0, 0), (0, Fr(1, 10000), 0), PLATE),
+    "thin plates, stacked (touching)": (ID, (0, 0, 0), PLATE, ID, (0, Fr(1, 1000), 0), PLATE),
+    "1 cm boxes 40 m away": (ID, (40, 0, 3), (Fr(1, 100),) * 3, (5, 1, 2, 1),
+                             (40 + Fr(1, 500), 0, 3), (Fr(1, 100),) * 3),
+    "near 1000 m": ((3, 1, 2, 5), (1000, -1000, 1000), (1, 2, 3), (5, 1, 2, 1),
+                    (1000 + Fr(1, 5), -1000, 1000), (1, 2, 3)),
+    "touching near 1000 m": (ID, (1000, 1000, 1000), (1, 2, 3), ID, (1001, 1000, 1000), (1, 2, 3)),
+}
+
+
+@pytest.mark.parametrize("name", list(EXACT_CASES))
+def test_exact_special_cases(name):
+    b1, b2, exact = _exact_case(*EXACT_CASES[name])
+    scale = min(np.prod(b1[2]), np.prod(b2[2]))
+    for vol in (intersection_volume_3d(*b1, *b2), intersection_volume_3d(*b2, *b1)):
+        assert abs(vol - exact) <= 1e-12 * scale, (vol, exact)
+    if exact == 0:
+        assert iou_3d(*b1, *b2) == 0.0
+
+
+def test_exact_structured_random_configurations():
+    # exact rotations (incl. 1e-3 .. 1e-11 perturbations), centres and extents on grids:
+    # coincident, touching and nested faces at every turn
+    rnd = np.random.default_rng(8)
+    quats = [(1, 0, 0, 0), (1, 0, 0, 1), (0, 1, 0, 0), (1, 1, 0, 0), (2, 0, 0, 1), (2, 1, 0, 0),
+             (1, 1, 1, 1), (3, 1, 2, 5)]
+    grid = [Fr(i, 4) for i in range(-4, 5)]
+    sizes = [Fr(1, 2), 1, Fr(3, 2), 2, Fr(7, 5)]
+
+    def quat():
+        q = [Fr(x) for x in quats[rnd.integers(len(quats))]]
+        if rnd.random() < 0.25:
+            q[rnd.integers(4)] += Fr(int(rnd.choice([1, -1])), 10 ** int(rnd.choice([3, 6, 11])))
+        return q
+
+    worst, nonzero = 0.0, 0
+    for _ in range(100):
+        case = (quat(), [grid[i] for i in rnd.integers(len(grid), size=3)],
+                [sizes[i] for i in rnd.integers(len(sizes), size=3)],
+                quat(), [grid[i] for i in rnd.integers(len(grid), size=3)],
+                [sizes[i] for i in rnd.integers(len(sizes), size=3)])
+        b1, b2, exact = _exact_case(*case)
+        scale = min(np.prod(b1[2]), np.prod(b2[2]))
+        got = intersection_volume_3d(np.stack([b1[0], b2[0]]), np.stack([b1[1], b2[1]]),
+                                     np.stack([b1[2], b2[2]]), np.stack([b2[0], b1[0]]),
+                                     np.stack([b2[1], b1[1]]), np.stack([b2[2], b1[2]]))
+        worst = max(worst, np.abs(got - exact).max() / scale)
+        nonzero += exact > 0
+    assert nonzero > 30
+    assert worst < 1e-9
+
+
+@pytest.mark.parametrize("shape, quat, t2, bound", [
+    ((1, 1, 1), lambda e: (1, 0, 0, e), (0, 0, 0), 2e-8),
+    ((1, 2, 3), lambda e: (1, e, 2 * e, -e), (Fr(1, 10), 0, 0), 2e-8),
+    ((1, 1, 1), lambda e: (1, 0, e, 0), (Fr(1, 2), Fr(1, 3), 0), 2e-8),
+    (PLATE, lambda e: (1, e, 0, e), (0, 0, 0), 5e-6),
+])
+def test_near_coplanar_rotations(shape, quat, t2, bound):
+    # box 2 = box 1 turned by about 2e (e from 1e-15 to 1e-4): exact answer by rational
+    # arithmetic. Far from coplanar and once snapped (< 1e-9 rad) the error is tiny; in the
+    # ill-conditioned band between, it stays below `bound` (relative to the box volume).
+    scale = float(np.prod([float(x) for x in shape]))
+    errors = []
+    for k in np.arange(-15.0, -3.9, 0.5):
+        e = Fr(10.0 ** k).limit_denominator(10 ** 17)
+        b1, b2, exact = _exact_case(ID, (0, 0, 0), shape, quat(e), t2, shape)
+        errors.append(abs(intersection_volume_3d(*b1, *b2) - exact) / scale)
+        assert np.isfinite(iou_3d(*b1, *b2))
+    errors = np.array(errors)
+    assert errors.max() < bound
+    assert errors[:3].max() < 1e-10 and errors[-3:].max() < 1e-9   # snapped / well conditioned
+
+
+# ----------------------------------------------------------------------------------------------
+# the special cases of the specification
+# ----------------------------------------------------------------------------------------------
+
+def test_touching_boxes_give_zero_without_error():
+    one = np.ones(3)
+    for t2 in ([1, 0, 0], [0, -1, 0], [1, 1, 0], [1, 1, 1], [1, 0.3, -0.2]):
+        assert iou_3d(I3, ORIGIN, one, I3, t2, one) == 0.0
+    # a cube turned 45 degrees about z whose vertical edge touches the face x = 0.5
+    t2 = np.array([0.5 + np.sqrt(0.5), 0.1, 0.2])
+    assert iou_3d(I3, ORIGIN, one, rot("z", 45), t2, one) <= 1e-15
+    # ... and the same cube pushed in by 1 cm: a triangular prism (triangle of depth 0.01 and
+    # half-width 0.01) over the common z range [-0.3, 0.5]
+    t2[0] -= 0.01
+    assert intersection_volume_3d(I3, ORIGIN, one, rot("z", 45), t2, one) == pytest.approx(
+        0.01 ** 2 * 0.8, rel=1e-9)
+
+
+def test_thin_plates_against_scipy():
+    # laptop screens: 1 mm x 30 cm x 30 cm, a few degrees and millimetres apart
+    rng = np.random.default_rng(12)
+    n = 40
+    R2 = Rotation.random(n, random_state=12).as_matrix()
+    R1 = R2 @ Rotation.from_rotvec(rng.normal(0, np.radians(2), (n, 3))).as_matrix()
+    t2 = rng.normal(0, 0.5, (n, 3))
+    t1 = t2 + rng.normal(0, 0.001, (n, 3))
+    s = np.array([0.3, 0.001, 0.3])
+    got = iou_3d(R1, t1, s, R2, t2, s)
+    ref = np.array([scipy_iou(R1[i], t1[i], s, R2[i], t2[i], s) for i in range(n)])
+    assert (ref > 0.05).sum() > 10
+    np.testing.assert_allclose(got, ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("offset", [[40.0, 0.0, 0.0], [0.0, -40.0, 17.0], [1000.0, 1000.0, -1000.0]])
+def test_small_boxes_far_from_the_origin(offset):
+    # 1 cm boxes: the same pairs near the origin and far away give the same IoU
+    R1, t1, s1, R2, t2, s2 = random_pairs(200, seed=9, spread=0.004, size_lo=0.005,
+                                          size_hi=0.015)
+    near = iou_3d(R1, t1, s1, R2, t2, s2)
+    far = iou_3d(R1, t1 + offset, s1, R2, t2 + offset, s2)
+    assert (near > 0.1).sum() > 50
+    # the translations themselves are only representable to ~1e-13 m at 1000 m
+    atol = 1e-12 if max(np.abs(offset)) < 100 else 5e-10
+    np.testing.assert_allclose(far, near, rtol=0, atol=atol)
+
+
+@PROP
+@given(st.tuples(st.sampled_from(SPECIAL_ROTATIONS), st.tuples(grid, grid, grid).map(np.array),
+                 st.tuples(*[st.sampled_from([0.25, 0.5, 1.0])] * 3).map(np.array)),
+       st.tuples(st.sampled_from(SPECIAL_ROTATIONS), st.tuples(grid, grid, grid).map(np.array),
+                 st.tuples(*[st.sampled_from([0.25, 0.5, 1.0])] * 3).map(np.array)))
+def test_degenerate_configurations_are_finite_and_agree_with_clipping(b1, b2):
+    v = intersection_volume_3d(*b1, *b2)
+    assert np.isfinite(v) and v >= 0
+    clip = volume_by("clip", *b1, *b2)
+    assert abs(v - clip) <= 1e-9 * min(np.prod(b1[2]), np.prod(b2[2]))
+
+
+# ----------------------------------------------------------------------------------------------
+# shapes, dtypes, batching, validation
+# ----------------------------------------------------------------------------------------------
+
+def test_broadcasting_gives_the_pairwise_matrix():
+    R1, t1, s1, R2, t2, s2 = random_pairs(5, seed=30, spread=0.1)
+    M = iou_3d(R1[:, None], t1[:, None], s1[:, None], R2[None, :4], t2[None, :4], s2[None, :4])
+    assert M.shape == (5, 4) and M.dtype == np.float64
+    for i in range(5):
+        for j in range(4):
+            assert M[i, j] == iou_3d(R1[i], t1[i], s1[i], R2[j], t2[j], s2[j])
+    # a single box against a batch
+    row = iou_3d(R1[0], t1[0], s1[0], R2[:4], t2[:4], s2[:4])
+    np.testing.assert_array_equal(row, M[0])
+
+
+def test_unbatched_input_returns_a_float64_scalar():
+    v = iou_3d(I3, ORIGIN, np.ones(3), I3, [0.5, 0, 0], np.ones(3))
+    assert isinstance(v, np.float64) and np.ndim(v) == 0
+    assert v == pytest.approx(1 / 3)
+    assert isinstance(intersection_volume_3d(I3, ORIGIN, np.ones(3), I3, ORIGIN, np.ones(3)),
+                      np.float64)
+
+
+def test_float32_input_is_accepted_and_computed_in_float64():
+    pairs = realistic_pairs(50, seed=31)
+    p32 = [x.astype(np.float32) for x in pairs]
+    got = iou_3d(*p32)
+    assert got.dtype == np.float64
+    ref = iou_3d(*[x.astype(np.float64) for x in p32])    # the same float32 values, widened
+    np.testing.assert_allclose(got, ref, atol=1e-6)       # rotations re-orthonormalised
+    np.testing.assert_allclose(got, iou_3d(*pairs), atol=1e-5)
+
+
+def test_empty_batch():
+    z = np.zeros((0, 3))
+    out = iou_3d(np.zeros((0, 3, 3)), z, z + 1, np.zeros((0, 3, 3)), z, z + 1)
+    assert out.shape == (0,) and out.dtype == np.float64
+    assert iou_3d_symmetric(np.zeros((0, 3, 3)), z, z + 1, I3, ORIGIN, np.ones(3)).shape == (0,)
+
+
+def test_chunking_and_disjoint_filtering(monkeypatch):
+    pairs = random_pairs(257, seed=32, spread=0.5)        # about half the pairs are disjoint
+    full = intersection_volume_3d(*pairs)
+    monkeypatch.setattr(iou_mod, "_CHUNK", 16)
+    np.testing.assert_array_equal(intersection_volume_3d(*pairs), full)
+    assert 50 < (full == 0).sum() < 220
+
+
+def test_nearly_orthonormal_rotations_are_projected():
+    # a rotation perturbed by 1e-6 (within the validation tolerance) is used as its polar factor
+    R = rot("xyz", [10, 20, 30])
+    noisy = R + 1e-6 * np.random.default_rng(0).normal(size=(3, 3))
+    s = np.array([0.3, 0.2, 0.1])
+    assert iou_3d(noisy, ORIGIN, s, noisy, ORIGIN, s) == pytest.approx(1.0, abs=1e-12)
+    assert iou_3d(noisy, ORIGIN, s, R, ORIGIN, s) == pytest.approx(1.0, abs=1e-4)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(t1=[np.nan, 0, 0]), "t1: contains NaN or inf"),
+    (dict(size2=[1, np.inf, 1]), "size2: contains NaN or inf"),
+    (dict(R2=np.full((3, 3), np.nan)), "R2: contains NaN or inf"),
+    (dict(size1=[1, 0, 1]), "size1: box extents must be positive"),
+    (dict(size2=[1, -1, 1]), "size2: box extents must be positive"),
+    (dict(R1=np.diag([1.0, 1.0, -1.0])), "R1: not a rotation matrix"),
+    (dict(R2=2 * np.eye(3)), "R2: not a rotation matrix"),
+    (dict(R1=np.eye(3) + 1e-3), "R1: not a rotation matrix"),
+    (dict(R1=np.eye(4)), r"R1: expected shape \(\.\.\., 3, 3\)"),
+    (dict(t2=[0, 0]), r"t2: expected shape \(\.\.\., 3\)"),
+    (dict(t1=np.zeros((4, 3)), t2=np.zeros((5, 3))), "leading dimensions do not broadcast"),
+])
+@pytest.mark.parametrize("fn", [iou_3d, intersection_volume_3d, iou_3d_symmetric])
+def test_validation_errors(fn, bad, match):
+    args = dict(R1=I3, t1=ORIGIN, size1=np.ones(3), R2=I3, t2=ORIGIN, size2=np.ones(3))
+    args.update(bad)
+    with pytest.raises(ValueError, match=match):
+        fn(**args)
+
+
+def test_bad_symmetry_axis():
+    with pytest.raises(ValueError, match="axis: expected 'x', 'y' or 'z'"):
+        iou_3d_symmetric(I3, ORIGIN, np.ones(3), I3, ORIGIN, np.ones(3), axis="w")
+
+
+# ----------------------------------------------------------------------------------------------
+# iou_3d_symmetric
+# ----------------------------------------------------------------------------------------------
+
+def dense_symmetric(R1, t1, s1, R2, t2, s2, axis):
+    """Reference: 3600 angles over [0, pi), then a bounded local refinement at the best."""
+    ang = np.arange(3600) * np.pi / 3600
+    vals = iou_3d(R1 @ rot(axis, np.degrees(ang)[:, None]).reshape(-1, 3, 3), t1, s1, R2, t2, s2)
+    k = int(vals.argmax())
+    res = minimize_scalar(lambda a: -iou_3d(R1 @ rot(axis, np.degrees(a)), t1, s1, R2, t2, s2),
+                          bounds=(ang[k] - np.pi / 3600, ang[k] + np.pi / 3600), method="bounded",
+                          options={"xatol": 1e-10})
+    return max(vals.max(), -res.fun)
+
+
+SYM_CASES = [
+    (0, "y", (0.1, 0.3, 0.2), (0.12, 0.28, 0.21), 0.3, 0.02),
+    (1, "y", (0.2, 0.3, 0.2), (0.2, 0.3, 0.2), 0.2, 0.01),        # square cross-section
+    (2, "x", (0.3, 0.05, 0.2), (0.28, 0.06, 0.2), 0.15, 0.01),    # thin
+    (3, "z", (0.1, 0.4, 0.1), (0.15, 0.35, 0.1), 0.5, 0.03),
+    (4, "y", (0.3, 0.02, 0.3), (0.3, 0.02, 0.3), 0.05, 0.002),    # thin plate about its normal
+    (5, "y", (0.05, 0.2, 0.4), (0.3, 0.2, 0.05), 1.0, 0.05),      # very different boxes
+]
+
+
+@pytest.mark.parametrize("seed, axis, s1, s2, ang_sd, t_sd", SYM_CASES)
+def test_symmetric_matches_dense_scan(seed, axis, s1, s2, ang_sd, t_sd):
+    rng = np.random.default_rng(seed)
+    R2 = Rotation.random(random_state=seed).as_matrix()
+    R1 = R2 @ Rotation.from_rotvec(rng.normal(0, ang_sd, 3)).as_matrix()
+    t2 = rng.normal(size=3)
+    t1 = t2 + rng.normal(0, t_sd, 3)
+    got, theta = iou_3d_symmetric(R1, t1, s1, R2, t2, s2, axis=axis, return_angle=True)
+    dense = dense_symmetric(R1, t1, np.array(s1), R2, t2, np.array(s2), axis)
+    assert abs(got - dense) <= 1e-4
+    assert got >= dense - 1e-9
+    assert got >= iou_3d(R1, t1, s1, R2, t2, s2) - 1e-15
+    assert iou_3d(R1 @ rot(axis, np.degrees(theta)), t1, s1, R2, t2, s2) == pytest.approx(got, abs=1e-12)
+    period = np.pi / 2 if s1[(("xyz".index(axis)) + 1) % 3] == s1[(("xyz".index(axis)) + 2) % 3] else np.pi
+    assert 0 <= theta < period
+
+
+def test_symmetric_recovers_a_rotation_about_the_axis():
+    R2 = Rotation.random(random_state=40).as_matrix()
+    s = np.array([0.1, 0.3, 0.2])
+    t = np.array([0.0, 0.1, 1.0])
+    for phi in (0.0, 17.0, 90.0, 133.0, 200.0):
+        R1 = R2 @ rot("y", phi)
+        assert iou_3d_symmetric(R1, t, s, R2, t, s) == pytest.approx(1.0, abs=1e-12)
+        val, theta = iou_3d_symmetric(R1, t, s, R2, t, s, return_angle=True)
+        assert np.isclose(np.cos(2 * (theta + np.radians(phi))), 1.0, atol=1e-12)
+
+
+def test_symmetric_batch_is_ge_plain_and_invariant_to_pre_rotation():
+    pairs = list(realistic_pairs(300, seed=41))
+    sym = iou_3d_symmetric(*pairs, axis="y")
+    plain = iou_3d(*pairs)
+    assert sym.shape == (300,)
+    assert np.all(sym >= plain - 1e-15)
+    assert np.mean(sym > plain + 1e-6) > 0.5
+    phi = np.random.default_rng(41).uniform(0, 2 * np.pi, 300)
+    pairs[0] = pairs[0] @ rot("y", np.degrees(phi)[:, None]).reshape(-1, 3, 3)
+    np.testing.assert_allclose(iou_3d_symmetric(*pairs, axis="y"), sym, atol=1e-7)
+
+
+def test_symmetric_broadcasts_and_returns_scalars():
+    pairs = realistic_pairs(3, seed=42)
+    M = iou_3d_symmetric(*(x[:, None] for x in pairs[:3]), *(x[None] for x in pairs[3:]))
+    assert M.shape == (3, 3)
+    assert M[1, 2] == pytest.approx(iou_3d_symmetric(*(x[1] for x in pairs[:3]),
+                                                     *(x[2] for x in pairs[3:])), abs=1e-12)
+    v = iou_3d_symmetric(*(x[0] for x in pairs))
+    assert isinstance(v, np.float64)
