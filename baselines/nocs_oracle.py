@@ -11,7 +11,8 @@ Per frame (:func:`nocs_oracle`):
 
 1. Pixels: the provided mask, with depth, with a non-zero GT NOCS value (a dilated mask's
    background pixels have no NOCS coordinate and are not used; the GT NOCS map covers the
-   object's visible pixels only).
+   object's visible pixels only). ``mask="nocs"`` uses every pixel of the GT NOCS map instead
+   (the segmenter's errors removed too: the oracle of pose *and* mask).
 2. Noise (seeded): every NOCS coordinate gets ``N(0, noise^2)`` (NOCS units: 0.01 is 1 % of the
    object's diagonal), and a fraction ``outliers`` of the pixels gets a uniform random coordinate
    in ``[0, 1]^3`` (a network's gross errors).
@@ -52,6 +53,9 @@ class OracleParams:
     inlier_threshold: float = 0.05
     size_quantile: float = 100.0
     ransac_iterations: int = 500
+    #: ``provided``: the provided (segmenter) mask, as a NOCS method sees it; ``nocs``: every
+    #: pixel of the GT NOCS map (the object's exactly visible pixels), bypassing mask errors
+    mask: str = "provided"
 
 
 def align_nocs(nocs: np.ndarray, points: np.ndarray, rng: np.random.Generator,
@@ -100,7 +104,13 @@ def nocs_oracle(obs, rng: np.random.Generator, params: OracleParams = OraclePara
     if nocs_map.shape[:2] != obs.mask.shape:
         raise FrameFailure("bad_nocs", f"NOCS map {nocs_map.shape[:2]} and mask {obs.mask.shape} "
                            "differ in size")
-    where = obs.valid & (nocs_map > 0).any(axis=2)
+    has_nocs = (nocs_map > 0).any(axis=2)
+    if params.mask == "provided":
+        where = obs.valid & has_nocs
+    elif params.mask == "nocs":
+        where = (obs.depth > 0) & has_nocs
+    else:
+        raise ValueError(f"mask must be 'provided' or 'nocs', got {params.mask!r}")
     points, (rows, cols) = backproject(obs.depth, obs.K, where)
     nocs = nocs_map[rows, cols]
     if params.noise > 0:

@@ -10,9 +10,10 @@ Pipeline (:func:`pca_box` on an :class:`~baselines.observation.Observation`,
    random subset).
 2. **Outliers**: (a) depth gate: points farther than the category's plausible extent from the
    median depth (background seen through a dilated mask); (b) clusters: a radius graph
-   (``cluster_radius`` or 4x the median point spacing) keeps the components holding at least
-   ``cluster_min_frac`` of the points (a laptop whose mask misses the hinge stays whole,
-   background slivers go); (c) statistical outliers: mean distance to the ``knn`` nearest
+   (``cluster_radius`` or 4x the median point spacing) keeps the largest component and those
+   holding at least ``cluster_min_frac`` of the points (a laptop whose mask misses the hinge stays whole,
+   background slivers go) and lie within ``cluster_gap`` of the largest one (a neighbouring object
+   that the mask includes goes); (c) statistical outliers: mean distance to the ``knn`` nearest
    neighbours above mean + ``sor_std`` std (flying pixels at depth edges).
 3. **Up axis from the supporting plane**: objects in Wild6D (and ``synth``) stand on a table,
    and the depth image sees the table around the object. A RANSAC plane is fitted to the depth
@@ -45,7 +46,9 @@ Pipeline (:func:`pca_box` on an :class:`~baselines.observation.Observation`,
    - *laptop*: the screen is the part above ``screen_frac`` of the height; the hinge (``x``) is
      the principal axis of the screen's footprint (a thin wide strip, even when the base is
      deeper than wide), ``+z`` points from the screen towards the base (the display faces
-     ``+z``); extents are robust percentiles of the footprint along those axes.
+     ``+z``); extents are robust percentiles of the footprint along those axes; if the footprint
+     is far too shallow (only the screen was seen), the box depth is the prior's
+     (``laptop_depth_ratio`` x width), extending to the front.
    - *camera*: the body's upper part (above ``camera_top_frac`` of the height, above the lens)
      gives the body's footprint; its principal axis is ``x`` (cameras are wider than deep). The
      lens is the part of the footprint sticking out of the body along ``z``; ``+z`` points to
@@ -75,7 +78,7 @@ from baselines.observation import FrameFailure
 __all__ = ["PCABoxParams", "Support", "BoxEstimate", "pca_box", "pca_box_points",
            "remove_outliers", "fit_support_plane", "fallback_support", "support_ring",
            "estimate_box", "fit_circle", "fit_circle_ransac", "MAX_EXTENT", "Prepared",
-           "prepare_points", "box_from_prepared"]
+           "prepare_points", "box_from_prepared", "grow_mask_points", "prepare_observation"]
 
 #: Plausible largest extent (metres) of an object of each category, generous (depth gate).
 MAX_EXTENT: dict[str, float] = {"bottle": 0.45, "bowl": 0.40, "camera": 0.35, "can": 0.35,
@@ -93,6 +96,7 @@ class PCABoxParams:
     sor_std: float = 2.5
     cluster_radius: float | None = None
     cluster_min_frac: float = 0.15
+    cluster_gap: float = 0.03
     ring_gap_px: int = 6
     ring_margin: float = 0.6
     ring_max_points: int = 3000
@@ -103,9 +107,15 @@ class PCABoxParams:
     extent_percentiles: tuple = (0.5, 99.5)
     screen_frac: float = 0.35
     camera_top_frac: float = 0.75
+    #: mask growing by depth: rounds, pixels per round (scaled to a 640-pixel image), distance
+    grow_rounds: int = 3
+    grow_px: int = 6
+    grow_dist: float = 0.008
     #: prior lens length / body width and handle reach / body diameter (posebench synth means)
     lens_ratio: float = 0.34
-    handle_ratio: float = 0.31
+    handle_ratio: float = 0.35
+    #: laptop box depth / width (opened laptop, posebench synth mean)
+    laptop_depth_ratio: float = 0.8
 
 
 @dataclass
@@ -168,9 +178,12 @@ def remove_outliers(points: np.ndarray, category: str, rng: np.random.Generator,
     ncomp, labels = connected_components(graph, directed=False)
     if ncomp > 1:
         sizes = np.bincount(labels)
-        keep_lab = np.flatnonzero(sizes >= params.cluster_min_frac * n)
-        if len(keep_lab) == 0:
-            keep_lab = np.array([int(np.argmax(sizes))])
+        main = int(np.argmax(sizes))
+        keep_lab = [main]
+        main_tree = cKDTree(P[labels == main])
+        for lab in np.flatnonzero(sizes >= params.cluster_min_frac * n):
+            if lab != main and main_tree.query(P[labels == lab])[0].min() < params.cluster_gap:
+                keep_lab.append(int(lab))
         sel = np.isin(labels, keep_lab)
         P, dist = P[sel], dist[sel]
     if k > 1 and len(P) > params.knn:
@@ -323,14 +336,18 @@ def fit_circle(q: np.ndarray, iterations: int = 4) -> tuple[np.ndarray, float]:
 
 def fit_circle_ransac(q: np.ndarray, rng: np.random.Generator, *, tol: float = 0.004,
                       max_radius: float = 0.25, outside_allowance: float = 0.25,
-                      samples: int = 400, max_eval: int = 2000) -> tuple[np.ndarray, float, int]:
+                      samples: int = 400, max_eval: int = 2000, sectors: int = 180,
+                      radius_range: tuple | None = None) -> tuple[np.ndarray, float, int]:
     """The outer circle of a footprint ``q (N, 2)``: ``(centre (2,), radius, n_inliers)``.
 
-    Candidates are circles through triplets of boundary points (convex-hull vertices and the
-    farthest point of each of 90 angular sectors around the median). A candidate scores the
-    number of points within ``tol`` of it (the side wall at its widest) minus three times the
-    points beyond ``r + tol`` in excess of ``outside_allowance * N`` (a handle, leftover table
-    fringe). The best is refined by :func:`fit_circle` on its inliers. Raises ``ValueError``
+    Boundary points are the convex-hull vertices and the farthest point of each of ``sectors``
+    angular sectors around the median (the outline: the seen arc of the widest wall, a rim seen
+    from above; interior points such as a bottle's shoulder or a bowl's inside are not on it).
+    Candidates are circles through triplets of boundary points. A candidate scores the number of
+    boundary points within ``tol`` of it, minus a penalty when more than ``outside_allowance``
+    of all points lie beyond ``r + tol`` (a handle, leftover table fringe are allowed; a circle
+    inside the object is not). The best is refined by :func:`fit_circle` on its boundary
+    inliers. ``radius_range = (lo, hi)`` restricts the candidates' radius. Raises ``ValueError``
     when no candidate is valid.
     """
     q = np.asarray(q, dtype=np.float64)
@@ -339,7 +356,7 @@ def fit_circle_ransac(q: np.ndarray, rng: np.random.Generator, *, tol: float = 0
     Q = q if len(q) <= max_eval else q[rng.choice(len(q), max_eval, replace=False)]
     med = np.median(q, axis=0)
     d = q - med
-    ang = np.floor((np.arctan2(d[:, 1], d[:, 0]) + np.pi) / (2 * np.pi) * 90).astype(int) % 90
+    ang = np.floor((np.arctan2(d[:, 1], d[:, 0]) + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors
     rad = np.hypot(d[:, 0], d[:, 1])
     order = np.lexsort((rad, ang))
     last = np.r_[ang[order][1:] != ang[order][:-1], True]
@@ -359,20 +376,24 @@ def fit_circle_ransac(q: np.ndarray, rng: np.random.Generator, *, tol: float = 0
     uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / den
     r = np.hypot(ax - ux, ay - uy)
     ok &= (r > 0.005) & (r < max_radius)
+    if radius_range is not None:
+        ok &= (r >= radius_range[0]) & (r <= radius_range[1])
     if not ok.any():
         raise ValueError("no valid circle")
     ux, uy, r = ux[ok], uy[ok], r[ok]
+    dist_b = np.hypot(B[:, None, 0] - ux[None], B[:, None, 1] - uy[None])
+    inl = (np.abs(dist_b - r[None]) < tol).sum(axis=0)
     dist = np.hypot(Q[:, None, 0] - ux[None], Q[:, None, 1] - uy[None])
-    inl = (np.abs(dist - r[None]) < tol).sum(axis=0)
-    out = (dist > r[None] + tol).sum(axis=0)
-    score = inl - 3.0 * np.maximum(0.0, out - outside_allowance * len(Q))
+    out = (dist > r[None] + tol).sum(axis=0) / len(Q)
+    score = inl - 3.0 * len(B) * np.maximum(0.0, out - outside_allowance)
     best = int(np.argmax(score))
     cen, rr = np.array([ux[best], uy[best]]), float(r[best])
-    on = np.abs(np.hypot(*(q - cen).T) - rr) < tol
+    on = np.abs(np.hypot(*(B - cen).T) - rr) < tol
     if on.sum() >= 3:
         try:
-            c_ref, r_ref = fit_circle(q[on], iterations=2)
-            if abs(r_ref - rr) < 3 * tol and np.linalg.norm(c_ref - cen) < 3 * tol:
+            c_ref, r_ref = fit_circle(B[on], iterations=2)
+            in_range = radius_range is None or radius_range[0] <= r_ref <= radius_range[1]
+            if in_range and abs(r_ref - rr) < 3 * tol and np.linalg.norm(c_ref - cen) < 3 * tol:
                 cen, rr = c_ref, r_ref
         except ValueError:
             pass
@@ -430,20 +451,21 @@ def estimate_box(points: np.ndarray, category: str, support: Support,
     info: dict = {"support": support.source, "height": H}
 
     if category in _REVOLUTION:
+        # the silhouette's width across the viewing direction is the diameter (the tangent
+        # points are always seen); the circle fit places the centre and refines the radius
+        side = _perp(view)
+        lo, hi = _range(q @ side, pct)
+        r_w = 0.5 * (hi - lo)
+        rr = (0.6 * r_w, 1.1 * r_w) if category == "mug" else (0.85 * r_w, 1.15 * r_w)
         try:
             c, r, _ = fit_circle_ransac(q, rng, tol=max(0.003, support.threshold),
-                                        max_radius=0.5 * MAX_EXTENT[category])
-            ext = np.ptp(q, axis=0).max()
-            if not (0.15 * ext <= r <= 1.2 * ext):
-                raise ValueError("implausible radius")
+                                        max_radius=0.5 * MAX_EXTENT[category], radius_range=rr)
             info["circle"] = "fit"
         except ValueError:
-            side = _perp(view)
-            lo, hi = _range(q @ side, pct)
-            r = 0.5 * (hi - lo)
+            r = r_w
             near = float(np.percentile(q @ view, pct[0]))
             c = side * 0.5 * (lo + hi) + view * (near + r)
-            info["circle"] = "fallback"
+            info["circle"] = "width"
         if category == "mug":
             dq = q - c
             dist = np.linalg.norm(dq, axis=1)
@@ -451,7 +473,8 @@ def estimate_box(points: np.ndarray, category: str, support: Support,
             if cand.sum() >= max(15, 0.01 * len(q)):
                 u = (dq[cand] / dist[cand, None]).mean(axis=0)
                 xdir = u / (np.linalg.norm(u) or 1.0)
-                reach = max(float(np.percentile(dist[cand], 98)) - r, 0.0)
+                reach = min(max(float(np.percentile(dist[cand], 98)) - r, 0.0),
+                            2.0 * params.handle_ratio * 2.0 * r)
                 info["handle"] = "seen"
             else:
                 xdir = view
@@ -504,6 +527,11 @@ def estimate_box(points: np.ndarray, category: str, support: Support,
         zlo, zhi = _range(q @ zdir, pct)
         if category == "camera" and info["lens"] == "hidden":
             zlo, zhi = lo_b, hi_b + params.lens_ratio * (xhi - xlo)
+        if category == "laptop" and zhi - zlo < 0.6 * params.laptop_depth_ratio * (xhi - xlo):
+            # only the screen was seen (the base is cut off the mask or hidden): the base
+            # extends to the front (+z) of the screen's back edge by the prior's depth
+            zhi = zlo + params.laptop_depth_ratio * (xhi - xlo)
+            info["base"] = "assumed"
         size = np.array([xhi - xlo, H, zhi - zlo])
         c2 = xdir * 0.5 * (xlo + xhi) + zdir * 0.5 * (zlo + zhi)
     x3 = xdir[0] * e1 + xdir[1] * e2
@@ -593,7 +621,58 @@ def box_from_prepared(prep: Prepared, category: str, rng: np.random.Generator,
                        n_points=len(prep.points), info=info)
 
 
+def grow_mask_points(obs, prep: Prepared, params: PCABoxParams = PCABoxParams()) -> Prepared:
+    """Add the object's pixels that an eroded mask misses, using the depth.
+
+    ``grow_rounds`` times: the pixels within ``grow_px`` of the current mask (not in it, with
+    depth) whose point lies above the support plane's noise band and within ``grow_dist`` of an
+    object point join the object. A segmenter's mask that is a few pixels too small makes the
+    silhouette, hence every size, too small; the table (plane test) and the background (depth
+    jump at the silhouette) stop the growth.
+    """
+    import cv2
+    from scipy.spatial import cKDTree
+
+    from baselines.observation import backproject
+
+    if params.grow_rounds <= 0 or len(prep.points) == 0:
+        return prep
+    H, W = obs.mask.shape
+    g = max(1, int(round(params.grow_px * max(H, W) / 640)))
+    kernel = np.ones((2 * g + 1, 2 * g + 1), np.uint8)
+    cur = obs.mask.copy()
+    P = prep.points
+    added = 0
+    for _ in range(params.grow_rounds):
+        band = (cv2.dilate(cur.astype(np.uint8), kernel) > 0) & ~cur & (obs.depth > 0)
+        X, (rows, cols) = backproject(obs.depth, obs.K, band)
+        if len(X) == 0:
+            break
+        ok = np.ones(len(X), dtype=bool)
+        if prep.support.source == "plane":
+            ok &= prep.support.height(X) > 1.5 * prep.support.threshold
+        d = cKDTree(P).query(X, distance_upper_bound=params.grow_dist)[0]
+        ok &= np.isfinite(d)
+        if not ok.any():
+            break
+        cur[rows[ok], cols[ok]] = True
+        P = np.vstack([P, X[ok]])
+        added += int(ok.sum())
+    if added == 0:
+        return prep
+    return Prepared(points=P, support=prep.support, n_masked=prep.n_masked,
+                    n_sampled=prep.n_sampled + added)
+
+
+def prepare_observation(obs, rng: np.random.Generator,
+                        params: PCABoxParams = PCABoxParams()) -> Prepared:
+    """:func:`prepare_points` on an observation (with its support ring), then
+    :func:`grow_mask_points`."""
+    ring = support_ring(obs, params, rng)
+    prep = prepare_points(obs.points(), obs.category, rng, ring=ring, params=params)
+    return grow_mask_points(obs, prep, params)
+
+
 def pca_box(obs, rng: np.random.Generator, params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
     """The ``pca-box`` estimate of one :class:`~baselines.observation.Observation`."""
-    ring = support_ring(obs, params, rng)
-    return pca_box_points(obs.points(), obs.category, rng, ring=ring, params=params)
+    return box_from_prepared(prepare_observation(obs, rng, params), obs.category, rng, params)

@@ -9,32 +9,39 @@ Pipeline (:func:`prior_icp`):
 1. The observation is prepared as for ``pca-box`` (:func:`baselines.pca_box.prepare_points`:
    outliers and table fringe removed, supporting plane) and ``pca-box`` gives the start pose.
 2. **Starts**: ``yaw_starts`` rotations of the start about its up axis (``R0 @ Ry(2 pi k / K)``;
-   one start for bottle, bowl and can, whose yaw does not matter). The first start keeps the
-   ``pca-box`` per-axis size; the others start from its isotropic equivalent (the ``pca-box``
-   extents were measured along the first start's axes).
+   one start for bottle, bowl and can, whose yaw does not matter). The prior is first stretched
+   per axis to the ``pca-box`` proportions of the first start (anisotropy clamped to
+   ``max_aniso``); the other starts use the isotropic equivalent (the ``pca-box`` extents were
+   measured along the first start's axes).
 3. **Scaled ICP** from each start, for at most ``iterations`` rounds: closest model point of every
    observed point (``scipy.spatial.cKDTree`` on the posed model; observed-to-model is the right
    direction for a partial view: every seen point lies on the object, not every model point is
    seen), the worst ``1 - trim`` of the pairs dropped, then a per-iteration Umeyama similarity
-   (:func:`metrics.umeyama`) and a per-axis scale update in the object frame (closed form,
-   anisotropy clamped to ``[1 / max_aniso, max_aniso]`` around the geometric mean). With an
-   accepted supporting plane (``upright``): the rotation is snapped to keep the object's ``y``
-   on the plane normal (objects stand upright on the table) and the model's bottom is kept on the
-   plane, which fixes the height scale from the observed heights (the hidden underside cannot
-   shrink the box).
-4. **Selection**: the start with the lowest cost wins: the trimmed mean observed-to-model
-   distance plus ``visible_weight`` times a *visible-surface* term: the trimmed mean distance of
+   (:func:`metrics.umeyama`): rotation, translation and a uniform scale, kept within
+   ``scale_range`` of the start's (the start's size was measured on the silhouette and the
+   plane; a one-sided fit of a mean shape to a partial view tends to shrink it). With an
+   accepted supporting plane (``upright``) the rotation is snapped to keep the object's ``y``
+   on the plane normal (objects stand upright on the table) and the model's bottom is kept on
+   the plane. Options: ``symmetric`` adds the camera-facing model points paired with their
+   nearest observations to every Umeyama step; ``per_axis`` re-estimates the three scales in the
+   object frame; ``scale=False`` makes the ICP rigid (the ``pca-box`` size is kept).
+4. **Selection**: the start with the lowest cost wins: the mean observed-to-model distance
+   (truncated at ``truncation``), plus ``visible_weight`` times the truncated mean distance of
    the model points that face the camera (back-face test with the posed normals) to the nearest
-   observed point. The first term alone cannot tell a mug with its handle towards the camera
-   from one with the handle behind it (a partial view fits both); the second says that a model
-   surface facing the camera must have been seen.
+   observed point, plus ``silhouette_weight * truncation`` times the fraction of those points
+   that project outside the (slightly dilated) mask. The first term alone cannot tell a mug
+   with its handle towards the camera from one with the handle behind it (a partial view fits
+   both); the others say that a model surface facing the camera must have been seen, inside
+   the mask.
 5. Pose and size: ``R``, ``t`` of the fit; ``size`` = the box of the fitted, scaled prior
-   (``a * prior extents``). Score: ``1 / (1 + cost / 5 mm)`` times ``pca-box``'s support factor.
+   (``a * prior extents``). Score: ``1 / (1 + cost / 5 mm)``, times 0.6 without a supporting
+   plane.
 
-Limits: a mean shape with per-axis scales cannot follow every instance (a bottle's neck, a
-laptop's opening angle); ICP is local, so it keeps the ``pca-box`` up axis' failure modes and
-relies on the yaw starts for the rest; self-occlusion is ignored by the back-face test (a
-trimmed mean tolerates it).
+Limits: a stretched mean shape cannot follow every instance (a bottle's neck, a laptop's
+opening angle, a camera's lens length), so the fitted box inherits the prior's proportions where
+the view does not constrain them; ICP is local, so it keeps the ``pca-box`` up axis' failure
+modes and relies on the yaw starts for the rest; self-occlusion is ignored by the back-face test
+(the truncation bounds its effect). ``docs/baselines.md`` compares it with ``pca-box``.
 
 Convention: ``x_cam = R @ (a * m) + t`` for prior points ``m`` (object frame), OpenCV camera,
 metres.
@@ -47,11 +54,11 @@ from functools import lru_cache
 import numpy as np
 
 from baselines.observation import FrameFailure
-from baselines.pca_box import (PCABoxParams, BoxEstimate, box_from_prepared, prepare_points,
-                               support_ring)
+from baselines.pca_box import (PCABoxParams, BoxEstimate, box_from_prepared,
+                               prepare_observation, prepare_points)
 
-__all__ = ["ICPParams", "prior_model", "fit_prior", "prior_icp", "prior_icp_points",
-           "mask_silhouette"]
+__all__ = ["ICPParams", "prior_model", "fit_prior", "fit_prepared", "prior_icp",
+           "prior_icp_points", "mask_silhouette"]
 
 _SYMMETRIC = ("bottle", "bowl", "can")
 
@@ -65,10 +72,15 @@ class ICPParams:
     max_obs_points: int = 1200
     model_points: int = 1536
     trim: float = 0.9
+    symmetric: bool = False
+    visible_trim: float = 0.8
     truncation: float = 0.015
     visible_weight: float = 1.0
     silhouette_weight: float = 1.0
     max_aniso: float = 1.5
+    scale: bool = True
+    scale_range: tuple | None = (0.9, 1.1)
+    per_axis: bool = False
     upright: bool = True
     tol: float = 1e-5
 
@@ -147,11 +159,13 @@ def fit_prior(obs_pts: np.ndarray, model: np.ndarray, normals: np.ndarray, ext: 
 
     from metrics import umeyama
 
-    R, t, a = np.array(R0, dtype=np.float64), np.array(t0, dtype=np.float64), np.array(a0, dtype=np.float64)
+    a0 = np.array(a0, dtype=np.float64)
+    R, t, a = np.array(R0, dtype=np.float64), np.array(t0, dtype=np.float64), a0.copy()
     upright = support is not None and support.source == "plane" and params.upright
     n_up = support.normal if upright else None
     half_y = 0.5 * ext[1]
     it = 0
+    tree_obs = obs_tree if obs_tree is not None else cKDTree(obs_pts)
     for it in range(1, params.iterations + 1):
         M = (model * a) @ R.T + t
         dist, j = cKDTree(M).query(obs_pts)
@@ -160,26 +174,33 @@ def fit_prior(obs_pts: np.ndarray, model: np.ndarray, normals: np.ndarray, ext: 
             break
         m = model[j[keep]]
         dst = obs_pts[keep]
+        if params.symmetric:
+            # the camera-facing model points must be seen: pair them with their nearest
+            # observed points (this stops the fit from shrinking along hidden directions)
+            facing = np.einsum("ij,ij->i", (normals / a) @ R.T, M) < 0
+            if facing.sum() >= 10:
+                dv, jv = tree_obs.query(M[facing])
+                kv = dv <= np.quantile(dv, params.visible_trim)
+                m = np.vstack([m, model[facing][kv]])
+                dst = np.vstack([dst, obs_pts[jv[kv]]])
         try:
-            s, R_new, t_new = umeyama(m * a, dst, with_scale=True)
+            s, R_new, t_new = umeyama(m * a, dst, with_scale=params.scale)
         except ValueError:
             break
         a_new = a * float(s)
+        if params.scale_range is not None:  # the start's size was measured: refine, don't drift
+            g = float(np.exp(np.mean(np.log(a_new / a0))))
+            lo, hi = params.scale_range
+            a_new = a_new * (np.clip(g, lo, hi) / g)
         if upright:
             R_new = _snap_upright(R_new, n_up)
-        # per-axis scale in the object frame, then translation for the fixed rotation
-        y = (dst - dst.mean(axis=0)) @ R_new
-        mc = m - m.mean(axis=0)
-        den = (mc * mc).sum(axis=0)
-        a_ax = np.where(den > 1e-12, (mc * y).sum(axis=0) / np.maximum(den, 1e-12), a_new)
-        a_ax = np.where(a_ax > 0, a_ax, a_new)
-        if upright:
-            hobs = dst @ n_up + support.d
-            base = m[:, 1] + half_y
-            db = float(base @ base)
-            if db > 1e-12 and float(hobs @ base) > 0:
-                a_ax[1] = float(hobs @ base) / db
-        a_new = _clamp_aniso(a_ax, params.max_aniso)
+        if params.per_axis:
+            # per-axis scale in the object frame (least squares for the fixed rotation)
+            y = (dst - dst.mean(axis=0)) @ R_new
+            mc = m - m.mean(axis=0)
+            den = (mc * mc).sum(axis=0)
+            a_ax = np.where(den > 1e-12, (mc * y).sum(axis=0) / np.maximum(den, 1e-12), a_new)
+            a_new = _clamp_aniso(np.where(a_ax > 0, a_ax, a_new), params.max_aniso)
         t_new = dst.mean(axis=0) - R_new @ (a_new * m.mean(axis=0))
         if upright:  # bottom on the plane
             t_new = t_new + (a_new[1] * half_y - (t_new @ n_up + support.d)) * n_up
@@ -196,8 +217,7 @@ def fit_prior(obs_pts: np.ndarray, model: np.ndarray, normals: np.ndarray, ext: 
     nc = (normals / a) @ R.T
     facing = np.einsum("ij,ij->i", nc, M) < 0
     if facing.sum() >= 10:
-        tree = obs_tree if obs_tree is not None else cKDTree(obs_pts)
-        visible = float(np.mean(np.minimum(tree.query(M[facing])[0], tau)))
+        visible = float(np.mean(np.minimum(tree_obs.query(M[facing])[0], tau)))
         outside = float(silhouette(M[facing])) if silhouette is not None else 0.0
     else:
         visible, outside = tau, 1.0
@@ -212,9 +232,17 @@ def prior_icp_points(points: np.ndarray, category: str, rng: np.random.Generator
                      box_params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
     """:func:`prior_icp` on bare points (``points (N, 3)``, optional ``ring (M, 3)`` and
     ``silhouette``, see :func:`fit_prior`)."""
+    prep = prepare_points(points, category, rng, ring=ring, params=box_params)
+    return fit_prepared(prep, category, rng, silhouette=silhouette, params=params,
+                        box_params=box_params)
+
+
+def fit_prepared(prep, category: str, rng: np.random.Generator, *, silhouette=None,
+                 params: ICPParams = ICPParams(),
+                 box_params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
+    """Steps 2-5 of the module docstring on :func:`baselines.pca_box.prepare_points`' output."""
     from scipy.spatial import cKDTree
 
-    prep = prepare_points(points, category, rng, ring=ring, params=box_params)
     start = box_from_prepared(prep, category, rng, box_params)
     P = prep.points
     if len(P) > params.max_obs_points:
@@ -248,10 +276,9 @@ def prior_icp_points(points: np.ndarray, category: str, rng: np.random.Generator
 def prior_icp(obs, rng: np.random.Generator, params: ICPParams = ICPParams(),
               box_params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
     """The ``prior-icp`` estimate of one :class:`~baselines.observation.Observation`."""
-    ring = support_ring(obs, box_params, rng)
-    return prior_icp_points(obs.points(), obs.category, rng, ring=ring,
-                            silhouette=mask_silhouette(obs), params=params,
-                            box_params=box_params)
+    prep = prepare_observation(obs, rng, box_params)
+    return fit_prepared(prep, obs.category, rng, silhouette=mask_silhouette(obs), params=params,
+                        box_params=box_params)
 
 
 def mask_silhouette(obs, dilate_px: int = 4):

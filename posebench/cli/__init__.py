@@ -26,6 +26,8 @@ COMMANDS: dict[str, str] = {
     "leaderboard": "posebench.cli.leaderboard",
     "plot": "posebench.cli.plot",
     "synth": "posebench.cli.synth",
+    "convert": "posebench.cli.convert",
+    "baseline": "posebench.cli.baseline",
 }
 
 

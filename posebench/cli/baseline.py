@@ -34,6 +34,8 @@ def register(sub):
                    help="nocs-oracle: fraction of pixels with random NOCS (default 0)")
     p.add_argument("--yaw-starts", type=int, default=None, metavar="K",
                    help="prior-icp: number of yaw starts about the up axis (default 8)")
+    p.add_argument("--rigid", action="store_true",
+                   help="prior-icp: rigid ICP (keep the pca-box size) instead of scaled ICP")
     p.add_argument("--force", action="store_true", help="replace an existing predictions.csv")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--list", action="store_true", help="list the baselines and exit")
@@ -56,14 +58,17 @@ def run(args: argparse.Namespace) -> int:
                                  "--data-root DIR --out PREDS)")
     key = args.name.strip().lower()
     options = {}
-    given = {"noise": args.noise, "outliers": args.outliers, "yaw_starts": args.yaw_starts}
-    owner = {"noise": "nocs-oracle", "outliers": "nocs-oracle", "yaw_starts": "prior-icp"}
+    given = {"noise": args.noise, "outliers": args.outliers, "yaw_starts": args.yaw_starts,
+             "scale": False if args.rigid else None}
+    owner = {"noise": "nocs-oracle", "outliers": "nocs-oracle", "yaw_starts": "prior-icp",
+             "scale": "prior-icp"}
+    flag = {"scale": "rigid"}
     for opt, val in given.items():
         if val is None:
             continue
         if key != owner[opt]:
-            raise PosebenchError(f"--{opt.replace('_', '-')} applies to {owner[opt]} only",
-                                 field=opt.replace("_", "-"))
+            name = flag.get(opt, opt).replace("_", "-")
+            raise PosebenchError(f"--{name} applies to {owner[opt]} only", field=name)
         options[opt] = val
     report = run_baseline(key, args.dataset, args.data_root, args.out, seed=args.seed,
                           categories=args.categories, options=options, limit=args.limit,
