@@ -53,6 +53,8 @@ _GRAZE = 1e-6
 _REL_TOL = 1e-12
 #: Stand-in for a zero slope: turns a parallel constraint into a huge (pass) or empty interval.
 _TINY = 1e-150
+#: Half width of a constraint that always passes (exactly parallel planes, resolved by masks).
+_HUGE = 1e300
 #: Rotations whose orthonormality error exceeds this are projected onto SO(3) before use.
 _ORTHO_CLEAN = 1e-13
 
@@ -186,7 +188,7 @@ def _scratch(ws, name, shape):
     return np.empty(shape) if ws is None else ws(name, shape)
 
 
-def _edge_lines(M, own, oth, off, H, keep, tol, ws=None):
+def _edge_lines(M, own, oth, off, H, keep, oth_parallel, tol, ws=None):
     """``1/6 sum len * weight`` over the 12 edges of one box, computed in that box's frame.
 
     Args:
@@ -197,7 +199,11 @@ def _edge_lines(M, own, oth, off, H, keep, tol, ws=None):
         H: ``(2, 3, n)`` heights of the reference point below this box's planes, ``H[s, k]`` for
             the plane ``sign_s * x_k = own_k`` (``s = 0`` is +, ``s = 1`` is -).
         keep: ``(2, 3, n)`` float mask of this box's planes that carry their face (or None).
-        tol: ``(n,)`` coincidence tolerance. ws: optional :class:`_Workspace`.
+        oth_parallel: ``(3, n)`` bool, the other box's axis m is exactly parallel to one of
+            ours: a zero slope then means the slab is parallel to one of the edge's own planes,
+            which ``keep`` resolves; the constraint is skipped.
+        tol: ``(n,)`` tolerance of the other (pass/fail) parallel constraints. ws: optional
+            :class:`_Workspace`.
 
     The edge along own axis j lies on the planes ``x_k = +-own_k``, ``x_l = +-own_l``
     (``k = j+1, l = j+2``); its parameter is ``t = x_j`` in ``[-own_j, own_j]``; the other
@@ -210,6 +216,7 @@ def _edge_lines(M, own, oth, off, H, keep, tol, ws=None):
     if par.any():
         inv = 1.0 / np.where(par, _TINY, M)
         hw = np.abs(inv) * np.where(par, (oth + tol)[None], oth[None])
+        hw[par & oth_parallel[None]] = _HUGE
     else:
         inv = 1.0 / M
         hw = np.abs(inv) * oth[None]
@@ -303,7 +310,7 @@ def _cross_setup(R, a, b, cp, ws=None):
                 S=S, bound=bound, Ag=Ag, A0=A0, A1=A1)
 
 
-def _cross_lines(R, a, b, cp, H1, H2, keep2, tol, ws=None):
+def _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws=None):
     """``1/6 sum len * weight`` over the 36 lines ``plane(box 1) & plane(box 2)``.
 
     In box 1's frame: the line on box-1 plane ``s x_k = a_k`` and box-2 plane
@@ -315,7 +322,10 @@ def _cross_lines(R, a, b, cp, H1, H2, keep2, tol, ws=None):
     ``gamma = sigma b_m - cp_m - s R[k, m] a_k`` (and in ``s``), so ``center = E[s] + sigma F``.
     Weight ``[2 hf hg - cos (hf^2 + hg^2)] / sin`` with ``cos = s sigma R[k, m]``, evaluated as
     ``rho (f2 (hf^2 + hg^2) - (hf - rho hg)^2 / sin)``, ``rho = sign(cos)`` (stable for small and
-    large angles). Line arrays are ``(3k, 3m, 2s, 2sigma, n)``. Returns ``(n,)``.
+    large angles). Line arrays are ``(3k, 3m, 2s, 2sigma, n)``. A zero slope from a clipping
+    slab exactly parallel to one of the line's planes is skipped (``keep1``, ``keep2`` resolve
+    those plane pairs); other zero slopes are pass/fail tests with tolerance ``tol``.
+    Returns ``(n,)``.
     """
     n = R.shape[-1]
     g = _cross_setup(R, a, b, cp, ws)
@@ -326,6 +336,7 @@ def _cross_lines(R, a, b, cp, H1, H2, keep2, tol, ws=None):
     if p.any():
         np.divide(1.0, np.where(p, _TINY, S), out=inv)
         np.multiply(np.abs(inv), np.where(p, bound + tol, bound), out=hw)
+        hw[p & _cross_resolved(snap)] = _HUGE
     else:
         np.divide(1.0, S, out=inv)
         np.abs(inv, out=hw)
@@ -357,6 +368,8 @@ def _cross_lines(R, a, b, cp, H1, H2, keep2, tol, ws=None):
     np.min(big, axis=0, out=hi)
     hi -= lo
     np.maximum(hi, 0.0, out=hi)                   # lengths
+    if not keep1.all():
+        hi *= keep1.transpose(1, 0, 2)[:, None, :, None]
 
     keep = np.where(g["par"], 0.0, 1.0)
     sgn = np.where(R < 0, -keep, keep)            # sign(R[k, m]), 0 for parallel pairs
@@ -374,6 +387,13 @@ def _cross_lines(R, a, b, cp, H1, H2, keep2, tol, ws=None):
     w -= d                                        # = w / (s sigma)
     Z = _SIGN_PROD[None, :, :, None] * keep2.transpose(1, 0, 2)[:, None]  # (3m, 2s, 2sig, n)
     return np.einsum("kmabn,kmabn,mabn->n", hi, w, Z) / 6.0
+
+
+def _cross_resolved(snap):
+    """``(4, 3k, 3m, n)``: clipping slab ``c`` of cross line ``(k, m)`` exactly parallel to one
+    of the line's planes (box-1 slabs ``k+1``, ``k+2`` against box-2 plane m; box-2 slabs
+    ``m+1``, ``m+2`` against box-1 plane k)."""
+    return np.stack((snap[_NX], snap[_PV], snap[:, _NX], snap[:, _PV]))
 
 
 def _degenerate(R, c, a, b, cp, snap, tol, lscale):
@@ -397,8 +417,7 @@ def _degenerate(R, c, a, b, cp, snap, tol, lscale):
     g = _cross_setup(R, a, b, cp)
     ok = ~g["par"]
     flag |= (ok & (g["sin2"] < _GRAZE * _GRAZE)).any(axis=(0, 1))
-    resolved = np.stack((snap[_NX], snap[_PV], snap[:, _NX], snap[:, _PV]))
-    small = (np.abs(g["S"]) < _GRAZE) & ok[None] & ~resolved           # (4, 3, 3, n)
+    small = (np.abs(g["S"]) < _GRAZE) & ok[None] & ~_cross_resolved(snap)           # (4, 3, 3, n)
     if small.any():
         gam = np.concatenate((g["g0"][:, :, :, None] + b[None, :, None, None],
                               g["g0"][:, :, :, None] - b[None, :, None, None]), axis=3)
@@ -410,15 +429,15 @@ def _degenerate(R, c, a, b, cp, snap, tol, lscale):
     return flag
 
 
-def _clip_faces(R, c, a, b, cp, H1, H2, keep2, tol):
+def _clip_faces(R, c, a, b, cp, H1, H2, keep1, keep2):
     """Robust volume by Sutherland-Hodgman clipping of the 12 faces. Same arguments as
     :func:`_volume_chunk`'s internals; returns ``V (n,)``.
 
     Each face of a box is a rectangle in that box's frame, clipped by the six half-planes that
-    the other box's slabs cut on its plane; ``V = 1/3 sum_f h_f area_f``. A plane exactly
-    parallel to the face (after snapping) is a pass/fail test decided with ``tol``, so that a
-    face lying in a coincident plane of the other box is kept whole (the other box's copy is
-    dropped via ``keep2``).
+    the other box's slabs cut on its plane; ``V = 1/3 sum_f h_f area_f``. A slab exactly
+    parallel to the face (after snapping) is not clipped against: ``keep1``, ``keep2`` drop the
+    outer one of two parallel same-orientation faces (box 2's when they coincide), and the
+    separating-axis test has already ensured the overlap along that axis.
     """
     n = a.shape[-1]
     RT = np.ascontiguousarray(R.transpose(1, 0, 2))
@@ -434,11 +453,11 @@ def _clip_faces(R, c, a, b, cp, H1, H2, keep2, tol):
                     for sg in (1.0, -1.0):
                         c0 = sg * (M[k, m] * s * own[k] + off[m]) - oth[m]
                         cu, cv = sg * M[i, m], sg * M[j, m]
-                        c0 = np.where((cu == 0) & (cv == 0), c0 - tol, c0)
+                        c0 = np.where((cu == 0) & (cv == 0), -_HUGE, c0)
                         U, V, count = _sh_step(U, V, count, c0, cu, cv)
                 areas.append(_shoelace(U, V, count))
     area = np.stack(areas).reshape(2, 3, 2, n)  # (box, k, s, n)
-    vol = (H1.transpose(1, 0, 2) * area[0]).sum(axis=(0, 1))
+    vol = (H1.transpose(1, 0, 2) * keep1.transpose(1, 0, 2) * area[0]).sum(axis=(0, 1))
     vol += (H2.transpose(1, 0, 2) * keep2.transpose(1, 0, 2) * area[1]).sum(axis=(0, 1))
     return vol / 3.0
 
@@ -527,23 +546,29 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
     H1 = np.stack((a - o, a + o))                               # (2s, 3k, n)
     H2 = np.stack((b - op, b + op))                             # (2sigma, 3m, n)
 
+    # exactly parallel same-orientation planes: only the inner one carries a face (box 1's when
+    # they coincide within tol); one comparison per plane pair decides, for every line and face
+    keep1 = np.ones((2, 3, n))
     keep2 = np.ones((2, 3, n))
     if snap.any():
-        # box-2 plane (m, sigma) coincident with the same-orientation box-1 plane (k, s = sigma R[k,m])
-        for sgi, sg in ((0, 1.0), (1, -1.0)):
-            s_pos = sg * R > 0                                  # s = +1 for this (k, m)?
-            h1 = np.where(s_pos, H1[0][:, None], H1[1][:, None])  # (3k, 3m, n)
-            same = snap & (np.abs(h1 - H2[sgi][None]) <= tol)
-            keep2[sgi] = np.where(same.any(axis=0), 0.0, 1.0)
+        for si, s in ((0, 1.0), (1, -1.0)):
+            pos = s * R > 0                                     # partner sigma = +1 ?
+            h2 = np.where(pos, H2[0][None], H2[1][None])        # H2[sigma, m], (3k, 3m, n)
+            delta = H1[si][:, None] - h2                        # > 0: box-1 plane is outer
+            drop1 = snap & (delta > tol[None, None])
+            drop2 = snap & ~drop1
+            keep1[si][drop1.any(axis=1)] = 0.0
+            keep2[0][(drop2 & pos).any(axis=0)] = 0.0
+            keep2[1][(drop2 & ~pos).any(axis=0)] = 0.0
     lscale = 2.0 * scale
 
     if method == "clip":
-        vol = _clip_faces(R, c, a, b, cp, H1, H2, keep2, tol)
+        vol = _clip_faces(R, c, a, b, cp, H1, H2, keep1, keep2)
     else:
         RT = np.ascontiguousarray(R.transpose(1, 0, 2))
-        vol = _edge_lines(R, a, b, cp, H1, None, tol, ws)
-        vol += _edge_lines(RT, b, a, c, H2, keep2, tol, ws)
-        vol += _cross_lines(R, a, b, cp, H1, H2, keep2, tol, ws)
+        vol = _edge_lines(R, a, b, cp, H1, keep1, snap.any(axis=0), tol, ws)
+        vol += _edge_lines(RT, b, a, c, H2, keep2, snap.any(axis=1), tol, ws)
+        vol += _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws)
         if method == "auto":
             # grazing constraints need a closer look (entries of R near 0, except exact zeros
             # in a snapped row and column, which are exact parallels)
@@ -555,7 +580,7 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
                                   snap[:, :, s], tol[s], lscale[s])]
                 if f.size:
                     vol[f] = _clip_faces(R[:, :, f], c[:, f], a[:, f], b[:, f], cp[:, f],
-                                         H1[:, :, f], H2[:, :, f], keep2[:, :, f], tol[f])
+                                         H1[:, :, f], H2[:, :, f], keep1[:, :, f], keep2[:, :, f])
     vmax = np.minimum(a.prod(axis=0), b.prod(axis=0)) * 8.0
     vol = np.clip(vol, 0.0, vmax)
     if not all_live:
@@ -676,10 +701,12 @@ def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False)
     a prediction (box 1) of an object that is rotationally symmetric about its ``axis`` (NOCS
     bottles, bowls, cans: ``"y"``). Continuous, not sampled: a box is invariant under a half turn
     about its own axis, so ``theta`` ranges over ``[0, pi)`` (``[0, pi/2)`` when the two other
-    extents of box 1 are equal); a 64-point scan of that range plus the angles aligning box 1's
-    other axes with the projections of box 2's axes gives starting brackets, the three best are
-    refined by vectorised golden-section search to about 1e-9 rad. Within 1e-4 of a dense scan
-    (tested against 3600 angles + local refinement) and never below ``iou_3d`` at ``theta = 0``.
+    extents of box 1 are equal); a 48-point scan of that range plus the angles aligning box 1's
+    other axes with the projections of box 2's axes; 3x finer scans (+-2 steps) around the three
+    best local maxima of the scan and the best alignment angle; then vectorised golden-section
+    searches (to about 1e-8 rad) around the best two distinct points. Within 1e-4 of a dense scan
+    (tested against 3600 angles + local refinement) and never below ``iou_3d`` at
+    ``theta = 0``. Cost: about 170 IoU evaluations per pair.
 
     Args:
         R1, t1, size1, R2, t2, size2: as :func:`iou_3d` (leading dimensions broadcast).
@@ -697,62 +724,94 @@ def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False)
     ax = _AXES[axis]
     lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d_symmetric", R1, t1, size1, R2, t2, size2)
     N = t1.shape[0]
-    if N == 0:
-        e = np.zeros(lead)
-        return (_finish(e, lead), _finish(e.copy(), lead)) if return_angle else _finish(e, lead)
+    best = np.zeros(N)
+    theta = np.zeros(N)
+    for lo in range(0, N, _SYM_BLOCK):
+        sl = slice(lo, min(lo + _SYM_BLOCK, N))
+        best[sl], theta[sl] = _symmetric_block(ax, R1[sl], t1[sl], s1[sl], R2[sl], t2[sl], s2[sl])
+    if return_angle:
+        return _finish(best, lead), _finish(theta, lead)
+    return _finish(best, lead)
+
+
+#: Pairs per block of :func:`iou_3d_symmetric` (each block evaluates ~60 angles at once).
+_SYM_BLOCK = 1024
+_SYM_GRID = 48   # scan of the period
+_SYM_FINE = 3    # finer scans: 3 points per scan step, +-2 steps around 4 starting points
+_SYM_ITER = 30   # golden-section iterations in +-1 fine step (0.618^30: ~1e-8 rad)
+
+
+def _symmetric_block(ax, R1, t1, s1, R2, t2, s2):
+    """Maximum over theta of the IoU of ``(R1 @ Rot_ax(theta), t1, s1)`` and box 2, for
+    validated pairs ``R (N, 3, 3)``, ``t, s (N, 3)``. Returns ``(best (N,), theta (N,))``."""
+    N = t1.shape[0]
     i, j = (ax + 1) % 3, (ax + 2) % 3
     square = np.isclose(s1[:, i], s1[:, j], rtol=1e-12, atol=0.0)
-    period = np.where(square, 0.5 * np.pi, np.pi)              # (N,)
+    period = np.where(square, 0.5 * np.pi, np.pi)[:, None]     # (N, 1)
+    rows = np.arange(N)[:, None]
 
-    def evaluate(theta):
-        """IoU for angles ``theta (N, K)``."""
-        K = theta.shape[1]
-        Rot = _axis_rotation(ax, theta)                        # (N, K, 3, 3)
-        R1t = (R1[:, None] @ Rot).reshape(N * K, 3, 3)
+    def evaluate(th):
+        """IoU for angles ``th (N, K)``."""
+        K = th.shape[1]
+        R1t = (R1[:, None] @ _axis_rotation(ax, th)).reshape(N * K, 3, 3)
 
         def rep(x):
             return np.broadcast_to(x[:, None], (N, K) + x.shape[1:]).reshape((N * K,) + x.shape[1:])
 
         return _iou_flat(R1t, rep(t1), rep(s1), rep(R2), rep(t2), rep(s2)).reshape(N, K)
 
-    n_grid = 64
-    grid = (np.arange(n_grid) / n_grid)[None] * period[:, None]    # (N, 64)
-    # alignment candidates: box 1's axis i along the projection of box 2's axis m on its plane
-    Rrel = np.swapaxes(R1, -1, -2) @ R2                            # box 2's axes in box 1's frame
-    cand = np.arctan2(Rrel[:, j], Rrel[:, i])                      # (N, 3): rotate e_i onto them
-    cand = np.concatenate((cand, cand + 0.5 * np.pi), axis=1) % period[:, None]
-    theta = np.concatenate((grid, cand), axis=1)
-    val = evaluate(theta)
-    best_val = val.max(axis=1)
-    best_th = theta[np.arange(N), val.argmax(axis=1)]
-    # refine around the three best starting points with golden-section search
-    step = period / n_grid
-    order = np.argsort(-val, axis=1, kind="stable")[:, :3]
-    starts = np.take_along_axis(theta, order, axis=1)             # (N, 3)
-    lo = starts - step[:, None]
-    hi = starts + step[:, None]
+    # starting points: a uniform scan of the period, plus the angles that align box 1's axis i
+    # (or j) with the projection of one of box 2's axes on box 1's (i, j) plane
+    Rrel = np.swapaxes(R1, -1, -2) @ R2                        # box 2's axes in box 1's frame
+    cand = np.arctan2(Rrel[:, j], Rrel[:, i])                  # (N, 3): turn e_i onto them
+    th = np.concatenate(((np.arange(_SYM_GRID) / _SYM_GRID)[None] * period,
+                         cand % period, (cand + 0.5 * np.pi) % period), axis=1)
+    val = evaluate(th)
+    k = val.argmax(axis=1)
+    best_val, best_th = val[rows[:, 0], k], th[rows[:, 0], k]
+
+    def keep_best(xs, fs):
+        nonlocal best_val, best_th
+        k = fs.argmax(axis=1)
+        v = fs[rows[:, 0], k]
+        better = v > best_val
+        best_val = np.where(better, v, best_val)
+        best_th = np.where(better, xs[rows[:, 0], k], best_th)
+
+    # level 1: finer scans (+-2 steps) around the 3 best local maxima of the scan and the best
+    # alignment angle
+    step = period / _SYM_GRID
+    g = val[:, :_SYM_GRID]
+    peak = (g >= np.roll(g, 1, axis=1)) & (g >= np.roll(g, -1, axis=1))
+    top = np.argsort(-np.where(peak, g, -1.0), axis=1, kind="stable")[:, :3]
+    kc = _SYM_GRID + val[:, _SYM_GRID:].argmax(axis=1)
+    starts = np.concatenate((np.take_along_axis(th, top, axis=1), th[rows[:, 0], kc][:, None]),
+                            axis=1)                             # (N, 4)
+    h = step / _SYM_FINE
+    offs = np.arange(-2 * _SYM_FINE, 2 * _SYM_FINE + 1)[None, None] * h[:, :, None]
+    xs = (starts[:, :, None] + offs).reshape(N, -1)
+    fs = evaluate(xs)
+    keep_best(xs, fs)
+    # level 2: golden section (maximising) in +-1 fine step around the best level-1 point and
+    # the best one on another peak (more than 2 fine steps away)
+    d = np.abs((xs - best_th[:, None] + 0.5 * period) % period - 0.5 * period)
+    other = xs[rows[:, 0], np.where(d > 2.5 * h, fs, -1.0).argmax(axis=1)]
+    centre = np.stack((best_th, other), axis=1)                # (N, 2)
+    a = centre - h
+    b = centre + h
     invphi = (np.sqrt(5.0) - 1.0) / 2.0
-    x1 = hi - invphi * (hi - lo)
-    x2 = lo + invphi * (hi - lo)
-    f1 = evaluate(x1)
-    f2 = evaluate(x2)
-    for _ in range(40):
-        left = f1 >= f2                                            # maximum in [lo, x2]
-        hi = np.where(left, x2, hi)
-        lo = np.where(left, lo, x1)
-        nx1 = np.where(left, hi - invphi * (hi - lo), x2)
-        nx2 = np.where(left, x1, lo + invphi * (hi - lo))
-        newx = np.where(left, nx1, nx2)
-        fn = evaluate(newx)
+    x1 = b - invphi * (b - a)
+    x2 = a + invphi * (b - a)
+    f1, f2 = evaluate(x1), evaluate(x2)
+    for _ in range(_SYM_ITER):
+        left = f1 >= f2                                         # the maximum is in [a, x2]
+        b = np.where(left, x2, b)
+        a = np.where(left, a, x1)
+        nx1 = np.where(left, b - invphi * (b - a), x2)
+        nx2 = np.where(left, x1, a + invphi * (b - a))
+        fn = evaluate(np.where(left, nx1, nx2))
         f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
         x1, x2 = nx1, nx2
-        for xs, fs in ((x1, f1), (x2, f2)):
-            k = fs.argmax(axis=1)
-            v = fs[np.arange(N), k]
-            better = v > best_val
-            best_val = np.where(better, v, best_val)
-            best_th = np.where(better, xs[np.arange(N), k], best_th)
-    best_th = best_th % period
-    if return_angle:
-        return _finish(best_val, lead), _finish(best_th, lead)
-    return _finish(best_val, lead)
+        keep_best(x1, f1)
+        keep_best(x2, f2)
+    return best_val, best_th % period[:, 0]
