@@ -32,12 +32,15 @@ Pipeline (:func:`pca_box` on an :class:`~baselines.observation.Observation`,
 
    - *bottle, bowl, can* (surfaces of revolution, axis = y): a camera sees at most the near half
      of the side wall, so the centroid of the points is biased towards the camera and the
-     footprint's PCA extents are wrong along the viewing direction. Instead a circle is fitted
-     (algebraic least squares, trimmed) to the vertices of the footprint's convex hull: the
-     outline of a seen arc, the rim of a bowl or mug seen from above and the two silhouette
-     tangent points all lie on the widest circle. Size ``(2r, H, 2r)``; ``x`` is the horizontal
-     direction perpendicular to the viewing ray (arbitrary for a symmetric object; the
-     protocols do not penalise it).
+     footprint's PCA extents are wrong along the viewing direction. The diameter is the
+     silhouette's width across the viewing direction (the tangent points are always seen; the
+     mask is first grown by depth, since a segmenter's eroded mask makes every width too
+     small), and a circle (:func:`fit_circle_ransac`, radius within 15 % of that width) places
+     the centre: through the *near outline* of the footprint (the seen side of the widest wall;
+     a bottle's or can's far side shows its shoulder, not the wall) and, for bowls and mugs,
+     also through its outline (the rim seen from above). Size ``(2r, H, 2r)``; ``x`` is the
+     horizontal direction perpendicular to the viewing ray (arbitrary for a symmetric object;
+     the protocols do not penalise it).
    - *mug*: the body circle as above (the trimmed fit ignores the handle's hull vertices), then
      the handle: footprint points clearly outside the body circle. If there are enough of them,
      ``+x`` points at their mean direction and the box reaches their (robust) farthest point. If
@@ -335,32 +338,49 @@ def fit_circle(q: np.ndarray, iterations: int = 4) -> tuple[np.ndarray, float]:
 
 
 def fit_circle_ransac(q: np.ndarray, rng: np.random.Generator, *, tol: float = 0.004,
-                      max_radius: float = 0.25, outside_allowance: float = 0.25,
-                      samples: int = 400, max_eval: int = 2000, sectors: int = 180,
-                      radius_range: tuple | None = None) -> tuple[np.ndarray, float, int]:
+                      max_radius: float = 0.25, outside_allowance: float = 0.05,
+                      samples: int = 400, max_eval: int = 2000, sectors: int = 120,
+                      radius_range: tuple | None = None, viewpoint=None,
+                      outline: bool = True) -> tuple[np.ndarray, float, int]:
     """The outer circle of a footprint ``q (N, 2)``: ``(centre (2,), radius, n_inliers)``.
 
-    Boundary points are the convex-hull vertices and the farthest point of each of ``sectors``
-    angular sectors around the median (the outline: the seen arc of the widest wall, a rim seen
-    from above; interior points such as a bottle's shoulder or a bowl's inside are not on it).
-    Candidates are circles through triplets of boundary points. A candidate scores the number of
-    boundary points within ``tol`` of it, minus a penalty when more than ``outside_allowance``
-    of all points lie beyond ``r + tol`` (a handle, leftover table fringe are allowed; a circle
-    inside the object is not). The best is refined by :func:`fit_circle` on its boundary
-    inliers. ``radius_range = (lo, hi)`` restricts the candidates' radius. Raises ``ValueError``
-    when no candidate is valid.
+    Boundary points: the *outline* (``outline=True``), i.e. the convex-hull vertices and the
+    farthest point of each of ``sectors`` angular sectors around the median (right for a rim
+    seen from above, or the far rim of a bowl whose near side is cut off), and, with
+    ``viewpoint`` (the camera's foot on the plane, in ``q``'s frame), the *near outline*: the
+    point nearest to the viewpoint in each bearing sector (the seen side of the widest wall;
+    the outline of a bottle's half view has its shoulder on the far side, not the wall). Candidates are circles through
+    triplets of boundary points. A candidate scores the number of boundary points within ``tol``
+    of it, minus a penalty when more than ``outside_allowance`` of all points lie beyond
+    ``r + tol`` (a handle, leftover table fringe are allowed; a circle through interior points
+    leaves part of the wall outside and is not). The best is refined by :func:`fit_circle` on
+    its boundary inliers. ``radius_range = (lo, hi)`` restricts the candidates' radius. Raises
+    ``ValueError`` when no candidate is valid.
     """
     q = np.asarray(q, dtype=np.float64)
     if len(q) < 3:
         raise ValueError("fewer than 3 points")
     Q = q if len(q) <= max_eval else q[rng.choice(len(q), max_eval, replace=False)]
-    med = np.median(q, axis=0)
-    d = q - med
-    ang = np.floor((np.arctan2(d[:, 1], d[:, 0]) + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors
-    rad = np.hypot(d[:, 0], d[:, 1])
-    order = np.lexsort((rad, ang))
-    last = np.r_[ang[order][1:] != ang[order][:-1], True]
-    boundary = np.unique(np.r_[order[last], _hull_index(q)])
+    boundary = np.zeros(0, dtype=np.int64)
+    if outline or viewpoint is None:
+        # the outline: hull vertices and the farthest point of each sector around the median
+        med = np.median(q, axis=0)
+        d = q - med
+        ang = (np.floor((np.arctan2(d[:, 1], d[:, 0]) + np.pi) / (2 * np.pi) * sectors)
+               .astype(int) % sectors)
+        order = np.lexsort((np.hypot(d[:, 0], d[:, 1]), ang))
+        last = np.r_[ang[order][1:] != ang[order][:-1], True]
+        boundary = np.unique(np.r_[order[last], _hull_index(q)])
+    if viewpoint is not None:
+        # the near outline: in each bearing sector from the viewpoint, the nearest point
+        d = q - np.asarray(viewpoint, dtype=np.float64)
+        ref = np.arctan2(*np.median(d, axis=0)[::-1])
+        bearing = np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - ref)))
+        lo, hi = bearing.min(), bearing.max()
+        sec = np.minimum(((bearing - lo) / max(hi - lo, 1e-12) * sectors).astype(int), sectors - 1)
+        order = np.lexsort((np.hypot(d[:, 0], d[:, 1]), sec))
+        first = np.r_[True, sec[order][1:] != sec[order][:-1]]
+        boundary = np.unique(np.r_[boundary, order[first]])
     B = q[boundary]
     if len(B) < 3:
         raise ValueError("degenerate footprint")
@@ -459,7 +479,10 @@ def estimate_box(points: np.ndarray, category: str, support: Support,
         rr = (0.6 * r_w, 1.1 * r_w) if category == "mug" else (0.85 * r_w, 1.15 * r_w)
         try:
             c, r, _ = fit_circle_ransac(q, rng, tol=max(0.003, support.threshold),
-                                        max_radius=0.5 * MAX_EXTENT[category], radius_range=rr)
+                                        max_radius=0.5 * MAX_EXTENT[category], radius_range=rr,
+                                        outside_allowance=0.15 if category == "mug" else 0.05,
+                                        viewpoint=np.zeros(2),
+                                        outline=category in ("bowl", "mug"))
             info["circle"] = "fit"
         except ValueError:
             r = r_w
