@@ -28,6 +28,8 @@ translations and scales in metres; masks ``(B, H, W)`` in ``[0, 1]``.
 """
 from __future__ import annotations
 
+import math
+
 import torch
 
 from reponet.config import LossWeights
@@ -52,6 +54,13 @@ __all__ = [
 SYMMETRIC_CATEGORIES = ("bottle", "bowl", "can")
 
 
+def _safe_norm(x: torch.Tensor) -> torch.Tensor:
+    """Euclidean norm over the last axis, exactly 0 with a zero (not NaN) gradient at 0."""
+    sq = x.square().sum(-1)
+    pos = sq > 0
+    return torch.where(pos, torch.where(pos, sq, torch.ones_like(sq)).sqrt(), torch.zeros_like(sq))
+
+
 def symmetric_flags(categories, device=None) -> torch.Tensor:
     """``(B,)`` bool: which category names (a sequence of str) are symmetric about y."""
     return torch.tensor([str(c) in SYMMETRIC_CATEGORIES for c in categories], dtype=torch.bool, device=device)
@@ -64,27 +73,69 @@ def rotation_y(theta: torch.Tensor) -> torch.Tensor:
     return torch.stack([c, z, s, z, o, z, -s, z, c], dim=-1).view(theta.shape + (3, 3))
 
 
-def closest_symmetric_rotation(R: torch.Tensor, R_gt: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """The member ``R_gt R_y(theta*)`` of the ground truth's symmetry orbit closest to ``R``.
+def _orbit_objective(theta: torch.Tensor, a: torch.Tensor, b: torch.Tensor, floor: torch.Tensor):
+    """``f(theta) = avg_x ||a_x - R_y(theta) b_x||`` and its first two derivatives.
 
-    ``theta*`` minimises ``sum_x ||R x - R_gt R_y(theta) x||^2`` over the model points ``x``. With
-    ``N = R_gt^T R C``, ``C = sum_x x x^T``, the sum is ``const - 2 tr(R_y(theta)^T N)`` and
+    ``theta (B, C)`` candidate angles, ``a, b (B, P, 3)``, ``floor (B, 1, 1)`` -> three ``(B, C)``.
+    """
+    c, s = torch.cos(theta)[..., None], torch.sin(theta)[..., None]      # (B, C, 1)
+    bx, by, bz = (v[:, None, :] for v in b.unbind(-1))                   # (B, 1, P)
+    ax, ay, az = (v[:, None, :] for v in a.unbind(-1))
+    qx, qz = c * bx + s * bz, -s * bx + c * bz                # R_y(theta) b
+    rx, ry, rz = ax - qx, ay - by, az - qz
+    r1x, r1z = -qz, qx                                        # dr/dtheta = -(dq/dtheta) = (-q_z, 0, q_x)
+    r2x, r2z = qx, qz                                         # d2r/dtheta2 = (q_x, 0, q_z)
+    n = torch.maximum((rx * rx + ry * ry + rz * rz).sqrt(), floor)
+    rr1 = rx * r1x + rz * r1z
+    f = n.mean(-1)
+    g = (rr1 / n).mean(-1)
+    h = ((r1x * r1x + r1z * r1z + rx * r2x + rz * r2z) / n - rr1 * rr1 / n**3).mean(-1)
+    return f, g, h
+
+
+def closest_symmetric_rotation(R: torch.Tensor, R_gt: torch.Tensor, points: torch.Tensor,
+                               iters: int = 8) -> torch.Tensor:
+    """The member ``R_gt R_y(theta*)`` of the ground truth's symmetry orbit closest to ``R`` in the
+    sense of Eq. (6): ``theta*`` minimises ``f(theta) = avg_x ||R x - R_gt R_y(theta) x||``.
+
+    Start: the minimiser of the *squared* distances, in closed form: with ``N = R_gt^T R C`` and
+    ``C = sum_x x x^T`` the sum is ``const - 2 tr(R_y(theta)^T N)``, and
     ``tr(R_y^T N) = cos(theta)(N_00 + N_22) + sin(theta)(N_02 - N_20) + N_11``, so
-    ``theta* = atan2(N_02 - N_20, N_00 + N_22)``. ``theta*`` is detached (it is a choice of target).
+    ``theta = atan2(N_02 - N_20, N_00 + N_22)``. ``f`` can have several local minima, so the best of
+    that and a 10-degree grid of offsets is the start of ``iters`` safeguarded Newton steps on ``f``
+    (analytic derivatives; of the steps ``2^-k``, ``k = 0..11``, and 0 the best is kept, so ``f`` never
+    increases). Everything is equivariant, so the result ignores any rotation of ``R_gt`` about y
+    exactly. ``theta*`` is detached (a choice of target, not a function to differentiate).
 
     Args:
         R: ``(B, 3, 3)`` predicted rotations.
         R_gt: ``(B, 3, 3)`` ground-truth rotations.
         points: ``(B, P, 3)`` or ``(P, 3)`` model points (object frame).
+        iters: Newton steps.
 
     Returns:
         ``(B, 3, 3)``.
     """
     with torch.no_grad():
-        pts = points if points.dim() == 3 else points.unsqueeze(0)
-        C = pts.transpose(1, 2) @ pts                                   # (B|1, 3, 3)
+        pts = points if points.dim() == 3 else points.unsqueeze(0).expand(R.shape[0], -1, -1)
+        # ||R x - R_gt R_y x|| = ||a - R_y x|| with a = R_gt^T R x
+        a = pts @ (R_gt.transpose(1, 2) @ R).transpose(1, 2)
+        C = pts.transpose(1, 2) @ pts
         Nm = R_gt.transpose(1, 2) @ R @ C
         theta = torch.atan2(Nm[:, 0, 2] - Nm[:, 2, 0], Nm[:, 0, 0] + Nm[:, 2, 2])
+        floor = 1e-12 * pts.square().sum(-1).mean(-1).sqrt().clamp_min(1e-30)[:, None, None]
+        # f may have several local minima: start from the best of the closed form and a 10-degree grid
+        grid = torch.linspace(-math.pi, math.pi, 37, dtype=theta.dtype, device=theta.device)[:-1]
+        cand = torch.cat([theta[:, None], theta[:, None] + grid], dim=1)
+        theta = cand.gather(1, _orbit_objective(cand, a, pts, floor)[0].argmin(dim=1, keepdim=True))[:, 0]
+        fracs = torch.tensor([0.5 ** k for k in range(12)] + [0.0], dtype=theta.dtype, device=theta.device)
+        for _ in range(int(iters)):
+            _, g, h = _orbit_objective(theta[:, None], a, pts, floor)
+            g, h = g[:, 0], h[:, 0]
+            step = torch.where(h > 0, -g / h.clamp_min(1e-30), -torch.sign(g) * 0.1).clamp(-0.5, 0.5)
+            cand = theta[:, None] + step[:, None] * fracs                  # (B, 13); the last is theta
+            fc = _orbit_objective(cand, a, pts, floor)[0]
+            theta = cand.gather(1, fc.argmin(dim=1, keepdim=True))[:, 0]
     return R_gt @ rotation_y(theta.to(R_gt.dtype))
 
 
@@ -104,7 +155,7 @@ def rotation_loss(R: torch.Tensor, R_gt: torch.Tensor, points: torch.Tensor, sym
             R_gt = torch.where(symmetric[:, None, None], R_sym, R_gt)
     pts = points if points.dim() == 3 else points.unsqueeze(0).expand(R.shape[0], -1, -1)
     diff = pts @ (R - R_gt).transpose(1, 2)                             # (B, P, 3) rows (R - R*) x
-    return diff.square().sum(-1).clamp_min(1e-24).sqrt().mean(-1)
+    return _safe_norm(diff).mean(-1)
 
 
 def pose_targets(R: torch.Tensor, t: torch.Tensor, scale: torch.Tensor, K: torch.Tensor, box: torch.Tensor,
@@ -183,7 +234,7 @@ def neg_iou_loss(pred: torch.Tensor, mask: torch.Tensor, eps: float = 1e-6) -> t
 
 def deformation_regulariser(deltas: torch.Tensor) -> torch.Tensor:
     """Mean per-vertex offset magnitude ``(B, M, 3) -> (B,)`` (supplementary ``L_reg``)."""
-    return deltas.square().sum(-1).clamp_min(1e-24).sqrt().mean(-1)
+    return _safe_norm(deltas).mean(-1)
 
 
 def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.Tensor, labelled,

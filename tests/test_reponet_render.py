@@ -23,6 +23,16 @@ pytestmark = pytest.mark.torch
 DT = torch.float64
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    # Intra-op threads on a shared 2-core machine (or beside another xdist worker) make every
+    # small op wait for a descheduled thread; one thread is faster and stable.
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 # ---------------------------------------------------------------------------------------------
 # Slow readable references
 
