@@ -6,7 +6,8 @@ Workload: realistic prediction/ground-truth pairs: object-sized boxes (extents 5
 random ground-truth pose 0.5-3 m in front of the camera, the prediction a few degrees
 (3 deg rms per axis) and a few centimetres (2 cm rms per axis) off, extents within +-15 %.
 
-Baselines, measured in the same run on the first ``--baseline-pairs`` pairs:
+Baselines, measured in the same run on the first ``--baseline-pairs`` pairs (best of three
+blocks, as ``iou_3d`` is the best of ``--repeats`` runs):
 
 * ``scipy (midpoint)``: the 12 half-spaces, ``scipy.spatial.HalfspaceIntersection`` with the
   midpoint of the two centres as interior point (falling back to a Chebyshev centre from
@@ -86,13 +87,20 @@ def scipy_iou_pair(R1, t1, s1, R2, t2, s2, interior="midpoint"):
     return v / (np.prod(s1) + np.prod(s2) - v)
 
 
-def time_baseline(pairs, n, interior):
+def time_baseline(pairs, n, interior, blocks=3):
+    """Pairs/s of the per-pair scipy implementation on the first ``n`` pairs: the best of
+    ``blocks`` consecutive blocks (the same best-of rule as for ``iou_3d``; the machine is
+    shared)."""
     R1, t1, s1, R2, t2, s2 = (x[:n] for x in pairs)
     out = np.empty(n)
-    t0 = time.perf_counter()
-    for i in range(n):
-        out[i] = scipy_iou_pair(R1[i], t1[i], s1[i], R2[i], t2[i], s2[i], interior)
-    return n / (time.perf_counter() - t0), out
+    edges = np.linspace(0, n, blocks + 1).astype(int)
+    best = 0.0
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        t0 = time.perf_counter()
+        for i in range(lo, hi):
+            out[i] = scipy_iou_pair(R1[i], t1[i], s1[i], R2[i], t2[i], s2[i], interior)
+        best = max(best, (hi - lo) / (time.perf_counter() - t0))
+    return best, out
 
 
 def main(argv=None) -> int:
@@ -133,8 +141,9 @@ def main(argv=None) -> int:
           f"mean IoU {ours.mean():.4f}")
     print(f"iou_3d                      : {ours_rate:12,.0f} pairs/s  (best of {args.repeats}: "
           f"{min(times):.3f} s for {args.pairs} pairs)")
-    print(f"scipy baseline (midpoint)   : {mid_rate:12,.0f} pairs/s  ({args.baseline_pairs} pairs)")
-    print(f"scipy baseline (linprog)    : {lp_rate:12,.0f} pairs/s  ({lp_n} pairs)")
+    print(f"scipy baseline (midpoint)   : {mid_rate:12,.0f} pairs/s  (best of 3 blocks, "
+          f"{args.baseline_pairs} pairs)")
+    print(f"scipy baseline (linprog)    : {lp_rate:12,.0f} pairs/s  (best of 3 blocks, {lp_n} pairs)")
     print(f"ratio vs faster baseline    : {ratio:12,.1f} x   (vs linprog: {ours_rate / lp_rate:,.0f} x)")
     print(f"agreement with the baselines: max |dIoU| = {agree:.2e}")
     print(f"iou_3d_symmetric (axis y)   : {sym_rate:12,.0f} pairs/s  ({ns} pairs)")

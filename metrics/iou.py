@@ -6,12 +6,12 @@ the set ``{R @ p + t : |p_i| <= size_i / 2}``; ``R`` is a proper rotation (objec
 All functions take leading dimensions, ``R (..., 3, 3)``, ``t (..., 3)``, ``size (..., 3)``, that
 broadcast against each other, and compute in float64 whatever the input dtype.
 
-Algorithm (design note; details in ``docs/metrics.md``, "Exact 3D IoU"):
+Algorithm (design note; more in ``docs/metrics.md``, "Exact 3D IoU"):
 
 * Everything is computed in the frame of box 1, where box 1 is the axis-aligned box
   ``[-a, a]`` (``a = size1 / 2``) and box 2 has rotation ``R = R1^T R2`` and centre
-  ``c = R1^T (t2 - t1)``: relative coordinates keep full precision for small boxes far from the
-  origin.
+  ``c = R1^T (t2 - t1)``, with all lengths divided by the pair's largest extent: relative,
+  unit-sized coordinates keep full precision for 1 cm boxes 40 m or 1 km from the origin.
 * The intersection ``P`` is a convex polyhedron bounded by (some of) the 12 face planes. Its
   volume follows from the divergence theorem applied twice (faces, then edges of each face)::
 
@@ -23,17 +23,23 @@ Algorithm (design note; details in ``docs/metrics.md``, "Exact 3D IoU"):
   with ``th`` the angle between their normals), so the whole computation is: for each of the 60
   candidate lines (12 edges of box 1, 12 edges of box 2, 36 intersections of a face plane of box 1
   with one of box 2), clip the line against the slabs of the boxes (an interval intersection) and
-  add ``len * weight``. Fixed-size, branch-free, vectorised over pairs.
-* Degenerate configurations are made exact before that: plane pairs within ``_SNAP_SIN`` (1e-9
-  rad) of parallel are made exactly parallel (the relative rotation is snapped and
-  re-orthonormalised); of two coincident same-orientation planes only box 1's is used; boxes that
-  touch (overlap below a relative 1e-12 along one of the 6 face axes) have intersection 0. Pairs
-  where a line runs within a hair of a third plane at a grazing angle (three planes through one
-  line: inscribed boxes, edges lying in faces) are detected and recomputed with a second, robust
-  algorithm: Sutherland-Hodgman clipping of the 12 faces (each face of one box clipped by the
-  six half-spaces of the other), ``V = 1/3 sum_f h_f area_f``.
-* The batch is processed in chunks of ``_CHUNK`` pairs; disjoint pairs (separated along a face
-  axis) are dropped early.
+  add ``len * weight``. Fixed-size, branch-free, vectorised over pairs. ``o`` is the centre of
+  the overlap of the two boxes' axis-aligned hulls (in box 1's frame), close to ``P``.
+* Degenerate configurations are made exact first. Plane pairs within ``_SNAP_SIN`` (1e-9 rad) of
+  parallel are made exactly parallel (the relative rotation is snapped and re-orthonormalised);
+  of two exactly parallel same-orientation planes only the inner one carries a face (box 1's
+  when they coincide within the tolerance), decided once per plane pair for every line and
+  face; boxes whose overlap along one of the 6 face axes is below the tolerance (touching
+  faces, edges, vertices) have intersection 0. The tolerance is ``_REL_TOL`` (1e-12) times the
+  pair's coordinate scale.
+* Pairs where a line runs within a hair of a third plane at a grazing angle (three planes
+  through one line: inscribed boxes, edges lying in faces; or planes 1e-9..1e-6 rad from
+  parallel) make the line formula all-or-nothing; they are detected (cheaply: a near-zero entry
+  of ``R``; then exactly, on those pairs only) and recomputed with a second, robust algorithm:
+  Sutherland-Hodgman clipping of the 12 faces (each face of one box clipped by the six
+  half-spaces of the other), ``V = 1/3 sum_f h_f area_f``.
+* The batch is processed in chunks of ``_CHUNK`` pairs with reused scratch buffers; disjoint
+  pairs (separated along a face axis) are dropped early.
 """
 from __future__ import annotations
 
@@ -51,7 +57,8 @@ _SNAP_SIN = 1e-9
 _GRAZE = 1e-6
 #: Coincidence / touching tolerance, relative to the pair's coordinate scale.
 _REL_TOL = 1e-12
-#: Stand-in for a zero slope: turns a parallel constraint into a huge (pass) or empty interval.
+#: Slopes below this count as zero; a zero slope is replaced by it, which turns a parallel
+#: constraint into a huge (pass) or an empty interval.
 _TINY = 1e-150
 #: Half width of a constraint that always passes (exactly parallel planes, resolved by masks).
 _HUGE = 1e300
@@ -212,7 +219,7 @@ def _edge_lines(M, own, oth, off, H, keep, oth_parallel, tol, ws=None):
     """
     n = own.shape[-1]
     y0 = _edge_starts(M, own, off, ws)            # (3j, 2sk, 2sl, 3m, n)
-    par = M == 0                                  # slope of other coordinate m along axis j
+    par = np.abs(M) < _TINY                       # slope of other coordinate m along axis j
     if par.any():
         inv = 1.0 / np.where(par, _TINY, M)
         hw = np.abs(inv) * np.where(par, (oth + tol)[None], oth[None])
@@ -332,7 +339,7 @@ def _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws=None):
     S, bound, g0 = g["S"], g["bound"], g["g0"]
     inv = _scratch(ws, "c_inv", S.shape)
     hw = _scratch(ws, "c_hw", S.shape)
-    p = S == 0
+    p = np.abs(S) < _TINY                         # (numerically) parallel to the line
     if p.any():
         np.divide(1.0, np.where(p, _TINY, S), out=inv)
         np.multiply(np.abs(inv), np.where(p, bound + tol, bound), out=hw)
@@ -588,11 +595,13 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
     return vol
 
 
-def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto"):
+def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto", normalized=False):
     """Intersection volumes ``(N,)`` of validated pairs ``R (N, 3, 3)``, ``t, size (N, 3)``.
 
-    Chunk by chunk: the inputs are brought into the pairs-last layout of the kernels, and
-    ``R = R1^T R2``, ``c = R1^T (t2 - t1)`` (box 2 in box 1's frame) are formed.
+    Chunk by chunk: the inputs are brought into the pairs-last layout of the kernels, box 2 is
+    expressed in box 1's frame (``R = R1^T R2``, ``c = R1^T (t2 - t1)``) and all lengths are
+    divided by the pair's largest extent ``L`` (the kernels then see unit-sized boxes whatever
+    the units). Returns the volumes, or with ``normalized`` the volumes divided by ``L^3``.
     """
     N = t1.shape[0]
     out = np.empty(N)
@@ -602,19 +611,23 @@ def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto"):
         A = np.ascontiguousarray(R1[lo:hi].transpose(1, 2, 0))   # A[i, k] = R1[i, k], (3, 3, n)
         B = np.ascontiguousarray(R2[lo:hi].transpose(1, 2, 0))
         R = A[0][:, None] * B[0][None] + A[1][:, None] * B[1][None] + A[2][:, None] * B[2][None]
-        d = (t2[lo:hi] - t1[lo:hi]).T
+        s1 = size1[lo:hi].T
+        s2 = size2[lo:hi].T
+        L = np.maximum(s1.max(axis=0), s2.max(axis=0))
+        inv = 1.0 / L
+        d = (t2[lo:hi] - t1[lo:hi]).T * inv
         c = A[0] * d[0] + A[1] * d[1] + A[2] * d[2]
-        a = np.ascontiguousarray(0.5 * size1[lo:hi].T)
-        b = np.ascontiguousarray(0.5 * size2[lo:hi].T)
-        out[lo:hi] = _volume_chunk(R, c, a, b, method, ws)
+        vol = _volume_chunk(R, c, (0.5 * inv) * s1, (0.5 * inv) * s2, method, ws)
+        out[lo:hi] = vol if normalized else vol * L ** 3
     return out
 
 
 def _iou_flat(R1, t1, s1, R2, t2, s2, method="auto"):
     """IoU ``(N,)`` of validated pairs (layout of :func:`_volume_flat`)."""
-    vol = _volume_flat(R1, t1, s1, R2, t2, s2, method)
-    v1 = s1.prod(axis=1)
-    v2 = s2.prod(axis=1)
+    vol = _volume_flat(R1, t1, s1, R2, t2, s2, method, normalized=True)
+    inv = 1.0 / np.maximum(s1.max(axis=1), s2.max(axis=1))
+    v1 = (s1 * inv[:, None]).prod(axis=1)
+    v2 = (s2 * inv[:, None]).prod(axis=1)
     return np.clip(vol / (v1 + v2 - vol), 0.0, 1.0)
 
 

@@ -27,6 +27,9 @@ from _iou_reference import (
 from metrics import intersection_volume_3d, iou_3d, iou_3d_symmetric
 from metrics import iou as iou_mod
 
+# overflow, division by zero or NaN anywhere in the computation is a bug
+pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
+
 I3 = np.eye(3)
 ORIGIN = np.zeros(3)
 
