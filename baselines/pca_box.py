@@ -50,8 +50,10 @@ Pipeline (:func:`pca_box` on an :class:`~baselines.observation.Observation`,
      the principal axis of the screen's footprint (a thin wide strip, even when the base is
      deeper than wide), ``+z`` points from the screen towards the base (the display faces
      ``+z``); extents are robust percentiles of the footprint along those axes; if the footprint
-     is far too shallow (only the screen was seen), the box depth is the prior's
-     (``laptop_depth_ratio`` x width), extending to the front.
+     is too shallow (only the screen was seen), the box depth is the prior's
+     (``laptop_depth_ratio`` x width), extending to the front; if the object is flat (only the
+     base was seen), the hinge is the base's long side, the display is assumed to face the
+     camera and the height is the prior's (``laptop_height_ratio`` x width).
    - *camera*: the body's upper part (above ``camera_top_frac`` of the height, above the lens)
      gives the body's footprint; its principal axis is ``x`` (cameras are wider than deep). The
      lens is the part of the footprint sticking out of the body along ``z``; ``+z`` points to
@@ -117,8 +119,9 @@ class PCABoxParams:
     #: prior lens length / body width and handle reach / body diameter (posebench synth means)
     lens_ratio: float = 0.34
     handle_ratio: float = 0.35
-    #: laptop box depth / width (opened laptop, posebench synth mean)
+    #: laptop box depth / width and height / width (opened laptop, posebench synth means)
     laptop_depth_ratio: float = 0.8
+    laptop_height_ratio: float = 0.65
 
 
 @dataclass
@@ -511,17 +514,26 @@ def estimate_box(points: np.ndarray, category: str, support: Support,
             c2 = c
         zdir = None
     elif category == "laptop":
-        screen = h > params.screen_frac * H
-        ax = _major_axis(q[screen]) if screen.sum() >= 30 else _major_axis(q)
-        zdir = _perp(ax)
-        if screen.sum() >= 30 and (~screen).sum() >= 30:
-            if (q[~screen].mean(axis=0) - q[screen].mean(axis=0)) @ zdir < 0:
+        if H < 0.25 * float(np.ptp(q, axis=0).max()):
+            # only the base was seen (the mask lost the screen): the base's long side is the
+            # hinge, the display is assumed to face the camera, the height is the prior's
+            zdir = _perp(_major_axis(q))
+            if zdir @ view > 0:
                 zdir = -zdir
-            info["screen_side"] = "measured"
+            H = params.laptop_height_ratio * float(np.ptp(q @ _perp(zdir)))
+            info.update({"screen": "assumed", "screen_side": "assumed", "height": H})
         else:
-            if zdir @ view > 0:  # assume we look at the display: +z towards the camera
-                zdir = -zdir
-            info["screen_side"] = "assumed"
+            screen = h > params.screen_frac * H
+            ax = _major_axis(q[screen]) if screen.sum() >= 30 else _major_axis(q)
+            zdir = _perp(ax)
+            if screen.sum() >= 30 and (~screen).sum() >= 30:
+                if (q[~screen].mean(axis=0) - q[screen].mean(axis=0)) @ zdir < 0:
+                    zdir = -zdir
+                info["screen_side"] = "measured"
+            else:
+                if zdir @ view > 0:  # assume we look at the display: +z towards the camera
+                    zdir = -zdir
+                info["screen_side"] = "assumed"
         xdir = None
     elif category == "camera":
         top = h > params.camera_top_frac * H
@@ -550,7 +562,7 @@ def estimate_box(points: np.ndarray, category: str, support: Support,
         zlo, zhi = _range(q @ zdir, pct)
         if category == "camera" and info["lens"] == "hidden":
             zlo, zhi = lo_b, hi_b + params.lens_ratio * (xhi - xlo)
-        if category == "laptop" and zhi - zlo < 0.6 * params.laptop_depth_ratio * (xhi - xlo):
+        if category == "laptop" and zhi - zlo < 0.8 * params.laptop_depth_ratio * (xhi - xlo):
             # only the screen was seen (the base is cut off the mask or hidden): the base
             # extends to the front (+z) of the screen's back edge by the prior's depth
             zhi = zlo + params.laptop_depth_ratio * (xhi - xlo)

@@ -16,7 +16,9 @@ Pipeline (:func:`prior_icp`):
 3. **Scaled ICP** from each start, for at most ``iterations`` rounds: closest model point of every
    observed point (``scipy.spatial.cKDTree`` on the posed model; observed-to-model is the right
    direction for a partial view: every seen point lies on the object, not every model point is
-   seen), the worst ``1 - trim`` of the pairs dropped, then a per-iteration Umeyama similarity
+   seen), the worst ``1 - trim`` of the pairs dropped (default none: the points are already
+   cleaned, and trimming the silhouette pairs of a too small model biases the scale down),
+   then a per-iteration Umeyama similarity
    (:func:`metrics.umeyama`): rotation, translation and a uniform scale, kept within
    ``scale_range`` of the start's (the start's size was measured on the silhouette and the
    plane; a one-sided fit of a mean shape to a partial view tends to shrink it). With an
@@ -71,7 +73,7 @@ class ICPParams:
     iterations: int = 25
     max_obs_points: int = 1200
     model_points: int = 1536
-    trim: float = 0.9
+    trim: float = 1.0
     symmetric: bool = False
     visible_trim: float = 0.8
     truncation: float = 0.015
@@ -79,7 +81,7 @@ class ICPParams:
     silhouette_weight: float = 1.0
     max_aniso: float = 1.5
     scale: bool = True
-    scale_range: tuple | None = (0.9, 1.1)
+    scale_range: tuple | None = (0.95, 1.05)
     per_axis: bool = False
     upright: bool = True
     tol: float = 1e-5
