@@ -1,18 +1,18 @@
-"""RePoNet's learning objectives (paper: Sec. 3.2, Eqs. 4-9, and the supplementary regulariser).
+"""RePoNet's learning objectives (paper: Sec. 3.2, Eqs. 3-9, and the supplementary regulariser).
 
 Per-sample terms (each returns ``(B,)``):
 
 * :func:`rotation_loss` -- the point-matching rotation loss ``L_R = avg_x ||R x - R* x||_2`` over
-  the object's model points (Eq. 6), symmetry aware: for objects with a continuous symmetry about
+  the object's model points (Eq. 5), symmetry aware: for objects with a continuous symmetry about
   their y axis (bottle, bowl, can) ``R*`` is replaced by the member of ``{R* R_y(theta)}`` closest
   to ``R`` (:func:`closest_symmetric_rotation`, closed form), so the loss ignores the rotation
   about y exactly (the PoseCNN / GDR-Net strategy of a minimum over the symmetry group, taken in
   the continuum limit). An up/down flip is not forgiven.
-* :func:`pose_loss` -- Eq. (5), ``L_pose = L_R + L_center + L_z + L_S`` with L1 on the image-plane
+* :func:`pose_loss` -- Eq. (4), ``L_pose = L_R + L_center + L_z + L_S`` with L1 on the image-plane
   centre (in box-normalised units, i.e. on the head's offset ``(d_x, d_y)``), on ``t_z`` (metres)
   and on the scale ``S`` (metres).
-* :func:`nocs_loss` -- Eq. (7), smooth-L1 between predicted and ground-truth NOCS coordinates.
-* :func:`chamfer_loss` -- Eq. (8), the symmetric Chamfer distance (squared distances) between the
+* :func:`nocs_loss` -- Eq. (6), smooth-L1 between predicted and ground-truth NOCS coordinates.
+* :func:`chamfer_loss` -- Eq. (7), the symmetric Chamfer distance (squared distances) between the
   deformed prior and the ground-truth model, averaged over each point set.
 * :func:`neg_iou_loss` -- the silhouette matching loss ``1 - IoU`` of the soft rendered mask and
   the observed mask.
@@ -96,7 +96,7 @@ def _orbit_objective(theta: torch.Tensor, a: torch.Tensor, b: torch.Tensor, floo
 def closest_symmetric_rotation(R: torch.Tensor, R_gt: torch.Tensor, points: torch.Tensor,
                                iters: int = 8) -> torch.Tensor:
     """The member ``R_gt R_y(theta*)`` of the ground truth's symmetry orbit closest to ``R`` in the
-    sense of Eq. (6): ``theta*`` minimises ``f(theta) = avg_x ||R x - R_gt R_y(theta) x||``.
+    sense of Eq. (5): ``theta*`` minimises ``f(theta) = avg_x ||R x - R_gt R_y(theta) x||``.
 
     Start: the minimiser of the *squared* distances, in closed form: with ``N = R_gt^T R C`` and
     ``C = sum_x x x^T`` the sum is ``const - 2 tr(R_y(theta)^T N)``, and
@@ -140,7 +140,7 @@ def closest_symmetric_rotation(R: torch.Tensor, R_gt: torch.Tensor, points: torc
 
 
 def rotation_loss(R: torch.Tensor, R_gt: torch.Tensor, points: torch.Tensor, symmetric=None) -> torch.Tensor:
-    """Point-matching rotation loss ``avg_x ||R x - R* x||_2`` (Eq. 6), ``(B,)``.
+    """Point-matching rotation loss ``avg_x ||R x - R* x||_2`` (Eq. 5), ``(B,)``.
 
     Args:
         R, R_gt: ``(B, 3, 3)``.
@@ -160,7 +160,7 @@ def rotation_loss(R: torch.Tensor, R_gt: torch.Tensor, points: torch.Tensor, sym
 
 def pose_targets(R: torch.Tensor, t: torch.Tensor, scale: torch.Tensor, K: torch.Tensor, box: torch.Tensor,
                  z_ref: torch.Tensor, s_ref: torch.Tensor) -> dict:
-    """Ground-truth values of the heads' quantities (inverting Eq. 2 and the parameterisation of
+    """Ground-truth values of the heads' quantities (inverting Eq. 3 and the parameterisation of
     :mod:`reponet.pose_net`).
 
     Args:
@@ -182,7 +182,7 @@ def pose_targets(R: torch.Tensor, t: torch.Tensor, scale: torch.Tensor, K: torch
 
 
 def pose_loss(out: dict, target: dict, points: torch.Tensor, symmetric=None) -> dict:
-    """The disentangled pose loss (Eq. 5), per sample.
+    """The disentangled pose loss (Eq. 4), per sample.
 
     Args:
         out: model output (uses ``R``, ``center_offset``, ``t_z``, ``scale``).
@@ -202,7 +202,7 @@ def pose_loss(out: dict, target: dict, points: torch.Tensor, symmetric=None) -> 
 
 
 def nocs_loss(pred: torch.Tensor, gt: torch.Tensor, beta: float = 0.1) -> torch.Tensor:
-    """Smooth-L1 NOCS loss (Eq. 7): ``(B, N, 3)`` each -> ``(B,)``, the mean over points of the sum
+    """Smooth-L1 NOCS loss (Eq. 6): ``(B, N, 3)`` each -> ``(B,)``, the mean over points of the sum
     over the three coordinates of ``0.5 d^2 / beta`` if ``|d| < beta`` else ``|d| - 0.5 beta``."""
     d = (pred - gt).abs()
     per = torch.where(d < beta, 0.5 * d * d / beta, d - 0.5 * beta)
@@ -210,7 +210,7 @@ def nocs_loss(pred: torch.Tensor, gt: torch.Tensor, beta: float = 0.1) -> torch.
 
 
 def chamfer_loss(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Symmetric Chamfer distance (Eq. 8, with means instead of sums): ``a (B, M, 3)``, ``b (B, P, 3)``
+    """Symmetric Chamfer distance (Eq. 7, with means instead of sums): ``a (B, M, 3)``, ``b (B, P, 3)``
     (or ``(P, 3)``) -> ``(B,)`` ``mean_x min_y ||x - y||^2 + mean_y min_x ||x - y||^2``."""
     if b.dim() == 2:
         b = b.unsqueeze(0).expand(a.shape[0], -1, -1)

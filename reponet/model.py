@@ -43,12 +43,12 @@ OUTPUT_KEYS = {
     "center": "(B, 2) projected object centre (o_x, o_y), pixels of the original image",
     "depth_offset": "(B,) raw depth head output d_z (t_z = z_ref + s_ref d_z)",
     "t_z": "(B,) object centre depth, metres",
-    "T": "(B, 3) translation T = t_z K^-1 [o_x, o_y, 1] (Eq. 2), metres",
+    "T": "(B, 3) translation T = t_z K^-1 [o_x, o_y, 1] (Eq. 3), metres",
     "log_scale": "(B,) raw scale head output d_s (S = s_ref exp(d_s))",
     "scale": "(B,) NOCS scale S (tight box diagonal), metres",
     "z_ref": "(B,) mean depth of the observed points",
     "s_ref": "(B,) spread of the observed points (reference scale)",
-    "deltas": "(B, M, 3) per-vertex deformation M_delta (Eq. 3), prior frame",
+    "deltas": "(B, M, 3) per-vertex deformation M_delta (Eq. 2), prior frame",
     "shape": "(B, M, 3) deformed prior M + M_delta, NOCS-normalised object frame",
     "verts_cam": "(B, M, 3) S R shape + T, camera frame, metres (what gets rendered)",
 }
@@ -133,7 +133,7 @@ class RePoNet(nn.Module):
                 (centred, unit box diagonal).
             K: ``(3, 3)`` or ``(B, 3, 3)`` pixel intrinsics of the original image.
             box: ``(B, 4)`` the detection box ``[x1, y1, x2, y2]`` (pixels of the original image)
-                whose centre approximates the projected object centre (Eq. 2).
+                whose centre approximates the projected object centre (Eq. 3).
 
         Returns:
             A dict with the keys of :data:`OUTPUT_KEYS`.

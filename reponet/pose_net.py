@@ -1,6 +1,6 @@
 """Pose Network: the implicit NOCS function and the pose heads.
 
-Paper: Sec. 3.1 "Pose Network", Eq. (1) (implicit NOCS function), Eq. (2) (translation from the
+Paper: Sec. 3.1 "Pose Network", Eq. (1) (implicit NOCS function), Eq. (3) (translation from the
 image-plane centre and the depth) and the supplementary "Architecture Details":
 
 * ``Phi_nocs([f_rgbd^i, maxpool(f_cate), p^i]) = p_nocs^i``: an MLP with widths (512, 256, 3) over
@@ -17,9 +17,9 @@ detection box, ``z_ref`` the mean depth of the observed points and ``s_ref`` the
 (:func:`reference_scale`):
 
 * rotation: a quaternion ``(w, x, y, z)`` (scalar first), normalised;
-* centre: ``o = c + (d_x w, d_y h)`` (``(d_x, d_y)`` is the box-normalised offset, Eq. (2)'s
+* centre: ``o = c + (d_x w, d_y h)`` (``(d_x, d_y)`` is the box-normalised offset, Eq. (3)'s
   approximation ``o ~ c`` is the zero offset), depth ``t_z = z_ref + s_ref d_z``, and
-  ``T = t_z K^-1 [o_x, o_y, 1]^T`` (Eq. 2);
+  ``T = t_z K^-1 [o_x, o_y, 1]^T`` (Eq. 3);
 * scale: ``S = s_ref exp(d_s)``, the NOCS scale (diagonal of the tight box), so that
   ``x_obj = S (p_nocs - 0.5)``.
 
@@ -172,7 +172,7 @@ def _K_parts(K: torch.Tensor, B: int, like: torch.Tensor):
 
 
 def backproject_center(o: torch.Tensor, t_z: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
-    """Eq. (2): ``T = t_z K^-1 [o_x, o_y, 1]^T``. ``o (B, 2)`` pixels, ``t_z (B,)``, ``K (B, 3, 3)``
+    """Eq. (3): ``T = t_z K^-1 [o_x, o_y, 1]^T``. ``o (B, 2)`` pixels, ``t_z (B,)``, ``K (B, 3, 3)``
     or ``(3, 3)`` (pinhole: upper triangular, ``K[2, 2] = 1``) -> ``(B, 3)``."""
     fx, s, cx, fy, cy = _K_parts(K, o.shape[0], o)
     y = (o[:, 1] - cy) / fy

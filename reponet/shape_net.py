@@ -1,4 +1,4 @@
-"""Shape Network: the implicit deformation function (paper: Sec. 3.1 "Shape Network", Eq. 3, and
+"""Shape Network: the implicit deformation function (paper: Sec. 3.1 "Shape Network", Eq. 2, and
 the supplementary "Architecture Details").
 
 ``Phi_deform([f_cate^i, maxpool(f_rgbd), m^i]) = m_delta^i`` for every prior vertex ``m^i``: an MLP
@@ -22,7 +22,7 @@ __all__ = ["ImplicitDeformation"]
 
 
 class ImplicitDeformation(nn.Module):
-    """The implicit deformation function ``Phi_deform`` (Eq. 3); returns the offsets ``M_delta``."""
+    """The implicit deformation function ``Phi_deform`` (Eq. 2); returns the offsets ``M_delta``."""
 
     def __init__(self, prior_channels: int, rgbd_channels: int, hidden=(512, 256), implicit: bool = True,
                  init_scale: float = 0.01):

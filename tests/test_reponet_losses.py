@@ -65,7 +65,7 @@ def test_paper_weights_are_the_defaults():
 
 
 def rotation_loss_reference(R, R_gt, pts):
-    """Eq. (6) literally: the mean over the model points of ||R x - R* x||."""
+    """Eq. (5) literally: the mean over the model points of ||R x - R* x||."""
     out = []
     for b in range(R.shape[0]):
         out.append(np.mean([np.linalg.norm(R[b] @ x - R_gt[b] @ x) for x in pts[b]]))
