@@ -11,9 +11,9 @@ Pipeline (:func:`pca_box` on an :class:`~baselines.observation.Observation`,
 2. **Outliers**: (a) depth gate: points farther than the category's plausible extent from the
    median depth (background seen through a dilated mask); (b) clusters: a radius graph
    (``cluster_radius`` or 4x the median point spacing) keeps the largest component and those
-   holding at least ``cluster_min_frac`` of the points (a laptop whose mask misses the hinge stays whole,
-   background slivers go) and lie within ``cluster_gap`` of the largest one (a neighbouring object
-   that the mask includes goes); (c) statistical outliers: mean distance to the ``knn`` nearest
+   holding at least ``cluster_min_frac`` of the points within ``cluster_gap`` of it (a laptop
+   whose mask misses the hinge stays whole; background slivers and a neighbouring object that
+   the mask includes go); (c) statistical outliers: mean distance to the ``knn`` nearest
    neighbours above mean + ``sor_std`` std (flying pixels at depth edges).
 3. **Up axis from the supporting plane**: objects in Wild6D (and ``synth``) stand on a table,
    and the depth image sees the table around the object. A RANSAC plane is fitted to the depth
@@ -27,25 +27,28 @@ Pipeline (:func:`pca_box` on an :class:`~baselines.observation.Observation`,
    axis for elongated categories (bottle, can) when that axis is within 45 degrees of it; the
    bottom is then the lowest visible point (so the height is underestimated when the bottom is
    hidden).
-4. **Height**: the ``top_percentile`` of the heights above the plane.
+4. **Mask growing** (:func:`grow_mask_points`, observations only): ``grow_rounds`` times, the
+   pixels within ``grow_px`` of the mask whose point lies above the plane and within
+   ``grow_dist`` of the object join it (a segmenter's eroded mask makes every width too small).
+   **Height**: the ``top_percentile`` of the heights above the plane.
 5. **Footprint** (points projected on the plane), per category:
 
    - *bottle, bowl, can* (surfaces of revolution, axis = y): a camera sees at most the near half
      of the side wall, so the centroid of the points is biased towards the camera and the
      footprint's PCA extents are wrong along the viewing direction. The diameter is the
-     silhouette's width across the viewing direction (the tangent points are always seen; the
-     mask is first grown by depth, since a segmenter's eroded mask makes every width too
-     small), and a circle (:func:`fit_circle_ransac`, radius within 15 % of that width) places
+     silhouette's width across the viewing direction (the tangent points are always seen), and
+     a circle (:func:`fit_circle_ransac`, radius within 15 % of that width) places
      the centre: through the *near outline* of the footprint (the seen side of the widest wall;
      a bottle's or can's far side shows its shoulder, not the wall) and, for bowls and mugs,
      also through its outline (the rim seen from above). Size ``(2r, H, 2r)``; ``x`` is the
      horizontal direction perpendicular to the viewing ray (arbitrary for a symmetric object;
      the protocols do not penalise it).
-   - *mug*: the body circle as above (the trimmed fit ignores the handle's hull vertices), then
-     the handle: footprint points clearly outside the body circle. If there are enough of them,
+   - *mug*: the body circle as above (the RANSAC tolerates the handle's points outside it),
+     then the handle: footprint points clearly outside the body circle at mid heights. If there are enough of them,
      ``+x`` points at their mean direction and the box reaches their (robust) farthest point. If
      not, the handle is most likely hidden behind the body: ``+x`` points away from the camera
-     and the reach is the prior's (``handle_ratio`` x body diameter).
+     and the reach is the prior's (``handle_ratio`` x body diameter); a seen reach is capped at
+     twice that.
    - *laptop*: the screen is the part above ``screen_frac`` of the height; the hinge (``x``) is
      the principal axis of the screen's footprint (a thin wide strip, even when the base is
      deeper than wide), ``+z`` points from the screen towards the base (the display faces

@@ -6,8 +6,10 @@ NOCS canonical frame, metres, centred on its tight box); its surface is sampled 
 
 Pipeline (:func:`prior_icp`):
 
-1. The observation is prepared as for ``pca-box`` (:func:`baselines.pca_box.prepare_points`:
-   outliers and table fringe removed, supporting plane) and ``pca-box`` gives the start pose.
+1. The observation is prepared as for ``pca-box`` (:func:`baselines.pca_box.prepare_observation`:
+   outliers and table fringe removed, supporting plane, mask grown by depth) and ``pca-box``
+   gives the start pose. (The prior is posebench's procedural mean shape, also used on real
+   Wild6D data.)
 2. **Starts**: ``yaw_starts`` rotations of the start about its up axis (``R0 @ Ry(2 pi k / K)``;
    one start for bottle, bowl and can, whose yaw does not matter). The prior is first stretched
    per axis to the ``pca-box`` proportions of the first start (anisotropy clamped to
