@@ -1,0 +1,135 @@
+"""The end-to-end demo: the main job of posebench on embedded default data.
+
+1. generate a small ``synth`` wild test split (Wild6D layout, deterministic given the seed);
+2. run the runnable baselines on it (and RePoNet where a trained checkpoint is given);
+3. score every method under the ``exact`` and ``nocs-fixed`` protocols;
+4. print one table per protocol (numbers of different protocols never share a table) and write
+   the score files, tables and plots under ``out``.
+
+Everything is regenerated from scratch on each run; nothing is downloaded.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+#: Methods run by the demo, in table order: (display name, baseline name, options).
+DEMO_METHODS: tuple[tuple[str, str, dict], ...] = (
+    ("pca-box", "pca-box", {}),
+    ("prior-icp", "prior-icp", {}),
+    ("nocs-oracle", "nocs-oracle", {}),
+    ("nocs-oracle-noisy", "nocs-oracle", {"noise": 0.02, "outliers": 0.2}),
+)
+
+#: Protocols the demo scores under, each giving its own table.
+DEMO_PROTOCOLS: tuple[str, ...] = ("exact", "nocs-fixed")
+
+
+@dataclass
+class DemoResult:
+    """What the demo wrote: score files per protocol, tables per protocol, plot files."""
+
+    out: Path
+    scores: dict = field(default_factory=dict)   # protocol -> [score file paths]
+    tables: dict = field(default_factory=dict)   # protocol -> markdown text
+    plots: list = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+
+
+def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int = 4,
+             methods=DEMO_METHODS, protocols=DEMO_PROTOCOLS, progress: bool = True,
+             log=print) -> DemoResult:
+    """Run the demo into ``out`` (replaced if it holds a previous demo).
+
+    Args:
+        out: output folder; ``out/data`` (the generated split), ``out/preds/<method>``,
+            ``out/scores/<method>-<protocol>.json``, ``out/table-<protocol>.md``,
+            ``out/plots/<protocol>/*.png|pdf``.
+        seed: seed of the generator and the baselines.
+        videos, frames: size of the generated split (per category / per video).
+        methods: ``(display name, baseline, options)`` triples.
+        protocols: protocol names.
+        progress: progress bars on stderr.
+        log: where the narration goes.
+    """
+    from baselines.run import run_baseline
+    from posebench.datasets import load_eval_set
+    from posebench.plots import plot_scores
+    from posebench.scoring import dumps, evaluate, to_json
+    from posebench.synth.generate import generate
+    from posebench.tables import build_table, load_scores, render
+
+    out = Path(out)
+    if out.exists():
+        marker = out / "demo.json"
+        if not marker.is_file():
+            from posebench.errors import PosebenchError
+
+            raise PosebenchError("exists and is not a posebench demo folder; refusing to replace it",
+                                 file=out)
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    res = DemoResult(out=out)
+
+    t0 = time.perf_counter()
+    log(f"[1/4] generating a synth wild test split ({videos} videos x {frames} frames per "
+        f"category, seed {seed}) ...")
+    generate(out / "data", preset="wild", split="test", videos=videos, frames=frames, seed=seed,
+             progress=progress)
+    data_root = out / "data" / "test_set"
+    res.seconds["generate"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    log(f"[2/4] running {len(methods)} methods ...")
+    for display, name, options in methods:
+        rep = run_baseline(name, "synth", data_root, out / "preds" / display, seed=seed,
+                           options=dict(options), progress=progress)
+        _rename_method(out / "preds" / display / "meta.json", display)
+        log(f"      {display}: {_summary(rep)}")
+    res.seconds["methods"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    log(f"[3/4] scoring under {', '.join(protocols)} ...")
+    (out / "scores").mkdir()
+    for proto in protocols:
+        paths = []
+        for display, _, _ in methods:
+            evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root)
+            report = to_json(evaluate(evalset, proto, progress=False),
+                             meta=dict(getattr(evalset, "meta", None) or {}, method=display))
+            path = out / "scores" / f"{display}-{proto}.json"
+            path.write_text(dumps(report) + "\n", encoding="utf-8")
+            paths.append(path)
+        res.scores[proto] = paths
+    res.seconds["score"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    log("[4/4] tables and plots ...")
+    for proto in protocols:
+        scores = [load_scores(p) for p in res.scores[proto]]
+        text = render(build_table(scores, layout="custom"), "markdown")
+        res.tables[proto] = text
+        (out / f"table-{proto}.md").write_text(text + "\n", encoding="utf-8")
+        res.plots += plot_scores(scores, out / "plots" / proto)
+    res.seconds["tables_plots"] = time.perf_counter() - t0
+
+    (out / "demo.json").write_text(json.dumps({
+        "seed": seed, "videos": videos, "frames": frames,
+        "methods": [m[0] for m in methods], "protocols": list(protocols),
+        "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
+    }, indent=1) + "\n", encoding="utf-8")
+    return res
+
+
+def _rename_method(meta_path: Path, display: str) -> None:
+    meta = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.is_file() else {}
+    meta["method"] = display
+    meta_path.write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+
+
+def _summary(rep) -> str:
+    return (f"{rep.frames} frames, {rep.predictions} predictions, {len(rep.failures)} failures, "
+            f"{rep.seconds:.1f} s")

@@ -1,0 +1,44 @@
+"""The demo runs end to end on a tiny generated split and writes what it says it writes."""
+import json
+
+import pytest
+
+from posebench.demo import run_demo
+from posebench.errors import PosebenchError
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    methods = (("pca-box", "pca-box", {}), ("nocs-oracle", "nocs-oracle", {}))
+    return run_demo(out, videos=1, frames=2, methods=methods, progress=False, log=lambda *a: None)
+
+
+def test_outputs_exist_and_name_their_protocol(demo):
+    for proto in ("exact", "nocs-fixed"):
+        assert len(demo.scores[proto]) == 2
+        for path in demo.scores[proto]:
+            rep = json.loads(path.read_text())
+            assert rep["protocol"] == proto and rep["dataset"] == "synth"
+            assert rep["predictions_sha256"].startswith("sha256:")
+        table = (demo.out / f"table-{proto}.md").read_text()
+        assert f"Protocol: {proto} for every row" in table
+        assert "pca-box" in table and "nocs-oracle" in table
+    pngs = [p for p in demo.plots if p.suffix == ".png"]
+    assert pngs and all(p.stat().st_size > 5000 for p in pngs)
+    assert json.loads((demo.out / "demo.json").read_text())["methods"] == ["pca-box", "nocs-oracle"]
+
+
+def test_oracle_is_perfect_under_exact(demo):
+    oracle = [p for p in demo.scores["exact"] if p.name.startswith("nocs-oracle")][0]
+    mean = json.loads(oracle.read_text())["metrics"]["mean"]
+    assert min(mean.values()) > 99.0, mean
+
+
+def test_refuses_to_replace_a_foreign_folder(tmp_path):
+    (tmp_path / "precious.txt").write_text("keep me")
+    with pytest.raises(PosebenchError, match="not a posebench demo folder"):
+        run_demo(tmp_path, videos=1, frames=1, progress=False, log=lambda *a: None)
+    assert (tmp_path / "precious.txt").read_text() == "keep me"
