@@ -143,36 +143,29 @@ def _snap(R: np.ndarray):
     """Make box-1/box-2 face-normal pairs within ``_SNAP_SIN`` of parallel exactly parallel.
 
     ``R (3, 3, n)`` relative rotations. An entry ``R[k, m]`` whose column has sine
-    ``< _SNAP_SIN`` with respect to axis ``k`` becomes exactly ``+-1``, the rest of its row and
-    column exactly 0, and the remaining block is re-orthonormalised (Newton-Schulz iterations
-    preserve the exact zeros).
+    ``< _SNAP_SIN`` with respect to axis ``k`` becomes exactly ``+-1`` and the rest of its row and
+    column exactly 0. No re-orthonormalisation is needed: the remaining 2x2 block of an
+    orthonormal matrix is then orthonormal to ``O(_SNAP_SIN^2)``, below the rounding of ``R``.
 
     Returns:
         ``(R, parallel)``: the snapped rotations and the ``(3, 3, n)`` bool mask of exactly
         parallel axis pairs (entry ``+-1`` with exact zeros in its row and column).
     """
-    def parallel_mask(X):
-        sq = X * X
-        return (sq[_NX] + sq[_PV] < _SNAP_SIN ** 2) & (sq > 0.25)
-
-    snap = parallel_mask(R)
-    if snap.any():
-        idx = np.flatnonzero(snap.any(axis=(0, 1)))
-        X = np.moveaxis(R[:, :, idx], -1, 0).copy()  # (ns, 3, 3)
-        eye3 = 3.0 * np.eye(3)
-        for _ in range(3):  # a second snap can appear once the first is exact (90-degree turns)
-            S = np.moveaxis(parallel_mask(np.moveaxis(X, 0, -1)), -1, 0)
-            zero = (S.any(axis=2)[:, :, None] | S.any(axis=1)[:, None, :]) & ~S
-            X[zero] = 0.0
-            X[S] = np.sign(X[S])
-            for _ in range(2):
-                X = 0.5 * (X @ (eye3 - np.swapaxes(X, -1, -2) @ X))
-            X[S] = np.sign(X[S])
-            X[zero] = 0.0
-        R = R.copy()
-        R[:, :, idx] = np.moveaxis(X, 0, -1)
+    snap = _near_parallel(R)
+    if not snap.any():
+        return R, snap                      # no exact parallels either (they would be near)
+    for _ in range(2):  # a second pass catches an axis that becomes parallel after the first
+        zero = (snap.any(axis=1)[:, None] | snap.any(axis=0)[None]) & ~snap
+        R = np.where(zero, 0.0, np.where(snap, np.sign(R), R))
+        snap = _near_parallel(R)
     sq = R * R
     return R, (sq[_NX] + sq[_PV] == 0) & (sq > 0.25)
+
+
+def _near_parallel(X):
+    """``(3, 3, n)`` bool: box-1 axis k and box-2 axis m within ``_SNAP_SIN`` of parallel."""
+    sq = X * X
+    return (sq[_NX] + sq[_PV] < _SNAP_SIN ** 2) & (sq > 0.25)
 
 
 class _Workspace:
@@ -332,7 +325,7 @@ def _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws=None):
     large angles). Line arrays are ``(3k, 3m, 2s, 2sigma, n)``. A zero slope from a clipping
     slab exactly parallel to one of the line's planes is skipped (``keep1``, ``keep2`` resolve
     those plane pairs); other zero slopes are pass/fail tests with tolerance ``tol``.
-    Returns ``(n,)``.
+    Returns ``(contribution (n,), setup)``, the latter the dict of :func:`_cross_setup`.
     """
     n = R.shape[-1]
     g = _cross_setup(R, a, b, cp, ws)
@@ -348,15 +341,13 @@ def _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws=None):
         np.divide(1.0, S, out=inv)
         np.abs(inv, out=hw)
         hw *= bound
-    q = g["Ag"]
-    q *= inv
+    q = _scratch(ws, "c_q", S.shape)
+    np.multiply(g["Ag"], inv, out=q)
     np.negative(q, out=q)                         # d center / d gamma, (4, 3, 3, n)
     E = _scratch(ws, "c_E", (4, 3, 3, 2, n))
     np.multiply(g0[None], q[:, :, :, None], out=E)
-    C = g["A0"]
-    C *= inv[2:]
-    D = g["A1"]
-    D *= inv[2:]
+    C = g["A0"] * inv[2:]
+    D = g["A1"] * inv[2:]
     E[2:, :, :, 0] -= C + D
     E[2:, :, :, 1] -= C - D
     Fpm = _scratch(ws, "c_F", (4, 3, 3, 1, 2, n))
@@ -393,7 +384,7 @@ def _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws=None):
     w *= (g["f2"] * sgn)[:, :, None, None]
     w -= d                                        # = w / (s sigma)
     Z = _SIGN_PROD[None, :, :, None] * keep2.transpose(1, 0, 2)[:, None]  # (3m, 2s, 2sig, n)
-    return np.einsum("kmabn,kmabn,mabn->n", hi, w, Z) / 6.0
+    return np.einsum("kmabn,kmabn,mabn->n", hi, w, Z) / 6.0, g
 
 
 def _cross_resolved(snap):
@@ -403,36 +394,48 @@ def _cross_resolved(snap):
     return np.stack((snap[_NX], snap[_PV], snap[:, _NX], snap[:, _PV]))
 
 
-def _degenerate(R, c, a, b, cp, snap, tol, lscale):
+def _degenerate(R, c, a, b, cp, snap, tol, lscale, g):
     """Pairs with a line running within a hair of a third plane at a grazing angle.
 
     Such lines make the edge formula all-or-nothing (three planes through one line, a plane
     nearly containing an edge); those pairs are recomputed by face clipping. Exactly parallel
     (snapped) plane pairs are handled exactly and do not count. Near-parallel plane pairs that
-    were not snapped (``_SNAP_SIN <= sin < _GRAZE``) always count. Returns ``(n,)`` bool.
+    were not snapped (``_SNAP_SIN <= sin < _GRAZE``) always count. ``g`` is the
+    :func:`_cross_setup` of these pairs. Only the grazing (line, slab) combinations are
+    evaluated: the line's coordinate in the slab's frame at ``t = 0`` must be within
+    ``4 lscale |slope| + tol`` of the slab's boundary. Returns ``(n,)`` bool.
     """
     flag = np.zeros(a.shape[-1], dtype=bool)
-    RT = np.ascontiguousarray(R.transpose(1, 0, 2))
-    # edges of box 1 (along j) against box-2 slab m, edges of box 2 against box-1 slab k
+    # edges of box 1 (along j) against box-2 slab m, edges of box 2 against box-1 slab k:
+    # coordinate m at t = 0 is off_m +- M[j+1, m] own_{j+1} +- M[j+2, m] own_{j+2}
     for M, own, oth, off, oth_snapped in ((R, a, b, cp, snap.any(axis=0)),
-                                          (RT, b, a, c, snap.any(axis=1))):
-        small = (np.abs(M) < _GRAZE) & ~((M == 0) & oth_snapped[None])
-        if small.any():
-            gap = np.abs(np.abs(_edge_starts(M, own, off)) - oth[None, None, None])
-            lim = 4.0 * lscale * np.abs(M) + tol
-            flag |= (small[:, None, None] & (gap <= lim[:, None, None])).any(axis=(0, 1, 2, 3))
-    g = _cross_setup(R, a, b, cp)
+                                          (R.transpose(1, 0, 2), b, a, c, snap.any(axis=1))):
+        j, m, p = np.nonzero((np.abs(M) < _GRAZE) & ~((M == 0) & oth_snapped[None]))
+        if j.size:
+            pk = M[_NX[j], m, p] * own[_NX[j], p]
+            pl = M[_PV[j], m, p] * own[_PV[j], p]
+            y0 = off[m, p][:, None, None] + _SIGN_PROD[0][None, :, None] * pk[:, None, None] \
+                + _SIGN_PROD[0][None, None, :] * pl[:, None, None]
+            lim = 4.0 * lscale[p] * np.abs(M[j, m, p]) + tol[p]
+            hit = (np.abs(np.abs(y0) - oth[m, p][:, None, None]) <= lim[:, None, None])
+            flag[p[hit.any(axis=(1, 2))]] = True
     ok = ~g["par"]
     flag |= (ok & (g["sin2"] < _GRAZE * _GRAZE)).any(axis=(0, 1))
-    small = (np.abs(g["S"]) < _GRAZE) & ok[None] & ~_cross_resolved(snap)           # (4, 3, 3, n)
-    if small.any():
-        gam = np.concatenate((g["g0"][:, :, :, None] + b[None, :, None, None],
-                              g["g0"][:, :, :, None] - b[None, :, None, None]), axis=3)
-        A = gam[None] * g["Ag"][:, :, :, None, None]                  # (4, 3, 3, 2s, 2sig, n)
-        A[2:] += (g["A0"][:, :, :, None] + np.stack((g["A1"], -g["A1"]), axis=3))[:, :, :, :, None]
-        gap = np.abs(np.abs(A) - g["bound"][:, :, :, None, None])
-        lim = (4.0 * lscale * np.abs(g["S"]) + tol)[:, :, :, None, None]
-        flag |= (small[:, :, :, None, None] & (gap <= lim)).any(axis=(0, 1, 2, 3, 4))
+    # cross lines: coordinate at t = 0 is gamma Ag (+ A0 + s A1 for box-2 slabs),
+    # gamma = g0[s] + sigma b_m
+    ci, k, m, p = np.nonzero((np.abs(g["S"]) < _GRAZE) & ok[None] & ~_cross_resolved(snap))
+    if ci.size:
+        gam = g["g0"][k, m, :, p][:, :, None] + _SIGN_PROD[0][None, None, :] * b[m, p][:, None, None]
+        A = gam * g["Ag"][ci, k, m, p][:, None, None]                    # (K, 2s, 2sigma)
+        two = ci >= 2
+        if two.any():
+            i2 = ci[two] - 2
+            A[two] += (g["A0"][i2, k[two], m[two], p[two]][:, None]
+                       + _SIGN_PROD[0][None, :] * g["A1"][i2, k[two], m[two], p[two]][:, None]
+                       )[:, :, None]
+        lim = 4.0 * lscale[p] * np.abs(g["S"][ci, k, m, p]) + tol[p]
+        hit = np.abs(np.abs(A) - g["bound"][ci, k, m, p][:, None, None]) <= lim[:, None, None]
+        flag[p[hit.any(axis=(1, 2))]] = True
     return flag
 
 
@@ -575,7 +578,8 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
         RT = np.ascontiguousarray(R.transpose(1, 0, 2))
         vol = _edge_lines(R, a, b, cp, H1, keep1, snap.any(axis=0), tol, ws)
         vol += _edge_lines(RT, b, a, c, H2, keep2, snap.any(axis=1), tol, ws)
-        vol += _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws)
+        v3, g = _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws)
+        vol += v3
         if method == "auto":
             # grazing constraints need a closer look (entries of R near 0, except exact zeros
             # in a snapped row and column, which are exact parallels)
@@ -584,7 +588,8 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
             if sus.any():
                 s = np.flatnonzero(sus)
                 f = s[_degenerate(R[:, :, s], c[:, s], a[:, s], b[:, s], cp[:, s],
-                                  snap[:, :, s], tol[s], lscale[s])]
+                                  snap[:, :, s], tol[s], lscale[s],
+                                  {key: v[..., s] for key, v in g.items()})]
                 if f.size:
                     vol[f] = _clip_faces(R[:, :, f], c[:, f], a[:, f], b[:, f], cp[:, f],
                                          H1[:, :, f], H2[:, :, f], keep1[:, :, f], keep2[:, :, f])

@@ -74,7 +74,7 @@ def realistic_pairs(n, seed):
 
 SPECIAL_ROTATIONS = [I3, rot("z", 90), rot("x", 90), rot("y", 180), rot("z", 45), rot("x", -45),
                      rot("zyx", [90, 90, 0]), Rotation.from_rotvec([1, 1, 1]).as_matrix(),
-                     rot("y", 1e-12), rot("z", 1e-7)]
+                     rot("y", 1e-12), rot("z", 1e-7), rot("x", 1e-3)]
 
 quaternions = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 4).filter(
     lambda q: sum(x * x for x in q) > 1e-2)
@@ -89,13 +89,24 @@ boxes = st.tuples(rotations, centres, extents)
 PROP = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+def invariance_tol(R1, R2):
+    """1e-9, except in the documented ill-conditioned band: two faces between ~1e-9 and 1e-6 rad
+    from parallel (docs/metrics.md, "Precision"), where float64 evaluations of the same geometry
+    in different frames may differ by up to ~1e-7 for the extents used here."""
+    R = np.swapaxes(R1, -1, -2) @ R2
+    sq = R * R
+    sin = np.sqrt(np.maximum(sq.sum(axis=-2, keepdims=True) - sq, 0.0))  # per (k, m) pair
+    band = np.any((sin > 1e-10) & (sin < 1e-5))
+    return 1e-6 if band else 1e-9
+
+
 @PROP
 @given(boxes, boxes)
 def test_symmetric_in_arguments_and_bounded(b1, b2):
     v12 = iou_3d(*b1, *b2)
     v21 = iou_3d(*b2, *b1)
     assert np.isfinite(v12) and 0.0 <= v12 <= 1.0
-    assert abs(v12 - v21) <= 1e-9
+    assert abs(v12 - v21) <= invariance_tol(b1[0], b2[0])
     vol = intersection_volume_3d(*b1, *b2)
     v1, v2 = np.prod(b1[2]), np.prod(b2[2])
     assert 0.0 <= vol <= min(v1, v2) * (1 + 1e-12)
@@ -107,7 +118,7 @@ def test_symmetric_in_arguments_and_bounded(b1, b2):
 def test_invariant_under_common_rigid_motion(b1, b2, Q, u):
     (R1, t1, s1), (R2, t2, s2) = b1, b2
     moved = iou_3d(Q @ R1, Q @ t1 + u, s1, Q @ R2, Q @ t2 + u, s2)
-    assert abs(moved - iou_3d(*b1, *b2)) <= 1e-9
+    assert abs(moved - iou_3d(*b1, *b2)) <= invariance_tol(R1, R2)
 
 
 @PROP
@@ -115,10 +126,11 @@ def test_invariant_under_common_rigid_motion(b1, b2, Q, u):
 def test_invariant_under_uniform_scaling(b1, b2, lam):
     (R1, t1, s1), (R2, t2, s2) = b1, b2
     scaled = iou_3d(R1, lam * t1, lam * s1, R2, lam * t2, lam * s2)
-    assert abs(scaled - iou_3d(*b1, *b2)) <= 1e-9
+    tol = invariance_tol(R1, R2)
+    assert abs(scaled - iou_3d(*b1, *b2)) <= tol
     vol = intersection_volume_3d(R1, lam * t1, lam * s1, R2, lam * t2, lam * s2)
     assert abs(vol - lam ** 3 * intersection_volume_3d(*b1, *b2)) <= (
-        1e-9 * lam ** 3 * min(np.prod(s1), np.prod(s2)))
+        tol * lam ** 3 * min(np.prod(s1), np.prod(s2)))
 
 
 @PROP
