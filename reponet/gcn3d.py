@@ -49,7 +49,8 @@ def knn(points: torch.Tensor, k: int) -> torch.Tensor:
     if not (0 < k < N):
         raise ValueError(f"knn needs 0 < k < N, got k={k}, N={N}")
     d = torch.cdist(points, points)
-    eye = torch.eye(N, dtype=torch.bool, device=points.device)
+    ar = torch.arange(N, device=points.device)
+    eye = ar[:, None] == ar[None, :]          # (not torch.eye(bool): onnxruntime lacks it)
     d = d.masked_fill(eye, float("inf"))
     return d.topk(k, dim=-1, largest=False).indices
 
@@ -80,8 +81,8 @@ class SurfaceConv(nn.Module):
     def forward(self, idx: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
         B, N, _ = idx.shape
         dirs = neighbor_directions(points, idx)                         # (B, N, k, 3)
-        theta = F.relu(dirs @ F.normalize(self.directions, dim=0))      # (B, N, k, S*K)
-        theta = theta.max(dim=2).values                                 # (B, N, S*K)
+        # max_m relu(x_m) = relu(max_m x_m): take the max first, on the larger tensor only
+        theta = F.relu((dirs @ F.normalize(self.directions, dim=0)).max(dim=2).values)   # (B, N, S*K)
         return theta.view(B, N, self.support, self.kernels).sum(dim=2)
 
 
