@@ -20,16 +20,19 @@ __all__ = ["PyramidPooling", "Upsample2x", "PSPNet", "gather_pixels"]
 
 class PyramidPooling(nn.Module):
     """Pyramid pooling module: average-pool to each ``bin x bin`` grid, reduce to
-    ``c_in / len(bins)`` channels (1x1 conv, BN, ReLU), upsample bilinearly back, concatenate with
-    the input and fuse with a 3x3 conv (BN, ReLU). ``(B, c_in, h, w) -> (B, c_out, h, w)``."""
+    ``c_in / len(bins)`` channels (1x1 conv with bias, ReLU), upsample bilinearly back, concatenate
+    with the input and fuse with a 3x3 conv (BN, ReLU). ``(B, c_in, h, w) -> (B, c_out, h, w)``.
+
+    The pooled branches have no batch norm (as in the DenseFusion-lineage PSPNet): the 1x1 bin
+    holds a single value per channel and image, so batch norm there would fail for a batch of one.
+    """
 
     def __init__(self, c_in: int, c_out: int, bins=(1, 2, 3, 6)):
         super().__init__()
         self.bins = tuple(int(b) for b in bins)
         c_red = max(1, c_in // len(self.bins))
         self.stages = nn.ModuleList(
-            nn.Sequential(nn.AdaptiveAvgPool2d(b), nn.Conv2d(c_in, c_red, 1, bias=False),
-                          nn.BatchNorm2d(c_red), nn.ReLU(inplace=True))
+            nn.Sequential(nn.AdaptiveAvgPool2d(b), nn.Conv2d(c_in, c_red, 1), nn.ReLU(inplace=True))
             for b in self.bins
         )
         self.fuse = nn.Sequential(

@@ -370,7 +370,8 @@ def soft_silhouette(
         max_pairs: bound on the (triangle, pixel) pairs processed at once (memory bound).
 
     Returns:
-        ``(B, H, W)`` coverage probability in ``[0, 1]``, same dtype as ``verts``.
+        ``(B, H, W)`` coverage probability in ``[0, 1]``, same dtype as ``verts``; differentiable
+        (first order) with respect to ``verts``.
 
     Convention: see the module docstring (OpenCV camera, pixel centres at integers, NDC spanning
     ``[-1, 1]`` along each image axis).

@@ -113,7 +113,16 @@ def test_tiny_forward_shapes_and_render():
         torch.testing.assert_close(out1[k], out2[k], rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.slow
+def test_a_batch_of_one_trains():
+    torch.manual_seed(5)
+    model = RePoNet("tiny").train()
+    b = toy_batch(model.config, n=1)
+    prior, faces = prior_mesh()
+    out = run(model, b, prior)
+    neg_iou_loss(model.render(out, faces, b["K"], b["box"]), b["mask"]).sum().backward()
+    assert float(model.psp.encoder.stem[0].weight.grad.abs().max()) > 0
+
+
 def test_paper_preset_builds_and_runs_one_forward_pass(record_property):
     torch.manual_seed(0)
     cfg = get_config("paper")
