@@ -26,7 +26,7 @@ from reponet.losses import (  # noqa: E402
     rotation_y,
     symmetric_flags,
 )
-from reponet.pose_net import assemble_pose, quaternion_to_matrix  # noqa: E402
+from reponet.pose_net import assemble_pose  # noqa: E402
 from reponet.render import crop_intrinsics, soft_silhouette  # noqa: E402
 from reponet.toydata import look_rotation, standin_prior  # noqa: E402
 

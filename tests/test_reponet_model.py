@@ -2,8 +2,6 @@
 switches, Eq. (3), and the parts (3D-GCN layers, backbone, PSPNet) against slow loop references."""
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 

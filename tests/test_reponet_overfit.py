@@ -94,18 +94,21 @@ def test_tiny_model_overfits_a_handful_of_synth_crops():
     v, f = standin_prior(1024)
     prior, faces = torch.tensor(v, dtype=torch.float32), torch.tensor(f)
     model = RePoNet(cfg)
+    steps = 150
     opt = torch.optim.Adam(model.parameters(), lr=2e-3)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps, eta_min=1e-4)
     labelled = torch.ones(n, dtype=torch.bool)
     sym = symmetric_flags([category] * n)
     assert bool(sym.all())
     history = []
-    for _ in range(150):
+    for _ in range(steps):
         out = model(b["rgb"], b["points"], b["choose"], prior, b["K"], b["box"])
         sil = model.render(out, faces, b["K"], b["box"])
         loss, parts = reponet_loss(out, b, sil, b["mask"], labelled, sym, cfg.loss)
         opt.zero_grad()
         loss.backward()
         opt.step()
+        sched.step()
         history.append({k: float(v) for k, v in parts.items()})
     first = history[0]
     last = {k: float(np.mean([h[k] for h in history[-5:]])) for k in first}
