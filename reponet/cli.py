@@ -1,0 +1,201 @@
+"""The ``reponet`` command line: ``train``, ``export``, ``predict`` (``docs/reponet.md``,
+"Training and inference").
+
+    reponet train --config tiny|paper --labelled DIR [DIR ...] [--unlabelled DIR] --category C
+                  --out RUN [--mode semi|sup|syn] [--epochs E] [--seed S] [--resume] ...
+    torchrun --nproc_per_node N -m reponet.cli train ...        (DistributedDataParallel)
+    reponet export --checkpoint RUN --out model.onnx
+    reponet predict --checkpoint RUN|DIR --dataset wild6d|synth --data-root DIR --out PREDS
+                    [--engine onnx|torch] [--categories C ...]
+
+Only ``argparse`` is imported at module level; each command imports its module in ``run``.
+Bad input (a :class:`posebench.errors.PosebenchError`) prints one line ``reponet: error: ...``
+and exits with code 2, no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _positive_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _nonneg_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser(
+        "train", help="train one category's model (semi-supervised, supervised or synthetic-only)",
+        description="Train RePoNet for one category. Under `torchrun --nproc_per_node N -m reponet.cli "
+                    "train ...` the same command trains with DistributedDataParallel (gloo on CPU, "
+                    "nccl on GPUs).")
+    p.add_argument("--config", default="tiny", metavar="PRESET", help="tiny (CPU, default) or paper")
+    p.add_argument("--labelled", nargs="+", required=True, metavar="DIR",
+                   help="labelled root(s): posebench synth --preset camera output (annotations, NOCS "
+                        "maps, meshes)")
+    p.add_argument("--unlabelled", metavar="DIR", default=None,
+                   help="second root: unlabelled videos (synth --preset wild --split train, or the "
+                        "real Wild6D training folders) for --mode semi; a labelled real root for "
+                        "--mode sup; not read by --mode syn")
+    p.add_argument("--category", required=True, metavar="C", help="the category (one model per category)")
+    p.add_argument("--out", required=True, metavar="RUN", help="the run folder (checkpoint, metrics, plot)")
+    p.add_argument("--mode", default="semi", metavar="M",
+                   help="semi (3:1 labelled:unlabelled, Eq. 9; default), sup (every loss on labelled "
+                        "data, Eq. 8) or syn (labelled data only: RePoNet-syn)")
+    p.add_argument("--epochs", type=_positive_int, default=20, metavar="E", help="epochs in total (default 20)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, metavar="S", help="seed (default 0)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue RUN from its last checkpoint (same options; --epochs may grow)")
+    p.add_argument("--batch-size", type=_positive_int, default=None, metavar="B",
+                   help="global batch size (default: 32 for paper, 16 for tiny)")
+    p.add_argument("--ratio", type=_positive_int, default=3, metavar="K",
+                   help="labelled samples per unlabelled sample in a batch (default 3)")
+    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (default 1e-4)")
+    p.add_argument("--lr-step", type=_positive_int, default=10, metavar="E",
+                   help="multiply the learning rate by --lr-gamma every E epochs (default 10)")
+    p.add_argument("--lr-gamma", type=float, default=0.5, metavar="G", help="default 0.5 (halved)")
+    p.add_argument("--steps-per-epoch", type=_positive_int, default=None, metavar="K",
+                   help="cap the steps of every epoch (quick runs)")
+    p.add_argument("--min-points", type=_positive_int, default=50, metavar="N",
+                   help="skip frames with fewer masked depth pixels (default 50)")
+    p.add_argument("--prior", metavar="MESH", default=None,
+                   help="category prior mesh (default: posebench.synth.priors.category_prior)")
+    p.add_argument("--workers", type=_nonneg_int, default=0, metavar="W", help="data loader workers (default 0)")
+    p.add_argument("--threads", type=_positive_int, default=None, metavar="T",
+                   help="torch threads per process (default: available threads / processes)")
+    p.add_argument("--device", default="auto", help="auto (default), cpu or cuda")
+    p.add_argument("--keep-epochs", action="store_true", help="also keep every epoch's weights (RUN/epochs/)")
+    p.add_argument("--force", action="store_true", help="start over in a RUN that already holds a run")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_run_train)
+
+
+def _run_train(args) -> int:
+    from reponet.train import TrainOptions, train
+
+    opts = TrainOptions(
+        category=args.category.strip().lower(), out=args.out, labelled=tuple(args.labelled),
+        unlabelled=args.unlabelled, config=args.config, mode=args.mode.strip().lower(),
+        epochs=args.epochs, seed=args.seed, resume=args.resume, batch_size=args.batch_size,
+        ratio=args.ratio, lr=args.lr, lr_step=args.lr_step, lr_gamma=args.lr_gamma,
+        steps_per_epoch=args.steps_per_epoch, min_points=args.min_points, prior=args.prior,
+        workers=args.workers, threads=args.threads, device=args.device, keep_epochs=args.keep_epochs,
+        force=args.force, progress=not args.quiet)
+    res = train(opts)
+    if res.ddp.get("rank", 0) == 0:
+        for k, c in res.counts.items():
+            skipped = {n[8:]: v for n, v in c.items() if n.startswith("skipped_")}
+            extra = f" (skipped: {', '.join(f'{a} {b}' for a, b in sorted(skipped.items()))})" if skipped else ""
+            print(f"{k}: {c['frames_used']} of {c['frames_listed']} frames used{extra}")
+        for note in res.notes:
+            print(f"note: {note}")
+        if res.ddp.get("world_size", 1) > 1:
+            print(f"ddp: {res.ddp['world_size']} processes ({res.ddp['backend']}), weights identical "
+                  f"across ranks: {res.ddp.get('weights_identical')}")
+        print(res.summary())
+    return 0
+
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="export a checkpoint's inference network to ONNX",
+                       description="Export the NOCS and deformed-prior outputs (what predict uses) to "
+                                   "ONNX with a dynamic batch, and check ONNX Runtime against torch (1e-4).")
+    p.add_argument("--checkpoint", required=True, metavar="RUN", help="a run folder or a checkpoint.pt")
+    p.add_argument("--out", required=True, metavar="FILE.onnx", help="the ONNX file to write")
+    p.add_argument("--threads", type=_positive_int, default=1, metavar="T", help="threads (default 1)")
+    p.add_argument("--force", action="store_true", help="replace an existing file")
+    p.set_defaults(func=_run_export)
+
+
+def _run_export(args) -> int:
+    from reponet.export import export_onnx
+
+    rep = export_onnx(args.checkpoint, args.out, threads=args.threads, overwrite=args.force)
+    print(rep.summary())
+    return 0
+
+
+def _add_predict(sub) -> None:
+    p = sub.add_parser("predict", help="predict every test frame and write standard prediction files",
+                       description="Run RePoNet on the evaluation frames of a Wild6D-layout test set: "
+                                   "NOCS from the network, pose by RANSAC Umeyama, size from the "
+                                   "deformed prior; writes predictions.csv (score, per-image time) "
+                                   "and meta.json.")
+    p.add_argument("--checkpoint", required=True, metavar="RUN",
+                   help="a run folder, checkpoint.pt, exported .onnx, or a folder of them (one per category)")
+    p.add_argument("--dataset", required=True, metavar="D", help="wild6d or synth")
+    p.add_argument("--data-root", required=True, metavar="DIR", help="the test_set/ folder")
+    p.add_argument("--out", required=True, metavar="PREDS", help="the predictions folder to write")
+    p.add_argument("--engine", default="onnx", metavar="E", help="onnx (ONNX Runtime, default) or torch")
+    p.add_argument("--categories", nargs="+", metavar="C", default=None,
+                   help="only these categories (default: every category that has a model)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, metavar="S", help="seed (default 0)")
+    p.add_argument("--size-from", default="prior", metavar="SRC",
+                   help="prior (the deformed prior's proportions, default) or nocs (NOCS extents)")
+    p.add_argument("--inlier-threshold", type=float, default=0.1, metavar="K",
+                   help="RANSAC inlier threshold in NOCS units (default 0.1)")
+    p.add_argument("--threads", type=_positive_int, default=1, metavar="T", help="threads (default 1)")
+    p.add_argument("--limit", type=_positive_int, default=None, metavar="N", help="only the first N frames")
+    p.add_argument("--force", action="store_true", help="replace an existing predictions.csv")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_predict)
+
+
+def _run_predict(args) -> int:
+    from reponet.predict import predict
+
+    rep = predict(args.checkpoint, args.dataset, args.data_root, args.out, engine=args.engine.strip().lower(),
+                  categories=args.categories, seed=args.seed, size_from=args.size_from.strip().lower(),
+                  inlier_threshold=args.inlier_threshold, threads=args.threads, limit=args.limit,
+                  progress=not args.quiet, overwrite=args.force)
+    for note in rep.notes:
+        print(f"note: {' '.join(str(note).split())}")
+    print(rep.summary())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="reponet", description="RePoNet (Fu & Wang, NeurIPS 2022): train, export to ONNX, predict.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_train(sub)
+    _add_export(sub)
+    _add_predict(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from posebench.errors import PosebenchError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except PosebenchError as err:
+        print(f"reponet: error: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        print("reponet: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

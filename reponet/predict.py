@@ -1,0 +1,472 @@
+"""RePoNet inference: ``reponet predict --checkpoint RUN --dataset wild6d|synth --data-root DIR
+--out PREDS [--engine onnx|torch] [--categories ...]``.
+
+Paper, Sec. 3.1 "Inference for 6D pose": "only the NOCS map output of Pose Network is required
+for inference. The object pose can be computed by solving the Umeyama algorithm with the NOCS
+map." Per evaluation frame (every frame ``posebench score`` evaluates, of the categories that
+have a model; :func:`baselines.observation.evaluation_frames`):
+
+1. Read depth, the provided mask, ``K`` and RGB; cut the crop exactly as in training
+   (:func:`reponet.data.prepare_frame`: the mask box enlarged 1.2x, ``n_points`` points of the
+   mask with depth, sampled with the frame's seed).
+2. Run the inference network (:class:`reponet.export.InferenceNet`) in ONNX Runtime (default) or
+   torch: NOCS of the points and the deformed prior.
+3. Pose: :func:`metrics.ransac_umeyama` from ``nocs - 0.5`` (the NOCS-normalised frame) to the
+   observed points, ``extent = 1`` (the NOCS diagonal), inlier threshold 0.1 of it: ``R``, ``t``
+   and the scale ``s``, which is the object's metric box diagonal (NOCS = ``x / ||size|| + 0.5``).
+4. Size (``size_from="prior"``, default): the **deformed prior** gives the box proportions, the
+   Umeyama scale its diagonal: ``size = s e / ||e||`` with ``e`` the tight-box extents of the
+   deformed prior. (Normalising ``e`` keeps the size consistent with the NOCS scale when the
+   deformed shape's diagonal drifts from 1.) ``size_from="nocs"`` uses the NOCS lineage's rule
+   instead, ``2 s max |nocs - 0.5|`` per axis over the inliers (visible extents only).
+5. Score: the RANSAC inlier ratio. The ``time`` column: seconds spent on the image (crop,
+   network, alignment; file reading excluded).
+
+A frame that cannot be processed (too few points, unreadable files, no RANSAC consensus) gets no
+prediction and is recorded with its reason in ``meta.json`` (``reponet.failures``); it never
+stops the run. Seeds: frame ``f`` uses ``SeedSequence([seed, crc32(f)])`` (as the baselines), so
+results do not depend on which other frames run.
+
+Models (``--checkpoint``): a run folder (``checkpoint.pt``, and ``model.onnx`` if exported
+there), a ``checkpoint.pt``, an exported ``.onnx`` (ONNX engine only; its metadata names the
+category), or a folder of any of these (one per category). With the ONNX engine and no matching
+export (same checkpoint hash), the checkpoint is exported to a temporary file first (noted).
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from posebench.errors import PosebenchError
+
+__all__ = ["ENGINES", "ModelSpec", "PoseEstimate", "PredictReport", "find_models", "pose_from_nocs",
+           "make_runner", "predict"]
+
+ENGINES = ("onnx", "torch")
+
+
+@dataclass
+class ModelSpec:
+    """One category's model: ``checkpoint`` (a ``.pt``) and / or ``onnx`` (an exported file), and
+    their ``meta`` (category, mode, epoch, config dict, checkpoint_sha256)."""
+
+    category: str
+    checkpoint: Path | None = None
+    onnx: Path | None = None
+    meta: dict = field(default_factory=dict)
+
+
+@dataclass
+class PoseEstimate:
+    """``R (3, 3)``, ``t (3,)`` metres, ``size (3,)`` full extents, ``score``, ``info``."""
+
+    R: np.ndarray
+    t: np.ndarray
+    size: np.ndarray
+    score: float
+    info: dict = field(default_factory=dict)
+
+
+def _spec_of_onnx(p: Path) -> ModelSpec:
+    from reponet.export import onnx_metadata
+
+    meta = onnx_metadata(p)
+    return ModelSpec(category=meta["category"], onnx=p, meta=meta)
+
+
+def _spec_of_pt(p: Path) -> ModelSpec:
+    from reponet.train import load_checkpoint
+
+    ck = load_checkpoint(p)
+    spec = ModelSpec(category=ck.category, checkpoint=ck.path,
+                     meta={"category": ck.category, "mode": ck.mode, "epoch": ck.epoch,
+                           "config": ck.config.to_dict(), "checkpoint_sha256": ck.sha256})
+    onnx = ck.path.parent / "model.onnx"
+    if onnx.is_file():
+        spec.onnx = onnx
+    return spec
+
+
+def _spec_of(p: Path) -> ModelSpec | None:
+    if p.is_dir():
+        if (p / "checkpoint.pt").is_file():
+            return _spec_of_pt(p / "checkpoint.pt")     # with p/model.onnx attached if present
+        if (p / "model.onnx").is_file():
+            return _spec_of_onnx(p / "model.onnx")
+        return None
+    if p.suffix.lower() == ".onnx":
+        return _spec_of_onnx(p)
+    if p.suffix.lower() == ".pt":
+        return _spec_of_pt(p)
+    return None
+
+
+def find_models(path, engine: str = "onnx") -> dict[str, ModelSpec]:
+    """The models under ``--checkpoint`` (see the module docstring), by category.
+
+    Raises:
+        PosebenchError: nothing usable, two models of one category, an ``.onnx`` with
+            ``engine="torch"``.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise PosebenchError("no such checkpoint, run folder or folder of them", file=p)
+    want_torch = engine == "torch"
+    found: list[ModelSpec] = []
+    top = _spec_of(p)
+    if top is not None:
+        found.append(top)
+    elif p.is_dir():
+        for child in sorted(p.iterdir()):
+            if child.name.endswith(".tmp"):
+                continue
+            spec = _spec_of(child)
+            if spec is not None:
+                found.append(spec)
+    if not found:
+        raise PosebenchError("no RePoNet model here (expected a run folder with checkpoint.pt, a "
+                             ".pt or .onnx file, or a folder of them)", file=p)
+    out: dict[str, ModelSpec] = {}
+    for s in found:
+        if want_torch and s.checkpoint is None:
+            raise PosebenchError("--engine torch needs the checkpoint (.pt), not an ONNX export",
+                                 file=s.onnx)
+        if s.category in out:
+            a = out[s.category].checkpoint or out[s.category].onnx
+            b = s.checkpoint or s.onnx
+            raise PosebenchError(f"two models for category {s.category!r}: {a} and {b}", file=p)
+        out[s.category] = s
+    return out
+
+
+# ------------------------------------------------------------------------------------ engines
+
+class _OnnxRunner:
+    def __init__(self, path: Path, threads: int):
+        from reponet.export import _ort_session
+
+        self.session = _ort_session(path, threads)
+
+    def __call__(self, rgb, points, choose):
+        nocs, shape = self.session.run(["nocs", "shape"], {"rgb": rgb, "points": points, "choose": choose})
+        return nocs, shape
+
+
+class _TorchRunner:
+    def __init__(self, checkpoint: Path, threads: int, device: str = "cpu"):
+        import torch
+
+        from reponet.export import inference_net
+        from reponet.train import load_checkpoint
+
+        torch.set_num_threads(int(threads))
+        self.torch = torch
+        self.device = device
+        self.net = inference_net(load_checkpoint(checkpoint), device)
+
+    def __call__(self, rgb, points, choose):
+        t = self.torch
+        with t.inference_mode():
+            nocs, shape = self.net(t.from_numpy(rgb).to(self.device), t.from_numpy(points).to(self.device),
+                                   t.from_numpy(choose).to(self.device))
+        return nocs.cpu().numpy(), shape.cpu().numpy()
+
+
+def make_runner(spec: ModelSpec, engine: str, threads: int = 1, tmpdir: Path | None = None,
+                notes: list | None = None):
+    """A callable ``(rgb (B, 3, S, S) f32, points (B, N, 3) f32, choose (B, N) i64) -> (nocs,
+    shape)`` numpy arrays for one model. ``onnx``: uses ``spec.onnx`` if it was exported from
+    this very checkpoint (same sha256), else exports the checkpoint into ``tmpdir``."""
+    if engine == "torch":
+        return _TorchRunner(spec.checkpoint, threads)
+    if engine != "onnx":
+        raise PosebenchError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})", field="engine")
+    path = spec.onnx
+    if spec.checkpoint is not None:
+        from reponet.export import export_onnx, onnx_metadata
+
+        stale = path is not None and (onnx_metadata(path).get("checkpoint_sha256")
+                                      != spec.meta.get("checkpoint_sha256"))
+        if path is None or stale:
+            if tmpdir is None:
+                raise PosebenchError("no ONNX export of this checkpoint; run `reponet export`",
+                                     file=spec.checkpoint)
+            target = Path(tmpdir) / f"{spec.category}.onnx"
+            export_onnx(spec.checkpoint, target, threads=threads)
+            if notes is not None:
+                why = "was exported from another checkpoint" if stale else "does not exist"
+                notes.append(f"{spec.category}: exported {spec.checkpoint} to ONNX on the fly "
+                             f"({path if stale else 'model.onnx next to it'} {why})")
+            path = target
+    return _OnnxRunner(path, threads)
+
+
+# ------------------------------------------------------------------------------------ pose
+
+def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng: np.random.Generator,
+                   *, inlier_threshold: float = 0.1, size_from: str = "prior",
+                   max_iterations: int = 1000) -> PoseEstimate:
+    """Pose and size from predicted NOCS and observed points (steps 3-5 of the module docstring).
+
+    Args:
+        nocs: ``(N, 3)`` predicted NOCS coordinates; points: ``(N, 3)`` camera frame, metres.
+        shape: ``(M, 3)`` deformed prior, NOCS-normalised object frame.
+        rng: drives RANSAC.
+        inlier_threshold: in NOCS units (fraction of the object's diagonal).
+        size_from: ``"prior"`` or ``"nocs"``.
+
+    Raises:
+        FrameFailure: ``alignment_failed`` (no consensus), ``bad_output`` (non-finite output).
+        ValueError: bad ``size_from``.
+    """
+    from baselines.observation import FrameFailure
+    from metrics import ransac_umeyama
+
+    if size_from not in ("prior", "nocs"):
+        raise ValueError(f"size_from must be 'prior' or 'nocs', got {size_from!r}")
+    src = np.asarray(nocs, dtype=np.float64) - 0.5
+    dst = np.asarray(points, dtype=np.float64)
+    shape = np.asarray(shape, dtype=np.float64)
+    if not (np.isfinite(src).all() and np.isfinite(shape).all()):
+        raise FrameFailure("bad_output", "the network returned non-finite values")
+    res = ransac_umeyama(src, dst, seed=rng, inlier_threshold=inlier_threshold,
+                         max_iterations=max_iterations, extent=1.0)
+    if not res.success:
+        raise FrameFailure("alignment_failed", res.message, n_points=len(dst))
+    inl = np.asarray(res.inliers)
+    if size_from == "prior":
+        e = shape.max(axis=0) - shape.min(axis=0)
+        n = float(np.linalg.norm(e))
+        if not n > 0:
+            raise FrameFailure("bad_output", "degenerate deformed prior")
+        size = res.scale * e / n
+    else:
+        size = 2.0 * res.scale * np.abs(src[inl]).max(axis=0)
+    size = np.maximum(size, 1e-4)
+    return PoseEstimate(R=np.array(res.rotation), t=np.array(res.translation), size=size,
+                        score=float(max(inl.mean(), 1e-6)),
+                        info={"scale": float(res.scale), "inliers": int(inl.sum()),
+                              "rmse": float(res.rmse), "ransac_iterations": int(res.n_iterations)})
+
+
+# ------------------------------------------------------------------------------------ driver
+
+@dataclass
+class PredictReport:
+    """What :func:`predict` did: out (the CSV), dataset, engine, frames, predictions, failures
+    (``[{"image_id", "reason", "detail"}]``), seconds (wall), method_seconds (sum of the
+    per-image times), network_seconds (sum of the network calls), notes, models (by category)."""
+
+    out: str
+    dataset: str
+    engine: str
+    frames: int
+    predictions: int
+    failures: list
+    seconds: float
+    method_seconds: float
+    network_seconds: float
+    notes: list
+    models: dict
+
+    def summary(self) -> str:
+        n = max(self.predictions + len(self.failures), 1)
+        fc: dict = {}
+        for f in self.failures:
+            fc[f["reason"]] = fc.get(f["reason"], 0) + 1
+        fails = ", ".join(f"{k}: {v}" for k, v in sorted(fc.items())) or "none"
+        return (f"reponet predict ({self.engine}): {self.predictions} predictions on {self.frames} "
+                f"frames of {self.dataset} in {self.seconds:.1f} s ({self.method_seconds / n * 1000:.0f} ms "
+                f"per image, network {self.network_seconds / n * 1000:.0f} ms); {len(self.failures)} "
+                f"failure(s) ({fails}); wrote {self.out}")
+
+
+def _check_out(out: Path, overwrite: bool) -> Path:
+    if out.suffix.lower() == ".csv":
+        raise PosebenchError("--out must be a predictions folder (predictions.csv and meta.json are "
+                             "written into it)", file=out)
+    if out.exists() and not out.is_dir():
+        raise PosebenchError("exists and is not a folder", file=out)
+    csv_path = out / "predictions.csv"
+    if out.is_dir():
+        others = sorted(p.name for p in out.glob("*.csv") if p.name != "predictions.csv")
+        if others:
+            raise PosebenchError(f"holds other CSV files ({', '.join(others[:3])}) that would be "
+                                 "scored together with these predictions; choose another folder", file=out)
+        if csv_path.exists() and not overwrite:
+            raise PosebenchError("already holds predictions.csv; pass --force to replace it", file=out)
+    return csv_path
+
+
+def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", categories=None,
+            seed: int = 0, size_from: str = "prior", inlier_threshold: float = 0.1,
+            threads: int = 1, limit: int | None = None, progress: bool = True,
+            overwrite: bool = False) -> PredictReport:
+    """Run RePoNet on every evaluation frame of the given categories and write standard
+    predictions (``<out>/predictions.csv`` and ``meta.json``).
+
+    Args:
+        checkpoint: ``--checkpoint`` (see the module docstring).
+        dataset: ``wild6d`` or ``synth``; data_root: the ``test_set/`` folder.
+        out: the predictions folder.
+        engine: ``onnx`` (ONNX Runtime, default) or ``torch``.
+        categories: restrict to these (default: every dataset category that has a model).
+        seed: RANSAC and point sampling seed (>= 0).
+        size_from: ``prior`` (default) or ``nocs``.
+        inlier_threshold: RANSAC threshold in NOCS units.
+        threads: ONNX Runtime / torch threads.
+        limit: run only the first N frames (a quick look).
+        progress: a progress bar on stderr.
+        overwrite: replace an existing ``predictions.csv``.
+
+    Raises:
+        PosebenchError: bad arguments, models or dataset, an output in the way, a requested
+            category without a model.
+    """
+    from tqdm import tqdm
+
+    from baselines.observation import FrameFailure, MetaCache, evaluation_frames, load_observation
+    from baselines.run import frame_rng
+    from posebench import __version__
+    from posebench.datasets import get_dataset
+    from posebench.formats.predictions import write_predictions
+    from posebench.records import BoxTable
+    from reponet.data import CropSpec, prepare_frame, read_rgb, sample_frame
+    from reponet.train import config_from_dict
+
+    if engine not in ENGINES:
+        raise PosebenchError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})", field="engine")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise PosebenchError(f"must be a whole number >= 0, got {seed!r}", field="seed")
+    if size_from not in ("prior", "nocs"):
+        raise PosebenchError(f"must be prior or nocs, got {size_from!r}", field="size-from")
+    if not (0 < inlier_threshold < 1):
+        raise PosebenchError(f"must be in (0, 1), got {inlier_threshold}", field="inlier-threshold")
+    if limit is not None and limit < 1:
+        raise PosebenchError(f"must be >= 1, got {limit}", field="limit")
+    t_start = time.perf_counter()
+    info = get_dataset(dataset)
+    out = Path(out)
+    csv_path = _check_out(out, overwrite)
+    models = find_models(checkpoint, engine)
+    if categories:
+        want = []
+        for c in categories:
+            want += [x.strip().lower() for x in str(c).split(",") if x.strip()]
+        missing = [c for c in want if c not in models]
+        if missing:
+            raise PosebenchError(f"no model for {', '.join(missing)} (models: {', '.join(sorted(models))})",
+                                 field="categories")
+    else:
+        want = None
+    _, finfo = evaluation_frames(data_root, info.name, None)
+    ds_cats = tuple(finfo["categories"])
+    run_cats = [c for c in ds_cats if c in models and (want is None or c in want)]
+    if want is not None:
+        absent = [c for c in want if c not in ds_cats]
+        if absent:
+            raise PosebenchError(f"{', '.join(absent)} not in this {info.name} test set (it has: "
+                                 f"{', '.join(ds_cats)})", field="categories")
+    if not run_cats:
+        raise PosebenchError(f"none of the models' categories ({', '.join(sorted(models))}) is in this "
+                             f"{info.name} test set (it has: {', '.join(ds_cats)})", field="checkpoint")
+    frames, _ = evaluation_frames(data_root, info.name, run_cats)
+    notes: list = []
+    no_model = [c for c in ds_cats if c not in models]
+    if no_model and want is None:
+        notes.append(f"no model for {', '.join(no_model)}: those frames are not predicted (GT counts "
+                     "as missed when scored over every category; use --categories to score a subset)")
+    if limit is not None:
+        frames = frames[:limit]
+    rows = {k: [] for k in ("image_id", "category", "R", "t", "size", "score", "time")}
+    failures: list = []
+    cache = MetaCache()
+    method_seconds = network_seconds = 0.0
+    used: dict = {}
+    with tempfile.TemporaryDirectory(prefix="reponet-onnx-") as tmpdir:
+        runners, specs = {}, {}
+        for c in run_cats:
+            runners[c] = make_runner(models[c], engine, threads, Path(tmpdir), notes)
+            specs[c] = CropSpec.from_config(config_from_dict(models[c].meta["config"]))
+            m = models[c]
+            used[c] = {"checkpoint": None if m.checkpoint is None else str(m.checkpoint),
+                       "onnx": None if m.onnx is None else str(m.onnx),
+                       "mode": m.meta.get("mode"), "epoch": m.meta.get("epoch"),
+                       "preset": m.meta["config"].get("name"),
+                       "checkpoint_sha256": m.meta.get("checkpoint_sha256")}
+        bar = tqdm(frames, desc=f"reponet {engine}", unit="frame", disable=not progress, leave=False,
+                   dynamic_ncols=True)
+        for ref in bar:
+            rng = frame_rng(int(seed), ref.image_id)
+            spec = specs[ref.category]
+            try:
+                obs = load_observation(ref, meta_cache=cache)
+                notes_obs = set(obs.notes)
+                rgb = read_rgb(ref.path("rgb"), obs.mask.shape)
+                t0 = time.perf_counter()
+                try:
+                    prep = prepare_frame(rgb, obs.depth, obs.mask, obs.K, spec, rng)
+                    s = sample_frame(prep, spec, rng)
+                    t1 = time.perf_counter()
+                    nocs, shape = runners[ref.category](
+                        s["rgb"][None], s["points"][None].astype(np.float32), s["choose"][None])
+                    network_seconds += time.perf_counter() - t1
+                    est = pose_from_nocs(nocs[0], s["points"], shape[0], rng,
+                                         inlier_threshold=inlier_threshold, size_from=size_from)
+                finally:
+                    dt = time.perf_counter() - t0
+                    method_seconds += dt
+                for n_ in notes_obs:
+                    if n_ not in notes:
+                        notes.append(n_)
+            except FrameFailure as fail:
+                failures.append({"image_id": ref.image_id, "reason": fail.reason, "detail": fail.detail})
+                bar.set_postfix(failures=len(failures), refresh=False)
+                continue
+            except (ValueError, np.linalg.LinAlgError) as exc:  # degenerate geometry, not a crash
+                failures.append({"image_id": ref.image_id, "reason": "numerical_error",
+                                 "detail": " ".join(str(exc).split())[:200]})
+                bar.set_postfix(failures=len(failures), refresh=False)
+                continue
+            rows["image_id"].append(ref.image_id)
+            rows["category"].append(ref.category)
+            rows["R"].append(est.R)
+            rows["t"].append(est.t)
+            rows["size"].append(est.size)
+            rows["score"].append(est.score)
+            rows["time"].append(dt)
+        bar.close()
+    n = len(rows["image_id"])
+    table = BoxTable.from_poses(rows["image_id"], rows["category"], np.array(rows["R"]).reshape(n, 3, 3),
+                                np.array(rows["t"]).reshape(n, 3), np.array(rows["size"]).reshape(n, 3),
+                                score=np.array(rows["score"]), time=np.array(rows["time"]))
+    seconds = time.perf_counter() - t_start
+    fail_counts: dict = {}
+    for f in failures:
+        fail_counts[f["reason"]] = fail_counts.get(f["reason"], 0) + 1
+    modes = {u["mode"] for u in used.values()}
+    method = f"reponet-{modes.pop()}" if len(modes) == 1 else "reponet"
+    meta = {
+        "method": method, "dataset": info.name, "split": info.split,
+        "notes": (f"reponet predict ({engine}): {n} predictions on {len(frames)} evaluation frames of "
+                  f"{', '.join(run_cats)}, {len(failures)} failure(s) (no prediction); pose by RANSAC "
+                  f"Umeyama from the predicted NOCS, size from the "
+                  f"{'deformed prior' if size_from == 'prior' else 'NOCS extents'}"),
+        "reponet": {
+            "engine": engine, "seed": int(seed), "size_from": size_from,
+            "inlier_threshold": float(inlier_threshold), "categories": run_cats, "models": used,
+            "data_root": str(data_root), "frames": len(frames), "predictions": n,
+            "failures": failures, "failure_counts": fail_counts, "notes": notes,
+            "seconds": round(seconds, 3), "method_seconds": round(method_seconds, 3),
+            "network_seconds": round(network_seconds, 3), "threads": int(threads),
+            "posebench_version": __version__,
+        },
+    }
+    write_predictions(out, table, meta=meta)
+    return PredictReport(out=str(csv_path), dataset=info.name, engine=engine, frames=len(frames),
+                         predictions=n, failures=failures, seconds=seconds, method_seconds=method_seconds,
+                         network_seconds=network_seconds, notes=notes, models=used)

@@ -1,0 +1,707 @@
+"""RePoNet training: ``reponet train`` (paper: Sec. 3.2, Eqs. 8-9; supplementary "Training Details").
+
+One model per category (the paper: "RePoNet is a category-specific model"). Modes:
+
+* ``semi`` (RePoNet-semi, Eq. 9): every batch mixes labelled crops (``--labelled``, e.g.
+  ``posebench synth --preset camera``) and unlabelled crops (``--unlabelled``, e.g. ``posebench
+  synth --preset wild --split train`` or the real Wild6D training videos) 3:1 (``ratio``); the
+  pose, NOCS and reconstruction terms apply to the labelled samples, the silhouette loss (and the
+  deformation regulariser) to all.
+* ``sup`` (RePoNet-sup, Eq. 8): every loss on every sample. With ``--unlabelled`` the second set
+  is read *with* its labels (a labelled real set, e.g. REAL275-like data in the same layout) and
+  mixed 3:1 as in ``semi``; without it, the labelled set alone.
+* ``syn`` (RePoNet-syn, Eq. 8): the labelled (synthetic) set alone; ``--unlabelled`` is not read.
+
+Optimisation: Adam, learning rate ``lr`` (1e-4) multiplied by ``lr_gamma`` (0.5) every
+``lr_step`` (10) epochs. An epoch is one pass over the labelled set (sharded across processes);
+the second set is drawn alongside it, one sample per ``ratio`` labelled ones, cycling through
+reshuffled passes. The batch size is global (split evenly across processes); defaults: 32 for
+``paper`` (the paper's), 16 for ``tiny``.
+
+Determinism: the model is initialised from ``torch.manual_seed(seed)``; sample ``i`` of set ``s``
+in epoch ``e`` draws its points from ``SeedSequence([seed, e, s, i])``; the order comes from
+``DistributedSampler(seed=seed)`` with ``set_epoch``; torch's generator (dropout) is re-seeded at
+every epoch from ``(seed, epoch, rank)``. So the same seed gives the same weights (same thread
+count and hardware), and ``--resume`` (which restores weights, optimiser and scheduler from the
+last epoch's checkpoint) gives the same weights as an uninterrupted run.
+
+Scale-out: under ``torchrun --nproc_per_node N`` (``WORLD_SIZE > 1`` in the environment) the
+model is wrapped in ``DistributedDataParallel`` (backend ``nccl`` on GPUs, ``gloo`` on CPU), every
+process trains on its shard (``DistributedSampler``) with ``batch_size / N`` samples per step, the
+gradients are averaged, batch-norm running statistics are averaged at every epoch end, and rank 0
+writes the files. At the end the ranks compare a hash of their weights (``run.json``:
+``ddp.weights_identical``).
+
+Files in the run folder (written by rank 0):
+
+* ``checkpoint.pt``: the last completed epoch (model, optimiser, scheduler, config, category,
+  mode, prior mesh, options, metrics rows), replaced atomically every epoch; ``--keep-epochs``
+  also keeps ``epochs/epoch_NNN.pt`` (weights only). Read with ``torch.load(weights_only=True)``
+  (:func:`load_checkpoint`), never with plain pickle.
+* ``metrics.csv``: one row per step (epoch, step, lr, samples, labelled, seconds and every loss
+  term); ``loss.png``: the losses per step with epoch means; ``run.json``: options, data counts
+  (frames used and skipped by reason), timing, DDP record.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from posebench.errors import PosebenchError
+
+__all__ = ["MODES", "DEFAULT_BATCH", "TrainOptions", "TrainResult", "epoch_batches", "train",
+           "load_checkpoint", "Checkpoint", "config_from_dict", "METRIC_COLUMNS", "plot_losses"]
+
+MODES = ("semi", "sup", "syn")
+#: Default global batch size per preset (the paper: 32).
+DEFAULT_BATCH = {"paper": 32, "tiny": 16}
+#: Columns of ``metrics.csv``.
+METRIC_COLUMNS = ("epoch", "step", "lr", "samples", "labelled", "seconds", "total", "pose", "rot",
+                  "center", "z", "scale", "nocs", "recon", "mask", "reg")
+_LOSS_KEYS = METRIC_COLUMNS[6:]
+_LABELLED_TERMS = ("pose", "rot", "center", "z", "scale", "nocs", "recon")
+CHECKPOINT_FORMAT = "reponet-checkpoint/1"
+
+
+@dataclass
+class TrainOptions:
+    """Everything ``reponet train`` takes (see the module docstring and ``reponet train -h``)."""
+
+    category: str
+    out: str
+    labelled: tuple = ()
+    unlabelled: str | None = None
+    config: str = "tiny"
+    mode: str = "semi"
+    epochs: int = 20
+    seed: int = 0
+    resume: bool = False
+    batch_size: int | None = None
+    ratio: int = 3
+    lr: float = 1e-4
+    lr_step: int = 10
+    lr_gamma: float = 0.5
+    steps_per_epoch: int | None = None
+    min_points: int = 50
+    prior: str | None = None
+    workers: int = 0
+    threads: int | None = None
+    device: str = "auto"
+    keep_epochs: bool = False
+    force: bool = False
+    progress: bool = True
+
+    #: options that must be equal to continue a run (``--resume``); the rest may change.
+    IDENTITY = ("category", "labelled", "unlabelled", "config", "mode", "seed", "batch_size",
+                "ratio", "lr", "lr_step", "lr_gamma", "steps_per_epoch", "min_points", "prior")
+
+    def identity(self) -> dict:
+        d = {k: getattr(self, k) for k in self.IDENTITY}
+        d["labelled"] = [str(Path(p).resolve()) for p in self.labelled]
+        d["unlabelled"] = None if self.unlabelled is None else str(Path(self.unlabelled).resolve())
+        d["prior"] = None if self.prior is None else str(Path(self.prior).resolve())
+        return d
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` did (per process).
+
+    Attributes:
+        model: the trained ``RePoNet`` (unwrapped, on its device, train mode).
+        out: the run folder; epochs: epochs completed in total; steps: optimiser steps in total;
+        seconds: wall time of this call; rows: the metrics rows (every epoch, all processes
+        averaged); seen: ``(set, index)`` of every sample this process trained on in this call;
+        counts: data counts; ddp: ``{"world_size", "rank", "backend", "weights_identical"}``;
+        resumed_from: the epoch a resumed run started from (0 = fresh).
+    """
+
+    model: object
+    out: Path
+    epochs: int
+    steps: int
+    seconds: float
+    rows: list
+    seen: list
+    counts: dict
+    ddp: dict
+    resumed_from: int = 0
+    notes: list = field(default_factory=list)
+
+    def summary(self) -> str:
+        last = self.rows[-1] if self.rows else {}
+        loss = f", last loss {last['total']:.4f}" if last else ""
+        return (f"reponet train: {self.epochs} epoch(s), {self.steps} step(s) in {self.seconds:.1f} s"
+                f"{loss}; wrote {self.out}")
+
+
+# ------------------------------------------------------------------------------------ batches
+
+def _shard(n: int, world: int, rank: int, seed: int, epoch: int) -> list[int]:
+    from torch.utils.data.distributed import DistributedSampler
+
+    s = DistributedSampler(range(n), num_replicas=world, rank=rank, shuffle=True, seed=seed,
+                           drop_last=False)
+    s.set_epoch(epoch)
+    return list(s)
+
+
+def epoch_batches(n_a: int, n_b: int, *, batch_size: int, ratio: int, world_size: int, rank: int,
+                  seed: int, epoch: int, steps_limit: int | None = None) -> list[list[tuple]]:
+    """The batches of one epoch for one process: lists of ``(set, index)`` keys.
+
+    Set 0 (``n_a`` samples, the labelled set) is sharded by ``DistributedSampler`` (shuffled with
+    ``seed`` and ``epoch``; every process gets ``ceil(n_a / world_size)`` indices) and cut into
+    steps of ``batch_size / world_size`` samples; with a second set (``n_b > 0``) each step holds
+    ``b_a = round(b ratio / (ratio + 1))`` set-0 and ``b - b_a`` set-1 samples (3:1 for
+    ``ratio = 3``), the set-1 samples taken from consecutive shuffled shards (sub-epochs
+    ``epoch * 1000 + j``). The last step may be short (set 1 shrinks in proportion, keeping at
+    least one). Every process gets the same number of steps of the same sizes. ``steps_limit``
+    keeps the first steps only.
+    """
+    if batch_size % world_size:
+        raise PosebenchError(f"the batch size {batch_size} must be a multiple of the number of "
+                             f"processes {world_size}", field="batch-size")
+    b = batch_size // world_size
+    if n_b > 0:
+        b_a = int(round(b * ratio / (ratio + 1)))
+        b_a = min(max(b_a, 1), b - 1)
+        if b < 2:
+            raise PosebenchError(f"a mixed batch needs at least 2 samples per process, got {b}",
+                                 field="batch-size")
+    else:
+        b_a = b
+    if b_a < 1:
+        raise PosebenchError(f"batch size {batch_size} is too small", field="batch-size")
+    idx_a = _shard(n_a, world_size, rank, seed, epoch)
+    steps = [idx_a[i:i + b_a] for i in range(0, len(idx_a), b_a)]
+    if steps_limit is not None:
+        steps = steps[:int(steps_limit)]
+    if n_b <= 0:
+        return [[(0, i) for i in s] for s in steps]
+    sizes = []
+    for s in steps:
+        sizes.append(b - b_a if len(s) == b_a else max(1, int(round(len(s) / ratio))))
+    need = sum(sizes)
+    pool: list[int] = []
+    j = 0
+    while len(pool) < need:
+        pool += _shard(n_b, world_size, rank, seed + 1, epoch * 1000 + j)
+        j += 1
+    out, k = [], 0
+    for s, m in zip(steps, sizes):
+        out.append([(0, i) for i in s] + [(1, i) for i in pool[k:k + m]])
+        k += m
+    return out
+
+
+class _Samples:
+    """Map-style source for the ``DataLoader``: key ``(set, index, epoch)`` -> sample dict."""
+
+    def __init__(self, sets, seed: int):
+        self.sets = sets
+        self.seed = int(seed)
+
+    def __len__(self) -> int:
+        return sum(len(s) for s in self.sets)
+
+    def __getitem__(self, key):
+        s, i, epoch = key
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, int(epoch), int(s), int(i)]))
+        return self.sets[s].sample(int(i), rng)
+
+
+# ------------------------------------------------------------------------------------ processes
+
+@dataclass
+class _Dist:
+    world_size: int = 1
+    rank: int = 0
+    local_rank: int = 0
+    backend: str | None = None
+    device: str = "cpu"
+
+    @property
+    def active(self) -> bool:
+        return self.world_size > 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _setup_processes(device_opt: str) -> _Dist:
+    import torch
+
+    if device_opt not in ("auto", "cpu", "cuda"):
+        raise PosebenchError(f"must be auto, cpu or cuda, got {device_opt!r}", field="device")
+    if device_opt == "cuda" and not torch.cuda.is_available():
+        raise PosebenchError("no CUDA device available", field="device")
+    use_cuda = device_opt == "cuda" or (device_opt == "auto" and torch.cuda.is_available())
+    world = int(os.environ.get("WORLD_SIZE", "1") or 1)
+    if world <= 1:
+        return _Dist(device="cuda" if use_cuda else "cpu")
+    import torch.distributed as dist
+
+    rank = int(os.environ["RANK"])
+    local = int(os.environ.get("LOCAL_RANK", rank))
+    backend = "nccl" if use_cuda else "gloo"
+    device = "cpu"
+    if use_cuda:
+        torch.cuda.set_device(local)
+        device = f"cuda:{local}"
+    if not dist.is_initialized():
+        dist.init_process_group(backend=backend)
+    return _Dist(world_size=world, rank=rank, local_rank=local, backend=backend, device=device)
+
+
+def _weights_hash(module) -> str:
+    h = hashlib.sha256()
+    for k, v in sorted(module.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _average_buffers(module, world: int) -> None:
+    import torch
+    import torch.distributed as dist
+
+    for b in module.buffers():
+        if torch.is_floating_point(b):
+            dist.all_reduce(b.data, op=dist.ReduceOp.SUM)
+            b.data /= world
+
+
+def _reduce_parts(parts: dict, n: int, n_lab: int, dist_info: _Dist) -> tuple[dict, int, int]:
+    """Batch means of the loss terms over all processes (labelled terms weighted by the labelled
+    counts, the others by the batch sizes)."""
+    vals = {k: float(parts[k]) for k in _LOSS_KEYS}
+    if not dist_info.active:
+        return vals, n, n_lab
+    import torch
+    import torch.distributed as dist
+
+    w = [0.0 if (k in _LABELLED_TERMS and (n_lab == 0 or not math.isfinite(vals[k])))
+         else float(n_lab if k in _LABELLED_TERMS else n) for k in _LOSS_KEYS]
+    v = [vals[k] * wi if wi else 0.0 for k, wi in zip(_LOSS_KEYS, w)]
+    t = torch.tensor(v + w + [float(n), float(n_lab)], dtype=torch.float64)
+    dist.all_reduce(t, op=dist.ReduceOp.SUM)
+    L = len(_LOSS_KEYS)
+    out = {k: (float(t[i] / t[L + i]) if float(t[L + i]) > 0 else float("nan"))
+           for i, k in enumerate(_LOSS_KEYS)}
+    return out, int(t[2 * L]), int(t[2 * L + 1])
+
+
+# ------------------------------------------------------------------------------------ checkpoints
+
+@dataclass
+class Checkpoint:
+    """A loaded ``checkpoint.pt``.
+
+    Attributes: path, sha256 (of the file), category, mode, epoch (completed), config (a
+    :class:`reponet.config.RePoNetConfig`), prior_vertices ``(M, 3)`` float64 (NOCS-normalised),
+    prior_faces ``(F, 3)`` int64, state (the raw dict), options (dict).
+    """
+
+    path: Path
+    sha256: str
+    category: str
+    mode: str
+    epoch: int
+    config: object
+    prior_vertices: np.ndarray
+    prior_faces: np.ndarray
+    state: dict
+    options: dict
+
+    def model(self, device: str = "cpu"):
+        """A ``RePoNet`` with these weights, in eval mode."""
+        from reponet.model import RePoNet
+
+        m = RePoNet(self.config)
+        m.load_state_dict(self.state["model"])
+        return m.to(device).eval()
+
+
+def config_from_dict(d: dict):
+    """A :class:`reponet.config.RePoNetConfig` from its ``to_dict()`` (lists become tuples)."""
+    from reponet.config import LossWeights, RePoNetConfig
+
+    kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in dict(d).items() if k != "loss"}
+    kw["loss"] = LossWeights(**dict(d.get("loss", {})))
+    return RePoNetConfig(**kw)
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def resolve_checkpoint_path(path) -> Path:
+    """``RUN`` (a run folder) -> ``RUN/checkpoint.pt``; a ``.pt`` file as is."""
+    p = Path(path)
+    if p.is_dir():
+        c = p / "checkpoint.pt"
+        if not c.is_file():
+            raise PosebenchError("not a run folder (no checkpoint.pt)", file=p)
+        return c
+    if not p.is_file():
+        raise PosebenchError("no such checkpoint", file=p)
+    return p
+
+
+def load_checkpoint(path) -> Checkpoint:
+    """Load a checkpoint (a run folder or a ``.pt`` file) with ``torch.load(weights_only=True)``.
+
+    Raises:
+        PosebenchError: missing, unreadable, or not a RePoNet checkpoint.
+    """
+    import torch
+
+    p = resolve_checkpoint_path(path)
+    try:
+        state = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is one clear message
+        raise PosebenchError(f"cannot read the checkpoint ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0][:160] if str(exc) else ''})", file=p) from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise PosebenchError(f"not a RePoNet checkpoint (expected format {CHECKPOINT_FORMAT})", file=p)
+    try:
+        cfg = config_from_dict(state["config"])
+    except (TypeError, ValueError, KeyError) as exc:
+        raise PosebenchError(f"bad config in the checkpoint ({exc})", file=p, field="config") from None
+    return Checkpoint(path=p, sha256=_sha256_file(p), category=str(state["category"]),
+                      mode=str(state["mode"]), epoch=int(state["epoch"]), config=cfg,
+                      prior_vertices=state["prior_vertices"].numpy().astype(np.float64),
+                      prior_faces=state["prior_faces"].numpy().astype(np.int64),
+                      state=state, options=dict(state.get("options", {})))
+
+
+def _atomic_save(obj, path: Path) -> None:
+    import torch
+
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _write_metrics(path: Path, rows: list) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(METRIC_COLUMNS), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (repr(r[k]) if isinstance(r[k], float) else r[k]) for k in METRIC_COLUMNS})
+    _write_text(path, buf.getvalue())
+
+
+def plot_losses(rows: list, path, title: str = "") -> None:
+    """``loss.png``: the total loss per step (and its epoch means), and every term on a log scale."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([r["step"] for r in rows], dtype=float)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    tot = np.array([r["total"] for r in rows], dtype=float)
+    a1.plot(steps, tot, lw=0.8, color="0.6", label="per step")
+    ep = np.array([r["epoch"] for r in rows])
+    for e in np.unique(ep):
+        sel = ep == e
+        a1.plot(steps[sel].mean(), tot[sel].mean(), "o", color="C0", ms=4)
+    a1.plot([], [], "o", color="C0", label="epoch mean")
+    a1.set_ylabel("total loss")
+    a1.legend(loc="upper right")
+    a1.set_title(title)
+    for k in ("rot", "center", "z", "scale", "nocs", "recon", "mask", "reg"):
+        v = np.array([r[k] for r in rows], dtype=float)
+        if np.isfinite(v).any() and np.nanmax(v) > 0:
+            a2.plot(steps, v, lw=0.8, label=k)
+    a2.set_yscale("log")
+    a2.set_xlabel("step")
+    a2.set_ylabel("loss term")
+    a2.legend(loc="upper right", ncol=4, fontsize=8)
+    fig.tight_layout()
+    p = Path(path)
+    tmp = p.with_name(p.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, p)
+
+
+# ------------------------------------------------------------------------------------ training
+
+def _check_options(o: TrainOptions) -> None:
+    from posebench.records import NOCS_CATEGORIES
+    from reponet.config import PRESETS
+
+    if o.category not in NOCS_CATEGORIES:
+        raise PosebenchError(f"unknown category {o.category!r} (known: {', '.join(NOCS_CATEGORIES)})",
+                             field="category")
+    if o.config not in PRESETS:
+        raise PosebenchError(f"unknown preset {o.config!r} (known: {', '.join(PRESETS)})", field="config")
+    if o.mode not in MODES:
+        raise PosebenchError(f"unknown mode {o.mode!r} (known: {', '.join(MODES)})", field="mode")
+    if not o.labelled:
+        raise PosebenchError("needs at least one labelled root", field="labelled")
+    if o.mode == "semi" and not o.unlabelled:
+        raise PosebenchError("--mode semi needs --unlabelled DIR (or use --mode syn)", field="unlabelled")
+    for name, ok in (("epochs", o.epochs >= 1), ("ratio", o.ratio >= 1), ("lr", o.lr > 0 and math.isfinite(o.lr)),
+                     ("lr-step", o.lr_step >= 1), ("lr-gamma", 0 < o.lr_gamma <= 1),
+                     ("min-points", o.min_points >= 1), ("workers", o.workers >= 0),
+                     ("seed", not isinstance(o.seed, bool) and int(o.seed) >= 0)):
+        if not ok:
+            raise PosebenchError(f"invalid value {getattr(o, name.replace('-', '_'))!r}", field=name)
+    if o.batch_size is not None and o.batch_size < 1:
+        raise PosebenchError(f"must be >= 1, got {o.batch_size}", field="batch-size")
+    if o.steps_per_epoch is not None and o.steps_per_epoch < 1:
+        raise PosebenchError(f"must be >= 1, got {o.steps_per_epoch}", field="steps-per-epoch")
+    if o.threads is not None and o.threads < 1:
+        raise PosebenchError(f"must be >= 1, got {o.threads}", field="threads")
+
+
+def _load_prior(o: TrainOptions):
+    from reponet.prior import load_prior, normalise_prior
+
+    if o.prior is None:
+        return load_prior(o.category)
+    import trimesh
+
+    try:
+        mesh = trimesh.load(str(o.prior), force="mesh", process=False)
+        return normalise_prior(mesh.vertices), np.asarray(mesh.faces, dtype=np.int64)
+    except (ValueError, OSError) as exc:
+        raise PosebenchError(f"cannot use this prior mesh ({exc})", file=o.prior) from None
+
+
+_RUN_FILES = ("checkpoint.pt", "metrics.csv", "loss.png", "run.json")
+
+
+def _prepare_out(o: TrainOptions, main: bool) -> tuple[Path, bool]:
+    """The run folder and whether a checkpoint is to be resumed."""
+    out = Path(o.out)
+    if out.exists() and not out.is_dir():
+        raise PosebenchError("exists and is not a folder", file=out)
+    has = (out / "checkpoint.pt").is_file()
+    if has and not o.resume and not o.force:
+        raise PosebenchError("already holds a run (checkpoint.pt); pass --resume to continue it or "
+                             "--force to start over", file=out)
+    if has and o.force and not o.resume and main:
+        for name in _RUN_FILES:
+            (out / name).unlink(missing_ok=True)
+        has = False
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+    return out, has and o.resume
+
+
+def train(o: TrainOptions) -> TrainResult:
+    """Train one category's model (see the module docstring). Returns a :class:`TrainResult`.
+
+    Raises:
+        PosebenchError: bad options or data, a run folder in the way, a resume whose options
+            differ from the checkpoint's.
+    """
+    import torch
+    from tqdm import tqdm
+
+    from posebench import __version__
+    from reponet.config import get_config
+    from reponet.data import CropSpec, TrainingSet, collate
+    from reponet.losses import reponet_loss, symmetric_flags
+    from reponet.model import RePoNet
+
+    t_start = time.perf_counter()
+    o.labelled = tuple(str(p) for p in ([o.labelled] if isinstance(o.labelled, (str, Path)) else o.labelled))
+    _check_options(o)
+    if o.batch_size is None:
+        o.batch_size = DEFAULT_BATCH.get(o.config, 32)
+    notes: list[str] = []
+    if o.mode == "syn" and o.unlabelled:
+        notes.append("--mode syn: --unlabelled is not read")
+    D = _setup_processes(o.device)
+    try:
+        threads = o.threads or max(1, torch.get_num_threads() // D.world_size)
+        torch.set_num_threads(int(threads))
+        out, resuming = _prepare_out(o, D.main)
+        if D.active:
+            import torch.distributed as dist
+
+            dist.barrier()
+
+        cfg = get_config(o.config)
+        spec = CropSpec.from_config(cfg, min_points=o.min_points)
+        show = o.progress and D.main
+        sets = [TrainingSet(o.labelled, o.category, spec, labelled=True, seed=o.seed, progress=show,
+                            desc=f"scan labelled {o.category}")]
+        second = o.unlabelled if o.mode in ("semi", "sup") else None
+        if second:
+            sets.append(TrainingSet(second, o.category, spec, labelled=(o.mode == "sup"), seed=o.seed,
+                                    progress=show, desc=f"scan second set {o.category}"))
+        counts = {"labelled": dict(sets[0].counts)}
+        skipped = {"labelled": sets[0].skipped}
+        if second:
+            key = "unlabelled" if o.mode == "semi" else "real_labelled"
+            counts[key] = dict(sets[1].counts)
+            skipped[key] = sets[1].skipped
+        for s in sets:
+            notes += s.notes
+
+        prior_v, prior_f = _load_prior(o)
+        device = torch.device(D.device)
+        prior = torch.tensor(prior_v, dtype=torch.float32, device=device)
+        faces = torch.tensor(prior_f, dtype=torch.int64, device=device)
+        torch.manual_seed(int(o.seed))
+        core = RePoNet(cfg).to(device)
+        opt = torch.optim.Adam(core.parameters(), lr=o.lr)
+        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=o.lr_step, gamma=o.lr_gamma)
+        rows: list = []
+        start_epoch, step = 0, 0
+        if resuming:
+            ck = load_checkpoint(out / "checkpoint.pt")
+            mine, theirs = o.identity(), ck.options.get("identity", {})
+            diff = [k for k in mine if _norm(mine[k]) != _norm(theirs.get(k))]
+            if diff:
+                k = diff[0]
+                raise PosebenchError(f"--resume with a different {k} than the run's "
+                                     f"({theirs.get(k)!r} in the checkpoint, {mine[k]!r} now)",
+                                     file=ck.path, field=k)
+            core.load_state_dict(ck.state["model"])
+            opt.load_state_dict(ck.state["optimizer"])
+            sched.load_state_dict(ck.state["scheduler"])
+            start_epoch, step = ck.epoch, int(ck.state["step"])
+            rows = [dict(r) for r in ck.state["rows"]]
+            notes.append(f"resumed from epoch {start_epoch} ({ck.path})")
+        elif o.resume:
+            notes.append("--resume: no checkpoint yet, started from scratch")
+        model = core
+        if D.active:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+
+            model = DDP(core, device_ids=[D.local_rank] if device.type == "cuda" else None)
+        samples = _Samples(sets, o.seed)
+        sym_cat = bool(symmetric_flags([o.category])[0])
+        info = {
+            "format": "reponet-run/1", "category": o.category, "mode": o.mode, "config_name": o.config,
+            "config": cfg.to_dict(), "options": {k: v for k, v in asdict(o).items()},
+            "identity": o.identity(), "batch_size": o.batch_size,
+            "per_process_batch": o.batch_size // D.world_size, "threads": int(threads),
+            "device": D.device, "counts": counts, "skipped": skipped, "notes": notes,
+            "prior": o.prior or f"posebench.synth.priors.category_prior({o.category!r})",
+            "ddp": {"world_size": D.world_size, "backend": D.backend}, "versions": {
+                "posebench": __version__, "torch": torch.__version__},
+        }
+        seen: list = []
+        if start_epoch >= o.epochs:
+            notes.append(f"nothing to do: the run already has {start_epoch} epoch(s) (--epochs {o.epochs})")
+        for epoch in range(start_epoch, o.epochs):
+            torch.manual_seed(int(np.random.SeedSequence([o.seed, epoch, D.rank, 7]).generate_state(1)[0]))
+            batches = epoch_batches(len(sets[0]), len(sets[1]) if len(sets) > 1 else 0,
+                                    batch_size=o.batch_size, ratio=o.ratio, world_size=D.world_size,
+                                    rank=D.rank, seed=o.seed, epoch=epoch, steps_limit=o.steps_per_epoch)
+            keyed = [[(s, i, epoch) for s, i in b] for b in batches]
+            loader = torch.utils.data.DataLoader(samples, batch_sampler=keyed, collate_fn=collate,
+                                                 num_workers=o.workers)
+            lr = float(opt.param_groups[0]["lr"])
+            bar = tqdm(total=len(keyed), desc=f"{o.category} {o.mode} epoch {epoch + 1}/{o.epochs}",
+                       unit="step", disable=not show, leave=False, dynamic_ncols=True)
+            model.train()
+            for keys, batch in zip(batches, loader):
+                t0 = time.perf_counter()
+                lab = batch["labelled"].to(device)
+                tb = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in batch.items()}
+                out_ = model(tb["rgb"], tb["points"], tb["choose"], prior, tb["K"], tb["box"])
+                sil = core.render(out_, faces, tb["K"], tb["box"])
+                sym = torch.full((len(keys),), sym_cat, dtype=torch.bool, device=device)
+                loss, parts = reponet_loss(out_, tb, sil, tb["mask"], lab, sym, cfg.loss)
+                if not torch.isfinite(loss):
+                    raise RuntimeError(f"non-finite loss at epoch {epoch + 1}, step {step + 1} "
+                                       f"(samples {batch['image_id']}): {parts}")
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                step += 1
+                seen += [(s, i) for s, i in keys]
+                vals, n_all, n_lab = _reduce_parts(parts, len(keys), int(lab.sum()), D)
+                row = {"epoch": epoch + 1, "step": step, "lr": lr, "samples": n_all, "labelled": n_lab,
+                       "seconds": time.perf_counter() - t0}
+                row.update(vals)
+                rows.append(row)
+                bar.update(1)
+                bar.set_postfix(loss=f"{vals['total']:.4f}", refresh=False)
+            bar.close()
+            sched.step()
+            if D.active:
+                _average_buffers(core, D.world_size)
+            if D.main:
+                state = {
+                    "format": CHECKPOINT_FORMAT, "epoch": epoch + 1, "step": step,
+                    "category": o.category, "mode": o.mode, "config": cfg.to_dict(),
+                    "model": core.state_dict(), "optimizer": opt.state_dict(),
+                    "scheduler": sched.state_dict(),
+                    "prior_vertices": torch.tensor(prior_v), "prior_faces": torch.tensor(prior_f),
+                    "options": {"identity": o.identity(), "batch_size": o.batch_size,
+                                "world_size": D.world_size}, "rows": rows,
+                }
+                _atomic_save(state, out / "checkpoint.pt")
+                if o.keep_epochs:
+                    (out / "epochs").mkdir(exist_ok=True)
+                    _atomic_save({"format": CHECKPOINT_FORMAT + "+weights", "epoch": epoch + 1,
+                                  "model": core.state_dict()}, out / "epochs" / f"epoch_{epoch + 1:03d}.pt")
+                _write_metrics(out / "metrics.csv", rows)
+                plot_losses(rows, out / "loss.png", f"RePoNet {o.config} {o.category} ({o.mode})")
+                info.update({"epochs_done": epoch + 1, "steps": step,
+                             "seconds_this_call": time.perf_counter() - t_start})
+                _write_text(out / "run.json", json.dumps(info, indent=2, default=str) + "\n")
+            if D.active:
+                import torch.distributed as dist
+
+                dist.barrier()
+        ddp = {"world_size": D.world_size, "rank": D.rank, "backend": D.backend}
+        if D.active:
+            import torch.distributed as dist
+
+            hashes = [None] * D.world_size
+            dist.all_gather_object(hashes, _weights_hash(core))
+            ddp["weights_identical"] = len(set(hashes)) == 1
+            if D.main and (out / "run.json").is_file():
+                info["ddp"].update(ddp)
+                _write_text(out / "run.json", json.dumps(info, indent=2, default=str) + "\n")
+        return TrainResult(model=core, out=out, epochs=max(start_epoch, o.epochs), steps=step,
+                           seconds=time.perf_counter() - t_start, rows=rows, seen=seen,
+                           counts=counts, ddp=ddp, resumed_from=start_epoch, notes=notes)
+    finally:
+        if D.active:
+            import torch.distributed as dist
+
+            if dist.is_initialized():
+                dist.destroy_process_group()
+
+
+def _norm(v):
+    """Compare option values across torch.save / JSON round trips (tuples become lists)."""
+    return [_norm(x) for x in v] if isinstance(v, (list, tuple)) else v
+
+
+def options_fields() -> tuple[str, ...]:
+    """Names of :class:`TrainOptions` fields (for the CLI)."""
+    return tuple(f.name for f in fields(TrainOptions))
