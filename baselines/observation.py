@@ -28,12 +28,12 @@ Convention: OpenCV camera (x right, y down, z forward), metres, pixel centres at
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from posebench.datasets.wild6d import read_metadata  # re-exported: it lives with the reader
 from posebench.errors import PosebenchError
 
 __all__ = ["FrameFailure", "FrameRef", "Observation", "read_metadata", "read_depth",
@@ -122,36 +122,6 @@ class Observation:
         if img is None:
             raise FrameFailure("missing_rgb", f"cannot read {self.ref.path('rgb')}")
         return np.ascontiguousarray(img[..., ::-1])
-
-
-def read_metadata(path) -> dict:
-    """``{"K": (3, 3) float64, "w", "h", ...}`` from a per-video ``metadata`` JSON file.
-
-    ``K`` is stored flat and column-major (the official script: ``reshape(3, 3).T``).
-
-    Raises:
-        PosebenchError: missing file, invalid JSON, or a ``K`` that is not 9 finite numbers with
-            positive focal lengths.
-    """
-    p = Path(path)
-    try:
-        meta = json.loads(p.read_text(encoding="utf-8-sig"))
-    except FileNotFoundError:
-        raise PosebenchError("no such metadata file", file=p) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PosebenchError(f"cannot read the video metadata ({exc})", file=p) from None
-    if not isinstance(meta, dict) or "K" not in meta:
-        raise PosebenchError("expected a JSON object with 'K'", file=p, field="K")
-    try:
-        K = np.asarray(meta["K"], dtype=np.float64).reshape(3, 3).T
-    except (TypeError, ValueError):
-        raise PosebenchError(f"expected 9 numbers, got {str(meta['K'])[:60]}", file=p,
-                             field="K") from None
-    if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise PosebenchError(f"not pinhole intrinsics: {K.tolist()}", file=p, field="K")
-    out = dict(meta)
-    out["K"] = K
-    return out
 
 
 def read_depth(path) -> np.ndarray:

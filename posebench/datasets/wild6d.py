@@ -39,6 +39,7 @@ the official evaluation's ``sorted(glob(...))``.
 """
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from typing import Iterable
@@ -81,6 +82,37 @@ def parse_test_list_line(line: str, category: str) -> tuple[str, str, int]:
 def annotation_path(root, category: str, obj: str, seq: str) -> Path:
     """``<root>/pkl_annotations/<cat>/<cat>-<obj>-<seq>.pkl``."""
     return Path(root) / "pkl_annotations" / category / f"{category}-{obj}-{seq}.pkl"
+
+
+def read_metadata(path) -> dict:
+    """``{"K": (3, 3) float64, "w", "h", ...}`` from a per-video ``metadata`` JSON file
+    (``<cat>/<obj>/<seq>/metadata``; written by :func:`posebench.synth.layout.metadata_json`).
+
+    ``K`` is stored flat and column-major (the official script: ``reshape(3, 3).T``).
+
+    Raises:
+        PosebenchError: missing file, invalid JSON, or a ``K`` that is not 9 finite numbers with
+            positive focal lengths.
+    """
+    p = Path(path)
+    try:
+        meta = json.loads(p.read_text(encoding="utf-8-sig"))
+    except FileNotFoundError:
+        raise PosebenchError("no such metadata file", file=p) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PosebenchError(f"cannot read the video metadata ({exc})", file=p) from None
+    if not isinstance(meta, dict) or "K" not in meta:
+        raise PosebenchError("expected a JSON object with 'K'", file=p, field="K")
+    try:
+        K = np.asarray(meta["K"], dtype=np.float64).reshape(3, 3).T
+    except (TypeError, ValueError):
+        raise PosebenchError(f"expected 9 numbers, got {str(meta['K'])[:60]}", file=p,
+                             field="K") from None
+    if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise PosebenchError(f"not pinhole intrinsics: {K.tolist()}", file=p, field="K")
+    out = dict(meta)
+    out["K"] = K
+    return out
 
 
 def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,

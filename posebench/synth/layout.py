@@ -41,7 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from posebench.datasets.wild6d import annotation_path  # the reader's path is the writer's
+# the reader's path and metadata decoding are the writer's
+from posebench.datasets.wild6d import annotation_path, read_metadata
 from posebench.records import NOCS_CATEGORIES
 
 __all__ = [
@@ -192,14 +193,6 @@ def metadata_json(K: np.ndarray, w: int, h: int, fps: int) -> str:
     K = np.asarray(K, dtype=np.float64)
     return json.dumps({"K": [float(x) for x in K.T.ravel()], "w": int(w), "h": int(h),
                        "fps": int(fps)})
-
-
-def read_metadata(path) -> dict:
-    """``{"K": (3, 3) float64, "w", "h", "fps"}`` from a ``metadata`` file (as Wild6D's code:
-    ``np.array(meta['K']).reshape(3, 3).T``)."""
-    meta = json.loads(Path(path).read_text(encoding="utf-8"))
-    meta["K"] = np.asarray(meta["K"], dtype=np.float64).reshape(3, 3).T
-    return meta
 
 
 # ---------------------------------------------------------------------------------- annotations

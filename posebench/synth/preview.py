@@ -121,10 +121,7 @@ def _row(video: Path, frame: int, width: int) -> np.ndarray:
     boxed = rgb.copy()
     ann = _annotation(video, frame)
     if ann is not None:
-        try:
-            K = read_metadata(video / "metadata")["K"]
-        except (OSError, ValueError, KeyError) as exc:
-            raise PosebenchError(f"cannot read the metadata ({exc})", file=video / "metadata") from None
+        K = read_metadata(video / "metadata")["K"]  # PosebenchError naming the file
         _draw_box(boxed, K, ann)
     valid = depth > 0
     lo, hi = (np.percentile(depth[valid], [1, 99]) if valid.any() else (0.0, 1.0))
