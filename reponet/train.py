@@ -59,7 +59,8 @@ import numpy as np
 from posebench.errors import PosebenchError
 
 __all__ = ["MODES", "DEFAULT_BATCH", "TrainOptions", "TrainResult", "epoch_batches", "train",
-           "load_checkpoint", "Checkpoint", "config_from_dict", "METRIC_COLUMNS", "plot_losses"]
+           "load_checkpoint", "Checkpoint", "config_from_dict", "METRIC_COLUMNS", "plot_losses",
+           "checkpoint_state", "save_checkpoint"]
 
 MODES = ("semi", "sup", "syn")
 #: Default global batch size per preset (the paper: 32).
@@ -390,6 +391,37 @@ def load_checkpoint(path) -> Checkpoint:
                       state=state, options=dict(state.get("options", {})))
 
 
+def checkpoint_state(model, category: str, mode: str, prior_vertices, prior_faces, *, epoch: int = 0,
+                     step: int = 0, optimizer=None, scheduler=None, rows=None, options=None) -> dict:
+    """The content of a ``checkpoint.pt`` (what :func:`load_checkpoint` reads).
+
+    Args:
+        model: a ``RePoNet``; category, mode: its category and training mode;
+        prior_vertices: ``(M, 3)`` NOCS-normalised prior; prior_faces: ``(F, 3)``;
+        epoch, step: epochs and steps completed; optimizer, scheduler: their states are kept
+        when given; rows: the metrics rows; options: the training options record.
+    """
+    import torch
+
+    return {
+        "format": CHECKPOINT_FORMAT, "epoch": int(epoch), "step": int(step), "category": str(category),
+        "mode": str(mode), "config": model.config.to_dict(), "model": model.state_dict(),
+        "optimizer": None if optimizer is None else optimizer.state_dict(),
+        "scheduler": None if scheduler is None else scheduler.state_dict(),
+        "prior_vertices": torch.tensor(np.asarray(prior_vertices, dtype=np.float64)),
+        "prior_faces": torch.tensor(np.asarray(prior_faces, dtype=np.int64)),
+        "options": dict(options or {}), "rows": list(rows or []),
+    }
+
+
+def save_checkpoint(path, state: dict) -> Path:
+    """Write a :func:`checkpoint_state` dict atomically; returns the path."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_save(state, p)
+    return p
+
+
 def _atomic_save(obj, path: Path) -> None:
     import torch
 
@@ -595,7 +627,13 @@ def train(o: TrainOptions) -> TrainResult:
             notes.append("--resume: no checkpoint yet, started from scratch")
         model = core
         if D.active:
+            import warnings
+
             from torch.nn.parallel import DistributedDataParallel as DDP
+
+            # mkldnn's 1x1-conv gradients come in another memory layout than DDP's buckets: a
+            # copy per step, harmless (and the message would repeat on every rank)
+            warnings.filterwarnings("ignore", message="Grad strides do not match bucket view strides")
 
             model = DDP(core, device_ids=[D.local_rank] if device.type == "cuda" else None)
         samples = _Samples(sets, o.seed)
@@ -653,15 +691,10 @@ def train(o: TrainOptions) -> TrainResult:
             if D.active:
                 _average_buffers(core, D.world_size)
             if D.main:
-                state = {
-                    "format": CHECKPOINT_FORMAT, "epoch": epoch + 1, "step": step,
-                    "category": o.category, "mode": o.mode, "config": cfg.to_dict(),
-                    "model": core.state_dict(), "optimizer": opt.state_dict(),
-                    "scheduler": sched.state_dict(),
-                    "prior_vertices": torch.tensor(prior_v), "prior_faces": torch.tensor(prior_f),
-                    "options": {"identity": o.identity(), "batch_size": o.batch_size,
-                                "world_size": D.world_size}, "rows": rows,
-                }
+                state = checkpoint_state(core, o.category, o.mode, prior_v, prior_f, epoch=epoch + 1,
+                                         step=step, optimizer=opt, scheduler=sched, rows=rows,
+                                         options={"identity": o.identity(), "batch_size": o.batch_size,
+                                                  "world_size": D.world_size})
                 _atomic_save(state, out / "checkpoint.pt")
                 if o.keep_epochs:
                     (out / "epochs").mkdir(exist_ok=True)
