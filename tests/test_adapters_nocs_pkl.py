@@ -6,32 +6,26 @@ the Wild6D script write them), with literal helpers that follow the legacy write
 """
 from __future__ import annotations
 
-import io
 import pickle
-import pickletools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from baselines.adapters.nocs_pkl import (
-    INTRINSICS,
-    csv_to_pickles,
-    dumps_legacy,
-    legacy_matrices,
-    pickles_to_csv,
-    project_boxes_2d,
-)
+from baselines.adapters.nocs_pkl import csv_to_pickles, pickles_to_csv
 from posebench.cli import main
 from posebench.datasets import load_eval_set
 from posebench.errors import PosebenchError
-from posebench.formats.checks import metric_from_legacy
 from posebench.formats.predictions import read_predictions, write_predictions
 from posebench.formats.safe_pickle import safe_load
 from posebench.records import NOCS_CATEGORIES, BoxTable
 from posebench.scoring import score
+
+from test_formats_nocs_pkl_write import (  # what the old scripts read
+    NOCS_SPEC,
+    load_like_numpy1,
+    pickle_globals,
+)
 
 WILD = ("bottle", "bowl", "camera", "laptop", "mug")
 
@@ -405,23 +399,6 @@ def test_real275_pickles_from_csv_use_the_label_gt_exactly(tmp_path):
 # what the old scripts read: keys, dtypes, shapes, numpy 1.x-loadable globals
 
 
-NOCS_SPEC = {  # key: (dtype kind, itemsize, trailing shape) -- NOCS detect_eval.py / SPD
-    "gt_class_ids": ("i", 4, ()), "gt_bboxes": ("i", 4, (4,)), "gt_RTs": ("f", 8, (4, 4)),
-    "gt_scales": ("f", 8, (3,)), "gt_handle_visibility": ("i", 4, ()),
-    "pred_class_ids": ("i", 4, ()), "pred_bboxes": ("i", 4, (4,)),
-    "pred_scores": ("f", 4, ()), "pred_RTs": ("f", 8, (4, 4)), "pred_scales": ("f", 8, (3,)),
-}
-
-
-def _globals(data: bytes) -> set:
-    out = set()
-    for op, arg, _ in pickletools.genops(io.BytesIO(data)):
-        if op.name == "GLOBAL":
-            out.add(arg.replace(" ", "."))
-        assert op.name not in ("STACK_GLOBAL", "FRAME"), op.name  # protocol 2 only
-    return out
-
-
 def test_nocs_flavour_keys_dtypes_and_legacy_loading(tmp_path):
     root = tmp_path / "test_set"
     wild6d_fixture(root, frames=2)
@@ -432,11 +409,11 @@ def test_nocs_flavour_keys_dtypes_and_legacy_loading(tmp_path):
     for f in sorted((tmp_path / "pk").glob("*.pkl")):
         raw = f.read_bytes()
         assert raw[:2] == b"\x80\x02"
-        g = _globals(raw)
+        g = pickle_globals(raw)
         assert not any("_core" in x for x in g), g
         assert "numpy.core.multiarray._reconstruct" in g
         d = safe_load(f)
-        assert set(d) == set(NOCS_SPEC)
+        assert set(load_like_numpy1(raw)) == set(d) == set(NOCS_SPEC)
         n, m = d["gt_class_ids"].shape[0], d["pred_class_ids"].shape[0]
         for k, (kind, size, shape) in NOCS_SPEC.items():
             a = d[k]
@@ -475,61 +452,6 @@ def test_wild6d_flavour_matches_the_official_writer(tmp_path):
         assert len(d[k]) == len(d["gt_class_ids"]) == 1, k
     for k in ("pred_bboxes", "pred_RTs", "pred_scales", "pred_scores"):
         assert len(d[k]) == len(d["pred_class_ids"]) == 1, k
-
-
-def test_dumps_legacy_round_trips_numpy_values():
-    obj = {"a": np.arange(6, dtype=np.int32).reshape(2, 3), "b": np.float32(0.25),
-           "c": np.linspace(0, 1, 5), "d": [1, 2.5, "x"], "e": np.zeros((0, 4, 4))}
-    back = pickle.loads(dumps_legacy(obj))  # our own bytes
-    for k in obj:
-        if isinstance(obj[k], np.ndarray):
-            assert back[k].dtype == obj[k].dtype and np.array_equal(back[k], obj[k])
-        else:
-            assert back[k] == obj[k]
-    assert type(back["b"]) is np.float32
-
-
-# ----------------------------------------------------------------------------------------------
-# geometry helpers
-
-
-@settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 5))
-def test_both_conventions_describe_the_same_box(seed, n):
-    rng = np.random.default_rng(seed)
-    R, t, size = _boxes(rng, n, seed)
-    for conv in ("srt", "rt"):
-        RT, sc = legacy_matrices(R, t, size, conv)
-        R2, t2, s2, probs = metric_from_legacy(RT, sc)
-        assert not probs
-        np.testing.assert_allclose(R2, R, atol=1e-12)
-        np.testing.assert_allclose(t2, t, atol=1e-15)
-        np.testing.assert_allclose(s2, size, rtol=1e-12)
-    RT, sc = legacy_matrices(R, t, size, "srt")
-    np.testing.assert_allclose(np.linalg.norm(sc, axis=1), 1.0, rtol=1e-12)
-
-
-@settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1))
-def test_2d_boxes_bound_the_projected_corners(seed):
-    rng = np.random.default_rng(seed)
-    R, t, size = _boxes(rng, 3, seed)
-    fx, fy, cx, cy, w, h = INTRINSICS["real275"]
-    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-    boxes = project_boxes_2d(R, t, size, K, w, h)
-    for i in range(3):
-        y1, x1, y2, x2 = boxes[i]
-        assert 0 <= x1 < x2 <= w - 1 and 0 <= y1 < y2 <= h - 1
-        for sx in (-1, 1):  # brute-force corner projection
-            for sy in (-1, 1):
-                for sz in (-1, 1):
-                    p = R[i] @ (np.array([sx, sy, sz]) * size[i] / 2) + t[i]
-                    u, v = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
-                    if 0 <= u <= w - 1 and 0 <= v <= h - 1:
-                        assert x1 <= u <= x2 and y1 <= v <= y2
-    # behind the camera or without intrinsics: the whole image, never all zeros
-    assert project_boxes_2d(R, -t, size, K, w, h).tolist() == [[0, 0, h - 1, w - 1]] * 3
-    assert project_boxes_2d(R, t, size, None, w, h).tolist() == [[0, 0, h - 1, w - 1]] * 3
 
 
 # ----------------------------------------------------------------------------------------------

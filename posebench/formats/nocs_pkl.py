@@ -29,11 +29,12 @@ Reading rules (``docs/format.md``, ``/work/shared/specs/legacy-protocols.md``):
   are skipped and counted. Files are read in sorted relative-path order; that order, then the
   order inside each file, is the order of frames and boxes.
 
-Every file goes through :mod:`posebench.formats.safe_pickle`.
+Every file goes through :mod:`posebench.formats.safe_pickle`. Writing (the inverse, and files the
+legacy scripts load) is :mod:`posebench.formats.nocs_pkl_write`; :func:`write_results` is
+re-exported here.
 """
 from __future__ import annotations
 
-import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -48,6 +49,7 @@ from posebench.datasets.ids import (
 )
 from posebench.errors import PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
+from posebench.formats.nocs_pkl_write import write_results  # the writer, re-exported
 from posebench.formats.safe_pickle import safe_load
 from posebench.records import NOCS_CATEGORIES, BoxTable
 
@@ -446,58 +448,3 @@ def _broadcast(a, n, src, fld, col):
                                field=fld))
         return None
     return a
-
-
-def write_results(folder, dataset: str, frames: Iterable[str], gt: BoxTable, pred: BoxTable,
-                  *, protocol: int = 4) -> list[Path]:
-    """Write one legacy results pickle per frame (the inverse of :func:`read_results`).
-
-    Each ``<folder>/results_<...>.pkl`` (named by
-    :func:`posebench.datasets.ids.legacy_result_name`) holds the dict the legacy evaluators read:
-    ``gt_class_ids`` / ``pred_class_ids`` (int32, NOCS ids 1..6), ``gt_bboxes`` / ``pred_bboxes``
-    (zeros, 2D boxes are not known here), ``gt_RTs`` / ``pred_RTs`` and ``gt_scales`` /
-    ``pred_scales`` (the tables' legacy ``RT`` / ``scale`` columns), ``gt_handle_visibility``
-    (int32) and ``pred_scores`` (float64, unchanged). Frames without boxes get empty arrays.
-
-    Returns:
-        The paths written, in ``frames`` order.
-    """
-    out_dir = Path(folder)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    gi = _group(gt)
-    pi = _group(pred)
-    paths = []
-    for fr in frames:
-        g = gt.take(gi.get(fr, np.zeros(0, dtype=np.int64)))
-        p = pred.take(pi.get(fr, np.zeros(0, dtype=np.int64)))
-        res = {
-            "gt_class_ids": _class_ids(g.category),
-            "gt_bboxes": np.zeros((len(g), 4), dtype=np.int32),
-            "gt_RTs": g.RT.copy(),
-            "gt_scales": g.scale.copy(),
-            "gt_handle_visibility": g.handle_visible.astype(np.int32),
-            "pred_class_ids": _class_ids(p.category),
-            "pred_bboxes": np.zeros((len(p), 4), dtype=np.int32),
-            "pred_scores": p.score.copy(),
-            "pred_RTs": p.RT.copy(),
-            "pred_scales": p.scale.copy(),
-        }
-        path = out_dir / legacy_result_name(dataset, fr)
-        with open(path, "wb") as fh:
-            pickle.dump(res, fh, protocol=protocol)
-        paths.append(path)
-    return paths
-
-
-def _group(table: BoxTable) -> dict:
-    groups: dict = {}
-    for i, fr in enumerate(table.image_id):
-        groups.setdefault(fr, []).append(i)
-    return {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
-
-
-def _class_ids(categories) -> np.ndarray:
-    try:
-        return np.array([NOCS_CATEGORIES.index(c) + 1 for c in categories], dtype=np.int32)
-    except ValueError as exc:
-        raise PosebenchError(f"write_results: {exc}") from None
