@@ -1,4 +1,8 @@
-"""User-facing errors: one line naming the file, the row and the field, and exit code 2."""
+"""User-facing errors: one line naming the file, the row and the field, and exit code 2.
+
+:class:`Collector` is how every reader either raises the first problem or collects them all
+(``posebench validate``).
+"""
 from __future__ import annotations
 
 
@@ -35,3 +39,19 @@ class PosebenchError(Exception):
         prefix = ", ".join(where)
         msg = " ".join(str(self.message).split())  # always one line
         return f"{prefix}: {msg}" if prefix else msg
+
+
+class Collector:
+    """Raise the first problem, or collect all of them when a list is given.
+
+    Args:
+        problems: ``None`` (:meth:`add` raises), or a list that :meth:`add` appends to.
+    """
+
+    def __init__(self, problems: list | None):
+        self.problems = problems
+
+    def add(self, err: PosebenchError) -> None:
+        if self.problems is None:
+            raise err
+        self.problems.append(err)

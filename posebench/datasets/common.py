@@ -1,4 +1,5 @@
-"""What a dataset ground-truth loader returns, and helpers shared by the loaders."""
+"""What a dataset ground-truth loader returns, and helpers shared by the loaders (the
+raise-or-collect :class:`posebench.errors.Collector` is shared by every reader)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -34,18 +35,6 @@ class GroundTruth:
     counts: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     info: dict = field(default_factory=dict)
-
-
-class Collector:
-    """Raise the first problem, or collect all of them when a list is given."""
-
-    def __init__(self, problems):
-        self.problems = problems
-
-    def add(self, err: PosebenchError):
-        if self.problems is None:
-            raise err
-        self.problems.append(err)
 
 
 def as_vector(value, shape, *, file, fld, col) -> np.ndarray | None:

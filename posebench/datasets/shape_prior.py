@@ -35,9 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from posebench.datasets.common import Collector, GroundTruth, group_order
+from posebench.datasets.common import GroundTruth, group_order
 from posebench.datasets.ids import canonical_image_id, frame_sort_key
-from posebench.errors import PosebenchError
+from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
 from posebench.formats.safe_pickle import safe_load
 from posebench.records import NOCS_CATEGORIES, BoxTable

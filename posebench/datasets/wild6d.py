@@ -46,9 +46,9 @@ from typing import Iterable
 
 import numpy as np
 
-from posebench.datasets.common import Collector, GroundTruth, as_vector, group_order
+from posebench.datasets.common import GroundTruth, as_vector, group_order
 from posebench.datasets.ids import canonical_category, frame_sort_key
-from posebench.errors import PosebenchError
+from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
 from posebench.formats.safe_pickle import safe_load
 from posebench.records import BoxTable

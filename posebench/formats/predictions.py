@@ -36,7 +36,7 @@ from typing import Callable, Iterable, Mapping
 
 import numpy as np
 
-from posebench.errors import PosebenchError
+from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems
 from posebench.records import NOCS_CATEGORIES, BoxTable
 
@@ -70,18 +70,6 @@ class PredictionFiles:
     skipped: list = field(default_factory=list)
     counts: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
-
-
-class _Collector:
-    """Raise the first problem, or collect all of them when a list is given."""
-
-    def __init__(self, problems):
-        self.problems = problems
-
-    def add(self, err: PosebenchError):
-        if self.problems is None:
-            raise err
-        self.problems.append(err)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -148,7 +136,7 @@ def read_meta(path, *, dataset: str | None = None, problems: list | None = None)
     keys are kept. If ``dataset`` is given and ``meta.json`` names a different dataset
     (case-insensitive), that is an error.
     """
-    col = _Collector(problems)
+    col = Collector(problems)
     src = str(path)
     try:
         text = Path(path).read_bytes().decode("utf-8-sig")
@@ -207,7 +195,7 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         ``info = {"rows": <data rows read>, "notes": [...]}``.
     """
     src = str(path)
-    col = _Collector(problems)
+    col = Collector(problems)
     info = {"rows": 0, "notes": []}
     try:
         raw = Path(path).read_bytes()
