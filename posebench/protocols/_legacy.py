@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from posebench.protocols.base import PairValues, Protocol
+from posebench.protocols.base import Protocol, against, chunked_pair_values
 from posebench.records import BoxTable
 
 _CHUNK = 4096
@@ -49,35 +49,27 @@ class LegacyProtocol(Protocol):
         import metrics
 
         iou_fn = metrics.legacy_iou_axis0 if self.axis == 0 else metrics.legacy_iou_axis1
-        k = len(pi)
-        iou = np.zeros(k, dtype=np.float64)
-        deg = np.zeros(k, dtype=np.float64)
-        cm = np.zeros(k, dtype=np.float64)
-        for a in range(0, k, _CHUNK):
-            sl = slice(a, min(k, a + _CHUNK))
+
+        def compute(sl):
             p, g, sym = pi[sl], gi[sl], symmetric[sl]
             RT1, RT2 = pred.RT[p], gt.RT[g]
             v = np.asarray(iou_fn(RT1, pred.scale[p], RT2, gt.scale[g], symmetric=sym),
                            dtype=np.float64)
-            # The original stores the IoU matrix as float32.
-            iou[sl] = v.astype(np.float32).astype(np.float64)
             d, c = metrics.legacy_pose_error(RT1, RT2, symmetric=sym, clip=True)
-            deg[sl] = d
-            cm[sl] = c
-            if progress is not None:
-                progress(sl.stop - sl.start)
-        return PairValues(iou=iou, deg=deg, cm=cm)
+            # The original stores the IoU matrix as float32.
+            return v.astype(np.float32).astype(np.float64), d, c
+
+        return chunked_pair_values(len(pi), _CHUNK, compute, progress)
 
     def iou_cond(self, iou, thresholds):
-        thr = np.asarray(thresholds, dtype=np.float64).reshape((-1,) + (1,) * np.ndim(iou))
-        return np.asarray(iou)[None] > thr  # strict; NaN never matches
+        thr, v = against(thresholds, iou)
+        return v > thr  # strict; NaN never matches
 
     def pose_factors(self, deg, cm, degrees, cms):
         # "if deg > d or cm > c: continue" -> a pair passes unless one test fails (NaN passes).
-        nd = np.ndim(deg)
-        d = np.asarray(degrees, dtype=np.float64).reshape((-1,) + (1,) * nd)
-        c = np.asarray(cms, dtype=np.float64).reshape((-1,) + (1,) * nd)
-        return ~(np.asarray(deg)[None] > d), ~(np.asarray(cm)[None] > c)
+        d, dv = against(degrees, deg)
+        c, cv = against(cms, cm)
+        return ~(dv > d), ~(cv > c)
 
     def iou_pref(self, iou, gt_rank):
         # argsort(row, stable)[::-1]: descending IoU, equal IoU -> later GT first.

@@ -173,3 +173,31 @@ def content_keys(table: BoxTable) -> tuple[np.ndarray, ...]:
     cols += [table.size[:, i] for i in (2, 1, 0)]
     cols += [table.t[:, i] for i in (2, 1, 0)]
     return tuple(cols)
+
+
+def chunked_pair_values(k: int, chunk: int, compute, progress=None) -> PairValues:
+    """:class:`PairValues` of ``k`` pairs computed ``chunk`` pairs at a time (bounded memory).
+
+    Args:
+        k: number of pairs. chunk: pairs per call.
+        compute: ``compute(sl) -> (iou, deg, cm)``, each ``(len(sl),)``, for the pairs ``sl``
+            (a ``slice`` into the pair arrays).
+        progress: optional callable ``progress(n)`` advanced after each chunk.
+    """
+    iou = np.zeros(k, dtype=np.float64)
+    deg = np.zeros(k, dtype=np.float64)
+    cm = np.zeros(k, dtype=np.float64)
+    for a in range(0, k, chunk):
+        sl = slice(a, min(k, a + chunk))
+        iou[sl], deg[sl], cm[sl] = compute(sl)
+        if progress is not None:
+            progress(sl.stop - sl.start)
+    return PairValues(iou=iou, deg=deg, cm=cm)
+
+
+def against(thresholds, values) -> tuple[np.ndarray, np.ndarray]:
+    """``(thr (T, 1, ..., 1), values (1, *values.shape))`` float64: thresholds ``(T,)`` and
+    pair values broadcast against each other, for the ``(T, *values.shape)`` match tables."""
+    v = np.asarray(values)
+    thr = np.asarray(thresholds, dtype=np.float64).reshape((-1,) + (1,) * v.ndim)
+    return thr, v[None]

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from posebench.protocols.base import PairValues, Protocol, content_keys
+from posebench.protocols.base import Protocol, against, chunked_pair_values, content_keys
 from posebench.records import BoxTable
 
 _CHUNK = 2048
@@ -39,12 +39,7 @@ class ExactProtocol(Protocol):
     def pair_values(self, pred: BoxTable, gt: BoxTable, pi, gi, symmetric, progress=None):
         import metrics
 
-        k = len(pi)
-        iou = np.zeros(k, dtype=np.float64)
-        deg = np.zeros(k, dtype=np.float64)
-        cm = np.zeros(k, dtype=np.float64)
-        for a in range(0, k, _CHUNK):
-            sl = slice(a, min(k, a + _CHUNK))
+        def compute(sl):
             p, g, sym = pi[sl], gi[sl], np.asarray(symmetric[sl], dtype=bool)
             R1, t1, s1 = pred.R[p], pred.t[p], pred.size[p]
             R2, t2, s2 = gt.R[g], gt.t[g], gt.size[g]
@@ -62,28 +57,23 @@ class ExactProtocol(Protocol):
                 else:
                     v[mask] = metrics.iou_3d(R1[mask], t1[mask], s1[mask],
                                              R2[mask], t2[mask], s2[mask])
-            iou[sl] = v
             d = np.zeros(len(p))
             if sym.any():
                 d[sym] = metrics.rotation_error_deg(R1[sym], R2[sym], symmetry="y")
             if (~sym).any():
                 d[~sym] = metrics.rotation_error_deg(R1[~sym], R2[~sym], symmetry="none")
-            deg[sl] = d
-            cm[sl] = metrics.translation_error_cm(t1, t2)
-            if progress is not None:
-                progress(sl.stop - sl.start)
-        return PairValues(iou=iou, deg=deg, cm=cm)
+            return v, d, metrics.translation_error_cm(t1, t2)
+
+        return chunked_pair_values(len(pi), _CHUNK, compute, progress)
 
     def iou_cond(self, iou, thresholds):
-        iou = np.asarray(iou)
-        thr = np.asarray(thresholds, dtype=np.float64).reshape((-1,) + (1,) * iou.ndim)
-        return (iou[None] >= thr) & (iou[None] > 0)
+        thr, v = against(thresholds, iou)
+        return (v >= thr) & (v > 0)
 
     def pose_factors(self, deg, cm, degrees, cms):
-        nd = np.ndim(deg)
-        d = np.asarray(degrees, dtype=np.float64).reshape((-1,) + (1,) * nd)
-        c = np.asarray(cms, dtype=np.float64).reshape((-1,) + (1,) * nd)
-        return np.asarray(deg)[None] <= d, np.asarray(cm)[None] <= c
+        d, dv = against(degrees, deg)
+        c, cv = against(cms, cm)
+        return dv <= d, cv <= c
 
     def iou_pref(self, iou, gt_rank):
         return (np.asarray(gt_rank), -np.asarray(iou))
