@@ -273,50 +273,24 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
 
     cats = set(categories) if categories is not None else set(NOCS_CATEGORIES)
 
-    # image_id: canonicalise each distinct value once.
-    ids_raw = column("image_id")
-    id_cache: dict[str, object] = {}
-    ids = []
-    for k, s in enumerate(ids_raw):
-        v = id_cache.get(s)
-        if v is None:
-            st = s.strip()
-            if not st:
-                v = ValueError("empty image_id")
-            elif image_id is None:
-                v = st
-            else:
-                try:
-                    v = image_id(st)
-                except ValueError as exc:
-                    v = exc
-            id_cache[s] = v
-        if isinstance(v, ValueError):
-            bad(int(good[k]), "image_id", str(v))
-            ids.append("")
-        else:
-            ids.append(v)
+    def parse_id(s):
+        st = s.strip()
+        if not st:
+            raise ValueError("empty image_id")
+        return st if image_id is None else image_id(st)
 
-    cat_cache: dict[str, object] = {}
-    cat_vals = []
-    for k, s in enumerate(column("category")):
-        v = cat_cache.get(s)
-        if v is None:
-            c = s.strip().lower()
-            if not c:
-                v = ValueError("empty category")
-            elif c in cats:
-                v = c
-            else:
-                hint = " (the NOCS/Wild6D name is 'mug')" if c == "cup" and "mug" in cats else ""
-                v = ValueError(f"unknown category '{s.strip()}'{hint}; expected one of: "
-                               f"{', '.join(sorted(cats))}")
-            cat_cache[s] = v
-        if isinstance(v, ValueError):
-            bad(int(good[k]), "category", str(v))
-            cat_vals.append("")
-        else:
-            cat_vals.append(v)
+    def parse_category(s):
+        c = s.strip().lower()
+        if not c:
+            raise ValueError("empty category")
+        if c not in cats:
+            hint = " (the NOCS/Wild6D name is 'mug')" if c == "cup" and "mug" in cats else ""
+            raise ValueError(f"unknown category '{s.strip()}'{hint}; expected one of: "
+                             f"{', '.join(sorted(cats))}")
+        return c
+
+    ids = _parse_strings(column("image_id"), parse_id, "image_id", good, bad)
+    cat_vals = _parse_strings(column("category"), parse_category, "category", good, bad)
 
     ok_f: dict = {}
     score, ok_f["score"] = _parse_scalars(column("score"), "score", good, bad)
@@ -371,6 +345,27 @@ def _line_numbers(text: str) -> list[int]:
             break
     return [reader.line_num for rec in reader
             if rec and not (len(rec) == 1 and not rec[0].strip())]
+
+
+def _parse_strings(strings, parse, fld, good, bad) -> list:
+    """``parse(s)`` of every cell, computed once per distinct string (ids and categories repeat
+    a lot); a ``ValueError`` is reported with ``bad(row, fld, message)`` and gives ``""``."""
+    cache: dict[str, object] = {}
+    out = []
+    for k, s in enumerate(strings):
+        v = cache.get(s)
+        if v is None:
+            try:
+                v = parse(s)
+            except ValueError as exc:
+                v = exc
+            cache[s] = v
+        if isinstance(v, ValueError):
+            bad(int(good[k]), fld, str(v))
+            out.append("")
+        else:
+            out.append(v)
+    return out
 
 
 def _parse_scalars(strings: list, fld: str, good, bad):
