@@ -19,17 +19,8 @@ from reponet.pose_net import matrix_to_quaternion, quaternion_to_matrix  # noqa:
 from reponet.psp import PSPNet, gather_pixels  # noqa: E402
 from reponet.toydata import ellipsoid_crops, standin_prior  # noqa: E402
 
-pytestmark = pytest.mark.torch
+pytestmark = [pytest.mark.torch, pytest.mark.usefixtures("one_torch_thread")]
 DT = torch.float64
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    # see tests/test_reponet_render.py: intra-op threads on a shared 2-core machine are slower
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def prior_mesh():

@@ -16,15 +16,7 @@ from reponet.losses import reponet_loss, symmetric_flags  # noqa: E402
 from reponet.model import RePoNet  # noqa: E402
 from reponet.toydata import crop_intrinsics_np, standin_prior  # noqa: E402
 
-pytestmark = pytest.mark.torch
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = [pytest.mark.torch, pytest.mark.usefixtures("one_torch_thread")]
 
 
 def synth_crops(n, category, cfg, seed=0, image_size=(320, 240), n_model_points=1024):

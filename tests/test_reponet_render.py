@@ -19,18 +19,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E
 from reponet.render import crop_intrinsics, culling_radius, project_to_ndc, soft_silhouette  # noqa: E402
 from reponet.toydata import crop_intrinsics_np, sphere_mesh, standin_prior  # noqa: E402
 
-pytestmark = pytest.mark.torch
+pytestmark = [pytest.mark.torch, pytest.mark.usefixtures("one_torch_thread")]
 DT = torch.float64
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    # Intra-op threads on a shared 2-core machine (or beside another xdist worker) make every
-    # small op wait for a descheduled thread; one thread is faster and stable.
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 # ---------------------------------------------------------------------------------------------
