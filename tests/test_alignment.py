@@ -25,20 +25,13 @@ from metrics.alignment import (
     umeyama,
 )
 
+from strategies import quat_to_matrix, rotations  # tests/strategies.py
+
 #: Per-test settings (no global profile: other test files keep theirs).
 common = settings(deadline=None, max_examples=50)
 
 
 # ---- slow readable references ---------------------------------------------------------------
-
-
-def quat_to_matrix(q):
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def horn_similarity(src, dst, with_scale=True):
@@ -99,9 +92,6 @@ def naive_svd_rotation(src, dst):
     return U @ Vh
 
 
-quats = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 4).filter(
-    lambda q: np.linalg.norm(q) > 0.2)
-rotations = quats.map(quat_to_matrix)
 translations = st.tuples(*[st.floats(-100, 100, allow_nan=False)] * 3).map(np.array)
 log_scales = st.floats(-4, 4, allow_nan=False)
 seeds = st.integers(0, 2**32 - 1)

@@ -15,20 +15,12 @@ from scipy.spatial.transform import Rotation as SciRot
 
 from metrics.rotation import rotation_error_deg, rotmat_geodesic_distance, translation_error_cm
 
+from strategies import quat_to_matrix, rotations  # tests/strategies.py
+
 #: Per-test settings (no global profile: other test files keep theirs).
 common = settings(deadline=None, max_examples=60)
 
 # ---- helpers (slow, readable, independent of the implementation) ----------------------------
-
-
-def quat_to_matrix(q):
-    """Rotation matrix of a (not necessarily unit) quaternion (w, x, y, z)."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def axis_angle(axis, angle):
@@ -62,9 +54,6 @@ def scipy_angle(R1, R2):
     return float(SciRot.from_matrix(R1.T @ R2).magnitude())
 
 
-quats = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 4).filter(
-    lambda q: np.linalg.norm(q) > 0.2)
-rotations = quats.map(quat_to_matrix)
 unit_axes = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 3).filter(
     lambda a: np.linalg.norm(a) > 0.2)
 angles = st.floats(0.0, math.pi, allow_nan=False)
