@@ -73,6 +73,9 @@ def _add_train(sub) -> None:
                    help="cap the steps of every epoch (quick runs)")
     p.add_argument("--min-points", type=_positive_int, default=50, metavar="N",
                    help="skip frames with fewer masked depth pixels (default 50)")
+    p.add_argument("--cache-frames", type=_nonneg_int, default=20000, metavar="N",
+                   help="keep the crops in memory when a set lists at most N frames (default 20000; "
+                        "about 0.1 MB per frame for tiny); larger sets are re-read every epoch")
     p.add_argument("--prior", metavar="MESH", default=None,
                    help="category prior mesh (default: posebench.synth.priors.category_prior)")
     p.add_argument("--workers", type=_nonneg_int, default=0, metavar="W", help="data loader workers (default 0)")
@@ -93,7 +96,8 @@ def _run_train(args) -> int:
         unlabelled=args.unlabelled, config=args.config, mode=args.mode.strip().lower(),
         epochs=args.epochs, seed=args.seed, resume=args.resume, batch_size=args.batch_size,
         ratio=args.ratio, lr=args.lr, lr_step=args.lr_step, lr_gamma=args.lr_gamma,
-        steps_per_epoch=args.steps_per_epoch, min_points=args.min_points, prior=args.prior,
+        steps_per_epoch=args.steps_per_epoch, min_points=args.min_points,
+        cache_frames=args.cache_frames, prior=args.prior,
         workers=args.workers, threads=args.threads, device=args.device, keep_epochs=args.keep_epochs,
         force=args.force, progress=not args.quiet)
     res = train(opts)

@@ -378,7 +378,9 @@ class TrainingSet:
             skipped and counted.
         seed: fixes each frame's pixel pool and the model points.
         cache: keep prepared frames in memory (the scan prepares every frame, so an epoch then
-            reads no file); without it every sample re-reads its files.
+            reads no file): ``True``, ``False``, or an int ``n``: cache when at most ``n`` frames
+            are listed. Without the cache the scan only counts the valid pixels (mask, depth and
+            NOCS; no RGB) and every sample re-reads its files (use data-loader workers then).
         progress: a progress bar while scanning.
 
     Attributes:
@@ -391,7 +393,7 @@ class TrainingSet:
     """
 
     def __init__(self, roots, category: str, spec: CropSpec, *, labelled: bool, seed: int = 0,
-                 cache: bool = True, progress: bool = False, desc: str | None = None):
+                 cache: bool | int = True, progress: bool = False, desc: str | None = None):
         from tqdm import tqdm
 
         self.roots = [Path(r) for r in ([roots] if isinstance(roots, (str, Path)) else roots)]
@@ -399,7 +401,7 @@ class TrainingSet:
         self.spec = spec
         self.labelled = bool(labelled)
         self.seed = int(seed)
-        self._cache: dict[int, PreparedFrame] | None = {} if cache else None
+        self._cache: dict[int, PreparedFrame] | None = None
         self._annotations: dict = {}
         self._models: dict = {}
         self._meta: dict = {}
@@ -418,13 +420,19 @@ class TrainingSet:
                 self.notes.append(f"{info['list']}: {info['lines_ignored']} line(s) not of the form "
                                   "<obj>/<seq>/images/<frame>.jpg ignored")
             listed += entries
+        use_cache = cache if isinstance(cache, bool) else len(listed) <= int(cache)
+        if use_cache:
+            self._cache = {}
+        elif not isinstance(cache, bool):
+            self.notes.append(f"{len(listed)} frames listed (> {int(cache)}): crops are not cached in "
+                              "memory but re-read every epoch")
         self.frames: list[FrameEntry] = []
         self.skipped: list[dict] = []
         bar = tqdm(listed, desc=desc or f"scan {self.category}", unit="frame", disable=not progress,
                    leave=False, dynamic_ncols=True)
         for e in bar:
             try:
-                prep = self._prepare(e)
+                prep = self._prepare(e, full=self._cache is not None)
             except FrameFailure as f:
                 self.skipped.append({"image_id": e.image_id, "root": str(e.root), "reason": f.reason,
                                      "detail": f.detail})
@@ -520,7 +528,8 @@ class TrainingSet:
         return np.random.default_rng(np.random.SeedSequence(
             [self.seed, zlib.crc32(f"{e.root}|{e.image_id}".encode())]))
 
-    def _prepare(self, e: FrameEntry) -> PreparedFrame:
+    def _prepare(self, e: FrameEntry, full: bool = True) -> PreparedFrame | None:
+        """The prepared frame; with ``full=False`` only the checks (``None`` if usable)."""
         K = self._K(e)
         if self.labelled:  # cheap checks first
             self._annotation(e)
@@ -532,6 +541,19 @@ class TrainingSet:
 
             depth = cv2.resize(depth, (mask.shape[1], mask.shape[0]), interpolation=cv2.INTER_NEAREST)
         nocs = read_nocs(e.path("nocs")) if self.labelled else None
+        if not full:
+            valid = mask & (depth > 0)
+            if nocs is not None:
+                if nocs.shape[:2] != mask.shape:
+                    raise FrameFailure("bad_shape", f"NOCS map {nocs.shape[:2]} vs mask {mask.shape}")
+                valid &= (nocs > 0).any(axis=2)
+            n = int(valid.sum())
+            if n < self.spec.min_points:
+                raise FrameFailure("too_few_points", f"{n} pixels with mask and depth (need "
+                                   f"{self.spec.min_points})", n_points=n)
+            if not e.path("rgb").is_file():
+                raise FrameFailure("missing_rgb", f"no {e.path('rgb')}")
+            return None
         rgb = read_rgb(e.path("rgb"), mask.shape)
         return prepare_frame(rgb, depth, mask, K, self.spec, self._pool_rng(e), nocs_map=nocs)
 

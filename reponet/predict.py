@@ -363,7 +363,7 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
                                  field="categories")
     else:
         want = None
-    _, finfo = evaluation_frames(data_root, info.name, None)
+    all_frames, finfo = evaluation_frames(data_root, info.name, None)
     ds_cats = tuple(finfo["categories"])
     run_cats = [c for c in ds_cats if c in models and (want is None or c in want)]
     if want is not None:
@@ -374,7 +374,7 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
     if not run_cats:
         raise PosebenchError(f"none of the models' categories ({', '.join(sorted(models))}) is in this "
                              f"{info.name} test set (it has: {', '.join(ds_cats)})", field="checkpoint")
-    frames, _ = evaluation_frames(data_root, info.name, run_cats)
+    frames = [f for f in all_frames if f.category in run_cats]
     notes: list = []
     no_model = [c for c in ds_cats if c not in models]
     if no_model and want is None:

@@ -93,6 +93,7 @@ class TrainOptions:
     lr_gamma: float = 0.5
     steps_per_epoch: int | None = None
     min_points: int = 50
+    cache_frames: int = 20000
     prior: str | None = None
     workers: int = 0
     threads: int | None = None
@@ -584,11 +585,12 @@ def train(o: TrainOptions) -> TrainResult:
         spec = CropSpec.from_config(cfg, min_points=o.min_points)
         show = o.progress and D.main
         sets = [TrainingSet(o.labelled, o.category, spec, labelled=True, seed=o.seed, progress=show,
-                            desc=f"scan labelled {o.category}")]
+                            cache=int(o.cache_frames), desc=f"scan labelled {o.category}")]
         second = o.unlabelled if o.mode in ("semi", "sup") else None
         if second:
             sets.append(TrainingSet(second, o.category, spec, labelled=(o.mode == "sup"), seed=o.seed,
-                                    progress=show, desc=f"scan second set {o.category}"))
+                                    cache=int(o.cache_frames), progress=show,
+                                    desc=f"scan second set {o.category}"))
         counts = {"labelled": dict(sets[0].counts)}
         skipped = {"labelled": sets[0].skipped}
         if second:

@@ -216,7 +216,8 @@ def test_labelled_crops_are_consistent_with_the_pose(synth):
 
 def test_samples_are_deterministic_and_cache_independent(synth):
     a = TrainingSet(synth / "wild", "mug", SPEC, labelled=False, seed=4, cache=True)
-    b = TrainingSet(synth / "wild", "mug", SPEC, labelled=False, seed=4, cache=False)
+    b = TrainingSet(synth / "wild", "mug", SPEC, labelled=False, seed=4, cache=2)   # 3 frames > 2
+    assert b._cache is None and any("not cached" in n for n in b.notes)
     c = TrainingSet(synth / "wild", "mug", SPEC, labelled=False, seed=5, cache=True)
     sa = a.sample(1, np.random.default_rng(9))
     sb = b.sample(1, np.random.default_rng(9))
@@ -237,6 +238,8 @@ def test_skipped_frames_are_counted(synth, tmp_path):
     ds = TrainingSet(root, "mug", SPEC, labelled=False)
     assert ds.counts == {"frames_listed": 3, "frames_used": 1, "skipped_too_few_points": 1,
                          "skipped_missing_depth": 1}
+    light = TrainingSet(root, "mug", SPEC, labelled=False, cache=False)    # the scan without crops
+    assert light.counts == ds.counts and light.frames == ds.frames
     assert [e.image_id for e in ds.frames] == ["mug/0001/1/0"]
     assert "too_few_points 1" in ds.summary() and "missing_depth 1" in ds.summary()
     # every frame unusable: one clear error
