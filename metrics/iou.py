@@ -52,9 +52,9 @@ __all__ = ["iou_3d", "iou_3d_symmetric", "intersection_volume_3d"]
 #: Pairs processed at once (bounds the memory: about 60 MB of temporaries per chunk).
 _CHUNK = 4096
 #: Plane pairs closer than this to parallel (sine of the angle) are made exactly parallel.
-_SNAP_SIN = 1e-9
+_SNAP_SIN = 1e-12
 #: Lines meeting a plane at a grazing angle below this (sine) are checked for degeneracy.
-_GRAZE = 1e-6
+_GRAZE = 1e-4
 #: Coincidence / touching tolerance, relative to the pair's coordinate scale.
 _REL_TOL = 1e-12
 #: Slopes below this count as zero; a zero slope is replaced by it, which turns a parallel
@@ -160,6 +160,15 @@ def _snap(R: np.ndarray):
         snap = _near_parallel(R)
     sq = R * R
     return R, (sq[_NX] + sq[_PV] == 0) & (sq > 0.25)
+
+
+def _max3(x):
+    """Elementwise maximum of the 3 rows of ``x (3, ...)`` (faster than a reduction)."""
+    return np.maximum(np.maximum(x[0], x[1]), x[2])
+
+
+def _min3(x):
+    return np.minimum(np.minimum(x[0], x[1]), x[2])
 
 
 def _near_parallel(X):
@@ -354,16 +363,20 @@ def _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws=None):
     np.multiply(b[None, None], q, out=Fpm[:, :, :, 0, 0])   # sigma b_m q
     np.negative(Fpm[:, :, :, 0, 0], out=Fpm[:, :, :, 0, 1])
     hw = hw[:, :, :, None]
-    big = _scratch(ws, "c_big", (4, 3, 3, 2, 2, n))
     lo = _scratch(ws, "c_lo", (3, 3, 2, 2, n))
     hi = _scratch(ws, "c_hi", (3, 3, 2, 2, n))
+    tmp = _scratch(ws, "c_tmp", (3, 3, 2, 2, n))
     E -= hw
-    np.add(E[:, :, :, :, None], Fpm, out=big)
-    np.max(big, axis=0, out=lo)
+    np.add(E[0][:, :, :, None], Fpm[0], out=lo)
+    for c in range(1, 4):
+        np.add(E[c][:, :, :, None], Fpm[c], out=tmp)
+        np.maximum(lo, tmp, out=lo)
+    hw *= 2.0
     E += hw
-    E += hw
-    np.add(E[:, :, :, :, None], Fpm, out=big)
-    np.min(big, axis=0, out=hi)
+    np.add(E[0][:, :, :, None], Fpm[0], out=hi)
+    for c in range(1, 4):
+        np.add(E[c][:, :, :, None], Fpm[c], out=tmp)
+        np.minimum(hi, tmp, out=hi)
     hi -= lo
     np.maximum(hi, 0.0, out=hi)                   # lengths
     if not keep1.all():
@@ -379,7 +392,7 @@ def _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws=None):
     np.add(hfT[:, None, 1, None], G, out=d[:, :, 1])
     np.multiply(d, d, out=d)
     d *= (g["isin"] * sgn)[:, :, None, None]
-    w = big[0]
+    w = tmp
     np.add((hfT * hfT)[:, None, :, None], (hgT * hgT)[None, :, None, :], out=w)
     w *= (g["f2"] * sgn)[:, :, None, None]
     w -= d                                        # = w / (s sigma)
@@ -448,11 +461,20 @@ def _clip_faces(R, c, a, b, cp, H1, H2, keep1, keep2):
     parallel to the face (after snapping) is not clipped against: ``keep1``, ``keep2`` drop the
     outer one of two parallel same-orientation faces (box 2's when they coincide), and the
     separating-axis test has already ensured the overlap along that axis.
+
+    Two same-orientation faces ``f`` (box 1) and ``g`` (box 2) that are nearly parallel
+    (``_SNAP_SIN <= sin < _GRAZE``) split their common region along their crossing line, whose
+    position is ill-conditioned (it moves by ~rounding / angle). Clipping each face by the other
+    plane independently would place that line twice, differently. So the line is computed once,
+    in ``f``'s frame, and ``g`` is clipped by its complement: the two faces then share it
+    exactly, and the volume no longer depends on where it lies.
     """
     n = a.shape[-1]
     RT = np.ascontiguousarray(R.transpose(1, 0, 2))
+    sin2 = R[_NX] ** 2 + R[_PV] ** 2                    # (3k, 3m, n)
+    near = (sin2 < _GRAZE * _GRAZE) & (sin2 > 0)
     areas = []
-    for M, own, oth, off in ((R, a, b, cp), (RT, b, a, c)):
+    for box, (M, own, oth, off) in enumerate(((R, a, b, cp), (RT, b, a, c))):
         for k in range(3):
             i, j = (k + 1) % 3, (k + 2) % 3
             for s in (1.0, -1.0):
@@ -464,12 +486,40 @@ def _clip_faces(R, c, a, b, cp, H1, H2, keep1, keep2):
                         c0 = sg * (M[k, m] * s * own[k] + off[m]) - oth[m]
                         cu, cv = sg * M[i, m], sg * M[j, m]
                         c0 = np.where((cu == 0) & (cv == 0), -_HUGE, c0)
+                        if box == 1:
+                            # box-2 face (k, s) against box-1 plane (m, sg): the shared line
+                            share = near[m, k] & (sg * s * R[m, k] > 0)
+                            if share.any():
+                                d0, du, dv = _shared_line(R, a, b, c, cp, m, sg, k, s)
+                                c0 = np.where(share, d0, c0)
+                                cu = np.where(share, du, cu)
+                                cv = np.where(share, dv, cv)
                         U, V, count = _sh_step(U, V, count, c0, cu, cv)
                 areas.append(_shoelace(U, V, count))
     area = np.stack(areas).reshape(2, 3, 2, n)  # (box, k, s, n)
     vol = (H1.transpose(1, 0, 2) * keep1.transpose(1, 0, 2) * area[0]).sum(axis=(0, 1))
     vol += (H2.transpose(1, 0, 2) * keep2.transpose(1, 0, 2) * area[1]).sum(axis=(0, 1))
     return vol / 3.0
+
+
+def _shared_line(R, a, b, c, cp, kb, s, mb, sig):
+    """Clip of box-2 face ``(mb, sig)`` that shares box-1 face ``(kb, s)``'s dividing line.
+
+    Box-1 face ``x_kb = s a_kb`` (coordinates ``u = x_{kb+1}, v = x_{kb+2}``) keeps
+    ``D = d0 + du u + dv v <= 0``, the inside of box-2 plane ``sig r_mb . (x - c) <= b_mb``.
+    A point ``w = (y_{mb+1}, y_{mb+2})`` of the box-2 face maps to ``x = R y + c`` (with
+    ``y_mb = sig b_mb``); the box-2 face keeps ``D(u(w), v(w)) >= 0``, returned as the
+    coefficients ``(e0, e1, e2)`` of ``-D`` in ``w`` (``e0 + e1 w1 + e2 w2 <= 0``).
+    """
+    k1, k2 = (kb + 1) % 3, (kb + 2) % 3
+    m1, m2 = (mb + 1) % 3, (mb + 2) % 3
+    d0 = sig * (R[kb, mb] * s * a[kb] + cp[mb]) - b[mb]
+    du = sig * R[k1, mb]
+    dv = sig * R[k2, mb]
+    e0 = d0 + du * (R[k1, mb] * sig * b[mb] + c[k1]) + dv * (R[k2, mb] * sig * b[mb] + c[k2])
+    e1 = du * R[k1, m1] + dv * R[k2, m1]
+    e2 = du * R[k1, m2] + dv * R[k2, m2]
+    return -e0, -e1, -e2
 
 
 def _sh_step(U, V, count, c0, cu, cv):
@@ -520,36 +570,40 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
     Args:
         R: ``(3, 3, n)`` relative rotation ``R1^T R2`` (orthonormal; snapped here).
         c: ``(3, n)`` box-2 centre in box 1's frame. a, b: ``(3, n)`` half extents.
-        method: ``"auto"`` (edge formula, clipping for flagged degenerate pairs), ``"edges"``
-            (edge formula only), ``"clip"`` (face clipping only). Testing aid.
+        method: ``"auto"`` (edge formula; degenerate pairs are reported for face clipping),
+            ``"edges"`` (edge formula only), ``"clip"`` (face clipping only).
 
     Returns:
-        ``(n,)`` volumes, clamped to ``[0, min(vol1, vol2)]``.
+        ``(vol, redo)``: ``(n,)`` volumes clamped to ``[0, min(vol1, vol2)]``, and the indices of
+        the pairs to recompute with ``method="clip"`` (``"auto"`` only; batched by the caller,
+        the face clipping having a large fixed cost per call).
     """
     n = a.shape[-1]
     out = np.zeros(n)
+    none = np.zeros(0, dtype=np.intp)
     if n == 0:
-        return out
+        return out, none
     R, snap = _snap(R)
     absR = np.abs(R)
     cp = -(R[0] * c[0] + R[1] * c[1] + R[2] * c[2])           # box-1 centre in box 2's frame
-    e2 = (absR * b[None]).sum(axis=1)                           # box-2 AABB half extents (frame 1)
-    e1 = (absR * a[:, None]).sum(axis=0)                        # box-1 AABB half extents (frame 2)
+    e2 = absR[:, 0] * b[0] + absR[:, 1] * b[1] + absR[:, 2] * b[2]   # box-2 hull, frame 1
+    e1 = absR[0] * a[0][None] + absR[1] * a[1][None] + absR[2] * a[2][None]  # box-1 hull, frame 2
     lo1 = np.maximum(-a, c - e2)
     hi1 = np.minimum(a, c + e2)
     lo2 = np.maximum(-b, cp - e1)
     hi2 = np.minimum(b, cp + e1)
-    scale = a.max(axis=0) + b.max(axis=0) + np.abs(c).max(axis=0)
+    scale = _max3(a) + _max3(b) + _max3(np.abs(c))
     tol = _REL_TOL * scale
-    live = ((hi1 - lo1).min(axis=0) > tol) & ((hi2 - lo2).min(axis=0) > tol)
+    live = (_min3(hi1 - lo1) > tol) & (_min3(hi2 - lo2) > tol)
     all_live = bool(live.all())
     if not all_live:
         idx = np.flatnonzero(live)
         if idx.size == 0:
-            return out
+            return out, none
         if idx.size < 0.75 * n:
-            out[idx] = _volume_chunk(R[:, :, idx], c[:, idx], a[:, idx], b[:, idx], method, ws)
-            return out
+            out[idx], redo = _volume_chunk(R[:, :, idx], c[:, idx], a[:, idx], b[:, idx],
+                                           method, ws)
+            return out, idx[redo]
 
     o = 0.5 * (lo1 + hi1)                                       # reference point, inside-ish P
     op = R[0] * o[0] + R[1] * o[1] + R[2] * o[2] + cp           # the same point in frame 2
@@ -571,6 +625,7 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
             keep2[0][(drop2 & pos).any(axis=0)] = 0.0
             keep2[1][(drop2 & ~pos).any(axis=0)] = 0.0
     lscale = 2.0 * scale
+    redo = none
 
     if method == "clip":
         vol = _clip_faces(R, c, a, b, cp, H1, H2, keep1, keep2)
@@ -587,17 +642,14 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
             sus = ((absR < _GRAZE) & ~both).any(axis=(0, 1))
             if sus.any():
                 s = np.flatnonzero(sus)
-                f = s[_degenerate(R[:, :, s], c[:, s], a[:, s], b[:, s], cp[:, s],
-                                  snap[:, :, s], tol[s], lscale[s],
-                                  {key: v[..., s] for key, v in g.items()})]
-                if f.size:
-                    vol[f] = _clip_faces(R[:, :, f], c[:, f], a[:, f], b[:, f], cp[:, f],
-                                         H1[:, :, f], H2[:, :, f], keep1[:, :, f], keep2[:, :, f])
-    vmax = np.minimum(a.prod(axis=0), b.prod(axis=0)) * 8.0
+                redo = s[_degenerate(R[:, :, s], c[:, s], a[:, s], b[:, s], cp[:, s],
+                                     snap[:, :, s], tol[s], lscale[s],
+                                     {key: v[..., s] for key, v in g.items()})]
+    vmax = np.minimum(a[0] * a[1] * a[2], b[0] * b[1] * b[2]) * 8.0
     vol = np.clip(vol, 0.0, vmax)
     if not all_live:
         vol[~live] = 0.0
-    return vol
+    return vol, redo
 
 
 def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto", normalized=False):
@@ -611,28 +663,35 @@ def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto", normalized=False):
     N = t1.shape[0]
     out = np.empty(N)
     ws = _Workspace()
+    redo = []
     for lo in range(0, N, _CHUNK):
         hi = min(lo + _CHUNK, N)
         A = np.ascontiguousarray(R1[lo:hi].transpose(1, 2, 0))   # A[i, k] = R1[i, k], (3, 3, n)
         B = np.ascontiguousarray(R2[lo:hi].transpose(1, 2, 0))
         R = A[0][:, None] * B[0][None] + A[1][:, None] * B[1][None] + A[2][:, None] * B[2][None]
-        s1 = size1[lo:hi].T
-        s2 = size2[lo:hi].T
-        L = np.maximum(s1.max(axis=0), s2.max(axis=0))
+        s1 = np.ascontiguousarray(size1[lo:hi].T)
+        s2 = np.ascontiguousarray(size2[lo:hi].T)
+        L = np.maximum(_max3(s1), _max3(s2))
         inv = 1.0 / L
         d = (t2[lo:hi] - t1[lo:hi]).T * inv
         c = A[0] * d[0] + A[1] * d[1] + A[2] * d[2]
-        vol = _volume_chunk(R, c, (0.5 * inv) * s1, (0.5 * inv) * s2, method, ws)
+        vol, r = _volume_chunk(R, c, (0.5 * inv) * s1, (0.5 * inv) * s2, method, ws)
         out[lo:hi] = vol if normalized else vol * L ** 3
+        redo.append(lo + r)
+    redo = np.concatenate(redo) if redo else np.zeros(0, dtype=np.intp)
+    if redo.size:   # degenerate pairs: face clipping, all in one batch
+        out[redo] = _volume_flat(R1[redo], t1[redo], size1[redo], R2[redo], t2[redo],
+                                 size2[redo], "clip", normalized)
     return out
 
 
 def _iou_flat(R1, t1, s1, R2, t2, s2, method="auto"):
     """IoU ``(N,)`` of validated pairs (layout of :func:`_volume_flat`)."""
     vol = _volume_flat(R1, t1, s1, R2, t2, s2, method, normalized=True)
-    inv = 1.0 / np.maximum(s1.max(axis=1), s2.max(axis=1))
-    v1 = (s1 * inv[:, None]).prod(axis=1)
-    v2 = (s2 * inv[:, None]).prod(axis=1)
+    s1, s2 = np.ascontiguousarray(s1.T), np.ascontiguousarray(s2.T)
+    inv = 1.0 / np.maximum(_max3(s1), _max3(s2))
+    v1 = (s1[0] * inv) * (s1[1] * inv) * (s1[2] * inv)
+    v2 = (s2[0] * inv) * (s2[1] * inv) * (s2[2] * inv)
     return np.clip(vol / (v1 + v2 - vol), 0.0, 1.0)
 
 
@@ -686,8 +745,11 @@ def iou_3d(R1, t1, size1, R2, t2, size2):
 
     Convention: box ``i`` is ``{R_i @ p + t_i : |p_k| <= size_i[k] / 2}`` (``docs/conventions.md``).
 
-    Precision: about 1e-13 absolute in general position (relative coordinates, float64);
-    faces within 1e-9 rad of coplanar are treated as coplanar (see ``docs/metrics.md``).
+    Precision: about 1e-13 absolute in general position and in exactly degenerate
+    configurations (coincident, touching, nested faces; edges lying in faces). Faces within
+    1e-9 rad of parallel are made parallel; between 1e-9 and ~1e-6 rad from parallel (and
+    crossing inside the boxes) the float64 evaluation is ill-conditioned: errors up to ~1e-8, ~1e-6
+    for 1:300 plates (``docs/metrics.md``, "Precision").
 
     Raises:
         ValueError: non-finite values, wrong shapes, non-rotations, non-positive extents.

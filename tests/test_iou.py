@@ -89,24 +89,13 @@ boxes = st.tuples(rotations, centres, extents)
 PROP = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def invariance_tol(R1, R2):
-    """1e-9, except in the documented ill-conditioned band: two faces between ~1e-9 and 1e-6 rad
-    from parallel (docs/metrics.md, "Precision"), where float64 evaluations of the same geometry
-    in different frames may differ by up to ~1e-7 for the extents used here."""
-    R = np.swapaxes(R1, -1, -2) @ R2
-    sq = R * R
-    sin = np.sqrt(np.maximum(sq.sum(axis=-2, keepdims=True) - sq, 0.0))  # per (k, m) pair
-    band = np.any((sin > 1e-10) & (sin < 1e-5))
-    return 1e-6 if band else 1e-9
-
-
 @PROP
 @given(boxes, boxes)
 def test_symmetric_in_arguments_and_bounded(b1, b2):
     v12 = iou_3d(*b1, *b2)
     v21 = iou_3d(*b2, *b1)
     assert np.isfinite(v12) and 0.0 <= v12 <= 1.0
-    assert abs(v12 - v21) <= invariance_tol(b1[0], b2[0])
+    assert abs(v12 - v21) <= 1e-9
     vol = intersection_volume_3d(*b1, *b2)
     v1, v2 = np.prod(b1[2]), np.prod(b2[2])
     assert 0.0 <= vol <= min(v1, v2) * (1 + 1e-12)
@@ -118,7 +107,7 @@ def test_symmetric_in_arguments_and_bounded(b1, b2):
 def test_invariant_under_common_rigid_motion(b1, b2, Q, u):
     (R1, t1, s1), (R2, t2, s2) = b1, b2
     moved = iou_3d(Q @ R1, Q @ t1 + u, s1, Q @ R2, Q @ t2 + u, s2)
-    assert abs(moved - iou_3d(*b1, *b2)) <= invariance_tol(R1, R2)
+    assert abs(moved - iou_3d(*b1, *b2)) <= 1e-9
 
 
 @PROP
@@ -126,11 +115,10 @@ def test_invariant_under_common_rigid_motion(b1, b2, Q, u):
 def test_invariant_under_uniform_scaling(b1, b2, lam):
     (R1, t1, s1), (R2, t2, s2) = b1, b2
     scaled = iou_3d(R1, lam * t1, lam * s1, R2, lam * t2, lam * s2)
-    tol = invariance_tol(R1, R2)
-    assert abs(scaled - iou_3d(*b1, *b2)) <= tol
+    assert abs(scaled - iou_3d(*b1, *b2)) <= 1e-9
     vol = intersection_volume_3d(R1, lam * t1, lam * s1, R2, lam * t2, lam * s2)
     assert abs(vol - lam ** 3 * intersection_volume_3d(*b1, *b2)) <= (
-        tol * lam ** 3 * min(np.prod(s1), np.prod(s2)))
+        1e-9 * lam ** 3 * min(np.prod(s1), np.prod(s2)))
 
 
 @PROP
@@ -355,25 +343,28 @@ def test_exact_structured_random_configurations():
 
 
 @pytest.mark.parametrize("shape, quat, t2, bound", [
-    ((1, 1, 1), lambda e: (1, 0, 0, e), (0, 0, 0), 2e-8),
-    ((1, 2, 3), lambda e: (1, e, 2 * e, -e), (Fr(1, 10), 0, 0), 2e-8),
-    ((1, 1, 1), lambda e: (1, 0, e, 0), (Fr(1, 2), Fr(1, 3), 0), 2e-8),
-    (PLATE, lambda e: (1, e, 0, e), (0, 0, 0), 5e-6),
+    ((1, 1, 1), lambda e: (1, 0, 0, e), (0, 0, 0), 1e-11),
+    ((1, 2, 3), lambda e: (1, e, 2 * e, -e), (Fr(1, 10), 0, 0), 1e-11),
+    ((1, 1, 1), lambda e: (1, 0, e, 0), (Fr(1, 2), Fr(1, 3), 0), 1e-11),
+    ((Fr(1, 4), 1, 1), lambda e: (1, 0, 0, e), (0, 0, 0), 1e-11),
+    (PLATE, lambda e: (1, e, 0, e), (0, 0, 0), 5e-10),
 ])
 def test_near_coplanar_rotations(shape, quat, t2, bound):
-    # box 2 = box 1 turned by about 2e (e from 1e-15 to 1e-4): exact answer by rational
-    # arithmetic. Far from coplanar and once snapped (< 1e-9 rad) the error is tiny; in the
-    # ill-conditioned band between, it stays below `bound` (relative to the box volume).
-    scale = float(np.prod([float(x) for x in shape]))
-    errors = []
+    # box 2 = box 1 turned by about 2e, e from 1e-15 to 1e-4, seen from generic frames (a
+    # common rotation Q: every entry of the relative rotation then carries rounding noise);
+    # exact answer by rational arithmetic. Nearly coplanar crossing faces are the
+    # ill-conditioned case of float64 geometry: their crossing line is placed once and shared.
+    Qs = [I3] + [Rotation.random(random_state=i).as_matrix() for i in range(3)]
+    worst = 0.0
     for k in np.arange(-15.0, -3.9, 0.5):
         e = Fr(10.0 ** k).limit_denominator(10 ** 17)
         b1, b2, exact = _exact_case(ID, (0, 0, 0), shape, quat(e), t2, shape)
-        errors.append(abs(intersection_volume_3d(*b1, *b2) - exact) / scale)
-        assert np.isfinite(iou_3d(*b1, *b2))
-    errors = np.array(errors)
-    assert errors.max() < bound
-    assert errors[:3].max() < 1e-10 and errors[-3:].max() < 1e-9   # snapped / well conditioned
+        v1, v2 = np.prod(b1[2]), np.prod(b2[2])
+        iou_exact = exact / (v1 + v2 - exact)
+        for Q in Qs:
+            got = iou_3d(Q @ b1[0], Q @ b1[1], b1[2], Q @ b2[0], Q @ b2[1], b2[2])
+            worst = max(worst, abs(got - iou_exact))
+    assert worst < bound
 
 
 # ----------------------------------------------------------------------------------------------
