@@ -296,8 +296,10 @@ def _reduce_parts(parts: dict, n: int, n_lab: int, dist_info: _Dist) -> tuple[di
     w = [0.0 if (k in _LABELLED_TERMS and (n_lab == 0 or not math.isfinite(vals[k])))
          else float(n_lab if k in _LABELLED_TERMS else n) for k in _LOSS_KEYS]
     v = [vals[k] * wi if wi else 0.0 for k, wi in zip(_LOSS_KEYS, w)]
-    t = torch.tensor(v + w + [float(n), float(n_lab)], dtype=torch.float64)
+    # on the process' device: nccl reduces CUDA tensors only
+    t = torch.tensor(v + w + [float(n), float(n_lab)], dtype=torch.float64, device=dist_info.device)
     dist.all_reduce(t, op=dist.ReduceOp.SUM)
+    t = t.cpu()
     L = len(_LOSS_KEYS)
     out = {k: (float(t[i] / t[L + i]) if float(t[L + i]) > 0 else float("nan"))
            for i, k in enumerate(_LOSS_KEYS)}
