@@ -9,7 +9,11 @@ Command modules import only ``argparse`` at module level; heavy imports go insid
 that ``posebench --help`` stays instant and the scoring path never imports torch.
 
 Errors: a :class:`posebench.errors.PosebenchError` (bad input, bad arguments) is printed as one
-line ``posebench: error: ...`` with exit code 2 and no traceback.
+line ``posebench: error: ...`` with exit code 2 and no traceback; so are argparse's usage errors
+(an unknown option or choice, a value that is not a number, a missing command). Any other
+exception is a bug in posebench and keeps its traceback.
+
+:func:`run_cli` is that shell, reusable by other command lines (``reponet``).
 """
 from __future__ import annotations
 
@@ -31,10 +35,21 @@ COMMANDS: dict[str, str] = {
 }
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose usage errors raise :class:`posebench.errors.PosebenchError` (printed as
+    one line by :func:`run_cli`) instead of printing the usage block and exiting. Sub-parsers
+    inherit the class."""
+
+    def error(self, message):
+        from posebench.errors import PosebenchError
+
+        raise PosebenchError(f"{message}; see `{self.prog} --help`")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from posebench import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="posebench",
         description="Benchmark and evaluation harness for category-level 6D object pose estimation.",
     )
@@ -45,22 +60,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def run_cli(parser: argparse.ArgumentParser, argv: list[str] | None, prog: str) -> int:
+    """Parse ``argv`` and run the chosen command's ``func(args)``; returns the exit code.
 
-def main(argv: list[str] | None = None) -> int:
+    A :class:`posebench.errors.PosebenchError` (from parsing or from the command) becomes the
+    single stderr line ``<prog>: error: <message>`` and its exit code (2); no command given
+    prints the help on stdout and that line. ``KeyboardInterrupt`` exits 130, a broken stdout
+    pipe 0. Anything else propagates with its traceback: it is a bug, not bad input.
+    """
     from posebench.errors import PosebenchError
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
     try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            raise PosebenchError(f"missing COMMAND; see `{parser.prog} --help`")
         return int(args.func(args) or 0)
     except PosebenchError as err:
-        print(f"posebench: error: {err}", file=sys.stderr)
+        print(f"{prog}: error: {err}", file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt:
-        print("posebench: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, "posebench")

@@ -50,8 +50,10 @@ def register(sub):
 
 
 def _no_action(parser) -> int:
+    from posebench.errors import PosebenchError
+
     parser.print_help()
-    return 2
+    raise PosebenchError(f"missing ACTION (add, check or show); see `{parser.prog} --help`")
 
 
 def _board_for(args, scores):
