@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from posebench.errors import PosebenchError
+from posebench.errors import PosebenchError, make_folder
 
 __all__ = ["BASELINES", "RunReport", "run_baseline", "frame_rng", "make_method"]
 
@@ -193,6 +193,7 @@ def run_baseline(name: str, dataset: str, data_root, out, *, seed: int = 0,
         raise PosebenchError(
             f"no GT NOCS map {frames[0].path('nocs')}: nocs-oracle needs the NOCS maps of a "
             "posebench synth test set (synthetic data only)", file=data_root)
+    make_folder(out)  # an output that cannot be written fails now, not after the run
     t_start = time.perf_counter()
     rows = {k: [] for k in ("image_id", "category", "R", "t", "size", "score", "time")}
     failures: list = []

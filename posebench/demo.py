@@ -62,16 +62,22 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
     from posebench.synth.generate import generate
     from posebench.tables import build_table, load_scores, render
 
+    from posebench.errors import PosebenchError, make_folder, write_file
+    from posebench.protocols import get_protocol
+    from posebench.synth.generate import check_args
+
+    # every argument is checked before anything is deleted or written
+    check_args("wild", "test", videos, frames, seed, None)
+    for proto in protocols:
+        get_protocol(proto)
     out = Path(out)
     if out.exists():
-        marker = out / "demo.json"
-        if not marker.is_file():
-            from posebench.errors import PosebenchError
-
-            raise PosebenchError("exists and is not a posebench demo folder; refusing to replace it",
-                                 file=out)
+        empty = out.is_dir() and not any(out.iterdir())
+        if not empty and not (out / "demo.json").is_file():
+            raise PosebenchError("exists and is not a posebench demo folder (no demo.json); "
+                                 "refusing to replace it", file=out)
         shutil.rmtree(out)
-    out.mkdir(parents=True)
+    make_folder(out)
     res = DemoResult(out=out)
 
     t0 = time.perf_counter()
@@ -93,7 +99,7 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
 
     t0 = time.perf_counter()
     log(f"[3/4] scoring under {', '.join(protocols)} ...")
-    (out / "scores").mkdir()
+    make_folder(out / "scores")
     for proto in protocols:
         paths = []
         for display, _, _ in methods:
@@ -101,7 +107,7 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
             report = to_json(evaluate(evalset, proto, progress=False),
                              meta=dict(getattr(evalset, "meta", None) or {}, method=display))
             path = out / "scores" / f"{display}-{proto}.json"
-            path.write_text(dumps(report) + "\n", encoding="utf-8")
+            write_file(path, dumps(report) + "\n")
             paths.append(path)
         res.scores[proto] = paths
     res.seconds["score"] = time.perf_counter() - t0
@@ -112,22 +118,24 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         scores = [load_scores(p) for p in res.scores[proto]]
         text = render(build_table(scores, layout="custom"), "markdown")
         res.tables[proto] = text
-        (out / f"table-{proto}.md").write_text(text + "\n", encoding="utf-8")
+        write_file(out / f"table-{proto}.md", text + "\n")
         res.plots += plot_scores(scores, out / "plots" / proto)
     res.seconds["tables_plots"] = time.perf_counter() - t0
 
-    (out / "demo.json").write_text(json.dumps({
+    write_file(out / "demo.json", json.dumps({
         "seed": seed, "videos": videos, "frames": frames,
         "methods": [m[0] for m in methods], "protocols": list(protocols),
         "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
-    }, indent=1) + "\n", encoding="utf-8")
+    }, indent=1) + "\n")
     return res
 
 
 def _rename_method(meta_path: Path, display: str) -> None:
     meta = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.is_file() else {}
     meta["method"] = display
-    meta_path.write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+    from posebench.errors import write_file
+
+    write_file(meta_path, json.dumps(meta, indent=1) + "\n")
 
 
 def _summary(rep) -> str:

@@ -1,7 +1,8 @@
 """User-facing errors: one line naming the file, the row and the field, and exit code 2.
 
 :class:`Collector` is how every reader either raises the first problem or collects them all
-(``posebench validate``).
+(``posebench validate``). :func:`make_folder`, :func:`write_file` and :func:`list_folder` turn the
+``OSError`` of an unwritable output or an unlistable input folder into such an error too.
 """
 from __future__ import annotations
 
@@ -55,3 +56,51 @@ class Collector:
         if self.problems is None:
             raise err
         self.problems.append(err)
+
+
+def make_folder(path):
+    """Create the folder ``path`` (and its parents) and return it as a ``Path``; a place that
+    cannot hold it (a file in the way, no permission, a read-only or missing mount) raises
+    :class:`PosebenchError` naming ``path``."""
+    from pathlib import Path
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise PosebenchError("exists and is not a folder", file=p)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise PosebenchError(f"cannot create the folder ({err.strerror or err})", file=p) from None
+    return p
+
+
+def write_file(path, data):
+    """Write ``data`` (``str``, as UTF-8 with ``\\n`` newlines, or ``bytes``) to ``path``,
+    creating its folder; returns the ``Path``. An ``OSError`` (a folder in the way, no
+    permission, disk full) raises :class:`PosebenchError` naming ``path``."""
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        raise PosebenchError("is a folder; expected a file path", file=p)
+    make_folder(p.parent if str(p.parent) else ".")
+    try:
+        if isinstance(data, str):
+            p.write_text(data, encoding="utf-8", newline="\n")
+        else:
+            p.write_bytes(data)
+    except OSError as err:
+        raise PosebenchError(f"cannot write ({err.strerror or err})", file=p) from None
+    return p
+
+
+def list_folder(path) -> list:
+    """The entries (``Path`` objects) of the folder ``path``; a folder that cannot be listed (no
+    permission, an I/O error) raises :class:`PosebenchError` naming it."""
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        return list(p.iterdir())
+    except OSError as err:
+        raise PosebenchError(f"cannot list the folder ({err.strerror or err})", file=p) from None

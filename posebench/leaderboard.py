@@ -181,7 +181,14 @@ def predictions_hash(scores: Scores) -> tuple[str, str]:
 
 
 def make_entry(scores: Scores, date: str | None = None) -> dict:
-    """A board entry for a score file (``date`` default: now, UTC, ISO 8601)."""
+    """A board entry for a score file (``date``: ISO 8601, e.g. ``2024-01-02`` or
+    ``2024-01-02T10:00:00+00:00``; default now, UTC). PosebenchError for another ``date``."""
+    if date is not None:
+        try:
+            datetime.fromisoformat(str(date).replace("Z", "+00:00"))
+        except ValueError:
+            raise PosebenchError(f"not an ISO 8601 date, got {date!r} (e.g. 2024-01-02 or "
+                                 "2024-01-02T10:00:00+00:00)", field="date") from None
     h, of = predictions_hash(scores)
     return {
         "method": scores.method,

@@ -140,6 +140,8 @@ def plot_scores(scores: list[Scores], out_dir: str | Path, *, kind: str = "ap",
         raise PosebenchError("no score files")
     if kind not in KINDS:
         raise PosebenchError(f"unknown curve kind {kind!r}; choose from {', '.join(KINDS)}")
+    if not formats:
+        raise PosebenchError("no image format given; use png, pdf and/or svg")
     for f in formats:
         if f not in ("png", "pdf", "svg"):
             raise PosebenchError(f"unknown image format {f!r}; use png, pdf or svg")

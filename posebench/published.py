@@ -153,6 +153,8 @@ def resolve(name_or_path: str | Path, directory: str | Path | None = None) -> Pa
             raise PosebenchError("not a file" if p.exists() else "no such file", file=p)
         return p
     d = Path(directory) if directory is not None else PUBLISHED_DIR
+    if not d.is_dir():
+        raise PosebenchError("no such folder of published tables (--published-dir)", file=d)
     cand = d / f"{name_or_path}.csv"
     if not cand.is_file():
         names = ", ".join(available(d)) or "none"

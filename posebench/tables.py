@@ -270,6 +270,10 @@ def build_table(scores: list[Scores], published: list[PublishedTable] | None = N
         raise PosebenchError("nothing to tabulate: give score files and/or --published")
     if not 0 <= decimals <= 6:
         raise PosebenchError("--decimals must be between 0 and 6")
+    for s in scores:
+        if category not in s.metrics:
+            raise PosebenchError(f"no metrics for {category!r} (has: {', '.join(s.metrics)})",
+                                 file=s.path, field="metrics")
     lay = LAYOUTS[layout]
     if lay.columns:
         if columns:
@@ -313,9 +317,6 @@ def build_table(scores: list[Scores], published: list[PublishedTable] | None = N
                             categories=r.categories, cells=cells,
                             origin=f"{p.path.name} row {r.line}"))
     for s in scores:
-        if category not in s.metrics:
-            raise PosebenchError(f"no metrics for {category!r} (has: {', '.join(s.metrics)})",
-                                 file=s.path, field="metrics")
         vals = s.metrics[category]
         cells = {}
         for c in cols:

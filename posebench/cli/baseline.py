@@ -24,7 +24,8 @@ def register(sub):
     p.add_argument("--out", metavar="PREDS", default=None, help="predictions folder to write")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--categories", nargs="+", metavar="CAT", default=None,
-                   help="only these categories (default: all of the dataset's)")
+                   help="only these categories, space or comma separated (default: all of "
+                        "the dataset's)")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="run only the first N evaluation frames")
     p.add_argument("--noise", type=float, default=None, metavar="SIGMA",
@@ -70,8 +71,13 @@ def run(args: argparse.Namespace) -> int:
             name = flag.get(opt, opt).replace("_", "-")
             raise PosebenchError(f"--{name} applies to {owner[opt]} only", field=name)
         options[opt] = val
+    cats = None
+    if args.categories is not None:
+        cats = [c.strip() for arg in args.categories for c in arg.split(",") if c.strip()]
+        if not cats:
+            raise PosebenchError("no categories given", field="categories")
     report = run_baseline(key, args.dataset, args.data_root, args.out, seed=args.seed,
-                          categories=args.categories, options=options, limit=args.limit,
+                          categories=cats, options=options, limit=args.limit,
                           progress=not args.quiet, overwrite=args.force)
     for note in report.notes:
         print(f"note: {' '.join(str(note).split())}")

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from posebench.errors import PosebenchError
+    from posebench.errors import PosebenchError, write_file
     from posebench.protocols import get_protocol
 
     proto = get_protocol(args.protocol)  # unknown protocol: fail before reading anything
@@ -65,12 +65,7 @@ def run(args: argparse.Namespace) -> int:
     report = to_json(scores, meta=_meta(evalset, args))
     text = dumps(report)
     if out is not None:
-        try:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(text + "\n", encoding="utf-8")
-        except OSError as exc:
-            raise PosebenchError(f"cannot write the report ({exc.strerror or exc})",
-                                 file=out) from None
+        write_file(out, text + "\n")
     if not args.quiet:
         for note in report["notes"]:
             print(f"posebench: note: {note}", file=sys.stderr)

@@ -35,7 +35,11 @@ def run(args) -> int:
     import sys
 
     from posebench.datasets import check_submission
+    from posebench.errors import PosebenchError
 
+    if args.max_problems < 0:
+        raise PosebenchError(f"must be >= 0 (0 = all), got {args.max_problems}",
+                             field="max-problems")
     problems, es = check_submission(args.dataset, args.preds, data_root=args.data_root,
                                     fmt=args.fmt)
     c = es.counts

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from posebench.datasets.ids import SCHEMES, canonical_image_id
-from posebench.errors import PosebenchError
+from posebench.errors import PosebenchError, list_folder
 from posebench.records import NOCS_CATEGORIES, EvalSet
 
 __all__ = ["DatasetInfo", "DATASETS", "FORMATS", "get_dataset", "resolve_format",
@@ -115,7 +115,7 @@ def resolve_format(dataset: str, preds, fmt: str = "auto", data_root=None) -> st
             return "nocs-pkl"
         raise PosebenchError("neither a CSV file (.csv) nor a pickle (.pkl) nor a folder of them",
                              file=p)
-    has_csv = any(q.is_file() and q.suffix.lower() == ".csv" for q in p.iterdir())
+    has_csv = any(q.is_file() and q.suffix.lower() == ".csv" for q in list_folder(p))
     has_pkl = any(q.is_file() for q in p.rglob("results_*.pkl"))
     if has_csv and has_pkl:
         raise PosebenchError("holds both *.csv files and results_*.pkl pickles: pass --format csv "

@@ -78,7 +78,11 @@ def load_shape_prior(data_root, dataset: str, *, problems: list | None = None) -
     seen: set[str] = set()
     list_path = base / lst
     if list_path.is_file():
-        for lineno, line in enumerate(list_path.read_text(encoding="utf-8-sig").splitlines(), 1):
+        try:
+            text = list_path.read_text(encoding="utf-8-sig")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise PosebenchError(f"cannot read the test list ({exc})", file=list_path) from None
+        for lineno, line in enumerate(text.splitlines(), 1):
             s = line.strip()
             if not s:
                 continue

@@ -27,7 +27,8 @@ Reading rules (``docs/format.md``, ``/work/shared/specs/legacy-protocols.md``):
   ``<file id>#<i>`` (``i`` from 0).
 - A folder is searched recursively for ``results_*.pkl`` (the legacy scripts' glob); other files
   are skipped and counted. Files are read in sorted relative-path order; that order, then the
-  order inside each file, is the order of frames and boxes.
+  order inside each file, is the order of frames and boxes. An empty folder is an empty
+  submission; a folder of other files only (no ``results_*.pkl``) is an error.
 
 Every file goes through :mod:`posebench.formats.safe_pickle`. Writing (the inverse, and files the
 legacy scripts load) is :mod:`posebench.formats.nocs_pkl_write`; :func:`write_results` is
@@ -47,7 +48,7 @@ from posebench.datasets.ids import (
     image_id_from_result_name,
     legacy_result_name,
 )
-from posebench.errors import PosebenchError
+from posebench.errors import PosebenchError, list_folder
 from posebench.formats.checks import box_problems, metric_from_legacy
 from posebench.formats.nocs_pkl_write import write_results  # the writer, re-exported
 from posebench.formats.safe_pickle import safe_load
@@ -90,6 +91,7 @@ def find_result_files(path) -> tuple[list[Path], list[str]]:
         return [p], []
     if not p.is_dir():
         raise PosebenchError("no such file or folder", file=p)
+    list_folder(p)  # an unreadable folder is an error, not an empty submission
     files, skipped = [], []
     for f in sorted((q for q in p.rglob("*") if q.is_file()),
                     key=lambda q: q.relative_to(p).as_posix()):
@@ -121,6 +123,13 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
     files load in well under a second).
     """
     files, skipped = find_result_files(path)
+    if skipped and not files:
+        # an empty folder is an empty submission; a folder of other files is the wrong folder
+        shown = ", ".join(skipped[:4]) + (f" and {len(skipped) - 4} more" if len(skipped) > 4
+                                          else "")
+        raise PosebenchError(f"holds no results_*.pkl files (found: {shown}); give the folder "
+                             "of per-image results pickles (searched recursively) or one pickle",
+                             file=path)
     counts = {"files_read": 0, "files_skipped": len(skipped), "frames": 0, "gt_objects": 0,
               "predictions": 0, "gt_ignored_background": 0, "pred_ignored_background": 0,
               "gt_ignored_category": 0, "pred_ignored_category": 0, "pred_identity_pose": 0,

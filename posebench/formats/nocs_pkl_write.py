@@ -57,7 +57,7 @@ from typing import Iterable
 import numpy as np
 
 from posebench.datasets.ids import legacy_result_name
-from posebench.errors import PosebenchError
+from posebench.errors import PosebenchError, make_folder, write_file
 from posebench.records import NOCS_CATEGORIES, BoxTable
 
 __all__ = ["FLAVOURS", "CONVENTIONS", "SCORE_DTYPES", "INTRINSICS", "PICKLE_PROTOCOL",
@@ -300,8 +300,7 @@ def write_results(folder, dataset: str, frames: Iterable[str], gt: BoxTable, pre
                                "convention"), (score_dtype, SCORE_DTYPES, "score dtype")):
         _check_choice(value, known, what)
     cams = intrinsics if intrinsics is not None else FrameIntrinsics(dataset)
-    out_dir = Path(folder)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = make_folder(folder)
     gi, pi = rows_by_image(gt.image_id), rows_by_image(pred.image_id)
     paths = []
     for fr in frames:
@@ -312,7 +311,7 @@ def write_results(folder, dataset: str, frames: Iterable[str], gt: BoxTable, pre
                          K=K, width=w, height=h,
                          placeholder_score=placeholder_score if len(p) == 0 else None)
         path = out_dir / legacy_result_name(dataset, fr)
-        path.write_bytes(dumps_legacy(d))
+        write_file(path, dumps_legacy(d))
         paths.append(path)
     return paths
 

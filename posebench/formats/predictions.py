@@ -36,7 +36,7 @@ from typing import Callable, Iterable, Mapping
 
 import numpy as np
 
-from posebench.errors import Collector, PosebenchError
+from posebench.errors import Collector, PosebenchError, list_folder, write_file
 from posebench.formats.checks import box_problems
 from posebench.records import NOCS_CATEGORIES, BoxTable
 
@@ -91,7 +91,13 @@ def read_predictions(path, *, dataset: str | None = None, categories: Iterable[s
             (offending rows are then dropped and counted).
 
     Returns:
-        :class:`PredictionFiles`.
+        :class:`PredictionFiles`. An empty folder (or one holding only ``meta.json``) is an
+        empty submission: no boxes, it scores 0.
+
+    Raises:
+        PosebenchError: a missing path, a folder holding other files but no ``*.csv`` (the
+            wrong folder), unreadable or malformed files (the first problem without
+            ``problems``).
     """
     p = Path(path)
     counts = {"files_read": 0, "files_skipped": 0, "pred_rows_read": 0, "pred_rows_invalid": 0}
@@ -101,13 +107,22 @@ def read_predictions(path, *, dataset: str | None = None, categories: Iterable[s
     if not p.exists():
         raise PosebenchError("no such file or folder", file=p)
     if p.is_dir():
-        entries = sorted(p.iterdir(), key=lambda e: e.name)
+        entries = sorted(list_folder(p), key=lambda e: e.name)
         files = [e for e in entries if e.is_file() and e.suffix.lower() == ".csv"]
         meta_path = p / "meta.json"
         if meta_path.is_file():
             meta = read_meta(meta_path, dataset=dataset, problems=problems)
         skipped = [e.name + ("/" if e.is_dir() else "") for e in entries
                    if e not in files and e.name != "meta.json"]
+        if skipped and not files:
+            # an empty folder is an empty submission (it scores 0); a folder of other things
+            # is the wrong folder (the data root, images, a parent of prediction folders)
+            shown = ", ".join(skipped[:4]) + (f" and {len(skipped) - 4} more"
+                                              if len(skipped) > 4 else "")
+            raise PosebenchError(
+                f"holds no *.csv prediction files (found: {shown}); give the folder that holds "
+                "the predictions CSV (folders are not searched recursively) or the CSV file",
+                file=p)
         if skipped:
             notes.append(f"{p}: not read (neither *.csv nor meta.json): {', '.join(skipped)}")
     elif p.suffix.lower() == ".csv":
@@ -142,6 +157,9 @@ def read_meta(path, *, dataset: str | None = None, problems: list | None = None)
         text = Path(path).read_bytes().decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         col.add(PosebenchError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", file=src))
+        return {}
+    except OSError as exc:
+        col.add(PosebenchError(f"cannot read file ({exc.strerror or exc})", file=src))
         return {}
     except OSError as exc:
         col.add(PosebenchError(f"cannot read file ({exc.strerror or exc})", file=src))
@@ -516,8 +534,7 @@ def write_predictions(path, boxes, *, meta: Mapping | None = None,
         if with_time:
             row.append("" if math.isnan(time[i]) else repr(float(time[i])))
         w.writerow(row)
-    folder.mkdir(parents=True, exist_ok=True)
-    csv_path.write_text(buf.getvalue(), encoding="utf-8")
+    write_file(csv_path, buf.getvalue())
     if meta is not None:
         write_meta(folder / "meta.json", meta)
     return csv_path
@@ -525,10 +542,7 @@ def write_predictions(path, boxes, *, meta: Mapping | None = None,
 
 def write_meta(path, meta: Mapping) -> Path:
     """Write ``meta.json`` (UTF-8, indented)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(dict(meta), indent=2, sort_keys=False) + "\n", encoding="utf-8")
-    return p
+    return write_file(path, json.dumps(dict(meta), indent=2, sort_keys=False) + "\n")
 
 
 __all__ = [

@@ -29,11 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from posebench.errors import PosebenchError
+from posebench.errors import PosebenchError, make_folder, write_file
 from posebench.records import NOCS_CATEGORIES
 from posebench.synth import DEFAULT_FRAMES, DEFAULT_VIDEOS, layout
 
-__all__ = ["DEFAULTS", "GenerationReport", "generate", "default_split", "SYNTH_FORMAT_VERSION"]
+__all__ = ["DEFAULTS", "GenerationReport", "generate", "default_split", "check_args",
+           "SYNTH_FORMAT_VERSION"]
 
 #: Bumped whenever the generated data changes for the same arguments.
 SYNTH_FORMAT_VERSION = 1
@@ -67,7 +68,9 @@ def default_split(preset: str) -> str:
     return "train" if preset == "camera" else "test"
 
 
-def _check_args(preset, split, videos, frames, seed, categories):
+def check_args(preset, split, videos, frames, seed, categories) -> tuple:
+    """The categories to generate, in NOCS order, after checking every argument of
+    :func:`generate` (PosebenchError naming the argument otherwise)."""
     from posebench.synth.scenes import PRESETS
 
     if preset not in PRESETS:
@@ -131,21 +134,11 @@ def _prepare(out: Path, preset: str, split: str, force: bool) -> dict:
                 "that posebench synth did not write", file=out)
         for p in used:
             shutil.rmtree(p) if p.is_dir() else p.unlink()
-    if out.exists() and not out.is_dir():
-        raise PosebenchError("exists and is not a folder", file=out)
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out)
     if info is None:
         info = {}
     info.setdefault("splits", {}).pop(split, None)
     return info
-
-
-def _write(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if isinstance(data, str):
-        path.write_text(data, encoding="utf-8", newline="\n")
-    else:
-        path.write_bytes(data)
 
 
 def _handle_visible(frame) -> bool:
@@ -181,7 +174,7 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
     split = default_split(preset) if split is None else split
     videos = DEFAULTS["videos"] if videos is None else videos
     frames = DEFAULTS["frames"] if frames is None else frames
-    cats = _check_args(preset, split, videos, frames, seed, categories)
+    cats = check_args(preset, split, videos, frames, seed, categories)
     P = PRESETS[preset]
     size = tuple(int(x) for x in (image_size or P.image_size))
     if len(size) != 2 or min(size) < 8:
@@ -190,8 +183,7 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
     labelled = split == "test" or P.labelled_train
     out = Path(out)
     info = _prepare(out, preset, split, force)
-    root = layout.split_root(out, split)
-    root.mkdir(parents=True, exist_ok=True)
+    root = make_folder(layout.split_root(out, split))
     spo = P.seqs_per_object
     t0 = time.perf_counter()
     bar = tqdm(total=len(cats) * videos * frames, desc=f"synth {preset}/{split}", unit="frame",
@@ -209,22 +201,22 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
                 if si == 0:
                     mesh = sample_object(P, cat, np.random.default_rng(np.random.SeedSequence(base + [0, oi])))
                     if labelled:
-                        _write(layout.mesh_path(root, cat, obj), layout.obj_text(mesh))
+                        write_file(layout.mesh_path(root, cat, obj), layout.obj_text(mesh))
                 rng = np.random.default_rng(np.random.SeedSequence(base + [1, v]))
                 video = sample_video(P, cat, mesh, rng, frames, image_size=size)
-                _write(layout.metadata_path(root, cat, obj, seq),
+                write_file(layout.metadata_path(root, cat, obj, seq),
                        layout.metadata_json(video.K, size[0], size[1], P.fps))
                 entries = []
                 for f in range(frames):
                     fr = render_frame(video, f)
-                    _write(layout.frame_path(root, cat, obj, seq, f, "rgb"),
+                    write_file(layout.frame_path(root, cat, obj, seq, f, "rgb"),
                            layout.encode_jpeg(fr.rgb, P.jpeg_quality))
-                    _write(layout.frame_path(root, cat, obj, seq, f, "depth"),
+                    write_file(layout.frame_path(root, cat, obj, seq, f, "depth"),
                            layout.encode_depth_png(fr.depth))
-                    _write(layout.frame_path(root, cat, obj, seq, f, "mask"),
+                    write_file(layout.frame_path(root, cat, obj, seq, f, "mask"),
                            layout.encode_mask_png(fr.mask))
                     if labelled:
-                        _write(layout.frame_path(root, cat, obj, seq, f, "nocs"),
+                        write_file(layout.frame_path(root, cat, obj, seq, f, "nocs"),
                                layout.encode_nocs_png(fr.nocs))
                         entries.append(layout.annotation_entry(
                             cat, obj, seq, f, fr.R, fr.t, fr.size,
@@ -234,10 +226,10 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
                     n_frames += 1
                     bar.update(1)
                 if labelled:
-                    _write(layout.annotation_path(root, cat, obj, seq),
+                    write_file(layout.annotation_path(root, cat, obj, seq),
                            layout.annotations_bytes(entries))
             lst = layout.test_list_path(root, cat) if split == "test" else layout.train_list_path(root, cat)
-            _write(lst, "\n".join(lines) + "\n")
+            write_file(lst, "\n".join(lines) + "\n")
     finally:
         bar.close()
 
@@ -272,7 +264,7 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
     }
     main = info["splits"].get("test") or info["splits"][split]
     info["categories"] = list(main["categories"])
-    _write(out / "synth.json", json.dumps(info, indent=2, sort_keys=True) + "\n")
+    write_file(out / "synth.json", json.dumps(info, indent=2, sort_keys=True) + "\n")
     return GenerationReport(root=root, preset=preset, split=split, categories=cats,
                             videos=len(cats) * int(videos), frames=n_frames,
                             seconds=time.perf_counter() - t0)

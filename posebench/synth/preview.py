@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from posebench.errors import PosebenchError
+from posebench.errors import PosebenchError, write_file
 
 __all__ = ["find_videos", "contact_sheet"]
 
@@ -190,9 +190,7 @@ def contact_sheet(path, output=None, *, max_videos: int = 6, frames_per_video: i
     out = Path(output) if output is not None else Path("synth-preview.png")
     if out.is_dir():
         raise PosebenchError("the preview output must be a .png file path, not a folder", file=out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     ok, buf = cv2.imencode(".png", sheet)
     if not ok:  # pragma: no cover
         raise PosebenchError("could not encode the contact sheet", file=out)
-    out.write_bytes(buf.tobytes())
-    return out
+    return write_file(out, buf.tobytes())
