@@ -119,6 +119,9 @@ def load_scores(path: str | Path, name: str | None = None) -> Scores:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise PosebenchError("no such score file", file=path) from None
+    except IsADirectoryError:
+        raise PosebenchError("is a folder, not a score file (SCORES.json written by `posebench "
+                             "score --out`)", file=path) from None
     except (OSError, UnicodeDecodeError) as err:
         raise PosebenchError(f"cannot read: {err}", file=path) from None
     try:
