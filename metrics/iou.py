@@ -25,19 +25,22 @@ Algorithm (design note; more in ``docs/metrics.md``, "Exact 3D IoU"):
   with one of box 2), clip the line against the slabs of the boxes (an interval intersection) and
   add ``len * weight``. Fixed-size, branch-free, vectorised over pairs. ``o`` is the centre of
   the overlap of the two boxes' axis-aligned hulls (in box 1's frame), close to ``P``.
-* Degenerate configurations are made exact first. Plane pairs within ``_SNAP_SIN`` (1e-9 rad) of
-  parallel are made exactly parallel (the relative rotation is snapped and re-orthonormalised);
-  of two exactly parallel same-orientation planes only the inner one carries a face (box 1's
-  when they coincide within the tolerance), decided once per plane pair for every line and
-  face; boxes whose overlap along one of the 6 face axes is below the tolerance (touching
-  faces, edges, vertices) have intersection 0. The tolerance is ``_REL_TOL`` (1e-12) times the
-  pair's coordinate scale.
+* Degenerate configurations are made exact first. Plane pairs within ``_SNAP_SIN`` (1e-12 rad)
+  of parallel are made exactly parallel (the relative rotation is snapped); of two exactly
+  parallel same-orientation planes only the inner one carries a face (box 1's when they
+  coincide within the tolerance), decided once per plane pair for every line and face; boxes
+  whose overlap along one of the 6 face axes is below the tolerance (touching faces, edges,
+  vertices) have intersection 0. The tolerance is ``_REL_TOL`` (1e-12) times the pair's
+  coordinate scale.
 * Pairs where a line runs within a hair of a third plane at a grazing angle (three planes
-  through one line: inscribed boxes, edges lying in faces; or planes 1e-9..1e-6 rad from
-  parallel) make the line formula all-or-nothing; they are detected (cheaply: a near-zero entry
-  of ``R``; then exactly, on those pairs only) and recomputed with a second, robust algorithm:
-  Sutherland-Hodgman clipping of the 12 faces (each face of one box clipped by the six
-  half-spaces of the other), ``V = 1/3 sum_f h_f area_f``.
+  through one line: inscribed boxes, edges lying in faces) or where two planes are within
+  ``_GRAZE`` (1e-4 rad) of parallel make the line formula all-or-nothing or ill-conditioned;
+  they are detected (cheaply: a near-zero entry of ``R``; then exactly, on those pairs only) and
+  recomputed, all in one batch, with a second, robust algorithm: Sutherland-Hodgman clipping of
+  the 12 faces (each face of one box clipped by the six half-spaces of the other),
+  ``V = 1/3 sum_f h_f area_f``. There two nearly coplanar faces that cross share one dividing
+  line (computed once): its position is ill-conditioned, but the volume then does not depend
+  on it.
 * The batch is processed in chunks of ``_CHUNK`` pairs with reused scratch buffers; disjoint
   pairs (separated along a face axis) are dropped early.
 """
@@ -53,7 +56,8 @@ __all__ = ["iou_3d", "iou_3d_symmetric", "intersection_volume_3d"]
 _CHUNK = 4096
 #: Plane pairs closer than this to parallel (sine of the angle) are made exactly parallel.
 _SNAP_SIN = 1e-12
-#: Lines meeting a plane at a grazing angle below this (sine) are checked for degeneracy.
+#: Lines meeting a plane at a grazing angle below this (sine) are checked for degeneracy, and
+#: plane pairs closer than this to parallel go to face clipping.
 _GRAZE = 1e-4
 #: Coincidence / touching tolerance, relative to the pair's coordinate scale.
 _REL_TOL = 1e-12
@@ -745,11 +749,9 @@ def iou_3d(R1, t1, size1, R2, t2, size2):
 
     Convention: box ``i`` is ``{R_i @ p + t_i : |p_k| <= size_i[k] / 2}`` (``docs/conventions.md``).
 
-    Precision: about 1e-13 absolute in general position and in exactly degenerate
-    configurations (coincident, touching, nested faces; edges lying in faces). Faces within
-    1e-9 rad of parallel are made parallel; between 1e-9 and ~1e-6 rad from parallel (and
-    crossing inside the boxes) the float64 evaluation is ill-conditioned: errors up to ~1e-8, ~1e-6
-    for 1:300 plates (``docs/metrics.md``, "Precision").
+    Precision: about 1e-13 absolute in general position, in exactly degenerate configurations
+    (coincident, touching, nested faces; edges lying in faces) and for nearly coplanar faces
+    (checked against exact rational arithmetic; ``docs/metrics.md``, "Precision").
 
     Raises:
         ValueError: non-finite values, wrong shapes, non-rotations, non-positive extents.
