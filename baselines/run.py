@@ -125,25 +125,6 @@ def make_method(name: str, options: dict | None = None):
     return (lambda obs, rng: fn(obs, rng, params)), dataclasses.asdict(params)
 
 
-def _check_out(out: Path, overwrite: bool) -> Path:
-    if out.suffix.lower() == ".csv":
-        raise PosebenchError("--out must be a predictions folder (predictions.csv and meta.json "
-                             "are written into it)", file=out)
-    if out.exists() and not out.is_dir():
-        raise PosebenchError("exists and is not a folder", file=out)
-    csv_path = out / "predictions.csv"
-    if out.is_dir():
-        others = sorted(p.name for p in out.glob("*.csv") if p.name != "predictions.csv")
-        if others:
-            raise PosebenchError(f"holds other CSV files ({', '.join(others[:3])}) that would be "
-                                 "scored together with the baseline's; choose another folder",
-                                 file=out)
-        if csv_path.exists() and not overwrite:
-            raise PosebenchError("already holds predictions.csv; pass --force to replace it",
-                                 file=out)
-    return csv_path
-
-
 def run_baseline(name: str, dataset: str, data_root, out, *, seed: int = 0,
                  categories=None, options: dict | None = None, limit: int | None = None,
                  progress: bool = True, overwrite: bool = False) -> RunReport:
@@ -174,7 +155,7 @@ def run_baseline(name: str, dataset: str, data_root, out, *, seed: int = 0,
                                        load_observation)
     from posebench import __version__
     from posebench.datasets import get_dataset
-    from posebench.formats.predictions import write_predictions
+    from posebench.formats.predictions import check_output_folder, write_predictions
     from posebench.records import BoxTable
 
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -183,7 +164,7 @@ def run_baseline(name: str, dataset: str, data_root, out, *, seed: int = 0,
     key = str(name).strip().lower()
     info = get_dataset(dataset)
     out = Path(out)
-    csv_path = _check_out(out, overwrite)
+    csv_path = check_output_folder(out, overwrite=overwrite)
     frames, finfo = evaluation_frames(data_root, info.name, categories)
     if limit is not None:
         if limit < 1:

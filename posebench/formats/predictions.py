@@ -540,6 +540,35 @@ def write_predictions(path, boxes, *, meta: Mapping | None = None,
     return csv_path
 
 
+def check_output_folder(out, *, overwrite: bool = False) -> Path:
+    """Check that ``out`` can take a method's predictions folder; returns its CSV path
+    (``<out>/predictions.csv``). For drivers that write predictions after a long run
+    (``posebench baseline``), so that the run does not end in a refusal.
+
+    Raises:
+        PosebenchError: ``out`` is a ``.csv`` path or a file; it holds other ``*.csv`` files
+            (they would be scored together with these predictions); it already holds
+            ``predictions.csv`` and ``overwrite`` is false.
+    """
+    out = Path(out)
+    if out.suffix.lower() == ".csv":
+        raise PosebenchError("--out must be a predictions folder (predictions.csv and meta.json "
+                             "are written into it)", file=out)
+    if out.exists() and not out.is_dir():
+        raise PosebenchError("exists and is not a folder", file=out)
+    csv_path = out / "predictions.csv"
+    if out.is_dir():
+        others = sorted(p.name for p in out.glob("*.csv") if p.name != "predictions.csv")
+        if others:
+            raise PosebenchError(f"holds other CSV files ({', '.join(others[:3])}) that would be "
+                                 "scored together with these predictions; choose another folder",
+                                 file=out)
+        if csv_path.exists() and not overwrite:
+            raise PosebenchError("already holds predictions.csv; pass --force to replace it",
+                                 file=out)
+    return csv_path
+
+
 def write_meta(path, meta: Mapping) -> Path:
     """Write ``meta.json`` (UTF-8, indented)."""
     return write_file(path, json.dumps(dict(meta), indent=2, sort_keys=False) + "\n")
@@ -547,5 +576,5 @@ def write_meta(path, meta: Mapping) -> Path:
 
 __all__ = [
     "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "META_KEYS", "PredictionFiles", "read_predictions",
-    "read_csv", "read_meta", "write_predictions", "write_meta",
+    "read_csv", "read_meta", "write_predictions", "write_meta", "check_output_folder",
 ]
