@@ -350,6 +350,9 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
         raise PosebenchError(f"must be >= 1, got {limit}", field="limit")
     t_start = time.perf_counter()
     info = get_dataset(dataset)
+    if info.name not in ("wild6d", "synth"):
+        raise PosebenchError(f"reponet predict reads RGB-D frames in the Wild6D layout (wild6d, synth); "
+                             f"{info.name} frames are not in that layout", field="dataset")
     out = Path(out)
     csv_path = _check_out(out, overwrite)
     models = find_models(checkpoint, engine)
@@ -376,10 +379,11 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
                              f"{info.name} test set (it has: {', '.join(ds_cats)})", field="checkpoint")
     frames = [f for f in all_frames if f.category in run_cats]
     notes: list = []
-    no_model = [c for c in ds_cats if c not in models]
+    per_cat = {c: sum(f.category == c for f in all_frames) for c in ds_cats}
+    no_model = [f"{c} ({per_cat[c]} frames)" for c in ds_cats if c not in models and per_cat[c]]
     if no_model and want is None:
-        notes.append(f"no model for {', '.join(no_model)}: those frames are not predicted (GT counts "
-                     "as missed when scored over every category; use --categories to score a subset)")
+        notes.append(f"no model for {', '.join(no_model)}: not predicted (their GT counts as missed "
+                     "when scored over every category)")
     if limit is not None:
         frames = frames[:limit]
     rows = {k: [] for k in ("image_id", "category", "R", "t", "size", "score", "time")}

@@ -48,7 +48,7 @@ def test_train_export_predict_score(tmp_path, capsys):
                     str(test_set), "--out", str(preds), "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "reponet predict (onnx): 4 predictions on 4 frames" in out
-    assert "no model for laptop" in out                 # the other category is said, not silently dropped
+    assert "no model for laptop (4 frames)" in out      # the other category is said, not silently dropped
     pf = read_predictions(preds)
     assert pf.meta["method"] == "reponet-semi" and pf.meta["dataset"] == "synth"
     rec = pf.meta["reponet"]
