@@ -784,11 +784,12 @@ def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False)
     bottles, bowls, cans: ``"y"``). Continuous, not sampled: a box is invariant under a half turn
     about its own axis, so ``theta`` ranges over ``[0, pi)`` (``[0, pi/2)`` when the two other
     extents of box 1 are equal); a 48-point scan of that range plus the angles aligning box 1's
-    other axes with the projections of box 2's axes; 3x finer scans (+-2 steps) around the three
-    best local maxima of the scan and the best alignment angle; then vectorised golden-section
-    searches (to about 1e-8 rad) around the best two distinct points. Within 1e-4 of a dense scan
-    (tested against 3600 angles + local refinement) and never below ``iou_3d`` at
-    ``theta = 0``. Cost: about 170 IoU evaluations per pair.
+    other axes with the projections of box 2's axes; 6x finer scans (+-1.5 steps) around the
+    three best local maxima of the scan and the best alignment angle; then vectorised
+    golden-section searches (to about 1e-8 rad) around the three best local maxima of all those
+    samples (near the maximum, peaks less than a scan step apart are common). Within 1e-4 of a
+    dense scan (tested against 3600 angles + local refinement) and never below ``iou_3d`` at
+    ``theta = 0``. Cost: about 230 IoU evaluations per pair.
 
     Args:
         R1, t1, size1, R2, t2, size2: as :func:`iou_3d` (leading dimensions broadcast).
@@ -819,7 +820,7 @@ def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False)
 #: Pairs per block of :func:`iou_3d_symmetric` (each block evaluates ~60 angles at once).
 _SYM_BLOCK = 1024
 _SYM_GRID = 48   # scan of the period
-_SYM_FINE = 3    # finer scans: 3 points per scan step, +-2 steps around 4 starting points
+_SYM_FINE = 6    # finer scans: 6 points per scan step, +-1.5 steps around 4 starting points
 _SYM_ITER = 30   # golden-section iterations in +-1 fine step (0.618^30: ~1e-8 rad)
 
 
@@ -860,7 +861,7 @@ def _symmetric_block(ax, R1, t1, s1, R2, t2, s2):
         best_val = np.where(better, v, best_val)
         best_th = np.where(better, xs[rows[:, 0], k], best_th)
 
-    # level 1: finer scans (+-2 steps) around the 3 best local maxima of the scan and the best
+    # level 1: finer scans (+-1.5 steps) around the 3 best local maxima of the scan and the best
     # alignment angle
     step = period / _SYM_GRID
     g = val[:, :_SYM_GRID]
@@ -870,15 +871,22 @@ def _symmetric_block(ax, R1, t1, s1, R2, t2, s2):
     starts = np.concatenate((np.take_along_axis(th, top, axis=1), th[rows[:, 0], kc][:, None]),
                             axis=1)                             # (N, 4)
     h = step / _SYM_FINE
-    offs = np.arange(-2 * _SYM_FINE, 2 * _SYM_FINE + 1)[None, None] * h[:, :, None]
-    xs = (starts[:, :, None] + offs).reshape(N, -1)
+    half = (3 * _SYM_FINE) // 2
+    offs = np.arange(-half, half + 1)[None, None] * h[:, :, None]
+    xs = ((starts[:, :, None] + offs) % period[:, :, None]).reshape(N, -1)
     fs = evaluate(xs)
     keep_best(xs, fs)
-    # level 2: golden section (maximising) in +-1 fine step around the best level-1 point and
-    # the best one on another peak (more than 2 fine steps away)
-    d = np.abs((xs - best_th[:, None] + 0.5 * period) % period - 0.5 * period)
-    other = xs[rows[:, 0], np.where(d > 2.5 * h, fs, -1.0).argmax(axis=1)]
-    centre = np.stack((best_th, other), axis=1)                # (N, 2)
+    # level 2: golden sections (maximising) in +-1 fine step around the 3 best local maxima of
+    # all level-0 and level-1 samples merged in angle order (overlapping scans then report a
+    # peak once; peaks less than a scan step apart are common near the maximum)
+    xa = np.concatenate((th % period, xs), axis=1)
+    fa = np.concatenate((val, fs), axis=1)
+    o = np.argsort(xa, axis=1, kind="stable")
+    xa = np.take_along_axis(xa, o, axis=1)
+    fa = np.take_along_axis(fa, o, axis=1)
+    up = (fa >= np.roll(fa, 1, axis=1)) & (fa >= np.roll(fa, -1, axis=1))   # cyclic
+    top = np.argsort(-np.where(up, fa, -1.0), axis=1, kind="stable")[:, :3]
+    centre = np.take_along_axis(xa, top, axis=1)                # (N, 3)
     a = centre - h
     b = centre + h
     invphi = (np.sqrt(5.0) - 1.0) / 2.0
