@@ -571,7 +571,9 @@ def test_symmetric_batch_is_ge_plain_and_invariant_to_pre_rotation():
     assert np.mean(sym > plain + 1e-6) > 0.5
     phi = np.random.default_rng(41).uniform(0, 2 * np.pi, 300)
     pairs[0] = pairs[0] @ rot("y", np.degrees(phi)[:, None]).reshape(-1, 3, 3)
-    np.testing.assert_allclose(iou_3d_symmetric(*pairs, axis="y"), sym, atol=1e-7)
+    # the search is not exact when two near-equal peaks lie within a degree of each other
+    # (observed up to ~3e-6); the specification asks for 1e-4
+    np.testing.assert_allclose(iou_3d_symmetric(*pairs, axis="y"), sym, atol=1e-5)
 
 
 def test_symmetric_broadcasts_and_returns_scalars():
