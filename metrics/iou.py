@@ -280,26 +280,25 @@ def _cross_setup(R, a, b, cp, ws=None):
     for the last two ``A0``, ``A1``: the coordinate at ``t = 0`` is ``A0 + s A1 + gamma Ag``.
     """
     n = R.shape[-1]
-    Ra = R[_NX]                                   # alpha = R[k+1, m]
-    Rb = R[_PV]                                   # beta  = R[k+2, m]
-    sin2 = Ra * Ra + Rb * Rb
+    T = _scratch(ws, "c_T", (4, 3, 3, n))         # R[k+2, m], R[k+1, m], R[k, m+2], R[k, m+1]
+    np.take(R, _PV, axis=0, out=T[0])
+    np.take(R, _NX, axis=0, out=T[1])
+    np.take(R, _PV, axis=1, out=T[2])
+    np.take(R, _NX, axis=1, out=T[3])
+    Rb, Ra, Rm2, Rm1 = T                          # beta, alpha, R[k, m+2], R[k, m+1]
+    sin2 = Ra * Ra
+    sin2 += Rb * Rb
     par = sin2 == 0
     sin2e = np.where(par, 1.0, sin2) if par.any() else sin2
     i2 = 1.0 / sin2e
     isin = np.sqrt(i2)
-    Rm1 = R[:, _NX]                               # R[k, m+1]
-    Rm2 = R[:, _PV]                               # R[k, m+2]
     PA = R * a[:, None, :]                        # R[k, m] a_k
-    RR = R * i2
     g0 = _scratch(ws, "c_g0", (3, 3, 2, n))       # gamma = g0[s] + sigma b_m
     np.subtract(-cp[None], PA, out=g0[:, :, 0])
     np.add(-cp[None], PA, out=g0[:, :, 1])
     S = _scratch(ws, "c_S", (4, 3, 3, n))
-    np.multiply(Rb, isin, out=S[0])
+    np.multiply(T, isin, out=S)
     np.negative(S[0], out=S[0])
-    np.multiply(Ra, isin, out=S[1])
-    np.multiply(Rm2, isin, out=S[2])
-    np.multiply(Rm1, isin, out=S[3])
     np.negative(S[3], out=S[3])
     bound = _scratch(ws, "c_bound", (4, 3, 3, n))
     bound[0] = a[_NX][:, None]
@@ -307,19 +306,20 @@ def _cross_setup(R, a, b, cp, ws=None):
     bound[2] = b[_NX][None]
     bound[3] = b[_PV][None]
     Ag = _scratch(ws, "c_Ag", (4, 3, 3, n))
-    np.multiply(Ra, i2, out=Ag[0])
-    np.multiply(Rb, i2, out=Ag[1])
-    np.multiply(Rm1, RR, out=Ag[2])
-    np.negative(Ag[2], out=Ag[2])
-    np.multiply(Rm2, RR, out=Ag[3])
-    np.negative(Ag[3], out=Ag[3])
+    np.multiply(T[1::-1], i2, out=Ag[:2])         # alpha / sin2, beta / sin2
+    RR = R * i2
+    RR *= -1.0
+    np.multiply(T[:1:-1], RR, out=Ag[2:])         # -R[k, m+1] R[k, m] / sin2, -R[k, m+2] ...
     A0 = _scratch(ws, "c_A0", (2, 3, 3, n))
     A0[0] = cp[_NX][None]
     A0[1] = cp[_PV][None]
     A1 = _scratch(ws, "c_A1", (2, 3, 3, n))
-    A1[0] = PA[:, _NX]
-    A1[1] = PA[:, _PV]
-    return dict(par=par, sin2=sin2, isin=isin, f2=sin2e * isin / (1.0 + np.abs(R)), g0=g0,
+    np.take(PA, _NX, axis=1, out=A1[0])
+    np.take(PA, _PV, axis=1, out=A1[1])
+    f2 = np.abs(R)
+    f2 += 1.0
+    np.divide(sin2e * isin, f2, out=f2)
+    return dict(par=par, sin2=sin2, isin=isin, f2=f2, g0=g0,
                 S=S, bound=bound, Ag=Ag, A0=A0, A1=A1)
 
 
