@@ -175,6 +175,39 @@ def test_product_formula_for_boxes_with_a_common_rotation():
     assert (expected == 0).sum() > 10 and (expected > 0).sum() > 100
 
 
+def test_quarter_turns_with_faces_offset_around_the_tolerance():
+    # boxes turned by multiples of 90 degrees against each other (in a random common frame),
+    # centres and extents on a grid, then faces pushed by 0 .. 1000x the coincidence tolerance:
+    # every parallel plane pair must be classified consistently (product formula)
+    rng = np.random.default_rng(33)
+    n = 4000
+    perms = []
+    for p in Rotation.create_group("O").as_matrix():
+        perms.append(np.round(p))
+    P = np.array(perms)[rng.integers(24, size=n)]
+    Q = Rotation.random(n, random_state=33).as_matrix()
+    Q[: n // 3] = I3
+    grid_ = np.array([-0.5, -0.25, 0.0, 0.25, 0.5])
+    p1 = grid_[rng.integers(5, size=(n, 3))]
+    p2 = grid_[rng.integers(5, size=(n, 3))]
+    s1 = np.array([0.25, 0.5, 1.0])[rng.integers(3, size=(n, 3))]
+    s2 = np.array([0.25, 0.5, 1.0])[rng.integers(3, size=(n, 3))]
+    p2 = p2 + rng.choice([0, 0.3, 0.5, 0.9, 1.0, 1.1, 2, 5, 1e3], size=(n, 3)) * \
+        rng.choice([1, -1], size=(n, 3)) * 2.5e-12
+    lam = 10.0 ** rng.uniform(-3, 3, n)[:, None]
+    e2 = np.einsum("nij,nj->ni", np.abs(P), s2)           # box-2 extents along the common axes
+    overlap = np.clip(np.minimum(p1 + s1 / 2, p2 + e2 / 2) - np.maximum(p1 - s1 / 2, p2 - e2 / 2),
+                      0, None)
+    expected = overlap.prod(axis=1) * lam[:, 0] ** 3
+    R1, R2 = Q, Q @ P
+    t1 = np.einsum("nij,nj->ni", Q, p1) * lam
+    t2 = np.einsum("nij,nj->ni", Q, p2) * lam
+    got = intersection_volume_3d(R1, t1, s1 * lam, R2, t2, s2 * lam)
+    scale = np.minimum(s1.prod(axis=1), s2.prod(axis=1)) * lam[:, 0] ** 3
+    assert np.max(np.abs(got - expected) / scale) < 1e-10
+    assert (expected == 0).sum() > 100 and (expected > 0).sum() > 1000
+
+
 def test_nested_boxes():
     rng = np.random.default_rng(4)
     R1 = Rotation.random(50, random_state=4).as_matrix()
