@@ -144,8 +144,10 @@ def main(argv=None) -> int:
           f"mean IoU {ours.mean():.4f}")
     print(f"iou_3d                      : {ours_rate:12,.0f} pairs/s  (best of {args.repeats}: "
           f"{min(times):.3f} s for {args.pairs} pairs)")
-    print(f"scipy baseline              : {lp_rate:12,.0f} pairs/s  (best of 3 blocks, {lp_n} pairs)")
-    print(f"scipy, midpoint shortcut    : {mid_rate:12,.0f} pairs/s  (best of 3 blocks, {mid_n} pairs)")
+    print(f"scipy baseline              : {lp_rate:12,.0f} pairs/s  "
+          f"(best of 3 blocks, {lp_n} pairs)")
+    print(f"scipy, midpoint shortcut    : {mid_rate:12,.0f} pairs/s  "
+          f"(best of 3 blocks, {mid_n} pairs)")
     print(f"ratio vs scipy baseline     : {ratio:12,.1f} x   (required: >= 100)")
     print(f"ratio vs midpoint shortcut  : {ours_rate / mid_rate:12,.1f} x")
     print(f"agreement with the baselines: max |dIoU| = {agree:.2e}")

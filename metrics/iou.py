@@ -48,7 +48,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from metrics._checks import ROTATION_TOL, as_float_array, check_rotation, check_size, check_translation
+from metrics._checks import (
+    ROTATION_TOL,
+    as_float_array,
+    check_rotation,
+    check_size,
+    check_translation,
+)
 
 __all__ = ["iou_3d", "iou_3d_symmetric", "intersection_volume_3d"]
 
@@ -285,7 +291,7 @@ def _cross_setup(R, a, b, cp, ws=None):
     np.take(R, _NX, axis=0, out=T[1])
     np.take(R, _PV, axis=1, out=T[2])
     np.take(R, _NX, axis=1, out=T[3])
-    Rb, Ra, Rm2, Rm1 = T                          # beta, alpha, R[k, m+2], R[k, m+1]
+    Rb, Ra = T[0], T[1]                           # beta, alpha
     sin2 = Ra * Ra
     sin2 += Rb * Rb
     par = sin2 == 0
@@ -442,7 +448,8 @@ def _degenerate(R, c, a, b, cp, snap, tol, lscale, g):
     # gamma = g0[s] + sigma b_m
     ci, k, m, p = np.nonzero((np.abs(g["S"]) < _GRAZE) & ok[None] & ~_cross_resolved(snap))
     if ci.size:
-        gam = g["g0"][k, m, :, p][:, :, None] + _SIGN_PROD[0][None, None, :] * b[m, p][:, None, None]
+        gam = (g["g0"][k, m, :, p][:, :, None]
+               + _SIGN_PROD[0][None, None, :] * b[m, p][:, None, None])
         A = gam * g["Ag"][ci, k, m, p][:, None, None]                    # (K, 2s, 2sigma)
         two = ci >= 2
         if two.any():
@@ -557,7 +564,7 @@ def _sh_step(U, V, count, c0, cu, cv):
 
 def _shoelace(U, V, count):
     """Unsigned area of polygons ``(n, W)`` with ``count`` valid vertices."""
-    n, W = U.shape
+    W = U.shape[1]
     ar = np.arange(W)
     valid = ar[None] < count[:, None]
     nxt = ar[None] + 1

@@ -125,8 +125,8 @@ def _hull_area_2d(points):
             upper.pop()
         upper.append(p)
     hull = lower[:-1] + upper[:-1]
-    area2 = sum(hull[i][0] * hull[(i + 1) % len(hull)][1] - hull[(i + 1) % len(hull)][0] * hull[i][1]
-                for i in range(len(hull)))
+    nxt = hull[1:] + hull[:1]
+    area2 = sum(p[0] * q[1] - q[0] * p[1] for p, q in zip(hull, nxt))
     return abs(Fraction(area2)) / 2
 
 

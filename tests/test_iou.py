@@ -308,12 +308,16 @@ EXACT_CASES = {
     "vertex touching": (ID, (0, 0, 0), (1, 1, 1), ID, (1, 1, 1), (1, 1, 1)),
     "nested, one shared face": (ID, (0, 0, 0), (1, 1, 1), ID, (Fr(1, 4), 0, 0), (Fr(1, 2), 1, 1)),
     "nested, three shared faces": (ID, (0, 0, 0), (1, 1, 1), ID, (Fr(1, 4),) * 3, (Fr(1, 2),) * 3),
-    "coplanar top faces": (ID, (0, 0, 0), (1, 1, 1), (1, 0, 0, 1), (Fr(1, 3), Fr(1, 5), 0), (1, 1, 1)),
+    "coplanar top faces": (ID, (0, 0, 0), (1, 1, 1), (1, 0, 0, 1), (Fr(1, 3), Fr(1, 5), 0),
+                           (1, 1, 1)),
     "quarter turn": (ID, (0, 0, 0), (1, 2, 3), (1, 0, 0, 1), (0, 0, 0), (1, 2, 3)),
-    "half turn, nested": (ID, (0, 0, 0), (1, 2, 3), (0, 1, 0, 0), (Fr(1, 10), 0, 0), (Fr(1, 2), 2, 3)),
-    "inscribed (edges in faces)": (ID, (0, 0, 0), (Fr(7, 5), Fr(7, 5), 1), Q345, (0, 0, 0), (1, 1, 1)),
+    "half turn, nested": (ID, (0, 0, 0), (1, 2, 3), (0, 1, 0, 0), (Fr(1, 10), 0, 0),
+                          (Fr(1, 2), 2, 3)),
+    "inscribed (edges in faces)": (ID, (0, 0, 0), (Fr(7, 5), Fr(7, 5), 1), Q345, (0, 0, 0),
+                                   (1, 1, 1)),
     "inscribed, taller": (ID, (0, 0, 0), (Fr(7, 5), Fr(7, 5), 1), Q345, (0, 0, 0), (1, 1, 2)),
-    "inscribed, shifted": (ID, (0, 0, 0), (Fr(7, 5), Fr(7, 5), 1), Q345, (0, 0, Fr(1, 3)), (1, 1, 1)),
+    "inscribed, shifted": (ID, (0, 0, 0), (Fr(7, 5), Fr(7, 5), 1), Q345, (0, 0, Fr(1, 3)),
+                           (1, 1, 1)),
     "edge touching a face": (ID, (0, 0, 0), (1, 1, 1), Q345, (Fr(6, 5), 0, 0), (1, 1, 1)),
     "edge touching a face, offset": (ID, (0, 0, 0), (1, 1, 1), Q345, (Fr(6, 5), Fr(1, 5), Fr(1, 2)),
                                      (1, 1, 1)),
@@ -433,7 +437,8 @@ def test_thin_plates_against_scipy():
     np.testing.assert_allclose(got, ref, atol=1e-9)
 
 
-@pytest.mark.parametrize("offset", [[40.0, 0.0, 0.0], [0.0, -40.0, 17.0], [1000.0, 1000.0, -1000.0]])
+@pytest.mark.parametrize("offset", [[40.0, 0.0, 0.0], [0.0, -40.0, 17.0],
+                                    [1000.0, 1000.0, -1000.0]])
 def test_small_boxes_far_from_the_origin(offset):
     # 1 cm boxes: the same pairs near the origin and far away give the same IoU
     R1, t1, s1, R2, t2, s2 = random_pairs(200, seed=9, spread=0.004, size_lo=0.005,
@@ -579,8 +584,10 @@ def test_symmetric_matches_dense_scan(seed, axis, s1, s2, ang_sd, t_sd):
     assert abs(got - dense) <= 1e-4
     assert got >= dense - 1e-9
     assert got >= iou_3d(R1, t1, s1, R2, t2, s2) - 1e-15
-    assert iou_3d(R1 @ rot(axis, np.degrees(theta)), t1, s1, R2, t2, s2) == pytest.approx(got, abs=1e-12)
-    period = np.pi / 2 if s1[(("xyz".index(axis)) + 1) % 3] == s1[(("xyz".index(axis)) + 2) % 3] else np.pi
+    turned = iou_3d(R1 @ rot(axis, np.degrees(theta)), t1, s1, R2, t2, s2)
+    assert turned == pytest.approx(got, abs=1e-12)
+    k = "xyz".index(axis)
+    period = np.pi / 2 if s1[(k + 1) % 3] == s1[(k + 2) % 3] else np.pi
     assert 0 <= theta < period
 
 
@@ -591,7 +598,7 @@ def test_symmetric_recovers_a_rotation_about_the_axis():
     for phi in (0.0, 17.0, 90.0, 133.0, 200.0):
         R1 = R2 @ rot("y", phi)
         assert iou_3d_symmetric(R1, t, s, R2, t, s) == pytest.approx(1.0, abs=1e-12)
-        val, theta = iou_3d_symmetric(R1, t, s, R2, t, s, return_angle=True)
+        _, theta = iou_3d_symmetric(R1, t, s, R2, t, s, return_angle=True)
         assert np.isclose(np.cos(2 * (theta + np.radians(phi))), 1.0, atol=1e-12)
 
 
