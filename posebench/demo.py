@@ -40,8 +40,8 @@ class DemoResult:
 
 
 def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int = 4,
-             methods=DEMO_METHODS, protocols=DEMO_PROTOCOLS, progress: bool = True,
-             log=print) -> DemoResult:
+             methods=DEMO_METHODS, protocols=DEMO_PROTOCOLS, reponet=None,
+             progress: bool = True, log=print) -> DemoResult:
     """Run the demo into ``out`` (replaced if it holds a previous demo).
 
     Args:
@@ -51,6 +51,9 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         seed: seed of the generator and the baselines.
         videos, frames: size of the generated split (per category / per video).
         methods: ``(display name, baseline, options)`` triples.
+        reponet: optional RePoNet checkpoint (a run folder, a ``.pt``/``.onnx`` file or a folder
+            of them, as ``reponet predict --checkpoint``); adds a ``RePoNet`` row. Categories
+            without a model get no predictions (their GT counts as missed).
         protocols: protocol names.
         progress: progress bars on stderr.
         log: where the narration goes.
@@ -95,6 +98,15 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
                            options=dict(options), progress=progress)
         _rename_method(out / "preds" / display / "meta.json", display)
         log(f"      {display}: {_summary(rep)}")
+    names = [m[0] for m in methods]
+    if reponet is not None:
+        from reponet.predict import predict as reponet_predict
+
+        rep = reponet_predict(reponet, "synth", data_root, out / "preds" / "RePoNet", seed=seed,
+                              progress=progress)
+        _rename_method(out / "preds" / "RePoNet" / "meta.json", "RePoNet")
+        names.append("RePoNet")
+        log(f"      RePoNet: {_summary(rep)}")
     res.seconds["methods"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -102,7 +114,7 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
     make_folder(out / "scores")
     for proto in protocols:
         paths = []
-        for display, _, _ in methods:
+        for display in names:
             evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root)
             report = to_json(evaluate(evalset, proto, progress=False),
                              meta=dict(getattr(evalset, "meta", None) or {}, method=display))
@@ -124,7 +136,7 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
 
     write_file(out / "demo.json", json.dumps({
         "seed": seed, "videos": videos, "frames": frames,
-        "methods": [m[0] for m in methods], "protocols": list(protocols),
+        "methods": names, "protocols": list(protocols),
         "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
     }, indent=1) + "\n")
     return res

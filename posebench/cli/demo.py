@@ -12,6 +12,8 @@ def register(sub):
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--videos", type=int, default=2, help="videos per category (default 2)")
     p.add_argument("--frames", type=int, default=4, help="frames per video (default 4)")
+    p.add_argument("--reponet", default=None, metavar="CHECKPOINT",
+                   help="also run RePoNet from this checkpoint (see `reponet predict --checkpoint`)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
@@ -24,7 +26,7 @@ def run(args) -> int:
 
     t0 = time.perf_counter()
     res = run_demo(args.out, seed=args.seed, videos=args.videos, frames=args.frames,
-                   progress=not args.quiet)
+                   reponet=args.reponet, progress=not args.quiet)
     for proto, text in res.tables.items():
         print(f"\n## Mean over categories, protocol `{proto}` (percent)\n")
         print(text)
