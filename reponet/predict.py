@@ -285,23 +285,6 @@ class PredictReport:
                 f"failure(s) ({fails}); wrote {self.out}")
 
 
-def _check_out(out: Path, overwrite: bool) -> Path:
-    if out.suffix.lower() == ".csv":
-        raise PosebenchError("--out must be a predictions folder (predictions.csv and meta.json are "
-                             "written into it)", file=out)
-    if out.exists() and not out.is_dir():
-        raise PosebenchError("exists and is not a folder", file=out)
-    csv_path = out / "predictions.csv"
-    if out.is_dir():
-        others = sorted(p.name for p in out.glob("*.csv") if p.name != "predictions.csv")
-        if others:
-            raise PosebenchError(f"holds other CSV files ({', '.join(others[:3])}) that would be "
-                                 "scored together with these predictions; choose another folder", file=out)
-        if csv_path.exists() and not overwrite:
-            raise PosebenchError("already holds predictions.csv; pass --force to replace it", file=out)
-    return csv_path
-
-
 def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", categories=None,
             seed: int = 0, size_from: str = "prior", inlier_threshold: float = 0.1,
             threads: int = 1, limit: int | None = None, progress: bool = True,
@@ -354,7 +337,9 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
         raise PosebenchError(f"reponet predict reads RGB-D frames in the Wild6D layout (wild6d, synth); "
                              f"{info.name} frames are not in that layout", field="dataset")
     out = Path(out)
-    csv_path = _check_out(out, overwrite)
+    from posebench.formats.predictions import check_output_folder
+
+    csv_path = check_output_folder(out, overwrite=overwrite)
     models = find_models(checkpoint, engine)
     if categories:
         want = []
