@@ -20,15 +20,7 @@ from reponet.model import RePoNet  # noqa: E402
 from reponet.prior import load_prior  # noqa: E402
 from reponet.train import checkpoint_state, load_checkpoint, save_checkpoint  # noqa: E402
 
-pytestmark = pytest.mark.torch
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = [pytest.mark.torch, pytest.mark.usefixtures("one_torch_thread")]
 
 
 def scrambled_model(preset="tiny", seed=0, category="mug"):

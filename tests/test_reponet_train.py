@@ -15,15 +15,7 @@ torch = pytest.importorskip("torch")
 from posebench.errors import PosebenchError  # noqa: E402
 from reponet.train import METRIC_COLUMNS, TrainOptions, load_checkpoint, train  # noqa: E402
 
-pytestmark = pytest.mark.torch
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = [pytest.mark.torch, pytest.mark.usefixtures("one_torch_thread")]
 
 
 @pytest.fixture(scope="module")
