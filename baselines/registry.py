@@ -4,7 +4,8 @@ For each method the RePoNet paper compares with (NOCS, CASS, Shape-Prior, FS-Net
 SGPA, CPS++, RePoNet): bibliographic facts, what its released code writes (file layout, pose and
 scale conventions, camera frame, scores, failure marker, whether ``posebench convert`` reads it)
 and, per dataset, which evaluation protocol its published numbers used
-(``/work/shared/specs/legacy-protocols.md``; vocabulary as in ``results/published/README.md``).
+(``docs/protocols.md``, section *Legacy protocols: specification*; vocabulary as in
+``results/published/README.md``).
 The tables use it to footnote rows; ``docs/baselines.md`` prints it.
 
 Nothing heavy is imported; the JSON is read once and validated (:class:`RegistryError` names the

@@ -5,7 +5,8 @@ the SPD / object-deformnet evaluation copied by SGPA, DualPoseNet, GPV-Pose, HS-
 and the ``axis=1`` fix of SSC-6D / CATRE / Wild6D) on the same inputs, to floating-point noise.
 They are *not* good metrics: use :func:`metrics.iou_3d` and :func:`metrics.rotation_error_deg`
 for posebench's own ``exact`` protocol. What they compute is pinned in
-``/work/shared/specs/legacy-protocols.md`` and explained in ``docs/metrics.md``.
+``docs/protocols.md`` (section *Legacy protocols: specification*)
+and explained in ``docs/metrics.md``.
 
 Convention:
     ``RT (..., 4, 4)`` are the legacy homogeneous matrices exactly as the results file gave them,

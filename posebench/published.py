@@ -19,7 +19,7 @@ from posebench.errors import PosebenchError
 #: Folder of the CSV files shipped with the repository.
 PUBLISHED_DIR = Path(__file__).resolve().parents[1] / "results" / "published"
 
-#: Headline pose metrics of a score file (issue 3), in their canonical order.
+#: Headline pose metrics of a score file (``docs/protocols.md``), in their canonical order.
 POSE_METRICS: tuple[str, ...] = (
     "iou25", "iou50", "iou75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm",
 )

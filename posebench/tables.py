@@ -6,7 +6,7 @@ source) first, then one row per score file. Columns follow a *layout*: the paper
 column is bold. Numbers of different protocols never share a table unless the caller allows it,
 and then every row carries a footnote naming its protocol. Nothing here imports numpy or torch.
 
-Score files are the JSON written by ``posebench score`` (issue 3)::
+Score files are the JSON written by ``posebench score`` (``docs/protocols.md``, section *Output*)::
 
     {"posebench_version", "protocol", "protocol_version", "dataset",
      "metrics": {<category>: {"iou25", ..., "10deg10cm"}, ..., "mean": {...}},

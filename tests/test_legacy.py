@@ -3,7 +3,8 @@
 Oracles:
 * hand-computed values (closed forms written out in the comments);
 * ``slow_*``: a literal, per-box re-implementation of the legacy procedure as the spec
-  (``/work/shared/specs/legacy-protocols.md``) states it, with the same numpy calls on single
+  (``docs/protocols.md``, section *Legacy protocols: specification*) states it, with the same
+  numpy calls on single
   boxes, so the vectorised code must agree to ~1e-12 (in practice bit for bit);
 * ``loop_*``: pure-Python loops over corners and coordinates (no numpy in the arithmetic), an
   independent check of the semantics to ~1e-9.

@@ -1,6 +1,7 @@
 """Published numbers (results/published/*.csv): they parse, match the paper, and bad files fail.
 
-Oracles: the values listed in issue 8 (typed here independently of the CSVs), the claims the
+Oracles: the values listed when these tables were introduced (typed here independently of the
+CSVs), the claims the
 paper's prose makes about its own tables, cross-table identities, and, when the paper's LaTeX
 source is available next to the repository, a slow cell-by-cell parse of its tables.
 """
@@ -27,7 +28,7 @@ EXPECTED_TABLES = {
     "reponet-shape-chamfer",
 }
 
-# Issue 8, verbatim: IoU50 / 5deg2cm / 5deg5cm / 10deg5cm; "-" is missing.
+# As listed when these tables were introduced: IoU50 / 5deg2cm / 5deg5cm / 10deg5cm; "-" is missing.
 ISSUE_REAL275 = """NOCS 78.0/7.2/10.0/25.2; CASS 77.7/-/23.5/58.0; Shape-Prior 77.3/19.3/21.4/54.1;
 FS-Net 92.2/-/28.2/60.8; DualPoseNet 79.8/29.3/35.9/66.8; SGPA 80.1/35.9/39.6/70.7; RePoNet-sup
 81.1/35.1/40.4/68.8; CPS++ 17.7/-/-/<=22.3; RePoNet-semi 76.0/30.7/33.9/63.0"""
@@ -203,7 +204,7 @@ def _is_header(row):
     return not _numeric_cells(row)  # header lines hold no number ("2cm" is not one)
 
 
-@pytest.mark.skipif(not TEX.is_file(), reason="paper source ../shared/paper not present")
+@pytest.mark.skipif(not TEX.is_file(), reason="paper LaTeX source not beside the repository")
 def test_every_cell_matches_the_latex_source():
     tex = TEX.read_text(encoding="utf-8")
     tables = load_all()

@@ -1,6 +1,7 @@
 """Slow, literal reference implementations of the scoring protocols, and tests of them.
 
-``legacy_compute_map`` follows ``/work/shared/specs/legacy-protocols.md`` line by line, with the
+``legacy_compute_map`` follows the specification in ``docs/protocols.md`` (section *Legacy
+protocols: specification*) line by line, with the
 structure of the NOCS / Shape-Prior ``compute_mAP`` (loops per image, per class, per threshold,
 per prediction, per GT). It shares no code with posebench or ``metrics``: corners, the legacy
 "IoU", the errors and the AP are re-implemented here with plain loops. The golden tests of the

@@ -40,7 +40,8 @@ the same box. The 2D boxes are not known from a CSV: they are the image-clipped 
 projected 3D box (intrinsics from the video's ``metadata`` for ``wild6d`` / ``synth``, the
 published fixed intrinsics for ``real275`` / ``camera25``), never all zeros.
 
-Convention: ``docs/conventions.md``; legacy matrices as in ``/work/shared/specs/legacy-protocols.md``.
+Convention: ``docs/conventions.md``; legacy matrices as in
+``docs/protocols.md`` (section *Legacy protocols: specification*).
 """
 from __future__ import annotations
 

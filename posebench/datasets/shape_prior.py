@@ -15,7 +15,8 @@ model), ``scales (N,)``, ``rotations (N, 3, 3)``, ``translations (N, 3)``, ``pos
 with ``gt_RTs = poses`` and ``gt_scales = size``; so does posebench (``RT = poses``,
 ``scale = size``, metric box by ``R = M / cbrt(det M)``, ``size = scale * cbrt(det M)``). Note
 that these GT differ slightly from NOCS-style GT (sizes from 1024 sampled model points, mugs
-re-centred on the body axis), see ``/work/shared/specs/legacy-protocols.md``.
+re-centred on the body axis), see
+``docs/protocols.md`` (section *Legacy protocols: specification*).
 
 ``--data-root`` may be the ``data/`` folder or its ``Real/`` (``CAMERA/``) sub-folder.
 

@@ -1,6 +1,7 @@
 """NOCS-lineage per-image results pickles (NOCS, Shape-Prior/SPD and forks, Wild6D).
 
-Reading rules (``docs/format.md``, ``/work/shared/specs/legacy-protocols.md``):
+Reading rules (``docs/format.md``; ``docs/protocols.md``, section *Legacy protocols:
+specification*):
 
 - A file holds one dict per image, or a list of such dicts. Keys used: ``gt_class_ids``,
   ``gt_RTs``, ``gt_scales``, ``gt_handle_visibility`` (optional, default all 1, as the legacy

@@ -45,7 +45,8 @@ The pickles are written with protocol 2 and numpy globals spelled ``numpy.core.m
 numpy 2's ``numpy._core``), so that Python 3 with numpy 1.x, the environment of those scripts,
 loads them; numpy 2 loads them too.
 
-Convention: ``docs/conventions.md``; legacy matrices as in ``/work/shared/specs/legacy-protocols.md``.
+Convention: ``docs/conventions.md``; legacy matrices as in
+``docs/protocols.md`` (section *Legacy protocols: specification*).
 """
 from __future__ import annotations
 

@@ -2,7 +2,8 @@
 
 Reproduces the evaluation of NOCS / Shape-Prior (object-deformnet ``lib/utils.py``
 ``compute_mAP`` with ``use_matches_for_pose=True``, as run by its ``evaluate.py``) exactly as
-specified in ``/work/shared/specs/legacy-protocols.md``; the two protocols differ only in the
+specified in ``docs/protocols.md`` (section *Legacy protocols: specification*); the two
+protocols differ only in the
 legacy "IoU" (``axis=0`` for ``nocs``, ``axis=1`` for ``nocs-fixed``).
 
 Floating point, as in that code:
