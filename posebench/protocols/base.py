@@ -1,4 +1,4 @@
-"""What a protocol is: the per-pair quantities, the match rules, the orders and the AP.
+"""What a protocol is: the per-pair quantities, the match rules, the orders, the gating, the AP.
 
 A protocol is *data plus a few small functions*; the machinery that applies it (pairing,
 greedy matching, AP aggregation, the report) lives in :mod:`posebench.scoring` and is the same
@@ -8,16 +8,25 @@ Vocabulary used throughout (shapes: ``K`` candidate pairs, ``T`` thresholds, ``M
 
 - a *pair* is one (prediction, ground truth) of the same image and the same category;
 - ``iou (K,)`` and ``deg (K,)``, ``cm (K,)`` are the pair quantities (:meth:`Protocol.pair_values`);
-- ``iou_cond`` / ``pose_cond`` say which pairs *may* match at each threshold;
-- ``iou_pref`` / ``pose_pref`` give, for one prediction, the order in which it tries its
-  candidate GTs (the greedy matching takes the first unmatched GT that satisfies the condition);
-- predictions are matched in the order given by :meth:`Protocol.pred_sort_keys`.
+- :meth:`Protocol.iou_cond` / :meth:`Protocol.pose_factors` say which pairs *may* match at each
+  threshold (:meth:`Protocol.pose_cond` combines the two pose factors);
+- :meth:`Protocol.iou_pref` / :meth:`Protocol.pose_pref` give, for one prediction, the order in
+  which it tries its candidate GTs (the greedy matching takes the first unmatched GT that
+  satisfies the condition);
+- predictions are matched in the order given by :meth:`Protocol.pred_sort_keys`;
+- :class:`Gating` (the protocol's ``gating`` attribute) says which predictions and GTs the pose
+  numbers use.
+
+Adding a protocol: subclass :class:`Protocol` (or an existing protocol class and override only
+what differs), create the instance in a module as ``PROTOCOL`` and register the module in
+:data:`posebench.protocols.PROTOCOLS`. See ``docs/protocols.md``.
 
 Convention: see ``docs/conventions.md``. Metric quantities come from the ``R``, ``t``, ``size``
 columns of :class:`posebench.records.BoxTable`; legacy ones from ``RT``, ``scale``.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,7 +38,8 @@ IOU_THRESHOLDS = np.array([i / 100 for i in range(101)], dtype=np.float64)
 DEGREE_THRESHOLDS = np.array(list(range(0, 61)) + [360], dtype=np.float64)
 CM_THRESHOLDS = np.array([i / 2 for i in range(21)] + [100], dtype=np.float64)
 
-#: The eight headline columns: key -> ("iou", iou) or ("pose", deg, cm).
+#: The eight headline columns: key -> ("iou", iou) or ("pose", deg, cm). The one definition of
+#: the headline metric keys (tables, published numbers and leaderboards use these keys).
 HEADLINE: dict[str, tuple] = {
     "iou25": ("iou", 0.25),
     "iou50": ("iou", 0.50),
@@ -40,6 +50,9 @@ HEADLINE: dict[str, tuple] = {
     "10deg5cm": ("pose", 10.0, 5.0),
     "10deg10cm": ("pose", 10.0, 10.0),
 }
+#: The headline keys in column order, and the pose ones among them.
+HEADLINE_KEYS: tuple[str, ...] = tuple(HEADLINE)
+POSE_KEYS: tuple[str, ...] = tuple(k for k, v in HEADLINE.items() if v[0] == "pose")
 
 
 @dataclass
@@ -58,31 +71,67 @@ class PairValues:
 
 
 @dataclass(frozen=True)
-class Protocol:
+class Gating:
+    """Which predictions and GTs the pose numbers use: the one statement of pose gating.
+
+    The *gate* at IoU threshold ``iou`` admits the predictions and the GTs matched by the IoU
+    matching at that threshold. A gated pose variant matches (and counts) only those.
+
+    Attributes:
+        iou: the IoU threshold of the gate (must lie on the protocol's IoU grid).
+        headline: the pose numbers (``metrics`` / ``accuracy`` / ``recall``) are gated
+            (the NOCS-lineage rule); otherwise every prediction and GT counts.
+        report_gated: for an ungated protocol, also report the gated pose numbers under the
+            separate ``*_gated`` keys (ignored when ``headline`` is gated: they would be equal).
+    """
+
+    iou: float = 0.1
+    headline: bool = False
+    report_gated: bool = False
+
+    def variants(self) -> dict[str, bool]:
+        """The pose-number variants to compute, ``{name: gated}``: ``"pose"`` (the headline
+        numbers) and, when reported separately, ``"pose_gated"``."""
+        out = {"pose": self.headline}
+        if self.report_gated and not self.headline:
+            out["pose_gated"] = True
+        return out
+
+    def describe(self) -> str:
+        """The ``pose_gating`` line of the JSON report."""
+        return f"IoU match at {self.iou:g}" if self.headline else "none"
+
+
+#: The NOCS-lineage gating: pose numbers over the rows matched at IoU 0.1.
+GATED = Gating(iou=0.1, headline=True)
+#: posebench's gating: every row counts; the gated variant reported separately.
+UNGATED_REPORT_GATED = Gating(iou=0.1, headline=False, report_gated=True)
+
+
+@dataclass(frozen=True)
+class Protocol(ABC):
     """A named, versioned scoring protocol (see ``docs/protocols.md``).
 
-    Subclasses implement :meth:`pair_values`, :meth:`iou_cond`, :meth:`pose_cond`,
-    :meth:`iou_pref`, :meth:`pose_pref`, :meth:`pred_sort_keys`, :meth:`gt_sort_keys` and
-    :meth:`average_precision`. The attributes are plain data, written into every output.
+    Subclasses implement the abstract methods :meth:`pair_values`, :meth:`iou_cond`,
+    :meth:`pose_factors`, :meth:`iou_pref`, :meth:`pose_pref`, :meth:`pred_sort_keys`,
+    :meth:`gt_sort_keys` and :meth:`average_precision`; :meth:`prepare_predictions` may be
+    overridden. The attributes are plain data, written into every output.
 
     Attributes:
         name: the protocol name (``exact``, ``nocs``, ``nocs-fixed``).
         version: version string; bumped whenever a number it produces could change.
         description: one line for listings and the JSON.
-        gate_pose: pose matching uses only predictions and GTs matched at IoU ``gate_iou``
-            (the NOCS-lineage rule); the others are dropped from the pose numbers.
-        report_gated: additionally report the gated pose numbers under separate keys.
-        gate_iou: the IoU threshold of the gate.
+        gating: which predictions and GTs the pose numbers use (:class:`Gating`).
         threshold_rule: human-readable statement of the match rule (goes into the JSON).
         tie_rule: human-readable statement of the tie policy (goes into the JSON).
+        iou_thresholds, degree_thresholds, cm_thresholds: the threshold grids ``(Ti,)``,
+            ``(D,)``, ``(Cm,)``.
     """
 
     name: str
     version: str
     description: str
-    gate_pose: bool
-    report_gated: bool
-    gate_iou: float = 0.1
+    gating: Gating
     threshold_rule: str = ""
     tie_rule: str = ""
     iou_thresholds: np.ndarray = field(default_factory=lambda: IOU_THRESHOLDS.copy(),
@@ -92,7 +141,31 @@ class Protocol:
     cm_thresholds: np.ndarray = field(default_factory=lambda: CM_THRESHOLDS.copy(),
                                       compare=False, repr=False)
 
+    # ----- gating, read-only views of ``gating`` ------------------------------------------
+    @property
+    def gate_pose(self) -> bool:
+        """The headline pose numbers are gated (``gating.headline``)."""
+        return self.gating.headline
+
+    @property
+    def report_gated(self) -> bool:
+        """A separate gated pose variant is reported (``"pose_gated" in gating.variants()``)."""
+        return "pose_gated" in self.gating.variants()
+
+    @property
+    def gate_iou(self) -> float:
+        """The IoU threshold of the gate (``gating.iou``)."""
+        return self.gating.iou
+
+    # ----- inputs --------------------------------------------------------------------------
+    def prepare_predictions(self, pred: BoxTable) -> BoxTable:
+        """The predictions as this protocol scores them (default: unchanged). A protocol that,
+        e.g., ignores the submitted scores returns a table with its own ``score`` column; the
+        predictions' fingerprint is still taken from the submitted table."""
+        return pred
+
     # ----- per-pair quantities -------------------------------------------------------------
+    @abstractmethod
     def pair_values(self, pred: BoxTable, gt: BoxTable, pi: np.ndarray, gi: np.ndarray,
                     symmetric: np.ndarray, progress=None) -> PairValues:
         """Quantities of the pairs ``(pred[pi[k]], gt[gi[k]])``.
@@ -102,52 +175,51 @@ class Protocol:
             symmetric: ``(K,)`` bool, the GT of the pair is continuously symmetric about y.
             progress: optional callable ``progress(n)`` advanced by the number of pairs done.
         """
-        raise NotImplementedError
 
     # ----- match rules ---------------------------------------------------------------------
+    @abstractmethod
     def iou_cond(self, iou: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
         """``(T, *iou.shape)`` bool: may the pair match at IoU threshold ``thresholds[t]``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def pose_factors(self, deg: np.ndarray, cm: np.ndarray, degrees: np.ndarray,
                      cms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The pose condition is a conjunction of a rotation and a translation test:
         returns ``(deg_ok (D, *deg.shape), cm_ok (C, *cm.shape))`` bool."""
-        raise NotImplementedError
 
     def pose_cond(self, deg: np.ndarray, cm: np.ndarray, degrees: np.ndarray,
                   cms: np.ndarray) -> np.ndarray:
         """``(D * C, *deg.shape)`` bool: may the pair match at threshold pair ``(d, c)``;
-        pairs in row-major (degree, cm) order."""
+        pairs in row-major (degree, cm) order (from :meth:`pose_factors`)."""
         a, b = self.pose_factors(deg, cm, degrees, cms)
         return (a[:, None] & b[None, :]).reshape((-1,) + np.shape(deg))
 
     # ----- orders --------------------------------------------------------------------------
+    @abstractmethod
     def iou_pref(self, iou: np.ndarray, gt_rank: np.ndarray) -> tuple[np.ndarray, ...]:
         """Sort keys (``np.lexsort`` order: last key primary, ascending = tried first) giving
         the order in which a prediction tries its candidate GTs for IoU matching.
         ``gt_rank`` is the GT's position in its (image, category) group."""
-        raise NotImplementedError
 
+    @abstractmethod
     def pose_pref(self, deg: np.ndarray, cm: np.ndarray,
                   gt_rank: np.ndarray) -> tuple[np.ndarray, ...]:
         """Like :meth:`iou_pref`, for pose matching."""
-        raise NotImplementedError
 
+    @abstractmethod
     def pred_sort_keys(self, pred: BoxTable) -> tuple[np.ndarray, ...]:
         """Sort keys (``np.lexsort`` order) that order the predictions *within* one
         (image, category) group: the order of the greedy matching."""
-        raise NotImplementedError
 
+    @abstractmethod
     def gt_sort_keys(self, gt: BoxTable) -> tuple[np.ndarray, ...]:
         """Sort keys ordering the GTs within one (image, category) group (``gt_rank``)."""
-        raise NotImplementedError
 
     # ----- AP ------------------------------------------------------------------------------
+    @abstractmethod
     def average_precision(self, scores: np.ndarray, is_tp: np.ndarray, n_gt: int) -> np.ndarray:
         """AP in [0, 1] (NaN where undefined) for ``is_tp (..., M)`` given ``scores (M,)``,
         the predictions of one category in matching order (image by image)."""
-        raise NotImplementedError
 
     # ----- description ---------------------------------------------------------------------
     def info(self) -> dict:
@@ -158,7 +230,7 @@ class Protocol:
             "description": self.description,
             "threshold_rule": self.threshold_rule,
             "tie_rule": self.tie_rule,
-            "pose_gating": (f"IoU match at {self.gate_iou:g}" if self.gate_pose else "none"),
+            "pose_gating": self.gating.describe(),
         }
 
 

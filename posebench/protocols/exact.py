@@ -26,7 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from posebench.protocols.base import Protocol, against, chunked_pair_values, content_keys
+from posebench.protocols.base import (UNGATED_REPORT_GATED, Protocol, against,
+                                      chunked_pair_values, content_keys)
 from posebench.records import BoxTable
 
 _CHUNK = 2048
@@ -99,8 +100,7 @@ PROTOCOL = ExactProtocol(
     version="1.0",
     description="exact oriented-box IoU with continuous symmetry, stable rotation error, "
                 "every GT counted (no gating), order-independent ties",
-    gate_pose=False,
-    report_gated=True,
+    gating=UNGATED_REPORT_GATED,
     threshold_rule="IoU: match iff IoU >= t and IoU > 0; pose: match iff deg <= d and cm <= c; "
                    "no gating (gated variant reported separately)",
     tie_rule="matching: descending score, equal scores by box content (t, size, R); candidate "

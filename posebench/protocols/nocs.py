@@ -6,6 +6,7 @@ greedy matching, VOC AP with float32 recall, the SPD threshold grids. This is wh
 published REAL275 / CAMERA25 numbers used. See :mod:`posebench.protocols._legacy` and
 ``docs/protocols.md``.
 """
+from posebench.protocols.base import GATED
 from posebench.protocols._legacy import LEGACY_THRESHOLD_RULE, LEGACY_TIE_RULE, LegacyProtocol
 
 PROTOCOL = LegacyProtocol(
@@ -13,8 +14,7 @@ PROTOCOL = LegacyProtocol(
     version="1.0",
     description="NOCS / Shape-Prior evaluation, bit-compatible (axis-0 legacy IoU, IoU-0.1 "
                 "pose gating, float32 recall VOC AP)",
-    gate_pose=True,
-    report_gated=False,
+    gating=GATED,
     threshold_rule=LEGACY_THRESHOLD_RULE,
     tie_rule=LEGACY_TIE_RULE,
     axis=0,

@@ -4,6 +4,7 @@ Identical to ``nocs`` except the legacy "IoU" is the IoU of the camera-frame axi
 of the transformed corners (SSC-6D, CATRE, the Wild6D evaluation script). See
 :mod:`posebench.protocols._legacy` and ``docs/protocols.md``.
 """
+from posebench.protocols.base import GATED
 from posebench.protocols._legacy import LEGACY_THRESHOLD_RULE, LEGACY_TIE_RULE, LegacyProtocol
 
 PROTOCOL = LegacyProtocol(
@@ -11,8 +12,7 @@ PROTOCOL = LegacyProtocol(
     version="1.0",
     description="NOCS evaluation with the axis-1 IoU fix (SSC-6D, CATRE, Wild6D), "
                 "bit-compatible",
-    gate_pose=True,
-    report_gated=False,
+    gating=GATED,
     threshold_rule=LEGACY_THRESHOLD_RULE,
     tie_rule=LEGACY_TIE_RULE,
     axis=1,

@@ -1,14 +1,18 @@
 """Scoring: from an :class:`~posebench.records.EvalSet` to the numbers, under a named protocol.
 
-Stages, one module each (bop_toolkit style: matching kept apart from errors and from AP):
+Four typed stages, wired in :mod:`~posebench.scoring.engine` (``evaluate``), each backed by a
+module (bop_toolkit style: matching kept apart from errors and from AP):
 
-- :mod:`~posebench.scoring.pairs`: group predictions and GTs by (image, category), order them,
-  enumerate the candidate pairs;
-- the protocol (:mod:`posebench.protocols`) computes the pair quantities (IoU, errors) and says
-  which pairs may match at which threshold;
-- :mod:`~posebench.scoring.matching`: greedy matching, vectorised over all thresholds;
-- :mod:`~posebench.scoring.aggregate`: AP / accuracy / recall per category;
-- :mod:`~posebench.scoring.report`: the JSON report and the printed table.
+1. pairs (:class:`~posebench.scoring.engine.Pairs`): :mod:`~posebench.scoring.pairs` groups
+   predictions and GTs by (image, category), orders them and enumerates the candidate pairs;
+   the protocol (:mod:`posebench.protocols`) computes the pair quantities (IoU, errors);
+2. per-threshold matches (:class:`~posebench.scoring.engine.Matches`):
+   :mod:`~posebench.scoring.matching`, greedy matching vectorised over all thresholds, under
+   the protocol's match conditions and gating;
+3. per-category numbers (:class:`~posebench.scoring.engine.CategoryNumbers`):
+   :mod:`~posebench.scoring.aggregate`, AP / accuracy / recall per category;
+4. report (:class:`~posebench.scoring.engine.Evaluation`): :mod:`~posebench.scoring.report`,
+   the JSON report and the printed table.
 
 Typical use::
 
@@ -17,7 +21,7 @@ Typical use::
 """
 from __future__ import annotations
 
-from posebench.scoring.engine import Scores, evaluate
+from posebench.scoring.engine import Evaluation, evaluate
 from posebench.scoring.report import dumps, format_table, to_json
 
 
@@ -27,4 +31,4 @@ def score(evalset, protocol: str = "exact", *, meta: dict | None = None,
     return to_json(evaluate(evalset, protocol, progress=progress, per_video=per_video), meta=meta)
 
 
-__all__ = ["Scores", "evaluate", "score", "to_json", "dumps", "format_table"]
+__all__ = ["Evaluation", "evaluate", "score", "to_json", "dumps", "format_table"]

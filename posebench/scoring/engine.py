@@ -1,8 +1,20 @@
-"""``evaluate(evalset, protocol)``: pairing -> pair quantities -> matching -> AP.
+"""``evaluate(evalset, protocol)``: a protocol applied in four typed stages.
 
-Each stage lives in its own module (:mod:`~posebench.scoring.pairs`,
-:mod:`posebench.protocols` for the quantities, :mod:`~posebench.scoring.matching`,
-:mod:`~posebench.scoring.aggregate`); this one wires them and times them.
+The stages read like the description of a protocol in ``docs/protocols.md``:
+
+1. **pairs** (:func:`find_pairs` -> :class:`Pairs`): predictions and GTs grouped by
+   (frame, category) and ordered (:mod:`~posebench.scoring.pairs`); every (prediction, GT) of a
+   group is a candidate pair; the protocol computes each pair's IoU, rotation and translation
+   error (:meth:`~posebench.protocols.base.Protocol.pair_values`).
+2. **per-threshold matches** (:func:`match_pairs` -> :class:`Matches`): greedy matching
+   (:mod:`~posebench.scoring.matching`) at every IoU threshold, then at every (degree, cm)
+   threshold pair for each pose variant of the protocol's
+   :class:`~posebench.protocols.base.Gating` (gated variants admit only the rows matched at the
+   gate's IoU).
+3. **per-category numbers** (:func:`category_numbers_of` -> :class:`CategoryNumbers`): AP,
+   accuracy and recall per category and threshold (:mod:`~posebench.scoring.aggregate`).
+4. **report**: :class:`Evaluation` (with counts, per-video numbers and notes), which
+   :func:`posebench.scoring.report.to_json` turns into the JSON report.
 """
 from __future__ import annotations
 
@@ -12,8 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from posebench.protocols.base import HEADLINE, PairValues, Protocol
 from posebench.records import EvalSet
-from posebench.protocols.base import HEADLINE
 from posebench.scoring.aggregate import category_numbers, mean_over_categories
 from posebench.scoring.fingerprint import predictions_fingerprint
 from posebench.scoring.matching import greedy_match
@@ -22,9 +34,230 @@ from posebench.scoring.pairs import Layout, build_layout
 #: Below this many pairs no progress bar is shown even on a terminal.
 PROGRESS_MIN_PAIRS = 2000
 
+_KINDS = ("ap", "acc", "recall")
+
+
+# ----- stage 1: pairs ----------------------------------------------------------------------
+@dataclass
+class Pairs:
+    """Stage 1: the candidate pairs of one evaluation and their quantities.
+
+    Attributes (``M`` predictions, ``N`` GTs, ``K`` pairs):
+        layout: the sorted rows and the pairs (``layout.pair_pred``, ``layout.pair_gt``: ``(K,)``).
+        values: the protocol's pair quantities, ``iou``, ``deg``, ``cm``: ``(K,)`` each.
+        gt_rank: ``(K,)`` position of each pair's GT within its (frame, category) group.
+    """
+
+    layout: Layout
+    values: PairValues
+    gt_rank: np.ndarray
+
+
+def find_pairs(evalset: EvalSet, proto: Protocol, *, progress: bool = False,
+               timings: dict | None = None) -> Pairs:
+    """Stage 1: group, order and pair the rows of ``evalset``; compute the pair quantities.
+
+    ``timings`` (optional) receives the seconds of ``"layout"`` and ``"pair_values"``.
+    """
+    timings = {} if timings is None else timings
+    t0 = time.perf_counter()
+    lay = build_layout(evalset, proto)
+    timings["layout"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    bar = _progress_bar(progress, lay.n_pairs, f"scoring ({proto.name})")
+    try:
+        pv = proto.pair_values(lay.pred, lay.gt, lay.pair_pred, lay.pair_gt,
+                               lay.gt_symmetric[lay.pair_gt],
+                               progress=None if bar is None else bar.update)
+    finally:
+        if bar is not None:
+            bar.close()
+    timings["pair_values"] = time.perf_counter() - t0
+    return Pairs(layout=lay, values=pv, gt_rank=lay.gt_rank[lay.pair_gt])
+
+
+# ----- stage 2: per-threshold matches ------------------------------------------------------
+@dataclass
+class Gate:
+    """The rows a gate admits: those matched by the IoU matching at the gate's threshold.
+
+    Attributes (``M`` predictions, ``N`` GTs of the layout):
+        pred: ``(M,)`` bool. gt: ``(N,)`` bool.
+    """
+
+    pred: np.ndarray
+    gt: np.ndarray
+
+    def admits_pairs(self, layout: Layout, pk: np.ndarray) -> np.ndarray:
+        """``pk.shape`` bool: both the prediction and the GT of the pairs ``pk`` are admitted."""
+        return self.pred[layout.pair_pred[pk]] & self.gt[layout.pair_gt[pk]]
+
 
 @dataclass
-class Scores:
+class Matches:
+    """Stage 2: the greedy matches at every threshold.
+
+    Attributes (``Ti`` IoU thresholds, ``D`` x ``Cm`` pose thresholds, ``M`` predictions,
+    ``N`` GTs):
+        iou_tp: ``(Ti, M)`` bool, the prediction is matched at IoU threshold ``i``.
+        iou_hit: ``(Ti, N)`` bool, the GT is matched at IoU threshold ``i``.
+        gate: the rows matched at the gate's IoU threshold (:class:`Gate`).
+        pose_tp: ``{variant: (D * Cm, M) bool}`` for each variant of
+            ``protocol.gating.variants()`` (``"pose"``, and ``"pose_gated"`` where reported);
+            thresholds in row-major (degree, cm) order.
+        gated: ``{variant: bool}``, whether the variant is gated (the same dict as
+            ``protocol.gating.variants()``).
+    """
+
+    iou_tp: np.ndarray
+    iou_hit: np.ndarray
+    gate: Gate
+    pose_tp: dict
+    gated: dict
+
+    def gate_of(self, variant: str) -> Gate | None:
+        """The gate of a pose variant (``None`` when it is not gated)."""
+        return self.gate if self.gated[variant] else None
+
+
+def match_pairs(pairs: Pairs, proto: Protocol, *, timings: dict | None = None) -> Matches:
+    """Stage 2: IoU matching at every IoU threshold, the gate, then pose matching at every
+    (degree, cm) threshold pair for each pose variant of ``proto.gating``.
+
+    ``timings`` (optional) receives the seconds of ``"match_iou"`` and ``"match_pose"``.
+    """
+    timings = {} if timings is None else timings
+    lay, pv = pairs.layout, pairs.values
+    t0 = time.perf_counter()
+    thr_i = proto.iou_thresholds
+    iou_tp, iou_hit = greedy_match(lay, proto.iou_pref(pv.iou, pairs.gt_rank),
+                                   lambda pk: proto.iou_cond(pv.iou[pk], thr_i), len(thr_i))
+    g = _thr_index(thr_i, proto.gating.iou)
+    gate = Gate(pred=iou_tp[g], gt=iou_hit[g])
+    timings["match_iou"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    n_pose = len(proto.degree_thresholds) * len(proto.cm_thresholds)
+    pose_pref = proto.pose_pref(pv.deg, pv.cm, pairs.gt_rank)
+    variants = proto.gating.variants()
+    pose_tp = {}
+    for name, gated in variants.items():
+        cond = _pose_condition(pairs, proto, gate if gated else None)
+        pose_tp[name], _ = greedy_match(lay, pose_pref, cond, n_pose)
+    timings["match_pose"] = time.perf_counter() - t0
+    return Matches(iou_tp=iou_tp, iou_hit=iou_hit, gate=gate, pose_tp=pose_tp,
+                   gated=dict(variants))
+
+
+def _pose_condition(pairs: Pairs, proto: Protocol, gate: Gate | None):
+    """``cond(pk) -> (D * Cm, *pk.shape)`` bool for :func:`greedy_match`: the protocol's pose
+    condition, and (when ``gate`` is given) both rows of the pair admitted by the gate."""
+    lay, pv = pairs.layout, pairs.values
+    D, Cm = proto.degree_thresholds, proto.cm_thresholds
+    n_pose = len(D) * len(Cm)
+
+    def cond(pk):
+        a, b = proto.pose_factors(pv.deg[pk], pv.cm[pk], D, Cm)
+        if gate is not None:
+            a &= gate.admits_pairs(lay, pk)[None]
+        return (a[:, None] & b[None, :]).reshape((n_pose,) + np.shape(pk))
+
+    return cond
+
+
+# ----- stage 3: per-category numbers -------------------------------------------------------
+@dataclass
+class Numbers:
+    """AP, accuracy and recall of one family of thresholds, per category (fractions in [0, 1],
+    NaN = undefined).
+
+    Attributes (``C`` categories, threshold grid shape ``G``: ``(Ti,)`` or ``(D, Cm)``):
+        ap, acc, recall: ``(C, *G)`` float64.
+        n_gt, n_pred: ``(C,)`` int64, the GTs and predictions counted.
+    """
+
+    ap: np.ndarray
+    acc: np.ndarray
+    recall: np.ndarray
+    n_gt: np.ndarray
+    n_pred: np.ndarray
+
+    @staticmethod
+    def empty(n_categories: int, grid: tuple) -> "Numbers":
+        shape = (n_categories,) + tuple(grid)
+        nan = [np.full(shape, np.nan) for _ in _KINDS]
+        return Numbers(*nan, n_gt=np.zeros(n_categories, dtype=np.int64),
+                       n_pred=np.zeros(n_categories, dtype=np.int64))
+
+    def table(self) -> dict:
+        """``{"ap", "acc", "recall"} -> (C, *G)`` (the layout of :class:`Evaluation`)."""
+        return {"ap": self.ap, "acc": self.acc, "recall": self.recall}
+
+
+@dataclass
+class CategoryNumbers:
+    """Stage 3: the numbers per category.
+
+    Attributes:
+        iou: :class:`Numbers` over the IoU thresholds, ``(C, Ti)``.
+        pose: ``{variant: Numbers}`` over the pose thresholds, ``(C, D, Cm)``, one per
+            variant of :attr:`Matches.pose_tp`.
+    """
+
+    iou: Numbers
+    pose: dict
+
+
+def counted_numbers(proto: Protocol, score: np.ndarray, tp: np.ndarray, ps: slice, gs: slice,
+                    gate: Gate | None = None, pm: np.ndarray | None = None,
+                    gm: np.ndarray | None = None) -> dict:
+    """:func:`~posebench.scoring.aggregate.category_numbers` of one category's counted rows.
+
+    Args:
+        score: ``(M,)`` scores of all predictions (layout order); tp: ``(T, M)`` bool.
+        ps, gs: the category's slices of the predictions and GTs.
+        gate: only the rows the gate admits count (``None``: every row).
+        pm, gm: optional bool masks over ``ps`` / ``gs`` (e.g. one video's rows).
+    """
+    if gate is not None:
+        pm = gate.pred[ps] if pm is None else pm & gate.pred[ps]
+        gm = gate.gt[gs] if gm is None else gm & gate.gt[gs]
+    sc, t = score[ps], tp[:, ps]
+    if pm is not None:
+        sc, t = sc[pm], t[:, pm]
+    n_gt = gs.stop - gs.start if gm is None else int(gm.sum())
+    return category_numbers(proto, sc, t, n_gt)
+
+
+def category_numbers_of(pairs: Pairs, matches: Matches, proto: Protocol) -> CategoryNumbers:
+    """Stage 3: AP, accuracy and recall per category, for the IoU thresholds and each pose
+    variant (a gated variant counts only the rows its gate admits)."""
+    lay = pairs.layout
+    C = len(lay.categories)
+    grid_p = (len(proto.degree_thresholds), len(proto.cm_thresholds))
+    iou = Numbers.empty(C, (len(proto.iou_thresholds),))
+    pose = {name: Numbers.empty(C, grid_p) for name in matches.pose_tp}
+    score = lay.pred.score
+    for c in range(C):
+        ps, gs = lay.pred_slices[c], lay.gt_slices[c]
+        _store(iou, c, counted_numbers(proto, score, matches.iou_tp, ps, gs), None)
+        for name, tp in matches.pose_tp.items():
+            r = counted_numbers(proto, score, tp, ps, gs, matches.gate_of(name))
+            _store(pose[name], c, r, grid_p)
+    return CategoryNumbers(iou=iou, pose=pose)
+
+
+def _store(numbers: Numbers, c: int, r: dict, grid) -> None:
+    for k in _KINDS:
+        v = r[k]
+        getattr(numbers, k)[c] = v if grid is None else v.reshape(grid)
+    numbers.n_gt[c], numbers.n_pred[c] = r["n_gt"], r["n_pred"]
+
+
+# ----- stage 4: the evaluation (input of the report) ---------------------------------------
+@dataclass
+class Evaluation:
     """The numbers of one evaluation (fractions in [0, 1], NaN = undefined).
 
     Attributes (``C`` categories, ``Ti`` IoU thresholds, ``D`` x ``Cm`` pose thresholds):
@@ -32,7 +265,8 @@ class Scores:
         dataset, categories: from the :class:`~posebench.records.EvalSet`.
         iou: ``{"ap", "acc", "recall"}`` -> ``(C, Ti)``.
         pose: ``{"ap", "acc", "recall"}`` -> ``(C, D, Cm)``.
-        pose_gated: the same for the gated pose variant (``exact`` only), else ``None``.
+        pose_gated: the same for the separately reported gated pose variant (``exact``),
+            else ``None``.
         n: per category counts: ``{"gt", "pred", "pose_gt", "pose_pred"}`` -> ``(C,)``, and
             ``"pose_gated_gt"``, ``"pose_gated_pred"`` when ``pose_gated`` is set.
         per_video: ``{video: {...}}`` headline numbers per video (Wild6D-style ids), or ``None``.
@@ -61,6 +295,53 @@ class Scores:
         return {k: mean_over_categories(v) for k, v in table.items()}
 
 
+def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
+             per_video: bool = True) -> Evaluation:
+    """Score ``evalset`` under ``protocol`` (a name or a Protocol).
+
+    Args:
+        evalset: the GT, the predictions and the evaluation frames.
+        protocol: ``"exact"`` (default), ``"nocs"``, ``"nocs-fixed"``, or a Protocol object.
+        progress: show a tqdm bar on stderr for long runs (only when stderr is a terminal).
+        per_video: compute the per-video breakdown when frame ids are Wild6D-style.
+
+    Returns:
+        :class:`Evaluation`.
+    """
+    from posebench.protocols import get_protocol
+
+    proto = get_protocol(protocol) if isinstance(protocol, str) else protocol
+    timings: dict = {}
+    pairs = find_pairs(evalset, proto, progress=progress, timings=timings)
+    matches = match_pairs(pairs, proto, timings=timings)
+
+    t0 = time.perf_counter()
+    nums = category_numbers_of(pairs, matches, proto)
+    timings["ap"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    videos = _per_video(proto, pairs.layout, matches) if per_video else None
+    timings["per_video"] = time.perf_counter() - t0
+    return _evaluation(evalset, proto, pairs.layout, nums, videos, timings)
+
+
+def _evaluation(evalset: EvalSet, proto: Protocol, lay: Layout, nums: CategoryNumbers,
+                videos: dict | None, timings: dict) -> Evaluation:
+    pose, gated = nums.pose["pose"], nums.pose.get("pose_gated")
+    n = {"gt": nums.iou.n_gt, "pred": nums.iou.n_pred,
+         "pose_gt": pose.n_gt, "pose_pred": pose.n_pred}
+    if gated is not None:
+        n["pose_gated_gt"], n["pose_gated_pred"] = gated.n_gt, gated.n_pred
+    info = getattr(evalset, "info", None) or {}
+    return Evaluation(protocol=proto, dataset=evalset.dataset, categories=lay.categories,
+                      iou=nums.iou.table(), pose=pose.table(),
+                      pose_gated=None if gated is None else gated.table(), n=n,
+                      per_video=videos, counts=_counts(evalset, lay, n),
+                      notes=[str(x) for x in info.get("notes", [])], timings=timings,
+                      predictions_sha256=predictions_fingerprint(evalset.pred))
+
+
+# ----- helpers -----------------------------------------------------------------------------
 def _thr_index(grid: np.ndarray, value: float) -> int:
     hits = np.nonzero(np.isclose(grid, value, rtol=0, atol=1e-12))[0]
     if len(hits) == 0:
@@ -92,124 +373,6 @@ def _video_ids(frames: list[str]) -> list[str] | None:
     return out
 
 
-def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
-             per_video: bool = True) -> Scores:
-    """Score ``evalset`` under ``protocol`` (a name or a Protocol).
-
-    Args:
-        evalset: the GT, the predictions and the evaluation frames.
-        protocol: ``"exact"`` (default), ``"nocs"``, ``"nocs-fixed"``, or a Protocol object.
-        progress: show a tqdm bar on stderr for long runs (only when stderr is a terminal).
-        per_video: compute the per-video breakdown when frame ids are Wild6D-style.
-
-    Returns:
-        :class:`Scores`.
-    """
-    from posebench.protocols import get_protocol
-
-    proto = get_protocol(protocol) if isinstance(protocol, str) else protocol
-    timings = {}
-    t0 = time.perf_counter()
-    lay = build_layout(evalset, proto)
-    timings["layout"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    bar = _progress_bar(progress, lay.n_pairs, f"scoring ({proto.name})")
-    try:
-        pv = proto.pair_values(lay.pred, lay.gt, lay.pair_pred, lay.pair_gt,
-                               lay.gt_symmetric[lay.pair_gt],
-                               progress=None if bar is None else bar.update)
-    finally:
-        if bar is not None:
-            bar.close()
-    timings["pair_values"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    thr_i = proto.iou_thresholds
-    gt_rank_p = lay.gt_rank[lay.pair_gt]
-    tp_iou, hit_iou = greedy_match(
-        lay, proto.iou_pref(pv.iou, gt_rank_p),
-        lambda pk: proto.iou_cond(pv.iou[pk], thr_i), len(thr_i))
-    gi = _thr_index(thr_i, proto.gate_iou)
-    gate_pred, gate_gt = tp_iou[gi], hit_iou[gi]
-    timings["match_iou"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    D, Cm = proto.degree_thresholds, proto.cm_thresholds
-    n_pose = len(D) * len(Cm)
-    pose_pref = proto.pose_pref(pv.deg, pv.cm, gt_rank_p)
-
-    def pose_cond(pk, gated=False):
-        a, b = proto.pose_factors(pv.deg[pk], pv.cm[pk], D, Cm)
-        if gated:
-            a &= (gate_pred[lay.pair_pred[pk]] & gate_gt[lay.pair_gt[pk]])[None]
-        return (a[:, None] & b[None, :]).reshape((n_pose,) + np.shape(pk))
-
-    def gated_pose_cond(pk):
-        return pose_cond(pk, gated=True)
-
-    tp_pose, _ = greedy_match(lay, pose_pref, gated_pose_cond if proto.gate_pose else pose_cond,
-                              n_pose)
-    tp_pose_g = None
-    if proto.report_gated and not proto.gate_pose:
-        tp_pose_g, _ = greedy_match(lay, pose_pref, gated_pose_cond, n_pose)
-    timings["match_pose"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    C = len(lay.categories)
-    shape_i, shape_p = (C, len(thr_i)), (C, len(D), len(Cm))
-
-    def empty(shape):
-        return {k: np.full(shape, np.nan) for k in ("ap", "acc", "recall")}
-
-    iou, pose = empty(shape_i), empty(shape_p)
-    pose_g = empty(shape_p) if tp_pose_g is not None else None
-    n = {k: np.zeros(C, dtype=np.int64) for k in ("gt", "pred", "pose_gt", "pose_pred")}
-    if pose_g is not None:
-        n["pose_gated_gt"] = np.zeros(C, dtype=np.int64)
-        n["pose_gated_pred"] = np.zeros(C, dtype=np.int64)
-    score = lay.pred.score
-    for c in range(C):
-        ps, gs = lay.pred_slices[c], lay.gt_slices[c]
-        n_gt = gs.stop - gs.start
-        r = category_numbers(proto, score[ps], tp_iou[:, ps], n_gt)
-        for k in iou:
-            iou[k][c] = r[k]
-        n["gt"][c], n["pred"][c] = n_gt, r["n_pred"]
-
-        def pose_numbers(tp, gated):
-            if gated:
-                m = gate_pred[ps]
-                return category_numbers(proto, score[ps][m], tp[:, ps][:, m],
-                                        int(gate_gt[gs].sum()))
-            return category_numbers(proto, score[ps], tp[:, ps], n_gt)
-
-        r = pose_numbers(tp_pose, proto.gate_pose)
-        for k in pose:
-            pose[k][c] = r[k].reshape(len(D), len(Cm))
-        n["pose_gt"][c], n["pose_pred"][c] = r["n_gt"], r["n_pred"]
-        if pose_g is not None:
-            r = pose_numbers(tp_pose_g, True)
-            for k in pose_g:
-                pose_g[k][c] = r[k].reshape(len(D), len(Cm))
-            n["pose_gated_gt"][c], n["pose_gated_pred"][c] = r["n_gt"], r["n_pred"]
-    timings["ap"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    videos = None
-    if per_video:
-        videos = _per_video(proto, lay, tp_iou, tp_pose, gate_pred, gate_gt)
-    timings["per_video"] = time.perf_counter() - t0
-
-    counts = _counts(evalset, lay, n)
-    info = getattr(evalset, "info", None) or {}
-    notes = [str(x) for x in info.get("notes", [])]
-    return Scores(protocol=proto, dataset=evalset.dataset, categories=lay.categories,
-                  iou=iou, pose=pose, pose_gated=pose_g, n=n, per_video=videos,
-                  counts=counts, notes=notes, timings=timings,
-                  predictions_sha256=predictions_fingerprint(evalset.pred))
-
-
 def _headline_indices(proto) -> dict:
     D, Cm = proto.degree_thresholds, proto.cm_thresholds
     out = {}
@@ -221,16 +384,19 @@ def _headline_indices(proto) -> dict:
     return out
 
 
-def _per_video(proto, lay: Layout, tp_iou, tp_pose, gate_pred, gate_gt) -> dict | None:
+def _per_video(proto, lay: Layout, matches: Matches) -> dict | None:
+    """Headline AP and accuracy per video (the headline pose variant), or ``None`` when the
+    frame ids are not Wild6D-style."""
     vids = _video_ids(lay.frames)
     if vids is None:
         return None
     names, frame_vid = np.unique(np.asarray(vids, dtype=object), return_inverse=True)
     heads = _headline_indices(proto)
-    iou_rows = [i for kind, i in heads.values() if kind == "iou"]
-    pose_rows = [i for kind, i in heads.values() if kind == "pose"]
     iou_keys = [k for k, (kind, _) in heads.items() if kind == "iou"]
     pose_keys = [k for k, (kind, _) in heads.items() if kind == "pose"]
+    tp_iou = matches.iou_tp[[heads[k][1] for k in iou_keys]]
+    tp_pose = matches.pose_tp["pose"][[heads[k][1] for k in pose_keys]]
+    gate = matches.gate_of("pose")
     cat_index = {c: i for i, c in enumerate(lay.categories)}
     out = {}
     score = lay.pred.score
@@ -241,20 +407,13 @@ def _per_video(proto, lay: Layout, tp_iou, tp_pose, gate_pred, gate_gt) -> dict 
         ps, gs = lay.pred_slices[c], lay.gt_slices[c]
         pm = frame_vid[lay.pred_frame[ps]] == v
         gm = frame_vid[lay.gt_frame[gs]] == v
-        n_gt = int(gm.sum())
-        sc = score[ps][pm]
-        entry = {"category": lay.categories[c], "frames": int((frame_vid == v).sum()),
-                 "gt": n_gt, "pred": int(pm.sum())}
-        ri = category_numbers(proto, sc, tp_iou[iou_rows][:, ps][:, pm], n_gt)
-        if proto.gate_pose:
-            pm2 = pm & gate_pred[ps]
-            rp = category_numbers(proto, score[ps][pm2], tp_pose[pose_rows][:, ps][:, pm2],
-                                  int((gm & gate_gt[gs]).sum()))
-        else:
-            rp = category_numbers(proto, sc, tp_pose[pose_rows][:, ps][:, pm], n_gt)
-        entry["ap"] = dict(zip(iou_keys + pose_keys, np.concatenate([ri["ap"], rp["ap"]])))
-        entry["acc"] = dict(zip(iou_keys + pose_keys, np.concatenate([ri["acc"], rp["acc"]])))
-        out[name] = entry
+        ri = counted_numbers(proto, score, tp_iou, ps, gs, None, pm, gm)
+        rp = counted_numbers(proto, score, tp_pose, ps, gs, gate, pm, gm)
+        keys = iou_keys + pose_keys
+        out[name] = {"category": lay.categories[c], "frames": int((frame_vid == v).sum()),
+                     "gt": int(gm.sum()), "pred": int(pm.sum()),
+                     "ap": dict(zip(keys, np.concatenate([ri["ap"], rp["ap"]]))),
+                     "acc": dict(zip(keys, np.concatenate([ri["acc"], rp["acc"]])))}
     return out
 
 

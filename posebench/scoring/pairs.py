@@ -146,7 +146,8 @@ def build_layout(evalset: EvalSet, protocol) -> Layout:
         group = c * n_frames + f
         return table, c, f, group, _ranks(group)
 
-    pred, pc, pf, pg, pr = prepare(evalset.pred, "pred", protocol.pred_sort_keys)
+    pred, pc, pf, pg, pr = prepare(protocol.prepare_predictions(evalset.pred), "pred",
+                                   protocol.pred_sort_keys)
     gt, gc, gf, gg, gr = prepare(evalset.gt, "gt", protocol.gt_sort_keys)
 
     try:

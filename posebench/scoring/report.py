@@ -10,11 +10,10 @@ import math
 
 import numpy as np
 
-from posebench.protocols.base import HEADLINE
+from posebench.protocols.base import HEADLINE, HEADLINE_KEYS, POSE_KEYS
 from posebench.scoring.aggregate import mean_over_categories
 
-HEADLINE_KEYS = tuple(HEADLINE)
-POSE_KEYS = tuple(k for k, v in HEADLINE.items() if v[0] == "pose")
+__all__ = ["to_json", "dumps", "format_table", "HEADLINE_KEYS", "POSE_KEYS", "TABLE_TITLES"]
 TABLE_TITLES = ("IoU25", "IoU50", "IoU75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm",
                 "10deg10cm")
 
@@ -79,7 +78,7 @@ def _curves(scores, pose: dict, with_iou: bool = True) -> dict:
 
 
 def to_json(scores, *, meta: dict | None = None) -> dict:
-    """The report of :class:`~posebench.scoring.engine.Scores` as a JSON-ready dict."""
+    """The report of :class:`~posebench.scoring.engine.Evaluation` as a JSON-ready dict."""
     from posebench import __version__
 
     proto = scores.protocol
