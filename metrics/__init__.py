@@ -22,6 +22,17 @@ from metrics.rotation import (
 )
 from metrics.alignment import RansacResult, ransac_umeyama, ransac_umeyama_batch, umeyama
 from metrics.ap import accuracy, average_precision_coco, average_precision_voc
+from metrics.shape import (
+    accuracy_completeness,
+    chamfer_distance,
+    chamfer_l2_mean,
+    chamfer_nocs_x1e3,
+    fscore,
+    nearest_distances,
+    nocs_normalize,
+    pose_shape_correct,
+    sample_surface,
+)
 
 __all__ = [
     "iou_3d",
@@ -40,4 +51,13 @@ __all__ = [
     "average_precision_voc",
     "average_precision_coco",
     "accuracy",
+    "nearest_distances",
+    "chamfer_distance",
+    "chamfer_nocs_x1e3",
+    "chamfer_l2_mean",
+    "nocs_normalize",
+    "accuracy_completeness",
+    "fscore",
+    "pose_shape_correct",
+    "sample_surface",
 ]
