@@ -15,6 +15,7 @@ from metrics.legacy import (
     legacy_iou_axis1,
     legacy_pose_error,
 )
+from metrics.legacy_sort import argsort_numpy1, argsort_numpy1_desc
 from metrics.rotation import (
     rotation_error_deg,
     rotmat_geodesic_distance,
@@ -41,6 +42,8 @@ __all__ = [
     "legacy_iou_axis0",
     "legacy_iou_axis1",
     "legacy_pose_error",
+    "argsort_numpy1",
+    "argsort_numpy1_desc",
     "rotation_error_deg",
     "rotmat_geodesic_distance",
     "translation_error_cm",
