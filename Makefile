@@ -25,8 +25,10 @@ test-fast: install
 demo: install
 	$(VENV)/bin/posebench demo
 
+# benchmarks run as modules from the repository root (they import tests' slow references)
 bench: install
-	for f in benchmarks/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done
+	for f in benchmarks/bench_*.py; do m=$$(basename $$f .py); echo "== $$m"; \
+	  $(PY) -m benchmarks.$$m || exit 1; done
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

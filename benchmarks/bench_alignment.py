@@ -3,8 +3,8 @@
 Workload (NOCS-to-depth alignment as in category-level pose estimation): per instance 1024
 correspondences; src = NOCS coordinates of points on an object's surface (unit-diagonal frame,
 centred), dst = their camera-frame positions (object diagonal 0.15-0.35 m, 0.5-1.0 m from the
-camera) plus 2-3 mm Gaussian noise; 40% outliers (half mispredicted NOCS coordinates, half
-background depth points).
+camera) plus 2.5 mm Gaussian noise; 40% outliers (half mispredicted NOCS coordinates, half
+background depth points): ``posebench.testing.workloads.alignment_instance``, as in the tests.
 
 Figures printed (instances per second, best of a few interleaved repeats, all measured in
 this run):
@@ -17,7 +17,8 @@ this run):
     samples, no adaptive stopping, one refit);
   * ``ransac_umeyama_batch`` on all instances at once.
 
-Run: ``.venv/bin/python benchmarks/bench_alignment.py [--instances 100] [--repeats 3]``.
+Run (from the repository root): ``.venv/bin/python -m benchmarks.bench_alignment [--instances 100]
+[--repeats 3]``.
 """
 from __future__ import annotations
 
@@ -29,39 +30,7 @@ import numpy as np
 
 from metrics import rotation_error_deg
 from metrics.alignment import ransac_umeyama, ransac_umeyama_batch
-
-
-def random_rotation(rng):
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def make_instance(rng, n=1024, outlier_ratio=0.4):
-    """One synthetic NOCS-to-depth alignment problem; returns src, dst, (s, R, t), inlier mask."""
-    # Points on the surface of a box with random proportions, NOCS-normalised (diagonal 1).
-    ext = rng.uniform(0.4, 1.0, size=3)
-    ext /= np.linalg.norm(ext)
-    face = rng.integers(0, 3, size=n)
-    src = rng.uniform(-0.5, 0.5, size=(n, 3))
-    src[np.arange(n), face] = np.where(rng.random(n) < 0.5, -0.5, 0.5)
-    src *= ext
-    s = rng.uniform(0.15, 0.35)
-    R = random_rotation(rng)
-    t = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(0.5, 1.0)])
-    sigma = rng.uniform(0.002, 0.003)
-    dst = s * src @ R.T + t + rng.normal(scale=sigma, size=(n, 3))
-    out = rng.random(n) < outlier_ratio
-    half = out & (rng.random(n) < 0.5)
-    src[half] = rng.uniform(-0.5, 0.5, size=(half.sum(), 3)) * ext  # wrong NOCS prediction
-    bg = out & ~half
-    dst[bg] = t + rng.uniform(-0.3, 0.3, size=(bg.sum(), 3))  # background depth points
-    return src, dst, (s, R, t), ~out
+from posebench.testing.workloads import alignment_instance
 
 
 # ---- baseline: one sample, one fit, one scoring per iteration -------------------------------
@@ -150,13 +119,12 @@ def main():
     ap.add_argument("--instances", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    rng = np.random.default_rng(2024)
-    data = [make_instance(rng) for _ in range(args.instances)]
+    data = [alignment_instance(2024 + i) for i in range(args.instances)]
     S = [d[0] for d in data]
     D = [d[1] for d in data]
     truths = [d[2] for d in data]
     m = args.instances
-    print(f"bench_alignment: {m} instances x 1024 correspondences, 40% outliers, 2-3 mm noise")
+    print(f"bench_alignment: {m} instances x 1024 correspondences, 40% outliers, 2.5 mm noise")
 
     ransac_umeyama(S[0], D[0], seed=0)  # warm-up
     (t_ours, t_base, t_nocs, t_batch), (res, base, nocs, bres) = interleaved_best_times([

@@ -1,18 +1,20 @@
 """Throughput of the exact 3D box IoU against a straightforward per-pair scipy implementation.
 
-Run: ``.venv/bin/python benchmarks/bench_iou.py [--pairs 200000] [--baseline-pairs 1500]``
+Run (from the repository root): ``.venv/bin/python -m benchmarks.bench_iou [--pairs 200000]
+[--baseline-pairs 600]``
 
-Workload: realistic prediction/ground-truth pairs: object-sized boxes (extents 5-40 cm), a
+Workload (``posebench.testing.workloads.realistic_box_pairs``): realistic prediction/ground-truth
+pairs: object-sized boxes (extents 5-40 cm), a
 random ground-truth pose 0.5-3 m in front of the camera, the prediction a few degrees
 (3 deg rms per axis) and a few centimetres (2 cm rms per axis) off, extents within +-15 %.
 
 Baselines, measured in the same run (best of three blocks, as ``iou_3d`` is the best of
 ``--repeats`` runs):
 
-* ``scipy``: the straightforward per-pair implementation of the issue: the 12 half-spaces,
+* ``scipy``: the straightforward per-pair implementation: the 12 half-spaces,
   an interior point from ``scipy.optimize.linprog`` (the Chebyshev centre, scipy's documented
   recipe; 0 when there is none), ``scipy.spatial.HalfspaceIntersection``,
-  ``ConvexHull(...).volume``. The issue quotes about 700 pairs/s for it here. The pass/fail
+  ``ConvexHull(...).volume`` (about 700 pairs/s on this machine). The pass/fail
   ratio (>= 100x) is taken against it.
 * ``scipy, midpoint shortcut``: the same, but with the midpoint of the two centres as interior
   point whenever it is strictly inside both boxes (nearly always for these pairs), ``linprog``
@@ -29,29 +31,11 @@ import argparse
 import sys
 import time
 import tracemalloc
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from metrics import iou_3d, iou_3d_symmetric  # noqa: E402
-
-
-def realistic_pairs(n: int, seed: int = 0):
-    """``(R1, t1, size1, R2, t2, size2)``: box 1 the prediction, box 2 the ground truth."""
-    from scipy.spatial.transform import Rotation
-
-    rng = np.random.default_rng(seed)
-    R2 = Rotation.random(n, random_state=seed).as_matrix()
-    t2 = np.column_stack([rng.uniform(-0.4, 0.4, n), rng.uniform(-0.3, 0.3, n),
-                          rng.uniform(0.5, 3.0, n)])
-    size2 = rng.uniform(0.05, 0.40, (n, 3))
-    dR = Rotation.from_rotvec(rng.normal(0.0, np.radians(3.0), (n, 3))).as_matrix()
-    R1 = R2 @ dR
-    t1 = t2 + rng.normal(0.0, 0.02, (n, 3))
-    size1 = size2 * rng.uniform(0.85, 1.15, (n, 3))
-    return R1, t1, size1, R2, t2, size2
+from metrics import iou_3d, iou_3d_symmetric
+from posebench.testing.workloads import realistic_box_pairs
 
 
 def _halfspaces(R, t, size):
@@ -114,7 +98,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
 
-    pairs = realistic_pairs(args.pairs)
+    pairs = realistic_box_pairs(args.pairs)
     iou_3d(*(x[:1000] for x in pairs))  # warm-up
     times = []
     for _ in range(args.repeats):

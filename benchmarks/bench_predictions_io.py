@@ -1,6 +1,7 @@
 """Speed of reading submissions: the standard CSV format and NOCS-style results pickles.
 
-Workload: a REAL275-sized submission, 10,000 prediction rows (random rotations, metres) in one
+Workload: a REAL275-sized submission, 10,000 prediction rows
+(``posebench.testing.workloads.random_box_table``, as in the tests) in one
 CSV written by ``write_predictions`` (full ``repr`` precision, ~3 MB), plus a 50,000-row file;
 and 2754 per-image results pickles (3 GT, 4 predictions each, float32 sR GT as NOCS writes).
 
@@ -16,7 +17,8 @@ Figures printed (best of a few repeats, all measured in this run):
     (``parse_result`` per dict, after the same safe unpickling).
 Target: 10,000 rows read well under 1 s.
 
-Run: ``.venv/bin/python benchmarks/bench_predictions_io.py [--rows 10000] [--repeats 3]``.
+Run (from the repository root): ``.venv/bin/python -m benchmarks.bench_predictions_io
+[--rows 10000] [--repeats 3]``.
 """
 from __future__ import annotations
 
@@ -33,21 +35,11 @@ from metrics._checks import check_rotation, check_size, check_translation
 from posebench.datasets.ids import canonical_image_id
 from posebench.formats.predictions import read_csv, write_predictions
 from posebench.records import NOCS_CATEGORIES, BoxTable
+from posebench.testing.workloads import random_box_table
 
 
 def make_table(n: int, seed: int = 0) -> BoxTable:
-    rng = np.random.default_rng(seed)
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    R = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-                  2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-                  2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-                 axis=1).reshape(n, 3, 3)
-    ids = [f"scene_{1 + i % 6}/{(i // 6) % 500:04d}" for i in range(n)]
-    cats = [NOCS_CATEGORIES[i % 6] for i in range(n)]
-    return BoxTable.from_poses(ids, cats, R, rng.uniform([-0.3, -0.3, 0.4], [0.3, 0.3, 1.5], (n, 3)),
-                               rng.uniform(0.05, 0.4, (n, 3)), score=rng.uniform(0, 1, n))
+    return random_box_table(n, seed, ids="real275")
 
 
 def baseline_read(path, image_id, categories):

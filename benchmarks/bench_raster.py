@@ -1,8 +1,8 @@
 """Speed of the synth rasteriser (posebench.synth.raster.render) and of whole synth frames.
 
 Workload: a 640 x 480 frame (CAMERA25 intrinsics) of four procedural instances (mug, laptop,
-camera, bottle; about 16,000 triangles) 0.5 - 1.0 m from the camera, the issue's "640x480 frame
-with a few objects".
+camera, bottle; about 16,000 triangles) 0.5 - 1.0 m from the camera, a 640x480 frame with a few
+objects.
 
 Figures printed (median of ``--repeats`` runs; numpy / OpenBLAS / OpenCV threads are pinned to 1
 before they are imported, so the process runs on one core and its CPU time is the one-core time;
@@ -14,9 +14,9 @@ measured in this run:
     depth and ids, and the ratio is printed;
   * whole frames of ``scenes.render_frame`` (raster + analytic room + textures + shading, and for
     ``wild`` the depth / mask / image sensor models) at the presets' full sizes, against the
-    0.2 s target of issue 4.
+    0.2 s per-frame target.
 
-Run: ``.venv/bin/python benchmarks/bench_raster.py [--repeats 7]``.
+Run (from the repository root): ``.venv/bin/python -m benchmarks.bench_raster [--repeats 7]``.
 """
 from __future__ import annotations
 
@@ -27,15 +27,12 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 # the baseline is the tests' slow readable reference: one Python iteration per triangle
-from test_synth_reference import reference_render as naive_render  # noqa: E402
+from tests.test_synth_reference import reference_render as naive_render  # noqa: E402
 
 TARGET_S = 0.2
 

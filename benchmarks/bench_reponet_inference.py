@@ -9,7 +9,7 @@ points and the deformed prior: everything the prediction needs from the network)
 640 frame and RANSAC Umeyama on the NOCS), so the per-image time of ``reponet predict`` can be
 put together. Outputs of the two engines are compared.
 
-    .venv/bin/python benchmarks/bench_reponet_inference.py [--threads 1] [--repeats 20] [--presets tiny paper]
+    .venv/bin/python -m benchmarks.bench_reponet_inference [--threads 1] [--repeats 20] [--presets tiny paper]
 
 Figures: the median and best of ``--repeats`` calls after two warm-up calls; the ratio is
 torch / ONNX Runtime (> 1: ONNX Runtime is faster). ``--threads`` sets both engines' intra-op

@@ -1,6 +1,6 @@
 """Speed of ``posebench score`` on a REAL275-sized input (scoring only, files already loaded).
 
-Input (generated here, seeded): 2754 images in 6 scenes, about 8,000 GT objects and 10,000
+Input (``posebench.testing.workloads.real275_like_results``, seeded): 2754 images in 6 scenes, about 8,000 GT objects and 10,000
 predictions (detections of the GT perturbed by a few degrees / centimetres / per cent of size,
 some misses and duplicates, false positives), in the NOCS convention (``sR`` with normalised
 scales). Timed: ``evaluate(evalset, protocol)`` + the JSON report, for ``nocs``, ``nocs-fixed`` and
@@ -14,20 +14,18 @@ per image). On the subset the fast ``nocs`` numbers are also checked against the
 
 Every figure (fast and baseline) is the best of ``--repeat`` runs: the machine is shared.
 Prints the figures, the per-stage breakdown and the ratios; exits 1 if a target is missed.
-Usage: ``python benchmarks/bench_score.py [--subset N] [--repeat R] [--skip-exact]``.
+Usage (from the repository root): ``.venv/bin/python -m benchmarks.bench_score [--subset N]
+[--repeat R] [--skip-exact]``.
 """
 from __future__ import annotations
 
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+from posebench.testing.workloads import real275_like_results
 
 N_IMAGES = 2754
 TARGETS = {"nocs": 2.0, "nocs-fixed": 2.0, "exact": 10.0}
@@ -35,54 +33,9 @@ TARGETS = {"nocs": 2.0, "nocs-fixed": 2.0, "exact": 10.0}
 
 def make_real275_like(seed: int = 0):
     """``(evalset, results)``: a REAL275-sized EvalSet and the same data as per-image dicts."""
-    from test_scoring_reference import random_rotation, results_to_evalset, small_rotation
+    from tests.test_scoring_reference import results_to_evalset
 
-    rng = np.random.default_rng(seed)
-    scene_of = np.sort(rng.integers(0, 6, size=N_IMAGES))
-    scenes = []
-    for _ in range(6):  # objects of a scene: every category once, some twice
-        objs = [(c, random_rotation(rng), rng.uniform([-0.25, -0.2, 0.6], [0.25, 0.2, 1.2]),
-                 rng.uniform(0.06, 0.3, size=3), int(rng.random() < 0.5))
-                for c in list(range(1, 7)) + list(rng.integers(1, 7, size=2))]
-        scenes.append(objs)
-    results = []
-    for i in range(N_IMAGES):
-        objs = scenes[scene_of[i]]
-        vis = [o for o in objs if rng.random() < 2.9 / len(objs)]
-        preds = []
-        for c, R, t, size, _ in vis:
-            # view-dependent GT jitter so that frames differ
-            if rng.random() < 0.1:
-                continue
-            for _ in range(1 + int(rng.random() < 0.1)):
-                Rp = small_rotation(rng, rng.choice([3, 8, 20])) @ R
-                tp = t + rng.normal(size=3) * rng.choice([0.005, 0.015, 0.04])
-                sp = size * rng.uniform(0.8, 1.2, size=3)
-                preds.append((c, Rp, tp, sp))
-        for _ in range(int(rng.poisson(0.8))):
-            preds.append((int(rng.integers(1, 7)), random_rotation(rng),
-                          rng.uniform([-0.25, -0.2, 0.6], [0.25, 0.2, 1.2]),
-                          rng.uniform(0.06, 0.3, size=3)))
-
-        def legacy(R, t, size):
-            s = float(np.linalg.norm(size))
-            M = np.eye(4)
-            M[:3, :3], M[:3, 3] = s * R, t
-            return M, size / s
-
-        g = [legacy(o[1], o[2], o[3]) for o in vis]
-        p = [legacy(o[1], o[2], o[3]) for o in preds]
-        results.append({
-            "gt_class_ids": np.array([o[0] for o in vis], dtype=np.int32),
-            "gt_RTs": np.array([x[0] for x in g]).reshape(-1, 4, 4),
-            "gt_scales": np.array([x[1] for x in g]).reshape(-1, 3),
-            "gt_handle_visibility": np.array([o[4] for o in vis], dtype=np.int32),
-            "pred_class_ids": np.array([o[0] for o in preds], dtype=np.int32),
-            "pred_RTs": np.array([x[0] for x in p]).reshape(-1, 4, 4),
-            "pred_scales": np.array([x[1] for x in p]).reshape(-1, 3),
-            "pred_scores": rng.uniform(0.05, 1.0, size=len(preds)).astype(np.float32),
-        })
-    frames = [f"scene_{scene_of[i] + 1}/{i:04d}" for i in range(N_IMAGES)]
+    results, frames = real275_like_results(seed, N_IMAGES)
     return results_to_evalset(results, frame_ids=frames), results
 
 
@@ -107,7 +60,8 @@ def main(argv=None) -> int:
 
     from posebench.scoring import evaluate, to_json
     from posebench import categories
-    from test_scoring_reference import exact_compute_map, legacy_compute_map, results_to_evalset
+    from tests.test_scoring_reference import (exact_compute_map, legacy_compute_map,
+                                              results_to_evalset)
 
     t0 = time.perf_counter()
     es, results = make_real275_like()

@@ -1,12 +1,12 @@
 """Speed of reponet.render.soft_silhouette (forward + backward) against a naive dense version.
 
-Workload (issue 6): a batch of 32 meshes of about 1024 vertices (2044 triangles) rendered at 64x64,
+Workload: a batch of 32 meshes of about 1024 vertices (2044 triangles) rendered at 64x64,
 float32, sigma = 1e-4, then a backward pass of a random weighting of the silhouettes. Goal: under
 1 s. The baseline, measured in the same run, is the textbook dense implementation: every
 triangle against every pixel with plain autograd ops (one mesh at a time, or its graph would not
 fit in memory), the same SoftRas function without the truncation. Both results are compared.
 
-    .venv/bin/python benchmarks/bench_soft_silhouette.py [--threads 1] [--repeats 5] [--naive-meshes 32]
+    .venv/bin/python -m benchmarks.bench_soft_silhouette [--threads 1] [--repeats 5] [--naive-meshes 32]
 
 ``--threads`` sets torch's intra-op threads (default 1: on this shared 2-core machine a second
 thread mostly waits for a descheduled core; try 2 on an idle machine).

@@ -25,6 +25,7 @@ from metrics.alignment import (
     umeyama,
 )
 
+from posebench.testing.workloads import alignment_instance as make_instance
 from strategies import quat_to_matrix, rotations  # tests/strategies.py
 
 #: Per-test settings (no global profile: other test files keep theirs).
@@ -297,27 +298,6 @@ def test_minimal_solver_flags_degenerate_triplets():
 
 
 # ---- RANSAC ---------------------------------------------------------------------------------
-
-
-def make_instance(seed, n=1024, outlier_ratio=0.4, noise=0.0025, s=None):
-    """NOCS-to-depth style problem: src on a unit-diagonal box surface, dst in metres."""
-    rng = np.random.default_rng(seed)
-    ext = rng.uniform(0.4, 1.0, size=3)
-    ext /= np.linalg.norm(ext)
-    face = rng.integers(0, 3, size=n)
-    src = rng.uniform(-0.5, 0.5, size=(n, 3))
-    src[np.arange(n), face] = np.where(rng.random(n) < 0.5, -0.5, 0.5)
-    src *= ext
-    s = rng.uniform(0.15, 0.35) if s is None else s
-    R = SciRot.random(random_state=seed).as_matrix()
-    t = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(0.5, 1.0)])
-    dst = s * src @ R.T + t + rng.normal(scale=noise, size=(n, 3))
-    out = rng.random(n) < outlier_ratio
-    half = out & (rng.random(n) < 0.5)
-    src[half] = rng.uniform(-0.5, 0.5, size=(half.sum(), 3)) * ext
-    bg = out & ~half
-    dst[bg] = t + rng.uniform(-0.3, 0.3, size=(bg.sum(), 3))
-    return src, dst, (s, R, t), ~out
 
 
 def rot_err_deg(R1, R2):

@@ -20,24 +20,11 @@ from posebench.formats.predictions import (
     write_predictions,
 )
 from posebench.records import BoxTable, NOCS_CATEGORIES
+from posebench.testing.workloads import random_box_table as random_table
 
 WILD = partial(canonical_image_id, "wild6d")
 HEADER = "image_id,category,score,R,t,size"
 EYE = "1 0 0 0 1 0 0 0 1"
-
-
-def random_table(n, seed=0, with_time=False):
-    rng = np.random.default_rng(seed)
-    R = Rotation.random(n, random_state=seed).as_matrix() if n else np.zeros((0, 3, 3))
-    ids = [f"{NOCS_CATEGORIES[i % 6]}/{rng.integers(1, 50):04d}/{rng.integers(1, 4)}/{rng.integers(0, 500)}"
-           for i in range(n)]
-    cats = [NOCS_CATEGORIES[i % 6] for i in range(n)]
-    time = rng.uniform(0, 0.2, n) if with_time else None
-    if with_time and n:
-        time[:: 3] = np.nan
-    return BoxTable.from_poses(ids, cats, R, rng.uniform([-0.5, -0.5, 0.2], [0.5, 0.5, 2.0], (n, 3)),
-                               rng.uniform(0.02, 0.6, (n, 3)), score=rng.uniform(0, 1, n),
-                               time=time)
 
 
 def slow_reference_read(path):

@@ -24,7 +24,7 @@ from posebench.cli import main
 from posebench.errors import PosebenchError
 from posebench.leaderboard import (atomic_write_text, check, default_board_path, load_board,
                                    make_entry, new_board, predictions_hash, save_board)
-from posebench.tables import Scores, load_scores
+from posebench.tables import ScoreFile, load_scores
 
 SCORES = Path(__file__).resolve().parent / "data" / "tables" / "scores"
 A = SCORES / "wild6d-exact-baseline-a.json"
@@ -206,7 +206,7 @@ def test_show(board, capsys):
 # The rule, as a property: fail iff old - new > tolerance (beyond float noise)
 
 def _scores(value, method="m", version="1"):
-    return Scores(path=Path(f"{method}.json"), method=method, dataset="d", protocol="exact",
+    return ScoreFile(path=Path(f"{method}.json"), method=method, dataset="d", protocol="exact",
                   protocol_version=version, posebench_version="0.1.0",
                   metrics={"mean": {"iou50": value}}, raw={"metrics": {"mean": {"iou50": value}}})
 
@@ -280,8 +280,7 @@ def test_killed_process_leaves_old_file(tmp_path):
     save_board(old, path)
     before = path.read_bytes()
     child = textwrap.dedent(f"""
-        import os, sys, time
-        sys.path.insert(0, {str(REPO)!r})
+        import os, time
         from posebench import leaderboard as L
         from posebench.tables import load_scores
         def stuck(fd):

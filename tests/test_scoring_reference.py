@@ -25,6 +25,9 @@ import math
 import numpy as np
 import pytest
 
+# the shared workload generators (also used by benchmarks/bench_score.py)
+from posebench.testing.workloads import random_rotation, small_rotation  # noqa: F401
+
 SYNSET = ["BG", "bottle", "bowl", "camera", "can", "laptop", "mug"]
 SPD_DEGREES = list(range(0, 61, 1)) + [360]
 SPD_CMS = [i / 2 for i in range(21)] + [100]
@@ -386,23 +389,6 @@ def exact_compute_map(frames, gt, pred, categories, symmetric_fn, ious=SPD_IOUS,
 # --------------------------------------------------------------------------------------------
 # Fixtures: NOCS-style per-image results, and conversions to / from an EvalSet
 # --------------------------------------------------------------------------------------------
-def random_rotation(rng):
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def small_rotation(rng, max_deg):
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    ang = np.deg2rad(rng.uniform(0, max_deg))
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
-
-
 def _legacy_box(rng, R, t, size, convention):
     """(RT, scale) of a metric box in the metric ([R|t], size) or NOCS (sR, size/s) form."""
     RT = np.eye(4)
