@@ -11,6 +11,8 @@ R          9 floats separated by spaces, row-major, object-to-camera rotation
 t          3 floats separated by spaces, metres, camera frame (the box centre)
 size       3 floats separated by spaces, metres, full box extents along the object axes
 time       optional: seconds spent on the image (empty cell = not given)
+shape      optional: the predicted shape's file, relative to the CSV's folder (empty = none;
+           ``posebench.shapes``)
 ========== =====================================================================================
 
 Reading parses whole columns with numpy and falls back to a per-row pass only to locate the exact
@@ -32,6 +34,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from functools import partial
 from typing import Callable, Iterable, Mapping
 
 import numpy as np
@@ -43,7 +46,7 @@ from posebench.records import NOCS_CATEGORIES, BoxTable
 #: Required columns, in the order the writer emits them.
 REQUIRED_COLUMNS: tuple[str, ...] = ("image_id", "category", "score", "R", "t", "size")
 #: Optional columns understood by the reader.
-OPTIONAL_COLUMNS: tuple[str, ...] = ("time",)
+OPTIONAL_COLUMNS: tuple[str, ...] = ("time", "shape")
 #: Keys of ``meta.json`` that posebench interprets (others are kept as they are).
 META_KEYS: tuple[str, ...] = ("method", "dataset", "split", "notes")
 
@@ -325,6 +328,11 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         tvals = np.where(empty, np.nan, tvals)
     else:
         tvals = np.full(len(good), np.nan)
+    if "shape" in index:  # the files are read when shapes are scored (posebench.shapes)
+        from posebench.shapes import check_shape_cell
+
+        _parse_strings(column("shape"), partial(check_shape_cell, folder=Path(path).parent),
+                       "shape", good, bad)
 
     # Value checks on every field that parsed (unparsed fields get a harmless placeholder and
     # their placeholder problems are dropped).
@@ -484,6 +492,7 @@ def write_predictions(path, boxes, *, meta: Mapping | None = None,
     if isinstance(boxes, BoxTable):
         image_id, category, score = boxes.image_id, boxes.category, boxes.score
         R, t, size, time = boxes.R, boxes.t, boxes.size, boxes.time
+        shape = None
     else:
         m = dict(boxes)
         try:
@@ -492,6 +501,7 @@ def write_predictions(path, boxes, *, meta: Mapping | None = None,
         except KeyError as exc:
             raise PosebenchError(f"write_predictions: missing key {exc.args[0]!r}") from None
         time = m.get("time")
+        shape = m.get("shape")
     R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
     n = R.shape[0]
     try:
@@ -520,6 +530,19 @@ def write_predictions(path, boxes, *, meta: Mapping | None = None,
         raise PosebenchError(f"must be a finite number of seconds >= 0, got {time[i]}",
                              file=dest, row=i + 1, field="time")
     with_time = bool((~np.isnan(time)).any())
+    shape = [] if shape is None else [str(x) for x in np.asarray(shape, dtype=object).reshape(n)]
+    with_shape = any(x.strip() for x in shape)
+    if with_shape:
+        from posebench.shapes import check_shape_cell
+
+        for i, v in enumerate(shape):
+            try:
+                if "\n" in v or "\r" in v:
+                    raise ValueError(f"must be a single-line path, got {v!r}")
+                check_shape_cell(v, folder)
+            except ValueError as exc:
+                raise PosebenchError(f"{exc} (write the shape files first)", file=dest,
+                                     row=i + 1, field="shape") from None
 
     def vec(a):
         return " ".join(repr(float(x)) for x in a)
@@ -527,12 +550,15 @@ def write_predictions(path, boxes, *, meta: Mapping | None = None,
     Rf = R.reshape(n, 9).tolist()
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(list(REQUIRED_COLUMNS) + (["time"] if with_time else []))
+    w.writerow(list(REQUIRED_COLUMNS) + (["time"] if with_time else [])
+               + (["shape"] if with_shape else []))
     for i in range(n):
         row = [image_id[i], category[i], repr(float(score[i])), vec(Rf[i]), vec(t[i].tolist()),
                vec(size[i].tolist())]
         if with_time:
             row.append("" if math.isnan(time[i]) else repr(float(time[i])))
+        if with_shape:
+            row.append(shape[i].strip())
         w.writerow(row)
     write_file(csv_path, buf.getvalue())
     if meta is not None:
