@@ -1,6 +1,8 @@
-"""Object categories and their symmetries, as data.
+"""Object categories, their lists per dataset, and their symmetries, as data.
 
-Every protocol (``nocs``, ``nocs-fixed``, ``exact``) takes the symmetry of a ground-truth object
+The one definition of the category lists (:data:`NOCS_CATEGORIES`, :data:`WILD6D_CATEGORIES`)
+and of the symmetry table (:data:`SYMMETRY`); the scoring, the datasets, the published tables,
+the synthetic data and the methods all read them from here. Every protocol (``nocs``, ``nocs-fixed``, ``exact``) takes the symmetry of a ground-truth object
 from this table, so the rule lives in exactly one place.
 
 Convention: object frame as NOCS / Wild6D (y up; for mugs the handle points along +x). A
@@ -20,7 +22,11 @@ prediction, exactly as in the NOCS-lineage evaluation code.
 """
 from __future__ import annotations
 
-import numpy as np
+#: The NOCS categories (REAL275 / CAMERA25), in NOCS class-id order (ids 1..6; 0 is background).
+NOCS_CATEGORIES: tuple[str, ...] = ("bottle", "bowl", "camera", "can", "laptop", "mug")
+
+#: The five Wild6D categories (no ``can``), in the order of the official tables.
+WILD6D_CATEGORIES: tuple[str, ...] = ("bottle", "bowl", "camera", "laptop", "mug")
 
 #: category -> symmetry rule (see the module docstring).
 SYMMETRY: dict[str, str] = {
@@ -34,6 +40,10 @@ SYMMETRY: dict[str, str] = {
 
 #: The axis of every continuous symmetry above (object frame).
 SYMMETRY_AXIS = "y"
+
+#: The categories that are always continuously symmetric about y (rule ``"y"``), in table
+#: order. Methods that do not know a mug's handle visibility treat mugs as not symmetric.
+Y_SYMMETRIC_CATEGORIES: tuple[str, ...] = tuple(c for c, r in SYMMETRY.items() if r == "y")
 
 #: Rules understood by :func:`is_symmetric`.
 _RULES = ("none", "y", "y-if-handle-hidden")
@@ -57,6 +67,8 @@ def is_symmetric(category, handle_visible) -> np.ndarray:
     Raises:
         ValueError: for a category without an entry in :data:`SYMMETRY`.
     """
+    import numpy as np
+
     cat = np.asarray(category, dtype=object)
     vis = np.asarray(handle_visible)
     cat_b, vis_b = np.broadcast_arrays(cat, vis)

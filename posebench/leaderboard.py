@@ -30,12 +30,14 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from posebench.errors import PosebenchError
+from posebench.paths import BOARDS_SUBDIR, boards_dir
 from posebench.published import POSE_METRICS
-from posebench.tables import Scores
+from posebench.tables import ScoreFile
 
 SCHEMA = "posebench-leaderboard/1"
-#: Default folder of boards, relative to the working directory.
-BOARDS_DIR = Path("results") / "leaderboards"
+#: Default folder of boards relative to a checkout's root (or, outside one, to the working
+#: directory); :func:`posebench.paths.boards_dir` resolves it (flag, ``$POSEBENCH_BOARDS_DIR``).
+BOARDS_DIR = BOARDS_SUBDIR
 #: Differences below this are float noise, never a regression (percentage points).
 EPS = 1e-9
 
@@ -103,8 +105,10 @@ def _fsync_dir(folder: Path) -> None:
 
 
 def default_board_path(dataset: str, protocol: str, directory: str | Path | None = None) -> Path:
-    """``<directory>/<dataset>-<protocol>.json`` (directory default :data:`BOARDS_DIR`)."""
-    return Path(directory if directory is not None else BOARDS_DIR) / f"{dataset}-{protocol}.json"
+    """``<directory>/<dataset>-<protocol>.json`` (directory default
+    :func:`posebench.paths.boards_dir`: ``$POSEBENCH_BOARDS_DIR``, else the checkout's
+    ``results/leaderboards``, else ``results/leaderboards`` under the working directory)."""
+    return boards_dir(directory) / f"{dataset}-{protocol}.json"
 
 
 def new_board(dataset: str, protocol: str, tracked=POSE_METRICS) -> dict:
@@ -165,7 +169,7 @@ def save_board(board: dict, path: str | Path) -> None:
     atomic_write_text(path, json.dumps(board, indent=2, ensure_ascii=False) + "\n")
 
 
-def predictions_hash(scores: Scores) -> tuple[str, str]:
+def predictions_hash(scores: ScoreFile) -> tuple[str, str]:
     """``(hash, hash_of)`` for a score file: the predictions hash it carries
     (:data:`PREDICTION_HASH_KEYS`), else ``sha256:`` of its ``metrics`` in canonical JSON with
     ``hash_of = "score-metrics"``."""
@@ -180,7 +184,7 @@ def predictions_hash(scores: Scores) -> tuple[str, str]:
     return "sha256:" + hashlib.sha256(canon.encode("ascii")).hexdigest(), "score-metrics"
 
 
-def make_entry(scores: Scores, date: str | None = None) -> dict:
+def make_entry(scores: ScoreFile, date: str | None = None) -> dict:
     """A board entry for a score file (``date``: ISO 8601, e.g. ``2024-01-02`` or
     ``2024-01-02T10:00:00+00:00``; default now, UTC). PosebenchError for another ``date``."""
     if date is not None:
@@ -201,7 +205,7 @@ def make_entry(scores: Scores, date: str | None = None) -> dict:
     }
 
 
-def check_compatible(board: dict, scores: Scores, board_path) -> None:
+def check_compatible(board: dict, scores: ScoreFile, board_path) -> None:
     """Refuse (PosebenchError) a score file of another dataset or protocol than the board."""
     for key in ("dataset", "protocol"):
         if getattr(scores, key) != board[key]:
@@ -245,7 +249,7 @@ class Finding:
 FAILURES = frozenset({"regression", "missing-metric", "missing-entry", "protocol-version"})
 
 
-def check(board: dict, scores: list[Scores], tolerance: float = 0.1) -> list[Finding]:
+def check(board: dict, scores: list[ScoreFile], tolerance: float = 0.1) -> list[Finding]:
     """Compare fresh ``scores`` with ``board``.
 
     For every board entry, the score file of the same method must exist, and every tracked
@@ -258,7 +262,7 @@ def check(board: dict, scores: list[Scores], tolerance: float = 0.1) -> list[Fin
     """
     if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance >= 0):
         raise PosebenchError(f"--tolerance must be a finite number >= 0, not {tolerance!r}")
-    by_method: dict[str, Scores] = {}
+    by_method: dict[str, ScoreFile] = {}
     for s in scores:
         if s.method in by_method:
             raise PosebenchError(f"method {s.method!r} given twice ({by_method[s.method].path} "

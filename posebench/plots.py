@@ -28,7 +28,7 @@ import math
 from pathlib import Path
 
 from posebench.errors import PosebenchError
-from posebench.tables import Scores
+from posebench.tables import ScoreFile
 
 #: Plotted families: key -> (x-axis label, title suffix).
 FAMILIES: dict[str, tuple[str, str]] = {
@@ -50,7 +50,7 @@ COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#00
 LINESTYLES = ("-", "--", "-.", ":")
 
 
-def read_curves(scores: Scores, kind: str = "ap") -> dict:
+def read_curves(scores: ScoreFile, kind: str = "ap") -> dict:
     """The validated curves of one kind (``ap``, ``acc``, ...) of a score file:
     ``{family: {"thresholds": [...], <category>: [...], "mean": [...]}}`` for the families of
     :data:`FAMILIES` it has, floats (``nan`` for ``null``), the unbounded last threshold
@@ -123,7 +123,7 @@ def _panels(curves_by_method: list[dict], family: str) -> list[str]:
     return (["mean"] if has_mean else []) + cats
 
 
-def plot_scores(scores: list[Scores], out_dir: str | Path, *, kind: str = "ap",
+def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap",
                 formats=("png", "pdf"), allow_mixed_protocols: bool = False,
                 dpi: int = 120) -> list[Path]:
     """Write the figures for ``scores`` into ``out_dir``; returns the files written.

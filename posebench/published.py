@@ -14,17 +14,21 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from posebench.categories import NOCS_CATEGORIES
 from posebench.errors import PosebenchError
+from posebench.paths import PACKAGED_PUBLISHED_DIR, published_dir
+from posebench.protocols.headline import HEADLINE_KEYS
 
-#: Folder of the CSV files shipped with the repository.
-PUBLISHED_DIR = Path(__file__).resolve().parents[1] / "results" / "published"
+#: Folder of the CSV files shipped with the package (``posebench/data/published``, linked from
+#: ``results/published`` in a checkout). Lookups without a folder use
+#: :func:`posebench.paths.published_dir` (``$POSEBENCH_PUBLISHED_DIR`` overrides this one).
+PUBLISHED_DIR = PACKAGED_PUBLISHED_DIR
 
-#: Headline pose metrics of a score file (``docs/protocols.md``), in their canonical order.
-POSE_METRICS: tuple[str, ...] = (
-    "iou25", "iou50", "iou75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm",
-)
+#: Headline pose metrics of a score file (``docs/protocols.md``), in their canonical order
+#: (:data:`posebench.protocols.headline.HEADLINE_KEYS`).
+POSE_METRICS: tuple[str, ...] = HEADLINE_KEYS
 #: Columns that may hold per-category values (Chamfer table) and their aggregate.
-CATEGORY_COLUMNS: tuple[str, ...] = ("bottle", "bowl", "camera", "can", "laptop", "mug", "mean")
+CATEGORY_COLUMNS: tuple[str, ...] = NOCS_CATEGORIES + ("mean",)
 METRIC_COLUMNS: tuple[str, ...] = POSE_METRICS + CATEGORY_COLUMNS
 
 PROVENANCE_COLUMNS: tuple[str, ...] = (
@@ -140,8 +144,9 @@ def parse_cell(text: str, *, file=None, row=None, field=None) -> PublishedValue 
 
 
 def available(directory: str | Path | None = None) -> list[str]:
-    """Names (file stems) of the published tables in ``directory`` (default: the shipped ones)."""
-    d = Path(directory) if directory is not None else PUBLISHED_DIR
+    """Names (file stems) of the published tables in ``directory`` (default:
+    :func:`posebench.paths.published_dir`, the shipped ones unless overridden)."""
+    d = published_dir(directory)
     return sorted(p.stem for p in d.glob("*.csv"))
 
 
@@ -152,7 +157,7 @@ def resolve(name_or_path: str | Path, directory: str | Path | None = None) -> Pa
         if not p.is_file():
             raise PosebenchError("not a file" if p.exists() else "no such file", file=p)
         return p
-    d = Path(directory) if directory is not None else PUBLISHED_DIR
+    d = published_dir(directory)
     if not d.is_dir():
         raise PosebenchError("no such folder of published tables (--published-dir)", file=d)
     cand = d / f"{name_or_path}.csv"
@@ -167,7 +172,7 @@ def load_published(name_or_path: str | Path, directory: str | Path | None = None
 
     Args:
         name_or_path: a table name such as ``"reponet-real275"`` or a path to a CSV file.
-        directory: where names are looked up (default :data:`PUBLISHED_DIR`).
+        directory: where names are looked up (default :func:`posebench.paths.published_dir`).
 
     Checks: every provenance column present and (except ``variant``/``notes``) non-empty;
     metric columns known and not repeated; cells in the documented notation; ``protocol``,

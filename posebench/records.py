@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: NOCS class ids 1..6 (0 is background), in this order.
-NOCS_CATEGORIES: tuple[str, ...] = ("bottle", "bowl", "camera", "can", "laptop", "mug")
+# NOCS class ids 1..6 (0 is background), in this order; defined in posebench.categories.
+from posebench.categories import NOCS_CATEGORIES  # noqa: F401  (re-exported)
 
 
 @dataclass

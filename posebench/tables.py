@@ -64,7 +64,7 @@ _QUAL_CSV = {q: q for q in _QUAL_MD}  # the published CSV notation
 
 
 @dataclass(frozen=True)
-class Scores:
+class ScoreFile:
     """A validated score file.
 
     Attributes:
@@ -102,7 +102,7 @@ def protocol_label(protocol: str, version: str | None) -> str:
     return protocol if version is None else f"{protocol} v{version}"
 
 
-def load_scores(path: str | Path, name: str | None = None) -> Scores:
+def load_scores(path: str | Path, name: str | None = None) -> ScoreFile:
     """Read and validate one ``posebench score`` JSON file.
 
     Args:
@@ -158,7 +158,7 @@ def load_scores(path: str | Path, name: str | None = None) -> Scores:
         cands = [meta.get("method"), data.get("method")]
         name = next((c for c in cands if isinstance(c, str) and c.strip()), path.stem)
     pv = data.get("protocol_version")
-    return Scores(path=path, method=str(name), dataset=data["dataset"], protocol=data["protocol"],
+    return ScoreFile(path=path, method=str(name), dataset=data["dataset"], protocol=data["protocol"],
                   protocol_version=None if pv is None else str(pv),
                   posebench_version=None if data.get("posebench_version") is None
                   else str(data["posebench_version"]),
@@ -169,7 +169,7 @@ def _reject_constant(name):
     raise ValueError(f"{name} is not allowed")
 
 
-def load_many(paths, names=None) -> list[Scores]:
+def load_many(paths, names=None) -> list[ScoreFile]:
     """:func:`load_scores` for several files; ``names`` (optional) matches ``paths`` one to one."""
     paths = list(paths)
     names = list(names or [])
@@ -246,7 +246,7 @@ def _protocol_id(row: Row) -> str:
     return protocol_label(row.protocol, row.protocol_version)
 
 
-def build_table(scores: list[Scores], published: list[PublishedTable] | None = None, *,
+def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None = None, *,
                 layout: str = "custom", columns: list[str] | None = None,
                 category: str = "mean", allow_mixed_protocols: bool = False,
                 decimals: int = 1) -> Table:

@@ -32,6 +32,7 @@ import math
 
 import torch
 
+from posebench.categories import Y_SYMMETRIC_CATEGORIES
 from reponet.config import LossWeights
 from reponet.pose_net import box_center_size, project_center
 
@@ -50,8 +51,10 @@ __all__ = [
     "reponet_loss",
 ]
 
-#: Categories whose rotation loss ignores the rotation about the object's y axis.
-SYMMETRIC_CATEGORIES = ("bottle", "bowl", "can")
+#: Categories whose rotation loss ignores the rotation about the object's y axis (the
+#: always-symmetric ones of :data:`posebench.categories.SYMMETRY`; mugs are not, their handle
+#: visibility is not known here).
+SYMMETRIC_CATEGORIES = Y_SYMMETRIC_CATEGORIES
 
 
 def _safe_norm(x: torch.Tensor) -> torch.Tensor:

@@ -16,8 +16,10 @@ def register(sub):
         q.add_argument("--board", default=None, metavar="FILE",
                        help="the board (default: BOARDS_DIR/<dataset>-<protocol>.json of the "
                             "scores)")
-        q.add_argument("--boards-dir", default="results/leaderboards", metavar="DIR",
-                       help="folder of the default boards (default results/leaderboards)")
+        q.add_argument("--boards-dir", default=None, metavar="DIR",
+                       help="folder of the default boards (default: $POSEBENCH_BOARDS_DIR, else "
+                            "results/leaderboards of the checkout containing the working "
+                            "directory, else ./results/leaderboards)")
 
     a = lsub.add_parser("add", help="add or replace the entries of these score files")
     a.add_argument("scores", nargs="+", metavar="SCORES.json")
@@ -57,7 +59,7 @@ def _no_action(parser) -> int:
 
 
 def _board_for(args, scores):
-    """Group score files by the board they belong to: ``{path: [Scores, ...]}``."""
+    """Group score files by the board they belong to: ``{path: [ScoreFile, ...]}``."""
     from pathlib import Path
 
     from posebench.leaderboard import default_board_path
@@ -135,11 +137,11 @@ def run_show(args) -> int:
     from pathlib import Path
 
     from posebench.leaderboard import load_board
-    from posebench.tables import Scores, build_table, render
+    from posebench.tables import ScoreFile, build_table, render
 
     path = Path(args.board)
     board = load_board(path)
-    rows = [Scores(path=path, method=e["method"], dataset=board["dataset"],
+    rows = [ScoreFile(path=path, method=e["method"], dataset=board["dataset"],
                    protocol=board["protocol"], protocol_version=e.get("protocol_version"),
                    posebench_version=e.get("posebench_version"), metrics=e["scores"], raw=e)
             for e in board["entries"]]

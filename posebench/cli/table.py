@@ -31,7 +31,8 @@ def register(sub):
     p.add_argument("--decimals", type=int, default=1,
                    help="decimals for computed values (default 1; published values as printed)")
     p.add_argument("--published-dir", default=None, metavar="DIR",
-                   help="folder of published CSVs (default: the repository's results/published)")
+                   help="folder of published CSVs (default: $POSEBENCH_PUBLISHED_DIR, else the "
+                        "installed posebench/data/published, linked as results/published)")
     p.set_defaults(func=run)
     return p
 

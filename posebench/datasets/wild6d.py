@@ -47,14 +47,16 @@ from typing import Iterable
 import numpy as np
 
 from posebench.datasets.common import GroundTruth, as_vector, group_order
+from posebench import categories as _categories
 from posebench.datasets.ids import canonical_category, frame_sort_key
 from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
 from posebench.formats.safe_pickle import safe_load
 from posebench.records import BoxTable
 
-#: The five Wild6D categories, in the order of the official tables.
-WILD6D_CATEGORIES: tuple[str, ...] = ("bottle", "bowl", "camera", "laptop", "mug")
+#: The five Wild6D categories, in the order of the official tables (defined in
+#: :mod:`posebench.categories`).
+WILD6D_CATEGORIES = _categories.WILD6D_CATEGORIES
 
 _FRAME_FILE = re.compile(r"^(\d+)\.(?:jpg|jpeg|png)$", re.IGNORECASE)
 

@@ -31,29 +31,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# The headline metric keys are defined once, in posebench.protocols.headline (re-exported here).
+from posebench.protocols.headline import HEADLINE, HEADLINE_KEYS, POSE_KEYS  # noqa: F401
 from posebench.records import BoxTable
 
 #: The SPD (object-deformnet) threshold grids, shared by every protocol so that curves compare.
 IOU_THRESHOLDS = np.array([i / 100 for i in range(101)], dtype=np.float64)
 DEGREE_THRESHOLDS = np.array(list(range(0, 61)) + [360], dtype=np.float64)
 CM_THRESHOLDS = np.array([i / 2 for i in range(21)] + [100], dtype=np.float64)
-
-#: The eight headline columns: key -> ("iou", iou) or ("pose", deg, cm). The one definition of
-#: the headline metric keys (tables, published numbers and leaderboards use these keys).
-HEADLINE: dict[str, tuple] = {
-    "iou25": ("iou", 0.25),
-    "iou50": ("iou", 0.50),
-    "iou75": ("iou", 0.75),
-    "5deg2cm": ("pose", 5.0, 2.0),
-    "5deg5cm": ("pose", 5.0, 5.0),
-    "10deg2cm": ("pose", 10.0, 2.0),
-    "10deg5cm": ("pose", 10.0, 5.0),
-    "10deg10cm": ("pose", 10.0, 10.0),
-}
-#: The headline keys in column order, and the pose ones among them.
-HEADLINE_KEYS: tuple[str, ...] = tuple(HEADLINE)
-POSE_KEYS: tuple[str, ...] = tuple(k for k, v in HEADLINE.items() if v[0] == "pose")
-
 
 @dataclass
 class PairValues:

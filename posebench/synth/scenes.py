@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from posebench.datasets.wild6d import WILD6D_CATEGORIES
+from posebench.categories import WILD6D_CATEGORIES
 from posebench.synth import raster
 from posebench.synth.sensor import (DepthNoise, MaskNoise, iphone_depth, phone_rgb,
                                     segmenter_mask)
