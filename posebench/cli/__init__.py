@@ -32,6 +32,7 @@ COMMANDS: dict[str, str] = {
     "synth": "posebench.cli.synth",
     "convert": "posebench.cli.convert",
     "baseline": "posebench.cli.baseline",
+    "site": "posebench.cli.site",
 }
 
 

@@ -1,0 +1,49 @@
+"""``posebench site``: a static leaderboard website from the boards (see posebench.site)."""
+from __future__ import annotations
+
+
+def register(sub):
+    p = sub.add_parser(
+        "site", help="write a static leaderboard website from the boards",
+        description="Write a static website (plain HTML, CSS and a little JavaScript; works from "
+                    "file:// with no network) with one sortable table per dataset and protocol, "
+                    "a page per method and an index. Score files next to the boards (or under "
+                    "--scores) give the method pages their curves, intervals and meta fields.")
+    p.add_argument("--boards", default=None, metavar="DIR",
+                   help="folder of leaderboards (*.json); default results/leaderboards when it "
+                        "exists")
+    p.add_argument("--scores", action="append", default=[], metavar="DIR",
+                   help="also search this folder (recursively) for the score files behind the "
+                        "entries; repeatable (the boards folder is always searched)")
+    p.add_argument("--published", nargs="*", default=None, metavar="NAME",
+                   help="add published rows: these tables of results/published (default: "
+                        "reponet-real275 and reponet-wild6d, the method comparisons)")
+    p.add_argument("--out", required=True, metavar="SITE",
+                   help="output folder; refused when it exists and is not empty, unless --force "
+                        "and it holds a site written by this command")
+    p.add_argument("--force", action="store_true",
+                   help="replace a previous site in --out")
+    p.add_argument("--decimals", type=int, default=1,
+                   help="decimals shown for scored values (default 1; the exact value is in "
+                        "each cell's tooltip)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from posebench.errors import PosebenchError
+    from posebench.leaderboard import BOARDS_DIR
+    from posebench.site.build import build_site
+
+    boards = args.boards
+    if boards is None and Path(BOARDS_DIR).is_dir():
+        boards = BOARDS_DIR
+    elif boards is None:
+        print(f"note: no {BOARDS_DIR} folder here; building from published numbers only")
+    if not 0 <= args.decimals <= 6:
+        raise PosebenchError("--decimals must be between 0 and 6")
+    build_site(args.out, boards_dir=boards, score_dirs=args.scores, published=args.published,
+               force=args.force, decimals=args.decimals)
+    return 0

@@ -1,0 +1,444 @@
+"""Collect boards, score files and published tables into a :class:`~posebench.site.model.Site`
+and write it (``posebench site``)."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from posebench.errors import PosebenchError
+from posebench.published import POSE_METRICS
+from posebench.site.model import (DEFAULT_PUBLISHED, DEFAULT_SORT, METRIC_HELP, Column, Entry,
+                                  Page, Site, Value, check_page_key, format_number, metric_label,
+                                  page_name, read_ci, read_meta, read_time, slug)
+
+#: A file in every generated site; ``--force`` replaces only folders that have it.
+MARKER = ".posebench-site"
+
+
+# --------------------------------------------------------------------------------------------
+# Inputs
+
+
+def find_boards(directory: Path) -> tuple[list[tuple[Path, dict]], list[Path]]:
+    """The boards directly in ``directory`` (``*.json`` with the board schema), sorted by name,
+    and the other ``*.json`` files there (score files kept next to the boards, or anything else;
+    the caller reports them)."""
+    from posebench.leaderboard import SCHEMA, load_board
+
+    if not directory.is_dir():
+        raise PosebenchError("no such folder of leaderboards (--boards)" if not directory.exists()
+                             else "not a folder (--boards expects the folder of boards)",
+                             file=directory)
+    boards, others = [], []
+    for path in sorted(directory.glob("*.json")):
+        if path.name.startswith("."):
+            continue
+        try:
+            head = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError):
+            head = None
+        if isinstance(head, dict) and head.get("schema") == SCHEMA:
+            boards.append((path, load_board(path)))
+        else:
+            others.append(path)
+    return boards, others
+
+
+def find_scores(directories, exclude=()) -> tuple[list, int]:
+    """Every score file under ``directories`` (recursive ``*.json``; hidden files and folders
+    skipped), loaded with :func:`posebench.tables.load_scores`, and the number of other JSON
+    files found (not score files: no ``protocol``/``dataset``/``metrics``). A file that claims
+    to be a score file but does not validate is an error naming it."""
+    from posebench.leaderboard import SCHEMA
+    from posebench.tables import load_scores
+
+    exclude = {Path(p).resolve() for p in exclude}
+    found, ignored, seen = [], 0, set()
+    for d in directories:
+        d = Path(d)
+        if not d.is_dir():
+            raise PosebenchError("no such folder of score files (--scores)" if not d.exists()
+                                 else "not a folder (--scores expects a folder)", file=d)
+        for path in sorted(d.rglob("*.json")):
+            rel = path.relative_to(d)
+            if any(part.startswith(".") for part in rel.parts):
+                continue
+            real = path.resolve()
+            if real in exclude or real in seen:
+                continue
+            seen.add(real)
+            try:
+                data = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, ValueError):
+                ignored += 1
+                continue
+            if not isinstance(data, dict) or data.get("schema") == SCHEMA or \
+                    not all(k in data for k in ("protocol", "dataset", "metrics")):
+                ignored += 1
+                continue
+            found.append(load_scores(path))
+    return found, ignored
+
+
+def published_tables(names) -> list:
+    """The published tables to show: ``names`` (table names or CSV paths), or
+    :data:`~posebench.site.model.DEFAULT_PUBLISHED` for an empty list; only percent tables
+    (a Chamfer table is not a pose leaderboard: refused when named)."""
+    from posebench.published import load_published
+
+    out = []
+    for name in (names or DEFAULT_PUBLISHED):
+        t = load_published(name)
+        if t.rows and t.rows[0].unit != "percent":
+            raise PosebenchError(f"published table {t.name!r} holds {t.rows[0].unit} values, not "
+                                 "pose AP in percent; it cannot be a leaderboard page",
+                                 file=t.path)
+        out.append(t)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Matching score files to board entries
+
+
+def match_scores(entry: dict, board: dict, scores: list):
+    """The score file behind a board entry: same dataset and protocol, and the same hash
+    (:func:`posebench.leaderboard.predictions_hash`) and method name; else the only file with
+    that hash. Returns ``(Scores or None, note)``; the note says why a same-named file was not
+    used."""
+    from posebench.leaderboard import predictions_hash
+
+    same = [s for s in scores if s.dataset == board["dataset"] and s.protocol == board["protocol"]]
+    want = (entry.get("predictions_hash"), entry.get("hash_of"))
+    hashed = [s for s in same if want[0] and predictions_hash(s) == want]
+    named = [s for s in hashed if s.method == entry["method"]]
+    if named:
+        return named[0], ""
+    if len(hashed) == 1:
+        return hashed[0], ""
+    stale = [s for s in same if s.method == entry["method"]]
+    if stale:
+        return None, (f"{len(stale)} score file(s) of this method ({stale[0].path}) do not "
+                      "match the board entry (other predictions or numbers): not used")
+    return None, ""
+
+
+# --------------------------------------------------------------------------------------------
+# Pages
+
+
+def _column_order(key: str) -> int:
+    """Headline metrics in their canonical order, anything else after them."""
+    return POSE_METRICS.index(key) if key in POSE_METRICS else len(POSE_METRICS)
+
+
+def _columns(metric_keys, with_time: bool) -> list[Column]:
+    cols = [Column(k, metric_label(k), METRIC_HELP.get(k, k)) for k in metric_keys]
+    if with_time:
+        cols.append(Column("time", "Time", "median seconds per image (the predictions' time "
+                           "column); lower is better", unit="s", higher_is_better=False))
+    return cols
+
+
+def _scored_entry(entry: dict, board: dict, board_path: Path, scores: list, cols_keys,
+                  decimals: int) -> Entry:
+    s, note = match_scores(entry, board, scores)
+    raw = s.raw if s is not None else {}
+    ci, ci_info = read_ci(entry)
+    if not ci:
+        ci, ci_info = read_ci(raw)
+    t = read_time(entry) or read_time(raw)
+    mean = entry["scores"].get("mean", {})
+    values = {}
+    for k in cols_keys:
+        v = mean.get(k)
+        values[k] = Value(None, "") if v is None else \
+            Value(float(v), format_number(float(v), decimals), ci=ci.get("mean", {}).get(k))
+    if t:
+        values["time"] = Value(t["median"], "")
+    cats = tuple(c for c in entry["scores"] if c != "mean")
+    meta = read_meta(entry.get("meta"), raw.get("meta"), raw)
+    meta.setdefault("method", entry["method"])
+    curves = {}
+    if s is not None:
+        from posebench.plots import read_curves
+
+        curves = read_curves(s, "ap")
+    pv = entry.get("protocol_version")
+    facts = [("Dataset", board["dataset"]),
+             ("Protocol", board["protocol"] + ("" if pv is None else f" v{pv}")),
+             ("Scored by", "posebench " + str(entry.get("posebench_version") or "(unknown)")),
+             ("Recorded", str(entry.get("date") or "")),
+             ("Hash", f"{entry.get('predictions_hash', '')} (" +
+              ("a hash of the predictions" if entry.get("hash_of") == "predictions" else
+               "a hash of the score file's metrics: the score file carries no predictions hash")
+              + ")"),
+             ("Board", board_path.name)]
+    if s is not None:
+        facts.append(("Score file", s.path.name))
+    if t:
+        facts.append(("Time", _time_text(t)))
+    if ci_info:
+        facts.append(("Intervals", ci_info))
+    e = Entry(method=entry["method"], source="scored",
+              source_text="scored" + ("" if pv is None else f" (v{pv})"),
+              protocol=board["protocol"], protocol_version=None if pv is None else str(pv),
+              protocol_basis="computed", categories=cats, values=values,
+              href=f"methods/{slug(board['dataset'], board['protocol'], entry['method'])}.html",
+              meta=meta, scores=entry["scores"], ci=ci, ci_info=ci_info, time=t, curves=curves,
+              facts=facts, score_file=None if s is None else str(s.path))
+    if note:
+        e.notes.append(note)
+    return e
+
+
+def _time_text(t: dict) -> str:
+    from posebench.site.model import format_seconds
+
+    parts = [f"median {format_seconds(t['median'])} s per image"]
+    if "total" in t:
+        parts.append(f"total {format_seconds(t['total'])} s")
+    if "frames" in t:
+        parts.append(f"{int(t['frames'])} images")
+    return ", ".join(parts)
+
+
+def _published_entry(row, table, cols_keys) -> Entry:
+    values = {}
+    for k in cols_keys:
+        v = row.values.get(k)
+        values[k] = Value(None, "") if v is None else Value(v.value, v.text, v.qualifier)
+    short = row.table.split(" (")[0]
+    basis = row.protocol_basis
+    facts = [("Dataset", row.dataset),
+             ("Protocol", row.protocol if row.protocol == "unknown" else
+              f"{row.protocol} ({basis})"),
+             ("Paper", row.paper), ("Table", row.table),
+             ("Categories", " ".join(row.categories)),
+             ("Training data", row.training_data),
+             ("Source file", f"{table.path.name}, row {row.line} (posebench's published tables)")]
+    meta = {"method": row.method}
+    if row.variant:
+        meta["variant"] = row.variant
+    if row.notes:
+        meta["notes"] = row.notes
+    return Entry(method=row.label, source="paper", source_text=f"{short}, protocol " +
+                 (row.protocol if basis == "unknown" else basis),
+                 protocol=row.protocol, protocol_version=None, protocol_basis=basis,
+                 categories=tuple(row.categories), values=values,
+                 href=f"methods/{slug(row.dataset, row.protocol, 'paper', table.name, row.label)}"
+                      ".html", meta=meta, facts=facts)
+
+
+def _mark_best(page: Page) -> None:
+    for c in page.columns:
+        cand = [e.values[c.key] for e in page.entries if c.key in e.values and
+                e.values[c.key].value is not None and not e.values[c.key].qualifier]
+        if len(cand) < 2:
+            continue
+        shown = [float(v.text) if v.text else v.value for v in cand]
+        best = max(shown) if c.higher_is_better else min(shown)
+        for v, x in zip(cand, shown):
+            v.best = x == best
+
+
+def sort_entries(entries: list, key: str, descending: bool = True) -> list:
+    """Rows ordered by ``key``'s value (descending by default), missing values last in either
+    direction, ties in their original order (:attr:`Entry.index`): the same rule as site.js."""
+    have = [e for e in entries if e.values.get(key) is not None and e.values[key].value is not None]
+    missing = [e for e in entries if e not in have]
+    have.sort(key=lambda e: ((-1 if descending else 1) * e.values[key].value, e.index))
+    missing.sort(key=lambda e: e.index)
+    return have + missing
+
+
+def build_model(boards, scores, published, decimals: int = 1) -> Site:
+    """The :class:`Site` of ``boards`` (``[(path, board dict)]``), ``scores`` (loaded score
+    files) and ``published`` (:class:`~posebench.published.PublishedTable` list)."""
+    seen: dict = {}
+    pages: dict = {}
+    messages: list = []
+    counts = {"boards": len(boards), "entries": 0, "published_rows": 0, "score_files": len(scores),
+              "score_files_used": 0, "entries_without_score_file": 0}
+    for path, board in boards:
+        check_page_key(board["dataset"], board["protocol"], seen, str(path))
+        keys = list(board["tracked_metrics"])
+        for e in board["entries"]:  # metrics an entry has beyond the tracked ones
+            for k in e["scores"].get("mean", {}):
+                if k not in keys and k in POSE_METRICS:
+                    keys.append(k)
+        keys.sort(key=_column_order)
+        entries = [_scored_entry(e, board, path, scores, keys, decimals) for e in board["entries"]]
+        counts["entries"] += len(entries)
+        used = sum(1 for e in entries if e.score_file)
+        counts["score_files_used"] += used
+        counts["entries_without_score_file"] += len(entries) - used
+        for e in entries:
+            messages += [f"{path.name}: {e.method}: {n}" for n in e.notes]
+        versions = sorted({e.protocol_version for e in entries if e.protocol_version})
+        desc = next((s.raw.get("protocol_info", {}).get("description", "") for s in scores
+                     if s.dataset == board["dataset"] and s.protocol == board["protocol"] and
+                     isinstance(s.raw.get("protocol_info"), dict)), "")
+        pages[(board["dataset"], board["protocol"])] = Page(
+            dataset=board["dataset"], protocol=board["protocol"],
+            href=page_name(board["dataset"], board["protocol"]), columns=keys,
+            entries=entries, versions=versions, board=path.name, sort_key="",
+            description=desc if isinstance(desc, str) else "")
+    rows_of: dict = {}
+    for t in published:
+        for r in t.rows:
+            key = (r.dataset, r.protocol)
+            if key not in pages:
+                pages[key] = Page(dataset=r.dataset, protocol=r.protocol,
+                                  href=page_name(r.dataset, r.protocol),
+                                  columns=[], entries=[], versions=[], board=None, sort_key="")
+            page = pages[key]
+            if t.name not in [n for n, _ in page.published_sources]:
+                page.published_sources.append((t.name, f"{r.paper}, {r.table}"))
+            page.columns += [k for k in t.metrics if k not in page.columns]
+            rows_of.setdefault(key, []).append((r, t))
+            counts["published_rows"] += 1
+    out = []
+    for key, page in sorted(pages.items()):
+        page.columns.sort(key=_column_order)
+        # published rows first (as in the paper's tables), then the board's entries
+        page.entries = [_published_entry(r, t, page.columns) for r, t in rows_of.get(key, [])] \
+            + page.entries
+        for i, e in enumerate(page.entries):
+            e.index = i
+        has_time = any("time" in e.values for e in page.entries)
+        page.columns = _columns(page.columns, has_time)
+        page.sort_key = next((k for k in DEFAULT_SORT if k in [c.key for c in page.columns]),
+                             page.columns[0].key if page.columns else "")
+        if not page.description:
+            page.description = _protocol_description(page.protocol)
+        _notes(page)
+        _mark_best(page)
+        page.entries = sort_entries(page.entries, page.sort_key)
+        out.append(page)
+    return Site(pages=out, counts=counts, messages=messages)
+
+
+def _protocol_description(name: str) -> str:
+    """The registered protocol's one-line description ("" for an unknown name)."""
+    if name == "unknown":
+        return "the paper does not say which evaluation code produced these numbers"
+    try:
+        from posebench.protocols import get_protocol
+
+        return str(get_protocol(name).description)
+    except (PosebenchError, KeyError, ValueError, ImportError):
+        return ""
+
+
+def _notes(page: Page) -> None:
+    """Row notes where a mean is over other categories than the scored rows'."""
+    ref = next((e.categories for e in page.entries if e.source == "scored"), None)
+    if ref is None:
+        return
+    for e in page.entries:
+        if e.source == "paper" and set(e.categories) != set(ref):
+            e.notes.append(f"mean over {len(e.categories)} categories "
+                           f"({', '.join(e.categories)}), not the {len(ref)} of the scored rows")
+
+
+# --------------------------------------------------------------------------------------------
+# Writing
+
+
+def check_out(out: Path, force: bool) -> None:
+    """Refuse an existing non-empty ``out`` unless ``force``; with ``force``, refuse a folder
+    that is not a site written here (no :data:`MARKER` file): it is never deleted."""
+    if out.exists() and not out.is_dir():
+        raise PosebenchError("exists and is not a folder (--out expects a folder for the site)",
+                             file=out)
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise PosebenchError("exists and is not empty; pass --force to replace a site "
+                                 "written by `posebench site`", file=out)
+        if not (out / MARKER).is_file():
+            raise PosebenchError(f"exists, is not empty and is not a site written by "
+                                 f"`posebench site` (no {MARKER} file); refusing to replace it "
+                                 "even with --force", file=out)
+
+
+def write_site(site: Site, out: Path, force: bool = False) -> list[Path]:
+    """Render ``site`` into a temporary folder next to ``out``, then move it into place
+    (replacing a previous site there when ``force``). Returns the files written, relative to
+    ``out``."""
+    from posebench import __version__
+    from posebench.site import render
+
+    check_out(out, force)
+    files = render.render_site(site, __version__)
+    parent = out.parent if str(out.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
+    except OSError as err:
+        raise PosebenchError(f"cannot write: {err.strerror or err}", file=out) from None
+    try:
+        for rel, text in files.items():
+            dest = tmp / rel
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_text(text, encoding="utf-8", newline="\n")
+        (tmp / MARKER).write_text(f"written by posebench {__version__} `posebench site`; "
+                                  "`--force` replaces this folder\n", encoding="utf-8")
+        os.chmod(tmp, 0o755)
+        if out.is_dir():
+            old = out.with_name(f".{out.name}.old.{os.getpid()}")
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except OSError as err:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise PosebenchError(f"cannot write: {err.strerror or err}", file=out) from None
+    return sorted(Path(p) for p in files)
+
+
+def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bool = False,
+               decimals: int = 1, log=print) -> Site:
+    """Build the site into ``out``.
+
+    Args:
+        out: the site folder (refused when it exists and is not empty, unless ``force`` and
+            it holds a previous site).
+        boards_dir: folder of boards (``*.json`` with the board schema); score files found in
+            it and below are used too. ``None``: no boards.
+        score_dirs: more folders searched (recursively) for the score files behind the entries.
+        published: ``None`` for no published numbers, else a list of published table names
+            (empty: :data:`~posebench.site.model.DEFAULT_PUBLISHED`).
+        decimals: decimals shown for scored values.
+        log: where the summary goes.
+
+    Raises :class:`PosebenchError` for bad input or an output that cannot be written.
+    """
+    out = Path(out)
+    check_out(out, force)
+    boards, others = ([], []) if boards_dir is None else find_boards(Path(boards_dir))
+    dirs = ([Path(boards_dir)] if boards_dir is not None else []) + [Path(d) for d in score_dirs]
+    scores, ignored = find_scores(dirs, exclude=[p for p, _ in boards])
+    tables = [] if published is None else published_tables(published)
+    if not boards and not tables:
+        raise PosebenchError("nothing to show: no leaderboard in " +
+                             (str(boards_dir) if boards_dir is not None else "(no --boards)") +
+                             "; add boards with `posebench leaderboard add` or pass --published")
+    site = build_model(boards, scores, tables, decimals)
+    files = write_site(site, out, force)
+    c = site.counts
+    if boards_dir is not None and not boards:
+        log(f"note: no leaderboards in {boards_dir}; the site shows published numbers only")
+    log(f"wrote {len(files)} files to {out}: {len(site.pages)} table pages from {c['boards']} "
+        f"boards ({c['entries']} entries) and {c['published_rows']} published rows")
+    log(f"score files: {c['score_files']} found, {c['score_files_used']} matched to entries; "
+        f"{c['entries_without_score_file']} entries have no score file (no curves)"
+        + (f"; {ignored} other JSON files ignored" if ignored else ""))
+    for m in site.messages:
+        log(f"note: {m}")
+    log(f"open {out / 'index.html'}")
+    return site

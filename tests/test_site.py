@@ -1,0 +1,329 @@
+"""``posebench site``: the pages hold the boards' numbers, published rows are marked, hostile
+strings are escaped, and the output folder is never clobbered. (The real-browser checks are in
+test_site_browser.py.)"""
+from __future__ import annotations
+
+import json
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+
+from posebench.cli import main
+from posebench.errors import PosebenchError
+from posebench.leaderboard import load_board
+from posebench.site.build import MARKER, build_site, sort_entries
+from posebench.site.model import (Entry, Value, format_number, read_ci, read_time, safe_url,
+                                  slug)
+from site_boards import HOSTILE, SORT_IOU75, make_boards  # tests/site_boards.py
+
+
+class Doc(HTMLParser):
+    """Elements as (tag, attrs, text inside), for assertions on structure."""
+
+    def __init__(self, text):
+        super().__init__(convert_charrefs=True)
+        self.elems, self.stack, self.text = [], [], []
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        e = {"tag": tag, "attrs": dict(attrs), "text": ""}
+        self.elems.append(e)
+        if tag not in ("meta", "link", "br", "img", "input", "line", "circle", "polyline"):
+            self.stack.append(e)
+
+    def handle_endtag(self, tag):
+        while self.stack:
+            if self.stack.pop()["tag"] == tag:
+                break
+
+    def handle_data(self, data):
+        self.text.append(data)
+        for e in self.stack:
+            e["text"] += data
+
+    def find(self, tag, **attrs):
+        return [e for e in self.elems if e["tag"] == tag and
+                all(e["attrs"].get(k) == v for k, v in attrs.items())]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    root = tmp_path_factory.mktemp("site")
+    boards, files = make_boards(root)
+    out = root / "out"
+    site = build_site(out, boards_dir=boards, published=[], log=lambda *a: None)
+    return out, boards, site
+
+
+def _rows(doc):
+    """Table rows of the board as {method: {key: (data-sort, text)}}."""
+    heads = [th["attrs"]["data-key"] for th in doc.find("th", scope="col")]
+    out = {}
+    trs = doc.find("tr")
+    for tr in trs:
+        if "data-index" not in tr["attrs"]:
+            continue
+    # walk cells in document order, grouping by row
+    cur, cells = None, []
+    for e in doc.elems:
+        if e["tag"] == "tr" and "data-index" in e["attrs"]:
+            if cur is not None:
+                out[cur] = dict(zip(heads, cells))
+            cur, cells = None, []
+        elif e["tag"] == "th" and e["attrs"].get("scope") == "row":
+            cur = e["attrs"]["data-sort"]
+            cells.append((e["attrs"]["data-sort"], e["text"]))
+        elif e["tag"] == "td":
+            cells.append((e["attrs"].get("data-sort"), e["text"].strip()))
+    if cur is not None:
+        out[cur] = dict(zip(heads, cells))
+    return out
+
+
+def test_table_page_holds_the_boards_numbers(built):
+    out, boards, _ = built
+    board = load_board(boards / "wild6d-exact.json")
+    doc = Doc((out / "wild6d-exact.html").read_text(encoding="utf-8"))
+    rows = _rows(doc)
+    assert set(rows) == {e["method"] for e in board["entries"]}
+    n = 0
+    for e in board["entries"]:
+        for key in board["tracked_metrics"]:
+            v = e["scores"]["mean"].get(key)
+            sort, text = rows[e["method"]][key]
+            if v is None:
+                assert (sort, text) == ("", "–")
+            else:
+                assert float(sort) == v  # the exact value, for sorting
+                assert text.split("[")[0] == f"{v:.1f}"
+                n += 1
+    assert n >= 30
+    # the interval of bravo's 5deg5cm and the time column
+    assert rows["bravo"]["5deg5cm"][1] == "23.0[20.5, 25.8]"
+    assert rows["bravo"]["time"] == ("0.0421", "0.0421")
+    assert rows["charlie"]["time"][1] == "1.50"
+    assert rows["alpha"]["time"] == ("", "–")
+    # protocol and version on the page; default order: 5deg5cm descending, missing last
+    text = "".join(doc.text)
+    assert "Protocol exact v1" in text
+    th = [t for t in doc.find("th", scope="col") if t["attrs"].get("aria-sort")]
+    assert [(t["attrs"]["data-key"], t["attrs"]["aria-sort"]) for t in th] == \
+        [("5deg5cm", "descending")]
+
+
+def test_every_page_names_protocol_and_version(built):
+    out, _, site = built
+    for page in site.pages:
+        text = "".join(Doc((out / page.href).read_text(encoding="utf-8")).text)
+        assert f"Protocol {page.protocol}" in text
+        for e in page.entries:
+            mtext = "".join(Doc((out / e.href).read_text(encoding="utf-8")).text)
+            want = f"Protocol {page.protocol} v1" if e.source == "scored" else \
+                f"Protocol {page.protocol} ({e.protocol_basis})" if page.protocol != "unknown" \
+                else "Protocol unknown"
+            assert want in mtext, e.href
+
+
+def test_method_page_has_curves_categories_and_meta(built):
+    out, boards, site = built
+    page = next(p for p in site.pages if p.protocol == "exact")
+    e = next(x for x in page.entries if x.method == "bravo")
+    html = (out / e.href).read_text(encoding="utf-8")
+    doc = Doc(html)
+    svgs = doc.find("svg", **{"class": "chart"})
+    assert [s["attrs"]["data-family"] for s in svgs] == ["iou", "degree", "cm"]
+    assert len([p for p in doc.find("polyline") if p["attrs"].get("data-series") == "mean"]) == 3
+    text = "".join(doc.text)
+    for piece in ("Test 2026", "note of bravo", "95 % confidence intervals", "1000 bootstrap",
+                  "median 0.0421 s per image"):
+        assert piece in text, piece
+    assert doc.find("a", href="https://example.org/bravo")
+    rows = _rows(doc)
+    board = load_board(boards / "wild6d-exact.json")
+    scores = next(x for x in board["entries"] if x["method"] == "bravo")["scores"]
+    assert set(rows) == set(scores)
+    assert float(rows["bottle"]["iou50"][0]) == scores["bottle"]["iou50"]
+    assert rows["bottle"]["5deg5cm"][1].endswith("[28.0, 34.0]")
+
+
+def test_hostile_strings_are_text_not_markup(built):
+    out, _, site = built
+    page = next(p for p in site.pages if p.protocol == "exact")
+    e = next(x for x in page.entries if x.method == HOSTILE)
+    for path in sorted(out.rglob("*.html")):
+        doc = Doc(path.read_text(encoding="utf-8"))
+        scripts = doc.find("script")
+        assert [s["attrs"].get("src", "").rsplit("/", 1)[-1] for s in scripts] == ["site.js"], path
+        assert all(s["text"] == "" for s in scripts)
+        assert not doc.find("img"), path
+        for el in doc.elems:
+            for k, v in el["attrs"].items():
+                assert not k.startswith("on"), (path, el)
+                if k in ("href", "src"):
+                    assert not (v or "").lower().startswith(("javascript:", "data:")), (path, el)
+    # the name is shown as text, on the table and on its page
+    for path in (out / page.href, out / e.href):
+        text = "".join(Doc(path.read_text(encoding="utf-8")).text)
+        assert HOSTILE in text
+        assert "javascript:alert(1)" in (out / e.href).read_text(encoding="utf-8")
+    mdoc = Doc((out / e.href).read_text(encoding="utf-8"))
+    assert not [a for a in mdoc.find("a") if "alert" in a["attrs"].get("href", "")]
+    assert "</dd><script>window.__xss=3</script>" in "".join(mdoc.text)
+    # file names stay inside the site
+    assert e.href.startswith("methods/") and "/" not in e.href[len("methods/"):]
+
+
+def test_published_rows_are_marked_and_kept_apart(tmp_path):
+    boards, _ = make_boards(tmp_path)
+    site = build_site(tmp_path / "out", boards_dir=boards, published=[], log=lambda *a: None)
+    by = {(p.dataset, p.protocol): p for p in site.pages}
+    assert ("real275", "nocs") in by and ("real275", "unknown") in by  # by protocol, never mixed
+    fixed = by[("wild6d", "nocs-fixed")]
+    paper = [e for e in fixed.entries if e.source == "paper"]
+    assert {e.method for e in paper} >= {"CASS", "Shape-Prior", "DualPoseNet", "RePoNet-syn"}
+    assert all(e.protocol == "nocs-fixed" and e.protocol_basis == "inferred" for e in paper)
+    doc = Doc((tmp_path / "out" / fixed.href).read_text(encoding="utf-8"))
+    rows = _rows(doc)
+    assert rows["CASS"]["iou50"] == ("1.04", "1.04")  # as printed
+    assert rows["CASS"]["5deg2cm"] == ("0.0", "0")
+    assert rows["CASS"]["source"][1] == "paperTable 6, protocol inferred"
+    assert rows["RePoNet-repro"]["source"][1].startswith("scored")
+    assert "Fu & Wang 2022" in "".join(doc.text)
+    for p in site.pages:
+        assert len({e.protocol for e in p.entries}) == 1
+
+
+def test_bounds_are_shown_with_their_qualifier(tmp_path):
+    site = build_site(tmp_path / "out", published=["reponet-real275"], log=lambda *a: None)
+    page = next(p for p in site.pages if p.protocol == "unknown")
+    cps = next(e for e in page.entries if e.method.startswith("CPS"))
+    v = cps.values["10deg5cm"]
+    assert v.qualifier == "<=" and not v.best
+    doc = Doc((tmp_path / "out" / page.href).read_text(encoding="utf-8"))
+    assert _rows(doc)[cps.method]["10deg5cm"][1] == "≤" + v.text
+
+
+def _e(i, v):
+    return Entry(method=str(i), source="scored", source_text="", protocol="p",
+                 protocol_version="1", protocol_basis="computed", categories=(),
+                 values={"k": Value(v, "")}, href="", index=i)
+
+
+def test_sort_rule_numeric_missing_last_stable():
+    es = [_e(0, 9.5), _e(1, None), _e(2, 10.25), _e(3, 100.0), _e(4, 10.25), _e(5, None)]
+    assert [e.index for e in sort_entries(es, "k")] == [3, 2, 4, 0, 1, 5]
+    assert [e.index for e in sort_entries(es, "k", descending=False)] == [0, 2, 4, 3, 1, 5]
+
+
+def test_output_folder_rules(tmp_path, capsys):
+    boards, _ = make_boards(tmp_path)
+    out = tmp_path / "site"
+    out.mkdir()
+    (out / "precious.txt").write_text("keep")
+    args = ["site", "--boards", str(boards), "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("posebench: error: ") and "--force" in err and err.count("\n") == 1
+    assert main(args + ["--force"]) == 2  # not a site: never deleted
+    assert "refusing" in capsys.readouterr().err
+    assert (out / "precious.txt").read_text() == "keep"
+    fresh = tmp_path / "fresh"
+    assert main(["site", "--boards", str(boards), "--out", str(fresh)]) == 0
+    assert (fresh / MARKER).is_file() and (fresh / "index.html").is_file()
+    (fresh / "stale.html").write_text("old")
+    assert main(["site", "--boards", str(boards), "--out", str(fresh)]) == 2
+    assert main(["site", "--boards", str(boards), "--out", str(fresh), "--force"]) == 0
+    assert not (fresh / "stale.html").exists() and (fresh / "index.html").is_file()
+    a_file = tmp_path / "file.html"
+    a_file.write_text("x")
+    assert main(["site", "--boards", str(boards), "--out", str(a_file)]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path, capsys):
+    assert main(["site", "--boards", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["site", "--boards", str(empty), "--out", str(tmp_path / "o")]) == 2
+    assert "nothing to show" in capsys.readouterr().err
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "x.json").write_text(json.dumps({"schema": "posebench-leaderboard/1", "dataset": "d",
+                                            "protocol": "p", "tracked_metrics": ["iou25"],
+                                            "entries": [{"method": "m", "scores": {
+                                                "mean": {"iou25": "high"}}}]}))
+    assert main(["site", "--boards", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "x.json" in err and "scores.mean.iou25" in err
+    assert main(["site", "--boards", str(empty), "--published", "reponet-shape-chamfer",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "chamfer" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    # published only: a note, and a site
+    assert main(["site", "--boards", str(empty), "--published", "--out", str(tmp_path / "o")]) \
+        == 0
+    assert "published numbers only" in capsys.readouterr().out
+
+
+def test_stale_score_file_is_not_used(tmp_path, capsys):
+    boards, files = make_boards(tmp_path)
+    d = json.loads(files["alpha"].read_text())
+    d["metrics"]["mean"]["iou25"] = 1.0  # the numbers changed since the board was recorded
+    files["alpha"].write_text(json.dumps(d))
+    site = build_site(tmp_path / "out", boards_dir=boards, log=print)
+    e = next(x for p in site.pages for x in p.entries if x.method == "alpha")
+    assert e.score_file is None and not e.curves
+    assert "do not match the board entry" in capsys.readouterr().out
+    ok = next(x for p in site.pages for x in p.entries if x.method == "bravo")
+    assert ok.curves and ok.score_file.endswith("bravo.json")
+
+
+def test_build_is_deterministic(tmp_path):
+    boards, _ = make_boards(tmp_path)
+    a, b = tmp_path / "a", tmp_path / "b"
+    build_site(a, boards_dir=boards, published=[], log=lambda *x: None)
+    build_site(b, boards_dir=boards, published=[], log=lambda *x: None)
+    fa = {p.relative_to(a): p.read_bytes() for p in a.rglob("*") if p.is_file()}
+    fb = {p.relative_to(b): p.read_bytes() for p in b.rglob("*") if p.is_file()}
+    assert fa == fb and len(fa) > 10
+
+
+def test_read_ci_shapes():
+    want = {"mean": {"iou50": (1.0, 2.0)}}
+    for raw in ({"ci": {"mean": {"iou50": [1, 2]}}},
+                {"ci95": {"metrics": {"mean": {"iou50": {"lo": 1, "hi": 2}}}}},
+                {"metrics_ci": {"mean": {"iou50": {"ci95": [1.0, 2.0]}}}}):
+        assert read_ci(raw)[0] == want
+    assert read_ci({"ci": {"mean": {"iou50": [2, 1]}}}) == ({}, "")  # not an interval
+    assert read_ci({}) == ({}, "")
+    assert read_time({"time": {"median": 0.5, "total": 3}}) == {"median": 0.5, "total": 3.0}
+    assert read_time({"time": 3.0}) == {}
+
+
+def test_safe_url_and_slug_and_numbers():
+    assert safe_url("https://github.com/a/b") == "https://github.com/a/b"
+    for bad in ("javascript:alert(1)", "JAVASCRIPT:x", "data:text/html,x", "//evil", "http://a b",
+                'https://a"onmouseover="x', "ftp://x"):
+        assert safe_url(bad) is None, bad
+    assert slug("a b") != slug("a-b") and slug("A") != slug("a")
+    assert all(c.isalnum() or c == "-" for c in slug("../../etc/passwd", HOSTILE))
+    assert format_number(-0.04) == "0.0" and format_number(2.25) == "2.2"
+
+
+def test_site_command_help_is_registered(capsys):
+    with pytest.raises(SystemExit):
+        main(["site", "--help"])
+    assert "--boards" in capsys.readouterr().out
+
+
+def test_sorting_fixture_values_are_on_the_board(tmp_path):
+    boards, _ = make_boards(tmp_path)
+    board = load_board(boards / "wild6d-exact.json")
+    got = {e["method"]: e["scores"]["mean"]["iou75"] for e in board["entries"]
+           if e["method"] in SORT_IOU75}
+    assert got == SORT_IOU75
+    with pytest.raises(PosebenchError):
+        build_site(Path(tmp_path / "x"), boards_dir=tmp_path / "missing")
