@@ -1,0 +1,243 @@
+"""The generated site in a real browser: headless Chromium (Debian's ``chromium``) driven over
+the DevTools protocol (posebench.site.chromium, standard library only).
+
+Checked through the real pages, opened from ``file://``: the table shows the board's numbers
+exactly; clicking a column header (and pressing Enter on it) sorts numerically, both directions,
+missing values last; the method page has its SVG curves; hostile method names run nothing; no
+console errors; no request leaves ``file://``; the table page does not overflow a phone's width.
+Two control tests show that the console and network checks do catch a problem.
+
+Skipped, saying why, only when no Chromium can be found (``.ci/run`` installs it when missing).
+"""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from posebench.leaderboard import load_board
+from posebench.site.build import build_site
+from posebench.site.chromium import Chromium, find_chromium
+from site_boards import HOSTILE, SORT_IOU75, make_boards  # tests/site_boards.py
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(find_chromium() is None,
+                       reason="no Chromium on this machine: `apt-get install chromium` (or set "
+                              "POSEBENCH_CHROMIUM) to run the browser tests of the site"),
+]
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    root = tmp_path_factory.mktemp("browser")
+    boards, _ = make_boards(root)
+    out = root / "site"
+    model = build_site(out, boards_dir=boards, published=[], log=lambda *a: None)
+    return out, boards, model
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with Chromium(timeout=60) as b:
+        yield b
+
+
+@pytest.fixture
+def tab(browser):
+    t = browser.new_tab(1280, 900)
+    yield t
+    browser.call("Target.closeTarget", {"targetId": t.call("Target.getTargetInfo")
+                 ["targetInfo"]["targetId"]})
+
+
+ROWS_JS = """(function () {
+  var t = document.querySelector('table.board');
+  var keys = Array.prototype.map.call(t.tHead.rows[0].cells,
+                                      function (c) { return c.getAttribute('data-key'); });
+  return Array.prototype.map.call(t.tBodies[0].rows, function (r) {
+    var o = {};
+    Array.prototype.forEach.call(r.cells, function (c, i) {
+      o[keys[i]] = [c.getAttribute('data-sort'),
+                    c.querySelector('.v') ? c.querySelector('.v').innerText : c.innerText.trim()];
+    });
+    return o;
+  });
+}())"""
+
+
+def _open(tab, path):
+    tab.goto(path.resolve().as_uri())
+    assert tab.eval("document.readyState") == "complete"
+
+
+def _order(tab, key="method"):
+    return [r["method"][0] for r in tab.eval(ROWS_JS)]
+
+
+def _clean(tab):
+    assert tab.console_problems() == []
+    reqs = tab.requests()
+    assert reqs and all(u.startswith("file://") for u in reqs), reqs
+
+
+def test_table_shows_the_boards_numbers(site, tab):
+    out, boards, _ = site
+    _open(tab, out / "wild6d-exact.html")
+    rows = {r["method"][0]: r for r in tab.eval(ROWS_JS)}
+    board = load_board(boards / "wild6d-exact.json")
+    assert set(rows) == {e["method"] for e in board["entries"]}
+    n = 0
+    for e in board["entries"]:
+        for key in board["tracked_metrics"]:
+            v = e["scores"]["mean"].get(key)
+            sort, text = rows[e["method"]][key]
+            if v is None:
+                assert (sort, text) == ("", "–")
+            else:
+                assert float(sort) == v and text == f"{v:.1f}", (e["method"], key)
+                n += 1
+    assert n == 6 * 8 - 6 - 1  # 6 entries, 8 metrics; every mean 10deg10cm null, one iou75
+    assert tab.eval("document.body.innerText").count("Protocol exact v1") == 1
+    _clean(tab)
+
+
+def _expected(key, descending):
+    have = sorted(((v, i) for i, (m, v) in enumerate(SORT_IOU75.items()) if v is not None),
+                  key=lambda x: (-x[0] if descending else x[0], x[1]))
+    names = list(SORT_IOU75)
+    return [names[i] for _, i in have] + [m for m, v in SORT_IOU75.items() if v is None]
+
+
+def test_clicking_a_header_sorts_numerically_both_ways(site, tab):
+    out, _, _ = site
+    _open(tab, out / "wild6d-exact.html")
+    sel = 'th[data-key="iou75"] button'
+    tab.click(sel)
+    order = [m for m in _order(tab) if m in SORT_IOU75]
+    assert order == _expected("iou75", True) == ["charlie", "bravo", "alpha", "echo", "delta"]
+    assert tab.eval('document.querySelector(\'th[data-key="iou75"]\').getAttribute("aria-sort")') \
+        == "descending"
+    assert tab.eval('document.querySelector(\'th[data-key="5deg5cm"]\').hasAttribute("aria-sort")') \
+        is False
+    tab.click(sel)
+    order = [m for m in _order(tab) if m in SORT_IOU75]
+    assert order == _expected("iou75", False) == ["echo", "alpha", "bravo", "charlie", "delta"]
+    assert tab.eval('document.querySelector(\'th[data-key="iou75"]\').getAttribute("aria-sort")') \
+        == "ascending"
+    # the hostile entry has iou75 from the fixture (11.6): check it sits between its neighbours
+    full = tab.eval(ROWS_JS)
+    vals = [float(r["iou75"][0]) for r in full if r["iou75"][0]]
+    assert vals == sorted(vals)
+    assert full[-1]["iou75"][0] == ""  # missing last in ascending order too
+    # the time column sorts ascending first (lower is better), missing last
+    tab.click('th[data-key="time"] button')
+    assert [m for m in _order(tab)][:2] == ["bravo", "charlie"]
+    assert "Sorted by Time" in tab.eval("document.getElementById('board-status').textContent")
+    _clean(tab)
+
+
+def test_keyboard_sorting(site, tab):
+    out, _, _ = site
+    _open(tab, out / "wild6d-exact.html")
+    tab.eval('document.querySelector(\'th[data-key="iou75"] button\').focus()')
+    tab.press("Enter")
+    assert [m for m in _order(tab) if m in SORT_IOU75] == _expected("iou75", True)
+    tab.press("Space")
+    assert [m for m in _order(tab) if m in SORT_IOU75] == _expected("iou75", False)
+    # text column: method names, case-insensitive
+    tab.eval('document.querySelector(\'th[data-key="method"] button\').focus()')
+    tab.press("Enter")
+    names = [m for m in _order(tab) if m in SORT_IOU75]
+    assert names == sorted(SORT_IOU75)
+    assert tab.eval('document.querySelector(\'th[data-key="method"]\').getAttribute("aria-sort")') \
+        == "ascending"
+    tab.press("Enter")
+    assert [m for m in _order(tab) if m in SORT_IOU75] == sorted(SORT_IOU75, reverse=True)
+    _clean(tab)
+
+
+def test_method_page_has_svg_curves(site, tab):
+    out, _, model = site
+    page = next(p for p in model.pages if p.protocol == "exact")
+    e = next(x for x in page.entries if x.method == "bravo")
+    _open(tab, out / e.href)
+    info = tab.eval("""Array.prototype.map.call(document.querySelectorAll('svg.chart'),
+      function (s) { var r = s.getBoundingClientRect();
+        return [s.getAttribute('data-family'), s.querySelectorAll('polyline').length,
+                Math.round(r.width), Math.round(r.height),
+                s.querySelector('polyline.mean').getAttribute('points').split(' ').length]; })""")
+    assert [i[0] for i in info] == ["iou", "degree", "cm"]
+    for fam, n_lines, w, h, n_points in info:
+        assert n_lines == 6 and w > 200 and h > 100 and n_points >= 7, (fam, info)
+    text = tab.eval("document.body.innerText")
+    assert "Test 2026" in text and "note of bravo" in text
+    assert tab.eval("document.querySelector('a[href=\"https://example.org/bravo\"]') !== null")
+    _clean(tab)
+
+
+def test_hostile_names_run_nothing(site, tab, browser):
+    out, _, model = site
+    page = next(p for p in model.pages if p.protocol == "exact")
+    e = next(x for x in page.entries if x.method == HOSTILE)
+    for path in (out / "index.html", out / page.href, out / e.href):
+        _open(tab, path)
+        assert tab.eval("typeof window.__xss") == "undefined"
+        assert tab.eval("document.scripts.length") == 1
+        assert tab.eval("document.querySelectorAll('img').length") == 0
+    assert HOSTILE in tab.eval("document.querySelector('h1').textContent")
+    assert tab.eval("document.querySelector('a[href^=\"javascript\"]')") is None
+    assert not tab.events("Page.javascriptDialogOpening")
+    _clean(tab)
+
+
+def test_every_page_loads_clean(site, tab):
+    out, _, _ = site
+    pages = sorted(out.rglob("*.html"))
+    assert len(pages) > 15
+    for p in pages:
+        _open(tab, p)
+    _clean(tab)
+    assert len(set(tab.requests())) >= len(pages) + 2  # pages, css, js all requested
+
+
+def test_phone_width(site, tab):
+    out, _, _ = site
+    tab.resize(375, 740, mobile=True)
+    for name in ("index.html", "wild6d-exact.html"):
+        _open(tab, out / name)
+        width = tab.eval("document.documentElement.scrollWidth")
+        assert width <= 375, (name, width)  # the wide table scrolls inside its own box
+        assert tab.eval("getComputedStyle(document.body).fontSize") in ("15px", "16px")
+    _clean(tab)
+
+
+# Controls: the checks above can fail.
+
+
+def test_control_console_and_network_problems_are_caught(tmp_path, tab):
+    page = tmp_path / "bad.html"
+    page.write_text('<!DOCTYPE html><title>x</title><img src="http://127.0.0.1:9/x.png">'
+                    '<script>console.error("boom"); undefined_name();</script>')
+    _open(tab, page)
+    problems = tab.console_problems()
+    assert any("boom" in p for p in problems) and any("undefined_name" in p for p in problems)
+    assert any(u.startswith("http://127.0.0.1:9/") for u in tab.requests())
+    with pytest.raises(AssertionError):
+        _clean(tab)
+
+
+def test_control_a_broken_sort_is_caught(site, tab):
+    out, _, _ = site
+    _open(tab, out / "wild6d-exact.html")
+    # a lexicographic comparison would order "10.25" < "100.0" < "9.5"
+    tab.eval("""(function () { var t = document.querySelector('table.board'), b = t.tBodies[0];
+      var col = Array.prototype.findIndex.call(t.tHead.rows[0].cells,
+        function (c) { return c.getAttribute('data-key') === 'iou75'; });
+      var rows = Array.prototype.slice.call(b.rows);
+      rows.sort(function (x, y) { return x.cells[col].getAttribute('data-sort')
+        .localeCompare(y.cells[col].getAttribute('data-sort')); });
+      rows.forEach(function (r) { b.appendChild(r); }); }())""")
+    order = [m for m in _order(tab) if m in SORT_IOU75]
+    assert order != _expected("iou75", False)
+    assert json.dumps(order)  # the rows are still there
