@@ -267,6 +267,25 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
     allowed), duplicate method names, unknown columns or a missing category.
     """
     published = list(published or [])
+    _check_request(scores, published, layout, category, decimals)
+    cols = _columns(LAYOUTS[layout], layout, columns, scores, published, category)
+    unit = _unit(scores, published)
+    rows = _published_rows(published, cols, category) + \
+        _scored_rows(scores, cols, category, decimals)
+    _check_columns_known(cols, scores, published, category)
+    dataset = _dataset(scores, published)
+    _check_unique_methods(rows)
+    mixed = _mixed_protocols(rows, allow_mixed_protocols)
+    footnotes = _add_footnotes(rows, mixed, category)
+    higher = UNITS[unit]
+    _mark_best(rows, cols, higher)
+    lines = _caption(rows, scores, published, dataset, unit, category, higher, mixed)
+    return Table(layout=layout, columns=cols, rows=rows, dataset=dataset, aggregate=category,
+                 higher_is_better=higher, unit=unit, mixed_protocols=mixed, footnotes=footnotes,
+                 lines=lines)
+
+
+def _check_request(scores, published, layout: str, category: str, decimals: int) -> None:
     if layout not in LAYOUTS:
         raise PosebenchError(f"unknown layout {layout!r}; choose from {', '.join(LAYOUTS)}")
     if not scores and not published:
@@ -277,7 +296,11 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
         if category not in s.metrics:
             raise PosebenchError(f"no metrics for {category!r} (has: {', '.join(s.metrics)})",
                                  file=s.path, field="metrics")
-    lay = LAYOUTS[layout]
+
+
+def _columns(lay: Layout, layout: str, columns, scores, published, category: str) -> tuple:
+    """The metric keys shown: the layout's, else ``columns``, else the present headline keys
+    (score files) or the published tables' columns."""
     if lay.columns:
         if columns:
             raise PosebenchError(f"--columns only applies to --layout custom (layout {layout} "
@@ -294,13 +317,19 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
         raise PosebenchError("a column is listed twice in --columns")
     if not cols:
         raise PosebenchError("no columns to show")
+    return cols
 
+
+def _unit(scores, published) -> str:
     units = {r.unit for p in published for r in p.rows} | ({"percent"} if scores else set())
     if len(units) > 1:
         raise PosebenchError(f"cannot put {' and '.join(sorted(units))} values in one table")
-    unit = units.pop()
+    return units.pop()
 
-    rows: list[Row] = []
+
+def _published_rows(published, cols, category: str) -> list[Row]:
+    """The rows of the published tables, values as printed; each must report ``category``."""
+    rows = []
     for p in published:
         for r in p.rows:
             if r.aggregate != category:
@@ -319,6 +348,12 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
                             protocol_basis=r.protocol_basis,
                             categories=r.categories, cells=cells,
                             origin=f"{p.path.name} row {r.line}"))
+    return rows
+
+
+def _scored_rows(scores, cols, category: str, decimals: int) -> list[Row]:
+    """One row per score file, values rounded to ``decimals`` (never ``-0.0``)."""
+    rows = []
     for s in scores:
         vals = s.metrics[category]
         cells = {}
@@ -336,13 +371,18 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
                         protocol=s.protocol, protocol_version=s.protocol_version,
                         protocol_basis="computed", categories=cats,
                         cells=cells, origin=str(s.path), posebench_version=s.posebench_version))
+    return rows
 
+
+def _check_columns_known(cols, scores, published, category: str) -> None:
     for c in cols:
         if all(c not in p.metrics for p in published) and \
                 all(c not in s.metrics[category] for s in scores):
             raise PosebenchError(f"unknown column {c!r}: no score file or published table has it")
 
-    # one dataset, one row per method and source
+
+def _dataset(scores, published) -> str:
+    """The one dataset of every row (PosebenchError naming the files otherwise)."""
     datasets = {}
     for p in published:
         datasets.setdefault(p.rows[0].dataset, str(p.path))
@@ -351,7 +391,11 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
     if len(datasets) > 1:
         what = "; ".join(f"{d} ({f})" for d, f in datasets.items())
         raise PosebenchError(f"cannot put numbers of different datasets in one table: {what}")
-    dataset = next(iter(datasets))
+    return next(iter(datasets))
+
+
+def _check_unique_methods(rows: list[Row]) -> None:
+    """One row per method and source."""
     seen = {}
     for r in rows:
         key = (r.label, r.source)
@@ -361,17 +405,25 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
                                  f"{r.origin}){hint}")
         seen[key] = r.origin
 
-    # protocols: names must agree, and so must versions among scored rows
+
+def _mixed_protocols(rows: list[Row], allowed: bool) -> bool:
+    """Whether the rows mix protocols (names, or versions among scored rows); refused unless
+    ``allowed``."""
     names = {r.protocol for r in rows}
     scored_ids = {_protocol_id(r) for r in rows if r.source == "scored"}
     scored_names = {r.protocol for r in rows if r.source == "scored"}
     mixed = len(names) > 1 or len(scored_ids) > len(scored_names)
-    if mixed and not allow_mixed_protocols:
+    if mixed and not allowed:
         listing = "; ".join(f"{r.label}: {_protocol_id(r)}" for r in rows)
         raise PosebenchError(f"refusing to put numbers of different protocols in one table "
                              f"({listing}); pass --allow-mixed-protocols to show them together, "
                              f"each row footnoted with its protocol")
+    return mixed
 
+
+def _add_footnotes(rows: list[Row], mixed: bool, category: str) -> dict[str, str]:
+    """Footnote every row's protocol (mixed tables) and any mean over other categories;
+    returns ``{marker: text}`` and appends the markers to ``row.notes``."""
     footnotes: dict[str, str] = {}
     by_text: dict[str, str] = {}
 
@@ -390,8 +442,11 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
             if set(r.categories) != set(ref):
                 note(r, f"mean over {len(r.categories)} categories ({', '.join(r.categories)}), "
                         f"not the {len(ref)} of the other rows")
+    return footnotes
 
-    higher = UNITS[unit]
+
+def _mark_best(rows: list[Row], cols, higher: bool) -> None:
+    """Bold the best plain value of each column (bounds never count) when two or more exist."""
     for c in cols:
         cand = [r.cells[c] for r in rows if r.cells[c].value is not None and
                 not r.cells[c].qualifier]
@@ -400,6 +455,10 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
             for x in cand:
                 x.best = x.value == best
 
+
+def _caption(rows, scores, published, dataset: str, unit: str, category: str, higher: bool,
+             mixed: bool) -> list[str]:
+    """The caption lines: what is shown, the protocol, the sources."""
     lines = []
     what = "AP (%)" if unit == "percent" else "Chamfer distance (x1e-3)"
     agg = "mean over categories" if category == "mean" else f"category {category}"
@@ -416,6 +475,7 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
                                      "inferred from their evaluation code" for b in bases))
             parts.append(f"published rows: {how}")
         extra = f" ({'; '.join(parts)})" if parts else ""
+        names = {r.protocol for r in rows}
         lines.append(f"Protocol: {next(iter(names))} for every row{extra}.")
     if published:
         srcs = "; ".join(f"{p.rows[0].paper}, {p.rows[0].table} "
@@ -424,9 +484,7 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
     if scores:
         vs = sorted({s.posebench_version or "unknown version" for s in scores})
         lines.append(f"scored: computed by posebench {', '.join(vs)} from the score files.")
-    return Table(layout=layout, columns=cols, rows=rows, dataset=dataset, aggregate=category,
-                 higher_is_better=higher, unit=unit, mixed_protocols=mixed, footnotes=footnotes,
-                 lines=lines)
+    return lines
 
 
 def _marker(i: int) -> str:

@@ -146,8 +146,28 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
               "frames_empty_gt": 0, "gt_objects": 0, "annotation_name_mismatch": 0,
               "annotated_frames_not_listed": 0, "gt_objects_invalid": 0}
     notes: list[str] = []
+    # 1. test lists -> listed frames, grouped by video; 2. annotation files, one per video;
+    # 3. the boxes, checked.
+    videos, listed = _read_test_lists(root, cats, col, counts, notes)
+    frames, known, rows = _read_annotations(root, videos, col, counts, notes,
+                                            handle_from_annotation)
+    gt = _gt_table(rows, col, counts)
 
-    # 1. test lists -> listed frames, grouped by video
+    frames.sort(key=lambda f: frame_sort_key(dataset, f))
+    gt = gt.take(group_order(gt.image_id, frames))
+    counts["frames"] = len(frames)
+    counts["gt_objects"] = len(gt)
+    if listed and not frames:
+        col.add(PosebenchError(
+            f"none of the {len(listed)} listed frames has an annotation (is pkl_annotations/ "
+            "there?)", file=root))
+    return GroundTruth(dataset=dataset, categories=cats, frames=frames, gt=gt,
+                       known_frames=known, counts=counts, notes=notes)
+
+
+def _read_test_lists(root: Path, cats: tuple, col, counts: dict, notes: list):
+    """The listed frames: ``({(cat, obj, seq): [frame numbers]}, {frame ids})``; counts lists
+    read / missing, duplicates and listed frames."""
     videos: dict[tuple, list] = {}  # (cat, obj, seq) -> [frame numbers]
     listed: set[str] = set()
     missing_lists = []
@@ -184,8 +204,14 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
             f"no test list (test_list_<cat>.txt for {', '.join(cats)}) in this folder: "
             "--data-root must be the Wild6D test_set/ folder", file=root)
     counts["frames_listed"] = len(listed)
+    return videos, listed
 
-    # 2. annotation files, one per video
+
+def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
+                      handle_from_annotation: bool):
+    """Read every listed video's annotation file: ``(frames, known, rows)`` with the evaluation
+    frames, every frame id met (evaluation frames or not), and the raw GT rows (lists
+    ``iid, cat, M, t, size, hv, src, file, prefix``)."""
     frames: list[str] = []
     known: set[str] = set()
     rows = {"iid": [], "cat": [], "M": [], "t": [], "size": [], "hv": [], "src": [],
@@ -200,18 +226,8 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
             counts["frames_no_annotation_file"] += len(frame_list)
             known.update(ids)
             continue
-        try:
-            content = safe_load(ap)
-        except PosebenchError as err:
-            col.add(err)
-            known.update(ids)
-            continue
-        anns = content.get("annotations") if isinstance(content, dict) else None
-        if not isinstance(anns, (list, tuple)):
-            what = ("a dict without 'annotations'" if isinstance(content, dict)
-                    else type(content).__name__)
-            col.add(PosebenchError(f"expected {{'annotations': [...]}} indexed by frame, got {what}",
-                                   file=ap, field="annotations"))
+        anns = _annotation_list(ap, col)
+        if anns is None:
             known.update(ids)
             continue
         counts["annotated_frames_not_listed"] += max(0, len(anns) - sum(
@@ -240,25 +256,11 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
                         notes.append(f"{ap}: {prefix}.name is {o.get('name')!r}, expected "
                                      f"{iid} (names are informational; the folder path is used)")
                     counts["annotation_name_mismatch"] += 1
-                hv = True
-                if handle_from_annotation:
-                    for key in ("handle_visibility", "handle_visible"):
-                        if key in o:
-                            try:
-                                hv = bool(float(np.asarray(o[key]).reshape(-1)[0]) != 0)
-                            except (TypeError, ValueError, IndexError):
-                                col.add(PosebenchError("must be 0 or 1", file=ap,
-                                                       field=f"{prefix}.{key}"))
-                            break
-                rows["iid"].append(iid)
-                rows["cat"].append(cat)
-                rows["M"].append(M)
-                rows["t"].append(t)
-                rows["size"].append(size)
-                rows["hv"].append(hv)
-                rows["src"].append(f"{ap}:{prefix}")
-                rows["file"].append(ap)
-                rows["prefix"].append(prefix)
+                hv = _handle_visible(o, ap, prefix, col) if handle_from_annotation else True
+                for key, value in (("iid", iid), ("cat", cat), ("M", M), ("t", t),
+                                   ("size", size), ("hv", hv), ("src", f"{ap}:{prefix}"),
+                                   ("file", ap), ("prefix", prefix)):
+                    rows[key].append(value)
     if counts["frames_past_annotation_end"]:
         notes.append(f"{counts['frames_past_annotation_end']} listed frame(s) lie past the end of "
                      "their video's annotation list: they are not evaluation frames")
@@ -267,7 +269,41 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
                                                 if len(missing_files) > 3 else "")
         notes.append(f"{len(missing_files)} listed video(s) have no annotation file ({shown}): "
                      "their frames are not evaluation frames")
+    return frames, known, rows
 
+
+def _annotation_list(ap: Path, col):
+    """The ``annotations`` list of one video's annotation file, or ``None`` after a problem."""
+    try:
+        content = safe_load(ap)
+    except PosebenchError as err:
+        col.add(err)
+        return None
+    anns = content.get("annotations") if isinstance(content, dict) else None
+    if not isinstance(anns, (list, tuple)):
+        what = ("a dict without 'annotations'" if isinstance(content, dict)
+                else type(content).__name__)
+        col.add(PosebenchError(f"expected {{'annotations': [...]}} indexed by frame, got {what}",
+                               file=ap, field="annotations"))
+        return None
+    return anns
+
+
+def _handle_visible(o: dict, ap: Path, prefix: str, col) -> bool:
+    """An entry's ``handle_visibility`` (or ``handle_visible``) as a bool; True when absent
+    (and, after reporting the problem, when unreadable)."""
+    for key in ("handle_visibility", "handle_visible"):
+        if key in o:
+            try:
+                return bool(float(np.asarray(o[key]).reshape(-1)[0]) != 0)
+            except (TypeError, ValueError, IndexError):
+                col.add(PosebenchError("must be 0 or 1", file=ap, field=f"{prefix}.{key}"))
+            break
+    return True
+
+
+def _gt_table(rows: dict, col, counts: dict) -> BoxTable:
+    """The checked boxes of the raw rows (a box with a problem is reported and dropped)."""
     n = len(rows["iid"])
     RT = np.tile(np.eye(4), (n, 1, 1))
     if n:
@@ -284,21 +320,10 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
         bad[i] = True
     counts["gt_objects_invalid"] += int(bad.sum())
     keep = np.flatnonzero(~bad)
-    gt = BoxTable.from_poses(
+    return BoxTable.from_poses(
         [rows["iid"][i] for i in keep], [rows["cat"][i] for i in keep], R[keep], t[keep],
         size[keep], handle_visible=np.asarray(rows["hv"], dtype=bool)[keep] if n else None,
         RT=RT[keep], scale=scale[keep], source=[rows["src"][i] for i in keep])
-
-    frames.sort(key=lambda f: frame_sort_key(dataset, f))
-    gt = gt.take(group_order(gt.image_id, frames))
-    counts["frames"] = len(frames)
-    counts["gt_objects"] = len(gt)
-    if listed and not frames:
-        col.add(PosebenchError(
-            f"none of the {len(listed)} listed frames has an annotation (is pkl_annotations/ "
-            "there?)", file=root))
-    return GroundTruth(dataset=dataset, categories=cats, frames=frames, gt=gt,
-                       known_frames=known, counts=counts, notes=notes)
 
 
 def _objects(entry, file, frame, col):
