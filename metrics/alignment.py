@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from metrics._checks import as_float_array
 
@@ -108,7 +109,8 @@ def _degeneracy_reason(X: np.ndarray, Y: np.ndarray) -> str:
     return "the cross-covariance of src and dst has rank < 2 (no rotation information)"
 
 
-def umeyama(src, dst, with_scale: bool = True):
+def umeyama(src: ArrayLike, dst: ArrayLike,
+            with_scale: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares similarity transform ``dst ~ s R src + t`` (Umeyama 1991).
 
     Minimises ``sum_i ||dst_i - (s R src_i + t)||^2`` over ``s > 0``, proper rotations ``R``
@@ -132,6 +134,18 @@ def umeyama(src, dst, with_scale: bool = True):
 
     Convention: column vectors (see module docstring). The legacy NOCS
     ``estimateSimilarityUmeyama`` returns ``R.T`` instead.
+
+    Example:
+        >>> import numpy as np
+        >>> from metrics import umeyama
+        >>> rng = np.random.default_rng(0)
+        >>> src = rng.normal(size=(50, 3))
+        >>> c, s = np.cos(0.3), np.sin(0.3)
+        >>> R_true = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        >>> dst = 2.0 * src @ R_true.T + np.array([0.1, 0.2, 1.0])  # dst = 2 R src + t, row-wise
+        >>> scale, R, t = umeyama(src, dst)
+        >>> round(float(scale), 9), bool(np.allclose(R, R_true)), t.round(9)
+        (2.0, True, array([0.1, 0.2, 1. ]))
     """
     src = as_float_array(src, "src", (3,))
     dst = as_float_array(dst, "dst", (3,))
@@ -670,7 +684,9 @@ _DOC_PARAMS = """
 """
 
 
-def ransac_umeyama(src, dst, *, seed, inlier_threshold: float = 0.1, max_iterations: int = 1000,
+def ransac_umeyama(src: ArrayLike, dst: ArrayLike, *,
+                   seed: int | np.random.SeedSequence | np.random.Generator,
+                   inlier_threshold: float = 0.1, max_iterations: int = 1000,
                    confidence: float = 0.99, batch_size: int = 32, refine_iterations: int = 10,
                    min_inlier_ratio: float = 0.1, min_inliers: int = 4, with_scale: bool = True,
                    extent: float | None = None) -> RansacResult:
@@ -701,6 +717,19 @@ def ransac_umeyama(src, dst, *, seed, inlier_threshold: float = 0.1, max_iterati
         ValueError: wrong shapes, mismatched N, non-finite values, invalid parameters.
 
     Convention: column vectors, ``dst ~ s * R @ src + t`` (module docstring).
+
+    Example (100 correspondences, 30 of them gross outliers):
+        >>> import numpy as np
+        >>> from metrics import ransac_umeyama
+        >>> rng = np.random.default_rng(1)
+        >>> src = rng.uniform(-0.5, 0.5, size=(100, 3))
+        >>> dst = 0.25 * src + np.array([0.0, 0.1, 0.8])   # s = 0.25, R = I
+        >>> dst[:30] = rng.uniform(0.0, 1.0, size=(30, 3))  # outliers
+        >>> res = ransac_umeyama(src, dst, seed=0)
+        >>> res.success, round(res.scale, 6), res.n_inliers >= 70, bool(res.inliers[30:].all())
+        (True, 0.25, True, True)
+        >>> bool(np.allclose(res.rotation, np.eye(3)))
+        True
     """
     P = _check_params(inlier_threshold, max_iterations, confidence, batch_size,
                       refine_iterations, min_inlier_ratio, min_inliers, with_scale, extent)
@@ -719,12 +748,13 @@ def _check_seed(seed):
     return int(seed)
 
 
-def ransac_umeyama_batch(src_list: Sequence, dst_list: Sequence, *, seed,
+def ransac_umeyama_batch(src_list: Sequence[ArrayLike], dst_list: Sequence[ArrayLike], *,
+                         seed: int | np.random.SeedSequence | np.random.Generator | Sequence,
                          inlier_threshold: float = 0.1, max_iterations: int = 1000,
                          confidence: float = 0.99, batch_size: int = 32,
                          refine_iterations: int = 10, min_inlier_ratio: float = 0.1,
                          min_inliers: int = 4, with_scale: bool = True,
-                         extent: float | None = None) -> list:
+                         extent: float | None = None) -> list[RansacResult]:
     """:func:`ransac_umeyama` for many instances of different sizes, vectorised across them.
 
     Instances are sorted by size and processed in groups (padded to the group's largest N,

@@ -33,6 +33,7 @@ Convention:
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 #: The accepted tie rules (see the module docstring).
 TIE_RULES = ("group", "stable-reversed", "stable")
@@ -155,7 +156,8 @@ def _curve_points(tp_sorted_chunk: np.ndarray, ends: np.ndarray):
 # public API
 # ----------------------------------------------------------------------------------------------
 
-def average_precision_voc(scores, is_tp, n_gt, *, ties=None, legacy=False):
+def average_precision_voc(scores: ArrayLike, is_tp: ArrayLike, n_gt: int | ArrayLike, *,
+                          ties: str | None = None, legacy: bool = False) -> float | np.ndarray:
     """All-point (VOC 2010+) average precision: area under the monotone precision envelope.
 
     ``AP = sum over recall steps of (delta recall) * (max precision at any recall >= this one)``.
@@ -190,6 +192,18 @@ def average_precision_voc(scores, is_tp, n_gt, *, ties=None, legacy=False):
     Raises:
         ValueError: bad shapes or dtypes, non-finite scores, negative / non-integer ``n_gt``,
             more TPs than ``n_gt``, an unknown tie rule.
+
+    Example (three predictions, the first and the third correct, three GTs):
+        >>> from metrics import average_precision_voc
+        >>> scores, is_tp = [0.9, 0.8, 0.7], [True, False, True]
+        >>> round(average_precision_voc(scores, is_tp, 3), 10)   # 1/3 * 1 + 1/3 * 2/3 = 5/9
+        0.5555555556
+        >>> round(average_precision_voc(scores, is_tp, 3, legacy=True), 10)  # float32 recall
+        0.5555555721
+        >>> average_precision_voc(scores, [[1, 0, 1], [1, 1, 1]], 3).round(6)  # two thresholds
+        array([0.555556, 1.      ])
+        >>> average_precision_voc([1.0, 1.0], [True, False], 2)  # one group of tied scores
+        0.25
     """
     ties = _check_ties(ties, legacy)
     s, tp, n, batch = _prepare(scores, is_tp, n_gt)
@@ -230,7 +244,8 @@ def _voc_legacy_rows(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
     return np.array([np.sum(terms[i][steps[i]]) for i in range(r)], dtype=np.float64)
 
 
-def average_precision_coco(scores, is_tp, n_gt, *, ties="group"):
+def average_precision_coco(scores: ArrayLike, is_tp: ArrayLike, n_gt: int | ArrayLike, *,
+                           ties: str = "group") -> float | np.ndarray:
     """COCO-style 101-point interpolated average precision.
 
     ``AP = mean over r in {0, 0.01, ..., 1} of p_interp(r)``, where ``p_interp(r)`` is the
@@ -271,7 +286,7 @@ def average_precision_coco(scores, is_tp, n_gt, *, ties="group"):
     return _finish(out, batch)
 
 
-def accuracy(is_tp, n=None):
+def accuracy(is_tp: ArrayLike, n: int | ArrayLike | None = None) -> float | np.ndarray:
     """Fraction of true positives, ``TP / n`` (SPD's "Acc").
 
     SPD prints ``Acc = sum(TP) / number of predictions`` (a precision over all predictions of

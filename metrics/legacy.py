@@ -34,6 +34,7 @@ import functools
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from metrics._checks import as_float_array
 
@@ -117,7 +118,7 @@ def _broadcast(shapes: dict) -> tuple:
 # the legacy box "IoU"
 # ----------------------------------------------------------------------------------------------
 
-def legacy_corners(size) -> np.ndarray:
+def legacy_corners(size: ArrayLike) -> np.ndarray:
     """The legacy 8 box corners of ``size`` as a ``(..., 3, 8)`` array (NOCS/SPD ``get_3d_bbox``).
 
     Args:
@@ -234,11 +235,13 @@ _IOU_ARGS = """
 """
 
 
-def legacy_iou_axis0(RT1, size1, RT2, size2, symmetric=False):
+def legacy_iou_axis0(RT1: ArrayLike, size1: ArrayLike, RT2: ArrayLike, size2: ArrayLike,
+                     symmetric: bool | ArrayLike = False) -> np.ndarray | float:
     return _legacy_iou(RT1, size1, RT2, size2, symmetric, axis=0)
 
 
-def legacy_iou_axis1(RT1, size1, RT2, size2, symmetric=False):
+def legacy_iou_axis1(RT1: ArrayLike, size1: ArrayLike, RT2: ArrayLike, size2: ArrayLike,
+                     symmetric: bool | ArrayLike = False) -> np.ndarray | float:
     return _legacy_iou(RT1, size1, RT2, size2, symmetric, axis=1)
 
 
@@ -281,7 +284,8 @@ def _vdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.matmul(a[..., None, :], b[..., :, None])[..., 0, 0]
 
 
-def legacy_pose_error(RT1, RT2, symmetric=False, clip=True):
+def legacy_pose_error(RT1: ArrayLike, RT2: ArrayLike, symmetric: bool | ArrayLike = False,
+                      clip: bool = True) -> tuple[np.ndarray | float, np.ndarray | float]:
     """Legacy rotation and translation errors (NOCS ``compute_RT_degree_cm_symmetry`` / SPD
     ``compute_RT_errors``).
 

@@ -14,6 +14,7 @@ significant digits; see ``docs/metrics.md``).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from metrics._checks import check_rotation, check_translation
 
@@ -41,7 +42,7 @@ def _vector_angle_rad(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sqrt(np.sum(c * c, axis=-1)), np.sum(a * b, axis=-1))
 
 
-def rotmat_geodesic_distance(R1, R2) -> np.ndarray:
+def rotmat_geodesic_distance(R1: ArrayLike, R2: ArrayLike) -> np.ndarray:
     """Geodesic distance on SO(3): the angle of the relative rotation ``R1^T R2``, in radians.
 
     Args:
@@ -88,7 +89,8 @@ def _parse_symmetry(symmetry):
     return "set", np.concatenate([eye, S], axis=-3)
 
 
-def rotation_error_deg(R_pred, R_gt, symmetry="none") -> np.ndarray:
+def rotation_error_deg(R_pred: ArrayLike, R_gt: ArrayLike,
+                       symmetry: str | None | ArrayLike = "none") -> np.ndarray:
     """Rotation error between predicted and ground-truth object-to-camera rotations, in degrees.
 
     Args:
@@ -117,6 +119,27 @@ def rotation_error_deg(R_pred, R_gt, symmetry="none") -> np.ndarray:
 
     Convention: ``x_cam = R @ x_obj + t``; the symmetry axis is a column of ``R``. Angles are
     ``atan2(sin, cos)`` forms (module docstring), never ``arccos``.
+
+    Example:
+        >>> import numpy as np
+        >>> from metrics import rotation_error_deg
+        >>> def rot(axis, deg):  # rotation about a coordinate axis
+        ...     c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+        ...     i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+        ...     R = np.eye(3)
+        ...     R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+        ...     return R
+        >>> round(float(rotation_error_deg(rot("z", 10), np.eye(3))), 9)
+        10.0
+        >>> float(rotation_error_deg(np.eye(3), np.eye(3)))  # exactly 0 for equal inputs
+        0.0
+        >>> # a bottle turned about its own y axis has no rotation error; turned upside down, 180
+        >>> round(float(rotation_error_deg(rot("y", 90), np.eye(3), symmetry="y")), 9)
+        0.0
+        >>> round(float(rotation_error_deg(rot("x", 180), np.eye(3), symmetry="y")), 9)
+        180.0
+        >>> rotation_error_deg(np.stack([rot("x", 5), rot("x", 20)]), np.eye(3)).round(6)
+        array([ 5., 20.])
     """
     R_pred = check_rotation(R_pred, "R_pred")
     R_gt = check_rotation(R_gt, "R_gt")
@@ -138,7 +161,7 @@ def rotation_error_deg(R_pred, R_gt, symmetry="none") -> np.ndarray:
     return np.degrees(ang)
 
 
-def translation_error_cm(t_pred, t_gt) -> np.ndarray:
+def translation_error_cm(t_pred: ArrayLike, t_gt: ArrayLike) -> np.ndarray:
     """Euclidean distance between predicted and ground-truth translations, in centimetres.
 
     Args:
