@@ -19,6 +19,8 @@ MODULES = [
     "metrics.ap",
     "metrics.legacy",
     "posebench.testing.workloads",
+    "posebench.datasets",
+    "posebench.scoring.engine",
 ]
 
 #: Main public functions that must show a runnable example: (module, name).
@@ -29,6 +31,8 @@ MAIN_FUNCTIONS = [
     ("metrics", "umeyama"),
     ("metrics", "ransac_umeyama"),
     ("metrics", "average_precision_voc"),
+    ("posebench.datasets", "load_eval_set"),
+    ("posebench.scoring", "evaluate"),
 ]
 
 _FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE

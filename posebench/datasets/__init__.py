@@ -155,6 +155,26 @@ def load_eval_set(dataset: str, preds, *, data_root=None, fmt: str = "auto",
         names for CSV input; file order for pickles), ``gt`` / ``pred`` grouped by frame in that
         order (within a frame: GT in annotation order, predictions in input order), ``counts``,
         ``meta`` (``meta.json``), ``info``.
+
+    Example (one NOCS-style results pickle: one bottle, predicted exactly):
+        >>> import pickle, tempfile
+        >>> from pathlib import Path
+        >>> import numpy as np
+        >>> from posebench.datasets import load_eval_set
+        >>> RT = np.eye(4)
+        >>> RT[:3, 3] = [0.0, 0.0, 1.0]
+        >>> box = {"RTs": RT[None], "scales": np.array([[0.1, 0.2, 0.1]])}
+        >>> result = {"gt_class_ids": np.array([1]), "gt_RTs": box["RTs"],
+        ...           "gt_scales": box["scales"], "gt_handle_visibility": np.array([1]),
+        ...           "pred_class_ids": np.array([1]), "pred_RTs": box["RTs"],
+        ...           "pred_scales": box["scales"], "pred_scores": np.array([0.9], np.float32)}
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> with open(Path(tmp.name) / "results_real_test_scene_1_0000.pkl", "wb") as fh:
+        ...     pickle.dump(result, fh)
+        >>> evalset = load_eval_set("real275", tmp.name)
+        >>> evalset.frames, len(evalset.gt), len(evalset.pred), list(evalset.gt.category)
+        (['scene_1/0000'], 1, 1, ['bottle'])
+        >>> tmp.cleanup()
     """
     return _load(dataset, preds, data_root=data_root, fmt=fmt, problems=problems,
                  require_gt=True)

@@ -307,6 +307,24 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
 
     Returns:
         :class:`Evaluation`.
+
+    Example (a bottle predicted 1 cm off, built in memory; from files use
+    :func:`posebench.datasets.load_eval_set`):
+        >>> import numpy as np
+        >>> from posebench.records import BoxTable, EvalSet
+        >>> from posebench.scoring import evaluate
+        >>> def box(t, score=1.0):
+        ...     return BoxTable.from_poses(["scene_1/0000"], ["bottle"], np.eye(3)[None],
+        ...                                np.array([t]), np.array([[0.1, 0.2, 0.1]]),
+        ...                                score=np.array([score]))
+        >>> evalset = EvalSet(dataset="real275", categories=("bottle",), frames=["scene_1/0000"],
+        ...                   gt=box([0.0, 0.0, 1.0]), pred=box([0.01, 0.0, 1.0], 0.9))
+        >>> ev = evaluate(evalset, "exact")
+        >>> ev.protocol.name, ev.categories
+        ('exact', ('bottle',))
+        >>> iou50, iou95 = ev.iou["ap"][0, 50], ev.iou["ap"][0, 95]  # IoU 0.818: a hit at 0.5 only
+        >>> float(iou50), float(iou95)
+        (1.0, 0.0)
     """
     from posebench.protocols import get_protocol
 
