@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-fast demo bench clean
+.PHONY: install test test-fast demo bench site clean
 
 install: $(STAMP)
 
@@ -29,6 +29,11 @@ demo: install
 bench: install
 	for f in benchmarks/bench_*.py; do m=$$(basename $$f .py); echo "== $$m"; \
 	  $(PY) -m benchmarks.$$m || exit 1; done
+
+# the static leaderboard website (docs/site.md) from results/leaderboards (when present) and the
+# published comparison tables, into site/ (not committed); open site/index.html
+site: install
+	$(VENV)/bin/posebench site --published --out site --force
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
