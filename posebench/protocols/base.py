@@ -149,6 +149,13 @@ class Protocol(ABC):
         predictions' fingerprint is still taken from the submitted table."""
         return pred
 
+    def prepare_evalset(self, evalset):
+        """The evaluation set as this protocol scores it (default: unchanged; never modified in
+        place). A protocol may re-order the evaluation frames (the order in which a category's
+        predictions are concatenated before its AP), drop frames (rows on a dropped frame are
+        then not scored and counted as on a non-evaluation frame), and add counts and notes."""
+        return evalset
+
     # ----- per-pair quantities -------------------------------------------------------------
     @abstractmethod
     def pair_values(self, pred: BoxTable, gt: BoxTable, pi: np.ndarray, gi: np.ndarray,

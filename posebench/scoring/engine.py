@@ -329,6 +329,7 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
     from posebench.protocols import get_protocol
 
     proto = get_protocol(protocol) if isinstance(protocol, str) else protocol
+    evalset = proto.prepare_evalset(evalset)
     timings: dict = {}
     pairs = find_pairs(evalset, proto, progress=progress, timings=timings)
     matches = match_pairs(pairs, proto, timings=timings)
