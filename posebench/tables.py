@@ -44,8 +44,14 @@ LAYOUTS: dict[str, Layout] = {
                               "Fu & Wang 2022, Table 5 (REAL275 comparison)"),
     "reponet-wild6d": Layout("reponet-wild6d", ("iou50", "5deg2cm", "5deg5cm", "10deg5cm"),
                              "Fu & Wang 2022, Table 6 (Wild6D comparison)"),
+    "reponet-recon": Layout("reponet-recon", ("bottle", "bowl", "camera", "can", "laptop",
+                                              "mug", "mean"),
+                            "Fu & Wang 2022, Table 8 (shape reconstruction, Chamfer x1e-3): "
+                            "score files' shape.metrics[...].chamfer_nocs_x1e3 (score --shape)"),
     "custom": Layout("custom", (), "columns given with --columns (default: every headline metric)"),
 }
+#: The score-file shape metric a reconstruction layout shows (``posebench score --shape``).
+RECON_METRIC = "chamfer_nocs_x1e3"
 
 _HEAD_MD = {"iou25": "IoU25", "iou50": "IoU50", "iou75": "IoU75", "5deg2cm": "5°2cm",
             "5deg5cm": "5°5cm", "10deg2cm": "10°2cm", "10deg5cm": "10°5cm",
@@ -267,9 +273,11 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
     allowed), duplicate method names, unknown columns or a missing category.
     """
     published = list(published or [])
+    if layout == "reponet-recon":
+        scores = [_recon_scores(s) for s in scores]
     _check_request(scores, published, layout, category, decimals)
     cols = _columns(LAYOUTS[layout], layout, columns, scores, published, category)
-    unit = _unit(scores, published)
+    unit = _unit(scores, published, "chamfer x1e-3" if layout == "reponet-recon" else "percent")
     rows = _published_rows(published, cols, category) + \
         _scored_rows(scores, cols, category, decimals)
     _check_columns_known(cols, scores, published, category)
@@ -320,8 +328,33 @@ def _columns(lay: Layout, layout: str, columns, scores, published, category: str
     return cols
 
 
-def _unit(scores, published) -> str:
-    units = {r.unit for p in published for r in p.rows} | ({"percent"} if scores else set())
+def _recon_scores(s: ScoreFile) -> ScoreFile:
+    """A score file's reconstruction numbers as a one-row table: ``metrics = {cat: {},
+    "mean": {cat: CD, "mean": CD}}`` from ``shape.metrics[...][RECON_METRIC]``."""
+    import dataclasses
+
+    shape = s.raw.get("shape")
+    if not isinstance(shape, dict) or not isinstance(shape.get("metrics"), dict):
+        raise PosebenchError("has no shape metrics; score with `posebench score --shape`",
+                             file=s.path, field="shape")
+    if not shape.get("available", True):
+        raise PosebenchError(f"has no shape metrics ({shape.get('reason')})", file=s.path,
+                             field="shape")
+    vals = {}
+    for cat, m in shape["metrics"].items():
+        v = m.get(RECON_METRIC) if isinstance(m, dict) else None
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                              or not math.isfinite(v)):
+            raise PosebenchError(f"{v!r} is not a finite number", file=s.path,
+                                 field=f"shape.metrics.{cat}.{RECON_METRIC}")
+        vals[str(cat)] = None if v is None else float(v)
+    metrics = {c: {} for c in vals if c != "mean"}
+    metrics["mean"] = vals
+    return dataclasses.replace(s, metrics=metrics)
+
+
+def _unit(scores, published, scored_unit: str = "percent") -> str:
+    units = {r.unit for p in published for r in p.rows} | ({scored_unit} if scores else set())
     if len(units) > 1:
         raise PosebenchError(f"cannot put {' and '.join(sorted(units))} values in one table")
     return units.pop()

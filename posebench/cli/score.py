@@ -27,6 +27,12 @@ def register(sub):
     p.add_argument("--quiet", action="store_true", help="no progress bar and no table; without --out the JSON report goes to stdout")
     p.add_argument("--no-per-video", dest="per_video", action="store_false",
                    help="skip the per-video breakdown")
+    p.add_argument("--shape", action="store_true",
+                   help="also score the predicted shapes (the CSV 'shape' column) of the pairs "
+                        "matched at the protocol's IoU gate: Chamfer distances, F-scores, joint "
+                        "pose-and-shape accuracy (docs/metrics.md); adds 'shape' to the report")
+    p.add_argument("--shape-samples", type=int, default=None, metavar="N",
+                   help="points sampled per GT model and per predicted mesh (default 10000)")
     p.set_defaults(func=run)
     return p
 
@@ -63,6 +69,10 @@ def run(args: argparse.Namespace) -> int:
     evalset = load_eval_set(args.dataset, args.preds, data_root=args.data_root, fmt=args.fmt)
     scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
     report = to_json(scores, meta=_meta(evalset, args))
+    if getattr(args, "shape", False):
+        from posebench.scoring.shape import score_shapes
+
+        report["shape"] = score_shapes(evalset, proto, gt_samples=args.shape_samples)
     text = dumps(report)
     if out is not None:
         write_file(out, text + "\n")
@@ -70,6 +80,12 @@ def run(args: argparse.Namespace) -> int:
         for note in report["notes"]:
             print(f"posebench: note: {note}", file=sys.stderr)
         print(format_table(report))
+        if "shape" in report:
+            from posebench.scoring.shape import format_shape_table
+
+            print()
+            print(format_shape_table(report["shape"], title=f"#### Shape metrics, pairs matched "
+                                     f"at IoU {report['shape']['gate_iou']:g} ({proto.name})"))
         if out is not None:
             print(f"report written to {out}")
     elif out is None:

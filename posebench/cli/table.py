@@ -14,8 +14,9 @@ def register(sub):
                    help="add the rows of a published table (results/published/NAME.csv, or a "
                         "path to such a CSV); repeatable")
     p.add_argument("--layout", default="custom",
-                   choices=["reponet-real275", "reponet-wild6d", "custom"],
-                   help="column order (default custom)")
+                   choices=["reponet-real275", "reponet-wild6d", "reponet-recon", "custom"],
+                   help="column order (default custom; reponet-recon: Table 8, the score files' "
+                        "Chamfer x1e-3 from `score --shape`)")
     p.add_argument("--columns", default=None, metavar="KEY,KEY",
                    help="metric keys for --layout custom (default: all headline metrics)")
     p.add_argument("--category", default="mean",
@@ -28,8 +29,9 @@ def register(sub):
                         "the file stem)")
     p.add_argument("--allow-mixed-protocols", action="store_true",
                    help="allow rows of different protocols; each row is footnoted")
-    p.add_argument("--decimals", type=int, default=1,
-                   help="decimals for computed values (default 1; published values as printed)")
+    p.add_argument("--decimals", type=int, default=None,
+                   help="decimals for computed values (default 1, 2 for reponet-recon; published "
+                        "values as printed)")
     p.add_argument("--published-dir", default=None, metavar="DIR",
                    help="folder of published CSVs (default: $POSEBENCH_PUBLISHED_DIR, else the "
                         "installed posebench/data/published, linked as results/published)")
@@ -53,7 +55,8 @@ def run(args) -> int:
         columns = [c.strip() for c in args.columns.split(",") if c.strip()]
     table = build_table(scores, published, layout=args.layout, columns=columns,
                         category=args.category, allow_mixed_protocols=args.allow_mixed_protocols,
-                        decimals=args.decimals)
+                        decimals=(2 if args.layout == "reponet-recon" else 1)
+                        if args.decimals is None else args.decimals)
     text = render(table, args.format)
     if args.out:
         from posebench.leaderboard import atomic_write_text
