@@ -136,6 +136,52 @@ def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap
     different protocols unless ``allow_mixed_protocols`` (the legend then names each method's
     protocol), or for duplicate method names.
     """
+    mixed = _check_plot_request(scores, kind, formats, allow_mixed_protocols)
+    curves = [read_curves(s, kind) for s in scores]
+    families = [f for f in FAMILIES if any(f in c for c in curves)]
+    if not families:
+        raise PosebenchError(f"no {kind} curves in any score file (curves.{kind} is missing or "
+                             "empty); posebench score writes them", file=scores[0].path,
+                             field="curves")
+    prefix = "" if kind == "ap" else f"{kind}-"
+    what = KINDS[kind]
+
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise PosebenchError(f"cannot create folder: {err.strerror or err}", file=out_dir) \
+            from None
+    labels = [f"{s.method} [{s.protocol_id}]" if mixed else s.method for s in scores]
+    s0 = scores[0]
+    subtitle = f"{s0.dataset}, protocol {s0.protocol_id}" if not mixed else \
+        f"{s0.dataset}, mixed protocols"
+    legend_rows = math.ceil(len(scores) / 4)
+    written: list[Path] = []
+
+    for family in families:
+        panels = _panels(curves, family)
+        ncols = min(4, len(panels))
+        nrows = math.ceil(len(panels) / ncols)
+        fig = _figure(nrows, ncols, 3.0, 2.6, f"{what} vs {FAMILIES[family][1]} ({subtitle})",
+                      legend_rows)
+        for k, panel in enumerate(panels):
+            _draw(fig.add_subplot(nrows, ncols, k + 1), curves, labels, family, panel, what)
+        written += _save(fig, out_dir / (prefix + family), formats, dpi)
+
+    mean_fams = [f for f in families if "mean" in _panels(curves, f)]
+    if mean_fams:
+        fig = _figure(1, len(mean_fams), 3.4, 2.9, f"mean {what} ({subtitle})", legend_rows)
+        for k, family in enumerate(mean_fams):
+            ax = fig.add_subplot(1, len(mean_fams), k + 1)
+            _draw(ax, curves, labels, family, "mean", what)
+            ax.set_title(f"mean vs {FAMILIES[family][1]}", fontsize=9)
+        written += _save(fig, out_dir / (prefix + "overview"), formats, dpi)
+    return written
+
+
+def _check_plot_request(scores, kind: str, formats, allow_mixed_protocols: bool) -> bool:
+    """Refuse what cannot be plotted together; returns whether the protocols are mixed."""
     if not scores:
         raise PosebenchError("no score files")
     if kind not in KINDS:
@@ -160,102 +206,74 @@ def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap
     if dup:
         raise PosebenchError(f"method {sorted(dup)[0]!r} appears twice; name the files with "
                              "--name")
-    curves = [read_curves(s, kind) for s in scores]
-    families = [f for f in FAMILIES if any(f in c for c in curves)]
-    if not families:
-        raise PosebenchError(f"no {kind} curves in any score file (curves.{kind} is missing or "
-                             "empty); posebench score writes them", file=scores[0].path,
-                             field="curves")
-    prefix = "" if kind == "ap" else f"{kind}-"
-    what = KINDS[kind]
+    return mixed
 
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+def _style(i: int) -> dict:
+    """Line style of the ``i``-th method (colours first, then dash patterns)."""
+    return dict(color=COLORS[i % len(COLORS)], linestyle=LINESTYLES[(i // len(COLORS)) %
+                                                                    len(LINESTYLES)],
+                linewidth=1.6)
+
+
+def _draw(ax, curves: list, labels: list, family: str, panel: str, what: str) -> None:
+    """One panel: every method's ``family`` curve of ``panel`` (a category or ``mean``)."""
+    drawn = False
+    for i, c in enumerate(curves):
+        body = c.get(family)
+        if body is None or panel not in body:
+            continue
+        ax.plot(body["thresholds"], body[panel], label=labels[i], **_style(i))
+        drawn = True
+    ax.set_xlabel(FAMILIES[family][0], fontsize=8)
+    ax.set_ylabel(f"{what} (%)", fontsize=8)
+    ax.set_ylim(-2, 102)
+    ax.grid(True, alpha=0.3)
+    ax.tick_params(labelsize=7)
+    ax.set_title(panel, fontsize=9)
+    if not drawn:
+        ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes,
+                color="0.5")
+
+
+def _figure(nrows: int, ncols: int, panel_w: float, panel_h: float, title: str,
+            legend_rows: int):
+    """A figure with fixed margins in inches (cheaper than a layout engine, and uniform
+    panels need nothing more): title on top, room for the legend below."""
     from matplotlib.figure import Figure
 
-    out_dir = Path(out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise PosebenchError(f"cannot create folder: {err.strerror or err}", file=out_dir) \
-            from None
-    labels = [f"{s.method} [{s.protocol_id}]" if mixed else s.method for s in scores]
-    s0 = scores[0]
-    subtitle = f"{s0.dataset}, protocol {s0.protocol_id}" if not mixed else \
-        f"{s0.dataset}, mixed protocols"
-    written: list[Path] = []
+    top, bottom, left, right = 0.7, 0.55 + 0.22 * legend_rows, 0.55, 0.15
+    w, h = panel_w * ncols, panel_h * nrows + top + bottom
+    fig = Figure(figsize=(w, h))
+    fig.subplots_adjust(left=left / w, right=1 - right / w, top=1 - top / h,
+                        bottom=bottom / h, wspace=0.3, hspace=0.5)
+    fig.suptitle(title, fontsize=10, y=1 - 0.12 / h, va="top")
+    return fig
 
-    def style(i):
-        return dict(color=COLORS[i % len(COLORS)], linestyle=LINESTYLES[(i // len(COLORS)) %
-                                                                        len(LINESTYLES)],
-                    linewidth=1.6)
 
-    def draw(ax, family, panel):
-        drawn = False
-        for i, c in enumerate(curves):
-            body = c.get(family)
-            if body is None or panel not in body:
-                continue
-            ax.plot(body["thresholds"], body[panel], label=labels[i], **style(i))
-            drawn = True
-        ax.set_xlabel(FAMILIES[family][0], fontsize=8)
-        ax.set_ylabel(f"{what} (%)", fontsize=8)
-        ax.set_ylim(-2, 102)
-        ax.grid(True, alpha=0.3)
-        ax.tick_params(labelsize=7)
-        ax.set_title(panel, fontsize=9)
-        if not drawn:
-            ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes,
-                    color="0.5")
+def _save(fig, stem: Path, formats, dpi: int) -> list[Path]:
+    """Add the shared legend and write ``<stem>.<fmt>`` for every format (no timestamps in
+    the files); returns the paths written."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    legend_rows = math.ceil(len(scores) / 4)
-
-    def figure(nrows, ncols, panel_w, panel_h, title):
-        """A figure with fixed margins in inches (cheaper than a layout engine, and uniform
-        panels need nothing more): title on top, room for the legend below."""
-        top, bottom, left, right = 0.7, 0.55 + 0.22 * legend_rows, 0.55, 0.15
-        w, h = panel_w * ncols, panel_h * nrows + top + bottom
-        fig = Figure(figsize=(w, h))
-        fig.subplots_adjust(left=left / w, right=1 - right / w, top=1 - top / h,
-                            bottom=bottom / h, wspace=0.3, hspace=0.5)
-        fig.suptitle(title, fontsize=10, y=1 - 0.12 / h, va="top")
-        return fig
-
-    def save(fig, stem):
-        FigureCanvasAgg(fig)
-        handles, labs = [], []
-        for ax in fig.axes:
-            for h, lab in zip(*ax.get_legend_handles_labels()):
-                if lab not in labs:
-                    handles.append(h)
-                    labs.append(lab)
-        if handles:
-            fig.legend(handles, labs, loc="lower center", ncol=min(4, len(handles)),
-                       fontsize=8, frameon=False, bbox_to_anchor=(0.5, 0.0))
-        for fmt in formats:
-            path = out_dir / f"{stem}.{fmt}"
-            meta = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt, {})
-            try:
-                fig.savefig(path, format=fmt, dpi=dpi, metadata=meta)
-            except OSError as err:
-                raise PosebenchError(f"cannot write: {err.strerror or err}", file=path) \
-                    from None
-            written.append(path)
-
-    for family in families:
-        panels = _panels(curves, family)
-        ncols = min(4, len(panels))
-        nrows = math.ceil(len(panels) / ncols)
-        fig = figure(nrows, ncols, 3.0, 2.6, f"{what} vs {FAMILIES[family][1]} ({subtitle})")
-        for k, panel in enumerate(panels):
-            draw(fig.add_subplot(nrows, ncols, k + 1), family, panel)
-        save(fig, prefix + family)
-
-    mean_fams = [f for f in families if "mean" in _panels(curves, f)]
-    if mean_fams:
-        fig = figure(1, len(mean_fams), 3.4, 2.9, f"mean {what} ({subtitle})")
-        for k, family in enumerate(mean_fams):
-            ax = fig.add_subplot(1, len(mean_fams), k + 1)
-            draw(ax, family, "mean")
-            ax.set_title(f"mean vs {FAMILIES[family][1]}", fontsize=9)
-        save(fig, prefix + "overview")
+    FigureCanvasAgg(fig)
+    handles, labs = [], []
+    for ax in fig.axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labs:
+                handles.append(h)
+                labs.append(lab)
+    if handles:
+        fig.legend(handles, labs, loc="lower center", ncol=min(4, len(handles)),
+                   fontsize=8, frameon=False, bbox_to_anchor=(0.5, 0.0))
+    written = []
+    for fmt in formats:
+        path = stem.parent / f"{stem.name}.{fmt}"
+        meta = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt, {})
+        try:
+            fig.savefig(path, format=fmt, dpi=dpi, metadata=meta)
+        except OSError as err:
+            raise PosebenchError(f"cannot write: {err.strerror or err}", file=path) \
+                from None
+        written.append(path)
     return written

@@ -181,39 +181,9 @@ def load_published(name_or_path: str | Path, directory: str | Path | None = None
     file, row and field.
     """
     path = resolve(name_or_path, directory)
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            reader = csv.reader(fh)
-            try:
-                header = next(reader)
-            except StopIteration:
-                raise PosebenchError("empty file: expected a header line", file=path) from None
-            records = list(reader)
-    except UnicodeDecodeError as err:
-        raise PosebenchError(f"not UTF-8 text ({err.reason})", file=path) from None
-    except OSError as err:
-        raise PosebenchError(f"cannot read: {err.strerror or err}", file=path) from None
-    except csv.Error as err:
-        raise PosebenchError(f"malformed CSV: {err}", file=path) from None
-
+    header, records = _read_csv(path)
     header = [h.strip() for h in header]
-    seen = set()
-    for h in header:
-        if h in seen:
-            raise PosebenchError("column appears twice", file=path, field=h)
-        seen.add(h)
-    for col in PROVENANCE_COLUMNS:
-        if col not in seen:
-            raise PosebenchError("missing provenance column", file=path, field=col)
-    metrics = tuple(h for h in header if h not in PROVENANCE_COLUMNS)
-    for m in metrics:
-        if m not in METRIC_COLUMNS:
-            raise PosebenchError(
-                f"unknown column; metric columns are {', '.join(METRIC_COLUMNS)}",
-                file=path, field=m)
-    if not metrics:
-        raise PosebenchError("no metric columns", file=path)
-
+    metrics = _metric_columns(header, path)
     rows = []
     keys = {}
     for i, rec in enumerate(records, start=1):
@@ -222,28 +192,8 @@ def load_published(name_or_path: str | Path, directory: str | Path | None = None
         if len(rec) != len(header):
             raise PosebenchError(f"{len(rec)} cells, the header has {len(header)}", file=path, row=i)
         cells = dict(zip(header, rec))
-        prov = {}
-        for col in PROVENANCE_COLUMNS:
-            v = cells[col].strip()
-            if not v and col not in OPTIONAL_COLUMNS:
-                raise PosebenchError("empty; every row carries its provenance", file=path, row=i,
-                                     field=col)
-            prov[col] = v
-        _check_vocab(prov["protocol"], PROTOCOLS, path, i, "protocol")
-        _check_vocab(prov["protocol_basis"], PROTOCOL_BASES, path, i, "protocol_basis")
-        _check_vocab(prov["unit"], tuple(UNITS), path, i, "unit")
-        if (prov["protocol"] == "unknown") != (prov["protocol_basis"] == "unknown"):
-            raise PosebenchError("protocol and protocol_basis must both be 'unknown' or neither",
-                                 file=path, row=i, field="protocol_basis")
-        if not _NAME.match(prov["dataset"]) or prov["dataset"] != prov["dataset"].lower():
-            raise PosebenchError("dataset must be a lower-case posebench dataset name "
-                                 "(e.g. real275, wild6d)", file=path, row=i, field="dataset")
-        cats = tuple(prov["categories"].split())
-        for c in cats:
-            if c not in KNOWN_CATEGORIES:
-                raise PosebenchError(f"unknown category {c!r}", file=path, row=i, field="categories")
-        if len(set(cats)) != len(cats):
-            raise PosebenchError("category listed twice", file=path, row=i, field="categories")
+        prov = _provenance(cells, path, i)
+        cats = _categories(prov["categories"], path, i)
         values = {m: parse_cell(cells[m], file=path, row=i, field=m) for m in metrics}
         if prov["unit"] == "percent":
             for m, v in values.items():
@@ -268,6 +218,77 @@ def load_published(name_or_path: str | Path, directory: str | Path | None = None
     if not rows:
         raise PosebenchError("no data rows", file=path)
     return PublishedTable(name=path.stem, path=path, metrics=metrics, rows=tuple(rows))
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
+    """``(header, records)`` of a CSV file (one-line errors for unreadable or empty files)."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            try:
+                header = next(reader)
+            except StopIteration:
+                raise PosebenchError("empty file: expected a header line", file=path) from None
+            return header, list(reader)
+    except UnicodeDecodeError as err:
+        raise PosebenchError(f"not UTF-8 text ({err.reason})", file=path) from None
+    except OSError as err:
+        raise PosebenchError(f"cannot read: {err.strerror or err}", file=path) from None
+    except csv.Error as err:
+        raise PosebenchError(f"malformed CSV: {err}", file=path) from None
+
+
+def _metric_columns(header: list[str], path: Path) -> tuple[str, ...]:
+    """The metric columns of a header (every provenance column present, none repeated)."""
+    seen = set()
+    for h in header:
+        if h in seen:
+            raise PosebenchError("column appears twice", file=path, field=h)
+        seen.add(h)
+    for col in PROVENANCE_COLUMNS:
+        if col not in seen:
+            raise PosebenchError("missing provenance column", file=path, field=col)
+    metrics = tuple(h for h in header if h not in PROVENANCE_COLUMNS)
+    for m in metrics:
+        if m not in METRIC_COLUMNS:
+            raise PosebenchError(
+                f"unknown column; metric columns are {', '.join(METRIC_COLUMNS)}",
+                file=path, field=m)
+    if not metrics:
+        raise PosebenchError("no metric columns", file=path)
+    return metrics
+
+
+def _provenance(cells: dict, path: Path, i: int) -> dict:
+    """The provenance cells of row ``i``, stripped and checked against their vocabularies."""
+    prov = {}
+    for col in PROVENANCE_COLUMNS:
+        v = cells[col].strip()
+        if not v and col not in OPTIONAL_COLUMNS:
+            raise PosebenchError("empty; every row carries its provenance", file=path, row=i,
+                                 field=col)
+        prov[col] = v
+    _check_vocab(prov["protocol"], PROTOCOLS, path, i, "protocol")
+    _check_vocab(prov["protocol_basis"], PROTOCOL_BASES, path, i, "protocol_basis")
+    _check_vocab(prov["unit"], tuple(UNITS), path, i, "unit")
+    if (prov["protocol"] == "unknown") != (prov["protocol_basis"] == "unknown"):
+        raise PosebenchError("protocol and protocol_basis must both be 'unknown' or neither",
+                             file=path, row=i, field="protocol_basis")
+    if not _NAME.match(prov["dataset"]) or prov["dataset"] != prov["dataset"].lower():
+        raise PosebenchError("dataset must be a lower-case posebench dataset name "
+                             "(e.g. real275, wild6d)", file=path, row=i, field="dataset")
+    return prov
+
+
+def _categories(text: str, path: Path, i: int) -> tuple[str, ...]:
+    """The ``categories`` cell of row ``i``: known names, none twice."""
+    cats = tuple(text.split())
+    for c in cats:
+        if c not in KNOWN_CATEGORIES:
+            raise PosebenchError(f"unknown category {c!r}", file=path, row=i, field="categories")
+    if len(set(cats)) != len(cats):
+        raise PosebenchError("category listed twice", file=path, row=i, field="categories")
+    return cats
 
 
 def _check_vocab(value, allowed, path, row, field):
