@@ -1,12 +1,12 @@
-"""baselines: methods and adapters that emit standard prediction files (``docs/baselines.md``).
+"""baselines: the weight-free methods that emit standard prediction files (``docs/baselines.md``).
 
-- :mod:`baselines.adapters.nocs_pkl`: NOCS-lineage results pickles <-> standard CSV
-  (``posebench convert``);
 - :mod:`baselines.registry`: the published methods (``methods.json``): output formats,
   conventions, protocols of their published numbers;
-- :mod:`baselines.run`: the weight-free baselines ``pca-box`` (:mod:`baselines.pca_box`),
-  ``prior-icp`` (:mod:`baselines.prior_icp`) and ``nocs-oracle`` (:mod:`baselines.nocs_oracle`)
-  on Wild6D-layout frames (:mod:`baselines.observation`) (``posebench baseline``).
+- :mod:`baselines.run`: the runnable baselines ``pca-box`` (:mod:`baselines.pca_box`),
+  ``prior-icp`` (:mod:`baselines.prior_icp`) and ``nocs-oracle`` (:mod:`baselines.nocs_oracle`),
+  registered as ``posebench.methods`` entry points and run by :mod:`posebench.runner` on frames
+  read by :mod:`posebench.datasets.frames` (``posebench baseline``).
 
+The NOCS results-pickle converter is a format: :mod:`posebench.formats.nocs_pkl_convert`.
 Nothing is imported here.
 """

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baselines.observation import FrameFailure, backproject, read_nocs
-from baselines.pca_box import BoxEstimate
+from posebench.datasets.frames import FrameFailure, backproject, read_nocs
+from posebench.runner import Estimate
 
 __all__ = ["OracleParams", "nocs_oracle", "align_nocs"]
 
@@ -59,7 +59,7 @@ class OracleParams:
 
 
 def align_nocs(nocs: np.ndarray, points: np.ndarray, rng: np.random.Generator,
-               params: OracleParams = OracleParams()) -> BoxEstimate:
+               params: OracleParams = OracleParams()) -> Estimate:
     """Pose and size from NOCS coordinates and their camera-frame points (steps 3-5).
 
     Args:
@@ -90,15 +90,15 @@ def align_nocs(nocs: np.ndarray, points: np.ndarray, rng: np.random.Generator,
     a = np.abs(src[inl])
     half = a.max(axis=0) if q >= 100 else np.percentile(a, q, axis=0)
     size = np.maximum(2.0 * res.scale * half, 1e-4)
-    return BoxEstimate(R=np.array(res.rotation), t=np.array(res.translation), size=size,
+    return Estimate(R=np.array(res.rotation), t=np.array(res.translation), size=size,
                        score=float(max(inl.mean(), 1e-6)), n_points=int(inl.sum()),
                        info={"scale": float(res.scale), "rmse": float(res.rmse),
                              "ransac_iterations": int(res.n_iterations),
                              "points_used": int(len(points))})
 
 
-def nocs_oracle(obs, rng: np.random.Generator, params: OracleParams = OracleParams()) -> BoxEstimate:
-    """The ``nocs-oracle`` estimate of one :class:`~baselines.observation.Observation`
+def nocs_oracle(obs, rng: np.random.Generator, params: OracleParams = OracleParams()) -> Estimate:
+    """The ``nocs-oracle`` estimate of one :class:`~posebench.datasets.frames.Observation`
     (reads the frame's ``-nocs.png``; :class:`FrameFailure` ``missing_nocs`` if there is none)."""
     nocs_map = read_nocs(obs.ref.path("nocs"))
     if nocs_map.shape[:2] != obs.mask.shape:

@@ -3,7 +3,7 @@
 No learning, no weights: back-project the masked depth, reject outliers, find the up axis, and
 fit the box with per-category rules that know what a camera looking at an object on a table sees.
 
-Pipeline (:func:`pca_box` on an :class:`~baselines.observation.Observation`,
+Pipeline (:func:`pca_box` on an :class:`~posebench.datasets.frames.Observation`,
 :func:`pca_box_points` on bare point clouds):
 
 1. **Points**: the mask's pixels with depth, back-projected (at most ``max_points``, a seeded
@@ -77,13 +77,14 @@ object frame as NOCS (y up, mug handle +x, camera lens +z, laptop display +z).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from baselines.observation import FrameFailure
+from posebench.datasets.frames import FrameFailure
+from posebench.runner import Estimate
 
-__all__ = ["PCABoxParams", "Support", "BoxEstimate", "pca_box", "pca_box_points",
+__all__ = ["PCABoxParams", "Support", "pca_box", "pca_box_points",
            "remove_outliers", "fit_support_plane", "fallback_support", "support_ring",
            "estimate_box", "fit_circle", "fit_circle_ransac", "MAX_EXTENT", "Prepared",
            "prepare_points", "box_from_prepared", "grow_mask_points", "prepare_observation"]
@@ -143,19 +144,6 @@ class Support:
 
     def height(self, points: np.ndarray) -> np.ndarray:
         return points @ self.normal + self.d
-
-
-@dataclass
-class BoxEstimate:
-    """A box estimate: ``R (3, 3)``, ``t (3,)``, ``size (3,)``, ``score``, ``n_points`` used,
-    ``info`` (how it was obtained: support source, handle/lens seen, ...)."""
-
-    R: np.ndarray
-    t: np.ndarray
-    size: np.ndarray
-    score: float
-    n_points: int
-    info: dict = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -222,7 +210,7 @@ def support_ring(obs, params: PCABoxParams = PCABoxParams(), rng=None) -> np.nda
     sel = np.zeros_like(mask)
     sel[R0:R1, C0:C1] = True
     sel &= ~dil
-    from baselines.observation import backproject
+    from posebench.datasets.frames import backproject
 
     P = backproject(obs.depth, obs.K, sel)[0]
     if len(P) > params.ring_max_points:
@@ -636,7 +624,7 @@ def prepare_points(points: np.ndarray, category: str, rng: np.random.Generator, 
 
 def pca_box_points(points: np.ndarray, category: str, rng: np.random.Generator, *,
                    ring: np.ndarray | None = None,
-                   params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
+                   params: PCABoxParams = PCABoxParams()) -> Estimate:
     """:func:`pca_box` on bare points: ``points (N, 3)`` of the object (camera frame) and
     optionally ``ring (M, 3)`` of the surroundings (for the supporting plane).
 
@@ -648,14 +636,14 @@ def pca_box_points(points: np.ndarray, category: str, rng: np.random.Generator, 
 
 
 def box_from_prepared(prep: Prepared, category: str, rng: np.random.Generator,
-                      params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
+                      params: PCABoxParams = PCABoxParams()) -> Estimate:
     """Steps 4-6 of the module docstring on :func:`prepare_points`' output."""
     R, t, size, info = estimate_box(prep.points, category, prep.support, rng, params)
     kept = len(prep.points) / max(prep.n_sampled, 1)
     n0 = prep.n_masked
     score = kept * (1.0 if prep.support.source == "plane" else 0.6) * n0 / (n0 + 200.0)
     info.update({"points_masked": n0, "points_kept": len(prep.points)})
-    return BoxEstimate(R=R, t=t, size=size, score=float(np.clip(score, 1e-6, 1.0)),
+    return Estimate(R=R, t=t, size=size, score=float(np.clip(score, 1e-6, 1.0)),
                        n_points=len(prep.points), info=info)
 
 
@@ -671,7 +659,7 @@ def grow_mask_points(obs, prep: Prepared, params: PCABoxParams = PCABoxParams())
     import cv2
     from scipy.spatial import cKDTree
 
-    from baselines.observation import backproject
+    from posebench.datasets.frames import backproject
 
     if params.grow_rounds <= 0 or len(prep.points) == 0:
         return prep
@@ -711,6 +699,6 @@ def prepare_observation(obs, rng: np.random.Generator,
     return grow_mask_points(obs, prep, params)
 
 
-def pca_box(obs, rng: np.random.Generator, params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
-    """The ``pca-box`` estimate of one :class:`~baselines.observation.Observation`."""
+def pca_box(obs, rng: np.random.Generator, params: PCABoxParams = PCABoxParams()) -> Estimate:
+    """The ``pca-box`` estimate of one :class:`~posebench.datasets.frames.Observation`."""
     return box_from_prepared(prepare_observation(obs, rng, params), obs.category, rng, params)

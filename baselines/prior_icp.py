@@ -57,14 +57,16 @@ from functools import lru_cache
 
 import numpy as np
 
-from baselines.observation import FrameFailure
-from baselines.pca_box import (PCABoxParams, BoxEstimate, box_from_prepared,
-                               prepare_observation, prepare_points)
+from baselines.pca_box import PCABoxParams, box_from_prepared, prepare_observation, prepare_points
+from posebench.categories import Y_SYMMETRIC_CATEGORIES
+from posebench.datasets.frames import FrameFailure
+from posebench.runner import Estimate
 
 __all__ = ["ICPParams", "prior_model", "fit_prior", "fit_prepared", "prior_icp",
            "prior_icp_points", "mask_silhouette"]
 
-_SYMMETRIC = ("bottle", "bowl", "can")
+#: Categories fitted with one yaw start (always symmetric about y, from posebench.categories).
+_SYMMETRIC = Y_SYMMETRIC_CATEGORIES
 
 
 @dataclass(frozen=True)
@@ -233,7 +235,7 @@ def fit_prior(obs_pts: np.ndarray, model: np.ndarray, normals: np.ndarray, ext: 
 def prior_icp_points(points: np.ndarray, category: str, rng: np.random.Generator, *,
                      ring: np.ndarray | None = None, silhouette=None,
                      params: ICPParams = ICPParams(),
-                     box_params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
+                     box_params: PCABoxParams = PCABoxParams()) -> Estimate:
     """:func:`prior_icp` on bare points (``points (N, 3)``, optional ``ring (M, 3)`` and
     ``silhouette``, see :func:`fit_prior`)."""
     prep = prepare_points(points, category, rng, ring=ring, params=box_params)
@@ -243,7 +245,7 @@ def prior_icp_points(points: np.ndarray, category: str, rng: np.random.Generator
 
 def fit_prepared(prep, category: str, rng: np.random.Generator, *, silhouette=None,
                  params: ICPParams = ICPParams(),
-                 box_params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
+                 box_params: PCABoxParams = PCABoxParams()) -> Estimate:
     """Steps 2-5 of the module docstring on :func:`baselines.pca_box.prepare_points`' output."""
     from scipy.spatial import cKDTree
 
@@ -273,13 +275,13 @@ def fit_prepared(prep, category: str, rng: np.random.Generator, *, silhouette=No
     info.update({"start": int(np.argmin(costs)), "starts": k, "cost": best["cost"],
                  "residual": best["residual"], "visible": best["visible"],
                  "outside": best["outside"], "iterations": best["iterations"]})
-    return BoxEstimate(R=best["R"], t=best["t"], size=best["a"] * ext, score=float(score),
+    return Estimate(R=best["R"], t=best["t"], size=best["a"] * ext, score=float(score),
                        n_points=len(P), info=info)
 
 
 def prior_icp(obs, rng: np.random.Generator, params: ICPParams = ICPParams(),
-              box_params: PCABoxParams = PCABoxParams()) -> BoxEstimate:
-    """The ``prior-icp`` estimate of one :class:`~baselines.observation.Observation`."""
+              box_params: PCABoxParams = PCABoxParams()) -> Estimate:
+    """The ``prior-icp`` estimate of one :class:`~posebench.datasets.frames.Observation`."""
     prep = prepare_observation(obs, rng, box_params)
     return fit_prepared(prep, obs.category, rng, silhouette=mask_silhouette(obs), params=params,
                         box_params=box_params)

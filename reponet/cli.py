@@ -9,8 +9,9 @@
                     [--engine onnx|torch] [--categories C ...]
 
 Only ``argparse`` is imported at module level; each command imports its module in ``run``.
-Bad input (a :class:`posebench.errors.PosebenchError`) prints one line ``reponet: error: ...``
-and exits with code 2, no traceback.
+Bad input (a :class:`posebench.errors.PosebenchError`) and argparse usage errors print one line
+``reponet: error: ...`` and exit with code 2, no traceback (the shell is
+:func:`posebench.cli.run_cli`, shared with ``posebench``).
 """
 from __future__ import annotations
 
@@ -174,7 +175,9 @@ def _run_predict(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from posebench.cli import ArgumentParser
+
+    parser = ArgumentParser(
         prog="reponet", description="RePoNet (Fu & Wang, NeurIPS 2022): train, export to ONNX, predict.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_train(sub)
@@ -184,21 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from posebench.errors import PosebenchError
+    from posebench.cli import run_cli
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    try:
-        return int(args.func(args) or 0)
-    except PosebenchError as err:
-        print(f"reponet: error: {err}", file=sys.stderr)
-        return err.exit_code
-    except KeyboardInterrupt:
-        print("reponet: interrupted", file=sys.stderr)
-        return 130
+    return run_cli(build_parser(), argv, "reponet")
 
 
 if __name__ == "__main__":

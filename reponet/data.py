@@ -30,7 +30,7 @@ training folders); ``<cat>/<obj>/<seq>/metadata`` (JSON, ``K`` column-major), ``
 (uint16 mm), ``<frame>-mask.png`` (channel 2 of a colour PNG, as the official code). Labelled roots
 (``posebench synth --preset camera``) also have ``<frame>-nocs.png``,
 ``pkl_annotations/<cat>/<cat>-<obj>-<seq>.pkl`` (read with the restricted unpickler) and
-``obj_models/<cat>/<obj>.obj``. Frame readers are :mod:`baselines.observation`'s.
+``obj_models/<cat>/<obj>.obj``. Frame readers are :mod:`posebench.datasets.frames`'s.
 
 Conventions: OpenCV camera, metres, pixel centres at integer ``(u, v)``; boxes ``[x1, y1, x2, y2]``
 in continuous pixel coordinates of the full image (the image spans ``[-0.5, W - 0.5]``), the crop
@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.observation import FrameFailure, read_depth, read_mask, read_metadata, read_nocs
+from posebench.datasets.frames import FrameFailure, read_depth, read_mask, read_metadata, read_nocs
 from posebench.errors import PosebenchError
 
 __all__ = [

@@ -4,7 +4,7 @@
 Paper, Sec. 3.1 "Inference for 6D pose": "only the NOCS map output of Pose Network is required
 for inference. The object pose can be computed by solving the Umeyama algorithm with the NOCS
 map." Per evaluation frame (every frame ``posebench score`` evaluates, of the categories that
-have a model; :func:`baselines.observation.evaluation_frames`):
+have a model; :func:`posebench.datasets.frames.evaluation_frames`):
 
 1. Read depth, the provided mask, ``K`` and RGB; cut the crop exactly as in training
    (:func:`reponet.data.prepare_frame`: the mask box enlarged 1.2x, ``n_points`` points of the
@@ -25,7 +25,8 @@ have a model; :func:`baselines.observation.evaluation_frames`):
 A frame that cannot be processed (too few points, unreadable files, no RANSAC consensus) gets no
 prediction and is recorded with its reason in ``meta.json`` (``reponet.failures``); it never
 stops the run. Seeds: frame ``f`` uses ``SeedSequence([seed, crc32(f)])`` (as the baselines), so
-results do not depend on which other frames run.
+results do not depend on which other frames run. The per-frame loop, timing, failure records,
+progress and output are :func:`posebench.runner.run_frames`'s, shared with the baselines.
 
 Models (``--checkpoint``): a run folder (``checkpoint.pt``, and ``model.onnx`` if exported
 there), a ``checkpoint.pt``, an exported ``.onnx`` (ONNX engine only; its metadata names the
@@ -42,9 +43,9 @@ from pathlib import Path
 import numpy as np
 
 from posebench.errors import PosebenchError
+from posebench.runner import Estimate, RunReport
 
-__all__ = ["ENGINES", "ModelSpec", "PoseEstimate", "PredictReport", "find_models", "pose_from_nocs",
-           "make_runner", "predict"]
+__all__ = ["ENGINES", "ModelSpec", "find_models", "pose_from_nocs", "make_runner", "predict"]
 
 ENGINES = ("onnx", "torch")
 
@@ -58,17 +59,6 @@ class ModelSpec:
     checkpoint: Path | None = None
     onnx: Path | None = None
     meta: dict = field(default_factory=dict)
-
-
-@dataclass
-class PoseEstimate:
-    """``R (3, 3)``, ``t (3,)`` metres, ``size (3,)`` full extents, ``score``, ``info``."""
-
-    R: np.ndarray
-    t: np.ndarray
-    size: np.ndarray
-    score: float
-    info: dict = field(default_factory=dict)
 
 
 def _spec_of_onnx(p: Path) -> ModelSpec:
@@ -209,7 +199,7 @@ def make_runner(spec: ModelSpec, engine: str, threads: int = 1, tmpdir: Path | N
 
 def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng: np.random.Generator,
                    *, inlier_threshold: float = 0.1, size_from: str = "prior",
-                   max_iterations: int = 1000) -> PoseEstimate:
+                   max_iterations: int = 1000) -> Estimate:
     """Pose and size from predicted NOCS and observed points (steps 3-5 of the module docstring).
 
     Args:
@@ -223,8 +213,8 @@ def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng:
         FrameFailure: ``alignment_failed`` (no consensus), ``bad_output`` (non-finite output).
         ValueError: bad ``size_from``.
     """
-    from baselines.observation import FrameFailure
     from metrics import ransac_umeyama
+    from posebench.datasets.frames import FrameFailure
 
     if size_from not in ("prior", "nocs"):
         raise ValueError(f"size_from must be 'prior' or 'nocs', got {size_from!r}")
@@ -247,7 +237,7 @@ def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng:
     else:
         size = 2.0 * res.scale * np.abs(src[inl]).max(axis=0)
     size = np.maximum(size, 1e-4)
-    return PoseEstimate(R=np.array(res.rotation), t=np.array(res.translation), size=size,
+    return Estimate(R=np.array(res.rotation), t=np.array(res.translation), size=size,
                         score=float(max(inl.mean(), 1e-6)),
                         info={"scale": float(res.scale), "inliers": int(inl.sum()),
                               "rmse": float(res.rmse), "ransac_iterations": int(res.n_iterations)})
@@ -255,42 +245,100 @@ def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng:
 
 # ------------------------------------------------------------------------------------ driver
 
-@dataclass
-class PredictReport:
-    """What :func:`predict` did: out (the CSV), dataset, engine, frames, predictions, failures
-    (``[{"image_id", "reason", "detail"}]``), seconds (wall), method_seconds (sum of the
-    per-image times), network_seconds (sum of the network calls), notes, models (by category)."""
+def _check_args(engine: str, seed, size_from: str, inlier_threshold: float, limit) -> None:
+    if engine not in ENGINES:
+        raise PosebenchError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})", field="engine")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise PosebenchError(f"must be a whole number >= 0, got {seed!r}", field="seed")
+    if size_from not in ("prior", "nocs"):
+        raise PosebenchError(f"must be prior or nocs, got {size_from!r}", field="size-from")
+    if not (0 < inlier_threshold < 1):
+        raise PosebenchError(f"must be in (0, 1), got {inlier_threshold}", field="inlier-threshold")
+    if limit is not None and limit < 1:
+        raise PosebenchError(f"must be >= 1, got {limit}", field="limit")
 
-    out: str
-    dataset: str
-    engine: str
-    frames: int
-    predictions: int
-    failures: list
-    seconds: float
-    method_seconds: float
-    network_seconds: float
-    notes: list
-    models: dict
 
-    def summary(self) -> str:
-        n = max(self.predictions + len(self.failures), 1)
-        fc: dict = {}
-        for f in self.failures:
-            fc[f["reason"]] = fc.get(f["reason"], 0) + 1
-        fails = ", ".join(f"{k}: {v}" for k, v in sorted(fc.items())) or "none"
-        return (f"reponet predict ({self.engine}): {self.predictions} predictions on {self.frames} "
-                f"frames of {self.dataset} in {self.seconds:.1f} s ({self.method_seconds / n * 1000:.0f} ms "
-                f"per image, network {self.network_seconds / n * 1000:.0f} ms); {len(self.failures)} "
-                f"failure(s) ({fails}); wrote {self.out}")
+def _wanted_categories(categories, models: dict) -> list | None:
+    """The requested categories (comma or space separated), each with a model; ``None``: all."""
+    if not categories:
+        return None
+    want = []
+    for c in categories:
+        want += [x.strip().lower() for x in str(c).split(",") if x.strip()]
+    missing = [c for c in want if c not in models]
+    if missing:
+        raise PosebenchError(f"no model for {', '.join(missing)} (models: {', '.join(sorted(models))})",
+                             field="categories")
+    return want
+
+
+def _frames_to_run(all_frames, ds_cats, dataset: str, models: dict, want, notes: list):
+    """``(categories to run, their frames)``; notes the dataset categories without a model."""
+    run_cats = [c for c in ds_cats if c in models and (want is None or c in want)]
+    if want is not None:
+        absent = [c for c in want if c not in ds_cats]
+        if absent:
+            raise PosebenchError(f"{', '.join(absent)} not in this {dataset} test set (it has: "
+                                 f"{', '.join(ds_cats)})", field="categories")
+    if not run_cats:
+        raise PosebenchError(f"none of the models' categories ({', '.join(sorted(models))}) is in this "
+                             f"{dataset} test set (it has: {', '.join(ds_cats)})", field="checkpoint")
+    per_cat = {c: sum(f.category == c for f in all_frames) for c in ds_cats}
+    no_model = [f"{c} ({per_cat[c]} frames)" for c in ds_cats if c not in models and per_cat[c]]
+    if no_model and want is None:
+        notes.append(f"no model for {', '.join(no_model)}: not predicted (their GT counts as missed "
+                     "when scored over every category)")
+    return run_cats, [f for f in all_frames if f.category in run_cats]
+
+
+def _model_record(m: ModelSpec) -> dict:
+    """A model as ``meta.json`` records it."""
+    return {"checkpoint": None if m.checkpoint is None else str(m.checkpoint),
+            "onnx": None if m.onnx is None else str(m.onnx),
+            "mode": m.meta.get("mode"), "epoch": m.meta.get("epoch"),
+            "preset": m.meta["config"].get("name"),
+            "checkpoint_sha256": m.meta.get("checkpoint_sha256")}
+
+
+class _Estimator:
+    """RePoNet on one frame (steps 1-5 of the module docstring), one network per category; sums
+    the time spent in the networks (``network_seconds``)."""
+
+    def __init__(self, runners: dict, specs: dict, inlier_threshold: float, size_from: str):
+        self.runners, self.specs = runners, specs
+        self.inlier_threshold, self.size_from = inlier_threshold, size_from
+        self.network_seconds = 0.0
+
+    @staticmethod
+    def read(ref, cache):
+        """The observation with its RGB image (file reading, not timed)."""
+        from posebench.datasets.frames import load_observation
+        from reponet.data import read_rgb
+
+        obs = load_observation(ref, meta_cache=cache)
+        obs.image = read_rgb(ref.path("rgb"), obs.mask.shape)
+        return obs
+
+    def __call__(self, obs, rng) -> Estimate:
+        from reponet.data import prepare_frame, sample_frame
+
+        spec = self.specs[obs.category]
+        prep = prepare_frame(obs.image, obs.depth, obs.mask, obs.K, spec, rng)
+        s = sample_frame(prep, spec, rng)
+        t1 = time.perf_counter()
+        nocs, shape = self.runners[obs.category](
+            s["rgb"][None], s["points"][None].astype(np.float32), s["choose"][None])
+        self.network_seconds += time.perf_counter() - t1
+        return pose_from_nocs(nocs[0], s["points"], shape[0], rng,
+                              inlier_threshold=self.inlier_threshold, size_from=self.size_from)
 
 
 def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", categories=None,
             seed: int = 0, size_from: str = "prior", inlier_threshold: float = 0.1,
             threads: int = 1, limit: int | None = None, progress: bool = True,
-            overwrite: bool = False) -> PredictReport:
+            overwrite: bool = False) -> RunReport:
     """Run RePoNet on every evaluation frame of the given categories and write standard
-    predictions (``<out>/predictions.csv`` and ``meta.json``).
+    predictions (``<out>/predictions.csv`` and ``meta.json``) with :func:`posebench.runner.run_frames`.
 
     Args:
         checkpoint: ``--checkpoint`` (see the module docstring).
@@ -306,156 +354,68 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
         progress: a progress bar on stderr.
         overwrite: replace an existing ``predictions.csv``.
 
+    Returns:
+        :class:`posebench.runner.RunReport`; ``timings["network"]``: the seconds in the networks,
+        ``details``: ``engine`` and ``models`` (by category, as in ``meta.json``).
+
     Raises:
         PosebenchError: bad arguments, models or dataset, an output in the way, a requested
             category without a model.
     """
-    from tqdm import tqdm
-
-    from baselines.observation import FrameFailure, MetaCache, evaluation_frames, load_observation
-    from baselines.run import frame_rng
     from posebench import __version__
     from posebench.datasets import get_dataset
-    from posebench.formats.predictions import write_predictions
-    from posebench.records import BoxTable
-    from reponet.data import CropSpec, prepare_frame, read_rgb, sample_frame
+    from posebench.datasets.frames import evaluation_frames
+    from posebench.runner import check_output, failure_counts, run_frames
+    from reponet.data import CropSpec
     from reponet.train import config_from_dict
 
-    if engine not in ENGINES:
-        raise PosebenchError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})", field="engine")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise PosebenchError(f"must be a whole number >= 0, got {seed!r}", field="seed")
-    if size_from not in ("prior", "nocs"):
-        raise PosebenchError(f"must be prior or nocs, got {size_from!r}", field="size-from")
-    if not (0 < inlier_threshold < 1):
-        raise PosebenchError(f"must be in (0, 1), got {inlier_threshold}", field="inlier-threshold")
-    if limit is not None and limit < 1:
-        raise PosebenchError(f"must be >= 1, got {limit}", field="limit")
+    _check_args(engine, seed, size_from, inlier_threshold, limit)
     t_start = time.perf_counter()
     info = get_dataset(dataset)
     if info.name not in ("wild6d", "synth"):
         raise PosebenchError(f"reponet predict reads RGB-D frames in the Wild6D layout (wild6d, synth); "
                              f"{info.name} frames are not in that layout", field="dataset")
-    out = Path(out)
-    from posebench.formats.predictions import check_output_folder
-
-    csv_path = check_output_folder(out, overwrite=overwrite)
+    check_output(out, overwrite=overwrite)
     models = find_models(checkpoint, engine)
-    if categories:
-        want = []
-        for c in categories:
-            want += [x.strip().lower() for x in str(c).split(",") if x.strip()]
-        missing = [c for c in want if c not in models]
-        if missing:
-            raise PosebenchError(f"no model for {', '.join(missing)} (models: {', '.join(sorted(models))})",
-                                 field="categories")
-    else:
-        want = None
+    want = _wanted_categories(categories, models)
     all_frames, finfo = evaluation_frames(data_root, info.name, None)
-    ds_cats = tuple(finfo["categories"])
-    run_cats = [c for c in ds_cats if c in models and (want is None or c in want)]
-    if want is not None:
-        absent = [c for c in want if c not in ds_cats]
-        if absent:
-            raise PosebenchError(f"{', '.join(absent)} not in this {info.name} test set (it has: "
-                                 f"{', '.join(ds_cats)})", field="categories")
-    if not run_cats:
-        raise PosebenchError(f"none of the models' categories ({', '.join(sorted(models))}) is in this "
-                             f"{info.name} test set (it has: {', '.join(ds_cats)})", field="checkpoint")
-    frames = [f for f in all_frames if f.category in run_cats]
     notes: list = []
-    per_cat = {c: sum(f.category == c for f in all_frames) for c in ds_cats}
-    no_model = [f"{c} ({per_cat[c]} frames)" for c in ds_cats if c not in models and per_cat[c]]
-    if no_model and want is None:
-        notes.append(f"no model for {', '.join(no_model)}: not predicted (their GT counts as missed "
-                     "when scored over every category)")
+    run_cats, frames = _frames_to_run(all_frames, tuple(finfo["categories"]), info.name, models,
+                                      want, notes)
     if limit is not None:
         frames = frames[:limit]
-    rows = {k: [] for k in ("image_id", "category", "R", "t", "size", "score", "time")}
-    failures: list = []
-    cache = MetaCache()
-    method_seconds = network_seconds = 0.0
-    used: dict = {}
-    with tempfile.TemporaryDirectory(prefix="reponet-onnx-") as tmpdir:
-        runners, specs = {}, {}
-        for c in run_cats:
-            runners[c] = make_runner(models[c], engine, threads, Path(tmpdir), notes)
-            specs[c] = CropSpec.from_config(config_from_dict(models[c].meta["config"]))
-            m = models[c]
-            used[c] = {"checkpoint": None if m.checkpoint is None else str(m.checkpoint),
-                       "onnx": None if m.onnx is None else str(m.onnx),
-                       "mode": m.meta.get("mode"), "epoch": m.meta.get("epoch"),
-                       "preset": m.meta["config"].get("name"),
-                       "checkpoint_sha256": m.meta.get("checkpoint_sha256")}
-        bar = tqdm(frames, desc=f"reponet {engine}", unit="frame", disable=not progress, leave=False,
-                   dynamic_ncols=True)
-        for ref in bar:
-            rng = frame_rng(int(seed), ref.image_id)
-            spec = specs[ref.category]
-            try:
-                obs = load_observation(ref, meta_cache=cache)
-                notes_obs = set(obs.notes)
-                rgb = read_rgb(ref.path("rgb"), obs.mask.shape)
-                t0 = time.perf_counter()
-                try:
-                    prep = prepare_frame(rgb, obs.depth, obs.mask, obs.K, spec, rng)
-                    s = sample_frame(prep, spec, rng)
-                    t1 = time.perf_counter()
-                    nocs, shape = runners[ref.category](
-                        s["rgb"][None], s["points"][None].astype(np.float32), s["choose"][None])
-                    network_seconds += time.perf_counter() - t1
-                    est = pose_from_nocs(nocs[0], s["points"], shape[0], rng,
-                                         inlier_threshold=inlier_threshold, size_from=size_from)
-                finally:
-                    dt = time.perf_counter() - t0
-                    method_seconds += dt
-                for n_ in notes_obs:
-                    if n_ not in notes:
-                        notes.append(n_)
-            except FrameFailure as fail:
-                failures.append({"image_id": ref.image_id, "reason": fail.reason, "detail": fail.detail})
-                bar.set_postfix(failures=len(failures), refresh=False)
-                continue
-            except (ValueError, np.linalg.LinAlgError) as exc:  # degenerate geometry, not a crash
-                failures.append({"image_id": ref.image_id, "reason": "numerical_error",
-                                 "detail": " ".join(str(exc).split())[:200]})
-                bar.set_postfix(failures=len(failures), refresh=False)
-                continue
-            rows["image_id"].append(ref.image_id)
-            rows["category"].append(ref.category)
-            rows["R"].append(est.R)
-            rows["t"].append(est.t)
-            rows["size"].append(est.size)
-            rows["score"].append(est.score)
-            rows["time"].append(dt)
-        bar.close()
-    n = len(rows["image_id"])
-    table = BoxTable.from_poses(rows["image_id"], rows["category"], np.array(rows["R"]).reshape(n, 3, 3),
-                                np.array(rows["t"]).reshape(n, 3), np.array(rows["size"]).reshape(n, 3),
-                                score=np.array(rows["score"]), time=np.array(rows["time"]))
-    seconds = time.perf_counter() - t_start
-    fail_counts: dict = {}
-    for f in failures:
-        fail_counts[f["reason"]] = fail_counts.get(f["reason"], 0) + 1
+    used = {c: _model_record(models[c]) for c in run_cats}
     modes = {u["mode"] for u in used.values()}
     method = f"reponet-{modes.pop()}" if len(modes) == 1 else "reponet"
-    meta = {
-        "method": method, "dataset": info.name, "split": info.split,
-        "notes": (f"reponet predict ({engine}): {n} predictions on {len(frames)} evaluation frames of "
-                  f"{', '.join(run_cats)}, {len(failures)} failure(s) (no prediction); pose by RANSAC "
-                  f"Umeyama from the predicted NOCS, size from the "
-                  f"{'deformed prior' if size_from == 'prior' else 'NOCS extents'}"),
-        "reponet": {
-            "engine": engine, "seed": int(seed), "size_from": size_from,
-            "inlier_threshold": float(inlier_threshold), "categories": run_cats, "models": used,
-            "data_root": str(data_root), "frames": len(frames), "predictions": n,
-            "failures": failures, "failure_counts": fail_counts, "notes": notes,
-            "seconds": round(seconds, 3), "method_seconds": round(method_seconds, 3),
-            "network_seconds": round(network_seconds, 3), "threads": int(threads),
-            "posebench_version": __version__,
-        },
-    }
-    write_predictions(out, table, meta=meta)
-    return PredictReport(out=str(csv_path), dataset=info.name, engine=engine, frames=len(frames),
-                         predictions=n, failures=failures, seconds=seconds, method_seconds=method_seconds,
-                         network_seconds=network_seconds, notes=notes, models=used)
+    with tempfile.TemporaryDirectory(prefix="reponet-onnx-") as tmpdir:
+        runners = {c: make_runner(models[c], engine, threads, Path(tmpdir), notes) for c in run_cats}
+        specs = {c: CropSpec.from_config(config_from_dict(models[c].meta["config"])) for c in run_cats}
+        estimator = _Estimator(runners, specs, inlier_threshold, size_from)
+
+        def meta(run) -> dict:
+            return {
+                "method": method, "dataset": info.name, "split": info.split,
+                "notes": (f"reponet predict ({engine}): {run.predictions} predictions on {run.frames} "
+                          f"evaluation frames of {', '.join(run_cats)}, {len(run.failures)} failure(s) "
+                          f"(no prediction); pose by RANSAC Umeyama from the predicted NOCS, size from "
+                          f"the {'deformed prior' if size_from == 'prior' else 'NOCS extents'}"),
+                "reponet": {
+                    "engine": engine, "seed": int(seed), "size_from": size_from,
+                    "inlier_threshold": float(inlier_threshold), "categories": run_cats,
+                    "models": used, "data_root": str(data_root), "frames": run.frames,
+                    "predictions": run.predictions, "failures": run.failures,
+                    "failure_counts": failure_counts(run.failures), "notes": notes + run.notes,
+                    "seconds": round(run.seconds, 3), "method_seconds": round(run.method_seconds, 3),
+                    "network_seconds": round(estimator.network_seconds, 3), "threads": int(threads),
+                    "posebench_version": __version__,
+                },
+            }
+
+        report = run_frames(frames, estimator, out, meta, seed=seed, read=estimator.read,
+                            label=f"reponet {engine}", dataset=info.name, progress=progress,
+                            t_start=t_start)
+    report.label = f"reponet predict ({engine})"
+    report.notes = notes + report.notes
+    report.timings = {"network": estimator.network_seconds}
+    report.details = {"engine": engine, "models": used}
+    return report

@@ -7,11 +7,13 @@ import shutil
 import numpy as np
 import pytest
 
-from baselines.run import frame_rng, make_method, run_baseline
+from baselines.run import make_method
+from posebench.datasets.frames import frame_rng
 from posebench.cli import main
 from posebench.datasets import load_eval_set
 from posebench.errors import PosebenchError
 from posebench.formats.predictions import read_predictions
+from posebench.runner import run_method
 from posebench.scoring import score
 
 
@@ -50,7 +52,7 @@ def _mean(preds, root, protocol):
 
 
 def test_nocs_oracle_zero_noise_scores_100_on_clean_data(clean, tmp_path):
-    rep = run_baseline("nocs-oracle", "synth", clean, tmp_path / "p", progress=False)
+    rep = run_method("nocs-oracle", "synth", clean, tmp_path / "p", progress=False)
     assert rep.predictions == rep.frames == 12 and not rep.failures
     m = _mean(tmp_path / "p", clean, "exact")
     assert min(m.values()) >= 99.0, m
@@ -59,10 +61,10 @@ def test_nocs_oracle_zero_noise_scores_100_on_clean_data(clean, tmp_path):
 
 
 def test_nocs_oracle_on_wild_data_and_noise_hurts(wild, tmp_path):
-    run_baseline("nocs-oracle", "synth", wild, tmp_path / "a", progress=False)
+    run_method("nocs-oracle", "synth", wild, tmp_path / "a", progress=False)
     zero = _mean(tmp_path / "a", wild, "exact")
     assert zero["iou50"] >= 90 and zero["5deg5cm"] >= 90 and zero["10deg10cm"] >= 95, zero
-    run_baseline("nocs-oracle", "synth", wild, tmp_path / "b", progress=False,
+    run_method("nocs-oracle", "synth", wild, tmp_path / "b", progress=False,
                  options={"noise": 0.03, "outliers": 0.3})
     noisy = _mean(tmp_path / "b", wild, "exact")
     assert noisy["iou75"] < zero["iou75"]
@@ -70,7 +72,7 @@ def test_nocs_oracle_on_wild_data_and_noise_hurts(wild, tmp_path):
     b = read_predictions(tmp_path / "b").boxes
     assert np.all(b.score < a.score)  # the inlier ratio drops with outliers
     # hopeless NOCS: every frame fails, the folder is valid and scores 0
-    rep = run_baseline("nocs-oracle", "synth", wild, tmp_path / "c", progress=False,
+    rep = run_method("nocs-oracle", "synth", wild, tmp_path / "c", progress=False,
                        options={"noise": 0.2, "outliers": 0.9})
     assert rep.predictions == 0 and {f["reason"] for f in rep.failures} == {"alignment_failed"}
     assert max(_mean(tmp_path / "c", wild, "exact").values()) == 0.0
@@ -79,7 +81,7 @@ def test_nocs_oracle_on_wild_data_and_noise_hurts(wild, tmp_path):
 @pytest.mark.parametrize("name,floor", [("pca-box", {"iou25": 70, "10deg10cm": 50}),
                                         ("prior-icp", {"iou25": 60, "10deg10cm": 50})])
 def test_geometric_baselines_write_scorable_predictions(wild, tmp_path, name, floor):
-    rep = run_baseline(name, "synth", wild, tmp_path / "p", progress=False,
+    rep = run_method(name, "synth", wild, tmp_path / "p", progress=False,
                        options={"yaw_starts": 4} if name == "prior-icp" else None)
     assert rep.predictions == rep.frames == 10 and not rep.failures
     pf = read_predictions(tmp_path / "p")
@@ -95,7 +97,7 @@ def test_geometric_baselines_write_scorable_predictions(wild, tmp_path, name, fl
 
 def test_failures_are_recorded_not_fatal(wild, tmp_path):
     root = _copy(wild, tmp_path / "data")
-    from baselines.observation import evaluation_frames
+    from posebench.datasets.frames import evaluation_frames
 
     frames, _ = evaluation_frames(root, "synth")
     import cv2
@@ -104,7 +106,7 @@ def test_failures_are_recorded_not_fatal(wild, tmp_path):
     frames[1].path("depth").unlink()
     meta = frames[2].video / "metadata"
     meta.write_text("{broken")
-    rep = run_baseline("pca-box", "synth", root, tmp_path / "p", progress=False)
+    rep = run_method("pca-box", "synth", root, tmp_path / "p", progress=False)
     reasons = {f["image_id"]: f["reason"] for f in rep.failures}
     assert reasons[frames[0].image_id] == "too_few_points"
     assert reasons[frames[1].image_id] == "missing_depth"
@@ -124,7 +126,7 @@ def test_failures_are_recorded_not_fatal(wild, tmp_path):
 
 def test_same_seed_same_predictions_other_seed_other_noise(wild, tmp_path):
     def boxes(name, seed, d, **opt):
-        run_baseline(name, "synth", wild, tmp_path / d, seed=seed, progress=False, options=opt,
+        run_method(name, "synth", wild, tmp_path / d, seed=seed, progress=False, options=opt,
                      overwrite=True)
         b = read_predictions(tmp_path / d).boxes
         return np.concatenate([b.R.reshape(len(b), -1), b.t, b.size, b.score[:, None]], axis=1)
@@ -135,7 +137,7 @@ def test_same_seed_same_predictions_other_seed_other_noise(wild, tmp_path):
     np.testing.assert_array_equal(n1, boxes("nocs-oracle", 1, "c", noise=0.02))
     assert not np.array_equal(n1, boxes("nocs-oracle", 2, "c", noise=0.02))
     # a frame's result does not depend on which other frames run
-    run_baseline("pca-box", "synth", wild, tmp_path / "m", seed=3, categories=["mug"],
+    run_method("pca-box", "synth", wild, tmp_path / "m", seed=3, categories=["mug"],
                  progress=False)
     mug = read_predictions(tmp_path / "m").boxes
     allb = read_predictions(tmp_path / "a").boxes
@@ -149,7 +151,7 @@ def test_oracle_needs_nocs_maps_and_bad_arguments_are_refused(wild, tmp_path):
     for p in root.rglob("*-nocs.png"):
         p.unlink()
     with pytest.raises(PosebenchError, match="synthetic data only"):
-        run_baseline("nocs-oracle", "synth", root, tmp_path / "p", progress=False)
+        run_method("nocs-oracle", "synth", root, tmp_path / "p", progress=False)
     with pytest.raises(PosebenchError, match="unknown baseline"):
         make_method("ransac-box")
     with pytest.raises(PosebenchError, match="do not apply"):
@@ -157,9 +159,9 @@ def test_oracle_needs_nocs_maps_and_bad_arguments_are_refused(wild, tmp_path):
     with pytest.raises(PosebenchError, match=">= 0"):
         make_method("nocs-oracle", {"noise": -1.0})
     with pytest.raises(PosebenchError, match="seed"):
-        run_baseline("pca-box", "synth", wild, tmp_path / "q", seed=-1, progress=False)
+        run_method("pca-box", "synth", wild, tmp_path / "q", seed=-1, progress=False)
     with pytest.raises(PosebenchError, match="Wild6D layout"):
-        run_baseline("pca-box", "real275", wild, tmp_path / "q", progress=False)
+        run_method("pca-box", "real275", wild, tmp_path / "q", progress=False)
 
 
 def test_cli_baseline(wild, tmp_path, capsys):

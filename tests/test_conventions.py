@@ -51,7 +51,7 @@ def test_opencv_camera_x_right_y_down_z_forward():
 
 
 def test_backprojection_inverts_the_renderer_projection():
-    from baselines.observation import backproject
+    from posebench.datasets.frames import backproject
     from posebench.synth.raster import render
 
     K = np.array([[120.0, 0, 31.5], [0, 110.0, 23.5], [0, 0, 1]])
@@ -65,7 +65,7 @@ def test_backprojection_inverts_the_renderer_projection():
 
 
 def test_wild6d_metadata_K_is_flat_column_major(tmp_path):
-    from baselines.observation import read_metadata
+    from posebench.datasets.frames import read_metadata
 
     K = np.array([[600.0, 0, 240], [0, 610.0, 320], [0, 0, 1]])
     (tmp_path / "metadata").write_text(json.dumps({"K": K.T.reshape(-1).tolist(), "w": 480,
@@ -96,7 +96,7 @@ def test_object_frame_y_up_and_mug_handle_along_plus_x():
 def test_nocs_coordinates_are_obj_over_diagonal_plus_half(tmp_path):
     """Across the writer and the readers: depth PNG (mm), metadata K (column-major), annotation
     pickle (R, t, size in metres) and NOCS PNG agree on NOCS = R^T (x_cam - t) / ||size|| + 0.5."""
-    from baselines.observation import backproject, read_depth, read_mask, read_metadata, read_nocs
+    from posebench.datasets.frames import backproject, read_depth, read_mask, read_metadata, read_nocs
     from posebench.formats.safe_pickle import safe_load
     from posebench.synth.generate import generate
 

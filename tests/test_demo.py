@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from posebench.demo import run_demo
+from posebench.cli._demo_impl import run_demo
 from posebench.errors import PosebenchError
 
 pytestmark = pytest.mark.slow

@@ -200,7 +200,7 @@ def test_frame_intrinsics_fixed_or_from_the_video_metadata(tmp_path):
 
 
 def test_adapter_uses_this_writer():
-    import baselines.adapters.nocs_pkl as adapter
+    import posebench.formats.nocs_pkl_convert as adapter
 
     for name in ("results_dict", "dumps_legacy", "legacy_matrices", "project_boxes_2d",
                  "INTRINSICS"):

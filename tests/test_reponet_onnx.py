@@ -99,7 +99,7 @@ def test_onnx_matches_torch_with_a_dynamic_batch(tiny_ckpt, tmp_path):
 
 
 def test_onnx_parity_on_real_crops(tiny_ckpt, testset, tmp_path):
-    from baselines.observation import evaluation_frames, load_observation
+    from posebench.datasets.frames import evaluation_frames, load_observation
     from reponet.data import CropSpec, prepare_frame, read_rgb, sample_frame
 
     export_onnx(tiny_ckpt, tmp_path / "m.onnx")
@@ -157,7 +157,7 @@ def test_export_errors(tiny_ckpt, tmp_path):
 def test_pose_from_ground_truth_nocs_recovers_the_ground_truth(testset):
     """Oracle: GT NOCS at the sampled pixels and the GT model as the 'deformed prior' give back
     the annotated pose and size."""
-    from baselines.observation import evaluation_frames, load_observation, read_nocs
+    from posebench.datasets.frames import evaluation_frames, load_observation, read_nocs
     from metrics import rotation_error_deg
     from posebench.datasets.synth import load_synth
     from posebench.synth.layout import read_obj
@@ -187,7 +187,7 @@ def test_pose_from_ground_truth_nocs_recovers_the_ground_truth(testset):
         est2 = pose_from_nocs(s["nocs"], s["points"], shape, np.random.default_rng(2), size_from="nocs")
         assert (est2.size <= g.size[0] * 1.05).all()
     # garbage NOCS: no consensus is a failure, not a pose
-    from baselines.observation import FrameFailure
+    from posebench.datasets.frames import FrameFailure
 
     rng = np.random.default_rng(5)
     with pytest.raises(FrameFailure) as e:

@@ -290,7 +290,7 @@ def test_layout_errors(synth, tmp_path):
 
 
 def test_prepare_frame_refuses_too_few_points_and_mismatched_shapes():
-    from baselines.observation import FrameFailure
+    from posebench.datasets.frames import FrameFailure
 
     rgb = np.zeros((20, 20, 3), np.uint8)
     depth = np.ones((20, 20))

@@ -1,8 +1,10 @@
-"""``posebench baseline NAME --dataset D --data-root DIR --out PREDS``: run a baseline.
+"""``posebench baseline NAME --dataset D --data-root DIR --out PREDS``: run a method.
 
-Runs one of the weight-free baselines of :mod:`baselines.run` (``pca-box``, ``prior-icp``,
-``nocs-oracle``) on the evaluation frames of a Wild6D-layout test set (``wild6d`` or ``synth``)
-and writes a standard predictions folder that ``posebench score`` reads. Prints a progress bar
+``posebench run NAME ...`` is the same command. Runs a method registered under the entry-point
+group ``posebench.methods`` (:mod:`posebench.runner`: the weight-free baselines ``pca-box``,
+``prior-icp``, ``nocs-oracle`` of :mod:`baselines.run`, and any third-party method) on the
+evaluation frames of a Wild6D-layout test set (``wild6d`` or ``synth``) and writes a standard
+predictions folder that ``posebench score`` reads. Prints a progress bar
 and a one-line summary (predictions, failures by reason, time); failures (frames with too few
 points, missing files) are recorded in ``meta.json``, never fatal. ``docs/baselines.md``.
 """
@@ -13,7 +15,7 @@ import argparse
 
 def register(sub):
     p = sub.add_parser(
-        "baseline", help="run a weight-free baseline (pca-box, prior-icp, nocs-oracle)",
+        "baseline", aliases=["run"], help="run a weight-free baseline (pca-box, prior-icp, nocs-oracle)",
         description="Run a baseline on the evaluation frames of a Wild6D-layout test set "
                     "(RGB-D, intrinsics and the provided masks) and write standard predictions.")
     p.add_argument("name", metavar="NAME", nargs="?", default=None,
@@ -45,11 +47,11 @@ def register(sub):
 
 
 def run(args: argparse.Namespace) -> int:
-    from baselines.run import BASELINES, run_baseline
     from posebench.errors import PosebenchError
+    from posebench.runner import describe_methods, run_method
 
     if args.list:
-        for k, v in BASELINES.items():
+        for k, v in describe_methods().items():
             print(f"{k:12s} {v}")
         return 0
     for flag, val in (("NAME", args.name), ("--dataset", args.dataset),
@@ -76,9 +78,9 @@ def run(args: argparse.Namespace) -> int:
         cats = [c.strip() for arg in args.categories for c in arg.split(",") if c.strip()]
         if not cats:
             raise PosebenchError("no categories given", field="categories")
-    report = run_baseline(key, args.dataset, args.data_root, args.out, seed=args.seed,
-                          categories=cats, options=options, limit=args.limit,
-                          progress=not args.quiet, overwrite=args.force)
+    report = run_method(key, args.dataset, args.data_root, args.out, seed=args.seed,
+                        categories=cats, options=options, limit=args.limit,
+                        progress=not args.quiet, overwrite=args.force)
     for note in report.notes:
         print(f"note: {' '.join(str(note).split())}")
     print(report.summary())

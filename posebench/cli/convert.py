@@ -8,7 +8,7 @@ The direction follows ``SRC`` (or ``--to``):
   the dataset's GT (``--data-root``), in the ``nocs`` (NOCS / Shape-Prior) or ``wild6d``
   (official Wild6D script) layout, prediction matrices ``srt`` or ``rt``.
 
-Details: :mod:`baselines.adapters.nocs_pkl`, ``docs/baselines.md``.
+Details: :mod:`posebench.formats.nocs_pkl_convert`, ``docs/baselines.md``.
 """
 from __future__ import annotations
 
@@ -51,9 +51,9 @@ def register(sub):
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from baselines.adapters.nocs_pkl import csv_to_pickles, pickles_to_csv
     from posebench.datasets import get_dataset, resolve_format
     from posebench.errors import PosebenchError
+    from posebench.formats.nocs_pkl_convert import csv_to_pickles, pickles_to_csv
 
     info = get_dataset(args.dataset)
     src = Path(args.src)

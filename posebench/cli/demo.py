@@ -1,4 +1,4 @@
-"""``posebench demo``: the main job end to end on embedded default data (see posebench.demo)."""
+"""``posebench demo``: the main job end to end on embedded default data (logic: posebench.cli._demo_impl)."""
 from __future__ import annotations
 
 
@@ -22,7 +22,7 @@ def register(sub):
 def run(args) -> int:
     import time
 
-    from posebench.demo import run_demo
+    from posebench.cli._demo_impl import run_demo
 
     t0 = time.perf_counter()
     res = run_demo(args.out, seed=args.seed, videos=args.videos, frames=args.frames,

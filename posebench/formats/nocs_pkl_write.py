@@ -1,7 +1,7 @@
 """Writing NOCS-lineage per-image results pickles that the legacy evaluation scripts load.
 
 The one writer of ``results_*.pkl`` files in the project: :func:`write_results` (used by
-``posebench convert`` through :func:`baselines.adapters.nocs_pkl.csv_to_pickles`, and by the
+``posebench convert`` through :func:`posebench.formats.nocs_pkl_convert.csv_to_pickles`, and by the
 tests' round trips); :func:`results_dict` and :func:`dumps_legacy` are its building blocks.
 Reading is :mod:`posebench.formats.nocs_pkl`; ``docs/baselines.md`` describes the conversion.
 

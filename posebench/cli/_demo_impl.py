@@ -1,4 +1,7 @@
-"""The end-to-end demo: the main job of posebench on embedded default data.
+"""The end-to-end demo (``posebench demo``): the main job of posebench on embedded default data.
+
+It runs methods, so it belongs to the CLI layer (only ``posebench.cli`` imports the method
+packages); the command module :mod:`posebench.cli.demo` imports this one inside ``run``.
 
 1. generate a small ``synth`` wild test split (Wild6D layout, deterministic given the seed);
 2. run the runnable baselines on it (and RePoNet where a trained checkpoint is given);
@@ -58,7 +61,6 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         progress: progress bars on stderr.
         log: where the narration goes.
     """
-    from baselines.run import run_baseline
     from posebench.datasets import load_eval_set
     from posebench.plots import plot_scores
     from posebench.scoring import dumps, evaluate, to_json
@@ -67,6 +69,7 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
 
     from posebench.errors import PosebenchError, make_folder, write_file
     from posebench.protocols import get_protocol
+    from posebench.runner import run_method
     from posebench.synth.generate import check_args
 
     # every argument is checked before anything is deleted or written
@@ -94,8 +97,8 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
     t0 = time.perf_counter()
     log(f"[2/4] running {len(methods)} methods ...")
     for display, name, options in methods:
-        rep = run_baseline(name, "synth", data_root, out / "preds" / display, seed=seed,
-                           options=dict(options), progress=progress)
+        rep = run_method(name, "synth", data_root, out / "preds" / display, seed=seed,
+                         options=dict(options), progress=progress)
         _rename_method(out / "preds" / display / "meta.json", display)
         log(f"      {display}: {_summary(rep)}")
     names = [m[0] for m in methods]

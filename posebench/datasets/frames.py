@@ -1,4 +1,8 @@
-"""One frame's observation in the Wild6D layout: RGB-D, the provided mask, intrinsics, points.
+"""Frame reading for every method: one frame's observation in the Wild6D layout (RGB-D, the
+provided mask, intrinsics, points), the evaluation frames, per-frame seeds and the frame failure.
+
+Every method that predicts from images (the baselines, RePoNet, a third-party method) reads its
+frames here, so all of them see the same pixels, the same frames and the same seeds.
 
 Files read (the layout of the Wild6D ``test_set/`` and of ``posebench synth``)::
 
@@ -17,17 +21,21 @@ is used only where it is ``> 0``. The frame's file name is taken from the test l
 
 Which frames: :func:`evaluation_frames` returns the dataset's evaluation frames, exactly the
 frames ``posebench score`` evaluates (listed in a test list, with an annotation entry; see
-:mod:`posebench.datasets.wild6d`), so baselines run where they are scored and nowhere else.
+:mod:`posebench.datasets.wild6d`), so methods run where they are scored and nowhere else.
+
+Seeds: :func:`frame_rng` gives frame ``f`` the generator ``SeedSequence([seed, crc32(f)])``, so a
+frame's result depends only on the seed and the frame (not on which other frames run).
 
 A problem with one frame's files (missing or unreadable depth, mask or metadata, shapes that do
-not fit) raises :class:`FrameFailure`; the driver records it and goes on. Problems with the
-dataset itself (no test list, unknown category) raise :class:`posebench.errors.PosebenchError`.
+not fit) raises :class:`FrameFailure`; the runner (:mod:`posebench.runner`) records it and goes
+on. Problems with the dataset itself (no test list, unknown category) raise :class:`posebench.errors.PosebenchError`.
 
 Convention: OpenCV camera (x right, y down, z forward), metres, pixel centres at integer
 ``(u, v)`` = (column, row): ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``.
 """
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +46,7 @@ from posebench.errors import PosebenchError
 
 __all__ = ["FrameFailure", "FrameRef", "Observation", "read_metadata", "read_depth",
            "read_mask", "read_nocs", "backproject", "evaluation_frames", "load_observation",
-           "MetaCache"]
+           "MetaCache", "frame_rng"]
 
 
 class FrameFailure(Exception):
@@ -81,7 +89,7 @@ class FrameRef:
 
 @dataclass
 class Observation:
-    """What a baseline sees of one frame.
+    """What a method sees of one frame.
 
     Attributes:
         ref: the :class:`FrameRef`.
@@ -89,6 +97,8 @@ class Observation:
         mask: ``(H, W)`` bool, the provided object mask.
         K: ``(3, 3)`` float64 intrinsics.
         notes: remarks (e.g. depth resized to the mask resolution).
+        image: ``(H, W, 3)`` uint8 RGB when a method's reader loaded it before the timed part
+            (``None`` otherwise; :meth:`rgb` reads it on demand).
     """
 
     ref: FrameRef
@@ -96,6 +106,7 @@ class Observation:
     mask: np.ndarray
     K: np.ndarray
     notes: list = field(default_factory=list)
+    image: np.ndarray | None = None
 
     @property
     def image_id(self) -> str:
@@ -246,6 +257,11 @@ def evaluation_frames(data_root, dataset: str, categories=None) -> tuple[list[Fr
             continue
         frames.append(FrameRef(iid, cat, root / cat / obj / seq, stems.get(iid, frame)))
     return frames, {"categories": cats, "counts": dict(gt.counts), "notes": list(gt.notes)}
+
+
+def frame_rng(seed: int, image_id: str) -> np.random.Generator:
+    """The generator of one frame: ``SeedSequence([seed, crc32(image_id)])``."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), zlib.crc32(image_id.encode())]))
 
 
 class MetaCache:

@@ -1,4 +1,4 @@
-"""posebench convert: NOCS-style results pickles <-> standard CSV (baselines.adapters.nocs_pkl).
+"""posebench convert: NOCS-style results pickles <-> standard CSV (posebench.formats.nocs_pkl_convert).
 
 Fixtures are written here in the exact on-disk formats (a Wild6D test_set/ with annotation
 pickles, a Shape-Prior data/ folder with label pickles, results pickles as NOCS / Shape-Prior /
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from baselines.adapters.nocs_pkl import csv_to_pickles, pickles_to_csv
+from posebench.formats.nocs_pkl_convert import csv_to_pickles, pickles_to_csv
 from posebench.cli import main
 from posebench.datasets import load_eval_set
 from posebench.errors import PosebenchError

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from baselines.observation import (FrameFailure, FrameRef, MetaCache, backproject,
+from posebench.datasets.frames import (FrameFailure, FrameRef, MetaCache, backproject,
                                    evaluation_frames, load_observation, read_mask,
                                    read_metadata, read_nocs)
 from posebench.errors import PosebenchError

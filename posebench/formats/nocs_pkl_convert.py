@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from posebench.errors import PosebenchError
-# the writer and its building blocks (re-exported: this adapter used to hold them)
+# the writer and its building blocks (re-exported: this converter used to hold them)
 from posebench.formats.nocs_pkl_write import (  # noqa: F401
     FLAVOURS,
     INTRINSICS,
