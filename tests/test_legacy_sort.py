@@ -3,8 +3,8 @@
 Three kinds of evidence:
 - golden permutations computed by NumPy 1.23.5 itself (``tests/data/numpy1_argsort_golden.npz``,
   written by ``tests/_legacy_sort_cases.py`` run under NumPy 1.23.5; see that module);
-- a live comparison with a NumPy 1.x interpreter when one is available (``POSEBENCH_NUMPY1_PYTHON``
-  or ``/tmp/np123venv/bin/python``; skipped with the reason otherwise);
+- a live comparison with a NumPy 1.x interpreter when one is named by the environment variable
+  ``POSEBENCH_NUMPY1_PYTHON`` (skipped with the reason otherwise);
 - properties that hold for any sort (a permutation that sorts) and a brute-force reference of
   the small-partition rule (stable insertion sort up to 16 elements).
 """
@@ -24,8 +24,7 @@ from hypothesis import strategies as st
 import metrics
 from metrics.legacy_sort import _introsort, _ranks, argsort_numpy1, argsort_numpy1_desc
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _legacy_sort_cases as cases  # noqa: E402
+import _legacy_sort_cases as cases  # tests/_legacy_sort_cases.py (tests/ is on sys.path)
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "numpy1_argsort_golden.npz"
 
@@ -143,7 +142,7 @@ def test_rejects_2d():
 
 
 def _numpy1_python():
-    cands = [os.environ.get("POSEBENCH_NUMPY1_PYTHON"), "/tmp/np123venv/bin/python"]
+    cands = [os.environ.get("POSEBENCH_NUMPY1_PYTHON")]
     for c in cands:
         if not c or not Path(c).exists():
             continue
