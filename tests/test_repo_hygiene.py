@@ -1,8 +1,8 @@
 """The repository stands alone: no machine paths and no tracker numbers in code or docs.
 
 Readers of the repository have neither the development machine's folders nor its issue tracker,
-so tracked text files must not cite an absolute machine path (a home, work or mount folder, the
-folder of shared files next to the checkout) or a tracker number ("issue" followed by a number).
+so tracked text files must not cite an absolute machine path (a home, work, mount or temporary
+folder, the folder of shared files next to the checkout) or a tracker number ("issue" followed by a number).
 A specification is cited by its repo page instead (e.g. ``docs/protocols.md``, section *Legacy
 protocols: specification*).
 
@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 # Absolute folders of a development machine, and the shared-files folder beside the checkout.
 _MACHINE = [
     "/" + "work/", "/" + "home/", "/" + "Users/", "/" + "root/", "/" + "mnt/", "/" + "srv/",
-    "/" + "tmp/posebench-coord", ".." + "/shared", "shared" + "/specs/", "shared" + "/paper/",
+    "/" + "tmp/", ".." + "/shared", "shared" + "/specs/", "shared" + "/paper/",
 ]
 MACHINE_PATH = re.compile(r"(?<![\w.])(?:" + "|".join(re.escape(p) for p in _MACHINE) + ")")
 # the word for a tracker item, singular or plural, then an optional "#" and a number
@@ -82,7 +82,8 @@ def _text(path: Path) -> str | None:
     ("the " + "iss" + "ues 2-8", ["tracker number"]),
     ("docs/protocols.md, section Legacy protocols", []),
     ("an issue with ids", []),
-    ("output into /tmp/report", []),
+    ("a python in " + "/" + "tmp/venv/bin", ["machine path"]),
+    ("output into report/test_set", []),
     ("REPO.parent / 'shared' / 'paper'", []),
     ("relative path tests/data/work/x", []),
 ])
@@ -95,7 +96,7 @@ def test_tracked_text_files_cite_no_machine_path_and_no_tracker_number():
     assert any(p.name == "test_repo_hygiene.py" for p in files), "file listing is empty or wrong"
     bad = []
     for path in files:
-        text = _text(path)
+        text = None if path.name == ".gitignore" else _text(path)  # patterns, not paths
         if text is None:
             continue
         bad += [f"{path.relative_to(REPO)}:{no}: {kind} {hit!r}"
