@@ -349,7 +349,7 @@ def _recon_scores(s: ScoreFile) -> ScoreFile:
                                  field=f"shape.metrics.{cat}.{RECON_METRIC}")
         vals[str(cat)] = None if v is None else float(v)
     metrics = {c: {} for c in vals if c != "mean"}
-    metrics["mean"] = vals
+    metrics["mean"] = {c: vals.get(c) for c in LAYOUTS["reponet-recon"].columns} | vals
     return dataclasses.replace(s, metrics=metrics)
 
 

@@ -143,3 +143,30 @@ def test_gate_matches_equal_the_engine_gate(protocol, seed):
     assert len(pi) > 10
     lay = pairs.layout
     assert np.all(lay.pred_group[pi] == lay.gt_group[gi])
+
+
+@pytest.mark.slow
+def test_cli_score_shape_and_table(synth, tmp_path, capsys):
+    from posebench.cli import main
+
+    _gt_as_predictions(synth, tmp_path / "dense", dense_gt)
+    out = tmp_path / "s.json"
+    code = main(["score", str(tmp_path / "dense"), "--dataset", "synth", "--data-root",
+                 str(synth), "--protocol", "nocs-fixed", "--shape", "--shape-samples", "3000",
+                 "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0 and "Shape metrics, pairs matched at IoU 0.1 (nocs-fixed)" in text
+    rep = json.loads(out.read_text())
+    assert rep["shape"]["protocol"] == "nocs-fixed" and rep["shape"]["gt_samples"] == 3000
+    assert rep["shape"]["metrics"]["mean"]["fscore_1cm"] == 100.0
+    code = main(["table", str(out), "--layout", "reponet-recon"])
+    tab = capsys.readouterr().out
+    assert code == 0 and "| Method | Source | bottle |" in tab and "Protocol: nocs-fixed" in tab
+    # a broken shape file: one line naming the CSV row and the field, exit 2
+    bad = next((tmp_path / "dense" / "shapes").glob("mug-*.npy"))
+    np.save(bad, np.full((4, 3), np.nan))
+    code = main(["score", str(tmp_path / "dense"), "--dataset", "synth", "--data-root",
+                 str(synth), "--shape", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert "predictions.csv, row" in err[0] and "field 'shape'" in err[0] and "NaN" in err[0]
