@@ -204,9 +204,6 @@ def _load_gt(info: DatasetInfo, data_root, problems):
 
 
 def _load(dataset, preds, *, data_root, fmt, problems, require_gt) -> EvalSet:
-    from posebench.datasets.common import group_order
-    from posebench.formats.predictions import read_meta
-
     info = get_dataset(dataset)
     name = info.name
     f = resolve_format(name, preds, fmt, data_root)
@@ -216,82 +213,9 @@ def _load(dataset, preds, *, data_root, fmt, problems, require_gt) -> EvalSet:
                  "data_root": None if data_root is None else str(data_root),
                  "files": [], "skipped": [], "notes": notes}
     counts: dict = {}
-
-    if f == "nocs-pkl":
-        from posebench.formats.nocs_pkl import read_results
-
-        meta = {}
-        if p.is_dir() and (p / "meta.json").is_file():
-            meta = read_meta(p / "meta.json", dataset=name, problems=problems)
-        if data_root is not None:
-            notes.append("--data-root is not used with --format nocs-pkl: the results pickles "
-                         "carry their own ground truth")
-        res = read_results(p, dataset=name, categories=info.categories, problems=problems)
-        frames, gt, pred = res.frames, res.gt, res.pred
-        counts.update(res.counts)
-        counts["pred_ignored_not_eval_frame"] = 0
-        counts["pred_ignored_unknown_frame"] = 0
-        notes.extend(res.notes)
-        load_info["files"], load_info["skipped"] = res.files, res.skipped
-        categories = info.categories
-        if name == "synth":
-            present = set(gt.category)
-            categories = tuple(c for c in NOCS_CATEGORIES if c in present) or NOCS_CATEGORIES
-    else:
-        from posebench.formats.predictions import read_predictions
-
-        gtset = None
-        if data_root is None:
-            if require_gt:
-                raise PosebenchError(
-                    f"--data-root is required for {name} with CSV predictions: it must be "
-                    f"{info.data_root}" + (" (or pass --format nocs-pkl with per-image results "
-                                           "pickles)" if name in ("real275", "camera25") else ""))
-            notes.append("no --data-root: ground truth not read; predictions were checked on "
-                         "their own (image ids are not matched to evaluation frames)")
-        else:
-            gtset = _load_gt(info, data_root, problems)
-            counts.update(gtset.counts)
-            notes.extend(gtset.notes)
-            load_info.update({k: v for k, v in gtset.info.items()})
-        pf = read_predictions(p, dataset=name, categories=info.categories,
-                              image_id=partial(canonical_image_id, name), problems=problems)
-        meta = pf.meta
-        counts.update(pf.counts)
-        notes.extend(pf.notes)
-        load_info["files"], load_info["skipped"] = pf.files, pf.skipped
-        boxes = pf.boxes
-        if gtset is None:
-            categories = info.categories
-            frames, gt = [], _empty_gt()
-            pred = boxes
-            counts.update({"frames": 0, "gt_objects": 0})
-        else:
-            categories = tuple(gtset.categories)
-            frames, gt = gtset.frames, gtset.gt
-            fset = set(frames)
-            ids = boxes.image_id
-            in_eval = np.fromiter((x in fset for x in ids), dtype=bool, count=len(ids))
-            in_known = np.fromiter((x in gtset.known_frames for x in ids), dtype=bool,
-                                   count=len(ids)) & ~in_eval
-            unknown = ~in_eval & ~in_known
-            cat_ok = np.isin(boxes.category, np.array(categories, dtype=object))
-            counts["pred_ignored_not_eval_frame"] = int(in_known.sum())
-            counts["pred_ignored_unknown_frame"] = int(unknown.sum())
-            counts["pred_ignored_category"] = int((in_eval & ~cat_ok).sum())
-            if unknown.any():
-                ex = sorted(set(ids[unknown]))
-                notes.append(f"{int(unknown.sum())} prediction(s) on {len(ex)} image id(s) that "
-                             f"the {name} ground truth does not list, ignored: "
-                             + ", ".join(ex[:3]) + (" ..." if len(ex) > 3 else ""))
-            if in_known.any():
-                notes.append(f"{int(in_known.sum())} prediction(s) on listed frames that are not "
-                             "evaluation frames (no annotation), ignored")
-            if (in_eval & ~cat_ok).any():
-                notes.append(f"{int((in_eval & ~cat_ok).sum())} prediction(s) of categories not "
-                             f"evaluated on this dataset ({', '.join(categories)}), ignored")
-            pred = boxes.take(np.flatnonzero(in_eval & cat_ok))
-            pred = pred.take(group_order(pred.image_id, frames))
+    read = _load_nocs_pkl if f == "nocs-pkl" else _load_csv
+    frames, gt, pred, meta, categories = read(info, p, data_root, problems, require_gt,
+                                              counts, notes, load_info)
 
     if isinstance(meta.get("split"), str) and meta["split"].strip().lower() != info.split:
         notes.append(f"meta.json says split '{meta['split']}'; posebench evaluates the "
@@ -303,6 +227,99 @@ def _load(dataset, preds, *, data_root, fmt, problems, require_gt) -> EvalSet:
         counts["problems"] = len(problems)
     return EvalSet(dataset=name, categories=tuple(categories), frames=list(frames), gt=gt,
                    pred=pred, counts=counts, meta=meta, info=load_info)
+
+
+def _load_nocs_pkl(info: DatasetInfo, p: Path, data_root, problems, require_gt, counts: dict,
+                   notes: list, load_info: dict):
+    """Results pickles (GT and predictions together): ``(frames, gt, pred, meta,
+    categories)``; fills ``counts``, ``notes`` and ``load_info``."""
+    from posebench.formats.nocs_pkl import read_results
+    from posebench.formats.predictions import read_meta
+
+    name = info.name
+    meta = {}
+    if p.is_dir() and (p / "meta.json").is_file():
+        meta = read_meta(p / "meta.json", dataset=name, problems=problems)
+    if data_root is not None:
+        notes.append("--data-root is not used with --format nocs-pkl: the results pickles "
+                     "carry their own ground truth")
+    res = read_results(p, dataset=name, categories=info.categories, problems=problems)
+    counts.update(res.counts)
+    counts["pred_ignored_not_eval_frame"] = 0
+    counts["pred_ignored_unknown_frame"] = 0
+    notes.extend(res.notes)
+    load_info["files"], load_info["skipped"] = res.files, res.skipped
+    categories = info.categories
+    if name == "synth":
+        present = set(res.gt.category)
+        categories = tuple(c for c in NOCS_CATEGORIES if c in present) or NOCS_CATEGORIES
+    return res.frames, res.gt, res.pred, meta, categories
+
+
+def _load_csv(info: DatasetInfo, p: Path, data_root, problems, require_gt, counts: dict,
+              notes: list, load_info: dict):
+    """CSV predictions and the dataset's own GT (when ``data_root`` is given):
+    ``(frames, gt, pred, meta, categories)``; fills ``counts``, ``notes`` and ``load_info``."""
+    from posebench.formats.predictions import read_predictions
+
+    name = info.name
+    gtset = None
+    if data_root is None:
+        if require_gt:
+            raise PosebenchError(
+                f"--data-root is required for {name} with CSV predictions: it must be "
+                f"{info.data_root}" + (" (or pass --format nocs-pkl with per-image results "
+                                       "pickles)" if name in ("real275", "camera25") else ""))
+        notes.append("no --data-root: ground truth not read; predictions were checked on "
+                     "their own (image ids are not matched to evaluation frames)")
+    else:
+        gtset = _load_gt(info, data_root, problems)
+        counts.update(gtset.counts)
+        notes.extend(gtset.notes)
+        load_info.update({k: v for k, v in gtset.info.items()})
+    pf = read_predictions(p, dataset=name, categories=info.categories,
+                          image_id=partial(canonical_image_id, name), problems=problems)
+    counts.update(pf.counts)
+    notes.extend(pf.notes)
+    load_info["files"], load_info["skipped"] = pf.files, pf.skipped
+    if gtset is None:
+        counts.update({"frames": 0, "gt_objects": 0})
+        return [], _empty_gt(), pf.boxes, pf.meta, info.categories
+    categories = tuple(gtset.categories)
+    pred = _evaluated_predictions(pf.boxes, gtset, categories, name, counts, notes)
+    return gtset.frames, gtset.gt, pred, pf.meta, categories
+
+
+def _evaluated_predictions(boxes, gtset, categories: tuple, name: str, counts: dict,
+                           notes: list):
+    """The predictions on evaluation frames and of evaluated categories, in frame order; the
+    others are counted and noted (never silently dropped)."""
+    from posebench.datasets.common import group_order
+
+    frames = gtset.frames
+    fset = set(frames)
+    ids = boxes.image_id
+    in_eval = np.fromiter((x in fset for x in ids), dtype=bool, count=len(ids))
+    in_known = np.fromiter((x in gtset.known_frames for x in ids), dtype=bool,
+                           count=len(ids)) & ~in_eval
+    unknown = ~in_eval & ~in_known
+    cat_ok = np.isin(boxes.category, np.array(categories, dtype=object))
+    counts["pred_ignored_not_eval_frame"] = int(in_known.sum())
+    counts["pred_ignored_unknown_frame"] = int(unknown.sum())
+    counts["pred_ignored_category"] = int((in_eval & ~cat_ok).sum())
+    if unknown.any():
+        ex = sorted(set(ids[unknown]))
+        notes.append(f"{int(unknown.sum())} prediction(s) on {len(ex)} image id(s) that "
+                     f"the {name} ground truth does not list, ignored: "
+                     + ", ".join(ex[:3]) + (" ..." if len(ex) > 3 else ""))
+    if in_known.any():
+        notes.append(f"{int(in_known.sum())} prediction(s) on listed frames that are not "
+                     "evaluation frames (no annotation), ignored")
+    if (in_eval & ~cat_ok).any():
+        notes.append(f"{int((in_eval & ~cat_ok).sum())} prediction(s) of categories not "
+                     f"evaluated on this dataset ({', '.join(categories)}), ignored")
+    pred = boxes.take(np.flatnonzero(in_eval & cat_ok))
+    return pred.take(group_order(pred.image_id, frames))
 
 
 def _empty_gt():
