@@ -2,9 +2,9 @@
 
 Readers of the repository have neither the development machine's folders nor its issue tracker,
 so tracked text files must not cite an absolute machine path (a home, work, mount or temporary
-folder, the folder of shared files next to the checkout) or a tracker number ("issue" followed by a number).
-A specification is cited by its repo page instead (e.g. ``docs/protocols.md``, section *Legacy
-protocols: specification*).
+folder, the folder of shared files next to the checkout) or a tracker number (the word for a
+tracker item followed by a number). A specification is cited by its repo page instead (e.g.
+``docs/protocols.md``, section *Legacy protocols: specification*).
 
 The patterns below are assembled from pieces so that this file does not match itself.
 """
