@@ -47,8 +47,9 @@ p { margin: .4rem 0 .8rem; max-width: 62rem; }
 table { border-collapse: collapse; width: 100%; font-variant-numeric: tabular-nums; }
 caption { text-align: left; padding: .6rem .8rem; color: var(--muted); caption-side: top;
   font-size: .92rem; }
-th, td { padding: .45rem .7rem; border-bottom: 1px solid var(--line); vertical-align: top; }
-thead th { background: var(--panel); font-weight: 600; white-space: nowrap; position: sticky;
+th, td { padding: .45rem .55rem; border-bottom: 1px solid var(--line); vertical-align: top; }
+thead th { background: var(--panel); font-weight: 600; white-space: nowrap; text-align: left;
+  position: sticky;
   top: 0; z-index: 1; }
 tbody tr:nth-child(even) { background: var(--stripe); }
 tbody tr:hover { background: var(--accent-bg); }
@@ -56,7 +57,7 @@ tbody tr:last-child th, tbody tr:last-child td { border-bottom: 0; }
 td.num, th.num { text-align: right; }
 tbody th { text-align: left; font-weight: 600; min-width: 8rem; max-width: 22rem;
   overflow-wrap: break-word; }
-th button { all: unset; cursor: pointer; display: inline-flex; align-items: center; gap: .25rem;
+th button { all: unset; cursor: pointer; display: inline-flex; align-items: center; gap: .15rem;
   border-radius: 4px; padding: 0 .1rem; }
 th button:focus-visible { outline: 3px solid var(--focus); }
 th button::after { content: "\\2195"; color: var(--muted); font-size: .8em; opacity: .55; }
@@ -70,6 +71,7 @@ td strong { color: var(--best); }
 .badge.scored { color: var(--accent); background: var(--accent-bg); }
 .badge.paper { color: var(--paper); background: var(--paper-bg); }
 .src { font-size: .85rem; color: var(--muted); white-space: nowrap; }
+tbody th a.short { white-space: nowrap; }
 .note { display: block; font-weight: 400; font-size: .8rem; color: var(--muted); }
 .status { position: absolute; width: 1px; height: 1px; overflow: hidden; clip: rect(0 0 0 0); }
 .legend-text { font-size: .9rem; color: var(--muted); }

@@ -162,7 +162,7 @@ class Page:
     def protocol_text(self) -> str:
         """``exact v1`` (scored rows), or the name alone for published-only pages."""
         if not self.versions:
-            return self.protocol
+            return self.protocol + " (as published)"
         return self.protocol + " " + ", ".join(f"v{v}" for v in self.versions)
 
     @property

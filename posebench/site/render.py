@@ -97,12 +97,13 @@ def _head_cell(label: str, help_text: str, *, key: str, first: str = "descending
             f'{esc(label)}</button></th>')
 
 
-def _source_cell(e: Entry) -> str:
+def _source_cell(e: Entry, show_version: bool = False) -> str:
     if e.source == "paper":
         return (f'<td data-sort="paper {esc(e.source_text)}"><span class="badge paper">paper'
                 f'</span><span class="src">{esc(e.source_text)}</span></td>')
-    return (f'<td data-sort="scored"><span class="badge scored">scored</span>'
-            f'<span class="src">{esc(e.source_text[len("scored"):].strip())}</span></td>')
+    extra = f'<span class="src">{esc(e.source_text[len("scored"):].strip())}</span>' \
+        if show_version else ""
+    return f'<td data-sort="scored"><span class="badge scored">scored</span>{extra}</td>'
 
 
 # --------------------------------------------------------------------------------------------
@@ -123,8 +124,9 @@ def table_page(page: Page, version: str) -> str:
     rows = []
     for e in page.entries:
         notes = "".join(f'<span class="note">{esc(n)}</span>' for n in e.notes)
-        cells = [f'<th scope="row" data-sort="{esc(e.method)}"><a href="{esc(e.href)}">'
-                 f'{esc(e.method)}</a>{notes}</th>', _source_cell(e)]
+        short = ' class="short"' if len(e.method) <= 24 else ""
+        cells = [f'<th scope="row" data-sort="{esc(e.method)}"><a href="{esc(e.href)}"{short}>'
+                 f'{esc(e.method)}</a>{notes}</th>', _source_cell(e, len(page.versions) > 1)]
         cells += [_value_cell(e.values.get(c.key), c) for c in cols]
         rows.append(f'<tr data-index="{e.index}" data-source="{esc(e.source)}">'
                     + "".join(cells) + "</tr>")
@@ -137,10 +139,11 @@ def table_page(page: Page, version: str) -> str:
     if n_paper:
         what.append(f"{n_paper} published row{'s' if n_paper != 1 else ''} as printed")
     sort_label = next((c.label for c in cols if c.key == page.sort_key), page.sort_key)
-    caption = (f"AP (%) over the mean of categories, sorted by {esc(sort_label)}. "
-               "Best per column in bold; square brackets: confidence interval; "
-               f"{MISSING}: not available. Use the column headers to sort.")
     has_ci = any(v is not None and v.ci for e in page.entries for v in e.values.values())
+    caption = (f"AP (%) over the mean of categories, sorted by {esc(sort_label)}. "
+               "Best per column in bold; " +
+               ("square brackets: confidence interval; " if has_ci else "") +
+               f"{MISSING}: not available. Use the column headers to sort.")
     has_time = any(c.key == "time" for c in cols)
     extra = []
     if not has_ci and n_scored:
