@@ -14,6 +14,8 @@ import os
 import re
 import shutil
 import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -102,3 +104,51 @@ def test_tracked_text_files_cite_no_machine_path_and_no_tracker_number():
         bad += [f"{path.relative_to(REPO)}:{no}: {kind} {hit!r}"
                 for no, kind, hit in violations(text)]
     assert not bad, "cite repo paths and describe tracker items in words:\n" + "\n".join(bad)
+
+
+# ---- benchmarks and tests import without path patches --------------------------------------
+
+_PATH_PATCH = re.compile(r"\bsys\.path\s*(?:\.\s*(?:insert|append|extend)\s*\(|\[|\+?=)")
+
+
+@pytest.mark.parametrize("text, hit", [
+    ("sys." + "path.insert(0, str(ROOT))", True),
+    ("sys." + "path.append('x')", True),
+    ("sys." + "path[:0] = ['x']", True),
+    ("print(sys.argv)", False),
+])
+def test_path_patch_pattern(text, hit):
+    assert bool(_PATH_PATCH.search(text)) == hit
+
+
+def test_no_sys_path_patches_in_tests_and_benchmarks():
+    bad = []
+    for path in tracked_files():
+        rel = path.relative_to(REPO)
+        if rel.parts[0] not in ("tests", "benchmarks") or path.suffix != ".py" or \
+                path.name == Path(__file__).name:
+            continue
+        text = _text(path) or ""
+        bad += [f"{rel}:{no}" for no, line in enumerate(text.splitlines(), 1)
+                if _PATH_PATCH.search(line)]
+    assert not bad, "import shared code from posebench.testing or run as a module:\n" + "\n".join(bad)
+
+
+def test_benchmarks_import_as_modules_without_torch():
+    """``python -m benchmarks.bench_x`` from the repository root finds the workloads and the
+    tests' references without path patches, and the non-torch benchmarks never import torch."""
+    code = textwrap.dedent("""
+        import sys
+        class _Block:
+            def find_spec(self, name, path=None, target=None):
+                if name == "torch" or name.startswith("torch."):
+                    raise ImportError("torch is blocked")
+        sys.meta_path.insert(0, _Block())
+        import benchmarks.bench_iou, benchmarks.bench_alignment, benchmarks.bench_score
+        import benchmarks.bench_predictions_io, benchmarks.bench_raster
+        import posebench.testing.workloads
+        print("ok")
+    """)
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
