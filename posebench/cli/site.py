@@ -37,13 +37,13 @@ def run(args) -> int:
     from posebench.leaderboard import BOARDS_DIR
     from posebench.site.build import build_site
 
+    if not 0 <= args.decimals <= 6:
+        raise PosebenchError("--decimals must be between 0 and 6")
     boards = args.boards
     if boards is None and Path(BOARDS_DIR).is_dir():
         boards = BOARDS_DIR
     elif boards is None:
         print(f"note: no {BOARDS_DIR} folder here; building from published numbers only")
-    if not 0 <= args.decimals <= 6:
-        raise PosebenchError("--decimals must be between 0 and 6")
     build_site(args.out, boards_dir=boards, score_dirs=args.scores, published=args.published,
                force=args.force, decimals=args.decimals)
     return 0
