@@ -10,8 +10,8 @@ def register(sub):
                     "a page per method and an index. Score files next to the boards (or under "
                     "--scores) give the method pages their curves, intervals and meta fields.")
     p.add_argument("--boards", default=None, metavar="DIR",
-                   help="folder of leaderboards (*.json); default results/leaderboards when it "
-                        "exists")
+                   help="folder of leaderboards (*.json); default: $POSEBENCH_BOARDS_DIR, else "
+                        "results/leaderboards of the checkout, when it exists")
     p.add_argument("--scores", action="append", default=[], metavar="DIR",
                    help="also search this folder (recursively) for the score files behind the "
                         "entries; repeatable (the boards folder is always searched)")
@@ -31,19 +31,19 @@ def register(sub):
 
 
 def run(args) -> int:
-    from pathlib import Path
-
     from posebench.errors import PosebenchError
-    from posebench.leaderboard import BOARDS_DIR
+    from posebench.paths import boards_dir
     from posebench.site.build import build_site
 
     if not 0 <= args.decimals <= 6:
         raise PosebenchError("--decimals must be between 0 and 6")
     boards = args.boards
-    if boards is None and Path(BOARDS_DIR).is_dir():
-        boards = BOARDS_DIR
-    elif boards is None:
-        print(f"note: no {BOARDS_DIR} folder here; building from published numbers only")
+    if boards is None:
+        default = boards_dir()
+        if default.is_dir():
+            boards = default
+        else:
+            print(f"note: no {default} folder; building from published numbers only")
     build_site(args.out, boards_dir=boards, score_dirs=args.scores, published=args.published,
                force=args.force, decimals=args.decimals)
     return 0
