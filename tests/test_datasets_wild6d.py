@@ -94,7 +94,8 @@ def standard_test_set(root: Path, seed=0):
                    "test_list_duplicates": 1, "annotation_files_missing": 1,
                    "frames_no_annotation_file": 2, "frames_past_annotation_end": 2, "frames": 15,
                    "frames_empty_gt": 2, "gt_objects": 13, "annotation_name_mismatch": 0,
-                   "annotated_frames_not_listed": 10, "gt_objects_invalid": 0},
+                   "annotated_frames_not_listed": 10, "gt_objects_invalid": 0,
+                   "frames_rejected_annotation": 0},
     }
     return gt_by_id, expected
 

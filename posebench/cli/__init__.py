@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "convert": "posebench.cli.convert",
     "baseline": "posebench.cli.baseline",
     "site": "posebench.cli.site",
+    "annotate": "posebench.cli.annotate",
 }
 
 

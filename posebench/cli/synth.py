@@ -31,6 +31,9 @@ def register(sub):
     p.add_argument("--categories", nargs="+", default=None, metavar="CAT",
                    help="categories (space or comma separated; default: camera all six NOCS "
                         "categories, wild the five Wild6D ones)")
+    p.add_argument("--keyframes-every", type=int, default=None, metavar="N",
+                   help="also write each video's keyframe file for posebench annotate (GT poses "
+                        "of frames 0, N, 2N, ...) to <split root>/keyframes/<cat>/<cat>-<obj>-<seq>.json")
     p.add_argument("--force", action="store_true",
                    help="replace this split if OUT already holds it")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -63,8 +66,11 @@ def run(args) -> int:
     from posebench.synth.generate import generate
 
     rep = generate(args.out, args.preset, args.split, args.videos, args.frames, args.seed, cats,
-                   force=args.force, progress=not args.quiet)
+                   force=args.force, progress=not args.quiet,
+                   keyframes_every=args.keyframes_every)
     print(rep.summary())
+    if args.keyframes_every is not None:
+        print(f"keyframes (every {args.keyframes_every} frames): {rep.root}/keyframes/")
     if rep.split == "test":
         print(f"score predictions with: posebench score PREDS --dataset synth --data-root {rep.root}")
     return 0

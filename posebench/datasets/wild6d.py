@@ -24,7 +24,10 @@ Evaluation frames (the rule, exactly):
     (``frames_no_annotation_file``, ``frames_past_annotation_end``) and predictions on them are
     ignored and counted. An entry that is ``None`` or ``{}`` gives an evaluation frame with empty
     GT (``frames_empty_gt``; every prediction there is a false positive). An entry may also be a
-    list of object dicts (several objects in one frame).
+    list of object dicts (several objects in one frame). An entry that is a dict with a true
+    ``rejected`` key (written by ``posebench annotate`` for a frame whose propagated pose was
+    rejected: the object is there but its pose is unknown) makes the frame *not* an evaluation
+    frame (``frames_rejected_annotation``; predictions on it are ignored and counted).
 
 GT boxes: ``RT = [rotation | translation]`` and ``scale = size`` exactly as stored (what the
 official script puts into ``gt_RTs`` / ``gt_scales``), metric ``R = rotation / cbrt(det)``,
@@ -144,7 +147,8 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
               "test_list_duplicates": 0, "annotation_files_missing": 0,
               "frames_no_annotation_file": 0, "frames_past_annotation_end": 0, "frames": 0,
               "frames_empty_gt": 0, "gt_objects": 0, "annotation_name_mismatch": 0,
-              "annotated_frames_not_listed": 0, "gt_objects_invalid": 0}
+              "annotated_frames_not_listed": 0, "gt_objects_invalid": 0,
+              "frames_rejected_annotation": 0}
     notes: list[str] = []
     # 1. test lists -> listed frames, grouped by video; 2. annotation files, one per video;
     # 3. the boxes, checked.
@@ -237,6 +241,10 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
                 counts["frames_past_annotation_end"] += 1
                 known.add(iid)
                 continue
+            if isinstance(anns[fr], dict) and anns[fr].get("rejected"):
+                counts["frames_rejected_annotation"] += 1
+                known.add(iid)
+                continue
             objs = _objects(anns[fr], ap, fr, col)
             if objs is None:
                 known.add(iid)
@@ -264,6 +272,9 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
     if counts["frames_past_annotation_end"]:
         notes.append(f"{counts['frames_past_annotation_end']} listed frame(s) lie past the end of "
                      "their video's annotation list: they are not evaluation frames")
+    if counts["frames_rejected_annotation"]:
+        notes.append(f"{counts['frames_rejected_annotation']} listed frame(s) have a rejected "
+                     "annotation (no pose; posebench annotate): they are not evaluation frames")
     if missing_files:
         shown = ", ".join(missing_files[:3]) + (f" and {len(missing_files) - 3} more"
                                                 if len(missing_files) > 3 else "")

@@ -101,7 +101,8 @@ def _split_paths(out: Path, split: str) -> list[Path]:
     """Everything a split writes (and ``force`` removes) inside ``OUT``."""
     if split == "test":
         return [out / "test_set"]
-    return [out / c for c in NOCS_CATEGORIES] + [out / "pkl_annotations", out / "obj_models"]
+    return [out / c for c in NOCS_CATEGORIES] + [out / "pkl_annotations", out / "obj_models",
+                                                 out / "keyframes"]
 
 
 def _read_synth_json(path: Path):
@@ -148,7 +149,8 @@ def _handle_visible(frame) -> bool:
 
 def generate(out, preset: str = "wild", split: str | None = None, videos: int | None = None,
              frames: int | None = None, seed: int = 0, categories=None, *, image_size=None,
-             force: bool = False, progress: bool = True) -> GenerationReport:
+             force: bool = False, progress: bool = True,
+             keyframes_every: int | None = None) -> GenerationReport:
     """Generate one split of a preset into ``out`` (see the module docstring).
 
     Args:
@@ -162,6 +164,9 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
         image_size: ``(width, height)`` override of the preset's image size (tests).
         force: replace an existing split of the same preset in ``out``.
         progress: show a tqdm progress bar on stderr.
+        keyframes_every: also write, per video, the keyframe file of ``posebench annotate``
+            with the GT pose of frames 0, N, 2N, ... (``<root>/keyframes/<cat>/<cat>-<obj>-<seq>.json``;
+            labelled splits only).
 
     Raises:
         PosebenchError: bad arguments, or ``out`` already holds this split / another preset.
@@ -181,6 +186,14 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
         raise PosebenchError(f"image size must be (width, height) >= 8, got {image_size}",
                              field="image_size")
     labelled = split == "test" or P.labelled_train
+    if keyframes_every is not None:
+        if (not isinstance(keyframes_every, (int, np.integer)) or isinstance(keyframes_every, bool)
+                or keyframes_every < 1):
+            raise PosebenchError(f"must be a whole number >= 1, got {keyframes_every!r}",
+                                 field="keyframes-every")
+        if not labelled:
+            raise PosebenchError(f"the {preset} {split} split is unlabelled: it has no GT poses "
+                                 "to write keyframes from", field="keyframes-every")
     out = Path(out)
     info = _prepare(out, preset, split, force)
     root = make_folder(layout.split_root(out, split))
@@ -207,6 +220,7 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
                 write_file(layout.metadata_path(root, cat, obj, seq),
                        layout.metadata_json(video.K, size[0], size[1], P.fps))
                 entries = []
+                keys = []
                 for f in range(frames):
                     fr = render_frame(video, f)
                     write_file(layout.frame_path(root, cat, obj, seq, f, "rgb"),
@@ -221,6 +235,8 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
                         entries.append(layout.annotation_entry(
                             cat, obj, seq, f, fr.R, fr.t, fr.size,
                             _handle_visible(fr) if cat == "mug" else None))
+                        if keyframes_every is not None and f % keyframes_every == 0:
+                            keys.append((f, fr.R, fr.t, fr.size))
                     lines.append(layout.test_list_line(cat, obj, seq, f) if split == "test"
                                  else layout.train_list_line(obj, seq, f))
                     n_frames += 1
@@ -228,6 +244,10 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
                 if labelled:
                     write_file(layout.annotation_path(root, cat, obj, seq),
                            layout.annotations_bytes(entries))
+                if keys:
+                    from posebench.annotate.keyframes import keyframes_json
+
+                    write_file(layout.keyframes_path(root, cat, obj, seq), keyframes_json(keys))
             lst = layout.test_list_path(root, cat) if split == "test" else layout.train_list_path(root, cat)
             write_file(lst, "\n".join(lines) + "\n")
     finally:
@@ -262,6 +282,8 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
         "videos": len(cats) * int(videos),
         "frames": n_frames,
     }
+    if keyframes_every is not None:
+        info["splits"][split]["keyframes_every"] = int(keyframes_every)
     main = info["splits"].get("test") or info["splits"][split]
     info["categories"] = list(main["categories"])
     write_file(out / "synth.json", json.dumps(info, indent=2, sort_keys=True) + "\n")

@@ -47,7 +47,7 @@ from posebench.records import NOCS_CATEGORIES
 
 __all__ = [
     "CLASS_IDS", "TEST_LIST_PREFIX", "split_root", "video_dir", "frame_path", "metadata_path",
-    "annotation_path", "mesh_path", "test_list_path", "train_list_path", "test_list_line",
+    "annotation_path", "mesh_path", "test_list_path", "train_list_path", "test_list_line", "keyframes_path",
     "train_list_line", "obj_name", "seq_name", "encode_jpeg", "encode_depth_png",
     "decode_depth_png", "encode_mask_png", "encode_nocs_png", "read_nocs_png", "read_depth_png",
     "read_mask_png", "metadata_json", "read_metadata", "annotation_entry", "annotations_bytes",
@@ -98,6 +98,12 @@ def metadata_path(root, cat: str, obj: str, seq: str) -> Path:
 
 def mesh_path(root, cat: str, obj: str) -> Path:
     return Path(root) / "obj_models" / cat / f"{obj}.obj"
+
+
+def keyframes_path(root, cat: str, obj: str, seq: str) -> Path:
+    """``<root>/keyframes/<cat>/<cat>-<obj>-<seq>.json``: the GT keyframes for ``posebench
+    annotate`` (``posebench synth --keyframes-every N``)."""
+    return Path(root) / "keyframes" / cat / f"{cat}-{obj}-{seq}.json"
 
 
 def test_list_path(root, cat: str) -> Path:
