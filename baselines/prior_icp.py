@@ -38,7 +38,8 @@ Pipeline (:func:`prior_icp`):
    both); the others say that a model surface facing the camera must have been seen, inside
    the mask.
 5. Pose and size: ``R``, ``t`` of the fit; ``size`` = the box of the fitted, scaled prior
-   (``a * prior extents``). Score: ``1 / (1 + cost / 5 mm)``, times 0.6 without a supporting
+   (``a * prior extents``); shape: the fitted prior's surface samples ``a * m`` (object frame,
+   metres; written as the ``shape`` column). Score: ``1 / (1 + cost / 5 mm)``, times 0.6 without a supporting
    plane.
 
 Limits: a stretched mean shape cannot follow every instance (a bottle's neck, a laptop's
@@ -276,7 +277,7 @@ def fit_prepared(prep, category: str, rng: np.random.Generator, *, silhouette=No
                  "residual": best["residual"], "visible": best["visible"],
                  "outside": best["outside"], "iterations": best["iterations"]})
     return Estimate(R=best["R"], t=best["t"], size=best["a"] * ext, score=float(score),
-                       n_points=len(P), info=info)
+                    n_points=len(P), info=info, shape=model * best["a"])
 
 
 def prior_icp(obs, rng: np.random.Generator, params: ICPParams = ICPParams(),

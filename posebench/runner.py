@@ -54,7 +54,9 @@ ENTRY_POINT_GROUP = "posebench.methods"
 class Estimate:
     """One method's prediction for one frame: ``R (3, 3)``, ``t (3,)`` metres, ``size (3,)``
     full extents, ``score``, ``n_points`` used (if the method counts them), ``info`` (how it
-    was obtained; not written)."""
+    was obtained; not written), ``shape`` (optional ``(N, 3)`` points of the predicted shape in
+    the object frame, metres: written to ``shapes/<row>.npy`` and named by the ``shape``
+    column)."""
 
     R: np.ndarray
     t: np.ndarray
@@ -62,6 +64,7 @@ class Estimate:
     score: float
     n_points: int | None = None
     info: dict = field(default_factory=dict)
+    shape: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -184,7 +187,7 @@ def run_frames(frames, estimate: Callable, out, meta, *, seed: int = 0, read: Ca
     out = Path(out)
     make_folder(out)
     frames = list(frames)
-    rows = {k: [] for k in ("image_id", "category", "R", "t", "size", "score", "time")}
+    rows = {k: [] for k in ("image_id", "category", "R", "t", "size", "score", "time", "shape")}
     failures: list = []
     notes: list = []
     cache = MetaCache()
@@ -214,6 +217,7 @@ def run_frames(frames, estimate: Callable, out, meta, *, seed: int = 0, read: Ca
         rows["size"].append(est.size)
         rows["score"].append(est.score)
         rows["time"].append(dt)
+        rows["shape"].append(getattr(est, "shape", None))
     bar.close()
     n = len(rows["image_id"])
     table = BoxTable.from_poses(
@@ -225,8 +229,32 @@ def run_frames(frames, estimate: Callable, out, meta, *, seed: int = 0, read: Ca
                        frames=len(frames), predictions=n, failures=failures,
                        seconds=time.perf_counter() - t_start, method_seconds=method_seconds,
                        notes=notes)
+    if any(sh is not None for sh in rows["shape"]):
+        table = _with_shapes(table, rows["shape"], out)
     write_predictions(out, table, meta=meta(report) if callable(meta) else meta)
     return report
+
+
+def _with_shapes(table, shapes: list, out: Path) -> dict:
+    """Save each row's shape as ``<out>/shapes/<row:06d>.npy`` (float64 ``(N, 3)``) and return
+    the table as a :func:`~posebench.formats.predictions.write_predictions` mapping with a
+    ``shape`` column (empty where a row has none)."""
+    from posebench.errors import make_folder
+
+    folder = make_folder(out / "shapes")
+    cells = []
+    for i, sh in enumerate(shapes):
+        if sh is None:
+            cells.append("")
+            continue
+        name = f"shapes/{i:06d}.npy"
+        try:
+            np.save(out / name, np.asarray(sh, dtype=np.float64).reshape(-1, 3))
+        except OSError as err:
+            raise PosebenchError(f"cannot write ({err.strerror or err})", file=folder) from None
+        cells.append(name)
+    return {"image_id": table.image_id, "category": table.category, "score": table.score,
+            "R": table.R, "t": table.t, "size": table.size, "time": table.time, "shape": cells}
 
 
 # ------------------------------------------------------------------------------------ registry

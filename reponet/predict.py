@@ -19,12 +19,15 @@ have a model; :func:`posebench.datasets.frames.evaluation_frames`):
    deformed prior. (Normalising ``e`` keeps the size consistent with the NOCS scale when the
    deformed shape's diagonal drifts from 1.) ``size_from="nocs"`` uses the NOCS lineage's rule
    instead, ``2 s max |nocs - 0.5|`` per axis over the inliers (visible extents only).
-5. Score: the RANSAC inlier ratio. The ``time`` column: seconds spent on the image (crop,
+5. Shape: the deformed prior scaled to metres by the Umeyama scale (``s * shape``, object
+   frame), written as ``shapes/<row>.npy`` and the ``shape`` column (``posebench score
+   --shape``).
+6. Score: the RANSAC inlier ratio. The ``time`` column: seconds spent on the image (crop,
    network, alignment; file reading excluded).
 
 A frame that cannot be processed (too few points, unreadable files, no RANSAC consensus) gets no
-prediction and is recorded with its reason in ``meta.json`` (``reponet.failures``); it never
-stops the run. Seeds: frame ``f`` uses ``SeedSequence([seed, crc32(f)])`` (as the baselines), so
+prediction and is recorded in ``meta.json`` (``reponet.failures``: ``image_id``, ``reason``,
+``detail``, ``n_points``, the baselines' record); it never stops the run. Seeds: frame ``f`` uses ``SeedSequence([seed, crc32(f)])`` (as the baselines), so
 results do not depend on which other frames run. The per-frame loop, timing, failure records,
 progress and output are :func:`posebench.runner.run_frames`'s, shared with the baselines.
 
@@ -240,7 +243,8 @@ def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng:
     return Estimate(R=np.array(res.rotation), t=np.array(res.translation), size=size,
                         score=float(max(inl.mean(), 1e-6)),
                         info={"scale": float(res.scale), "inliers": int(inl.sum()),
-                              "rmse": float(res.rmse), "ransac_iterations": int(res.n_iterations)})
+                              "rmse": float(res.rmse), "ransac_iterations": int(res.n_iterations)},
+                        shape=float(res.scale) * shape)
 
 
 # ------------------------------------------------------------------------------------ driver
