@@ -327,3 +327,19 @@ def test_sorting_fixture_values_are_on_the_board(tmp_path):
     assert got == SORT_IOU75
     with pytest.raises(PosebenchError):
         build_site(Path(tmp_path / "x"), boards_dir=tmp_path / "missing")
+
+
+def test_site_from_scores_makes_boards_then_the_site(tmp_path):
+    from posebench.site.build import site_from_scores
+    from site_boards import make_scores
+
+    files = make_scores(tmp_path / "scores")
+    paths = [files[n] for n in SORT_IOU75] + [files["fixed"]]
+    site = site_from_scores(paths, tmp_path / "site", boards_dir=tmp_path / "lb",
+                            log=lambda *a: None)
+    assert sorted(p.name for p in (tmp_path / "lb").iterdir()) == \
+        ["wild6d-exact.json", "wild6d-nocs-fixed.json"]
+    assert [len(p.entries) for p in site.pages] == [5, 1]
+    assert (tmp_path / "site" / "wild6d-exact.html").is_file()
+    with pytest.raises(PosebenchError, match="already there"):
+        site_from_scores(paths, tmp_path / "site2", boards_dir=tmp_path / "lb")

@@ -33,4 +33,10 @@ def run(args) -> int:
     print(f"\nwrote {sum(len(v) for v in res.scores.values())} score files, "
           f"{len(res.tables)} tables and {len(res.plots)} plot files under {res.out} "
           f"in {time.perf_counter() - t0:.0f} s")
+    from posebench.site.build import site_from_scores
+
+    site_from_scores([p for v in res.scores.values() for p in v], res.out / "site",
+                     boards_dir=res.out / "leaderboards", log=lambda *a: None)
+    print(f"leaderboard website of these scores: {res.out / 'site' / 'index.html'} (boards in "
+          f"{res.out / 'leaderboards'}; the repository's boards: `make site`, docs/site.md)")
     return 0

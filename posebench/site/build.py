@@ -442,3 +442,30 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
         log(f"note: {m}")
     log(f"open {out / 'index.html'}")
     return site
+
+
+def site_from_scores(score_files, out, *, boards_dir, date: str | None = None,
+                     force: bool = False, log=print) -> Site:
+    """Record ``score_files`` on fresh boards in ``boards_dir`` (one per dataset and protocol;
+    refused if a board is already there) and build the site of those boards into ``out`` (what
+    ``posebench demo`` does with its scores)."""
+    from posebench.leaderboard import (add_entry, default_board_path, make_entry, new_board,
+                                       save_board)
+    from posebench.tables import load_scores
+
+    boards: dict = {}
+    for p in score_files:
+        s = load_scores(p)
+        path = default_board_path(s.dataset, s.protocol, boards_dir)
+        if path not in boards:
+            if path.exists():
+                raise PosebenchError("a board is already there; give an empty --boards folder",
+                                     file=path)
+            boards[path] = new_board(s.dataset, s.protocol)
+        add_entry(boards[path], make_entry(s, date))
+    for path, board in boards.items():
+        try:
+            save_board(board, path)
+        except OSError as err:
+            raise PosebenchError(f"cannot write: {err.strerror or err}", file=path) from None
+    return build_site(out, boards_dir=boards_dir, force=force, log=log)
