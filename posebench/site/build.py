@@ -136,7 +136,8 @@ def _column_order(key: str) -> int:
 
 
 def _columns(metric_keys, with_time: bool) -> list[Column]:
-    cols = [Column(k, metric_label(k), METRIC_HELP.get(k, k)) for k in metric_keys]
+    cols = [Column(k, metric_label(k), METRIC_HELP.get(k, k), ranked=k in POSE_METRICS)
+            for k in metric_keys]
     if with_time:
         cols.append(Column("time", "Time", "median seconds per image (the predictions' time "
                            "column); lower is better", unit="s", higher_is_better=False))
@@ -160,7 +161,7 @@ def _scored_entry(entry: dict, board: dict, board_path: Path, scores: list, cols
     if t:
         values["time"] = Value(t["median"], "")
     cats = tuple(c for c in entry["scores"] if c != "mean")
-    meta = read_meta(entry.get("meta"), raw.get("meta"), raw)
+    meta = read_meta(entry.get("meta"), raw.get("meta"))
     meta.setdefault("method", entry["method"])
     curves = {}
     if s is not None:
@@ -189,7 +190,10 @@ def _scored_entry(entry: dict, board: dict, board_path: Path, scores: list, cols
               protocol_basis="computed", categories=cats, values=values,
               href=f"methods/{slug(board['dataset'], board['protocol'], entry['method'])}.html",
               meta=meta, scores=entry["scores"], ci=ci, ci_info=ci_info, time=t, curves=curves,
-              facts=facts, score_file=None if s is None else str(s.path))
+              facts=facts, score_file=None if s is None else str(s.path),
+              score_notes=[str(n) for n in raw.get("notes", [])
+                           if isinstance(n, (str, int, float))]
+              if isinstance(raw.get("notes"), list) else [])
     if note:
         e.notes.append(note)
     return e
@@ -237,7 +241,7 @@ def _mark_best(page: Page) -> None:
     for c in page.columns:
         cand = [e.values[c.key] for e in page.entries if c.key in e.values and
                 e.values[c.key].value is not None and not e.values[c.key].qualifier]
-        if len(cand) < 2:
+        if len(cand) < 2 or not c.ranked:
             continue
         shown = [float(v.text) if v.text else v.value for v in cand]
         best = max(shown) if c.higher_is_better else min(shown)

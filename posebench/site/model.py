@@ -104,6 +104,7 @@ class Column:
     help: str
     unit: str = "%"
     higher_is_better: bool = True
+    ranked: bool = True  # the best value is marked (headline AP metrics and time only)
 
 
 @dataclass
@@ -135,6 +136,7 @@ class Entry:
     facts: list = field(default_factory=list)
     notes: list = field(default_factory=list)   # short notes shown under the row's name
     score_file: str | None = None
+    score_notes: list = field(default_factory=list)  # the score file's own notes
     index: int = 0
 
 

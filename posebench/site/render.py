@@ -267,6 +267,10 @@ def method_page(e: Entry, page: Page, version: str) -> str:
         curves = ""
         kind = f"Published numbers (protocol {e.protocol}, {e.protocol_basis})"
     notes = "".join(f"<p class=\"legend-text\">{esc(n)}</p>" for n in e.notes)
+    score_notes = ""
+    if e.score_notes:
+        items = "".join(f"<li>{esc(n)}</li>" for n in e.score_notes)
+        score_notes = f'<h2>Scoring notes</h2><ul class="legend-text">{items}</ul>'
     proto = e.protocol + (f" v{e.protocol_version}" if e.protocol_version else "") + \
         (f" ({e.protocol_basis})" if e.source == "paper" and e.protocol != "unknown" else "")
     body = f"""<h1>{esc(e.method)}</h1>
@@ -276,6 +280,7 @@ def method_page(e: Entry, page: Page, version: str) -> str:
 <h2>About</h2>
 {_facts(e)}
 {notes}
+{score_notes}
 <h2>Numbers</h2>
 {numbers}
 {curves}"""

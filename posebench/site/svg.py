@@ -10,9 +10,9 @@ COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0
           "#882255")
 #: (x-axis label, title) per family.
 FAMILY_TEXT = {
-    "iou": ("3D IoU threshold", "AP against the 3D IoU threshold"),
-    "degree": ("rotation error threshold (°)", "AP against the rotation error threshold"),
-    "cm": ("translation error threshold (cm)", "AP against the translation error threshold"),
+    "iou": ("3D IoU threshold", "AP against 3D IoU"),
+    "degree": ("rotation error threshold (°)", "AP against rotation error"),
+    "cm": ("translation error threshold (cm)", "AP against translation error"),
 }
 
 W, H = 360, 240
