@@ -241,3 +241,44 @@ def test_control_a_broken_sort_is_caught(site, tab):
     order = [m for m in _order(tab) if m in SORT_IOU75]
     assert order != _expected("iou75", False)
     assert json.dumps(order)  # the rows are still there
+
+
+def test_js_sort_agrees_with_the_generators_rule_on_random_values(site, tab):
+    """site.js against posebench.site.build.sort_entries (the reference) on seeded random
+    columns: ties, missing values, negative and tiny numbers written as repr()."""
+    import random
+
+    from posebench.site.build import sort_entries
+    from posebench.site.model import Entry, Value
+
+    out, _, _ = site
+    _open(tab, out / "wild6d-exact.html")
+    n = tab.eval("document.querySelector('table.board').tBodies[0].rows.length")
+    rng = random.Random(0)
+    for trial in range(12):
+        vals = [rng.choice([None, rng.choice([0.0, 50.0, 100.0]), rng.uniform(-1, 100),
+                            rng.uniform(0, 1e-5)]) for _ in range(n)]
+        attrs = ["" if v is None else repr(v) for v in vals]
+        # row i (page order index i) gets value i; reset to page order first
+        tab.eval(f"""(function () {{ var t = document.querySelector('table.board'),
+          b = t.tBodies[0], vals = {json.dumps(attrs)};
+          var col = Array.prototype.findIndex.call(t.tHead.rows[0].cells,
+            function (c) {{ return c.getAttribute('data-key') === 'iou25'; }});
+          var rows = Array.prototype.slice.call(b.rows).sort(function (x, y) {{
+            return x.getAttribute('data-index') - y.getAttribute('data-index'); }});
+          rows.forEach(function (r) {{ b.appendChild(r);
+            r.cells[col].setAttribute('data-sort', vals[Number(r.getAttribute('data-index'))]);
+          }});
+          t.tHead.rows[0].cells[col].removeAttribute('aria-sort'); }}())""")
+        entries = [Entry(method=str(i), source="scored", source_text="", protocol="p",
+                         protocol_version="1", protocol_basis="", categories=(),
+                         values={"k": Value(v, "")}, href="", index=i)
+                   for i, v in enumerate(vals)]
+        for descending in (True, False):
+            tab.click('th[data-key="iou25"] button')
+            got = tab.eval("Array.prototype.map.call(document.querySelector('table.board')"
+                           ".tBodies[0].rows, function (r) { return Number("
+                           "r.getAttribute('data-index')); })")
+            want = [e.index for e in sort_entries(entries, "k", descending=descending)]
+            assert got == want, (trial, descending, vals)
+    _clean(tab)
