@@ -7,6 +7,7 @@ with ``name``, ``version`` and ``description``. ``exact`` is the default.
 - ``exact``: posebench's own exact evaluation (:mod:`posebench.protocols.exact`).
 - ``nocs``: bit-compatible NOCS / Shape-Prior evaluation (:mod:`posebench.protocols.nocs`).
 - ``nocs-fixed``: the same with the axis-1 IoU fix (:mod:`posebench.protocols.nocs_fixed`).
+- ``wild6d-official``: the official Wild6D script's numbers (:mod:`posebench.protocols.wild6d_official`).
 
 See ``docs/protocols.md``.
 """
@@ -19,6 +20,7 @@ PROTOCOLS: dict[str, str] = {
     "exact": "posebench.protocols.exact",
     "nocs": "posebench.protocols.nocs",
     "nocs-fixed": "posebench.protocols.nocs_fixed",
+    "wild6d-official": "posebench.protocols.wild6d_official",
 }
 
 DEFAULT_PROTOCOL = "exact"
