@@ -140,10 +140,11 @@ def table_page(page: Page, version: str) -> str:
         what.append(f"{n_paper} published row{'s' if n_paper != 1 else ''} as printed")
     sort_label = next((c.label for c in cols if c.key == page.sort_key), page.sort_key)
     has_ci = any(v is not None and v.ci for e in page.entries for v in e.values.values())
-    caption = (f"AP (%) over the mean of categories, sorted by {esc(sort_label)}. "
-               "Best per column in bold; " +
+    caption = f"AP (%), mean over categories; first sorted by {esc(sort_label)}"
+    explain = ("Best per column in bold; " +
                ("square brackets: confidence interval; " if has_ci else "") +
-               f"{MISSING}: not available. Use the column headers to sort.")
+               f"{MISSING}: not available. Click a column header (or Tab to it and press "
+               "Enter) to sort; again to reverse.")
     has_time = any(c.key == "time" for c in cols)
     extra = []
     if not has_ci and n_scored:
@@ -167,6 +168,7 @@ def table_page(page: Page, version: str) -> str:
 <p class="lead">Dataset <strong>{esc(dataset_label(page.dataset))}</strong>
 (<code>{esc(page.dataset)}</code>): {'; '.join(what)}.</p>
 <div class="protocol"><strong>Protocol {esc(page.protocol_text)}</strong>{desc}</div>
+<p class="legend-text">{explain}</p>
 <div class="table-wrap">
 <table class="sortable board" id="{tid}">
 <caption>{caption}</caption>
