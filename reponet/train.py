@@ -559,9 +559,8 @@ def train(o: TrainOptions) -> TrainResult:
     import torch
     from tqdm import tqdm
 
-    from posebench import __version__
     from reponet.config import get_config
-    from reponet.data import CropSpec, TrainingSet, collate
+    from reponet.data import CropSpec, collate
     from reponet.losses import reponet_loss, symmetric_flags
     from reponet.model import RePoNet
 
@@ -584,21 +583,9 @@ def train(o: TrainOptions) -> TrainResult:
             dist.barrier()
 
         cfg = get_config(o.config)
-        spec = CropSpec.from_config(cfg, min_points=o.min_points)
         show = o.progress and D.main
-        sets = [TrainingSet(o.labelled, o.category, spec, labelled=True, seed=o.seed, progress=show,
-                            cache=int(o.cache_frames), desc=f"scan labelled {o.category}")]
-        second = o.unlabelled if o.mode in ("semi", "sup") else None
-        if second:
-            sets.append(TrainingSet(second, o.category, spec, labelled=(o.mode == "sup"), seed=o.seed,
-                                    cache=int(o.cache_frames), progress=show,
-                                    desc=f"scan second set {o.category}"))
-        counts = {"labelled": dict(sets[0].counts)}
-        skipped = {"labelled": sets[0].skipped}
-        if second:
-            key = "unlabelled" if o.mode == "semi" else "real_labelled"
-            counts[key] = dict(sets[1].counts)
-            skipped[key] = sets[1].skipped
+        sets, counts, skipped = _training_sets(o, CropSpec.from_config(cfg, min_points=o.min_points),
+                                               show)
         for s in sets:
             notes += s.notes
 
@@ -610,48 +597,15 @@ def train(o: TrainOptions) -> TrainResult:
         core = RePoNet(cfg).to(device)
         opt = torch.optim.Adam(core.parameters(), lr=o.lr)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=o.lr_step, gamma=o.lr_gamma)
-        rows: list = []
-        start_epoch, step = 0, 0
+        start_epoch, step, rows = 0, 0, []
         if resuming:
-            ck = load_checkpoint(out / "checkpoint.pt")
-            mine, theirs = o.identity(), ck.options.get("identity", {})
-            diff = [k for k in mine if _norm(mine[k]) != _norm(theirs.get(k))]
-            if diff:
-                k = diff[0]
-                raise PosebenchError(f"--resume with a different {k} than the run's "
-                                     f"({theirs.get(k)!r} in the checkpoint, {mine[k]!r} now)",
-                                     file=ck.path, field=k)
-            core.load_state_dict(ck.state["model"])
-            opt.load_state_dict(ck.state["optimizer"])
-            sched.load_state_dict(ck.state["scheduler"])
-            start_epoch, step = ck.epoch, int(ck.state["step"])
-            rows = [dict(r) for r in ck.state["rows"]]
-            notes.append(f"resumed from epoch {start_epoch} ({ck.path})")
+            start_epoch, step, rows = _resume(o, out / "checkpoint.pt", core, opt, sched, notes)
         elif o.resume:
             notes.append("--resume: no checkpoint yet, started from scratch")
-        model = core
-        if D.active:
-            import warnings
-
-            from torch.nn.parallel import DistributedDataParallel as DDP
-
-            # mkldnn's 1x1-conv gradients come in another memory layout than DDP's buckets: a
-            # copy per step, harmless (and the message would repeat on every rank)
-            warnings.filterwarnings("ignore", message="Grad strides do not match bucket view strides")
-
-            model = DDP(core, device_ids=[D.local_rank] if device.type == "cuda" else None)
+        model = _distributed(core, D, device)
         samples = _Samples(sets, o.seed)
         sym_cat = bool(symmetric_flags([o.category])[0])
-        info = {
-            "format": "reponet-run/1", "category": o.category, "mode": o.mode, "config_name": o.config,
-            "config": cfg.to_dict(), "options": {k: v for k, v in asdict(o).items()},
-            "identity": o.identity(), "batch_size": o.batch_size,
-            "per_process_batch": o.batch_size // D.world_size, "threads": int(threads),
-            "device": D.device, "counts": counts, "skipped": skipped, "notes": notes,
-            "prior": o.prior or f"posebench.synth.priors.category_prior({o.category!r})",
-            "ddp": {"world_size": D.world_size, "backend": D.backend}, "versions": {
-                "posebench": __version__, "torch": torch.__version__},
-        }
+        info = _run_info(o, cfg, threads, D, counts, skipped, notes)
         seen: list = []
         if start_epoch >= o.epochs:
             notes.append(f"nothing to do: the run already has {start_epoch} epoch(s) (--epochs {o.epochs})")
@@ -695,17 +649,7 @@ def train(o: TrainOptions) -> TrainResult:
             if D.active:
                 _average_buffers(core, D.world_size)
             if D.main:
-                state = checkpoint_state(core, o.category, o.mode, prior_v, prior_f, epoch=epoch + 1,
-                                         step=step, optimizer=opt, scheduler=sched, rows=rows,
-                                         options={"identity": o.identity(), "batch_size": o.batch_size,
-                                                  "world_size": D.world_size})
-                _atomic_save(state, out / "checkpoint.pt")
-                if o.keep_epochs:
-                    (out / "epochs").mkdir(exist_ok=True)
-                    _atomic_save({"format": CHECKPOINT_FORMAT + "+weights", "epoch": epoch + 1,
-                                  "model": core.state_dict()}, out / "epochs" / f"epoch_{epoch + 1:03d}.pt")
-                _write_metrics(out / "metrics.csv", rows)
-                plot_losses(rows, out / "loss.png", f"RePoNet {o.config} {o.category} ({o.mode})")
+                _save_epoch(o, out, core, opt, sched, prior_v, prior_f, D, epoch + 1, step, rows)
                 info.update({"epochs_done": epoch + 1, "steps": step,
                              "seconds_this_call": time.perf_counter() - t_start})
                 _write_text(out / "run.json", json.dumps(info, indent=2, default=str) + "\n")
@@ -713,16 +657,7 @@ def train(o: TrainOptions) -> TrainResult:
                 import torch.distributed as dist
 
                 dist.barrier()
-        ddp = {"world_size": D.world_size, "rank": D.rank, "backend": D.backend}
-        if D.active:
-            import torch.distributed as dist
-
-            hashes = [None] * D.world_size
-            dist.all_gather_object(hashes, _weights_hash(core))
-            ddp["weights_identical"] = len(set(hashes)) == 1
-            if D.main and (out / "run.json").is_file():
-                info["ddp"].update(ddp)
-                _write_text(out / "run.json", json.dumps(info, indent=2, default=str) + "\n")
+        ddp = _check_replicas(core, D, out, info)
         return TrainResult(model=core, out=out, epochs=max(start_epoch, o.epochs), steps=step,
                            seconds=time.perf_counter() - t_start, rows=rows, seen=seen,
                            counts=counts, ddp=ddp, resumed_from=start_epoch, notes=notes)
@@ -732,6 +667,111 @@ def train(o: TrainOptions) -> TrainResult:
 
             if dist.is_initialized():
                 dist.destroy_process_group()
+
+
+def _training_sets(o: TrainOptions, spec, show: bool):
+    """``(sets, counts, skipped)``: the labelled set, and the second set of ``semi`` (unlabelled)
+    and ``sup`` (real labelled) runs, with their frame counts and skipped frames."""
+    from reponet.data import TrainingSet
+
+    sets = [TrainingSet(o.labelled, o.category, spec, labelled=True, seed=o.seed, progress=show,
+                        cache=int(o.cache_frames), desc=f"scan labelled {o.category}")]
+    second = o.unlabelled if o.mode in ("semi", "sup") else None
+    if second:
+        sets.append(TrainingSet(second, o.category, spec, labelled=(o.mode == "sup"), seed=o.seed,
+                                cache=int(o.cache_frames), progress=show,
+                                desc=f"scan second set {o.category}"))
+    counts = {"labelled": dict(sets[0].counts)}
+    skipped = {"labelled": sets[0].skipped}
+    if second:
+        key = "unlabelled" if o.mode == "semi" else "real_labelled"
+        counts[key] = dict(sets[1].counts)
+        skipped[key] = sets[1].skipped
+    return sets, counts, skipped
+
+
+def _resume(o: TrainOptions, path: Path, core, opt, sched, notes: list):
+    """Load a run's checkpoint into the model, optimiser and scheduler; ``(epoch, step, rows)``.
+    Refuses a resume whose identity options differ from the checkpoint's."""
+    ck = load_checkpoint(path)
+    mine, theirs = o.identity(), ck.options.get("identity", {})
+    diff = [k for k in mine if _norm(mine[k]) != _norm(theirs.get(k))]
+    if diff:
+        k = diff[0]
+        raise PosebenchError(f"--resume with a different {k} than the run's "
+                             f"({theirs.get(k)!r} in the checkpoint, {mine[k]!r} now)",
+                             file=ck.path, field=k)
+    core.load_state_dict(ck.state["model"])
+    opt.load_state_dict(ck.state["optimizer"])
+    sched.load_state_dict(ck.state["scheduler"])
+    start_epoch, step = ck.epoch, int(ck.state["step"])
+    notes.append(f"resumed from epoch {start_epoch} ({ck.path})")
+    return start_epoch, step, [dict(r) for r in ck.state["rows"]]
+
+
+def _distributed(core, D, device):
+    """The model the steps run: ``core`` itself, or wrapped in DDP when several processes train."""
+    if not D.active:
+        return core
+    import warnings
+
+    from torch.nn.parallel import DistributedDataParallel as DDP
+
+    # mkldnn's 1x1-conv gradients come in another memory layout than DDP's buckets: a
+    # copy per step, harmless (and the message would repeat on every rank)
+    warnings.filterwarnings("ignore", message="Grad strides do not match bucket view strides")
+
+    return DDP(core, device_ids=[D.local_rank] if device.type == "cuda" else None)
+
+
+def _run_info(o: TrainOptions, cfg, threads: int, D, counts: dict, skipped: dict, notes: list) -> dict:
+    """The ``run.json`` record (``notes`` is shared: later notes show up in it)."""
+    import torch
+
+    from posebench import __version__
+
+    return {
+        "format": "reponet-run/1", "category": o.category, "mode": o.mode, "config_name": o.config,
+        "config": cfg.to_dict(), "options": {k: v for k, v in asdict(o).items()},
+        "identity": o.identity(), "batch_size": o.batch_size,
+        "per_process_batch": o.batch_size // D.world_size, "threads": int(threads),
+        "device": D.device, "counts": counts, "skipped": skipped, "notes": notes,
+        "prior": o.prior or f"posebench.synth.priors.category_prior({o.category!r})",
+        "ddp": {"world_size": D.world_size, "backend": D.backend}, "versions": {
+            "posebench": __version__, "torch": torch.__version__},
+    }
+
+
+def _save_epoch(o: TrainOptions, out: Path, core, opt, sched, prior_v, prior_f, D, epochs_done: int,
+                step: int, rows: list) -> None:
+    """After an epoch (main process): the checkpoint, the kept epoch weights, metrics and plot."""
+    state = checkpoint_state(core, o.category, o.mode, prior_v, prior_f, epoch=epochs_done,
+                             step=step, optimizer=opt, scheduler=sched, rows=rows,
+                             options={"identity": o.identity(), "batch_size": o.batch_size,
+                                      "world_size": D.world_size})
+    _atomic_save(state, out / "checkpoint.pt")
+    if o.keep_epochs:
+        (out / "epochs").mkdir(exist_ok=True)
+        _atomic_save({"format": CHECKPOINT_FORMAT + "+weights", "epoch": epochs_done,
+                      "model": core.state_dict()}, out / "epochs" / f"epoch_{epochs_done:03d}.pt")
+    _write_metrics(out / "metrics.csv", rows)
+    plot_losses(rows, out / "loss.png", f"RePoNet {o.config} {o.category} ({o.mode})")
+
+
+def _check_replicas(core, D, out: Path, info: dict) -> dict:
+    """The run's DDP record; with several processes, whether their weights ended identical
+    (recorded in ``run.json`` too)."""
+    ddp = {"world_size": D.world_size, "rank": D.rank, "backend": D.backend}
+    if D.active:
+        import torch.distributed as dist
+
+        hashes = [None] * D.world_size
+        dist.all_gather_object(hashes, _weights_hash(core))
+        ddp["weights_identical"] = len(set(hashes)) == 1
+        if D.main and (out / "run.json").is_file():
+            info["ddp"].update(ddp)
+            _write_text(out / "run.json", json.dumps(info, indent=2, default=str) + "\n")
+    return ddp
 
 
 def _norm(v):
