@@ -35,8 +35,8 @@ from posebench.errors import PosebenchError
 
 __all__ = [
     "MAX_SHAPE_BYTES", "MAX_SHAPE_POINTS", "SHAPE_SUFFIXES", "DEFAULT_SAMPLES",
-    "check_shape_cell", "read_shape_points", "prediction_shape_paths", "read_obj_triangles", "GTShapes",
-    "NOCS_SYNSETS", "shape_seed",
+    "check_shape_cell", "read_shape_points", "prediction_shape_paths", "read_obj_triangles",
+    "GTShapes", "NOCS_SYNSETS", "shape_seed",
 ]
 
 #: Largest shape file accepted (bytes).

@@ -36,7 +36,8 @@ import numpy as np
 
 from posebench.errors import PosebenchError
 
-__all__ = ["SHAPE_METRICS", "JOINT_METRICS", "gate_matches", "score_shapes", "format_shape_table"]
+__all__ = ["SHAPE_METRICS", "JOINT_METRICS", "gate_matches", "score_shapes", "format_shape_table",
+           "format_methods_shape_table"]
 
 #: Shape metric keys of the score file, in table order, with their unit.
 SHAPE_METRICS = {
@@ -137,7 +138,7 @@ def score_shapes(evalset, protocol="exact", *, gt_samples: int | None = None, se
         return out
 
     if pairs is None:
-        pairs = find_pairs(evalset, proto)
+        pairs = find_pairs(proto.prepare_evalset(evalset), proto)
     lay = pairs.layout
     pi, gi = gate_matches(pairs, proto)
     paths = prediction_shape_paths(lay.pred)
@@ -233,4 +234,37 @@ def format_shape_table(shape: dict, title: str | None = None) -> str:
             cells.append("–" if v is None or (isinstance(v, float) and math.isnan(v))
                          else f"{v:.2f}" if k.startswith("chamfer") else f"{v:.1f}")
         lines.append(f"| {cat} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def format_methods_shape_table(entries, protocol: str = "") -> str:
+    """A markdown table with one row per method: ``entries`` is ``[(method, shape entry)]``
+    (the ``shape`` of each score file); columns the mean over categories of the Chamfer
+    distances, F-scores and joint accuracies; ``–`` where a method has no shapes."""
+    heads = {"chamfer_nocs_x1e3": "CD x1e3 (NOCS)", "chamfer_l2_cm": "CD-L2 cm",
+             "fscore_1cm": "F@1cm", "fscore_posed_1cm": "F@1cm posed",
+             "10deg2cm_f60": "10°2cm F≥.6", "5deg1cm_f80": "5°1cm F≥.8"}
+    lines = ["| Method | shapes | " + " | ".join(heads.values()) + " |",
+             "|:---|---:|" + "---:|" * len(heads)]
+    for method, sh in entries:
+        if not sh.get("available", False):
+            lines.append(f"| {method} | – | " + " | ".join("–" for _ in heads) + " |")
+            continue
+        n = sh.get("counts", {}).get("pairs_scored", {}).get("total", 0)
+        mean = sh["metrics"].get("mean", {})
+        cells = []
+        for k in heads:
+            v = mean.get(k)
+            if v is None or (n == 0 and not k[0].isdigit()):
+                cells.append("–")
+            else:
+                cells.append(f"{v:.2f}" if k.startswith("chamfer") else f"{v:.1f}")
+        lines.append(f"| {method} | {n} | " + " | ".join(cells) + " |")
+    first = next((sh for _, sh in entries if sh.get("available")), {})
+    gate = first.get("gate_iou", 0.1)
+    lines += ["", f"Shapes of the pairs matched at IoU {gate:g}"
+              + (f" (protocol {protocol})" if protocol else "")
+              + "; mean over categories; CD lower is better, F-scores and joint accuracies "
+              f"(percent of GT) higher; GT sampled with {first.get('gt_samples', '?')} points; "
+              "`shapes`: pairs scored (– : the method emits no shapes)."]
     return "\n".join(lines)
