@@ -47,6 +47,7 @@ Algorithm (design note; more in ``docs/metrics.md``, "Exact 3D IoU"):
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from metrics._checks import (
     ROTATION_TOL,
@@ -479,58 +480,63 @@ def _clip_faces(R, c, a, b, cp, H1, H2, keep1, keep2):
     plane independently would place that line twice, differently. So the line is computed once,
     in ``f``'s frame, and ``g`` is clipped by its complement: the two faces then share it
     exactly, and the volume no longer depends on where it lies.
+
+    All 12 faces of all pairs are clipped together: polygons ``(12 n, W)``, six clipping steps
+    (the other box's planes ``(m, sigma)``), coefficients ``(box, k, s, m, sigma, n)``.
     """
     n = a.shape[-1]
     RT = np.ascontiguousarray(R.transpose(1, 0, 2))
-    sin2 = R[_NX] ** 2 + R[_PV] ** 2                    # (3k, 3m, n)
+    sgn = np.array([1.0, -1.0])
+    S = sgn[None, :, None, None, None]                  # face sign s
+    G = sgn[None, None, None, :, None]                  # plane sign sigma
+    c0s, cus, cvs = [], [], []
+    for M, own, oth, off in ((R, a, b, cp), (RT, b, a, c)):
+        term = (M * own[:, None])[:, None, :, None]     # M[k, m] own_k, (3k, 1, 3m, 1, n)
+        c0 = G * (S * term + off[None, None, :, None]) - oth[None, None, :, None]
+        cu = np.broadcast_to(G * M[_NX][:, None, :, None], c0.shape)
+        cv = np.broadcast_to(G * M[_PV][:, None, :, None], c0.shape)
+        c0 = np.where((cu == 0) & (cv == 0), -_HUGE, c0)
+        c0s.append(c0)
+        cus.append(cu)
+        cvs.append(cv)
+    # box-2 face (k, s) against box-1 plane (m, sigma): the shared dividing line
+    sin2 = R[_NX] ** 2 + R[_PV] ** 2                    # (3 box-1 axis, 3 box-2 axis, n)
     near = (sin2 < _GRAZE * _GRAZE) & (sin2 > 0)
-    areas = []
-    for box, (M, own, oth, off) in enumerate(((R, a, b, cp), (RT, b, a, c))):
-        for k in range(3):
-            i, j = (k + 1) % 3, (k + 2) % 3
-            for s in (1.0, -1.0):
-                U = np.stack((own[i], -own[i], -own[i], own[i]), axis=1)
-                V = np.stack((own[j], own[j], -own[j], -own[j]), axis=1)
-                count = np.full(n, 4)
-                for m in range(3):
-                    for sg in (1.0, -1.0):
-                        c0 = sg * (M[k, m] * s * own[k] + off[m]) - oth[m]
-                        cu, cv = sg * M[i, m], sg * M[j, m]
-                        c0 = np.where((cu == 0) & (cv == 0), -_HUGE, c0)
-                        if box == 1:
-                            # box-2 face (k, s) against box-1 plane (m, sg): the shared line
-                            share = near[m, k] & (sg * s * R[m, k] > 0)
-                            if share.any():
-                                d0, du, dv = _shared_line(R, a, b, c, cp, m, sg, k, s)
-                                c0 = np.where(share, d0, c0)
-                                cu = np.where(share, du, cu)
-                                cv = np.where(share, dv, cv)
-                        U, V, count = _sh_step(U, V, count, c0, cu, cv)
-                areas.append(_shoelace(U, V, count))
-    area = np.stack(areas).reshape(2, 3, 2, n)  # (box, k, s, n)
+    if near.any():
+        kk = np.arange(3)[:, None, None, None]
+        mm = np.arange(3)[None, None, :, None]
+        m1, m2 = (mm + 1) % 3, (mm + 2) % 3
+        k1, k2 = (kk + 1) % 3, (kk + 2) % 3
+        Rmk = R[mm, kk]                                 # (3k, 1, 3m, 1, n)
+        share = near[mm, kk] & (G * S * Rmk > 0)
+        if share.any():
+            d0 = S * (Rmk * G * a[mm] + cp[kk]) - b[kk]
+            du = S * R[m1, kk]
+            dv = S * R[m2, kk]
+            e0 = d0 + du * (R[m1, kk] * S * b[kk] + c[m1]) + dv * (R[m2, kk] * S * b[kk] + c[m2])
+            e1 = du * R[m1, k1] + dv * R[m2, k1]
+            e2 = du * R[m1, k2] + dv * R[m2, k2]
+            c0s[1] = np.where(share, -e0, c0s[1])
+            cus[1] = np.where(share, -e1, cus[1])
+            cvs[1] = np.where(share, -e2, cvs[1])
+    shape = (12, 6, n)
+    c0 = np.stack(c0s).reshape(shape)
+    cu = np.stack(cus).reshape(shape)
+    cv = np.stack(cvs).reshape(shape)
+    # the rectangles, (box, k, s) faces x 4 vertices in the face's (k+1, k+2) coordinates
+    half = np.stack((a, b))                             # (2, 3, n)
+    hu = np.broadcast_to(half[:, _NX][:, :, None], (2, 3, 2, n)).reshape(12 * n)
+    hv = np.broadcast_to(half[:, _PV][:, :, None], (2, 3, 2, n)).reshape(12 * n)
+    U = hu[:, None] * np.array([1.0, -1.0, -1.0, 1.0])
+    V = hv[:, None] * np.array([1.0, 1.0, -1.0, -1.0])
+    count = np.full(12 * n, 4)
+    for st in range(6):
+        U, V, count = _sh_step(U, V, count, c0[:, st].reshape(-1), cu[:, st].reshape(-1),
+                               cv[:, st].reshape(-1))
+    area = _shoelace(U, V, count).reshape(2, 3, 2, n)   # (box, k, s, n)
     vol = (H1.transpose(1, 0, 2) * keep1.transpose(1, 0, 2) * area[0]).sum(axis=(0, 1))
     vol += (H2.transpose(1, 0, 2) * keep2.transpose(1, 0, 2) * area[1]).sum(axis=(0, 1))
     return vol / 3.0
-
-
-def _shared_line(R, a, b, c, cp, kb, s, mb, sig):
-    """Clip of box-2 face ``(mb, sig)`` that shares box-1 face ``(kb, s)``'s dividing line.
-
-    Box-1 face ``x_kb = s a_kb`` (coordinates ``u = x_{kb+1}, v = x_{kb+2}``) keeps
-    ``D = d0 + du u + dv v <= 0``, the inside of box-2 plane ``sig r_mb . (x - c) <= b_mb``.
-    A point ``w = (y_{mb+1}, y_{mb+2})`` of the box-2 face maps to ``x = R y + c`` (with
-    ``y_mb = sig b_mb``); the box-2 face keeps ``D(u(w), v(w)) >= 0``, returned as the
-    coefficients ``(e0, e1, e2)`` of ``-D`` in ``w`` (``e0 + e1 w1 + e2 w2 <= 0``).
-    """
-    k1, k2 = (kb + 1) % 3, (kb + 2) % 3
-    m1, m2 = (mb + 1) % 3, (mb + 2) % 3
-    d0 = sig * (R[kb, mb] * s * a[kb] + cp[mb]) - b[mb]
-    du = sig * R[k1, mb]
-    dv = sig * R[k2, mb]
-    e0 = d0 + du * (R[k1, mb] * sig * b[mb] + c[k1]) + dv * (R[k2, mb] * sig * b[mb] + c[k2])
-    e1 = du * R[k1, m1] + dv * R[k2, m1]
-    e2 = du * R[k1, m2] + dv * R[k2, m2]
-    return -e0, -e1, -e2
 
 
 def _sh_step(U, V, count, c0, cu, cv):
@@ -677,22 +683,48 @@ def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto", normalized=False):
     redo = []
     for lo in range(0, N, _CHUNK):
         hi = min(lo + _CHUNK, N)
-        A = np.ascontiguousarray(R1[lo:hi].transpose(1, 2, 0))   # A[i, k] = R1[i, k], (3, 3, n)
-        B = np.ascontiguousarray(R2[lo:hi].transpose(1, 2, 0))
-        R = A[0][:, None] * B[0][None] + A[1][:, None] * B[1][None] + A[2][:, None] * B[2][None]
-        s1 = np.ascontiguousarray(size1[lo:hi].T)
-        s2 = np.ascontiguousarray(size2[lo:hi].T)
-        L = np.maximum(_max3(s1), _max3(s2))
-        inv = 1.0 / L
-        d = (t2[lo:hi] - t1[lo:hi]).T * inv
-        c = A[0] * d[0] + A[1] * d[1] + A[2] * d[2]
-        vol, r = _volume_chunk(R, c, (0.5 * inv) * s1, (0.5 * inv) * s2, method, ws)
+        R, c, a, b, L = _relative(R1[lo:hi], t1[lo:hi], size1[lo:hi], R2[lo:hi], t2[lo:hi],
+                                  size2[lo:hi])
+        vol, r = _volume_chunk(R, c, a, b, method, ws)
         out[lo:hi] = vol if normalized else vol * L ** 3
         redo.append(lo + r)
     redo = np.concatenate(redo) if redo else np.zeros(0, dtype=np.intp)
     if redo.size:   # degenerate pairs: face clipping, all in one batch
         out[redo] = _volume_flat(R1[redo], t1[redo], size1[redo], R2[redo], t2[redo],
                                  size2[redo], "clip", normalized)
+    return out
+
+
+def _relative(R1, t1, size1, R2, t2, size2):
+    """Box 2 in box 1's frame, pairs last, lengths divided by the pair's largest extent ``L``:
+    ``R (3, 3, n) = R1^T R2``, ``c (3, n)``, half extents ``a, b (3, n)`` and ``L (n,)``."""
+    A = np.ascontiguousarray(R1.transpose(1, 2, 0))     # A[i, k] = R1[i, k], (3, 3, n)
+    B = np.ascontiguousarray(R2.transpose(1, 2, 0))
+    R = A[0][:, None] * B[0][None] + A[1][:, None] * B[1][None] + A[2][:, None] * B[2][None]
+    s1 = np.ascontiguousarray(size1.T)
+    s2 = np.ascontiguousarray(size2.T)
+    L = np.maximum(_max3(s1), _max3(s2))
+    inv = 1.0 / L
+    d = (t2 - t1).T * inv
+    c = A[0] * d[0] + A[1] * d[1] + A[2] * d[2]
+    return R, c, (0.5 * inv) * s1, (0.5 * inv) * s2, L
+
+
+def _volume_rel(R, c, a, b):
+    """Normalised intersection volumes ``(n,)`` of box ``[-a, a]`` and box ``(R, c, b)``, all
+    pairs-last (``R (3, 3, n)``, ``c, a, b (3, n)``, unit-sized): the kernel of
+    :func:`_volume_flat` without the change of frame, degenerate pairs by face clipping."""
+    n = a.shape[-1]
+    out = np.empty(n)
+    ws = _Workspace()
+    redo = []
+    for lo in range(0, n, _CHUNK):
+        sl = slice(lo, min(lo + _CHUNK, n))
+        out[sl], r = _volume_chunk(R[:, :, sl], c[:, sl], a[:, sl], b[:, sl], "auto", ws)
+        redo.append(lo + r)
+    redo = np.concatenate(redo)
+    if redo.size:
+        out[redo] = _volume_chunk(R[:, :, redo], c[:, redo], a[:, redo], b[:, redo], "clip")[0]
     return out
 
 
@@ -715,7 +747,8 @@ def _finish(x, lead):
 # public API
 # ----------------------------------------------------------------------------------------------
 
-def intersection_volume_3d(R1, t1, size1, R2, t2, size2):
+def intersection_volume_3d(R1: ArrayLike, t1: ArrayLike, size1: ArrayLike, R2: ArrayLike,
+                           t2: ArrayLike, size2: ArrayLike) -> np.ndarray | float:
     """Exact volume (m^3) of the intersection of two oriented boxes.
 
     Args:
@@ -739,7 +772,8 @@ def intersection_volume_3d(R1, t1, size1, R2, t2, size2):
     return _finish(_volume_flat(R1, t1, s1, R2, t2, s2), lead)
 
 
-def iou_3d(R1, t1, size1, R2, t2, size2):
+def iou_3d(R1: ArrayLike, t1: ArrayLike, size1: ArrayLike, R2: ArrayLike, t2: ArrayLike,
+           size2: ArrayLike) -> np.ndarray | float:
     """Exact intersection-over-union of two oriented boxes: ``V / (V1 + V2 - V)``.
 
     ``V`` is the volume of the intersection polyhedron (see :func:`intersection_volume_3d`),
@@ -762,6 +796,18 @@ def iou_3d(R1, t1, size1, R2, t2, size2):
 
     Raises:
         ValueError: non-finite values, wrong shapes, non-rotations, non-positive extents.
+
+    Example (two 20 cm cubes 1 m in front of the camera, shifted by half a side):
+        >>> import numpy as np
+        >>> from metrics import iou_3d
+        >>> R, size = np.eye(3), np.array([0.2, 0.2, 0.2])
+        >>> round(float(iou_3d(R, [0.0, 0.0, 1.0], size, R, [0.1, 0.0, 1.0], size)), 12)  # 1/3
+        0.333333333333
+        >>> t_pred = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.5]])    # two predictions
+        >>> t_gt = np.array([[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.0, 0.0, 3.0]])  # three GTs
+        >>> iou_3d(R, t_pred[:, None], size, R, t_gt[None], size).round(6)  # (2, 3) matrix
+        array([[1.      , 0.333333, 0.      ],
+               [0.      , 0.      , 0.      ]])
     """
     lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d", R1, t1, size1, R2, t2, size2)
     return _finish(_iou_flat(R1, t1, s1, R2, t2, s2), lead)
@@ -783,34 +829,57 @@ def _axis_rotation(axis: int, theta: np.ndarray) -> np.ndarray:
     return M
 
 
-def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False):
-    """Maximum exact IoU over rotations of box 1 about its own axis ``axis``.
+def iou_3d_symmetric(R1: ArrayLike, t1: ArrayLike, size1: ArrayLike, R2: ArrayLike,
+                     t2: ArrayLike, size2: ArrayLike, axis: str = "y", return_angle: bool = False,
+                     tol: float = 1e-9) -> np.ndarray | float | tuple:
+    """Maximum exact IoU over rotations of box 1 about its own axis ``axis``, certified to ``tol``.
 
     ``max over theta of iou_3d(R1 @ Rot_axis(theta), t1, size1, R2, t2, size2)``: the score of
     a prediction (box 1) of an object that is rotationally symmetric about its ``axis`` (NOCS
-    bottles, bowls, cans: ``"y"``). Continuous, not sampled: a box is invariant under a half turn
-    about its own axis, so ``theta`` ranges over ``[0, pi)`` (``[0, pi/2)`` when the two other
-    extents of box 1 are equal); a 48-point scan of that range plus the angles aligning box 1's
-    other axes with the projections of box 2's axes; 6x finer scans (+-1.5 steps) around the
-    three best local maxima of the scan and the best alignment angle; then vectorised
-    golden-section searches (to about 1e-8 rad) around the three best local maxima of all those
-    samples (near the maximum, peaks less than a scan step apart are common). Within 1e-4 of a
-    dense scan (tested against 3600 angles + local refinement) and never below ``iou_3d`` at
-    ``theta = 0``. Cost: about 230 IoU evaluations per pair.
+    bottles, bowls, cans: ``"y"``). A box is invariant under a half turn about its own axis, so
+    ``theta`` ranges over ``[0, pi)`` (``[0, pi/2)`` when the two other extents of box 1 are
+    equal). The maximum is found by branch and bound over angle intervals, not by sampling: every
+    interval ``[u, v]`` gets an upper bound on the IoU inside it from the values at its ends and
+    two bounds derived from the box geometry (``docs/metrics.md``, "Certified symmetric IoU"):
+    a Lipschitz bound on ``dIoU/dtheta`` (the swept-surface bound: only box 1's side faces
+    move, at most at the speed of their farthest point) and a bound on how fast that derivative
+    can fall (from the speed of the lines where box 2's planes cut box 1's side faces; infinite
+    where a side face can turn parallel to a face of box 2, where the IoU may have a kink).
+    Intervals whose bound is within ``tol`` of the best value found are dropped, the others are
+    halved, until none is left. The returned value is an IoU actually reached (at the returned
+    angle) and the true maximum exceeds it by at most ``tol`` (plus the rounding of ``iou_3d``,
+    ~1e-13). It is never below ``iou_3d`` at ``theta = 0`` (evaluated first).
 
     Args:
         R1, t1, size1, R2, t2, size2: as :func:`iou_3d` (leading dimensions broadcast).
         axis: ``"x"``, ``"y"`` or ``"z"``, box 1's own symmetry axis.
         return_angle: also return the maximising ``theta`` (radians, in the range above).
+        tol: absolute tolerance on the maximum IoU, ``> 0`` (default 1e-9; values below ~1e-12
+            are below the rounding of ``iou_3d`` itself and may not be certifiable).
 
     Returns:
         IoU ``(...)`` float64, or ``(iou, theta)`` if ``return_angle``.
 
     Convention: rotation ``Rot_axis(theta)`` is right-handed about box 1's own axis, applied on
     the right: ``R1 @ Rot_axis(theta)`` (the legacy ``RT @ Ry`` of the NOCS code).
+
+    Example (a can-like box, 10 x 30 x 20 cm, predicted turned by 40 degrees about its y axis):
+        >>> import numpy as np
+        >>> from metrics import iou_3d, iou_3d_symmetric
+        >>> c, s = np.cos(np.radians(40)), np.sin(np.radians(40))
+        >>> Ry40 = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        >>> t, size = np.array([0.0, 0.0, 1.0]), np.array([0.1, 0.3, 0.2])
+        >>> round(float(iou_3d(Ry40, t, size, np.eye(3), t, size)), 6)
+        0.552187
+        >>> iou, theta = iou_3d_symmetric(Ry40, t, size, np.eye(3), t, size, return_angle=True)
+        >>> round(float(iou), 6), round(float(np.degrees(theta)), 1)  # -40 mod 180
+        (1.0, 140.0)
     """
     if axis not in _AXES:
         raise ValueError(f"axis: expected 'x', 'y' or 'z', got {axis!r}")
+    tol = float(tol)
+    if not tol > 0 or not np.isfinite(tol):
+        raise ValueError(f"tol: expected a positive finite tolerance, got {tol!r}")
     ax = _AXES[axis]
     lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d_symmetric", R1, t1, size1, R2, t2, size2)
     N = t1.shape[0]
@@ -818,97 +887,219 @@ def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False)
     theta = np.zeros(N)
     for lo in range(0, N, _SYM_BLOCK):
         sl = slice(lo, min(lo + _SYM_BLOCK, N))
-        best[sl], theta[sl] = _symmetric_block(ax, R1[sl], t1[sl], s1[sl], R2[sl], t2[sl], s2[sl])
+        best[sl], theta[sl] = _symmetric_bb(ax, R1[sl], t1[sl], s1[sl], R2[sl], t2[sl], s2[sl],
+                                            tol)
     if return_angle:
         return _finish(best, lead), _finish(theta, lead)
     return _finish(best, lead)
 
 
-#: Pairs per block of :func:`iou_3d_symmetric` (each block evaluates ~60 angles at once).
-_SYM_BLOCK = 1024
-_SYM_GRID = 48   # scan of the period
-_SYM_FINE = 6    # finer scans: 6 points per scan step, +-1.5 steps around 4 starting points
-_SYM_ITER = 30   # golden-section iterations in +-1 fine step (0.618^30: ~1e-8 rad)
+#: Pairs per block of :func:`iou_3d_symmetric` (bounds the memory of the interval lists).
+_SYM_BLOCK = 2048
+_SYM_GRID = 12      # initial uniform samples of the period
+_SYM_LEVELS = 60     # bisection levels at most (2^-60 of a grid step: far below float64 angles)
 
 
-def _symmetric_block(ax, R1, t1, s1, R2, t2, s2):
-    """Maximum over theta of the IoU of ``(R1 @ Rot_ax(theta), t1, s1)`` and box 2, for
-    validated pairs ``R (N, 3, 3)``, ``t, s (N, 3)``. Returns ``(best (N,), theta (N,))``."""
+class _SymPairs:
+    """Per-pair geometry of the symmetric search, in box 1's frame at ``theta = 0`` (box 1 the
+    axis-aligned ``[-a, a]``, box 2 ``(R, c, b)``, unit-sized as in :func:`_relative`), with
+    ``ax`` the symmetry axis and ``i, j`` the two others (``i = ax + 1``, ``j = ax + 2``).
+
+    Turning box 1 about its axis moves only its four side faces; only their parts within box 2's
+    extent along the axis, the height ``hy`` (independent of theta), can meet box 2."""
+
+    def __init__(self, ax, R1, t1, s1, R2, t2, s2):
+        self.ax, self.i, self.j = ax, (ax + 1) % 3, (ax + 2) % 3
+        self.R, self.c, self.a, self.b, _ = _relative(R1, t1, s1, R2, t2, s2)
+        inv = 1.0 / np.maximum(_max3(s1.T), _max3(s2.T))
+        # volumes as in _iou_flat (so that theta = 0 gives iou_3d's number)
+        self.v1 = (s1[:, 0] * inv) * (s1[:, 1] * inv) * (s1[:, 2] * inv)
+        self.v2 = (s2[:, 0] * inv) * (s2[:, 1] * inv) * (s2[:, 2] * inv)
+        S = self.v1 + self.v2
+        self.gmax = S / np.maximum(self.v1, self.v2) ** 2      # max of dIoU/dV, V in [0, Vmin]
+        a, i, j = self.a, self.i, self.j
+        self.rho = np.hypot(a[i], a[j])                        # box 1's corners from the axis
+        ext = (np.abs(self.R[ax]) * self.b).sum(axis=0)         # box 2's half extent on the axis
+        ylo = np.maximum(-a[ax], self.c[ax] - ext)
+        yhi = np.minimum(a[ax], self.c[ax] + ext)
+        scale = _max3(self.a) + _max3(self.b) + _max3(np.abs(self.c))
+        self.apart = yhi - ylo <= _REL_TOL * scale             # apart for every theta
+        self.hy = np.maximum(yhi - ylo, 0.0)
+        self.yc = 0.5 * (ylo + yhi)
+        # side faces, by the axis of their normal (i, j): half width along the turning tangent
+        # (at), distance from the axis (aF), int |z| dA over the face, longest chord
+        self.aF = np.stack((a[i], a[j]))
+        self.at = np.stack((a[j], a[i]))
+        self.flux = self.hy * self.at ** 2
+        self.chord = np.hypot(2.0 * self.at, self.hy)
+        # box 2's normals r_m (columns of R): r_m . c, r_m x c, (e_ax x r_m) . c, and box 2's
+        # half extent along e_ax x r_m, b_{m+1} |C_{m+2}| + b_{m+2} |C_{m+1}| (C = r . e_ax)
+        R, c = self.R, self.c
+        self.rc = (R * c[:, None]).sum(axis=0)                 # (3m, n)
+        self.rxc = np.cross(R, c[:, None], axis=0)              # (3, 3m, n)
+        self.exc = self.rxc[ax]                                 # (e_ax x r_m) . c
+        C = np.abs(R[ax])
+        self.rB_e = self.b[_NX] * C[_PV] + self.b[_PV] * C[_NX]
+
+    def iou(self, p, th):
+        """IoU of pair(s) ``p (K,)`` with box 1 turned by ``th (K,)``: box 2 turned by ``-th``
+        in box 1's frame."""
+        ax, i, j = self.ax, self.i, self.j
+        co, si = np.cos(th), np.sin(th)
+        R = self.R[:, :, p]
+        c = self.c[:, p]
+        Rt = np.empty_like(R)
+        ct = np.empty_like(c)
+        Rt[ax], ct[ax] = R[ax], c[ax]
+        Rt[i] = co * R[i] + si * R[j]
+        Rt[j] = co * R[j] - si * R[i]
+        ct[i] = co * c[i] + si * c[j]
+        ct[j] = co * c[j] - si * c[i]
+        vol = _volume_rel(Rt, ct, self.a[:, p], self.b[:, p])
+        return np.clip(vol / (self.v1[p] + self.v2[p] - vol), 0.0, 1.0)
+
+    def bounds(self, p, mid, h):
+        """``(L, K)`` for the intervals ``mid +- h`` of pairs ``p``, in volume units:
+        ``|dV/dtheta| <= L`` and ``|d2V/dtheta2| <= K`` (``K = inf`` where not bounded) on the
+        whole interval (``docs/metrics.md``, "Certified symmetric IoU").
+
+        Per side face ``F`` (clipped to the height ``hy``; normal ``n``, turning tangent
+        ``t = e_ax x n``): if a separating axis (10 candidates: ``n``, box 2's normals ``r_m``,
+        ``e_ax x r_m``, ``t x r_m``) keeps ``F`` and box 2 farther apart than ``F``'s points can
+        travel on the interval (``rho h``), or if no plane of box 2 can cut ``F`` (it then lies
+        inside box 2, and its flux ``int z dA`` is 0), ``F`` adds nothing. Otherwise it adds
+        ``hy at^2`` to ``L`` and, for each plane of box 2 that may cut it, the bound on
+        ``int |z| |v| dl`` over the cut segment to ``K``. In the frame ``(n, t, e_ax)`` box 2's
+        normal ``r_m`` has components ``(D_m, B_m, C_m)``; every projection is one of them.
+        """
+        ax, i, j = self.ax, self.i, self.j
+        co, si = np.cos(mid), np.sin(mid)
+        R = self.R[:, :, p]                                 # R[k, m]: component k of r_m
+        c, b = self.c[:, p], self.b[:, p]
+        aF, at, hy, yc = self.aF[:, p], self.at[:, p], self.hy[p], self.yc[p]
+        slack = self.rho[p] * h                             # travel of box 1's points
+        # faces along Rot e_i (t = Rot e_j) and along Rot e_j (t = -Rot e_i): (2, 3m, K)
+        d0 = co * R[i] + si * R[j]
+        d1 = co * R[j] - si * R[i]
+        D = np.stack((d0, d1))
+        B = np.stack((d1, -d0))
+        Cs = R[ax]                                          # signed, (3m, K)
+        C = np.abs(Cs)
+        w = self.rxc[:, :, p]                               # r_m x c, (3, 3m, K)
+        tw = np.stack((co * w[j] - si * w[i], -(co * w[i] + si * w[j])))   # t . (r_m x c)
+        nc = np.stack((co * c[i] + si * c[j], co * c[j] - si * c[i]))       # n . c, (2, K)
+        aD, aB = np.abs(D), np.abs(B)
+        bb = b                                              # (3m, K)
+        rB_n = (b[None] * aD).sum(axis=1)                   # (2, K)
+        rB_t = b[_NX] * aB[:, _PV] + b[_PV] * aB[:, _NX]    # (2, 3m, K)
+        rc = self.rc[:, p]
+        exc = self.exc[:, p]
+        rB_e = self.rB_e[:, p]
+        n_e = np.sqrt(np.maximum(1.0 - C * C, 0.0))
+        n_t = np.sqrt(np.maximum(1.0 - B * B, 0.0))
+        sin_max = n_e
+        Dmax = np.minimum(aD + h, sin_max)                  # rates of change <= 1
+        Bmax = np.minimum(aB + h, sin_max)
+        Bmin = np.maximum(aB - h, 0.0)
+        nmin = np.sqrt(np.maximum(1.0 - Dmax * Dmax, C * C))  # |grad of the cut| in the face
+        chord = self.chord[:, p]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # int over the cut segment of |z| |v| dl, |v| <= (aF |B| + |z| |D|) / |grad|
+            t1 = (aF * at)[:, None] * np.minimum(np.minimum(chord, hy)[:, None],
+                                                 at[:, None] * Bmax / C)
+            t2 = Dmax * np.minimum(np.minimum((at * at * chord)[:, None] / nmin,
+                                              (at ** 3)[:, None] / (1.5 * C)),
+                                   (hy * at * at)[:, None] / Bmin)
+        seg = t1 + t2                                       # (2, 3m, K)
+        rF_r = at[:, None] * aB + 0.5 * hy * C              # the clipped face on r_m
+        L = np.zeros(p.shape[0])
+        K = np.zeros(p.shape[0])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for sgn in (1.0, -1.0):                         # the faces +-n
+                sa = sgn * aF                               # (2, K)
+                far = np.abs(sa - nc) - rB_n > slack        # axis n
+                q = sa[:, None] * D + yc * Cs - rc          # face centre on r_m, minus r_m . c
+                far |= (np.abs(q) - rF_r - bb > slack).any(axis=1)
+                g = (np.abs(-sa[:, None] * B - exc) - at[:, None] * aD - rB_e) / n_e
+                far |= (np.where(n_e > 1e-9, g, -np.inf) > slack).any(axis=1)
+                g = (np.abs(sa[:, None] * Cs - yc * D - tw) - 0.5 * hy * aD - rB_t) / n_t
+                far |= (np.where(n_t > 1e-9, g, -np.inf) > slack).any(axis=1)
+                # box 2's planes m that may cut the face on the interval
+                r = rF_r + slack
+                cut = ((q + r >= bb) & (q - r <= bb)).astype(float) + ((q - r <= -bb) &
+                                                                        (q + r >= -bb))
+                meets = ~far & (cut > 0).any(axis=1)        # else outside, or inside box 2
+                L += np.where(meets, self.flux[:, p], 0.0).sum(axis=0)
+                K += np.where(meets, (np.where(cut > 0, seg, 0.0) * cut).sum(axis=1),
+                              0.0).sum(axis=0)
+        return L, K
+
+
+def _interval_bound(fu, fv, w, L, K):
+    """Upper bound of ``f`` on ``[u, u + w]`` given its end values, ``|f'| <= L`` and
+    ``f'' >= -K``: the smaller of the Piyavskii-Shubert cone bound and the maximum of the
+    linear interpolation plus ``K (x - u)(v - x) / 2``."""
+    ub1 = 0.5 * (fu + fv + L * w)
+    s = (fv - fu) / w
+    fin = np.isfinite(K)
+    Kf = np.where(fin, K, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.clip(0.5 * w + s / Kf, 0.0, w)           # K = 0: the larger end (x = 0 or w)
+    ub2 = np.where(fin, fu + s * x + 0.5 * Kf * x * (w - x), np.inf)
+    return np.minimum(ub1, ub2)
+
+
+def _symmetric_bb(ax, R1, t1, s1, R2, t2, s2, tol):
+    """Branch and bound over ``theta`` for validated pairs ``R (N, 3, 3)``, ``t, s (N, 3)``.
+    Returns ``(best (N,), theta (N,))``."""
     N = t1.shape[0]
-    i, j = (ax + 1) % 3, (ax + 2) % 3
+    if N == 0:
+        return np.zeros(0), np.zeros(0)
+    P = _SymPairs(ax, R1, t1, s1, R2, t2, s2)
+    i, j = P.i, P.j
     square = np.isclose(s1[:, i], s1[:, j], rtol=1e-12, atol=0.0)
-    period = np.where(square, 0.5 * np.pi, np.pi)[:, None]     # (N, 1)
-    rows = np.arange(N)[:, None]
-
-    def evaluate(th):
-        """IoU for angles ``th (N, K)``."""
-        K = th.shape[1]
-        R1t = (R1[:, None] @ _axis_rotation(ax, th)).reshape(N * K, 3, 3)
-
-        def rep(x):
-            return np.broadcast_to(x[:, None], (N, K) + x.shape[1:]).reshape((N * K,) + x.shape[1:])
-
-        return _iou_flat(R1t, rep(t1), rep(s1), rep(R2), rep(t2), rep(s2)).reshape(N, K)
-
-    # starting points: a uniform scan of the period, plus the angles that align box 1's axis i
-    # (or j) with the projection of one of box 2's axes on box 1's (i, j) plane
-    Rrel = np.swapaxes(R1, -1, -2) @ R2                        # box 2's axes in box 1's frame
-    cand = np.arctan2(Rrel[:, j], Rrel[:, i])                  # (N, 3): turn e_i onto them
-    th = np.concatenate(((np.arange(_SYM_GRID) / _SYM_GRID)[None] * period,
-                         cand % period, (cand + 0.5 * np.pi) % period), axis=1)
-    val = evaluate(th)
-    k = val.argmax(axis=1)
-    best_val, best_th = val[rows[:, 0], k], th[rows[:, 0], k]
-
-    def keep_best(xs, fs):
-        nonlocal best_val, best_th
-        k = fs.argmax(axis=1)
-        v = fs[rows[:, 0], k]
-        better = v > best_val
-        best_val = np.where(better, v, best_val)
-        best_th = np.where(better, xs[rows[:, 0], k], best_th)
-
-    # level 1: finer scans (+-1.5 steps) around the 3 best local maxima of the scan and the best
-    # alignment angle
-    step = period / _SYM_GRID
-    g = val[:, :_SYM_GRID]
-    peak = (g >= np.roll(g, 1, axis=1)) & (g >= np.roll(g, -1, axis=1))
-    top = np.argsort(-np.where(peak, g, -1.0), axis=1, kind="stable")[:, :3]
-    kc = _SYM_GRID + val[:, _SYM_GRID:].argmax(axis=1)
-    starts = np.concatenate((np.take_along_axis(th, top, axis=1), th[rows[:, 0], kc][:, None]),
-                            axis=1)                             # (N, 4)
-    h = step / _SYM_FINE
-    half = (3 * _SYM_FINE) // 2
-    offs = np.arange(-half, half + 1)[None, None] * h[:, :, None]
-    xs = ((starts[:, :, None] + offs) % period[:, :, None]).reshape(N, -1)
-    fs = evaluate(xs)
-    keep_best(xs, fs)
-    # level 2: golden sections (maximising) in +-1 fine step around the 3 best local maxima of
-    # all level-0 and level-1 samples merged in angle order (overlapping scans then report a
-    # peak once; peaks less than a scan step apart are common near the maximum)
-    xa = np.concatenate((th % period, xs), axis=1)
-    fa = np.concatenate((val, fs), axis=1)
-    o = np.argsort(xa, axis=1, kind="stable")
-    xa = np.take_along_axis(xa, o, axis=1)
-    fa = np.take_along_axis(fa, o, axis=1)
-    up = (fa >= np.roll(fa, 1, axis=1)) & (fa >= np.roll(fa, -1, axis=1))   # cyclic
-    top = np.argsort(-np.where(up, fa, -1.0), axis=1, kind="stable")[:, :3]
-    centre = np.take_along_axis(xa, top, axis=1)                # (N, 3)
-    a = centre - h
-    b = centre + h
-    invphi = (np.sqrt(5.0) - 1.0) / 2.0
-    x1 = b - invphi * (b - a)
-    x2 = a + invphi * (b - a)
-    f1, f2 = evaluate(x1), evaluate(x2)
-    for _ in range(_SYM_ITER):
-        left = f1 >= f2                                         # the maximum is in [a, x2]
-        b = np.where(left, x2, b)
-        a = np.where(left, a, x1)
-        nx1 = np.where(left, b - invphi * (b - a), x2)
-        nx2 = np.where(left, x1, a + invphi * (b - a))
-        fn = evaluate(np.where(left, nx1, nx2))
-        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
-        x1, x2 = nx1, nx2
-        keep_best(x1, f1)
-        keep_best(x2, f2)
-    return best_val, best_th % period[:, 0]
+    period = np.where(square, 0.5 * np.pi, np.pi)
+    # starting points: theta = 0, a uniform grid, and the angles aligning box 1's axis i (or
+    # j) with the projection of one of box 2's axes on box 1's (i, j) plane (exact alignments,
+    # where the IoU has kinks, are then sampled exactly)
+    cand = np.arctan2(P.R[j], P.R[i]).T                                  # (N, 3m)
+    pts = np.concatenate(((np.arange(_SYM_GRID) / _SYM_GRID)[None] * period[:, None],
+                          cand % period[:, None], (cand + 0.5 * np.pi) % period[:, None]),
+                         axis=1)
+    pts = np.sort(pts, axis=1)                                           # pts[:, 0] = 0
+    n0 = pts.shape[1]
+    pid = np.repeat(np.arange(N), n0)
+    fp = P.iou(pid, pts.reshape(-1)).reshape(N, n0)
+    k = fp.argmax(axis=1)
+    best = fp[np.arange(N), k]
+    best_th = pts[np.arange(N), k]
+    # intervals between consecutive points (the last one wraps around the period)
+    u = pts.reshape(-1)
+    v = np.concatenate((pts[:, 1:], pts[:, :1] + period[:, None]), axis=1).reshape(-1)
+    fu = fp.reshape(-1)
+    fv = np.concatenate((fp[:, 1:], fp[:, :1]), axis=1).reshape(-1)
+    w = v - u
+    keep = w > 0
+    pid, u, w, fu, fv = pid[keep], u[keep], w[keep], fu[keep], fv[keep]
+    for _ in range(_SYM_LEVELS):
+        h = 0.5 * w
+        LV, KV = P.bounds(pid, u + h, h)
+        # dIoU/dV = S / (S - V)^2 <= gmax; then again with V bounded by the first bound
+        g = P.gmax[pid]
+        ub = np.minimum(0.5 * (fu + fv + g * LV * w), 1.0)
+        S = P.v1[pid] + P.v2[pid]
+        g = np.minimum(g, S / (S - ub * S / (1.0 + ub)) ** 2)
+        live = (_interval_bound(fu, fv, w, g * LV, g * KV) > best[pid] + tol) & ~P.apart[pid]
+        if not live.any():
+            break
+        pid, u, h, fu, fv = pid[live], u[live], h[live], fu[live], fv[live]
+        mid = u + h
+        fm = P.iou(pid, mid)
+        np.maximum.at(best, pid, fm)
+        won = fm == best[pid]
+        best_th[pid[won]] = mid[won]
+        pid = np.concatenate((pid, pid))
+        u = np.concatenate((u, mid))
+        w = np.concatenate((h, h))
+        fu, fv = np.concatenate((fu, fm)), np.concatenate((fm, fv))
+    return best, best_th % period

@@ -1,0 +1,921 @@
+"""Frozen copy of ``metrics/iou.py`` as it was before the performance work: the baseline that
+``benchmarks/bench_iou_targets.py`` times in the same run as the current code (single-pair
+fixed costs, one-face-at-a-time clipping fallback, the sampled ``iou_3d_symmetric`` search with
+golden sections). Not used by the library; do not edit.
+
+Original module docstring:
+
+Exact intersection-over-union of oriented 3D boxes.
+
+Convention (as everywhere in posebench, ``docs/conventions.md``): a box is ``(R, t, size)``,
+the set ``{R @ p + t : |p_i| <= size_i / 2}``; ``R`` is a proper rotation (object to camera),
+``t`` the box centre and ``size`` the *full* extents along the object's x, y, z axes, in metres.
+All functions take leading dimensions, ``R (..., 3, 3)``, ``t (..., 3)``, ``size (..., 3)``, that
+broadcast against each other, and compute in float64 whatever the input dtype.
+
+Algorithm (design note; more in ``docs/metrics.md``, "Exact 3D IoU"):
+
+* Everything is computed in the frame of box 1, where box 1 is the axis-aligned box
+  ``[-a, a]`` (``a = size1 / 2``) and box 2 has rotation ``R = R1^T R2`` and centre
+  ``c = R1^T (t2 - t1)``, with all lengths divided by the pair's largest extent: relative,
+  unit-sized coordinates keep full precision for 1 cm boxes 40 m or 1 km from the origin.
+* The intersection ``P`` is a convex polyhedron bounded by (some of) the 12 face planes. Its
+  volume follows from the divergence theorem applied twice (faces, then edges of each face)::
+
+      V = 1/6 * sum over edges e of P of  len(e) * (h_f h_fe + h_g h_ge)
+
+  where ``f, g`` are the two planes meeting at ``e``, ``h_f`` is the distance of a reference
+  point ``o`` from plane ``f`` and ``h_fe`` the in-plane distance of ``o`` from the edge's line.
+  The weight depends only on the two planes (``= [2 h_f h_g - cos(th) (h_f^2 + h_g^2)] / sin(th)``
+  with ``th`` the angle between their normals), so the whole computation is: for each of the 60
+  candidate lines (12 edges of box 1, 12 edges of box 2, 36 intersections of a face plane of box 1
+  with one of box 2), clip the line against the slabs of the boxes (an interval intersection) and
+  add ``len * weight``. Fixed-size, branch-free, vectorised over pairs. ``o`` is the centre of
+  the overlap of the two boxes' axis-aligned hulls (in box 1's frame), close to ``P``.
+* Degenerate configurations are made exact first. Plane pairs within ``_SNAP_SIN`` (1e-12 rad)
+  of parallel are made exactly parallel (the relative rotation is snapped); of two exactly
+  parallel same-orientation planes only the inner one carries a face (box 1's when they
+  coincide within the tolerance), decided once per plane pair for every line and face; boxes
+  whose overlap along one of the 6 face axes is below the tolerance (touching faces, edges,
+  vertices) have intersection 0. The tolerance is ``_REL_TOL`` (1e-12) times the pair's
+  coordinate scale.
+* Pairs where a line runs within a hair of a third plane at a grazing angle (three planes
+  through one line: inscribed boxes, edges lying in faces) or where two planes are within
+  ``_GRAZE`` (1e-4 rad) of parallel make the line formula all-or-nothing or ill-conditioned;
+  they are detected (cheaply: a near-zero entry of ``R``; then exactly, on those pairs only) and
+  recomputed, all in one batch, with a second, robust algorithm: Sutherland-Hodgman clipping of
+  the 12 faces (each face of one box clipped by the six half-spaces of the other),
+  ``V = 1/3 sum_f h_f area_f``. There two nearly coplanar faces that cross share one dividing
+  line (computed once): its position is ill-conditioned, but the volume then does not depend
+  on it.
+* The batch is processed in chunks of ``_CHUNK`` pairs with reused scratch buffers; disjoint
+  pairs (separated along a face axis) are dropped early.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from metrics._checks import (
+    ROTATION_TOL,
+    as_float_array,
+    check_rotation,
+    check_size,
+    check_translation,
+)
+
+__all__ = ["iou_3d", "iou_3d_symmetric", "intersection_volume_3d"]
+
+#: Pairs processed at once (bounds the memory: about 60 MB of temporaries per chunk).
+_CHUNK = 4096
+#: Plane pairs closer than this to parallel (sine of the angle) are made exactly parallel.
+_SNAP_SIN = 1e-12
+#: Lines meeting a plane at a grazing angle below this (sine) are checked for degeneracy, and
+#: plane pairs closer than this to parallel go to face clipping.
+_GRAZE = 1e-4
+#: Coincidence / touching tolerance, relative to the pair's coordinate scale.
+_REL_TOL = 1e-12
+#: Slopes below this count as zero; a zero slope is replaced by it, which turns a parallel
+#: constraint into a huge (pass) or an empty interval.
+_TINY = 1e-150
+#: Half width of a constraint that always passes (exactly parallel planes, resolved by masks).
+_HUGE = 1e300
+#: Rotations whose orthonormality error exceeds this are projected onto SO(3) before use.
+_ORTHO_CLEAN = 1e-13
+
+_NX = np.array([1, 2, 0])  # k -> k + 1 (mod 3)
+_PV = np.array([2, 0, 1])  # k -> k + 2 (mod 3)
+_SIGN_PROD = np.array([[1.0, -1.0], [-1.0, 1.0]])  # s * sigma for s, sigma in (+1, -1)
+
+
+# ----------------------------------------------------------------------------------------------
+# input handling
+# ----------------------------------------------------------------------------------------------
+
+def _rotations(R, name: str) -> np.ndarray:
+    """Validate rotations ``(..., 3, 3)`` (via :mod:`metrics._checks`) and project them onto SO(3).
+
+    The check is the one of :func:`metrics._checks.check_rotation` (same tolerance), computed here
+    in a vectorised layout; on failure ``check_rotation`` itself raises the error message.
+    Matrices that pass but are orthonormal only to worse than ``_ORTHO_CLEAN`` (e.g. float32
+    input) are replaced by their nearest rotation (polar factor, Newton-Schulz iterations).
+    """
+    R = as_float_array(R, name, (3, 3))
+    flat = R.reshape(-1, 9)
+    if flat.shape[0] == 0:
+        return R
+    m = np.ascontiguousarray(flat.T)  # (9, N): m[3*i + k] = R[i, k]
+    row = (m[0:3], m[3:6], m[6:9])  # row[i][k] = R[i, k], (3, N) blocks
+    orth = np.zeros(flat.shape[0])
+    for k in range(3):  # (R^T R)[k, l], as check_rotation
+        for l in range(k, 3):
+            g = row[0][k] * row[0][l] + row[1][k] * row[1][l] + row[2][k] * row[2][l]
+            np.maximum(orth, np.abs(g - (1.0 if k == l else 0.0)), out=orth)
+    det = (m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6])
+           + m[2] * (m[3] * m[7] - m[4] * m[6]))
+    bad = (orth > ROTATION_TOL) | (np.abs(det - 1.0) > ROTATION_TOL)
+    if bad.any():
+        check_rotation(R, name)  # raises the canonical message
+    dirty = orth > _ORTHO_CLEAN
+    if dirty.any():
+        X = flat[dirty].reshape(-1, 3, 3)
+        eye3 = 3.0 * np.eye(3)
+        for _ in range(4):
+            X = 0.5 * (X @ (eye3 - np.swapaxes(X, -1, -2) @ X))
+        flat = flat.copy()
+        flat[dirty] = X.reshape(-1, 9)
+        R = flat.reshape(R.shape)
+    return R
+
+
+def _prepare(fname, R1, t1, size1, R2, t2, size2):
+    """Validate, broadcast and flatten: ``lead_shape`` and ``R (N, 3, 3)``, ``t, size (N, 3)``."""
+    R1 = _rotations(R1, "R1")
+    R2 = _rotations(R2, "R2")
+    t1 = check_translation(t1, "t1")
+    t2 = check_translation(t2, "t2")
+    size1 = check_size(size1, "size1")
+    size2 = check_size(size2, "size2")
+    try:
+        lead = np.broadcast_shapes(R1.shape[:-2], t1.shape[:-1], size1.shape[:-1],
+                                   R2.shape[:-2], t2.shape[:-1], size2.shape[:-1])
+    except ValueError:
+        raise ValueError(
+            f"{fname}: leading dimensions do not broadcast: R1 {R1.shape}, t1 {t1.shape}, "
+            f"size1 {size1.shape}, R2 {R2.shape}, t2 {t2.shape}, size2 {size2.shape}"
+        ) from None
+    n = int(np.prod(lead, dtype=np.int64))
+
+    def flat(x, trailing):
+        return np.broadcast_to(x, lead + trailing).reshape((n,) + trailing)
+
+    return (lead, flat(R1, (3, 3)), flat(t1, (3,)), flat(size1, (3,)),
+            flat(R2, (3, 3)), flat(t2, (3,)), flat(size2, (3,)))
+
+
+# ----------------------------------------------------------------------------------------------
+# geometry kernels (SoA: pairs on the last axis; all inputs already validated)
+# ----------------------------------------------------------------------------------------------
+
+def _snap(R: np.ndarray):
+    """Make box-1/box-2 face-normal pairs within ``_SNAP_SIN`` of parallel exactly parallel.
+
+    ``R (3, 3, n)`` relative rotations. An entry ``R[k, m]`` whose column has sine
+    ``< _SNAP_SIN`` with respect to axis ``k`` becomes exactly ``+-1`` and the rest of its row and
+    column exactly 0. No re-orthonormalisation is needed: the remaining 2x2 block of an
+    orthonormal matrix is then orthonormal to ``O(_SNAP_SIN^2)``, below the rounding of ``R``.
+
+    Returns:
+        ``(R, parallel)``: the snapped rotations and the ``(3, 3, n)`` bool mask of exactly
+        parallel axis pairs (entry ``+-1`` with exact zeros in its row and column).
+    """
+    snap = _near_parallel(R)
+    if not snap.any():
+        return R, snap                      # no exact parallels either (they would be near)
+    for _ in range(2):  # a second pass catches an axis that becomes parallel after the first
+        zero = (snap.any(axis=1)[:, None] | snap.any(axis=0)[None]) & ~snap
+        R = np.where(zero, 0.0, np.where(snap, np.sign(R), R))
+        snap = _near_parallel(R)
+    sq = R * R
+    return R, (sq[_NX] + sq[_PV] == 0) & (sq > 0.25)
+
+
+def _max3(x):
+    """Elementwise maximum of the 3 rows of ``x (3, ...)`` (faster than a reduction)."""
+    return np.maximum(np.maximum(x[0], x[1]), x[2])
+
+
+def _min3(x):
+    return np.minimum(np.minimum(x[0], x[1]), x[2])
+
+
+def _near_parallel(X):
+    """``(3, 3, n)`` bool: box-1 axis k and box-2 axis m within ``_SNAP_SIN`` of parallel."""
+    sq = X * X
+    return (sq[_NX] + sq[_PV] < _SNAP_SIN ** 2) & (sq > 0.25)
+
+
+class _Workspace:
+    """Reusable scratch buffers for one call: the kernels write their large temporaries into
+    these (``out=``), so that every chunk reuses the same memory instead of allocating fresh
+    arrays (which glibc may hand back to the OS and page-fault in again, chunk after chunk)."""
+
+    def __init__(self):
+        self._bufs = {}
+
+    def __call__(self, name, shape):
+        size = int(np.prod(shape))
+        buf = self._bufs.get(name)
+        if buf is None or buf.size < size:
+            buf = self._bufs[name] = np.empty(size)
+        return buf[:size].reshape(shape)
+
+
+def _scratch(ws, name, shape):
+    return np.empty(shape) if ws is None else ws(name, shape)
+
+
+def _edge_lines(M, own, oth, off, H, keep, oth_parallel, tol, ws=None):
+    """``1/6 sum len * weight`` over the 12 edges of one box, computed in that box's frame.
+
+    Args:
+        M: ``(3, 3, n)``; the other box's coordinate m of an own-frame point x is
+            ``sum_k M[k, m] x_k + off[m]`` (``M = R`` for box 1, ``R^T`` for box 2).
+        own, oth: ``(3, n)`` half extents of this box and of the other one.
+        off: ``(3, n)`` this box's centre in the other box's frame.
+        H: ``(2, 3, n)`` heights of the reference point below this box's planes, ``H[s, k]`` for
+            the plane ``sign_s * x_k = own_k`` (``s = 0`` is +, ``s = 1`` is -).
+        keep: ``(2, 3, n)`` float mask of this box's planes that carry their face (or None).
+        oth_parallel: ``(3, n)`` bool, the other box's axis m is exactly parallel to one of
+            ours: a zero slope then means the slab is parallel to one of the edge's own planes,
+            which ``keep`` resolves; the constraint is skipped.
+        tol: ``(n,)`` tolerance of the other (pass/fail) parallel constraints. ws: optional
+            :class:`_Workspace`.
+
+    The edge along own axis j lies on the planes ``x_k = +-own_k``, ``x_l = +-own_l``
+    (``k = j+1, l = j+2``); its parameter is ``t = x_j`` in ``[-own_j, own_j]``; the other
+    box's coordinate m along it is ``y0_m + t M[j, m]``. Two perpendicular planes: the weight is
+    ``2 h_k h_l``. Returns ``(n,)``.
+    """
+    n = own.shape[-1]
+    y0 = _edge_starts(M, own, off, ws)            # (3j, 2sk, 2sl, 3m, n)
+    par = np.abs(M) < _TINY                       # slope of other coordinate m along axis j
+    if par.any():
+        inv = 1.0 / np.where(par, _TINY, M)
+        hw = np.abs(inv) * np.where(par, (oth + tol)[None], oth[None])
+        hw[par & oth_parallel[None]] = _HUGE
+    else:
+        inv = 1.0 / M
+        hw = np.abs(inv) * oth[None]
+    np.multiply(y0, (-inv)[:, None, None], out=y0)  # interval centres
+    hw = hw[:, None, None]
+    tmp = _scratch(ws, "e_tmp", y0.shape)
+    lo = _scratch(ws, "e_lo", (3, 2, 2, n))
+    hi = _scratch(ws, "e_hi", (3, 2, 2, n))
+    np.subtract(y0, hw, out=tmp)
+    np.max(tmp, axis=3, out=lo)
+    np.add(y0, hw, out=tmp)
+    np.min(tmp, axis=3, out=hi)
+    ext = own[:, None, None]
+    np.minimum(hi, ext, out=hi)
+    np.maximum(lo, -ext, out=lo)
+    hi -= lo
+    np.maximum(hi, 0.0, out=hi)                   # (3j, 2sk, 2sl, n) lengths
+    HK = H[:, _NX].transpose(1, 0, 2)             # (3j, 2, n)
+    HL = H[:, _PV].transpose(1, 0, 2)
+    if keep is not None:
+        HK = HK * keep[:, _NX].transpose(1, 0, 2)
+        HL = HL * keep[:, _PV].transpose(1, 0, 2)
+    return np.einsum("jabn,jan,jbn->n", hi, HK, HL) / 3.0
+
+
+def _edge_starts(M, own, off, ws=None):
+    """``y0[j, sk, sl, m]``: other-frame coordinate m of the edge point at ``t = 0``."""
+    PA = M * own[:, None, :]                      # PA[k, m] = M[k, m] own_k
+    PK = PA[_NX]
+    PL = PA[_PV]
+    n = own.shape[-1]
+    y0 = _scratch(ws, "e_y0", (3, 2, 2, 3, n))
+    t = off + PK
+    np.add(t, PL, out=y0[:, 0, 0])
+    np.subtract(t, PL, out=y0[:, 0, 1])
+    t = off - PK
+    np.add(t, PL, out=y0[:, 1, 0])
+    np.subtract(t, PL, out=y0[:, 1, 1])
+    return y0
+
+
+def _cross_setup(R, a, b, cp, ws=None):
+    """Geometry of the 36 lines ``plane(box 1) & plane(box 2)`` (see :func:`_cross_lines`).
+
+    Returns a dict of arrays: ``par (3k, 3m, n)`` (parallel planes, no line), ``sin2``,
+    ``isin``, ``f2 = sin / (1 + |cos|)``, ``g0 (3, 3, 2s, n)`` and, for the 4 clipping
+    coordinates stacked on a leading axis, ``S`` (slopes), ``bound`` (half extents), ``Ag``, and
+    for the last two ``A0``, ``A1``: the coordinate at ``t = 0`` is ``A0 + s A1 + gamma Ag``.
+    """
+    n = R.shape[-1]
+    T = _scratch(ws, "c_T", (4, 3, 3, n))         # R[k+2, m], R[k+1, m], R[k, m+2], R[k, m+1]
+    np.take(R, _PV, axis=0, out=T[0])
+    np.take(R, _NX, axis=0, out=T[1])
+    np.take(R, _PV, axis=1, out=T[2])
+    np.take(R, _NX, axis=1, out=T[3])
+    Rb, Ra = T[0], T[1]                           # beta, alpha
+    sin2 = Ra * Ra
+    sin2 += Rb * Rb
+    par = sin2 == 0
+    sin2e = np.where(par, 1.0, sin2) if par.any() else sin2
+    i2 = 1.0 / sin2e
+    isin = np.sqrt(i2)
+    PA = R * a[:, None, :]                        # R[k, m] a_k
+    g0 = _scratch(ws, "c_g0", (3, 3, 2, n))       # gamma = g0[s] + sigma b_m
+    np.subtract(-cp[None], PA, out=g0[:, :, 0])
+    np.add(-cp[None], PA, out=g0[:, :, 1])
+    S = _scratch(ws, "c_S", (4, 3, 3, n))
+    np.multiply(T, isin, out=S)
+    np.negative(S[0], out=S[0])
+    np.negative(S[3], out=S[3])
+    bound = _scratch(ws, "c_bound", (4, 3, 3, n))
+    bound[0] = a[_NX][:, None]
+    bound[1] = a[_PV][:, None]
+    bound[2] = b[_NX][None]
+    bound[3] = b[_PV][None]
+    Ag = _scratch(ws, "c_Ag", (4, 3, 3, n))
+    np.multiply(T[1::-1], i2, out=Ag[:2])         # alpha / sin2, beta / sin2
+    RR = R * i2
+    RR *= -1.0
+    np.multiply(T[:1:-1], RR, out=Ag[2:])         # -R[k, m+1] R[k, m] / sin2, -R[k, m+2] ...
+    A0 = _scratch(ws, "c_A0", (2, 3, 3, n))
+    A0[0] = cp[_NX][None]
+    A0[1] = cp[_PV][None]
+    A1 = _scratch(ws, "c_A1", (2, 3, 3, n))
+    np.take(PA, _NX, axis=1, out=A1[0])
+    np.take(PA, _PV, axis=1, out=A1[1])
+    f2 = np.abs(R)
+    f2 += 1.0
+    np.divide(sin2e * isin, f2, out=f2)
+    return dict(par=par, sin2=sin2, isin=isin, f2=f2, g0=g0,
+                S=S, bound=bound, Ag=Ag, A0=A0, A1=A1)
+
+
+def _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws=None):
+    """``1/6 sum len * weight`` over the 36 lines ``plane(box 1) & plane(box 2)``.
+
+    In box 1's frame: the line on box-1 plane ``s x_k = a_k`` and box-2 plane
+    ``sigma r_m . (x - c) = b_m`` (``r_m = R[:, m]``), parametrised by arc length ``t`` along
+    ``d = e_k x r_m / sin`` from the foot point of box 1's centre in the plane ``x_k = s a_k``.
+    It is clipped by box 1's coordinates ``k+1, k+2`` and box 2's coordinates ``m+1, m+2``: each
+    is ``A + t S`` with ``|A + t S| <= bound``, i.e. ``t`` in ``center -+ hw`` with
+    ``center = -A / S``, ``hw = bound / |S|``. ``A`` is affine in the line's in-plane offset
+    ``gamma = sigma b_m - cp_m - s R[k, m] a_k`` (and in ``s``), so ``center = E[s] + sigma F``.
+    Weight ``[2 hf hg - cos (hf^2 + hg^2)] / sin`` with ``cos = s sigma R[k, m]``, evaluated as
+    ``rho (f2 (hf^2 + hg^2) - (hf - rho hg)^2 / sin)``, ``rho = sign(cos)`` (stable for small and
+    large angles). Line arrays are ``(3k, 3m, 2s, 2sigma, n)``. A zero slope from a clipping
+    slab exactly parallel to one of the line's planes is skipped (``keep1``, ``keep2`` resolve
+    those plane pairs); other zero slopes are pass/fail tests with tolerance ``tol``.
+    Returns ``(contribution (n,), setup)``, the latter the dict of :func:`_cross_setup`.
+    """
+    n = R.shape[-1]
+    g = _cross_setup(R, a, b, cp, ws)
+    S, bound, g0 = g["S"], g["bound"], g["g0"]
+    inv = _scratch(ws, "c_inv", S.shape)
+    hw = _scratch(ws, "c_hw", S.shape)
+    p = np.abs(S) < _TINY                         # (numerically) parallel to the line
+    if p.any():
+        np.divide(1.0, np.where(p, _TINY, S), out=inv)
+        np.multiply(np.abs(inv), np.where(p, bound + tol, bound), out=hw)
+        hw[p & _cross_resolved(snap)] = _HUGE
+    else:
+        np.divide(1.0, S, out=inv)
+        np.abs(inv, out=hw)
+        hw *= bound
+    q = _scratch(ws, "c_q", S.shape)
+    np.multiply(g["Ag"], inv, out=q)
+    np.negative(q, out=q)                         # d center / d gamma, (4, 3, 3, n)
+    E = _scratch(ws, "c_E", (4, 3, 3, 2, n))
+    np.multiply(g0[None], q[:, :, :, None], out=E)
+    C = g["A0"] * inv[2:]
+    D = g["A1"] * inv[2:]
+    E[2:, :, :, 0] -= C + D
+    E[2:, :, :, 1] -= C - D
+    Fpm = _scratch(ws, "c_F", (4, 3, 3, 1, 2, n))
+    np.multiply(b[None, None], q, out=Fpm[:, :, :, 0, 0])   # sigma b_m q
+    np.negative(Fpm[:, :, :, 0, 0], out=Fpm[:, :, :, 0, 1])
+    hw = hw[:, :, :, None]
+    lo = _scratch(ws, "c_lo", (3, 3, 2, 2, n))
+    hi = _scratch(ws, "c_hi", (3, 3, 2, 2, n))
+    tmp = _scratch(ws, "c_tmp", (3, 3, 2, 2, n))
+    E -= hw
+    np.add(E[0][:, :, :, None], Fpm[0], out=lo)
+    for c in range(1, 4):
+        np.add(E[c][:, :, :, None], Fpm[c], out=tmp)
+        np.maximum(lo, tmp, out=lo)
+    hw *= 2.0
+    E += hw
+    np.add(E[0][:, :, :, None], Fpm[0], out=hi)
+    for c in range(1, 4):
+        np.add(E[c][:, :, :, None], Fpm[c], out=tmp)
+        np.minimum(hi, tmp, out=hi)
+    hi -= lo
+    np.maximum(hi, 0.0, out=hi)                   # lengths
+    if not keep1.all():
+        hi *= keep1.transpose(1, 0, 2)[:, None, :, None]
+
+    keep = np.where(g["par"], 0.0, 1.0)
+    sgn = np.where(R < 0, -keep, keep)            # sign(R[k, m]), 0 for parallel pairs
+    hfT = H1.transpose(1, 0, 2)                   # (3k, 2s, n)
+    hgT = H2.transpose(1, 0, 2)                   # (3m, 2sig, n)
+    G = sgn[:, :, None] * (hgT * _SIGN_PROD[0][None, :, None])[None]   # sigma sgn hg
+    d = lo                                        # reuse: hf - rho hg, rho = s sigma sgn
+    np.subtract(hfT[:, None, 0, None], G, out=d[:, :, 0])
+    np.add(hfT[:, None, 1, None], G, out=d[:, :, 1])
+    np.multiply(d, d, out=d)
+    d *= (g["isin"] * sgn)[:, :, None, None]
+    w = tmp
+    np.add((hfT * hfT)[:, None, :, None], (hgT * hgT)[None, :, None, :], out=w)
+    w *= (g["f2"] * sgn)[:, :, None, None]
+    w -= d                                        # = w / (s sigma)
+    Z = _SIGN_PROD[None, :, :, None] * keep2.transpose(1, 0, 2)[:, None]  # (3m, 2s, 2sig, n)
+    return np.einsum("kmabn,kmabn,mabn->n", hi, w, Z) / 6.0, g
+
+
+def _cross_resolved(snap):
+    """``(4, 3k, 3m, n)``: clipping slab ``c`` of cross line ``(k, m)`` exactly parallel to one
+    of the line's planes (box-1 slabs ``k+1``, ``k+2`` against box-2 plane m; box-2 slabs
+    ``m+1``, ``m+2`` against box-1 plane k)."""
+    return np.stack((snap[_NX], snap[_PV], snap[:, _NX], snap[:, _PV]))
+
+
+def _degenerate(R, c, a, b, cp, snap, tol, lscale, g):
+    """Pairs with a line running within a hair of a third plane at a grazing angle.
+
+    Such lines make the edge formula all-or-nothing (three planes through one line, a plane
+    nearly containing an edge); those pairs are recomputed by face clipping. Exactly parallel
+    (snapped) plane pairs are handled exactly and do not count. Near-parallel plane pairs that
+    were not snapped (``_SNAP_SIN <= sin < _GRAZE``) always count. ``g`` is the
+    :func:`_cross_setup` of these pairs. Only the grazing (line, slab) combinations are
+    evaluated: the line's coordinate in the slab's frame at ``t = 0`` must be within
+    ``4 lscale |slope| + tol`` of the slab's boundary. Returns ``(n,)`` bool.
+    """
+    flag = np.zeros(a.shape[-1], dtype=bool)
+    # edges of box 1 (along j) against box-2 slab m, edges of box 2 against box-1 slab k:
+    # coordinate m at t = 0 is off_m +- M[j+1, m] own_{j+1} +- M[j+2, m] own_{j+2}
+    for M, own, oth, off, oth_snapped in ((R, a, b, cp, snap.any(axis=0)),
+                                          (R.transpose(1, 0, 2), b, a, c, snap.any(axis=1))):
+        j, m, p = np.nonzero((np.abs(M) < _GRAZE) & ~((M == 0) & oth_snapped[None]))
+        if j.size:
+            pk = M[_NX[j], m, p] * own[_NX[j], p]
+            pl = M[_PV[j], m, p] * own[_PV[j], p]
+            y0 = off[m, p][:, None, None] + _SIGN_PROD[0][None, :, None] * pk[:, None, None] \
+                + _SIGN_PROD[0][None, None, :] * pl[:, None, None]
+            lim = 4.0 * lscale[p] * np.abs(M[j, m, p]) + tol[p]
+            hit = (np.abs(np.abs(y0) - oth[m, p][:, None, None]) <= lim[:, None, None])
+            flag[p[hit.any(axis=(1, 2))]] = True
+    ok = ~g["par"]
+    flag |= (ok & (g["sin2"] < _GRAZE * _GRAZE)).any(axis=(0, 1))
+    # cross lines: coordinate at t = 0 is gamma Ag (+ A0 + s A1 for box-2 slabs),
+    # gamma = g0[s] + sigma b_m
+    ci, k, m, p = np.nonzero((np.abs(g["S"]) < _GRAZE) & ok[None] & ~_cross_resolved(snap))
+    if ci.size:
+        gam = (g["g0"][k, m, :, p][:, :, None]
+               + _SIGN_PROD[0][None, None, :] * b[m, p][:, None, None])
+        A = gam * g["Ag"][ci, k, m, p][:, None, None]                    # (K, 2s, 2sigma)
+        two = ci >= 2
+        if two.any():
+            i2 = ci[two] - 2
+            A[two] += (g["A0"][i2, k[two], m[two], p[two]][:, None]
+                       + _SIGN_PROD[0][None, :] * g["A1"][i2, k[two], m[two], p[two]][:, None]
+                       )[:, :, None]
+        lim = 4.0 * lscale[p] * np.abs(g["S"][ci, k, m, p]) + tol[p]
+        hit = np.abs(np.abs(A) - g["bound"][ci, k, m, p][:, None, None]) <= lim[:, None, None]
+        flag[p[hit.any(axis=(1, 2))]] = True
+    return flag
+
+
+def _clip_faces(R, c, a, b, cp, H1, H2, keep1, keep2):
+    """Robust volume by Sutherland-Hodgman clipping of the 12 faces. Same arguments as
+    :func:`_volume_chunk`'s internals; returns ``V (n,)``.
+
+    Each face of a box is a rectangle in that box's frame, clipped by the six half-planes that
+    the other box's slabs cut on its plane; ``V = 1/3 sum_f h_f area_f``. A slab exactly
+    parallel to the face (after snapping) is not clipped against: ``keep1``, ``keep2`` drop the
+    outer one of two parallel same-orientation faces (box 2's when they coincide), and the
+    separating-axis test has already ensured the overlap along that axis.
+
+    Two same-orientation faces ``f`` (box 1) and ``g`` (box 2) that are nearly parallel
+    (``_SNAP_SIN <= sin < _GRAZE``) split their common region along their crossing line, whose
+    position is ill-conditioned (it moves by ~rounding / angle). Clipping each face by the other
+    plane independently would place that line twice, differently. So the line is computed once,
+    in ``f``'s frame, and ``g`` is clipped by its complement: the two faces then share it
+    exactly, and the volume no longer depends on where it lies.
+    """
+    n = a.shape[-1]
+    RT = np.ascontiguousarray(R.transpose(1, 0, 2))
+    sin2 = R[_NX] ** 2 + R[_PV] ** 2                    # (3k, 3m, n)
+    near = (sin2 < _GRAZE * _GRAZE) & (sin2 > 0)
+    areas = []
+    for box, (M, own, oth, off) in enumerate(((R, a, b, cp), (RT, b, a, c))):
+        for k in range(3):
+            i, j = (k + 1) % 3, (k + 2) % 3
+            for s in (1.0, -1.0):
+                U = np.stack((own[i], -own[i], -own[i], own[i]), axis=1)
+                V = np.stack((own[j], own[j], -own[j], -own[j]), axis=1)
+                count = np.full(n, 4)
+                for m in range(3):
+                    for sg in (1.0, -1.0):
+                        c0 = sg * (M[k, m] * s * own[k] + off[m]) - oth[m]
+                        cu, cv = sg * M[i, m], sg * M[j, m]
+                        c0 = np.where((cu == 0) & (cv == 0), -_HUGE, c0)
+                        if box == 1:
+                            # box-2 face (k, s) against box-1 plane (m, sg): the shared line
+                            share = near[m, k] & (sg * s * R[m, k] > 0)
+                            if share.any():
+                                d0, du, dv = _shared_line(R, a, b, c, cp, m, sg, k, s)
+                                c0 = np.where(share, d0, c0)
+                                cu = np.where(share, du, cu)
+                                cv = np.where(share, dv, cv)
+                        U, V, count = _sh_step(U, V, count, c0, cu, cv)
+                areas.append(_shoelace(U, V, count))
+    area = np.stack(areas).reshape(2, 3, 2, n)  # (box, k, s, n)
+    vol = (H1.transpose(1, 0, 2) * keep1.transpose(1, 0, 2) * area[0]).sum(axis=(0, 1))
+    vol += (H2.transpose(1, 0, 2) * keep2.transpose(1, 0, 2) * area[1]).sum(axis=(0, 1))
+    return vol / 3.0
+
+
+def _shared_line(R, a, b, c, cp, kb, s, mb, sig):
+    """Clip of box-2 face ``(mb, sig)`` that shares box-1 face ``(kb, s)``'s dividing line.
+
+    Box-1 face ``x_kb = s a_kb`` (coordinates ``u = x_{kb+1}, v = x_{kb+2}``) keeps
+    ``D = d0 + du u + dv v <= 0``, the inside of box-2 plane ``sig r_mb . (x - c) <= b_mb``.
+    A point ``w = (y_{mb+1}, y_{mb+2})`` of the box-2 face maps to ``x = R y + c`` (with
+    ``y_mb = sig b_mb``); the box-2 face keeps ``D(u(w), v(w)) >= 0``, returned as the
+    coefficients ``(e0, e1, e2)`` of ``-D`` in ``w`` (``e0 + e1 w1 + e2 w2 <= 0``).
+    """
+    k1, k2 = (kb + 1) % 3, (kb + 2) % 3
+    m1, m2 = (mb + 1) % 3, (mb + 2) % 3
+    d0 = sig * (R[kb, mb] * s * a[kb] + cp[mb]) - b[mb]
+    du = sig * R[k1, mb]
+    dv = sig * R[k2, mb]
+    e0 = d0 + du * (R[k1, mb] * sig * b[mb] + c[k1]) + dv * (R[k2, mb] * sig * b[mb] + c[k2])
+    e1 = du * R[k1, m1] + dv * R[k2, m1]
+    e2 = du * R[k1, m2] + dv * R[k2, m2]
+    return -e0, -e1, -e2
+
+
+def _sh_step(U, V, count, c0, cu, cv):
+    """Clip convex polygons ``(U, V) (n, W)`` (first ``count`` vertices valid) by
+    ``c0 + cu u + cv v <= 0``. Returns the clipped polygons, compacted."""
+    n, W = U.shape
+    ar = np.arange(W)
+    valid = ar[None] < count[:, None]
+    d = c0[:, None] + cu[:, None] * U + cv[:, None] * V
+    nxt = ar[None] + 1
+    nxt = np.where(nxt >= count[:, None], 0, nxt)
+    dn = np.take_along_axis(d, nxt, axis=1)
+    Un = np.take_along_axis(U, nxt, axis=1)
+    Vn = np.take_along_axis(V, nxt, axis=1)
+    inside = d <= 0
+    emit_v = valid & inside
+    emit_x = valid & (inside != (dn <= 0))
+    den = np.where(emit_x, d - dn, 1.0)
+    tt = np.where(emit_x, d / den, 0.0)
+    XU = U + tt * (Un - U)
+    XV = V + tt * (Vn - V)
+    flags = np.stack((emit_v, emit_x), axis=2).reshape(n, 2 * W)
+    cu_ = np.stack((U, XU), axis=2).reshape(n, 2 * W)
+    cv_ = np.stack((V, XV), axis=2).reshape(n, 2 * W)
+    new_count = flags.sum(axis=1)
+    W2 = max(int(new_count.max(initial=0)), 1)
+    order = np.argsort(~flags, axis=1, kind="stable")[:, :W2]
+    return (np.take_along_axis(cu_, order, axis=1), np.take_along_axis(cv_, order, axis=1),
+            new_count)
+
+
+def _shoelace(U, V, count):
+    """Unsigned area of polygons ``(n, W)`` with ``count`` valid vertices."""
+    W = U.shape[1]
+    ar = np.arange(W)
+    valid = ar[None] < count[:, None]
+    nxt = ar[None] + 1
+    nxt = np.where(nxt >= count[:, None], 0, nxt)
+    Un = np.take_along_axis(U, nxt, axis=1)
+    Vn = np.take_along_axis(V, nxt, axis=1)
+    cross = np.where(valid, U * Vn - Un * V, 0.0)
+    return 0.5 * np.abs(cross.sum(axis=1))
+
+
+def _volume_chunk(R, c, a, b, method="auto", ws=None):
+    """Intersection volume of box 1 = ``[-a, a]`` and box 2 = ``(R, c, b)`` in box 1's frame.
+
+    Args:
+        R: ``(3, 3, n)`` relative rotation ``R1^T R2`` (orthonormal; snapped here).
+        c: ``(3, n)`` box-2 centre in box 1's frame. a, b: ``(3, n)`` half extents.
+        method: ``"auto"`` (edge formula; degenerate pairs are reported for face clipping),
+            ``"edges"`` (edge formula only), ``"clip"`` (face clipping only).
+
+    Returns:
+        ``(vol, redo)``: ``(n,)`` volumes clamped to ``[0, min(vol1, vol2)]``, and the indices of
+        the pairs to recompute with ``method="clip"`` (``"auto"`` only; batched by the caller,
+        the face clipping having a large fixed cost per call).
+    """
+    n = a.shape[-1]
+    out = np.zeros(n)
+    none = np.zeros(0, dtype=np.intp)
+    if n == 0:
+        return out, none
+    R, snap = _snap(R)
+    absR = np.abs(R)
+    cp = -(R[0] * c[0] + R[1] * c[1] + R[2] * c[2])           # box-1 centre in box 2's frame
+    e2 = absR[:, 0] * b[0] + absR[:, 1] * b[1] + absR[:, 2] * b[2]   # box-2 hull, frame 1
+    e1 = absR[0] * a[0][None] + absR[1] * a[1][None] + absR[2] * a[2][None]  # box-1 hull, frame 2
+    lo1 = np.maximum(-a, c - e2)
+    hi1 = np.minimum(a, c + e2)
+    lo2 = np.maximum(-b, cp - e1)
+    hi2 = np.minimum(b, cp + e1)
+    scale = _max3(a) + _max3(b) + _max3(np.abs(c))
+    tol = _REL_TOL * scale
+    live = (_min3(hi1 - lo1) > tol) & (_min3(hi2 - lo2) > tol)
+    all_live = bool(live.all())
+    if not all_live:
+        idx = np.flatnonzero(live)
+        if idx.size == 0:
+            return out, none
+        if idx.size < 0.75 * n:
+            out[idx], redo = _volume_chunk(R[:, :, idx], c[:, idx], a[:, idx], b[:, idx],
+                                           method, ws)
+            return out, idx[redo]
+
+    o = 0.5 * (lo1 + hi1)                                       # reference point, inside-ish P
+    op = R[0] * o[0] + R[1] * o[1] + R[2] * o[2] + cp           # the same point in frame 2
+    H1 = np.stack((a - o, a + o))                               # (2s, 3k, n)
+    H2 = np.stack((b - op, b + op))                             # (2sigma, 3m, n)
+
+    # exactly parallel same-orientation planes: only the inner one carries a face (box 1's when
+    # they coincide within tol); one comparison per plane pair decides, for every line and face
+    keep1 = np.ones((2, 3, n))
+    keep2 = np.ones((2, 3, n))
+    if snap.any():
+        for si, s in ((0, 1.0), (1, -1.0)):
+            pos = s * R > 0                                     # partner sigma = +1 ?
+            h2 = np.where(pos, H2[0][None], H2[1][None])        # H2[sigma, m], (3k, 3m, n)
+            delta = H1[si][:, None] - h2                        # > 0: box-1 plane is outer
+            drop1 = snap & (delta > tol[None, None])
+            drop2 = snap & ~drop1
+            keep1[si][drop1.any(axis=1)] = 0.0
+            keep2[0][(drop2 & pos).any(axis=0)] = 0.0
+            keep2[1][(drop2 & ~pos).any(axis=0)] = 0.0
+    lscale = 2.0 * scale
+    redo = none
+
+    if method == "clip":
+        vol = _clip_faces(R, c, a, b, cp, H1, H2, keep1, keep2)
+    else:
+        RT = np.ascontiguousarray(R.transpose(1, 0, 2))
+        vol = _edge_lines(R, a, b, cp, H1, keep1, snap.any(axis=0), tol, ws)
+        vol += _edge_lines(RT, b, a, c, H2, keep2, snap.any(axis=1), tol, ws)
+        v3, g = _cross_lines(R, a, b, cp, H1, H2, keep1, keep2, snap, tol, ws)
+        vol += v3
+        if method == "auto":
+            # grazing constraints need a closer look (entries of R near 0, except exact zeros
+            # in a snapped row and column, which are exact parallels)
+            both = snap.any(axis=1)[:, None] & snap.any(axis=0)[None]
+            sus = ((absR < _GRAZE) & ~both).any(axis=(0, 1))
+            if sus.any():
+                s = np.flatnonzero(sus)
+                redo = s[_degenerate(R[:, :, s], c[:, s], a[:, s], b[:, s], cp[:, s],
+                                     snap[:, :, s], tol[s], lscale[s],
+                                     {key: v[..., s] for key, v in g.items()})]
+    vmax = np.minimum(a[0] * a[1] * a[2], b[0] * b[1] * b[2]) * 8.0
+    vol = np.clip(vol, 0.0, vmax)
+    if not all_live:
+        vol[~live] = 0.0
+    return vol, redo
+
+
+def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto", normalized=False):
+    """Intersection volumes ``(N,)`` of validated pairs ``R (N, 3, 3)``, ``t, size (N, 3)``.
+
+    Chunk by chunk: the inputs are brought into the pairs-last layout of the kernels, box 2 is
+    expressed in box 1's frame (``R = R1^T R2``, ``c = R1^T (t2 - t1)``) and all lengths are
+    divided by the pair's largest extent ``L`` (the kernels then see unit-sized boxes whatever
+    the units). Returns the volumes, or with ``normalized`` the volumes divided by ``L^3``.
+    """
+    N = t1.shape[0]
+    out = np.empty(N)
+    ws = _Workspace()
+    redo = []
+    for lo in range(0, N, _CHUNK):
+        hi = min(lo + _CHUNK, N)
+        A = np.ascontiguousarray(R1[lo:hi].transpose(1, 2, 0))   # A[i, k] = R1[i, k], (3, 3, n)
+        B = np.ascontiguousarray(R2[lo:hi].transpose(1, 2, 0))
+        R = A[0][:, None] * B[0][None] + A[1][:, None] * B[1][None] + A[2][:, None] * B[2][None]
+        s1 = np.ascontiguousarray(size1[lo:hi].T)
+        s2 = np.ascontiguousarray(size2[lo:hi].T)
+        L = np.maximum(_max3(s1), _max3(s2))
+        inv = 1.0 / L
+        d = (t2[lo:hi] - t1[lo:hi]).T * inv
+        c = A[0] * d[0] + A[1] * d[1] + A[2] * d[2]
+        vol, r = _volume_chunk(R, c, (0.5 * inv) * s1, (0.5 * inv) * s2, method, ws)
+        out[lo:hi] = vol if normalized else vol * L ** 3
+        redo.append(lo + r)
+    redo = np.concatenate(redo) if redo else np.zeros(0, dtype=np.intp)
+    if redo.size:   # degenerate pairs: face clipping, all in one batch
+        out[redo] = _volume_flat(R1[redo], t1[redo], size1[redo], R2[redo], t2[redo],
+                                 size2[redo], "clip", normalized)
+    return out
+
+
+def _iou_flat(R1, t1, s1, R2, t2, s2, method="auto"):
+    """IoU ``(N,)`` of validated pairs (layout of :func:`_volume_flat`)."""
+    vol = _volume_flat(R1, t1, s1, R2, t2, s2, method, normalized=True)
+    s1, s2 = np.ascontiguousarray(s1.T), np.ascontiguousarray(s2.T)
+    inv = 1.0 / np.maximum(_max3(s1), _max3(s2))
+    v1 = (s1[0] * inv) * (s1[1] * inv) * (s1[2] * inv)
+    v2 = (s2[0] * inv) * (s2[1] * inv) * (s2[2] * inv)
+    return np.clip(vol / (v1 + v2 - vol), 0.0, 1.0)
+
+
+def _finish(x, lead):
+    x = x.reshape(lead)
+    return x[()] if x.ndim == 0 else x
+
+
+# ----------------------------------------------------------------------------------------------
+# public API
+# ----------------------------------------------------------------------------------------------
+
+def intersection_volume_3d(R1, t1, size1, R2, t2, size2):
+    """Exact volume (m^3) of the intersection of two oriented boxes.
+
+    Args:
+        R1, R2: ``(..., 3, 3)`` rotations (object to camera; proper rotations within
+            ``metrics._checks.ROTATION_TOL``, projected onto SO(3) before use).
+        t1, t2: ``(..., 3)`` box centres, metres.
+        size1, size2: ``(..., 3)`` full extents along the box's own x, y, z axes, metres, ``> 0``.
+        All leading dimensions broadcast against each other; any float dtype is accepted.
+
+    Returns:
+        float64 array of the broadcast leading shape ``(...)``; a numpy float64 scalar when all
+        inputs are unbatched.
+
+    Convention: box ``i`` is ``{R_i @ p + t_i : |p_k| <= size_i[k] / 2}``.
+
+    Raises:
+        ValueError: non-finite values, wrong trailing shapes, leading dimensions that do not
+            broadcast, non-rotation matrices, non-positive extents.
+    """
+    lead, R1, t1, s1, R2, t2, s2 = _prepare("intersection_volume_3d", R1, t1, size1, R2, t2, size2)
+    return _finish(_volume_flat(R1, t1, s1, R2, t2, s2), lead)
+
+
+def iou_3d(R1, t1, size1, R2, t2, size2):
+    """Exact intersection-over-union of two oriented boxes: ``V / (V1 + V2 - V)``.
+
+    ``V`` is the volume of the intersection polyhedron (see :func:`intersection_volume_3d`),
+    ``V1 = prod(size1)``, ``V2 = prod(size2)``. Symmetric in the two boxes.
+
+    Args:
+        R1, R2: ``(..., 3, 3)`` rotations; t1, t2: ``(..., 3)`` centres (m); size1, size2:
+            ``(..., 3)`` full extents (m, ``> 0``). Leading dimensions broadcast, e.g.
+            ``R1[:, None], ..., R2[None], ...`` gives an ``(M, N)`` matrix.
+
+    Returns:
+        float64 IoU in ``[0, 1]`` of the broadcast leading shape ``(...)`` (a numpy float64
+        scalar for unbatched input). Touching boxes (shared face, edge or vertex) give 0.
+
+    Convention: box ``i`` is ``{R_i @ p + t_i : |p_k| <= size_i[k] / 2}`` (``docs/conventions.md``).
+
+    Precision: about 1e-13 absolute in general position, in exactly degenerate configurations
+    (coincident, touching, nested faces; edges lying in faces) and for nearly coplanar faces
+    (checked against exact rational arithmetic; ``docs/metrics.md``, "Precision").
+
+    Raises:
+        ValueError: non-finite values, wrong shapes, non-rotations, non-positive extents.
+    """
+    lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d", R1, t1, size1, R2, t2, size2)
+    return _finish(_iou_flat(R1, t1, s1, R2, t2, s2), lead)
+
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def _axis_rotation(axis: int, theta: np.ndarray) -> np.ndarray:
+    """Right-handed rotations about coordinate axis ``axis`` by ``theta (...)``: ``(..., 3, 3)``."""
+    c, s = np.cos(theta), np.sin(theta)
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    M = np.zeros(np.shape(theta) + (3, 3))
+    M[..., axis, axis] = 1.0
+    M[..., i, i] = c
+    M[..., i, j] = -s
+    M[..., j, i] = s
+    M[..., j, j] = c
+    return M
+
+
+def iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis="y", return_angle=False):
+    """Maximum exact IoU over rotations of box 1 about its own axis ``axis``.
+
+    ``max over theta of iou_3d(R1 @ Rot_axis(theta), t1, size1, R2, t2, size2)``: the score of
+    a prediction (box 1) of an object that is rotationally symmetric about its ``axis`` (NOCS
+    bottles, bowls, cans: ``"y"``). Continuous, not sampled: a box is invariant under a half turn
+    about its own axis, so ``theta`` ranges over ``[0, pi)`` (``[0, pi/2)`` when the two other
+    extents of box 1 are equal); a 48-point scan of that range plus the angles aligning box 1's
+    other axes with the projections of box 2's axes; 6x finer scans (+-1.5 steps) around the
+    three best local maxima of the scan and the best alignment angle; then vectorised
+    golden-section searches (to about 1e-8 rad) around the three best local maxima of all those
+    samples (near the maximum, peaks less than a scan step apart are common). Within 1e-4 of a
+    dense scan (tested against 3600 angles + local refinement) and never below ``iou_3d`` at
+    ``theta = 0``. Cost: about 230 IoU evaluations per pair.
+
+    Args:
+        R1, t1, size1, R2, t2, size2: as :func:`iou_3d` (leading dimensions broadcast).
+        axis: ``"x"``, ``"y"`` or ``"z"``, box 1's own symmetry axis.
+        return_angle: also return the maximising ``theta`` (radians, in the range above).
+
+    Returns:
+        IoU ``(...)`` float64, or ``(iou, theta)`` if ``return_angle``.
+
+    Convention: rotation ``Rot_axis(theta)`` is right-handed about box 1's own axis, applied on
+    the right: ``R1 @ Rot_axis(theta)`` (the legacy ``RT @ Ry`` of the NOCS code).
+    """
+    if axis not in _AXES:
+        raise ValueError(f"axis: expected 'x', 'y' or 'z', got {axis!r}")
+    ax = _AXES[axis]
+    lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d_symmetric", R1, t1, size1, R2, t2, size2)
+    N = t1.shape[0]
+    best = np.zeros(N)
+    theta = np.zeros(N)
+    for lo in range(0, N, _SYM_BLOCK):
+        sl = slice(lo, min(lo + _SYM_BLOCK, N))
+        best[sl], theta[sl] = _symmetric_block(ax, R1[sl], t1[sl], s1[sl], R2[sl], t2[sl], s2[sl])
+    if return_angle:
+        return _finish(best, lead), _finish(theta, lead)
+    return _finish(best, lead)
+
+
+#: Pairs per block of :func:`iou_3d_symmetric` (each block evaluates ~60 angles at once).
+_SYM_BLOCK = 1024
+_SYM_GRID = 48   # scan of the period
+_SYM_FINE = 6    # finer scans: 6 points per scan step, +-1.5 steps around 4 starting points
+_SYM_ITER = 30   # golden-section iterations in +-1 fine step (0.618^30: ~1e-8 rad)
+
+
+def _symmetric_block(ax, R1, t1, s1, R2, t2, s2):
+    """Maximum over theta of the IoU of ``(R1 @ Rot_ax(theta), t1, s1)`` and box 2, for
+    validated pairs ``R (N, 3, 3)``, ``t, s (N, 3)``. Returns ``(best (N,), theta (N,))``."""
+    N = t1.shape[0]
+    i, j = (ax + 1) % 3, (ax + 2) % 3
+    square = np.isclose(s1[:, i], s1[:, j], rtol=1e-12, atol=0.0)
+    period = np.where(square, 0.5 * np.pi, np.pi)[:, None]     # (N, 1)
+    rows = np.arange(N)[:, None]
+
+    def evaluate(th):
+        """IoU for angles ``th (N, K)``."""
+        K = th.shape[1]
+        R1t = (R1[:, None] @ _axis_rotation(ax, th)).reshape(N * K, 3, 3)
+
+        def rep(x):
+            return np.broadcast_to(x[:, None], (N, K) + x.shape[1:]).reshape((N * K,) + x.shape[1:])
+
+        return _iou_flat(R1t, rep(t1), rep(s1), rep(R2), rep(t2), rep(s2)).reshape(N, K)
+
+    # starting points: a uniform scan of the period, plus the angles that align box 1's axis i
+    # (or j) with the projection of one of box 2's axes on box 1's (i, j) plane
+    Rrel = np.swapaxes(R1, -1, -2) @ R2                        # box 2's axes in box 1's frame
+    cand = np.arctan2(Rrel[:, j], Rrel[:, i])                  # (N, 3): turn e_i onto them
+    th = np.concatenate(((np.arange(_SYM_GRID) / _SYM_GRID)[None] * period,
+                         cand % period, (cand + 0.5 * np.pi) % period), axis=1)
+    val = evaluate(th)
+    k = val.argmax(axis=1)
+    best_val, best_th = val[rows[:, 0], k], th[rows[:, 0], k]
+
+    def keep_best(xs, fs):
+        nonlocal best_val, best_th
+        k = fs.argmax(axis=1)
+        v = fs[rows[:, 0], k]
+        better = v > best_val
+        best_val = np.where(better, v, best_val)
+        best_th = np.where(better, xs[rows[:, 0], k], best_th)
+
+    # level 1: finer scans (+-1.5 steps) around the 3 best local maxima of the scan and the best
+    # alignment angle
+    step = period / _SYM_GRID
+    g = val[:, :_SYM_GRID]
+    peak = (g >= np.roll(g, 1, axis=1)) & (g >= np.roll(g, -1, axis=1))
+    top = np.argsort(-np.where(peak, g, -1.0), axis=1, kind="stable")[:, :3]
+    kc = _SYM_GRID + val[:, _SYM_GRID:].argmax(axis=1)
+    starts = np.concatenate((np.take_along_axis(th, top, axis=1), th[rows[:, 0], kc][:, None]),
+                            axis=1)                             # (N, 4)
+    h = step / _SYM_FINE
+    half = (3 * _SYM_FINE) // 2
+    offs = np.arange(-half, half + 1)[None, None] * h[:, :, None]
+    xs = ((starts[:, :, None] + offs) % period[:, :, None]).reshape(N, -1)
+    fs = evaluate(xs)
+    keep_best(xs, fs)
+    # level 2: golden sections (maximising) in +-1 fine step around the 3 best local maxima of
+    # all level-0 and level-1 samples merged in angle order (overlapping scans then report a
+    # peak once; peaks less than a scan step apart are common near the maximum)
+    xa = np.concatenate((th % period, xs), axis=1)
+    fa = np.concatenate((val, fs), axis=1)
+    o = np.argsort(xa, axis=1, kind="stable")
+    xa = np.take_along_axis(xa, o, axis=1)
+    fa = np.take_along_axis(fa, o, axis=1)
+    up = (fa >= np.roll(fa, 1, axis=1)) & (fa >= np.roll(fa, -1, axis=1))   # cyclic
+    top = np.argsort(-np.where(up, fa, -1.0), axis=1, kind="stable")[:, :3]
+    centre = np.take_along_axis(xa, top, axis=1)                # (N, 3)
+    a = centre - h
+    b = centre + h
+    invphi = (np.sqrt(5.0) - 1.0) / 2.0
+    x1 = b - invphi * (b - a)
+    x2 = a + invphi * (b - a)
+    f1, f2 = evaluate(x1), evaluate(x2)
+    for _ in range(_SYM_ITER):
+        left = f1 >= f2                                         # the maximum is in [a, x2]
+        b = np.where(left, x2, b)
+        a = np.where(left, a, x1)
+        nx1 = np.where(left, b - invphi * (b - a), x2)
+        nx2 = np.where(left, x1, a + invphi * (b - a))
+        fn = evaluate(np.where(left, nx1, nx2))
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        x1, x2 = nx1, nx2
+        keep_best(x1, f1)
+        keep_best(x2, f2)
+    return best_val, best_th % period[:, 0]
