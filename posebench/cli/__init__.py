@@ -34,6 +34,7 @@ COMMANDS: dict[str, str] = {
     "baseline": "posebench.cli.baseline",
     "site": "posebench.cli.site",
     "annotate": "posebench.cli.annotate",
+    "compare": "posebench.cli.compare",
 }
 
 

@@ -33,6 +33,13 @@ def register(sub):
                         "pose-and-shape accuracy (docs/metrics.md); adds 'shape' to the report")
     p.add_argument("--shape-samples", type=int, default=None, metavar="N",
                    help="points sampled per GT model and per predicted mesh (default 10000)")
+    p.add_argument("--ci", action="store_true",
+                   help="add 95%% bootstrap intervals of every headline AP (resampling videos or "
+                        "scenes; docs/statistics.md) to the table and the report")
+    p.add_argument("--resamples", type=int, default=None, metavar="N",
+                   help="bootstrap resamples for --ci (default 1000)")
+    p.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="random seed for --ci (default 0)")
     p.set_defaults(func=run)
     return p
 
@@ -69,6 +76,15 @@ def run(args: argparse.Namespace) -> int:
     evalset = load_eval_set(args.dataset, args.preds, data_root=args.data_root, fmt=args.fmt)
     scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
     report = to_json(scores, meta=_meta(evalset, args))
+    if getattr(args, "ci", False):
+        from posebench import statistics
+
+        n = statistics.DEFAULT_RESAMPLES if args.resamples is None else args.resamples
+        if n < 1:
+            raise PosebenchError(f"--resamples must be >= 1, got {n}", field="resamples")
+        report["ci"] = statistics.bootstrap_ci(
+            report, n_resamples=n,
+            seed=statistics.DEFAULT_SEED if args.seed is None else args.seed)
     if getattr(args, "shape", False):
         from posebench.scoring.shape import score_shapes
 

@@ -289,6 +289,8 @@ class Evaluation:
     notes: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
     predictions_sha256: str = ""
+    records: dict | None = None
+    summaries: dict | None = None
 
     def mean(self, table: dict) -> dict:
         """``{key: mean over categories}`` of one of ``iou`` / ``pose`` / ``pose_gated``."""
@@ -341,7 +343,16 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
     t0 = time.perf_counter()
     videos = _per_video(proto, pairs.layout, matches) if per_video else None
     timings["per_video"] = time.perf_counter() - t0
-    return _evaluation(evalset, proto, pairs.layout, nums, videos, timings)
+
+    # per-prediction records (for bootstrap statistics) and summaries: posebench.statistics
+    from posebench import statistics
+
+    t0 = time.perf_counter()
+    ev = _evaluation(evalset, proto, pairs.layout, nums, videos, timings)
+    ev.records = statistics.records_of(pairs, matches, proto, evalset.dataset)
+    ev.summaries = statistics.summaries_of(pairs, matches, proto, ev.iou["acc"], ev.pose["acc"])
+    timings["records"] = time.perf_counter() - t0
+    return ev
 
 
 def _evaluation(evalset: EvalSet, proto: Protocol, lay: Layout, nums: CategoryNumbers,

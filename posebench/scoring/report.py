@@ -114,6 +114,10 @@ def to_json(scores, *, meta: dict | None = None) -> dict:
         g = _curves(scores, scores.pose_gated, with_iou=False)
         rep["curves"]["ap_gated"] = g["ap"]
         rep["curves"]["acc_gated"] = g["acc"]
+    if getattr(scores, "summaries", None) is not None:
+        rep["summaries"] = scores.summaries
+    if getattr(scores, "records", None) is not None:
+        rep["records"] = scores.records
     if scores.per_video is not None:
         rep["per_video"] = {
             v: {**{k: e[k] for k in ("category", "frames", "gt", "pred")},
@@ -150,4 +154,21 @@ def format_table(report: dict) -> str:
     c = report["counts"]
     lines.append(f"{c['frames']} frames ({c['frames_without_gt']} without GT), "
                  f"{c['gt']['total']} GT objects, {c['pred']['total']} predictions")
+    if isinstance(report.get("ci"), dict):
+        lines += _ci_lines(report["ci"], rows, w0, len(head))
     return "\n".join(lines)
+
+
+def _ci_lines(ci: dict, rows: list, w0: int, width: int) -> list:
+    """The table of the ``ci`` block (``posebench score --ci``): ``lo-hi`` per cell."""
+    strat = ", stratified by category" if ci.get("stratified") else ""
+    out = [f"{100 * ci['level']:g}% bootstrap intervals of the AP ({ci['resamples']} resamples "
+           f"of {ci['units']} {ci['unit']}s{strat}, seed {ci['seed']})", "-" * width]
+    for r in rows:
+        vals = ci["metrics"].get(r, {})
+        cells = []
+        for k in HEADLINE_KEYS:
+            v = vals.get(k)
+            cells.append(f"{'-' if v is None else f'{v[0]:.1f}-{v[1]:.1f}':>9}")
+        out.append(f"{r:<{w0}} " + " ".join(cells))
+    return out

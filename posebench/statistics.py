@@ -1,0 +1,483 @@
+"""Statistics on score files: per-prediction records, summaries, bootstrap intervals, paired
+comparison (no I/O; see ``docs/statistics.md``).
+
+A score file (the JSON report of ``posebench score``) carries, by default, a compact
+``records`` block: per prediction its frame, category, score, rank in the AP order and its
+match outcome at each headline threshold; per (frame, category) its GT count; per frame its
+resampling unit (a Wild6D / synth video ``<cat>/<obj>/<seq>``, a REAL275 / CAMERA25 scene).
+From it, without the predictions or the GT:
+
+- :func:`bootstrap_ci`: 95 % bootstrap intervals of every headline AP (per category and the
+  mean), resampling units with replacement (stratified by category where every unit holds one
+  category, as Wild6D videos do), seeded;
+- :func:`compare`: the paired bootstrap of the difference B - A over the same resampled units.
+
+A resample is scored exactly as the protocol scores a dataset in which each unit appears as often
+as it was drawn (weighted cumulative sums over the full-data rank order; for ``exact`` the tie
+groups of equal scores, for the legacy protocols one point per prediction). For the legacy
+protocols the rank order of the full evaluation is kept, i.e. the intervals measure the
+variation over videos / scenes and not the tie-order arbitrariness of those protocols
+(``docs/protocols.md``).
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+
+from posebench.protocols.headline import HEADLINE, HEADLINE_KEYS
+
+RECORDS_VERSION = 1
+#: Bit ``HEADLINE_KEYS.index(k)`` of ``outcome`` = matched at headline threshold ``k``.
+OUTCOME_BITS = {k: i for i, k in enumerate(HEADLINE_KEYS)}
+DEFAULT_RESAMPLES = 1000
+DEFAULT_SEED = 0
+
+__all__ = ["RECORDS_VERSION", "DEFAULT_RESAMPLES", "DEFAULT_SEED", "unit_of", "records_of",
+           "summaries_of", "Records", "bootstrap_weights", "resampled_ap", "bootstrap_ci",
+           "compare", "format_compare", "StatisticsError"]
+
+
+class StatisticsError(ValueError):
+    """A score file cannot be used for the statistics asked for (message for the user)."""
+
+
+# ----- resampling units ----------------------------------------------------------------------
+def unit_of(dataset: str, frame_id: str) -> tuple[str, str]:
+    """``(unit, kind)`` a frame is resampled with: ``("<cat>/<obj>/<seq>", "video")`` for
+    Wild6D-layout ids, ``("scene_<n>", "scene")`` (REAL275), ``("<scene>", "scene")``
+    (CAMERA25); otherwise the frame itself."""
+    parts = str(frame_id).split("/")
+    if dataset in ("wild6d", "synth") and len(parts) == 4:
+        return "/".join(parts[:3]), "video"
+    if dataset in ("real275", "camera25") and len(parts) == 2:
+        return parts[0], "scene"
+    return str(frame_id), "frame"
+
+
+def _join(a) -> str:
+    return " ".join(str(int(x)) for x in np.asarray(a).tolist())
+
+
+def _split(s: str, dtype=np.int64) -> np.ndarray:
+    return np.array(s.split(), dtype=dtype) if s else np.zeros(0, dtype=dtype)
+
+
+def ap_ranking(proto, scores: np.ndarray) -> tuple[np.ndarray, str]:
+    """``(order, ties)``: the order in which ``proto``'s AP ranks predictions of one category
+    given their ``scores`` (in matching order), and ``"group"`` (equal scores form one
+    precision/recall point) or ``"each"`` (one point per prediction)."""
+    fn = getattr(proto, "ap_ranking", None)
+    if fn is not None:
+        return fn(scores)
+    from posebench.protocols._legacy import LegacyProtocol
+
+    scores = np.asarray(scores, dtype=np.float64)
+    if getattr(proto, "name", "") == "wild6d-official":
+        import metrics
+
+        return metrics.argsort_numpy1_desc(scores), "each"
+    if isinstance(proto, LegacyProtocol):
+        return np.argsort(scores, kind="stable")[::-1], "each"
+    return np.argsort(-scores, kind="stable"), "group"
+
+
+# ----- records (written into every score file) -----------------------------------------------
+def _matched_pairs(pairs, matches, proto, t_index: int) -> np.ndarray:
+    """Pair index of each prediction's IoU match at threshold ``t_index`` (-1: unmatched): the
+    greedy rule replayed for that one threshold (and checked against the vectorised matching)."""
+    lay, pv = pairs.layout, pairs.values
+    K = lay.n_pairs
+    out = np.full(lay.n_pred, -1, dtype=np.int64)
+    if K == 0:
+        return out
+    keys = proto.iou_pref(pv.iou, pairs.gt_rank)
+    order = np.lexsort(tuple(keys) + (lay.pair_pred,))
+    ok = np.asarray(proto.iou_cond(pv.iou, proto.iou_thresholds[t_index:t_index + 1]))[0]
+    taken = np.zeros(lay.n_gt, dtype=bool)
+    tp = matches.iou_tp[t_index]
+    pp, pg = lay.pair_pred[order].tolist(), lay.pair_gt[order].tolist()
+    okl = ok[order].tolist()
+    for k, (p, g) in enumerate(zip(pp, pg)):
+        if not tp[p] or out[p] >= 0 or taken[g] or not okl[k]:
+            continue
+        out[p] = order[k]
+        taken[g] = True
+    if not np.array_equal(out >= 0, tp):  # pragma: no cover - the two matchings disagree
+        raise AssertionError("replayed matching differs from the vectorised one")
+    return out
+
+
+def records_of(pairs, matches, proto, dataset: str) -> dict:
+    """The ``records`` block of a score file (see the module docstring and docs/statistics.md).
+
+    Columns are space-separated integers (or ``repr`` floats for ``score``) to stay small.
+    """
+    from posebench.scoring.engine import _headline_indices
+    from posebench.scoring.fingerprint import predictions_fingerprint
+
+    lay = pairs.layout
+    heads = _headline_indices(proto)
+    M = lay.n_pred
+    outcome = np.zeros(M, dtype=np.int64)
+    for key, (kind, idx) in heads.items():
+        tp = matches.iou_tp[idx] if kind == "iou" else matches.pose_tp["pose"][idx]
+        outcome |= tp.astype(np.int64) << OUTCOME_BITS[key]
+    gated = matches.gated["pose"]
+    gate_p = matches.gate.pred if gated else np.ones(M, dtype=bool)
+    gate_g = matches.gate.gt if gated else np.ones(lay.n_gt, dtype=bool)
+
+    score = lay.pred.score
+    rank_iou = np.full(M, -1, dtype=np.int64)
+    rank_pose = np.full(M, -1, dtype=np.int64)
+    ties = "group"
+    for c in range(len(lay.categories)):
+        ps = lay.pred_slices[c]
+        idx = np.arange(ps.start, ps.stop)
+        order, ties = ap_ranking(proto, score[idx])
+        rank_iou[idx[order]] = np.arange(len(idx))
+        sub = idx[gate_p[idx]]
+        order, _ = ap_ranking(proto, score[sub])
+        rank_pose[sub[order]] = np.arange(len(sub))
+
+    # GT per (frame, category), and per frame its unit
+    key = lay.gt_frame * max(len(lay.categories), 1) + lay.gt_cat
+    uk, inv = np.unique(key, return_inverse=True)
+    n_all = np.bincount(inv.reshape(-1), minlength=len(uk))
+    n_gate = np.bincount(inv.reshape(-1), weights=gate_g.astype(np.float64),
+                         minlength=len(uk)).astype(np.int64)
+    nc = max(len(lay.categories), 1)
+    units, kinds, frame_unit = [], set(), []
+    index = {}
+    for f in lay.frames:
+        u, kind = unit_of(dataset, f)
+        kinds.add(kind)
+        if u not in index:
+            index[u] = len(units)
+            units.append(u)
+        frame_unit.append(index[u])
+    kind = kinds.pop() if len(kinds) == 1 else "frame"
+    frames_hash = hashlib.sha256("\n".join(map(str, lay.frames)).encode()).hexdigest()
+    return {
+        "version": RECORDS_VERSION,
+        "unit": kind,
+        "units": units,
+        "frame_unit": _join(frame_unit),
+        "frames_sha256": "sha256:" + frames_hash,
+        "gt_sha256": predictions_fingerprint(lay.gt),
+        "ap_ties": ties,
+        "pose_gated": bool(gated),
+        "outcome_bits": list(HEADLINE_KEYS),
+        "pred": {
+            "frame": _join(lay.pred_frame), "category": _join(lay.pred_cat),
+            "score": " ".join(repr(float(x)) for x in score.tolist()),
+            "rank": _join(rank_iou), "rank_pose": _join(rank_pose),
+            "outcome": _join(outcome),
+        },
+        "gt": {"frame": _join(uk // nc), "category": _join(uk % nc), "count": _join(n_all),
+               "count_pose": _join(n_gate)},
+    }
+
+
+def summaries_of(pairs, matches, proto, evaluation_acc_iou, evaluation_acc_pose) -> dict:
+    """Per category and the mean: ``matched`` (pairs matched at the gate IoU), ``mean_iou``
+    (protocol IoU, percent), ``mean_deg`` / ``median_deg``, ``mean_cm`` / ``median_cm`` of
+    those pairs, and ``auc_iou``, ``auc_deg``, ``auc_cm``: the area under the accuracy (SPD Acc)
+    curve over IoU 0..1, 0..60 degrees (at the last cm threshold), 0..10 cm (at the last degree
+    threshold), normalised to percent of the range."""
+    lay, pv = pairs.layout, pairs.values
+    t = int(np.nonzero(np.isclose(proto.iou_thresholds, proto.gating.iou, atol=1e-12))[0][0])
+    pk = _matched_pairs(pairs, matches, proto, t)
+    D, Cm, I = proto.degree_thresholds, proto.cm_thresholds, proto.iou_thresholds
+    d_in = D <= 60
+    c_in = Cm <= 10
+    out = {}
+    keys = ("matched", "mean_iou", "mean_deg", "median_deg", "mean_cm", "median_cm",
+            "auc_iou", "auc_deg", "auc_cm")
+
+    def nanstat(fn, a):
+        a = a[~np.isnan(a)]
+        return None if len(a) == 0 else float(fn(a))
+
+    def auc(x, y):
+        y = np.asarray(y, dtype=np.float64)
+        if np.isnan(y).any():
+            return None
+        return float(np.trapezoid(y, x) / (x[-1] - x[0]) * 100.0) if hasattr(np, "trapezoid") \
+            else float(np.trapz(y, x) / (x[-1] - x[0]) * 100.0)
+
+    for c, cat in enumerate(lay.categories):
+        ps = lay.pred_slices[c]
+        sel = pk[ps.start:ps.stop]
+        sel = sel[sel >= 0]
+        iou, deg, cm = pv.iou[sel], pv.deg[sel], pv.cm[sel]
+        out[cat] = {
+            "matched": int(len(sel)),
+            "mean_iou": nanstat(np.mean, iou * 100.0),
+            "mean_deg": nanstat(np.mean, deg), "median_deg": nanstat(np.median, deg),
+            "mean_cm": nanstat(np.mean, cm), "median_cm": nanstat(np.median, cm),
+            "auc_iou": auc(I, evaluation_acc_iou[c]),
+            "auc_deg": auc(D[d_in], evaluation_acc_pose[c][d_in, -1]),
+            "auc_cm": auc(Cm[c_in], evaluation_acc_pose[c][-1, c_in]),
+        }
+    mean = {}
+    for k in keys:
+        vals = [out[c][k] for c in lay.categories]
+        if k == "matched":
+            mean[k] = int(sum(vals))
+        else:
+            mean[k] = None if (not vals or any(v is None for v in vals)) else float(np.mean(vals))
+    out["mean"] = mean
+    return out
+
+
+# ----- reading records back ------------------------------------------------------------------
+class Records:
+    """The ``records`` block of a score file as arrays.
+
+    Attributes (``M`` predictions, ``G`` (frame, category) GT cells, ``U`` units):
+        categories: the report's categories. units: ``U`` unit names. unit_kind: ``video``,
+        ``scene`` or ``frame``. frame_unit: ``(F,)``. ties: ``group`` / ``each``.
+        p_unit, p_cat, rank, rank_pose, outcome: ``(M,)``; score ``(M,)``.
+        g_unit, g_cat, g_count, g_count_pose: ``(G,)``.
+    """
+
+    def __init__(self, report: dict, *, what: str = "score file"):
+        rec = report.get("records") if isinstance(report, dict) else None
+        if not isinstance(rec, dict):
+            raise StatisticsError(f"{what} has no 'records' (written by posebench score since "
+                                  "statistics support; score the predictions again)")
+        if rec.get("version") != RECORDS_VERSION:
+            raise StatisticsError(f"{what}: records version {rec.get('version')!r} is not "
+                                  f"{RECORDS_VERSION}")
+        try:
+            self.categories = list(report["categories"])
+            self.units = list(rec["units"])
+            self.unit_kind = rec["unit"]
+            self.ties = rec["ap_ties"]
+            self.frame_unit = _split(rec["frame_unit"])
+            p, g = rec["pred"], rec["gt"]
+            self.p_unit = self.frame_unit[_split(p["frame"])]
+            self.p_cat = _split(p["category"])
+            self.score = _split(p["score"], np.float64)
+            self.rank = _split(p["rank"])
+            self.rank_pose = _split(p["rank_pose"])
+            self.outcome = _split(p["outcome"])
+            self.g_unit = self.frame_unit[_split(g["frame"])]
+            self.g_cat = _split(g["category"])
+            self.g_count = _split(g["count"])
+            self.g_count_pose = _split(g["count_pose"])
+            self.gt_sha256 = rec["gt_sha256"]
+            self.frames_sha256 = rec["frames_sha256"]
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise StatisticsError(f"{what}: malformed 'records' ({exc})") from None
+        m = len(self.p_cat)
+        if not all(len(a) == m for a in (self.score, self.rank, self.rank_pose, self.outcome)):
+            raise StatisticsError(f"{what}: 'records' columns have different lengths")
+
+    @property
+    def unit_category(self) -> np.ndarray | None:
+        """``(U,)`` the single category of each unit's GT, or ``None`` if some unit holds
+        several categories (then resampling is not stratified)."""
+        U = len(self.units)
+        cat = np.full(U, -1, dtype=np.int64)
+        for u, c in zip(self.g_unit.tolist(), self.g_cat.tolist()):
+            if cat[u] == -1:
+                cat[u] = c
+            elif cat[u] != c:
+                return None
+        if self.unit_kind != "video":
+            return None
+        return cat
+
+
+def bootstrap_weights(rec: Records, n_resamples: int, seed: int) -> np.ndarray:
+    """``(B, U)`` int: how often each unit is drawn in each resample (with replacement; within
+    each category where every unit holds one category, else over all units)."""
+    if n_resamples < 1:
+        raise StatisticsError("the number of resamples must be >= 1")
+    rng = np.random.default_rng(seed)
+    U = len(rec.units)
+    W = np.zeros((n_resamples, U), dtype=np.int64)
+    strata = rec.unit_category
+    groups = ([np.arange(U)] if strata is None else
+              [np.flatnonzero(strata == c) for c in np.unique(strata)])
+    for g in groups:
+        if len(g) == 0:
+            continue
+        draws = rng.integers(0, len(g), size=(n_resamples, len(g)))
+        for b in range(n_resamples):
+            W[b, g] += np.bincount(draws[b], minlength=len(g))
+    return W
+
+
+def _family(key: str) -> str:
+    return HEADLINE[key][0]
+
+
+def resampled_ap(rec: Records, W: np.ndarray, keys=HEADLINE_KEYS) -> dict:
+    """``{key: (B, C) float}`` AP (fraction, NaN = undefined) of every resample (rows of ``W``)
+    per category, and ``{key: (B,)}`` of the mean over categories under ``"mean"``."""
+    W = np.asarray(W, dtype=np.float64)
+    B, C = W.shape[0], len(rec.categories)
+    out = {k: np.full((B, C), np.nan) for k in keys}
+    for c in range(C):
+        for fam in ("iou", "pose"):
+            fk = [k for k in keys if _family(k) == fam]
+            if not fk:
+                continue
+            rank = rec.rank if fam == "iou" else rec.rank_pose
+            rows = np.flatnonzero((rec.p_cat == c) & (rank >= 0))
+            rows = rows[np.argsort(rank[rows], kind="stable")]
+            gsel = rec.g_cat == c
+            counts = rec.g_count if fam == "iou" else rec.g_count_pose
+            n_gt = W[:, rec.g_unit[gsel]] @ counts[gsel].astype(np.float64)      # (B,)
+            if rec.ties == "group" and len(rows):
+                s = rec.score[rows]
+                ends = np.append(np.flatnonzero(s[1:] != s[:-1]), len(rows) - 1)
+            else:
+                ends = None
+            for k in fk:
+                tp = ((rec.outcome[rows] >> OUTCOME_BITS[k]) & 1).astype(np.float64)
+                out[k][:, c] = _weighted_ap(W[:, rec.p_unit[rows]], tp, n_gt, ends)
+    mean = {}
+    for k in keys:
+        mean[k] = out[k].mean(axis=1)
+    out["mean"] = mean
+    return out
+
+
+def _weighted_ap(w: np.ndarray, tp: np.ndarray, n_gt: np.ndarray, ends) -> np.ndarray:
+    """All-point AP of ranked predictions repeated ``w (B, m)`` times (``tp (m,)``)."""
+    B = w.shape[0]
+    res = np.full(B, np.nan)
+    if w.shape[1] == 0:
+        res[n_gt > 0] = 0.0
+        return res
+    step = max(1, (1 << 22) // max(w.shape[1], 1))
+    for a in range(0, B, step):
+        ww = w[a:a + step]
+        ctp = np.cumsum(ww * tp, axis=1)
+        cn = np.cumsum(ww, axis=1)
+        if ends is not None:
+            ctp, cn = ctp[:, ends], cn[:, ends]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            prec = np.where(cn > 0, ctp / np.where(cn > 0, cn, 1), 0.0)
+            env = np.maximum.accumulate(prec[:, ::-1], axis=1)[:, ::-1]
+            dtp = np.diff(ctp, axis=1, prepend=0.0)
+            n = n_gt[a:a + step]
+            r = (dtp * env).sum(axis=1) / np.where(n > 0, n, 1)
+        res[a:a + step] = np.where(n > 0, r, np.nan)
+    return res
+
+
+def _interval(v: np.ndarray, level: float) -> list | None:
+    v = v[~np.isnan(v)]
+    if len(v) == 0:
+        return None
+    lo, hi = np.percentile(v, [50 * (1 - level), 100 - 50 * (1 - level)])
+    return [float(lo) * 100.0, float(hi) * 100.0]
+
+
+def bootstrap_ci(report: dict, *, n_resamples: int = DEFAULT_RESAMPLES, seed: int = DEFAULT_SEED,
+                 level: float = 0.95, keys=HEADLINE_KEYS) -> dict:
+    """The ``ci`` block: ``{"level", "resamples", "seed", "unit", "units", "stratified",
+    "metrics": {cat|mean: {key: [lo, hi] percent or null}}, "undefined": {cat|mean: {key: n}}}``."""
+    rec = Records(report)
+    W = bootstrap_weights(rec, n_resamples, seed)
+    aps = resampled_ap(rec, W, keys)
+    metrics_, undefined = {}, {}
+    for c, cat in enumerate(rec.categories):
+        metrics_[cat] = {k: _interval(aps[k][:, c], level) for k in keys}
+        undefined[cat] = {k: int(np.isnan(aps[k][:, c]).sum()) for k in keys}
+    metrics_["mean"] = {k: _interval(aps["mean"][k], level) for k in keys}
+    undefined["mean"] = {k: int(np.isnan(aps["mean"][k]).sum()) for k in keys}
+    return {"level": level, "resamples": int(n_resamples), "seed": int(seed),
+            "method": "percentile bootstrap", "unit": rec.unit_kind, "units": len(rec.units),
+            "stratified": rec.unit_category is not None, "metrics": metrics_,
+            "undefined": undefined}
+
+
+# ----- paired comparison ---------------------------------------------------------------------
+def _check_comparable(a: dict, b: dict, ra: Records, rb: Records) -> None:
+    for field in ("dataset", "protocol", "protocol_version"):
+        if a.get(field) != b.get(field):
+            raise StatisticsError(f"the two score files have different {field.replace('_', ' ')}s "
+                                  f"({a.get(field)!r} and {b.get(field)!r}): not comparable")
+    if ra.gt_sha256 != rb.gt_sha256 or ra.frames_sha256 != rb.frames_sha256:
+        raise StatisticsError("the two score files were scored against different ground truth "
+                              "(GT or evaluation frames differ): not comparable")
+    if ra.categories != rb.categories or sorted(ra.units) != sorted(rb.units):
+        raise StatisticsError("the two score files have different categories or units: "
+                              "not comparable")
+
+
+def compare(a: dict, b: dict, *, metrics=HEADLINE_KEYS, n_resamples: int = DEFAULT_RESAMPLES,
+            seed: int = DEFAULT_SEED, level: float = 0.95) -> dict:
+    """Paired bootstrap of ``B - A`` over the same resampled units.
+
+    Returns:
+        ``{"metrics": {cat|mean: {key: {"a", "b", "difference", "ci95", "p_b_not_better"}}},
+        "resamples", "seed", "level", "unit", "units", "stratified", "dataset", "protocol",
+        "method_a", "method_b"}``; values in percent (the full-data numbers of the two files),
+        ``ci95`` the percentile interval of the resampled differences, ``p_b_not_better`` the
+        fraction of resamples in which B's value is <= A's.
+    """
+    keys = tuple(metrics)
+    bad = [k for k in keys if k not in HEADLINE]
+    if bad:
+        raise StatisticsError(f"unknown metric {bad[0]!r}; choose from: {', '.join(HEADLINE)}")
+    ra, rb = Records(a, what="A"), Records(b, what="B")
+    _check_comparable(a, b, ra, rb)
+    W = bootstrap_weights(ra, n_resamples, seed)
+    # the same draw for B, its units being A's in another order
+    pos = {u: i for i, u in enumerate(rb.units)}
+    Wb = np.zeros_like(W)
+    Wb[:, [pos[u] for u in ra.units]] = W
+    A, Bv = resampled_ap(ra, W, keys), resampled_ap(rb, Wb, keys)
+    out = {}
+    cats = ra.categories + ["mean"]
+    for c, cat in enumerate(cats):
+        row = {}
+        for k in keys:
+            va = a["metrics"].get(cat, {}).get(k)
+            vb = b["metrics"].get(cat, {}).get(k)
+            if cat == "mean":
+                da, db = A["mean"][k], Bv["mean"][k]
+            else:
+                da, db = A[k][:, c], Bv[k][:, c]
+            d = db - da
+            ok = ~np.isnan(d)
+            row[k] = {
+                "a": va, "b": vb,
+                "difference": None if va is None or vb is None else vb - va,
+                "ci95": _interval(d, level),
+                "p_b_not_better": None if not ok.any() else float(np.mean(d[ok] <= 0)),
+            }
+        out[cat] = row
+    return {"metrics": out, "resamples": int(n_resamples), "seed": int(seed), "level": level,
+            "method": "paired percentile bootstrap", "unit": ra.unit_kind,
+            "units": len(ra.units), "stratified": ra.unit_category is not None,
+            "dataset": a.get("dataset"), "protocol": a.get("protocol"),
+            "method_a": a.get("method"), "method_b": b.get("method")}
+
+
+def format_compare(result: dict, *, name_a: str = "A", name_b: str = "B") -> str:
+    """A readable table of :func:`compare`'s result (one line per category and metric)."""
+    def f(x, fmt="+.2f"):
+        return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+    lines = [f"paired bootstrap of {name_b} - {name_a} | protocol {result['protocol']} | dataset "
+             f"{result['dataset']} | {result['resamples']} resamples of {result['units']} "
+             f"{result['unit']}s{' (stratified by category)' if result['stratified'] else ''}, "
+             f"seed {result['seed']}",
+             f"{'category':<10} {'metric':<10} {'A':>7} {'B':>7} {'B-A':>7} "
+             f"{'95% interval':>17} {'P(B<=A)':>8}"]
+    for cat, row in result["metrics"].items():
+        for k, v in row.items():
+            ci = v["ci95"]
+            cis = "-" if ci is None else f"[{ci[0]:+.2f}, {ci[1]:+.2f}]"
+            lines.append(f"{cat:<10} {k:<10} {f(v['a'], '.2f'):>7} {f(v['b'], '.2f'):>7} "
+                         f"{f(v['difference']):>7} {cis:>17} {f(v['p_b_not_better'], '.3f'):>8}")
+    return "\n".join(lines)
