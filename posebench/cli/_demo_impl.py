@@ -61,28 +61,16 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         progress: progress bars on stderr.
         log: where the narration goes.
     """
-    from posebench.datasets import load_eval_set
-    from posebench.plots import plot_scores
-    from posebench.scoring import dumps, evaluate, to_json
-    from posebench.synth.generate import generate
-    from posebench.tables import build_table, load_scores, render
-
-    from posebench.errors import PosebenchError, make_folder, write_file
+    from posebench.errors import make_folder, write_file
     from posebench.protocols import get_protocol
-    from posebench.runner import run_method
-    from posebench.synth.generate import check_args
+    from posebench.synth.generate import check_args, generate
 
     # every argument is checked before anything is deleted or written
     check_args("wild", "test", videos, frames, seed, None)
     for proto in protocols:
         get_protocol(proto)
     out = Path(out)
-    if out.exists():
-        empty = out.is_dir() and not any(out.iterdir())
-        if not empty and not (out / "demo.json").is_file():
-            raise PosebenchError("exists and is not a posebench demo folder (no demo.json); "
-                                 "refusing to replace it", file=out)
-        shutil.rmtree(out)
+    _clear_demo_folder(out)
     make_folder(out)
     res = DemoResult(out=out)
 
@@ -96,6 +84,47 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
 
     t0 = time.perf_counter()
     log(f"[2/4] running {len(methods)} methods ...")
+    names = _run_methods(out, data_root, methods, reponet, seed, progress, log)
+    res.seconds["methods"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    log(f"[3/4] scoring under {', '.join(protocols)} ...")
+    make_folder(out / "scores")
+    for proto in protocols:
+        res.scores[proto] = [_score(out, data_root, display, proto) for display in names]
+    res.seconds["score"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    log("[4/4] tables and plots ...")
+    _tables_and_plots(res, protocols)
+    res.seconds["tables_plots"] = time.perf_counter() - t0
+
+    write_file(out / "demo.json", json.dumps({
+        "seed": seed, "videos": videos, "frames": frames,
+        "methods": names, "protocols": list(protocols),
+        "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
+    }, indent=1) + "\n")
+    return res
+
+
+def _clear_demo_folder(out: Path) -> None:
+    """Delete a previous demo in ``out``; refuse anything else that is not empty."""
+    from posebench.errors import PosebenchError
+
+    if out.exists():
+        empty = out.is_dir() and not any(out.iterdir())
+        if not empty and not (out / "demo.json").is_file():
+            raise PosebenchError("exists and is not a posebench demo folder (no demo.json); "
+                                 "refusing to replace it", file=out)
+        shutil.rmtree(out)
+
+
+def _run_methods(out: Path, data_root: Path, methods, reponet, seed: int, progress: bool,
+                 log) -> list[str]:
+    """Predictions of every method (and RePoNet if a checkpoint is given) under
+    ``out/preds/<display name>``; returns the display names in table order."""
+    from posebench.runner import run_method
+
     for display, name, options in methods:
         rep = run_method(name, "synth", data_root, out / "preds" / display, seed=seed,
                          options=dict(options), progress=progress)
@@ -110,39 +139,35 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         _rename_method(out / "preds" / "RePoNet" / "meta.json", "RePoNet")
         names.append("RePoNet")
         log(f"      RePoNet: {_summary(rep)}")
-    res.seconds["methods"] = time.perf_counter() - t0
+    return names
 
-    t0 = time.perf_counter()
-    log(f"[3/4] scoring under {', '.join(protocols)} ...")
-    make_folder(out / "scores")
-    for proto in protocols:
-        paths = []
-        for display in names:
-            evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root)
-            report = to_json(evaluate(evalset, proto, progress=False),
-                             meta=dict(getattr(evalset, "meta", None) or {}, method=display))
-            path = out / "scores" / f"{display}-{proto}.json"
-            write_file(path, dumps(report) + "\n")
-            paths.append(path)
-        res.scores[proto] = paths
-    res.seconds["score"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    log("[4/4] tables and plots ...")
+def _score(out: Path, data_root: Path, display: str, proto: str) -> Path:
+    """Score one method's predictions under one protocol; the score file written."""
+    from posebench.datasets import load_eval_set
+    from posebench.errors import write_file
+    from posebench.scoring import dumps, evaluate, to_json
+
+    evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root)
+    report = to_json(evaluate(evalset, proto, progress=False),
+                     meta=dict(getattr(evalset, "meta", None) or {}, method=display))
+    path = out / "scores" / f"{display}-{proto}.json"
+    write_file(path, dumps(report) + "\n")
+    return path
+
+
+def _tables_and_plots(res: DemoResult, protocols) -> None:
+    """One table (``table-<protocol>.md``) and one set of plots per protocol."""
+    from posebench.errors import write_file
+    from posebench.plots import plot_scores
+    from posebench.tables import build_table, load_scores, render
+
     for proto in protocols:
         scores = [load_scores(p) for p in res.scores[proto]]
         text = render(build_table(scores, layout="custom"), "markdown")
         res.tables[proto] = text
-        write_file(out / f"table-{proto}.md", text + "\n")
-        res.plots += plot_scores(scores, out / "plots" / proto)
-    res.seconds["tables_plots"] = time.perf_counter() - t0
-
-    write_file(out / "demo.json", json.dumps({
-        "seed": seed, "videos": videos, "frames": frames,
-        "methods": names, "protocols": list(protocols),
-        "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
-    }, indent=1) + "\n")
-    return res
+        write_file(res.out / f"table-{proto}.md", text + "\n")
+        res.plots += plot_scores(scores, res.out / "plots" / proto)
 
 
 def _rename_method(meta_path: Path, display: str) -> None:
