@@ -67,7 +67,6 @@ def annotate(video_dir, keyframes_path, out, *, report=None, preview=None, setti
 
     settings = settings or Settings()
     settings.check()
-    require_open3d()
     outs = [Path(p) for p in (out, report, preview) if p is not None]
     if len({p.resolve() for p in outs}) != len(outs):
         raise PosebenchError("the annotation, report and preview paths must differ", file=out)
@@ -84,6 +83,7 @@ def annotate(video_dir, keyframes_path, out, *, report=None, preview=None, setti
         raise PosebenchError(f"keyframe {outside[0]} is outside the video (frames 0.."
                              f"{video.n_frames - 1} in {video.path})", file=kf_path,
                              field=str(outside[0]))
+    require_open3d()           # after the input checks: bad input is reported without Open3D
     bar = None
     if progress:
         from tqdm import tqdm
