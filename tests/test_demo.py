@@ -42,3 +42,14 @@ def test_refuses_to_replace_a_foreign_folder(tmp_path):
     with pytest.raises(PosebenchError, match="not a posebench demo folder"):
         run_demo(tmp_path, videos=1, frames=1, progress=False, log=lambda *a: None)
     assert (tmp_path / "precious.txt").read_text() == "keep me"
+
+
+def test_shape_table(demo):
+    # the first protocol's score files carry the shape metrics; methods without shapes show "–"
+    rep = json.loads(demo.scores["exact"][0].read_text())
+    assert rep["shape"]["available"] and rep["shape"]["protocol"] == "exact"
+    assert "shape" not in json.loads(demo.scores["nocs-fixed"][0].read_text())
+    text = (demo.out / "table-shape.md").read_text()
+    assert text.strip() == demo.shape_table.strip()
+    rows = [line for line in text.splitlines() if line.startswith("| pca-box")]
+    assert len(rows) == 1 and rows[0].startswith("| pca-box | 0 | – |")

@@ -40,6 +40,7 @@ class DemoResult:
     tables: dict = field(default_factory=dict)   # protocol -> markdown text
     plots: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    shape_table: str = ""                        # shape metrics of the first protocol's pairs
 
 
 def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int = 4,
@@ -91,12 +92,15 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
     log(f"[3/4] scoring under {', '.join(protocols)} ...")
     make_folder(out / "scores")
     for proto in protocols:
-        res.scores[proto] = [_score(out, data_root, display, proto) for display in names]
+        res.scores[proto] = [_score(out, data_root, display, proto, shape=proto == protocols[0])
+                             for display in names]
     res.seconds["score"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     log("[4/4] tables and plots ...")
     _tables_and_plots(res, protocols)
+    if protocols:
+        _shape_table(res, protocols[0])
     res.seconds["tables_plots"] = time.perf_counter() - t0
 
     write_file(out / "demo.json", json.dumps({
@@ -142,8 +146,9 @@ def _run_methods(out: Path, data_root: Path, methods, reponet, seed: int, progre
     return names
 
 
-def _score(out: Path, data_root: Path, display: str, proto: str) -> Path:
-    """Score one method's predictions under one protocol; the score file written."""
+def _score(out: Path, data_root: Path, display: str, proto: str, shape: bool = False) -> Path:
+    """Score one method's predictions under one protocol (with ``shape``: also its shapes, as
+    ``posebench score --shape``); the score file written."""
     from posebench.datasets import load_eval_set
     from posebench.errors import write_file
     from posebench.scoring import dumps, evaluate, to_json
@@ -151,6 +156,10 @@ def _score(out: Path, data_root: Path, display: str, proto: str) -> Path:
     evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root)
     report = to_json(evaluate(evalset, proto, progress=False),
                      meta=dict(getattr(evalset, "meta", None) or {}, method=display))
+    if shape:
+        from posebench.scoring.shape import score_shapes
+
+        report["shape"] = score_shapes(evalset, proto)
     path = out / "scores" / f"{display}-{proto}.json"
     write_file(path, dumps(report) + "\n")
     return path
@@ -168,6 +177,22 @@ def _tables_and_plots(res: DemoResult, protocols) -> None:
         res.tables[proto] = text
         write_file(res.out / f"table-{proto}.md", text + "\n")
         res.plots += plot_scores(scores, res.out / "plots" / proto)
+
+
+def _shape_table(res: DemoResult, proto: str) -> None:
+    """The shape table (``table-shape.md``): one row per method, from the score files of
+    ``proto`` (those carry ``shape``)."""
+    from posebench.errors import write_file
+    from posebench.scoring.shape import format_methods_shape_table
+
+    entries = []
+    for p in res.scores[proto]:
+        data = json.loads(Path(p).read_text(encoding="utf-8"))
+        if "shape" in data:
+            entries.append((data.get("meta", {}).get("method", Path(p).stem), data["shape"]))
+    if entries:
+        res.shape_table = format_methods_shape_table(entries, proto)
+        write_file(res.out / "table-shape.md", res.shape_table + "\n")
 
 
 def _rename_method(meta_path: Path, display: str) -> None:

@@ -30,6 +30,9 @@ def run(args) -> int:
     for proto, text in res.tables.items():
         print(f"\n## Mean over categories, protocol `{proto}` (percent)\n")
         print(text)
+    if res.shape_table:
+        print("\n## Shape reconstruction (mean over categories)\n")
+        print(res.shape_table)
     print(f"\nwrote {sum(len(v) for v in res.scores.values())} score files, "
           f"{len(res.tables)} tables and {len(res.plots)} plot files under {res.out} "
           f"in {time.perf_counter() - t0:.0f} s")
