@@ -170,3 +170,51 @@ def test_cli_score_shape_and_table(synth, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1
     assert "predictions.csv, row" in err[0] and "field 'shape'" in err[0] and "NaN" in err[0]
+
+
+def test_real275_dense_model_samples_score_cd_near_zero(tmp_path):
+    """REAL275 layout (Shape-Prior labels + NOCS obj_models/real_test): predictions at the GT
+    poses whose shapes are dense samples of the instance meshes score CD ~ 0, F-score 100."""
+    import pickle
+
+    from tests.test_datasets_shape_prior import make_label, write_real_layout
+    from tests.test_shapes import box_obj
+
+    data = tmp_path / "data"
+    rng = np.random.default_rng(3)
+    lab = make_label(rng, [1, 2], 3)
+    names = ["bottle_a_norm", "bowl_b_norm"]
+    exts = [np.array([0.07, 0.2, 0.07]), np.array([0.16, 0.07, 0.16])]
+    lab["model_list"] = names
+    for k, e in enumerate(exts):  # the label's scale is the model's box diagonal (metres)
+        R = lab["poses"][k, :3, :3] / np.cbrt(np.linalg.det(lab["poses"][k, :3, :3]))
+        lab["poses"][k, :3, :3] = (np.linalg.norm(e) * R).astype(np.float32)
+    write_real_layout(data, {"scene_1/0000": lab})
+    models = data / "obj_models" / "real_test"
+    for name, e in zip(names, exts):
+        box_obj(e, models / f"{name}.obj")
+        (models / f"{name}.txt").write_text(" ".join(map(str, e)))
+    with open(data / "obj_models" / "mug_meta.pkl", "wb") as fh:
+        pickle.dump({}, fh)
+    from posebench.datasets.shape_prior import load_shape_prior
+
+    gt = load_shape_prior(data, "real275").gt
+    sub = tmp_path / "preds"
+    (sub / "s").mkdir(parents=True)
+    cells = []
+    for i in range(len(gt)):
+        name = names[0] if gt.category[i] == "bottle" else names[1]
+        v, f = read_obj_triangles(models / f"{name}.obj")
+        np.save(sub / "s" / f"{i}.npy", sample_surface(v[f], 20000, seed=i))
+        cells.append(f"s/{i}.npy")
+    write_predictions(sub, {"image_id": gt.image_id, "category": gt.category,
+                            "score": np.ones(len(gt)), "R": gt.R, "t": gt.t, "size": gt.size,
+                            "shape": cells})
+    es = load_eval_set("real275", sub, data_root=data)
+    res = score_shapes(es, "nocs", gt_samples=5000)
+    m = res["metrics"]
+    assert res["counts"]["pairs_scored"]["total"] == 2
+    for cat in ("bottle", "bowl"):
+        assert m[cat]["chamfer_nocs_x1e3"] < 0.15
+        assert m[cat]["fscore_1cm"] == 100.0 and m[cat]["fscore_posed_1cm"] == 100.0
+    assert m["mean"]["chamfer_nocs_x1e3"] is None  # the other four categories have no GT
