@@ -46,6 +46,8 @@ Algorithm (design note; more in ``docs/metrics.md``, "Exact 3D IoU"):
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -123,6 +125,9 @@ def _rotations(R, name: str) -> np.ndarray:
 
 def _prepare(fname, R1, t1, size1, R2, t2, size2):
     """Validate, broadcast and flatten: ``lead_shape`` and ``R (N, 3, 3)``, ``t, size (N, 3)``."""
+    fast = _prepare_fast(R1, t1, size1, R2, t2, size2)
+    if fast is not None:
+        return fast
     R1 = _rotations(R1, "R1")
     R2 = _rotations(R2, "R2")
     t1 = check_translation(t1, "t1")
@@ -144,6 +149,50 @@ def _prepare(fname, R1, t1, size1, R2, t2, size2):
 
     return (lead, flat(R1, (3, 3)), flat(t1, (3,)), flat(size1, (3,)),
             flat(R2, (3, 3)), flat(t2, (3,)), flat(size2, (3,)))
+
+
+def _prepare_fast(R1, t1, size1, R2, t2, size2):
+    """:func:`_prepare` for the common case in few operations, or None (then the full path runs,
+    which also words the errors): float-convertible arrays with one leading shape, all finite
+    (one sum per array: NaN and inf propagate; an overflow only sends finite input to the full
+    path), positive extents, rotations as checked by :func:`_rotations` (a single rotation in
+    scalar arithmetic; one that is not orthonormal to ``_ORTHO_CLEAN`` takes the full path)."""
+    try:
+        R1, t1, s1, R2, t2, s2 = (np.asarray(x, dtype=np.float64)
+                                  for x in (R1, t1, size1, R2, t2, size2))
+    except (TypeError, ValueError):
+        return None
+    lead = t1.shape[:-1]
+    lr = lead + (3, 3)
+    lv = lead + (3,)
+    if R1.shape != lr or R2.shape != lr or t1.shape != lv or t2.shape != lv or \
+            s1.shape != lv or s2.shape != lv:
+        return None
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = float(R1.sum() + R2.sum() + t1.sum() + t2.sum() + s1.sum() + s2.sum())
+    if not math.isfinite(total) or not (s1.min(initial=1.0) > 0 and s2.min(initial=1.0) > 0):
+        return None
+    if not lead:
+        if not (_clean_rotation(R1) and _clean_rotation(R2)):
+            return None
+        return (lead, R1.reshape(1, 3, 3), t1.reshape(1, 3), s1.reshape(1, 3),
+                R2.reshape(1, 3, 3), t2.reshape(1, 3), s2.reshape(1, 3))
+    R1 = _rotations(R1, "R1")
+    R2 = _rotations(R2, "R2")
+    n = math.prod(lead)
+    return (lead, R1.reshape(n, 3, 3), t1.reshape(n, 3), s1.reshape(n, 3),
+            R2.reshape(n, 3, 3), t2.reshape(n, 3), s2.reshape(n, 3))
+
+
+def _clean_rotation(R) -> bool:
+    """A single ``(3, 3)`` float64 matrix: orthonormal to ``_ORTHO_CLEAN``, ``det`` near
+    1 (in scalar arithmetic)."""
+    a, b, c, d, e, f, g, h, k = R.ravel().tolist()
+    err = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0),
+              abs(c * c + f * f + k * k - 1.0), abs(a * b + d * e + g * h),
+              abs(a * c + d * f + g * k), abs(b * c + e * f + h * k))
+    det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g)
+    return err <= _ORTHO_CLEAN and abs(det - 1.0) <= 1e-6
 
 
 # ----------------------------------------------------------------------------------------------
@@ -197,7 +246,7 @@ class _Workspace:
         self._bufs = {}
 
     def __call__(self, name, shape):
-        size = int(np.prod(shape))
+        size = math.prod(shape)
         buf = self._bufs.get(name)
         if buf is None or buf.size < size:
             buf = self._bufs[name] = np.empty(size)
@@ -246,9 +295,9 @@ def _edge_lines(M, own, oth, off, H, keep, oth_parallel, tol, ws=None):
     lo = _scratch(ws, "e_lo", (3, 2, 2, n))
     hi = _scratch(ws, "e_hi", (3, 2, 2, n))
     np.subtract(y0, hw, out=tmp)
-    np.max(tmp, axis=3, out=lo)
+    np.maximum.reduce(tmp, axis=3, out=lo)
     np.add(y0, hw, out=tmp)
-    np.min(tmp, axis=3, out=hi)
+    np.minimum.reduce(tmp, axis=3, out=hi)
     ext = own[:, None, None]
     np.minimum(hi, ext, out=hi)
     np.maximum(lo, -ext, out=lo)

@@ -611,9 +611,8 @@ def test_symmetric_batch_is_ge_plain_and_invariant_to_pre_rotation():
     assert np.mean(sym > plain + 1e-6) > 0.5
     phi = np.random.default_rng(41).uniform(0, 2 * np.pi, 300)
     pairs[0] = pairs[0] @ rot("y", np.degrees(phi)[:, None]).reshape(-1, 3, 3)
-    # the search is not exact when two near-equal peaks lie within a degree of each other
-    # (observed up to ~3e-6); the specification asks for 1e-4
-    np.testing.assert_allclose(iou_3d_symmetric(*pairs, axis="y"), sym, atol=1e-5)
+    # both are within tol (1e-9) of the same maximum
+    np.testing.assert_allclose(iou_3d_symmetric(*pairs, axis="y"), sym, atol=2e-9)
 
 
 def test_symmetric_broadcasts_and_returns_scalars():
@@ -624,3 +623,175 @@ def test_symmetric_broadcasts_and_returns_scalars():
                                                      *(x[2] for x in pairs[3:])), abs=1e-12)
     v = iou_3d_symmetric(*(x[0] for x in pairs))
     assert isinstance(v, np.float64)
+
+
+# ----------------------------------------------------------------------------------------------
+# iou_3d_symmetric: the certificate (branch and bound), against a dense scan with refinement
+# ----------------------------------------------------------------------------------------------
+
+def _rot_about(axis, theta):
+    """``(..., 3, 3)`` right-handed rotations about coordinate axis ``axis`` (0, 1, 2)."""
+    c, s = np.cos(theta), np.sin(theta)
+    i, j = (axis + 1) % 3, (axis + 2) % 3
+    M = np.zeros(np.shape(theta) + (3, 3))
+    M[..., axis, axis] = 1.0
+    M[..., i, i], M[..., i, j], M[..., j, i], M[..., j, j] = c, -s, s, c
+    return M
+
+
+def dense_symmetric_batch(R1, t1, s1, R2, t2, s2, axis=1, K=720, top=4, iters=60):
+    """Slow reference for ``iou_3d_symmetric``: ``iou_3d`` at K angles over [0, pi), then golden
+    sections (maximising, ``iters`` steps, to ~1e-15 rad) in +-1 step around the ``top`` best
+    local maxima of the scan. Returns ``(n,)``: the best value seen (a lower bound of the true
+    maximum, and equal to it unless a peak narrower than a step was missed)."""
+    n = len(t1)
+    ang = np.arange(K) * np.pi / K
+
+    def f(th):                                          # th (n, k)
+        k = th.shape[1]
+        Rs = (R1[:, None] @ _rot_about(axis, th)).reshape(-1, 3, 3)
+        rep = lambda x: np.repeat(x, k, axis=0)         # noqa: E731
+        return iou_3d(Rs, rep(t1), rep(s1), rep(R2), rep(t2), rep(s2)).reshape(n, k)
+
+    v = f(np.broadcast_to(ang, (n, K)))
+    peak = (v >= np.roll(v, 1, axis=1)) & (v >= np.roll(v, -1, axis=1))
+    centre = ang[np.argsort(-np.where(peak, v, -1.0), axis=1)[:, :top]]
+    lo, hi = centre - np.pi / K, centre + np.pi / K
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = f(x1), f(x2)
+    best = np.maximum(v.max(axis=1), np.maximum(f1, f2).max(axis=1))
+    for _ in range(iters):
+        left = f1 >= f2
+        hi, lo = np.where(left, x2, hi), np.where(left, lo, x1)
+        n1, n2 = np.where(left, hi - g * (hi - lo), x2), np.where(left, x1, lo + g * (hi - lo))
+        fn = f(np.where(left, n1, n2))
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        x1, x2 = n1, n2
+        best = np.maximum(best, np.maximum(f1, f2).max(axis=1))
+    return best
+
+
+def symmetric_family(n, seed, kind):
+    """Pairs ``(R1, t1, s1, R2, t2, s2)`` for the symmetric search (axis y): ``realistic``
+    (3 deg / 2 cm / 15 % errors: close double peaks are frequent), ``generic`` (unrelated boxes),
+    ``near-square`` (box 1's x and z extents equal to 1e-9 .. 1e-3: near-equal peaks a quarter
+    turn apart), ``thin`` (plates), ``mismatch`` (20 deg off, unrelated extents), ``touching``
+    (box 2 on box 1's top face or sunk 0.1 % into it)."""
+    rng = np.random.default_rng(seed)
+    R2 = Rotation.random(n, random_state=seed).as_matrix()
+    turn = {"realistic": 3, "near-square": 10, "thin": 8, "mismatch": 20}
+    if kind == "generic":
+        R1 = Rotation.random(n, random_state=seed + 7).as_matrix()
+    elif kind == "touching":
+        R1 = R2.copy()
+    else:
+        R1 = R2 @ Rotation.from_rotvec(rng.normal(0, np.radians(turn[kind]), (n, 3))).as_matrix()
+    s2 = rng.uniform(0.05, 0.4, (n, 3))
+    s1 = s2 * rng.uniform(0.85, 1.15, (n, 3))
+    d = {"generic": 0.1, "mismatch": 0.03, "thin": 0.01}.get(kind, 0.02)
+    if kind in ("generic", "mismatch", "touching"):
+        s1 = rng.uniform(0.05, 0.5, (n, 3))
+    if kind == "near-square":
+        s1[:, 2] = s1[:, 0] * (1 + rng.choice([1e-9, 1e-6, 1e-3], n))
+    if kind == "thin":
+        s2[np.arange(n), rng.integers(3, size=n)] = 0.005
+        s1 = s2 * rng.uniform(0.8, 1.2, (n, 3))
+    t2 = rng.normal(0, 0.5, (n, 3)) + [0, 0, 1.5]
+    t1 = t2 + rng.normal(0, d, (n, 3))
+    if kind == "touching":
+        lift = (s1[:, 1] + s2[:, 1]) / 2 * rng.choice([1.0, 0.999], n)
+        t1 = t2 + R1[:, :, 1] * lift[:, None]
+    return R1, t1, s1, R2, t2, s2
+
+
+def _check_certified(pairs, tol, ref):
+    got, theta = iou_3d_symmetric(*pairs, axis="y", return_angle=True, tol=tol)
+    # the value is reached at the returned angle ...
+    turned = iou_3d(pairs[0] @ _rot_about(1, theta), *pairs[1:])
+    np.testing.assert_allclose(got, turned, rtol=0, atol=1e-13)
+    # ... is never below theta = 0 ...
+    assert np.all(got >= iou_3d(*pairs) - 1e-15)
+    # ... and within tol of the best the dense scan with refinement finds
+    short = ref - got
+    assert short.max() <= tol + 1e-12, (short.max(), int(short.argmax()))
+    return short
+
+
+SYM_FAMILIES = ["realistic", "generic", "near-square", "thin", "mismatch", "touching"]
+
+
+@pytest.mark.parametrize("kind", SYM_FAMILIES)
+def test_symmetric_is_certified_against_a_dense_scan(kind):
+    pairs = symmetric_family(40, 3, kind)
+    ref = dense_symmetric_batch(*pairs)
+    _check_certified(pairs, 1e-9, ref)
+
+
+def test_symmetric_close_double_peak_that_a_sampled_search_missed():
+    # realistic pair 104 of this seed: two peaks 1.05 degrees apart, 1.8e-5 from each other;
+    # the previous sampled search (scan + golden sections) settled on the lower one
+    pairs = [x[104:105] for x in symmetric_family(200, 3, "realistic")]
+    ang = np.radians(np.arange(0, 180, 0.01))
+    vals = iou_3d(pairs[0] @ _rot_about(1, ang), *pairs[1:])
+    peak = np.flatnonzero((vals >= np.roll(vals, 1)) & (vals >= np.roll(vals, -1)))
+    top2 = peak[np.argsort(-vals[peak])[:2]]
+    assert 0.5 < abs(np.degrees(np.diff(ang[top2]))[0]) < 3.0
+    assert 1e-6 < abs(np.diff(vals[top2])[0]) < 1e-4
+    ref = dense_symmetric_batch(*pairs, K=3600)
+    _check_certified(pairs, 1e-9, ref)
+
+
+@pytest.mark.parametrize("tol", [1e-4, 1e-6])
+def test_symmetric_tolerance_keyword(tol):
+    pairs = symmetric_family(40, 4, "realistic")
+    ref = dense_symmetric_batch(*pairs)
+    short = _check_certified(pairs, tol, ref)
+    assert short.max() > 1e-12 or tol < 1e-5        # a loose tolerance is used, not ignored
+
+
+@pytest.mark.parametrize("tol", [0.0, -1e-9, np.nan, np.inf])
+def test_symmetric_bad_tolerance(tol):
+    with pytest.raises(ValueError, match="tol: expected a positive finite tolerance"):
+        iou_3d_symmetric(I3, ORIGIN, np.ones(3), I3, ORIGIN, np.ones(3), tol=tol)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_symmetric_angle_bounds_hold_numerically(axis):
+    # the bounds the branch and bound relies on: on each interval mid +- h, |dV/dtheta| <= L
+    # (checked on differences of V between random points of the interval) and
+    # d2V/dtheta2 >= -K (checked on second differences); V is the normalised intersection volume
+    rng = np.random.default_rng(50 + axis)
+    checked_K = 0
+    for kind in ("realistic", "generic", "thin", "mismatch"):
+        pairs = symmetric_family(60, 50 + axis, kind)
+        lead, *flat = iou_mod._prepare("test", *pairs)
+        P = iou_mod._SymPairs(axis, *flat)
+        m = 60
+        p = np.repeat(np.arange(m), 8)
+        h = np.tile([0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 1e-4, 1e-5], m)
+        mid = rng.uniform(0, np.pi, p.shape)
+        L, K = P.bounds(p, mid, h)
+
+        def V(th):
+            iou = P.iou(p, th)
+            S = P.v1[p] + P.v2[p]
+            return iou * S / (1 + iou)
+        x1, x2 = mid + h * rng.uniform(-1, 1, p.shape), mid + h * rng.uniform(-1, 1, p.shape)
+        assert np.all(np.abs(V(x1) - V(x2)) <= L * np.abs(x1 - x2) * (1 + 1e-9) + 1e-13)
+        e = h * rng.uniform(0.05, 1.0, p.shape)
+        c = mid + (h - e) * rng.uniform(-1, 1, p.shape)
+        second = V(c - e) - 2 * V(c) + V(c + e)
+        fin = np.isfinite(K)
+        assert np.all(second[fin] >= -K[fin] * e[fin] ** 2 * (1 + 1e-9) - 1e-13)
+        checked_K += fin.sum()
+    assert checked_K > 500
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", SYM_FAMILIES)
+def test_symmetric_is_certified_on_many_pairs(kind):
+    # 500 pairs per family (3,000 in all), a finer scan (0.125 deg) with refinement
+    pairs = symmetric_family(500, 11, kind)
+    ref = dense_symmetric_batch(*pairs, K=1440)
+    _check_certified(pairs, 1e-9, ref)
