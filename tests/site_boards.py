@@ -37,8 +37,12 @@ def make_scores(folder: Path) -> dict:
             d["metrics"]["mean"]["5deg5cm"] = 23.04  # shown 23.0, exact value kept in data-sort
             d["ci"] = {"metrics": {"mean": {"5deg5cm": [20.5, 25.75]},
                                    "bottle": {"5deg5cm": [28.0, 34.0]}},
-                       "level": 0.95, "resamples": 1000, "unit": "videos"}
+                       "level": 0.95, "resamples": 1000, "seed": 0,
+                       "method": "percentile bootstrap", "unit": "video", "units": 10,
+                       "stratified": True}
             d["time"] = {"median": 0.0421, "total": 4.3, "frames": 100}
+            d["summaries"] = {"bottle": {"matched": 20, "median_deg": 3.25},
+                              "mean": {"matched": 100, "median_deg": 4.5}}
         if name == "charlie":
             d["time"] = {"median": 1.5, "total": 150.0, "frames": 100}
         out[name] = _write(folder / f"{name}.json", d)

@@ -136,10 +136,13 @@ def test_method_page_has_curves_categories_and_meta(built):
     assert len([p for p in doc.find("polyline") if p["attrs"].get("data-series") == "mean"]) == 3
     text = "".join(doc.text)
     for piece in ("Test 2026", "note of bravo", "95 % confidence intervals", "1000 bootstrap",
-                  "median 0.0421 s per image"):
+                  "resampling 10 videos within each category", "median 0.0421 s per image",
+                  "Matched pairs", "Median rot. (°)"):
         assert piece in text, piece
+    sums = [t for t in doc.find("td") if t["attrs"].get("data-sort") == "3.25"]
+    assert [t["text"] for t in sums] == ["3.25"]
     assert doc.find("a", href="https://example.org/bravo")
-    rows = _rows(doc)
+    rows = _rows(Doc(html.split('id="summaries"')[0]))  # the per-category AP table
     board = load_board(boards / "wild6d-exact.json")
     scores = next(x for x in board["entries"] if x["method"] == "bravo")["scores"]
     assert set(rows) == set(scores)

@@ -191,12 +191,28 @@ def _scored_entry(entry: dict, board: dict, board_path: Path, scores: list, cols
               href=f"methods/{slug(board['dataset'], board['protocol'], entry['method'])}.html",
               meta=meta, scores=entry["scores"], ci=ci, ci_info=ci_info, time=t, curves=curves,
               facts=facts, score_file=None if s is None else str(s.path),
+              summaries=_summaries(raw.get("summaries")),
               score_notes=[str(n) for n in raw.get("notes", [])
                            if isinstance(n, (str, int, float))]
               if isinstance(raw.get("notes"), list) else [])
     if note:
         e.notes.append(note)
     return e
+
+
+def _summaries(block) -> dict:
+    """``{category: {key: float}}`` from a score file's ``summaries`` (numbers only)."""
+    if not isinstance(block, dict):
+        return {}
+    out = {}
+    for cat, vals in block.items():
+        if isinstance(vals, dict):
+            row = {str(k): (None if v is None else float(v)) for k, v in vals.items()
+                   if v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                    and v == v and abs(v) != float("inf"))}
+            if row:
+                out[str(cat)] = row
+    return out
 
 
 def _time_text(t: dict) -> str:

@@ -30,6 +30,19 @@ METRIC_HELP: dict[str, str] = {
     "10deg5cm": "AP (%) with rotation error < 10 degrees and translation error < 5 cm",
     "10deg10cm": "AP (%) with rotation error < 10 degrees and translation error < 10 cm",
 }
+#: Headings of the score files' per-category ``summaries`` (others shown as spelled).
+SUMMARY_LABELS: dict[str, tuple[str, str]] = {
+    "matched": ("Pairs", "pairs matched at the gate"),
+    "mean_iou": ("Mean IoU (%)", "mean 3D IoU of the matched pairs"),
+    "mean_deg": ("Mean rot. (°)", "mean rotation error of the matched pairs, degrees"),
+    "median_deg": ("Median rot. (°)", "median rotation error of the matched pairs, degrees"),
+    "mean_cm": ("Mean transl. (cm)", "mean translation error of the matched pairs, cm"),
+    "median_cm": ("Median transl. (cm)", "median translation error of the matched pairs, cm"),
+    "auc_iou": ("AUC IoU (%)", "area under the accuracy curve against the IoU threshold"),
+    "auc_deg": ("AUC rot. (%)", "area under the accuracy curve against the rotation threshold"),
+    "auc_cm": ("AUC transl. (%)", "area under the accuracy curve against the translation "
+                                  "threshold"),
+}
 DATASET_LABELS: dict[str, str] = {"wild6d": "Wild6D", "real275": "REAL275",
                                   "camera25": "CAMERA25", "synth": "synth"}
 #: The column a table is sorted by when it is first shown (first one present), descending.
@@ -137,6 +150,7 @@ class Entry:
     notes: list = field(default_factory=list)   # short notes shown under the row's name
     score_file: str | None = None
     score_notes: list = field(default_factory=list)  # the score file's own notes
+    summaries: dict = field(default_factory=dict)  # {category: {key: number}} of the score file
     index: int = 0
 
 
@@ -211,7 +225,8 @@ def read_ci(obj: dict) -> tuple[dict, str]:
     ``({category: {metric: (lo, hi)}}, description)``; ``({}, "")`` when there are none.
 
     Looks for the first of :data:`CI_KEYS`, either ``{category: {metric: interval}}`` or
-    ``{"metrics": {...}, "level": 0.95, "resamples": N, "unit": "video"}``; an interval is
+    ``{"metrics": {...}, "level": 0.95, "resamples": N, "unit": "video", "units": n,
+    "stratified": bool, "seed": s}`` (what ``posebench score --ci`` writes); an interval is
     ``[lo, hi]`` or an object with ``lo``/``hi`` (see :func:`_pair`)."""
     if not isinstance(obj, dict):
         return {}, ""
@@ -242,8 +257,14 @@ def read_ci(obj: dict) -> tuple[dict, str]:
         parts.append(f"{n} bootstrap resamples")
     unit = next((info[k] for k in ("unit", "resample", "resampling", "over") if
                  isinstance(info.get(k), str)), None)
-    if unit:
+    units = info.get("units")
+    if unit and isinstance(units, int) and not isinstance(units, bool):
+        parts.append(f"resampling {units} {unit}{'' if units == 1 else 's'}" +
+                     (" within each category" if info.get("stratified") is True else ""))
+    elif unit:
         parts.append(f"resampling {unit}")
+    if isinstance(info.get("seed"), int) and not isinstance(info.get("seed"), bool):
+        parts.append(f"seed {info['seed']}")
     return out, ", ".join(parts)
 
 

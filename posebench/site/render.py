@@ -12,7 +12,7 @@ import html
 
 from posebench.published import POSE_METRICS
 from posebench.site import assets, svg
-from posebench.site.model import (META_FIELDS, Column, Entry, Page, Site, Value, dataset_label,
+from posebench.site.model import (META_FIELDS, SUMMARY_LABELS, Column, Entry, Page, Site, Value, dataset_label,
                                   format_number, format_seconds, metric_label, safe_url)
 
 CSP = ("default-src 'none'; style-src 'self'; script-src 'self'; img-src 'self' data:; "
@@ -231,6 +231,41 @@ def _category_table(e: Entry) -> str:
 <p class="status" id="categories-status" role="status" aria-live="polite"></p>"""
 
 
+def _summary_table(e: Entry) -> str:
+    """The score file's per-category summaries of matched pairs (errors, AUCs)."""
+    if not e.summaries:
+        return ""
+    cats = [c for c in e.summaries if c != "mean"] + (["mean"] if "mean" in e.summaries else [])
+    keys = []
+    for c in cats:
+        keys += [k for k in e.summaries[c] if k not in keys]
+    head = [_head_cell("Category", "sort by category", key="category", first="ascending",
+                       num=False, kind="text")]
+    for k in keys:
+        label, help_text = SUMMARY_LABELS.get(k, (k, k))
+        first = "ascending" if k.startswith(("mean_deg", "median_deg", "mean_cm", "median_cm")) \
+            else "descending"
+        head.append(_head_cell(label, help_text, key=k, first=first))
+    rows = []
+    for i, c in enumerate(cats):
+        cells = [f'<th scope="row" data-sort="{esc(c)}">{esc(c)}</th>']
+        for k in keys:
+            v = e.summaries[c].get(k)
+            text = "" if v is None else (str(int(v)) if k == "matched" and v == int(v)
+                                         else format_number(v, 2))
+            cells.append(_value_cell(None if v is None else Value(v, text), Column(k, k, k)))
+        rows.append(f'<tr data-index="{i}">' + "".join(cells) + "</tr>")
+    return f"""<h2>Matched pairs</h2>
+<div class="table-wrap"><table class="sortable" id="summaries">
+<caption>Per category, from the score file: errors of the pairs matched at the gate and areas
+under the accuracy curves.</caption>
+<thead><tr>{''.join(head)}</tr></thead>
+<tbody>
+{chr(10).join(rows)}
+</tbody></table></div>
+<p class="status" id="summaries-status" role="status" aria-live="polite"></p>"""
+
+
 def _curves(e: Entry) -> str:
     if not e.curves:
         why = "its score file was not found next to the boards or in --scores" \
@@ -254,7 +289,7 @@ def _curves(e: Entry) -> str:
 
 def method_page(e: Entry, page: Page, version: str) -> str:
     if e.source == "scored":
-        numbers = _category_table(e)
+        numbers = _category_table(e) + _summary_table(e)
         curves = f"<h2>Curves</h2>{_curves(e)}"
         kind = f"Scored by posebench under protocol {e.protocol}" + \
             (f" v{e.protocol_version}" if e.protocol_version else "")
