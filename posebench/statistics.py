@@ -333,14 +333,14 @@ def resampled_ap(rec: Records, W: np.ndarray, keys=HEADLINE_KEYS) -> dict:
             gsel = rec.g_cat == c
             counts = rec.g_count if fam == "iou" else rec.g_count_pose
             n_gt = W[:, rec.g_unit[gsel]] @ counts[gsel].astype(np.float64)      # (B,)
+            ends = None
             if rec.ties == "group" and len(rows):
                 s = rec.score[rows]
                 ends = np.append(np.flatnonzero(s[1:] != s[:-1]), len(rows) - 1)
-            else:
-                ends = None
-            for k in fk:
-                tp = ((rec.outcome[rows] >> OUTCOME_BITS[k]) & 1).astype(np.float64)
-                out[k][:, c] = _weighted_ap(W[:, rec.p_unit[rows]], tp, n_gt, ends)
+            tps = {k: ((rec.outcome[rows] >> OUTCOME_BITS[k]) & 1).astype(np.float64)
+                   for k in fk}
+            for k, ap in _weighted_aps(W, rec.p_unit[rows], tps, n_gt, ends).items():
+                out[k][:, c] = ap
     mean = {}
     for k in keys:
         mean[k] = out[k].mean(axis=1)
@@ -348,27 +348,51 @@ def resampled_ap(rec: Records, W: np.ndarray, keys=HEADLINE_KEYS) -> dict:
     return out
 
 
-def _weighted_ap(w: np.ndarray, tp: np.ndarray, n_gt: np.ndarray, ends) -> np.ndarray:
-    """All-point AP of ranked predictions repeated ``w (B, m)`` times (``tp (m,)``)."""
-    B = w.shape[0]
-    res = np.full(B, np.nan)
-    if w.shape[1] == 0:
-        res[n_gt > 0] = 0.0
+def _weighted_aps(W: np.ndarray, unit: np.ndarray, tps: dict, n_gt: np.ndarray,
+                  ends) -> dict:
+    """All-point AP of ranked predictions (``unit (m,)``, one ``tp (m,)`` per key) when every
+    unit ``u`` appears ``W[b, u]`` times, for each resample ``b``; points only at ``ends`` if
+    given (tie groups). Cumulative counts are per-unit prefix counts times the weights (a matrix
+    product, exact in float64), laid out ``(points, resamples)``."""
+    B = W.shape[0]
+    m = len(unit)
+    res = {k: np.full(B, np.nan) for k in tps}
+    if m == 0:
+        for k in tps:
+            res[k][n_gt > 0] = 0.0
         return res
-    step = max(1, (1 << 22) // max(w.shape[1], 1))
-    for a in range(0, B, step):
-        ww = w[a:a + step]
-        ctp = np.cumsum(ww * tp, axis=1)
-        cn = np.cumsum(ww, axis=1)
-        if ends is not None:
-            ctp, cn = ctp[:, ends], cn[:, ends]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            prec = np.where(cn > 0, ctp / np.where(cn > 0, cn, 1), 0.0)
-            env = np.maximum.accumulate(prec[:, ::-1], axis=1)[:, ::-1]
-            dtp = np.diff(ctp, axis=1, prepend=0.0)
+    used, local = np.unique(unit, return_inverse=True)
+    local = local.reshape(-1)
+    Wc = W[:, used]                                                  # (B, Uc)
+    onehot = np.zeros((m, len(used)))
+    onehot[np.arange(m), local] = 1.0
+    Cn_all = np.cumsum(onehot, axis=0)                               # (m, Uc)
+    pts_all = np.arange(m) if ends is None else np.asarray(ends)
+    start = np.concatenate([[0], pts_all[:-1] + 1])                  # first row of each point
+    for k, tp in tps.items():
+        # Only points that hold a true positive matter: a point without one has a precision
+        # no higher than the last point with one before it, so it never raises the envelope
+        # of an earlier point, and it adds no recall.
+        ctp_rows = np.cumsum(tp)
+        has_tp = ctp_rows[pts_all] > np.where(start > 0, ctp_rows[start - 1], 0)
+        pts = pts_all[has_tp]
+        if len(pts) == 0:
+            res[k] = np.where(n_gt > 0, 0.0, np.nan)
+            continue
+        Cn = Cn_all[pts]                                             # (P, Uc)
+        Ct = np.cumsum(onehot * tp[:, None], axis=0)[pts]
+        P = len(pts)
+        step = max(1, (1 << 22) // P)
+        for a in range(0, B, step):
+            wt = Wc[a:a + step].T                                    # (Uc, b)
+            cn = Cn @ wt                                             # (P, b)
+            ctp = Ct @ wt
             n = n_gt[a:a + step]
-            r = (dtp * env).sum(axis=1) / np.where(n > 0, n, 1)
-        res[a:a + step] = np.where(n > 0, r, np.nan)
+            prec = np.divide(ctp, cn, out=np.zeros_like(ctp), where=cn > 0)
+            env = np.flipud(np.maximum.accumulate(np.flipud(prec), axis=0))
+            dtp = np.diff(ctp, axis=0, prepend=0.0)
+            r = np.einsum("pb,pb->b", dtp, env) / np.where(n > 0, n, 1.0)
+            res[k][a:a + step] = np.where(n > 0, r, np.nan)
     return res
 
 
