@@ -28,6 +28,10 @@ from posebench.errors import PosebenchError
 from posebench.published import POSE_METRICS, UNITS, PublishedTable
 
 FORMATS = ("markdown", "latex", "csv")
+#: Columns from a score file's ``summaries`` (``docs/statistics.md``); errors: lower is better.
+SUMMARY_COLUMNS = ("matched", "mean_iou", "mean_deg", "median_deg", "mean_cm", "median_cm",
+                   "auc_iou", "auc_deg", "auc_cm")
+LOWER_IS_BETTER = ("mean_deg", "median_deg", "mean_cm", "median_cm")
 
 
 @dataclass(frozen=True)
@@ -159,6 +163,17 @@ def load_scores(path: str | Path, name: str | None = None) -> ScoreFile:
             else:
                 out[k] = float(v)
         clean[str(cat)] = out
+    summaries = data.get("summaries")
+    if isinstance(summaries, dict):
+        # the summaries beyond APs (mean IoU, errors of matched pairs, accuracy-curve areas)
+        # are columns too (--columns mean_iou,median_deg,...); never replace a metric
+        for cat, vals in summaries.items():
+            if str(cat) in clean and isinstance(vals, dict):
+                for k, v in vals.items():
+                    if k in SUMMARY_COLUMNS and k not in clean[str(cat)] and (
+                            v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                          and math.isfinite(v))):
+                        clean[str(cat)][k] = None if v is None else float(v)
     meta = data.get("meta") if isinstance(data.get("meta"), dict) else {}
     if name is None:
         cands = [meta.get("method"), data.get("method")]
@@ -255,7 +270,7 @@ def _protocol_id(row: Row) -> str:
 def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None = None, *,
                 layout: str = "custom", columns: list[str] | None = None,
                 category: str = "mean", allow_mixed_protocols: bool = False,
-                decimals: int = 1) -> Table:
+                decimals: int = 1, ci: bool = False) -> Table:
     """Assemble a table.
 
     Args:
@@ -268,6 +283,8 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
             published rows must report that aggregate.
         allow_mixed_protocols: permit rows of different protocols (each then footnoted).
         decimals: decimals for scored values; published values are shown as printed.
+        ci: show each scored value with its bootstrap interval, ``57.6 [55.5, 60.6]``, from the
+            score file's ``ci`` block (``posebench score --ci``; ``posebench table --ci`` adds it).
 
     Raises :class:`PosebenchError` for mixed datasets or units, mixed protocols (unless
     allowed), duplicate method names, unknown columns or a missing category.
@@ -279,7 +296,7 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
     cols = _columns(LAYOUTS[layout], layout, columns, scores, published, category)
     unit = _unit(scores, published, "chamfer x1e-3" if layout == "reponet-recon" else "percent")
     rows = _published_rows(published, cols, category) + \
-        _scored_rows(scores, cols, category, decimals)
+        _scored_rows(scores, cols, category, decimals, ci)
     _check_columns_known(cols, scores, published, category)
     dataset = _dataset(scores, published)
     _check_unique_methods(rows)
@@ -384,11 +401,19 @@ def _published_rows(published, cols, category: str) -> list[Row]:
     return rows
 
 
-def _scored_rows(scores, cols, category: str, decimals: int) -> list[Row]:
-    """One row per score file, values rounded to ``decimals`` (never ``-0.0``)."""
+def _scored_rows(scores, cols, category: str, decimals: int, ci: bool = False) -> list[Row]:
+    """One row per score file, values rounded to ``decimals`` (never ``-0.0``); with ``ci``
+    the AP cells carry their interval from the file's ``ci`` block."""
     rows = []
     for s in scores:
         vals = s.metrics[category]
+        intervals = {}
+        if ci:
+            block = s.raw.get("ci") if isinstance(s.raw.get("ci"), dict) else None
+            if block is None:
+                raise PosebenchError("no 'ci' in this score file (score it with `posebench score "
+                                     "--ci`, or use `posebench table --ci`)", file=s.path)
+            intervals = block.get("metrics", {}).get(category, {})
         cells = {}
         for c in cols:
             v = vals.get(c)
@@ -398,7 +423,9 @@ def _scored_rows(scores, cols, category: str, decimals: int) -> list[Row]:
                 text = f"{v:.{decimals}f}"
                 if float(text) == 0.0:
                     text = text.lstrip("-")  # never show -0.0
-                cells[c] = Cell(text, float(text))
+                iv = intervals.get(c)
+                shown = text if not iv else f"{text} [{iv[0]:.{decimals}f}, {iv[1]:.{decimals}f}]"
+                cells[c] = Cell(shown, float(text))
         cats = s.categories if category == "mean" else (category,)
         rows.append(Row(label=s.method, source="scored", source_text="scored",
                         protocol=s.protocol, protocol_version=s.protocol_version,
@@ -484,7 +511,7 @@ def _mark_best(rows: list[Row], cols, higher: bool) -> None:
         cand = [r.cells[c] for r in rows if r.cells[c].value is not None and
                 not r.cells[c].qualifier]
         if len(cand) >= 2:
-            best = (max if higher else min)(x.value for x in cand)
+            best = (max if higher != (c in LOWER_IS_BETTER) else min)(x.value for x in cand)
             for x in cand:
                 x.best = x.value == best
 

@@ -313,3 +313,38 @@ def test_cli_compare(gt, tmp_path):
     r = subprocess.run([sys.executable, "-m", "posebench", "compare", str(a), str(b),
                         "--resamples", "0"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "resamples" in r.stderr
+
+
+def test_cli_score_ci_and_table_ci(tmp_path):
+    """score --ci on the Wild6D fixture; table --ci and the summary columns from score files."""
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
+    import _wild6d_official_fixture as fx
+
+    from posebench.cli import main
+
+    root = fx.write_test_set(tmp_path / "test_set")
+    fx.write_predictions_csv(tmp_path / "a" / "p.csv", "one")
+    fx.write_predictions_csv(tmp_path / "b" / "p.csv", "extras")
+    r = subprocess.run([sys.executable, "-m", "posebench", "score", str(tmp_path / "a"),
+                        "--dataset", "wild6d", "--data-root", str(root), "--ci", "--resamples",
+                        "150", "--seed", "2", "--out", str(tmp_path / "a.json")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "bootstrap intervals of the AP (150 resamples of 11 videos, stratified" in r.stdout
+    a = json.loads((tmp_path / "a.json").read_text())
+    assert a["ci"]["resamples"] == 150 and a["ci"]["seed"] == 2 and a["ci"]["unit"] == "video"
+    assert a["ci"] == st.bootstrap_ci(a, n_resamples=150, seed=2)
+    assert main(["score", str(tmp_path / "b"), "--dataset", "wild6d", "--data-root", str(root),
+                 "--quiet", "--out", str(tmp_path / "b.json")]) == 0
+    out = tmp_path / "t.md"
+    assert main(["table", str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--name", "one",
+                 "--name", "extras", "--ci", "--resamples", "100", "--columns",
+                 "iou50,median_deg,mean_iou", "--out", str(out)]) == 0
+    text = out.read_text()
+    b = json.loads((tmp_path / "b.json").read_text())
+    ci_b = st.bootstrap_ci(b, n_resamples=100, seed=0)["metrics"]["mean"]["iou50"]
+    assert f"{b['metrics']['mean']['iou50']:.1f} [{ci_b[0]:.1f}, {ci_b[1]:.1f}]" in text
+    med = {n: r["summaries"]["mean"]["median_deg"] for n, r in (("one", a), ("extras", b))}
+    best = min(med, key=med.get)  # errors: lower is better
+    line = next(ln for ln in text.splitlines() if ln.startswith(f"| {best} "))
+    assert f"**{med[best]:.1f}**" in line

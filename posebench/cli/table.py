@@ -35,6 +35,13 @@ def register(sub):
     p.add_argument("--published-dir", default=None, metavar="DIR",
                    help="folder of published CSVs (default: $POSEBENCH_PUBLISHED_DIR, else the "
                         "installed posebench/data/published, linked as results/published)")
+    p.add_argument("--ci", action="store_true",
+                   help="show each scored AP with its 95%% bootstrap interval (from the score "
+                        "file's 'ci', else computed from its records; docs/statistics.md)")
+    p.add_argument("--resamples", type=int, default=None, metavar="N",
+                   help="bootstrap resamples when --ci computes intervals (default 1000)")
+    p.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="random seed when --ci computes intervals (default 0)")
     p.set_defaults(func=run)
     return p
 
@@ -49,6 +56,20 @@ def run(args) -> int:
     if not args.scores and not args.published:
         raise PosebenchError("give at least one score file or --published NAME")
     scores = load_many(args.scores, args.name)
+    if getattr(args, "ci", False):
+        from posebench import statistics
+
+        n = statistics.DEFAULT_RESAMPLES if args.resamples is None else args.resamples
+        if n < 1:
+            raise PosebenchError(f"--resamples must be >= 1, got {n}", field="resamples")
+        seed = statistics.DEFAULT_SEED if args.seed is None else args.seed
+        for s in scores:
+            if not isinstance(s.raw.get("ci"), dict) or args.resamples is not None \
+                    or args.seed is not None:
+                try:
+                    s.raw["ci"] = statistics.bootstrap_ci(s.raw, n_resamples=n, seed=seed)
+                except statistics.StatisticsError as exc:
+                    raise PosebenchError(str(exc), file=s.path) from None
     published = [load_published(n, args.published_dir) for n in args.published]
     columns = None
     if args.columns is not None:
@@ -56,7 +77,8 @@ def run(args) -> int:
     table = build_table(scores, published, layout=args.layout, columns=columns,
                         category=args.category, allow_mixed_protocols=args.allow_mixed_protocols,
                         decimals=(2 if args.layout == "reponet-recon" else 1)
-                        if args.decimals is None else args.decimals)
+                        if args.decimals is None else args.decimals,
+                        ci=getattr(args, "ci", False))
     text = render(table, args.format)
     if args.out:
         from posebench.leaderboard import atomic_write_text
