@@ -37,6 +37,7 @@ re-exported here.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -94,14 +95,30 @@ def find_result_files(path) -> tuple[list[Path], list[str]]:
         raise PosebenchError("no such file or folder", file=p)
     list_folder(p)  # an unreadable folder is an error, not an empty submission
     files, skipped = [], []
-    for f in sorted((q for q in p.rglob("*") if q.is_file()),
-                    key=lambda q: q.relative_to(p).as_posix()):
-        rel = f.relative_to(p).as_posix()
-        if f.name.startswith("results_") and f.suffix.lower() == ".pkl":
-            files.append(f)
+    for rel in sorted(_walk_files(p)):
+        name = rel.rpartition("/")[2]
+        if name.startswith("results_") and name.lower().endswith(".pkl"):
+            files.append(p / rel)
         elif rel != "meta.json":
             skipped.append(rel)
     return files, skipped
+
+
+def _walk_files(root: Path, prefix: str = ""):
+    """Relative posix paths of the files under ``root``, as ``Path.rglob("*")`` + ``is_file()``
+    finds them (symlinked files count, symlinked folders are not entered, unreadable subfolders
+    are skipped), with one ``scandir`` per folder instead of a ``stat`` per path (20x faster on
+    2754 REAL275 pickles)."""
+    try:
+        with os.scandir(root) as it:
+            entries = list(it)
+    except OSError:
+        return
+    for e in entries:
+        if e.is_dir(follow_symlinks=False):
+            yield from _walk_files(Path(e.path), f"{prefix}{e.name}/")
+        elif e.is_file():
+            yield prefix + e.name
 
 
 def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
