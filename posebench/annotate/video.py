@@ -2,7 +2,7 @@
 
 A video folder ``<cat>/<obj>/<seq>/`` holds ``metadata`` (JSON with ``K`` flattened
 column-major, ``w``, ``h``) and ``images/<f>.jpg``, ``<f>-depth.png`` (uint16 millimetres, 0 = no
-depth), ``<f>-mask.png`` (the annotated object > 127; any channel count, the last is used) for
+depth), ``<f>-mask.png`` (the annotated object non-zero; channel 2 of a colour PNG) for
 ``f = 0 .. N-1`` (``docs/synth.md``, *Files*). The frames must be numbered without gaps.
 """
 from __future__ import annotations
@@ -111,25 +111,29 @@ def _imread(path: Path, flags):
 
 
 def read_frame(video: VideoInfo, frame: int) -> FrameData:
-    """Read the RGB, depth and mask of one frame (sizes checked against each other)."""
+    """Read the RGB, depth and mask of one frame (sizes checked against each other). Depth and
+    mask are decoded by :mod:`posebench.datasets.frames` (mask: channel 2 of a colour PNG as the
+    official Wild6D code, non-zero = object); the depth PNG must be 16-bit."""
     import cv2
 
+    from posebench.datasets.frames import FrameFailure, read_depth, read_mask
+
     rgb = _imread(video.file(frame, "rgb"), cv2.IMREAD_COLOR)[..., ::-1]
-    dp = video.file(frame, "depth")
-    d = _imread(dp, cv2.IMREAD_UNCHANGED)
-    if d.ndim != 2 or d.dtype != np.uint16:
-        raise PosebenchError(f"expected a single-channel 16-bit depth PNG (millimetres), got "
-                             f"{d.dtype} with shape {d.shape}", file=dp)
-    mp = video.file(frame, "mask")
-    m = _imread(mp, cv2.IMREAD_UNCHANGED)
-    if m.ndim == 3:
-        m = m[..., -1]
+    dp, mp = video.file(frame, "depth"), video.file(frame, "mask")
+    raw = _imread(dp, cv2.IMREAD_UNCHANGED)
+    if raw.dtype != np.uint16:
+        raise PosebenchError(f"expected a 16-bit depth PNG (millimetres), got {raw.dtype}", file=dp)
+    try:
+        d = read_depth(dp)
+        m = read_mask(mp)
+    except FrameFailure as exc:
+        raise PosebenchError(f"missing or unreadable image ({exc.detail})",
+                             file=dp if exc.reason == "missing_depth" else mp) from None
     for arr, fp in ((d, dp), (m, mp)):
         if arr.shape[:2] != rgb.shape[:2]:
             raise PosebenchError(f"size {arr.shape[1]}x{arr.shape[0]} differs from the RGB image's "
                                  f"{rgb.shape[1]}x{rgb.shape[0]}", file=fp)
-    return FrameData(rgb=np.ascontiguousarray(rgb), depth=d.astype(np.float64) / 1000.0,
-                     mask=m > 127)
+    return FrameData(rgb=np.ascontiguousarray(rgb), depth=d, mask=m)
 
 
 def object_points(fd: FrameData, K: np.ndarray, radius: float, *, margin: float = 0.5,
