@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-fast demo bench site clean
+.PHONY: install test test-fast demo bench annotate-eval site clean
 
 install: $(STAMP)
 
@@ -29,6 +29,14 @@ demo: install
 bench: install
 	for f in benchmarks/bench_*.py; do m=$$(basename $$f .py); echo "== $$m"; \
 	  $(PY) -m benchmarks.$$m || exit 1; done
+
+# the accuracy of posebench annotate on generated wild videos (docs/annotate.md; about an hour
+# of CPU): keyframes every 10 / 25 / 50 frames, the three propagation modes, the stress videos
+annotate-eval: install
+	$(PY) -m benchmarks.bench_annotate --frames 100 --every 10 25 50 --modes track \
+	  --work annotate-eval --json annotate-eval/results.json --stress
+	$(PY) -m benchmarks.bench_annotate --frames 100 --every 50 --modes direct chain \
+	  --work annotate-eval
 
 # the static leaderboard website (docs/site.md) from results/leaderboards (when present) and the
 # published comparison tables, into site/ (not committed); open site/index.html

@@ -1,7 +1,10 @@
 """Accuracy and speed of ``posebench annotate`` on generated wild videos with known GT.
 
-    python -m benchmarks.bench_annotate [--frames 100] [--every 10 25 50] [--modes track]
+    python -m benchmarks.bench_annotate [--frames 30] [--every 10] [--modes track]
         [--categories ...] [--videos 1] [--stress] [--work DIR] [--json FILE]
+
+The defaults are a quick run (``make bench``); ``make annotate-eval`` runs the evaluation of
+``docs/annotate.md`` (100 frames, keyframes every 10 / 25 / 50, the three modes, stress videos).
 
 For every category, ``--videos`` wild test videos of ``--frames`` frames are generated (hand-held
 orbits of 60 - 200 degrees, iPhone-like depth noise, imperfect masks; ``posebench synth
@@ -179,9 +182,9 @@ def fmt(x, nd=2):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--videos", type=int, default=1, help="videos per category")
-    ap.add_argument("--every", type=int, nargs="+", default=[10, 25, 50])
+    ap.add_argument("--every", type=int, nargs="+", default=[10])
     ap.add_argument("--modes", nargs="+", default=["track"])
     ap.add_argument("--categories", nargs="+", default=None)
     ap.add_argument("--image-size", type=int, nargs=2, default=None, metavar=("W", "H"))
