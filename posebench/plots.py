@@ -40,9 +40,10 @@ FAMILIES: dict[str, tuple[str, str]] = {
 KINDS: dict[str, str] = {"ap": "AP", "acc": "accuracy", "ap_gated": "AP (gated)",
                          "acc_gated": "accuracy (gated)"}
 
-CI_NOTE = ("no confidence intervals: bootstrapping over images or videos needs the per-image "
-           "matching records (scores and true-positive flags per prediction, GT counts per "
-           "image), which score files do not carry")
+CI_NOTE = ("no confidence intervals drawn: `posebench plot --ci` adds 95 % bootstrap bands "
+           "(resampling videos or scenes) to the AP curves; see docs/statistics.md")
+CI_BANDS_NOTE = ("shaded: 95 % bootstrap bands (percentile, resampling videos or scenes with "
+                 "replacement; docs/statistics.md)")
 
 # Colour-blind-safe cycle (Okabe-Ito), fixed so that a method keeps its colour in every panel.
 COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000",
@@ -125,12 +126,15 @@ def _panels(curves_by_method: list[dict], family: str) -> list[str]:
 
 def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap",
                 formats=("png", "pdf"), allow_mixed_protocols: bool = False,
-                dpi: int = 120) -> list[Path]:
+                dpi: int = 120, bands: list | None = None) -> list[Path]:
     """Write the figures for ``scores`` into ``out_dir``; returns the files written.
 
     Files (``<p>`` is ``kind`` and a dash, empty for ``ap``): ``<p><family>.<fmt>`` for every
     curve family present (panels: mean, then each category) and ``<p>overview.<fmt>`` (the
     mean of each family side by side), e.g. ``iou.png``, ``degree.pdf``, ``overview.png``.
+
+    ``bands`` (optional, one per score file, or ``None`` for a file): the
+    :func:`posebench.statistics.curve_bands` of the AP curves, drawn as shaded bands.
 
     Raises :class:`PosebenchError` when no score file has curves, for different datasets, for
     different protocols unless ``allow_mixed_protocols`` (the legend then names each method's
@@ -138,6 +142,13 @@ def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap
     """
     mixed = _check_plot_request(scores, kind, formats, allow_mixed_protocols)
     curves = [read_curves(s, kind) for s in scores]
+    shaded = [{} for _ in curves]  # method -> family -> panel -> [lo, hi]
+    for i, b in enumerate(bands or []):
+        for fam, body in (b or {}).items():
+            if fam in curves[i]:
+                n = len(curves[i][fam]["thresholds"])
+                shaded[i][fam] = {p: [[math.nan if x is None else x for x in v[:n]]
+                                      for v in lohi] for p, lohi in body.items()}
     families = [f for f in FAMILIES if any(f in c for c in curves)]
     if not families:
         raise PosebenchError(f"no {kind} curves in any score file (curves.{kind} is missing or "
@@ -166,7 +177,8 @@ def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap
         fig = _figure(nrows, ncols, 3.0, 2.6, f"{what} vs {FAMILIES[family][1]} ({subtitle})",
                       legend_rows)
         for k, panel in enumerate(panels):
-            _draw(fig.add_subplot(nrows, ncols, k + 1), curves, labels, family, panel, what)
+            _draw(fig.add_subplot(nrows, ncols, k + 1), curves, labels, family, panel, what,
+                  shaded)
         written += _save(fig, out_dir / (prefix + family), formats, dpi)
 
     mean_fams = [f for f in families if "mean" in _panels(curves, f)]
@@ -174,7 +186,7 @@ def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap
         fig = _figure(1, len(mean_fams), 3.4, 2.9, f"mean {what} ({subtitle})", legend_rows)
         for k, family in enumerate(mean_fams):
             ax = fig.add_subplot(1, len(mean_fams), k + 1)
-            _draw(ax, curves, labels, family, "mean", what)
+            _draw(ax, curves, labels, family, "mean", what, shaded)
             ax.set_title(f"mean vs {FAMILIES[family][1]}", fontsize=9)
         written += _save(fig, out_dir / (prefix + "overview"), formats, dpi)
     return written
@@ -216,14 +228,20 @@ def _style(i: int) -> dict:
                 linewidth=1.6)
 
 
-def _draw(ax, curves: list, labels: list, family: str, panel: str, what: str) -> None:
-    """One panel: every method's ``family`` curve of ``panel`` (a category or ``mean``)."""
+def _draw(ax, curves: list, labels: list, family: str, panel: str, what: str,
+          shaded: list | None = None) -> None:
+    """One panel: every method's ``family`` curve of ``panel`` (a category or ``mean``), with
+    its band where ``shaded[method][family][panel]`` gives one."""
     drawn = False
     for i, c in enumerate(curves):
         body = c.get(family)
         if body is None or panel not in body:
             continue
         ax.plot(body["thresholds"], body[panel], label=labels[i], **_style(i))
+        band = (shaded[i].get(family, {}).get(panel) if shaded else None)
+        if band is not None:
+            ax.fill_between(body["thresholds"], band[0], band[1], color=_style(i)["color"],
+                            alpha=0.2, linewidth=0)
         drawn = True
     ax.set_xlabel(FAMILIES[family][0], fontsize=8)
     ax.set_ylabel(f"{what} (%)", fontsize=8)

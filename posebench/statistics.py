@@ -36,7 +36,7 @@ DEFAULT_SEED = 0
 
 __all__ = ["RECORDS_VERSION", "DEFAULT_RESAMPLES", "DEFAULT_SEED", "unit_of", "records_of",
            "summaries_of", "Records", "bootstrap_weights", "resampled_ap", "bootstrap_ci",
-           "compare", "format_compare", "StatisticsError"]
+           "curve_bands", "compare", "format_compare", "StatisticsError"]
 
 
 class StatisticsError(ValueError):
@@ -62,6 +62,36 @@ def _join(a) -> str:
 
 def _split(s: str, dtype=np.int64) -> np.ndarray:
     return np.array(s.split(), dtype=dtype) if s else np.zeros(0, dtype=dtype)
+
+
+def _rle(tp: np.ndarray) -> str:
+    """The true-positive thresholds ``tp (T, M)`` of each prediction as runs of threshold
+    indices: predictions separated by spaces, runs ``start:stop`` by commas, ``-`` for none."""
+    T, M = tp.shape
+    if M == 0:
+        return ""
+    pad = np.zeros((M, T + 2), dtype=np.int8)
+    pad[:, 1:-1] = tp.T
+    m, pos = np.nonzero(np.diff(pad, axis=1))          # run starts and stops, by prediction
+    per = [[] for _ in range(M)]
+    for i in range(0, len(m), 2):
+        per[m[i]].append(f"{pos[i]}:{pos[i + 1]}")
+    return " ".join(",".join(r) if r else "-" for r in per)
+
+
+def _unrle(text: str, T: int, M: int) -> np.ndarray:
+    """Inverse of :func:`_rle`: ``(T, M)`` bool."""
+    out = np.zeros((T, M), dtype=bool)
+    items = text.split() if text else []
+    if len(items) != M:
+        raise StatisticsError(f"curve records hold {len(items)} predictions, expected {M}")
+    for j, item in enumerate(items):
+        if item == "-":
+            continue
+        for run in item.split(","):
+            a, b = run.split(":")
+            out[int(a):int(b), j] = True
+    return out
 
 
 def ap_ranking(proto, scores: np.ndarray) -> tuple[np.ndarray, str]:
@@ -177,6 +207,12 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
         },
         "gt": {"frame": _join(uk // nc), "category": _join(uk % nc), "count": _join(n_all),
                "count_pose": _join(n_gate)},
+        # true positives along the plotted curves (for bands): every IoU threshold; every
+        # degree threshold at the last cm threshold; every cm threshold at the last degree one
+        "curves": {"iou": _rle(matches.iou_tp),
+                   "degree": _rle(matches.pose_tp["pose"][len(proto.cm_thresholds) - 1::
+                                                          len(proto.cm_thresholds)]),
+                   "cm": _rle(matches.pose_tp["pose"][-len(proto.cm_thresholds):])},
     }
 
 
@@ -421,6 +457,57 @@ def bootstrap_ci(report: dict, *, n_resamples: int = DEFAULT_RESAMPLES, seed: in
             "method": "percentile bootstrap", "unit": rec.unit_kind, "units": len(rec.units),
             "stratified": rec.unit_category is not None, "metrics": metrics_,
             "undefined": undefined}
+
+
+def curve_bands(report: dict, *, n_resamples: int = 200, seed: int = DEFAULT_SEED,
+                level: float = 0.95, weights: np.ndarray | None = None) -> dict:
+    """Bootstrap bands of the AP curves: ``{family: {cat|mean: [lo list, hi list]}}`` in
+    percent over the thresholds of ``curves.thresholds`` (families ``iou``, ``degree`` at the
+    last cm threshold, ``cm`` at the last degree threshold), ``None`` where undefined.
+    ``weights (B, U)`` replaces the random draws (tests)."""
+    rec = Records(report)
+    curves = report["records"].get("curves")
+    th = report.get("curves", {}).get("thresholds", {})
+    if not isinstance(curves, dict) or not th:
+        raise StatisticsError("score file has no curve records (score it again to get bands)")
+    W = (bootstrap_weights(rec, n_resamples, seed) if weights is None else
+         np.asarray(weights)).astype(np.float64)
+    M = len(rec.p_cat)
+    out = {}
+    for fam in ("iou", "degree", "cm"):
+        T = len(th["iou" if fam == "iou" else fam])
+        tp_all = _unrle(curves[fam], T, M)
+        rank = rec.rank if fam == "iou" else rec.rank_pose
+        counts = rec.g_count if fam == "iou" else rec.g_count_pose
+        per_cat = np.full((W.shape[0], len(rec.categories), T), np.nan)
+        for c in range(len(rec.categories)):
+            rows = np.flatnonzero((rec.p_cat == c) & (rank >= 0))
+            rows = rows[np.argsort(rank[rows], kind="stable")]
+            gsel = rec.g_cat == c
+            n_gt = W[:, rec.g_unit[gsel]] @ counts[gsel].astype(np.float64)
+            ends = None
+            if rec.ties == "group" and len(rows):
+                sc = rec.score[rows]
+                ends = np.append(np.flatnonzero(sc[1:] != sc[:-1]), len(rows) - 1)
+            tps = {t: tp_all[t, rows].astype(np.float64) for t in range(T)}
+            for t, ap in _weighted_aps(W, rec.p_unit[rows], tps, n_gt, ends).items():
+                per_cat[:, c, t] = ap
+        body = {}
+        for c, cat in enumerate(rec.categories):
+            body[cat] = _band(per_cat[:, c, :], level)
+        body["mean"] = _band(per_cat.mean(axis=1), level)
+        out[fam] = body
+    return out
+
+
+def _band(v: np.ndarray, level: float) -> list:
+    """``[lo list, hi list]`` percent of ``v (B, T)``; ``None`` entries where undefined."""
+    lo, hi = [], []
+    for t in range(v.shape[1]):
+        iv = _interval(v[:, t], level)
+        lo.append(None if iv is None else iv[0])
+        hi.append(None if iv is None else iv[1])
+    return [lo, hi]
 
 
 # ----- paired comparison ---------------------------------------------------------------------

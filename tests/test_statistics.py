@@ -348,3 +348,47 @@ def test_cli_score_ci_and_table_ci(tmp_path):
     best = min(med, key=med.get)  # errors: lower is better
     line = next(ln for ln in text.splitlines() if ln.startswith(f"| {best} "))
     assert f"**{med[best]:.1f}**" in line
+
+
+@pytest.mark.parametrize("protocol", ["exact", "nocs"])
+def test_curve_records_reproduce_the_curves(gt, protocol):
+    rep = _report(gt, _noisy(gt, 3), protocol)
+    rec = st.Records(rep)
+    one = st.curve_bands(rep, weights=np.ones((1, len(rec.units)), dtype=np.int64))
+    tol = 1e-9 if protocol == "exact" else 1e-5
+    for fam in ("iou", "degree", "cm"):
+        for cat in list(CATS) + ["mean"]:
+            lo, hi = one[fam][cat]
+            want = rep["curves"]["ap"][fam][cat]
+            assert lo == pytest.approx(want, abs=tol) and hi == pytest.approx(want, abs=tol)
+    b = st.curve_bands(rep, n_resamples=50, seed=1)
+    lo, hi = b["iou"]["mean"]
+    assert all(x <= y + 1e-12 for x, y in zip(lo, hi))
+
+
+def test_rle_round_trip():
+    rng = np.random.default_rng(0)
+    tp = rng.uniform(size=(37, 200)) < 0.4
+    tp[:, :5] = False
+    tp[:, 5:10] = True
+    assert np.array_equal(st._unrle(st._rle(tp), 37, 200), tp)
+    assert st._rle(np.zeros((3, 0), dtype=bool)) == ""
+
+
+def test_cli_plot_bands(gt, tmp_path):
+    from PIL import Image
+
+    from posebench.cli import main
+
+    a = tmp_path / "a.json"
+    a.write_text(dumps(_report(gt, _noisy(gt, 1))))
+    out = tmp_path / "figs"
+    assert main(["plot", str(a), "--ci", "--resamples", "40", "--out", str(out),
+                 "--formats", "png"]) == 0
+    img = np.asarray(Image.open(out / "overview.png").convert("RGB")).astype(int)
+    # the band: the first colour (#0072B2) at alpha 0.2 over white is about (204, 227, 240)
+    band = (np.abs(img - [204, 227, 240]).sum(axis=2) < 12).sum()
+    assert main(["plot", str(a), "--out", str(tmp_path / "plain"), "--formats", "png"]) == 0
+    img = np.asarray(Image.open(tmp_path / "plain" / "overview.png").convert("RGB")).astype(int)
+    plain = (np.abs(img - [204, 227, 240]).sum(axis=2) < 12).sum()  # line antialiasing only
+    assert band > 4 * plain + 300, (band, plain)

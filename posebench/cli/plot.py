@@ -19,19 +19,45 @@ def register(sub):
                    help="which curves: AP (default), accuracy, or their IoU-gated variants")
     p.add_argument("--allow-mixed-protocols", action="store_true",
                    help="overlay curves of different protocols (the legend names each)")
+    p.add_argument("--ci", action="store_true",
+                   help="draw 95%% bootstrap bands around the AP curves (resampling videos or "
+                        "scenes; needs the score files' records; docs/statistics.md)")
+    p.add_argument("--resamples", type=int, default=None, metavar="N",
+                   help="bootstrap resamples for --ci (default 200)")
+    p.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="random seed for --ci (default 0)")
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
-    from posebench.plots import CI_NOTE, plot_scores
+    from posebench.errors import PosebenchError
+    from posebench.plots import CI_BANDS_NOTE, CI_NOTE, plot_scores
     from posebench.tables import load_many
 
     scores = load_many(args.scores, args.name)
     formats = tuple(f.strip().lower() for f in args.formats.split(",") if f.strip())
+    bands = None
+    if getattr(args, "ci", False):
+        from posebench import statistics
+
+        if args.kind != "ap":
+            raise PosebenchError("--ci draws bands around AP curves only (--kind ap)",
+                                 field="kind")
+        n = 200 if args.resamples is None else args.resamples
+        if n < 1:
+            raise PosebenchError(f"--resamples must be >= 1, got {n}", field="resamples")
+        bands = []
+        for s in scores:
+            try:
+                bands.append(statistics.curve_bands(
+                    s.raw, n_resamples=n,
+                    seed=statistics.DEFAULT_SEED if args.seed is None else args.seed))
+            except statistics.StatisticsError as exc:
+                raise PosebenchError(str(exc), file=s.path) from None
     written = plot_scores(scores, args.out, kind=args.kind, formats=formats,
-                          allow_mixed_protocols=args.allow_mixed_protocols)
+                          allow_mixed_protocols=args.allow_mixed_protocols, bands=bands)
     for path in written:
         print(f"wrote {path}")
-    print(f"note: {CI_NOTE}")
+    print(f"note: {CI_BANDS_NOTE if bands else CI_NOTE}")
     return 0
