@@ -346,3 +346,41 @@ def test_site_from_scores_makes_boards_then_the_site(tmp_path):
     assert (tmp_path / "site" / "wild6d-exact.html").is_file()
     with pytest.raises(PosebenchError, match="already there"):
         site_from_scores(paths, tmp_path / "site2", boards_dir=tmp_path / "lb")
+
+
+@pytest.mark.slow
+def test_ci_computed_from_records_with_the_ci_flag(tmp_path, capsys):
+    """--ci: intervals from the score file's records (posebench.statistics.bootstrap_ci), the
+    same as `posebench score --ci` writes; without the flag none are shown."""
+    from posebench.datasets import load_eval_set
+    from posebench.formats.predictions import write_predictions
+    from posebench.synth.generate import generate
+
+    generate(tmp_path / "data", "wild", "test", videos=2, frames=2, seed=0,
+             categories=["mug", "bottle"], image_size=(64, 48), progress=False)
+    root = tmp_path / "data" / "test_set"
+    (tmp_path / "empty").mkdir()
+    es = load_eval_set("synth", tmp_path / "empty", data_root=root)
+    write_predictions(tmp_path / "preds", es.gt, meta={"method": "gt", "dataset": "synth"})
+    boards = tmp_path / "boards"
+    boards.mkdir()
+    for name, extra in (("plain.json", []), ("withci.json", ["--ci"])):
+        assert main(["score", str(tmp_path / "preds"), "--dataset", "synth", "--data-root",
+                     str(root), "--protocol", "exact", "--quiet", "--out",
+                     str(tmp_path / name), *extra]) == 0
+    assert main(["leaderboard", "add", str(tmp_path / "plain.json"), "--boards-dir",
+                 str(boards)]) == 0
+    capsys.readouterr()
+    site = build_site(tmp_path / "s1", boards_dir=boards, score_dirs=[tmp_path],
+                      log=lambda *a: None)
+    e = site.pages[0].entries[0]
+    assert e.score_file.endswith("plain.json") and e.ci == {}
+    site = build_site(tmp_path / "s2", boards_dir=boards, score_dirs=[tmp_path],
+                      ci_resamples=1000, ci_seed=0, log=lambda *a: None)
+    e = site.pages[0].entries[0]
+    want = json.loads((tmp_path / "withci.json").read_text())["ci"]["metrics"]
+    assert e.ci["mean"]["iou50"] == tuple(want["mean"]["iou50"])
+    assert e.values["iou50"].ci == tuple(want["mean"]["iou50"])
+    assert "computed by posebench site" in e.ci_info
+    html = (tmp_path / "s2" / site.pages[0].href).read_text(encoding="utf-8")
+    assert html.count('class="ci"') >= 8

@@ -26,6 +26,12 @@ def register(sub):
     p.add_argument("--decimals", type=int, default=1,
                    help="decimals shown for scored values (default 1; the exact value is in "
                         "each cell's tooltip)")
+    p.add_argument("--ci", action="store_true",
+                   help="entries whose score file has no intervals get 95%% bootstrap intervals "
+                        "computed from its records (as `posebench table --ci`)")
+    p.add_argument("--resamples", type=int, default=1000,
+                   help="bootstrap resamples for --ci (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="random seed for --ci (default 0)")
     p.set_defaults(func=run)
     return p
 
@@ -45,5 +51,6 @@ def run(args) -> int:
         else:
             print(f"note: no {default} folder; building from published numbers only")
     build_site(args.out, boards_dir=boards, score_dirs=args.scores, published=args.published,
-               force=args.force, decimals=args.decimals)
+               force=args.force, decimals=args.decimals,
+               ci_resamples=args.resamples if args.ci else None, ci_seed=args.seed)
     return 0

@@ -145,12 +145,15 @@ def _columns(metric_keys, with_time: bool) -> list[Column]:
 
 
 def _scored_entry(entry: dict, board: dict, board_path: Path, scores: list, cols_keys,
-                  decimals: int) -> Entry:
+                  decimals: int, ci_from_records: dict | None = None) -> Entry:
     s, note = match_scores(entry, board, scores)
     raw = s.raw if s is not None else {}
     ci, ci_info = read_ci(entry)
     if not ci:
         ci, ci_info = read_ci(raw)
+    ci_note = ""
+    if not ci and ci_from_records is not None and s is not None:
+        ci, ci_info, ci_note = _computed_ci(s, **ci_from_records)
     t = read_time(entry) or read_time(raw)
     mean = entry["scores"].get("mean", {})
     values = {}
@@ -195,9 +198,22 @@ def _scored_entry(entry: dict, board: dict, board_path: Path, scores: list, cols
               score_notes=[str(n) for n in raw.get("notes", [])
                            if isinstance(n, (str, int, float))]
               if isinstance(raw.get("notes"), list) else [])
-    if note:
-        e.notes.append(note)
+    e.messages += [n for n in (note, ci_note) if n]
     return e
+
+
+def _computed_ci(s, resamples: int, seed: int) -> tuple[dict, str, str]:
+    """Bootstrap intervals from a score file's per-prediction records
+    (:func:`posebench.statistics.bootstrap_ci`, as ``posebench table --ci``): ``(ci, info,
+    note)``; no intervals and a note when the file has no records."""
+    from posebench import statistics
+
+    try:
+        block = statistics.bootstrap_ci(s.raw, n_resamples=resamples, seed=seed)
+    except statistics.StatisticsError as exc:
+        return {}, "", f"no intervals computed from {s.path.name}: {exc}"
+    ci, info = read_ci({"ci": block})
+    return ci, info + " (computed by posebench site from the score file's records)", ""
 
 
 def _summaries(block) -> dict:
@@ -275,7 +291,8 @@ def sort_entries(entries: list, key: str, descending: bool = True) -> list:
     return have + missing
 
 
-def build_model(boards, scores, published, decimals: int = 1) -> Site:
+def build_model(boards, scores, published, decimals: int = 1,
+                ci_from_records: dict | None = None) -> Site:
     """The :class:`Site` of ``boards`` (``[(path, board dict)]``), ``scores`` (loaded score
     files) and ``published`` (:class:`~posebench.published.PublishedTable` list)."""
     seen: dict = {}
@@ -291,13 +308,14 @@ def build_model(boards, scores, published, decimals: int = 1) -> Site:
                 if k not in keys and k in POSE_METRICS:
                     keys.append(k)
         keys.sort(key=_column_order)
-        entries = [_scored_entry(e, board, path, scores, keys, decimals) for e in board["entries"]]
+        entries = [_scored_entry(e, board, path, scores, keys, decimals, ci_from_records)
+                   for e in board["entries"]]
         counts["entries"] += len(entries)
         used = sum(1 for e in entries if e.score_file)
         counts["score_files_used"] += used
         counts["entries_without_score_file"] += len(entries) - used
         for e in entries:
-            messages += [f"{path.name}: {e.method}: {n}" for n in e.notes]
+            messages += [f"{path.name}: {e.method}: {n}" for n in e.messages]
         versions = sorted({e.protocol_version for e in entries if e.protocol_version})
         desc = next((s.raw.get("protocol_info", {}).get("description", "") for s in scores
                      if s.dataset == board["dataset"] and s.protocol == board["protocol"] and
@@ -422,7 +440,8 @@ def write_site(site: Site, out: Path, force: bool = False) -> list[Path]:
 
 
 def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bool = False,
-               decimals: int = 1, log=print) -> Site:
+               decimals: int = 1, ci_resamples: int | None = None, ci_seed: int = 0,
+               log=print) -> Site:
     """Build the site into ``out``.
 
     Args:
@@ -434,6 +453,8 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
         published: ``None`` for no published numbers, else a list of published table names
             (empty: :data:`~posebench.site.model.DEFAULT_PUBLISHED`).
         decimals: decimals shown for scored values.
+        ci_resamples: when given, entries whose score file has no ``ci`` block get bootstrap
+            intervals computed from its records with this many resamples and ``ci_seed``.
         log: where the summary goes.
 
     Raises :class:`PosebenchError` for bad input or an output that cannot be written.
@@ -448,7 +469,11 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
         raise PosebenchError("nothing to show: no leaderboard in " +
                              (str(boards_dir) if boards_dir is not None else "(no --boards)") +
                              "; add boards with `posebench leaderboard add` or pass --published")
-    site = build_model(boards, scores, tables, decimals)
+    if ci_resamples is not None and ci_resamples < 1:
+        raise PosebenchError(f"--resamples must be >= 1, got {ci_resamples}", field="resamples")
+    site = build_model(boards, scores, tables, decimals,
+                       None if ci_resamples is None else
+                       {"resamples": ci_resamples, "seed": ci_seed})
     files = write_site(site, out, force)
     c = site.counts
     if boards_dir is not None and not boards:

@@ -148,6 +148,7 @@ class Entry:
     curves: dict = field(default_factory=dict)
     facts: list = field(default_factory=list)
     notes: list = field(default_factory=list)   # short notes shown under the row's name
+    messages: list = field(default_factory=list)  # build notes: printed, and on the method page
     score_file: str | None = None
     score_notes: list = field(default_factory=list)  # the score file's own notes
     summaries: dict = field(default_factory=dict)  # {category: {key: number}} of the score file

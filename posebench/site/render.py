@@ -303,7 +303,7 @@ def method_page(e: Entry, page: Page, version: str) -> str:
                    f'<th scope="row">{esc(e.method)}</th>{cells}</tr></tbody></table></div>')
         curves = ""
         kind = f"Published numbers (protocol {e.protocol}, {e.protocol_basis})"
-    notes = "".join(f"<p class=\"legend-text\">{esc(n)}</p>" for n in e.notes)
+    notes = "".join(f"<p class=\"legend-text\">{esc(n)}</p>" for n in e.notes + e.messages)
     score_notes = ""
     if e.score_notes:
         items = "".join(f"<li>{esc(n)}</li>" for n in e.score_notes)
