@@ -190,6 +190,7 @@ def main(argv=None):
     ap.add_argument("--image-size", type=int, nargs=2, default=None, metavar=("W", "H"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--stress", action="store_true")
+    ap.add_argument("--only-stress", action="store_true", help="only the stress videos")
     ap.add_argument("--work", default=None, help="work folder (kept; data reused if present)")
     ap.add_argument("--json", default=None, help="write every number here")
     args = ap.parse_args(argv)
@@ -199,21 +200,24 @@ def main(argv=None):
     work.mkdir(parents=True, exist_ok=True)
     results = {"args": vars(args), "runs": {}}
     data = work / "wild"
-    if not (data / "synth.json").is_file():
+    if args.only_stress:
+        args.stress, args.every = True, [max(args.every)]
+    elif not (data / "synth.json").is_file():
         t0 = time.perf_counter()
         rep = generate(data, "wild", "test", videos=args.videos, frames=args.frames, seed=args.seed,
                        categories=args.categories, image_size=args.image_size, progress=False,
                        keyframes_every=1)
         print(f"generated {rep.frames} frames in {time.perf_counter() - t0:.0f} s", flush=True)
     root = data / "test_set"
-    vids = videos_of(root)
+    vids = [] if args.only_stress else [v for v in videos_of(root) if args.categories is None
+                                        or v.parts[-3] in args.categories]
     print(f"{len(vids)} videos x {args.frames} frames; keyframes every {args.every}; modes "
           f"{args.modes}", flush=True)
     print(f"{'every':>5} {'mode':>6} {'frames':>6} {'rej%':>5} {'rot med/p90/max (deg)':>22} "
           f"{'t med/p90/max (cm)':>19} {'<5d2cm%':>7} {'s/frame':>7} {'mAP5d2cm':>8} "
           f"{'rec5d2cm':>8} {'IoU50':>6} {'IoU75':>6}")
     per_cat = {}
-    for every in args.every:
+    for every in ([] if args.only_stress else args.every):
         for mode in args.modes:
             rows, preds, walls = [], [], 0.0
             for vd in vids:

@@ -344,6 +344,16 @@ CASES = [
      "--resamples must be >= 1"),
     ("score-ci-resamples", ["score", "{w}/preds"] + S + ["--ci", "--resamples", "0"],
      "--resamples must be >= 1"),
+    # --- annotate (more in tests/test_annotate_cli.py) ------------------------------------------
+    ("annotate-missing-video", ["annotate", "{tmp}/nope", "--keyframes", "{tmp}/k.json", "--out",
+                                "{tmp}/a.pkl"], "no such video folder"),
+    ("annotate-missing-keyframes", ["annotate", "{root}/mug/0001/1", "--keyframes",
+                                    "{tmp}/nope.json", "--out", "{tmp}/a.pkl"],
+     "nope.json: no such keyframe file"),
+    ("annotate-malformed-json", ["annotate", "{root}/mug/0001/1", "--keyframes",
+                                 "{w}/not_json.json", "--out", "{tmp}/a.pkl"], "not valid JSON"),
+    ("annotate-unknown-mode", ["annotate", "{root}/mug/0001/1", "--keyframes", "{w}/not_json.json",
+                               "--out", "{tmp}/a.pkl", "--mode", "x"], "unknown mode 'x'"),
     # --- the command itself -------------------------------------------------------------------
     ("no-command", [], "missing COMMAND"),
     ("unknown-command", ["frobnicate"], "invalid choice: 'frobnicate'"),
