@@ -10,9 +10,10 @@ from pathlib import Path
 
 from posebench.errors import PosebenchError
 from posebench.published import POSE_METRICS
-from posebench.site.model import (DEFAULT_PUBLISHED, DEFAULT_SORT, METRIC_HELP, Column, Entry,
-                                  Page, Site, Value, check_page_key, format_number, metric_label,
-                                  page_name, read_ci, read_meta, read_time, slug)
+from posebench.site.model import (DEFAULT_PUBLISHED, DEFAULT_SORT, METRIC_HELP, SUMMARY_LABELS,
+                                  Column, Entry, Page, Site, Value, check_page_key,
+                                  format_number, metric_label, page_name, read_ci, read_meta,
+                                  read_time, slug)
 
 #: A file in every generated site; ``--force`` replaces only folders that have it.
 MARKER = ".posebench-site"
@@ -194,7 +195,9 @@ def _scored_entry(entry: dict, board: dict, board_path: Path, scores: list, cols
               href=f"methods/{slug(board['dataset'], board['protocol'], entry['method'])}.html",
               meta=meta, scores=entry["scores"], ci=ci, ci_info=ci_info, time=t, curves=curves,
               facts=facts, score_file=None if s is None else str(s.path),
-              summaries=_summaries(raw.get("summaries")),
+              summaries=_summaries(raw.get("summaries")) or _summaries(
+                  {c: {k: v for k, v in vals.items() if k in SUMMARY_LABELS}
+                   for c, vals in entry["scores"].items()}),
               score_notes=[str(n) for n in raw.get("notes", [])
                            if isinstance(n, (str, int, float))]
               if isinstance(raw.get("notes"), list) else [])

@@ -207,8 +207,8 @@ def _facts(e: Entry) -> str:
 def _category_table(e: Entry) -> str:
     cats = [c for c in e.scores if c != "mean"] + (["mean"] if "mean" in e.scores else [])
     keys = []
-    for c in cats:
-        keys += [k for k in e.scores[c] if k not in keys]
+    for c in cats:  # AP metrics only: the summaries a board may carry have their own table
+        keys += [k for k in e.scores[c] if k not in keys and k not in SUMMARY_LABELS]
     keys.sort(key=lambda k: POSE_METRICS.index(k) if k in POSE_METRICS else len(POSE_METRICS))
     head = [_head_cell("Category", "sort by category", key="category", first="ascending",
                        num=False, kind="text")]
