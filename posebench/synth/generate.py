@@ -236,7 +236,8 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
                             cat, obj, seq, f, fr.R, fr.t, fr.size,
                             _handle_visible(fr) if cat == "mug" else None))
                         if keyframes_every is not None and f % keyframes_every == 0:
-                            keys.append((f, fr.R, fr.t, fr.size))
+                            keys.append((f, fr.R, fr.t, fr.size,
+                                         int(_handle_visible(fr)) if cat == "mug" else None))
                     lines.append(layout.test_list_line(cat, obj, seq, f) if split == "test"
                                  else layout.train_list_line(obj, seq, f))
                     n_frames += 1
