@@ -118,8 +118,8 @@ def test_clicking_a_header_sorts_numerically_both_ways(site, tab):
     assert order == _expected("iou75", True) == ["charlie", "bravo", "alpha", "echo", "delta"]
     assert tab.eval('document.querySelector(\'th[data-key="iou75"]\').getAttribute("aria-sort")') \
         == "descending"
-    assert tab.eval('document.querySelector(\'th[data-key="5deg5cm"]\').hasAttribute("aria-sort")') \
-        is False
+    assert tab.eval('document.querySelector(\'th[data-key="5deg5cm"]\')'
+                    '.hasAttribute("aria-sort")') is False
     tab.click(sel)
     order = [m for m in _order(tab) if m in SORT_IOU75]
     assert order == _expected("iou75", False) == ["echo", "alpha", "bravo", "charlie", "delta"]

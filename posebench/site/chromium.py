@@ -210,13 +210,15 @@ class Tab:
                                              "awaitPromise": True})
         if "exceptionDetails" in res:
             d = res["exceptionDetails"]
-            raise BrowserError(f"JavaScript error: {d.get('exception', {}).get('description') or d.get('text')}")
+            what = d.get("exception", {}).get("description") or d.get("text")
+            raise BrowserError(f"JavaScript error: {what}")
         return res.get("result", {}).get("value")
 
     def _center(self, selector: str) -> tuple[float, float]:
         box = self.eval(f"(function(){{var e=document.querySelector({json.dumps(selector)});"
                         "if(!e)return null;e.scrollIntoView({block:'center',inline:'center'});"
-                        "var r=e.getBoundingClientRect();return [r.left+r.width/2,r.top+r.height/2];"
+                        "var r=e.getBoundingClientRect();"
+                        "return [r.left+r.width/2,r.top+r.height/2];"
                         "}())")
         if box is None:
             raise BrowserError(f"no element matches {selector!r}")
@@ -251,7 +253,8 @@ class Tab:
             p = m.get("params", {})
             if m["method"] == "Runtime.exceptionThrown":
                 d = p.get("exceptionDetails", {})
-                out.append(f"exception: {d.get('exception', {}).get('description') or d.get('text')}")
+                what = d.get("exception", {}).get("description") or d.get("text")
+                out.append(f"exception: {what}")
             elif m["method"] == "Runtime.consoleAPICalled" and p.get("type") in ("error",
                                                                                  "warning",
                                                                                  "assert"):

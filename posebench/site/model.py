@@ -248,8 +248,8 @@ def read_ci(obj: dict) -> tuple[dict, str]:
             out[str(cat)] = got
     if not out:
         return {}, ""
-    level = next((info[k] for k in ("level", "confidence") if isinstance(info.get(k), (int, float))),
-                 0.95)
+    level = next((info[k] for k in ("level", "confidence")
+                  if isinstance(info.get(k), (int, float))), 0.95)
     level = level * 100 if level <= 1 else level
     parts = [f"{level:g} % confidence intervals"]
     n = next((info[k] for k in ("resamples", "n_resamples", "bootstrap") if

@@ -12,7 +12,8 @@ import html
 
 from posebench.published import POSE_METRICS
 from posebench.site import assets, svg
-from posebench.site.model import (META_FIELDS, SUMMARY_LABELS, Column, Entry, Page, Site, Value, dataset_label,
+from posebench.site.model import (META_FIELDS, SUMMARY_LABELS, Column, Entry, Page, Site, Value,
+                                  dataset_label,
                                   format_number, format_seconds, metric_label, safe_url)
 
 CSP = ("default-src 'none'; style-src 'self'; script-src 'self'; img-src 'self' data:; "
@@ -222,8 +223,9 @@ def _category_table(e: Entry) -> str:
                                                ci=e.ci.get(c, {}).get(k))
             cells.append(_value_cell(val, Column(k, k, k)))
         rows.append(f'<tr data-index="{i}">' + "".join(cells) + "</tr>")
+    ci_text = f"; square brackets: {esc(e.ci_info)}" if e.ci_info else ""
     return f"""<div class="table-wrap"><table class="sortable" id="categories">
-<caption>AP (%) per category and their mean{'; square brackets: ' + esc(e.ci_info) if e.ci_info else ''}.</caption>
+<caption>AP (%) per category and their mean{ci_text}.</caption>
 <thead><tr>{''.join(head)}</tr></thead>
 <tbody>
 {chr(10).join(rows)}
@@ -313,7 +315,8 @@ def method_page(e: Entry, page: Page, version: str) -> str:
     body = f"""<h1>{esc(e.method)}</h1>
 <p class="lead">{esc(kind)} on {esc(dataset_label(page.dataset))}.
 <a href="../{esc(page.href)}">Back to the {esc(page.title)} table</a>.</p>
-<div class="protocol"><strong>Protocol {esc(proto)}</strong><span class="desc">{esc(page.description)}</span></div>
+<div class="protocol"><strong>Protocol {esc(proto)}</strong>
+<span class="desc">{esc(page.description)}</span></div>
 <h2>About</h2>
 {_facts(e)}
 {notes}
