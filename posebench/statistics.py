@@ -57,7 +57,19 @@ def unit_of(dataset: str, frame_id: str) -> tuple[str, str]:
 
 
 def _join(a) -> str:
-    return " ".join(str(int(x)) for x in np.asarray(a).tolist())
+    return " ".join(map(str, np.asarray(a, dtype=np.int64).tolist()))
+
+
+def _table_hash(t) -> str:
+    """SHA-256 of a BoxTable's ids, categories and boxes in its row order (bytes, fast)."""
+    h = hashlib.sha256()
+    h.update("\n".join(map(str, t.image_id.tolist())).encode())
+    h.update(b"\0")
+    h.update("\n".join(map(str, t.category.tolist())).encode())
+    for a in (t.R, t.t, t.size, t.RT, t.scale):
+        h.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(t.handle_visible, dtype=np.uint8).tobytes())
+    return "sha256:" + h.hexdigest()
 
 
 def _split(s: str, dtype=np.int64) -> np.ndarray:
@@ -125,15 +137,23 @@ def _matched_pairs(pairs, matches, proto, t_index: int) -> np.ndarray:
     keys = proto.iou_pref(pv.iou, pairs.gt_rank)
     order = np.lexsort(tuple(keys) + (lay.pair_pred,))
     ok = np.asarray(proto.iou_cond(pv.iou, proto.iou_thresholds[t_index:t_index + 1]))[0]
-    taken = np.zeros(lay.n_gt, dtype=bool)
     tp = matches.iou_tp[t_index]
-    pp, pg = lay.pair_pred[order].tolist(), lay.pair_gt[order].tolist()
-    okl = ok[order].tolist()
-    for k, (p, g) in enumerate(zip(pp, pg)):
-        if not tp[p] or out[p] >= 0 or taken[g] or not okl[k]:
-            continue
-        out[p] = order[k]
-        taken[g] = True
+    # A matched prediction with a single candidate GT matched that pair (its group has one GT).
+    n_cand = np.bincount(lay.pair_pred, minlength=lay.n_pred)
+    single = tp & (n_cand == 1)
+    first_pair = np.searchsorted(lay.pair_pred, np.arange(lay.n_pred))  # pairs are by prediction
+    out[single] = first_pair[single]
+    # The others: replay the greedy rule over their groups' pairs, in matching order.
+    multi = np.flatnonzero(tp & (n_cand > 1))
+    if len(multi):
+        taken = np.zeros(lay.n_gt, dtype=bool)
+        sel = order[np.isin(lay.pair_pred[order], multi)]
+        pp, pg, okl = lay.pair_pred[sel].tolist(), lay.pair_gt[sel].tolist(), ok[sel].tolist()
+        for k, (p, g) in enumerate(zip(pp, pg)):
+            if out[p] >= 0 or taken[g] or not okl[k]:
+                continue
+            out[p] = sel[k]
+            taken[g] = True
     if not np.array_equal(out >= 0, tp):  # pragma: no cover - the two matchings disagree
         raise AssertionError("replayed matching differs from the vectorised one")
     return out
@@ -145,7 +165,6 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
     Columns are space-separated integers (or ``repr`` floats for ``score``) to stay small.
     """
     from posebench.scoring.engine import _headline_indices
-    from posebench.scoring.fingerprint import predictions_fingerprint
 
     lay = pairs.layout
     heads = _headline_indices(proto)
@@ -195,7 +214,7 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
         "units": units,
         "frame_unit": _join(frame_unit),
         "frames_sha256": "sha256:" + frames_hash,
-        "gt_sha256": predictions_fingerprint(lay.gt),
+        "gt_sha256": _table_hash(lay.gt),
         "ap_ties": ties,
         "pose_gated": bool(gated),
         "outcome_bits": list(HEADLINE_KEYS),

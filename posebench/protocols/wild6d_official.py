@@ -166,7 +166,7 @@ def official_result_names(root, categories, frames) -> tuple[dict, list]:
 
     root = Path(root)
     want = set(frames)
-    listed: list[str] = []
+    listed: dict[str, None] = {}  # insertion-ordered: the last listing of a frame counts
     names: dict[str, str] = {}
     cache: dict = {}
     for cat in categories:
@@ -183,9 +183,8 @@ def official_result_names(root, categories, frames) -> tuple[dict, list]:
             iid = f"{cat}/{obj}/{seq}/{fr}"
             if iid not in want:
                 continue
-            if iid in listed:
-                listed.remove(iid)
-            listed.append(iid)
+            listed.pop(iid, None)
+            listed[iid] = None
             key = (cat, obj, seq)
             if key not in cache:
                 try:
@@ -200,7 +199,7 @@ def official_result_names(root, categories, frames) -> tuple[dict, list]:
             name = entry.get("name") if isinstance(entry, dict) else None
             if isinstance(name, str) and name:
                 names[iid] = "results_{}.pkl".format(name.replace("/", "_"))
-    return names, listed
+    return names, list(listed)
 
 
 PROTOCOL = Wild6DOfficialProtocol(
