@@ -283,7 +283,9 @@ def test_summaries_closed_form(gt):
 def test_report_size_stays_small(gt):
     rep = score(_set(gt, _noisy(gt, 1)), "nocs", per_video=False)
     per_pred = len(json.dumps(rep["records"])) / len(gt)
-    assert per_pred < 60  # bytes per prediction (a REAL275-size file: ~0.5 MB of records)
+    # bytes per prediction, curve runs included (REAL275-sized input: 0.58 MB of records for
+    # 9887 predictions; the whole score file 1.1-1.6 MB, well under 5 MB)
+    assert per_pred < 80
 
 
 # ----- CLI ----------------------------------------------------------------------------------
