@@ -40,6 +40,9 @@ def register(sub):
                    help="bootstrap resamples for --ci (default 1000)")
     p.add_argument("--seed", type=int, default=None, metavar="S",
                    help="random seed for --ci (default 0)")
+    p.add_argument("--jobs", type=int, default=0, metavar="N",
+                   help="worker processes for the pair values (IoU, errors) of large inputs; "
+                        "0 (default): all available cores; results do not depend on N")
     p.set_defaults(func=run)
     return p
 
@@ -66,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
     from posebench.protocols import get_protocol
 
     proto = get_protocol(args.protocol)  # unknown protocol: fail before reading anything
+    if args.jobs < 0:
+        raise PosebenchError(f"--jobs must be 0 (all cores) or a positive number, got {args.jobs}")
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and out.is_dir():
         raise PosebenchError("--out must be a file path, not a folder", file=out)
@@ -74,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
     from posebench.scoring import dumps, evaluate, format_table, to_json
 
     evalset = load_eval_set(args.dataset, args.preds, data_root=args.data_root, fmt=args.fmt)
+    from posebench.parallel import set_jobs
+
+    set_jobs(args.jobs)
     scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
     report = to_json(scores, meta=_meta(evalset, args))
     if getattr(args, "ci", False):

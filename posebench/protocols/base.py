@@ -248,11 +248,20 @@ def chunked_pair_values(k: int, chunk: int, compute, progress=None) -> PairValue
             (a ``slice`` into the pair arrays).
         progress: optional callable ``progress(n)`` advanced after each chunk.
     """
+    from posebench.parallel import get_jobs, map_ordered
+
     iou = np.zeros(k, dtype=np.float64)
     deg = np.zeros(k, dtype=np.float64)
     cm = np.zeros(k, dtype=np.float64)
-    for a in range(0, k, chunk):
-        sl = slice(a, min(k, a + chunk))
+    slices = [slice(a, min(k, a + chunk)) for a in range(0, k, chunk)]
+    if get_jobs() > 1 and len(slices) > 1:
+        # the same chunks over worker processes (posebench.parallel): identical numbers
+        for sl, out in zip(slices, map_ordered(compute, slices)):
+            iou[sl], deg[sl], cm[sl] = out
+        if progress is not None:
+            progress(k)
+        return PairValues(iou=iou, deg=deg, cm=cm)
+    for sl in slices:
         iou[sl], deg[sl], cm[sl] = compute(sl)
         if progress is not None:
             progress(sl.stop - sl.start)
