@@ -23,8 +23,7 @@ from posebench.errors import PosebenchError
 from posebench.protocols import get_protocol
 from posebench.scoring import evaluate, score
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _wild6d_official_fixture as fixture  # noqa: E402
+import _wild6d_official_fixture as fixture  # tests/ is on sys.path under pytest
 
 GOLDEN = json.loads((Path(__file__).resolve().parent / "data" /
                      "wild6d_official_golden.json").read_text())

@@ -319,8 +319,7 @@ def test_cli_compare(gt, tmp_path):
 
 def test_cli_score_ci_and_table_ci(tmp_path):
     """score --ci on the Wild6D fixture; table --ci and the summary columns from score files."""
-    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
-    import _wild6d_official_fixture as fx
+    import _wild6d_official_fixture as fx  # tests/ is on sys.path under pytest
 
     from posebench.cli import main
 
