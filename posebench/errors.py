@@ -39,7 +39,33 @@ class PosebenchError(Exception):
             where.append(f"field '{self.field}'")
         prefix = ", ".join(where)
         msg = " ".join(str(self.message).split())  # always one line
-        return f"{prefix}: {msg}" if prefix else msg
+        text = f"{prefix}: {msg}" if prefix else msg
+        return _printable(text, MAX_MESSAGE_CHARS)
+
+
+#: Longest error message printed (characters); longer ones end in "...".
+MAX_MESSAGE_CHARS = 600
+#: Longest excerpt of a file's content an error message may quote.
+MAX_EXCERPT_CHARS = 40
+
+
+def _printable(text: str, limit: int) -> str:
+    """``text`` on one line with control and format characters (terminal escapes, carriage
+    returns, bidi overrides) replaced by ``?``, cut to ``limit`` characters."""
+    import unicodedata
+
+    if not text.isprintable():
+        text = "".join(c if c.isprintable() and unicodedata.category(c) != "Cf" else "?"
+                       for c in text)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def excerpt(text, limit: int = MAX_EXCERPT_CHARS) -> str:
+    """A short, sanitised excerpt of file content for an error message: printable ASCII only
+    (anything else becomes ``?``), whitespace runs collapsed, at most ``limit`` characters."""
+    s = " ".join(str(text).split())
+    s = "".join(c if " " <= c <= "~" else "?" for c in s[: limit + 1])
+    return s if len(s) <= limit else s[: limit - 3] + "..."
 
 
 class Collector:
@@ -74,24 +100,16 @@ def make_folder(path):
     return p
 
 
-def write_file(path, data):
+def write_file(path, data, *, force: bool = True):
     """Write ``data`` (``str``, as UTF-8 with ``\\n`` newlines, or ``bytes``) to ``path``,
-    creating its folder; returns the ``Path``. An ``OSError`` (a folder in the way, no
+    creating its folder; returns the ``Path``. The write is atomic
+    (:func:`posebench.fileio.write_atomic`: a temporary file in the same folder, fsynced and
+    renamed), so a kill or a full disk leaves the previous content intact. ``force=False``
+    refuses an existing ``path`` (the overwrite rule). An ``OSError`` (a folder in the way, no
     permission, disk full) raises :class:`PosebenchError` naming ``path``."""
-    from pathlib import Path
+    from posebench.fileio import write_atomic
 
-    p = Path(path)
-    if p.is_dir():
-        raise PosebenchError("is a folder; expected a file path", file=p)
-    make_folder(p.parent if str(p.parent) else ".")
-    try:
-        if isinstance(data, str):
-            p.write_text(data, encoding="utf-8", newline="\n")
-        else:
-            p.write_bytes(data)
-    except OSError as err:
-        raise PosebenchError(f"cannot write ({err.strerror or err})", file=p) from None
-    return p
+    return write_atomic(path, data, force=force)
 
 
 def list_folder(path) -> list:

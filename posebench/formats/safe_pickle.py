@@ -59,8 +59,65 @@ def _safe_codecs_encode(obj, encoding="utf-8", errors="strict"):
     return obj.encode("latin1", errors)
 
 
-def _numpy_globals() -> dict:
-    """``{(module, name): object}`` for numpy's own pickle support, both module spellings."""
+#: dtype kinds an array or numpy scalar in a pickle may have: booleans, integers, floats, byte
+#: and unicode strings, and records of those. Complex, datetime / timedelta and object dtypes
+#: (also inside records) are refused before any data is set (object arrays built from a pickle
+#: can crash numpy).
+ALLOWED_KINDS = "biufSUV"
+
+
+def _check_dtype(dt, where="array"):
+    import numpy as np
+
+    try:
+        dt = np.dtype(dt)
+    except Exception:  # noqa: BLE001 - any malformed dtype description
+        raise PickleReadError(f"corrupt pickle (not a valid numpy dtype: {type(dt).__name__})")
+    bad = [d for d in _leaf_dtypes(dt) if d.kind not in ALLOWED_KINDS]
+    if bad or dt.hasobject:
+        dt = bad[0] if bad else dt
+        names = {"c": "complex", "M": "datetime", "m": "timedelta", "O": "object",
+                 "V": "structured/void"}
+        raise PickleReadError(
+            f"refusing a numpy {where} of dtype {dt.str!r} ({names.get(dt.kind, dt.kind)}): only "
+            "boolean, integer, float and string arrays are allowed")
+    if dt.itemsize < 1:
+        raise PickleReadError(f"refusing a numpy {where} of zero-sized dtype {dt.str!r}")
+    return dt
+
+
+def _leaf_dtypes(dt, depth=0):
+    if depth > 8:
+        raise PickleReadError("corrupt pickle (a numpy dtype nested too deeply)")
+    if dt.subdtype is not None:
+        return _leaf_dtypes(dt.subdtype[0], depth + 1)
+    if dt.fields:
+        return [x for f in dt.fields.values() for x in _leaf_dtypes(f[0], depth + 1)]
+    return [dt]
+
+
+class _Budget:
+    """Bytes a pickle may make numpy allocate beyond the data it carries: at most its own size
+    (legitimate pickles carry their array data, so they never need any)."""
+
+    def __init__(self, nbytes):
+        self.left = int(nbytes)
+
+    def take(self, n, what):
+        n = int(n)
+        if n > self.left:
+            raise PickleReadError(
+                f"refusing to load: the pickle asks numpy for {what} of {n} bytes, more than the "
+                "bytes it carries (a memory bomb or a corrupt file)")
+        self.left -= n
+
+
+def _numpy_globals(budget: _Budget) -> dict:
+    """``{(module, name): object}`` for numpy's own pickle support, both module spellings; every
+    callable is wrapped so that what it builds is bounded by ``budget`` and by the data the
+    pickle carries, and arrays are built as :class:`_Guarded` (checked ``__setstate__``)."""
+    import math
+
     import numpy as np
 
     try:  # numpy >= 2 (and 1.26, which ships the new spelling as well)
@@ -69,14 +126,95 @@ def _numpy_globals() -> dict:
     except ImportError:  # pragma: no cover - numpy < 1.26
         from numpy.core import multiarray as _ma  # type: ignore[no-redef]
         from numpy.core import numeric as _num  # type: ignore[no-redef]
-    out = {("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): np.dtype}
+    guarded = _guarded_class()
+
+    def _shape(shape):
+        shape = (shape,) if isinstance(shape, int) else tuple(shape)
+        if not all(isinstance(d, int) and d >= 0 for d in shape) or len(shape) > 32:
+            raise PickleReadError(f"corrupt pickle (bad array shape {str(shape)[:60]})")
+        return shape
+
+    class _NdarrayGuard:
+        """``numpy.ndarray`` as a pickle global: as the class argument of ``_reconstruct``, or
+        called directly (never written by numpy) with the bytes it may touch bounded."""
+
+        def __call__(self, shape, dtype=float, buffer=None, offset=0, strides=None, order=None):
+            shape = _shape(shape)
+            dt = _check_dtype(dtype)
+            n = math.prod(shape) * dt.itemsize
+            budget.take(n, "an array")  # logical size, whatever the strides (no broadcast views)
+            return np.ndarray.__new__(guarded, shape, dt, buffer, offset, strides, order)
+
+    nd_guard = _NdarrayGuard()
+
+    def reconstruct(cls, shape, typecode):
+        if cls is not nd_guard and cls is not np.ndarray:
+            raise UnsafePickleError(f"refusing to load: _reconstruct of {type(cls).__name__} "
+                                    "(only numpy.ndarray is allowed); nothing in the file was run")
+        shape = _shape(shape)
+        budget.take(math.prod(shape), "an array")
+        return _ma._reconstruct(guarded, shape, typecode)
+
+    def scalar(dtype, obj=None):
+        dt = _check_dtype(dtype, "scalar")
+        if isinstance(obj, str):  # a python-2 str, decoded byte for byte
+            obj = obj.encode("latin1")
+        if not isinstance(obj, (bytes, bytearray)) or len(obj) != dt.itemsize:
+            raise PickleReadError("corrupt pickle (a numpy scalar without its bytes)")
+        return _ma.scalar(dt, obj)
+
+    out = {("numpy", "ndarray"): nd_guard, ("numpy", "dtype"): np.dtype}
+    frombuffer = getattr(_num, "_frombuffer", None)
+
+    def from_buffer(buf, dtype, shape, order):
+        dt = _check_dtype(dtype)
+        a = frombuffer(buf, dt, _shape(shape), order)
+        return a.view(guarded)
+
     for core in ("numpy.core", "numpy._core"):
-        out[(f"{core}.multiarray", "_reconstruct")] = _ma._reconstruct
-        out[(f"{core}.multiarray", "scalar")] = _ma.scalar
-        frombuffer = getattr(_num, "_frombuffer", None)
+        out[(f"{core}.multiarray", "_reconstruct")] = reconstruct
+        out[(f"{core}.multiarray", "scalar")] = scalar
         if frombuffer is not None:
-            out[(f"{core}.numeric", "_frombuffer")] = frombuffer
+            out[(f"{core}.numeric", "_frombuffer")] = from_buffer
     return out
+
+
+_GUARDED = None
+
+
+def _guarded_class():
+    """An ``ndarray`` subclass whose ``__setstate__`` (the pickle BUILD of an array) checks the
+    dtype and that the data carried matches the shape before numpy sees it."""
+    global _GUARDED
+    if _GUARDED is None:
+        import math
+
+        import numpy as np
+
+        class _Guarded(np.ndarray):
+            def __setstate__(self, state):
+                if not isinstance(state, tuple) or len(state) not in (4, 5):
+                    raise PickleReadError("corrupt pickle (bad array state)")
+                shape, dt, raw = state[-4], state[-3], state[-1]
+                dt = _check_dtype(dt)
+                if isinstance(raw, str):
+                    raw = raw.encode("latin1")
+                if not isinstance(raw, (bytes, bytearray)):
+                    raise PickleReadError("corrupt pickle (array data is not a byte string)")
+                shape = (shape,) if isinstance(shape, int) else tuple(shape)
+                if not all(isinstance(d, int) and d >= 0 for d in shape) or \
+                        math.prod(shape) * dt.itemsize != len(raw):
+                    raise PickleReadError(
+                        f"corrupt pickle (array of shape {str(shape)[:60]} and dtype {dt.str} "
+                        f"does not match the {len(raw)} data bytes it carries)")
+                return np.ndarray.__setstate__(self, state[:-3] + (dt, state[-2], raw))
+
+        _GUARDED = _Guarded
+    return _GUARDED
+
+
+def _refuse_complex(*args):
+    raise PickleReadError("refusing a complex number: poses, sizes and scores are real")
 
 
 def _builtin_globals() -> dict:
@@ -84,7 +222,7 @@ def _builtin_globals() -> dict:
 
     out = {}
     for mod in ("builtins", "__builtin__"):
-        for name, obj in (("set", set), ("frozenset", frozenset), ("complex", complex),
+        for name, obj in (("set", set), ("frozenset", frozenset), ("complex", _refuse_complex),
                           ("bytearray", bytearray), ("bytes", bytes)):
             out[(mod, name)] = obj
     out[("collections", "OrderedDict")] = collections.OrderedDict
@@ -92,15 +230,15 @@ def _builtin_globals() -> dict:
     return out
 
 
-def allowed_globals() -> dict:
-    """The allow-list as ``{(module, name): object}`` (built on first use, not at import)."""
+def allowed_globals(budget: "_Budget | None" = None) -> dict:
+    """The allow-list as ``{(module, name): object}`` (built per load: the numpy callables share
+    that load's allocation ``budget``)."""
     global _ALLOWED
-    if _ALLOWED is None:
-        _ALLOWED = {**_builtin_globals(), **_numpy_globals()}
+    _ALLOWED = {**_builtin_globals(), **_numpy_globals(budget or _Budget(0))}
     return _ALLOWED
 
 
-_ALLOWED: dict | None = None
+_ALLOWED: dict | None = None  # the last allow-list built (nothing is built at import)
 
 #: Human-readable allow-list, for documentation and error messages.
 ALLOWED_GLOBALS: tuple[str, ...] = (
@@ -113,12 +251,13 @@ ALLOWED_GLOBALS: tuple[str, ...] = (
 
 
 class _RestrictedUnpickler(pickle.Unpickler):
-    def __init__(self, file, source):
+    def __init__(self, file, source, nbytes=0):
         super().__init__(file, encoding="latin1", errors="strict", fix_imports=False)
         self._source = source
+        self._allowed = allowed_globals(_Budget(nbytes))
 
     def find_class(self, module, name):  # called for every global, before anything is built
-        obj = allowed_globals().get((module, name))
+        obj = self._allowed.get((module, name))
         if obj is None:
             raise UnsafePickleError(
                 f"refusing to load: the pickle asks for '{module}.{name}', which is not allowed "
@@ -157,12 +296,13 @@ def safe_load(path, *, source=None):
         data = path.read()
         return _load(io.BytesIO(data), source if source is not None else getattr(path, "name", None),
                      len(data))
+    from posebench.fileio import MAX_PICKLE_BYTES, read_input
+
     src = source if source is not None else os.fspath(path)
     try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except OSError as exc:
-        raise PickleReadError(f"cannot read file ({exc.strerror or exc})", file=src) from None
+        data = read_input(path, max_bytes=MAX_PICKLE_BYTES, what="pickle")
+    except PosebenchError as exc:
+        raise PickleReadError(exc.message, file=src) from None
     return _load(io.BytesIO(data), src, len(data))
 
 
@@ -175,7 +315,9 @@ def _raise_if_text(fh, source):
         text = head.decode("utf-8")
     except UnicodeDecodeError:
         return
-    first = " ".join(text.splitlines()[0].split())[:40] if text.strip() else ""
+    from posebench.errors import excerpt
+
+    first = excerpt(text.splitlines()[0]) if text.strip() else ""
     hint = "; a CSV must be named *.csv" if "," in first else ""
     raise PickleReadError(f"not a pickle file: it holds text ('{first}'){hint}", file=source)
 
@@ -183,9 +325,12 @@ def _raise_if_text(fh, source):
 def _load(fh, source, nbytes):
     if nbytes == 0:
         raise PickleReadError("empty file, not a pickle", file=source)
-    unpickler = _RestrictedUnpickler(fh, source)
+    import numpy as np
+
+    unpickler = _RestrictedUnpickler(fh, source, nbytes)
     try:
-        obj = unpickler.load()
+        with np.errstate(all="raise"):
+            obj = unpickler.load()
     except PickleReadError as exc:
         if exc.file is None:
             raise type(exc)(exc.message, file=source) from None
@@ -211,4 +356,75 @@ def _load(fh, source, nbytes):
         _raise_if_text(fh, source)
         raise PickleReadError(f"corrupt pickle ({type(exc).__name__}: {exc})", file=source) from None
     # Like pickle.load (and so the legacy evaluators), bytes after the STOP opcode are ignored.
-    return obj
+    return _clean(obj, source)
+
+
+#: Largest magnitude of a Python int in a pickle: beyond it converting it to a float overflows.
+MAX_INT = 2 ** 1023
+#: Deepest nesting of containers in a pickle.
+MAX_DEPTH = 100
+
+
+def _clean(obj, source):
+    """Check and normalise what a pickle built, without recursion: guarded arrays become plain
+    ``ndarray`` views; ints beyond :data:`MAX_INT`, floats in long double that overflow float64
+    are refused (no warning is printed); the error names the key path."""
+    import numpy as np
+
+    guarded = _guarded_class()
+
+    def refuse(msg, where):
+        path = "".join(f"[{k!r}]" if not isinstance(k, int) else f"[{k}]" for k in where)
+        raise PickleReadError(f"{msg} (at {path or 'the top level'})", file=source)
+
+    def fix(v, where):
+        if isinstance(v, np.ndarray):
+            if type(v) is not np.ndarray:
+                v = v.view(np.ndarray)
+            if v.dtype.kind == "f" and v.dtype.itemsize > 8:
+                with np.errstate(all="ignore"):
+                    bad = np.isfinite(v) & ~np.isfinite(v.astype(np.float64))
+                if bad.any():
+                    refuse("refusing a long double value that overflows a 64-bit float", where)
+            return v
+        if isinstance(v, np.floating) and v.dtype.itemsize > 8:
+            with np.errstate(all="ignore"):
+                if np.isfinite(v) and not np.isfinite(np.float64(v)):
+                    refuse("refusing a long double value that overflows a 64-bit float", where)
+        if isinstance(v, int) and not isinstance(v, bool) and not -MAX_INT <= v <= MAX_INT:
+            refuse("refusing an integer that overflows a 64-bit float", where)
+        return v
+
+    seen = set()
+
+    def walk(v, where):
+        if len(where) > MAX_DEPTH:
+            refuse(f"refusing containers nested more than {MAX_DEPTH} levels deep", where[:3])
+        if isinstance(v, dict):
+            if id(v) not in seen:
+                seen.add(id(v))
+                for k in list(v):
+                    fix(k, where)
+                    nv = walk(v[k], where + (k,))
+                    if nv is not v[k]:
+                        v[k] = nv
+            return v
+        if isinstance(v, list):
+            if id(v) not in seen:
+                seen.add(id(v))
+                for i, x in enumerate(v):
+                    nx = walk(x, where + (i,))
+                    if nx is not x:
+                        v[i] = nx
+            return v
+        if isinstance(v, tuple):
+            items = [walk(x, where + (i,)) for i, x in enumerate(v)]
+            return v if all(a is b for a, b in zip(items, v)) else tuple(items)
+        if isinstance(v, (set, frozenset)):
+            for x in v:
+                fix(x, where)
+            return v
+        return fix(v, where)
+
+    del guarded
+    return walk(obj, ())
