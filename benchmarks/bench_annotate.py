@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 SYMMETRIC = ("bottle", "bowl", "can")
-BINS = ((1, 5), (6, 12), (13, 25))
+BINS = ((1, 5), (6, 12), (13, 25), (26, 10**6))   # the last: after the last keyframe
 
 
 def rot_err(cat, R, Rg):
