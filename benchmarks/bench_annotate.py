@@ -167,7 +167,7 @@ def stats(rows):
             sel = [r for r in rows if lo <= r["d"] <= hi]
             a = [r for r in sel if r["status"] == "accepted"]
             if sel:
-                out["bins"][f"{lo}-{hi}"] = {
+                out["bins"][f"{lo}-{hi}" if hi < 10**6 else f"{lo}+"] = {
                     "frames": len(sel), "rejected_pct": 100.0 * (len(sel) - len(a)) / len(sel),
                     "rot_med": float(np.median([r["rot"] for r in a])) if a else None,
                     "tr_med": float(np.median([r["tr"] for r in a])) if a else None,
