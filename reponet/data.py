@@ -41,20 +41,23 @@ Nothing here imports torch except :func:`collate`.
 """
 from __future__ import annotations
 
-import re
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from posebench.categories import Y_SYMMETRIC_CATEGORIES
 from posebench.datasets.frames import FrameFailure, read_depth, read_mask, read_metadata, read_nocs
+from posebench.datasets.nocs_train import NocsInstance
+from posebench.datasets.wild6d_train import TrainFrame, read_train_list, select_fraction
 from posebench.errors import PosebenchError
 
 __all__ = [
     "CropSpec", "FrameEntry", "PreparedFrame", "TrainingSet", "mask_box", "crop_affine",
     "warp_rgb", "warp_mask", "crop_indices", "draw_indices", "prepare_frame", "sample_frame",
-    "read_rgb", "list_frames", "model_points", "collate", "LABEL_KEYS",
+    "read_rgb", "list_frames", "model_points", "collate", "LABEL_KEYS", "LAYOUTS", "detect_layout",
+    "symmetry_canonicaliser", "ColorJitter", "SYMMETRIC_CATEGORIES",
 ]
 
 #: Keys a labelled sample adds (unlabelled rows hold zeros there after :func:`collate`).
@@ -268,39 +271,19 @@ def read_rgb(path, shape=None) -> np.ndarray:
     return img
 
 
-@dataclass(frozen=True)
-class FrameEntry:
-    """One training frame: ``<root>/<cat>/<obj>/<seq>/images/<stem>.jpg``."""
-
-    root: Path
-    category: str
-    obj: str
-    seq: str
-    frame: int
-    stem: str
-
-    @property
-    def video(self) -> Path:
-        return self.root / self.category / self.obj / self.seq
-
-    @property
-    def image_id(self) -> str:
-        return f"{self.category}/{self.obj}/{self.seq}/{self.frame}"
-
-    def path(self, kind: str = "rgb") -> Path:
-        suffix = {"rgb": ".jpg", "depth": "-depth.png", "mask": "-mask.png", "nocs": "-nocs.png"}
-        return self.video / "images" / f"{self.stem}{suffix[kind]}"
+#: One Wild6D-layout training frame (:class:`posebench.datasets.wild6d_train.TrainFrame`).
+FrameEntry = TrainFrame
 
 
-_LINE = re.compile(r"^(?P<obj>[^/]+)/(?P<seq>[^/]+)/images/(?P<stem>\d+)\.(jpg|png)$")
+def list_frames(root, category: str, *, fraction: float = 1.0, sample: str = "first",
+                seed: int = 0) -> tuple[list[FrameEntry], dict]:
+    """The frames of ``category`` under a Wild6D-layout training root, in list (or sorted) order.
 
-
-def list_frames(root, category: str) -> tuple[list[FrameEntry], dict]:
-    """The frames of ``category`` under a training root, in list (or sorted) order.
-
-    Reads ``<root>/<cat>/train_list.txt`` when present (``posebench synth``, Wild6D), else finds
-    every ``<root>/<cat>/<obj>/<seq>/images/<digits>.jpg``. Returns ``(entries, info)`` with
-    ``info = {"list": path or None, "lines_ignored": n}``.
+    Reads ``<root>/<cat>/train_list.txt`` when present (``posebench synth``, Wild6D; any image
+    folder name, :func:`posebench.datasets.wild6d_train.read_train_list`, with the release's
+    ``fraction`` of the list: its first part, or a seeded ``uniform`` sample), else finds every
+    ``<root>/<cat>/<obj>/<seq>/images/<digits>.jpg``. Returns ``(entries, info)`` with
+    ``info = {"list": path or None, "lines_ignored": n, ...}``.
 
     Raises:
         PosebenchError: no ``<root>/<cat>`` folder, an empty list, or no frames at all.
@@ -313,31 +296,26 @@ def list_frames(root, category: str) -> tuple[list[FrameEntry], dict]:
             hint = f" (give the folder above it: {root.parent})"
         raise PosebenchError(f"no '{category}' folder in this training root{hint}", file=root)
     lst = cat_dir / "train_list.txt"
-    entries: list[FrameEntry] = []
-    ignored = 0
     if lst.is_file():
-        for line in lst.read_text(encoding="utf-8-sig").splitlines():
-            s = line.strip().replace("\\", "/")
-            if not s:
-                continue
-            m = _LINE.match(s)
-            if not m:
-                ignored += 1
-                continue
-            entries.append(FrameEntry(root, category, m["obj"], m["seq"], int(m["stem"]), m["stem"]))
+        entries, info = read_train_list(root, category, fraction=fraction, sample=sample, seed=seed)
     else:
+        entries = []
         for img in sorted(cat_dir.glob("*/*/images/*.jpg")):
             if not img.stem.isdigit():
                 continue
             seq_dir = img.parent.parent
-            entries.append(FrameEntry(root, category, seq_dir.parent.name, seq_dir.name,
-                                      int(img.stem), img.stem))
+            obj, seq = seq_dir.parent.name, seq_dir.name
+            entries.append(TrainFrame(root, category, obj, seq, "images", img.name,
+                                      f"{obj}/{seq}/images/{img.name}"))
         entries.sort(key=lambda e: (e.obj, _num(e.seq), e.frame))
+        keep = select_fraction(len(entries), fraction, sample, seed)
+        entries = [entries[i] for i in keep]
+        info = {"list": None, "lines_ignored": 0}
     if not entries:
         where = lst if lst.is_file() else cat_dir
-        raise PosebenchError("no training frames found (expected <obj>/<seq>/images/<frame>.jpg)",
+        raise PosebenchError("no training frames found (expected <obj>/<seq>/<folder>/<frame>.jpg)",
                              file=where)
-    return entries, {"list": str(lst) if lst.is_file() else None, "lines_ignored": ignored}
+    return entries, info
 
 
 def _num(s: str):
@@ -363,6 +341,80 @@ def model_points(mesh_path, n: int, seed: int) -> np.ndarray:
         raise FrameFailure("bad_mesh", f"{mesh_path} is degenerate")
     pts, _ = trimesh.sample.sample_surface(mesh, int(n), seed=int(seed))
     return (np.asarray(pts, dtype=np.float64) - (lo + hi) / 2.0) / diag
+
+
+# --------------------------------------------------------------------------------- layouts, augmentation
+
+#: Training layouts: Wild6D (and ``posebench synth``'s), CAMERA25 / REAL275 in the NOCS layout
+#: (with or without Shape-Prior's ``_label.pkl``).
+LAYOUTS = ("wild6d", "camera25", "real275")
+#: Categories with a continuous symmetry about y (the release's ``sym_ids``: bottle, bowl, can).
+SYMMETRIC_CATEGORIES = Y_SYMMETRIC_CATEGORIES
+
+
+def detect_layout(root, category: str) -> str:
+    """``wild6d`` when ``<root>/<category>/`` exists, else the NOCS layout's kind
+    (``camera25`` / ``real275``, :func:`posebench.datasets.nocs_train.find_nocs_bases`), else
+    ``wild6d`` (whose reader then names what is missing)."""
+    from posebench.datasets.nocs_train import find_nocs_bases
+
+    root = Path(root)
+    if (root / category).is_dir():
+        return "wild6d"
+    try:
+        return find_nocs_bases(root)[0][1]
+    except PosebenchError:
+        return "wild6d"
+
+
+def symmetry_canonicaliser(R: np.ndarray) -> np.ndarray:
+    """``S = R_y(phi) (3, 3)`` such that ``R S`` is the member of the orbit ``{R R_y}`` the release
+    maps a y-symmetric object's GT rotation to: with ``a = R00 + R22`` and ``b = R02 - R20``,
+    ``S = [[a, 0, -b], [0, 1, 0], [b, 0, a]] / sqrt(a^2 + b^2)``, which makes ``(R S)02 = (R S)20``
+    and maximises ``(R S)00 + (R S)22`` over the orbit. Object-frame points map as ``x -> S^T x``
+    (rows: ``x @ S``), so ``R x = (R S)(S^T x)``. A degenerate ``a = b = 0`` (the y axis upside
+    down in the xz-plane sense) gives the identity."""
+    R = np.asarray(R, dtype=np.float64)
+    a, b = R[0, 0] + R[2, 2], R[0, 2] - R[2, 0]
+    r = float(np.hypot(a, b))
+    if r < 1e-12:
+        return np.eye(3)
+    a, b = a / r, b / r
+    return np.array([[a, 0.0, -b], [0.0, 1.0, 0.0], [b, 0.0, a]])
+
+
+@dataclass(frozen=True)
+class ColorJitter:
+    """Random brightness, contrast, saturation and hue (the release applies torchvision's
+    ``ColorJitter(0.2, 0.2, 0.2, 0.05)`` to every training crop). Factors are drawn uniformly from
+    ``[1 - x, 1 + x]`` (hue: a shift in ``[-h, h]`` of a full turn) and applied in that fixed
+    order (torchvision shuffles the order), on a ``(3, S, S)`` float crop in [0, 1]: brightness
+    scales, contrast blends with the mean grey level, saturation with the grey image
+    (ITU-R 601 weights, as torchvision), hue rotates in HSV; the result is clipped to [0, 1]."""
+
+    brightness: float = 0.2
+    contrast: float = 0.2
+    saturation: float = 0.2
+    hue: float = 0.05
+
+    def __call__(self, rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        x = np.asarray(rgb, dtype=np.float32).transpose(1, 2, 0)
+        b = rng.uniform(1 - self.brightness, 1 + self.brightness)
+        c = rng.uniform(1 - self.contrast, 1 + self.contrast)
+        sat = rng.uniform(1 - self.saturation, 1 + self.saturation)
+        h = rng.uniform(-self.hue, self.hue)
+        w = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+        x = np.clip(x * b, 0, 1)
+        x = np.clip((x - float((x @ w).mean())) * c + float((x @ w).mean()), 0, 1)
+        g = (x @ w)[..., None]
+        x = np.clip((x - g) * sat + g, 0, 1)
+        if h:
+            import cv2
+
+            hsv = cv2.cvtColor(np.ascontiguousarray(x), cv2.COLOR_RGB2HSV)
+            hsv[..., 0] = np.mod(hsv[..., 0] + 360.0 * h, 360.0)
+            x = np.clip(cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB), 0, 1)
+        return np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32)
 
 
 # --------------------------------------------------------------------------------- training set
@@ -393,7 +445,10 @@ class TrainingSet:
     """
 
     def __init__(self, roots, category: str, spec: CropSpec, *, labelled: bool, seed: int = 0,
-                 cache: bool | int = True, progress: bool = False, desc: str | None = None):
+                 cache: bool | int = True, progress: bool = False, desc: str | None = None,
+                 layout: str = "auto", fraction: float = 1.0, fraction_sample: str = "first",
+                 camera_box_scale: float = 1.5, jitter: ColorJitter | None = None,
+                 canonical_symmetry: bool = False):
         from tqdm import tqdm
 
         self.roots = [Path(r) for r in ([roots] if isinstance(roots, (str, Path)) else roots)]
@@ -401,24 +456,50 @@ class TrainingSet:
         self.spec = spec
         self.labelled = bool(labelled)
         self.seed = int(seed)
+        self.jitter = jitter
+        self.canonical_symmetry = bool(canonical_symmetry)
+        self._camera_spec = replace(spec, box_scale=float(camera_box_scale))
         self._cache: dict[int, PreparedFrame] | None = None
         self._annotations: dict = {}
         self._models: dict = {}
         self._meta: dict = {}
-        listed: list[FrameEntry] = []
+        self._nocs_data: dict = {}
+        listed: list = []
         self.notes: list[str] = []
+        self.layouts: list[str] = []
         for r in self.roots:
             if not r.is_dir():
                 raise PosebenchError("no such folder", file=r)
-            entries, info = list_frames(r, self.category)
+            fmt = detect_layout(r, self.category) if layout == "auto" else layout
+            if fmt not in LAYOUTS:
+                raise PosebenchError(f"unknown layout {fmt!r} (known: auto, {', '.join(LAYOUTS)})",
+                                     field="labelled-format")
+            self.layouts.append(fmt)
+            if fmt in ("camera25", "real275"):
+                from posebench.datasets.nocs_train import list_nocs_instances
+
+                entries, info = list_nocs_instances(r, self.category, kind=fmt)
+                keep = select_fraction(len(entries), fraction, fraction_sample, seed)
+                entries = [entries[i] for i in keep]
+                self.notes += info["notes"]
+                if info["frames_unreadable"]:
+                    self.notes.append(f"{r}: {info['frames_unreadable']} frame(s) with unreadable "
+                                      "_meta.txt / _label.pkl ignored")
+                if not entries:
+                    raise PosebenchError(f"no '{self.category}' instance in the {fmt} frames "
+                                         f"({info['frames']} frames listed)", file=r)
+                listed += entries
+                continue
+            entries, info = list_frames(r, self.category, fraction=fraction, sample=fraction_sample,
+                                        seed=seed)
             if self.labelled and not (r / "pkl_annotations" / self.category).is_dir():
                 raise PosebenchError(
                     f"not a labelled split: no pkl_annotations/{self.category}/ (a labelled root is "
-                    "`posebench synth OUT --preset camera`; unlabelled data goes to --unlabelled)",
-                    file=r)
+                    "`posebench synth OUT --preset camera`, or CAMERA25 / REAL275 in the NOCS "
+                    "layout; unlabelled data goes to --unlabelled)", file=r)
             if info["lines_ignored"]:
                 self.notes.append(f"{info['list']}: {info['lines_ignored']} line(s) not of the form "
-                                  "<obj>/<seq>/images/<frame>.jpg ignored")
+                                  "<obj>/<seq>/<folder>/<frame>.jpg ignored")
             listed += entries
         use_cache = cache if isinstance(cache, bool) else len(listed) <= int(cache)
         if use_cache:
@@ -528,8 +609,82 @@ class TrainingSet:
         return np.random.default_rng(np.random.SeedSequence(
             [self.seed, zlib.crc32(f"{e.root}|{e.image_id}".encode())]))
 
+    def _nocs_base(self, e: NocsInstance) -> dict:
+        """Per-base data of a NOCS-layout set: intrinsics, model points, mug meta."""
+        from posebench.datasets.nocs_train import nocs_intrinsics, read_models
+
+        if e.base not in self._nocs_data:
+            data_dir = e.base.parent if e.base.name in ("CAMERA", "Real") else e.base
+            models, mug = read_models(data_dir, e.kind)
+            if not models and data_dir != e.base:
+                models, mug = read_models(e.base, e.kind)
+            self._nocs_data[e.base] = {"K": nocs_intrinsics(e.base, e.kind), "models": models, "mug": mug}
+        return self._nocs_data[e.base]
+
+    def _prepare_nocs(self, e: NocsInstance) -> PreparedFrame:
+        """A NOCS-layout instance: its mask is ``instance ids == inst_id``; labels from the
+        Shape-Prior label or by Umeyama (:mod:`posebench.datasets.nocs_train`)."""
+        from posebench.datasets.nocs_train import read_coord, read_instance_mask, read_label, read_nocs_depth
+
+        d = self._nocs_base(e)
+        ids = read_instance_mask(e.path("mask"))
+        mask = ids == e.inst_id
+        depth = read_nocs_depth(e.path("depth"))
+        if depth.shape != mask.shape:
+            raise FrameFailure("bad_shape", f"depth {depth.shape} vs mask {mask.shape}")
+        nocs = None
+        if self.labelled:
+            model = d["models"].get(e.model)
+            if model is None:
+                raise FrameFailure("no_mesh", f"model {e.model!r} not in obj_models/*.pkl")
+            self._models[(e.base, e.model)] = model
+            nocs = read_coord(e.path("coord"))
+            if nocs.shape[:2] != mask.shape:
+                raise FrameFailure("bad_shape", f"coord {nocs.shape[:2]} vs mask {mask.shape}")
+            nocs = np.where(mask[..., None], nocs, 0.0)
+            mug = d["mug"].get(e.model) if e.category == "mug" else None
+            if mug is not None:  # Shape-Prior's body-axis frame: x' = s0 (x + T0)
+                sel = mask
+                nocs[sel] = mug[1] * (nocs[sel] - 0.5 + mug[0]) + 0.5
+            if e.label_index >= 0:
+                L = read_label(e.path("label"))
+                i = e.label_index
+                R, t, sc = L["rotations"][i], L["translations"][i], float(L["scales"][i])
+            else:
+                from metrics import umeyama
+
+                valid = mask & (depth > 0)
+                rows, cols = np.nonzero(valid)
+                if rows.size < max(3, self.spec.min_points):
+                    raise FrameFailure("too_few_points", f"{rows.size} pixels with mask and depth",
+                                       n_points=int(rows.size))
+                K = d["K"]
+                z = depth[rows, cols]
+                pts = np.stack([(cols - K[0, 2]) * z / K[0, 0], (rows - K[1, 2]) * z / K[1, 1], z], 1)
+                try:
+                    sc, R, t = umeyama(nocs[rows, cols] - 0.5, pts)
+                except ValueError as exc:
+                    raise FrameFailure("bad_annotation", f"NOCS-to-depth alignment failed ({exc})") from None
+                sc = float(sc)
+            if not (np.isfinite(R).all() and np.isfinite(t).all() and sc > 0
+                    and abs(np.linalg.det(R) - 1.0) < 1e-3):
+                raise FrameFailure("bad_annotation", "not a pose with positive scale")
+            size = sc * (model.max(0) - model.min(0))
+            self._annotations[e.image_id] = {"R": np.asarray(R, np.float64), "t": np.asarray(t, np.float64),
+                                             "size": size, "scale": sc}
+        import cv2
+
+        rgb = cv2.imread(str(e.path("color")), cv2.IMREAD_COLOR)
+        if rgb is None:
+            raise FrameFailure("missing_rgb", f"cannot read {e.path('color')}")
+        rgb = np.ascontiguousarray(rgb[..., ::-1])
+        return prepare_frame(rgb, depth, mask, d["K"], self._camera_spec, self._pool_rng(e), nocs_map=nocs)
+
     def _prepare(self, e: FrameEntry, full: bool = True) -> PreparedFrame | None:
         """The prepared frame; with ``full=False`` only the checks (``None`` if usable)."""
+        if isinstance(e, NocsInstance):
+            prep = self._prepare_nocs(e)
+            return prep if full else None
         K = self._K(e)
         if self.labelled:  # cheap checks first
             self._annotation(e)
@@ -576,10 +731,22 @@ class TrainingSet:
         s["image_id"] = e.image_id
         s["category"] = e.category
         if self.labelled:
-            a = self._annotation(e)
+            if isinstance(e, NocsInstance):
+                if e.image_id not in self._annotations:
+                    self._prepare_nocs(e)
+                a = dict(self._annotations[e.image_id])
+                s["model"] = self._models[(e.base, e.model)]
+            else:
+                a = self._annotation(e)
+                a["scale"] = float(np.linalg.norm(a["size"]))
+                s["model"] = self._model(e)
             s.update(a)
-            s["scale"] = float(np.linalg.norm(a["size"]))
-            s["model"] = self._model(e)
+            if self.canonical_symmetry and e.category in SYMMETRIC_CATEGORIES:
+                S = symmetry_canonicaliser(s["R"])
+                s["R"] = s["R"] @ S
+                s["nocs"] = (s["nocs"] - 0.5) @ S + 0.5
+        if self.jitter is not None:
+            s["rgb"] = self.jitter(s["rgb"], rng)
         return s
 
     def summary(self) -> str:
