@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-__all__ = ["BasicBlock", "ResNetEncoder"]
+__all__ = ["BasicBlock", "ResNetEncoder", "torchvision_key", "load_torchvision_resnet"]
 
 _MEAN = (0.485, 0.456, 0.406)
 _STD = (0.229, 0.224, 0.225)
@@ -96,3 +96,55 @@ class ResNetEncoder(nn.Module):
         x = self.layer2(x)
         x = self.layer3(x)
         return self.layer4(x)
+
+
+def torchvision_key(key: str) -> str | None:
+    """Our :class:`ResNetEncoder` parameter name for a torchvision ``resnet18/34`` state-dict key
+    (``conv1`` -> ``stem.0``, ``bn1`` -> ``stem.1``, ``layerK.i.downsample`` -> ``layerK.i.down``,
+    block names equal), or ``None`` for the classifier (``fc.*``)."""
+    if key.startswith("fc."):
+        return None
+    if key.startswith("conv1."):
+        return "stem.0." + key[len("conv1."):]
+    if key.startswith("bn1."):
+        return "stem.1." + key[len("bn1."):]
+    return key.replace(".downsample.", ".down.")
+
+
+def load_torchvision_resnet(encoder: ResNetEncoder, path) -> dict:
+    """Load a local torchvision-layout ResNet (basic blocks: ``resnet18`` / ``resnet34``) state
+    dict into ``encoder`` (its widths and blocks must match; ImageNet weights give 64..512 and
+    (2, 2, 2, 2) or (3, 4, 6, 3)). Read with ``torch.load(weights_only=True)``; a checkpoint dict
+    holding the weights under ``state_dict`` / ``model`` is accepted. Every encoder tensor must be
+    present with its shape; ``fc.*`` is ignored. Returns ``{"loaded": n, "ignored": [keys]}``.
+
+    Raises:
+        ValueError: a missing tensor, a shape mismatch or an unknown key (naming it).
+    """
+    sd = torch.load(str(path), map_location="cpu", weights_only=True)
+    if isinstance(sd, dict):
+        for k in ("state_dict", "model"):
+            if k in sd and isinstance(sd[k], dict):
+                sd = sd[k]
+                break
+    if not isinstance(sd, dict):
+        raise ValueError("not a state dict")
+    own = encoder.state_dict()
+    mapped, ignored = {}, []
+    for k, v in sd.items():
+        k = k[len("module."):] if k.startswith("module.") else k
+        ours = torchvision_key(k)
+        if ours is None:
+            ignored.append(k)
+            continue
+        if ours not in own:
+            raise ValueError(f"unknown key {k!r} (no {ours!r} in this encoder: widths or blocks differ?)")
+        if tuple(v.shape) != tuple(own[ours].shape):
+            raise ValueError(f"{k!r}: shape {tuple(v.shape)} in the file, {tuple(own[ours].shape)} here")
+        mapped[ours] = v
+    missing = [k for k in own if k not in mapped]
+    if missing:
+        raise ValueError(f"missing {missing[0]!r} (and {len(missing) - 1} more)" if len(missing) > 1
+                         else f"missing {missing[0]!r}")
+    encoder.load_state_dict(mapped, strict=True)
+    return {"loaded": len(mapped), "ignored": ignored}

@@ -77,8 +77,41 @@ def _add_train(sub) -> None:
     p.add_argument("--cache-frames", type=_nonneg_int, default=20000, metavar="N",
                    help="keep the crops in memory when a set lists at most N frames (default 20000; "
                         "about 0.1 MB per frame for tiny); larger sets are re-read every epoch")
-    p.add_argument("--prior", metavar="MESH", default=None,
-                   help="category prior mesh (default: posebench.synth.priors.category_prior)")
+    p.add_argument("--prior", metavar="SRC", default=None,
+                   help="category prior: release (the authors' 1024-vertex meshes, shipped), "
+                        "procedural (posebench.synth.priors) or a mesh file (default: procedural for "
+                        "posebench synth data, release otherwise)")
+    p.add_argument("--prior-frame", default="box", metavar="F",
+                   help="box (centre the prior on its tight box, unit diagonal; default) or release "
+                        "(the release's vertices as they are: body-axis mug, for Shape-Prior mug labels)")
+    p.add_argument("--labelled-format", default="auto", metavar="L",
+                   help="layout of --labelled: auto (default), wild6d, camera25 or real275 (NOCS layout, "
+                        "with or without Shape-Prior's _label.pkl)")
+    p.add_argument("--unlabelled-format", default="auto", metavar="L", help="layout of --unlabelled (as above)")
+    p.add_argument("--fraction", type=float, default=1.0, metavar="F",
+                   help="use this fraction of the second set's list (default 1)")
+    p.add_argument("--fraction-sample", default="first", metavar="HOW",
+                   help="first (the list's first part, as the release; default) or uniform (a seeded "
+                        "uniform sample)")
+    p.add_argument("--no-jitter", action="store_true",
+                   help="no colour jitter on the crops (the release jitters: 0.2, 0.2, 0.2, 0.05)")
+    p.add_argument("--no-canonical-symmetry", action="store_true",
+                   help="keep the GT rotation and NOCS of bottle, bowl, can as annotated (the release "
+                        "maps them to a canonical member of the y-rotation orbit)")
+    p.add_argument("--camera-box-scale", type=float, default=1.5, metavar="X",
+                   help="crop enlargement of CAMERA25 / REAL275 crops (default 1.5, the release; "
+                        "Wild6D-layout crops: 1.2)")
+    p.add_argument("--warmup-epochs", type=_nonneg_int, default=0, metavar="E",
+                   help="first E epochs without the silhouette and pose losses (the release's warm-up; default 0)")
+    p.add_argument("--quat-weight", type=float, default=0.0, metavar="W",
+                   help="weight of the release's quaternion term 1 - |<q, q*>| (default 0: off)")
+    p.add_argument("--no-nocs-chamfer", action="store_true",
+                   help="no Chamfer term on the NOCS of symmetric categories and mug (the release has it)")
+    p.add_argument("--nocs-path", default="release", metavar="P",
+                   help="release (NOCS into the pose heads detached and embedded 3-64-64-128; default) "
+                        "or raw (the raw NOCS concatenated, gradients flowing: the ablation)")
+    p.add_argument("--backbone-weights", metavar="PT", default=None,
+                   help="initialise the ResNet from a local torchvision-layout state dict (resnet18/34)")
     p.add_argument("--workers", type=_nonneg_int, default=0, metavar="W", help="data loader workers (default 0)")
     p.add_argument("--threads", type=_positive_int, default=None, metavar="T",
                    help="torch threads per process (default: available threads / processes)")
@@ -98,7 +131,13 @@ def _run_train(args) -> int:
         epochs=args.epochs, seed=args.seed, resume=args.resume, batch_size=args.batch_size,
         ratio=args.ratio, lr=args.lr, lr_step=args.lr_step, lr_gamma=args.lr_gamma,
         steps_per_epoch=args.steps_per_epoch, min_points=args.min_points,
-        cache_frames=args.cache_frames, prior=args.prior,
+        cache_frames=args.cache_frames, prior=args.prior, prior_frame=args.prior_frame,
+        labelled_format=args.labelled_format, unlabelled_format=args.unlabelled_format,
+        fraction=args.fraction, fraction_sample=args.fraction_sample, jitter=not args.no_jitter,
+        canonical_symmetry=not args.no_canonical_symmetry, camera_box_scale=args.camera_box_scale,
+        warmup_epochs=args.warmup_epochs, quat_weight=args.quat_weight,
+        nocs_chamfer=not args.no_nocs_chamfer, nocs_path=args.nocs_path,
+        backbone_weights=args.backbone_weights,
         workers=args.workers, threads=args.threads, device=args.device, keep_epochs=args.keep_epochs,
         force=args.force, progress=not args.quiet)
     res = train(opts)
@@ -150,8 +189,14 @@ def _add_predict(sub) -> None:
     p.add_argument("--categories", nargs="+", metavar="C", default=None,
                    help="only these categories (default: every category that has a model)")
     p.add_argument("--seed", type=_nonneg_int, default=0, metavar="S", help="seed (default 0)")
-    p.add_argument("--size-from", default="prior", metavar="SRC",
-                   help="prior (the deformed prior's proportions, default) or nocs (NOCS extents)")
+    p.add_argument("--size-from", default="release", metavar="SRC",
+                   help="release (2 s max|M + dM| per axis of the deformed prior, default), prior (the "
+                        "deformed prior's proportions scaled to the Umeyama diagonal) or nocs (NOCS extents)")
+    p.add_argument("--score", default="one", metavar="S",
+                   help="one (every prediction scores 1.0, as the release; default) or inlier (RANSAC inlier ratio)")
+    p.add_argument("--few-points", default="identity", metavar="P",
+                   help="identity (frames with < 32 valid points get the identity pose, as the release; "
+                        "default) or skip (no prediction, recorded as a failure)")
     p.add_argument("--inlier-threshold", type=float, default=0.1, metavar="K",
                    help="RANSAC inlier threshold in NOCS units (default 0.1)")
     p.add_argument("--threads", type=_positive_int, default=1, metavar="T", help="threads (default 1)")
@@ -167,11 +212,37 @@ def _run_predict(args) -> int:
     rep = predict(args.checkpoint, args.dataset, args.data_root, args.out, engine=args.engine.strip().lower(),
                   categories=args.categories, seed=args.seed, size_from=args.size_from.strip().lower(),
                   inlier_threshold=args.inlier_threshold, threads=args.threads, limit=args.limit,
-                  progress=not args.quiet, overwrite=args.force)
+                  progress=not args.quiet, overwrite=args.force, score=args.score.strip().lower(),
+                  few_points=args.few_points.strip().lower())
     for note in rep.notes:
         print(f"note: {' '.join(str(note).split())}")
     print(rep.summary())
     return 0
+
+
+#: Packages of the ``reponet`` extra; a command that needs a missing one says so in one line.
+EXTRA_PACKAGES = ("torch", "onnx", "onnxruntime")
+INSTALL_HINT = 'pip install "posebench[reponet]"'
+
+
+def _needs_extra(func):
+    """``func`` with a missing :data:`EXTRA_PACKAGES` module turned into one
+    ``reponet: error: ...`` line naming it and the install command (exit 2)."""
+
+    def run(args):
+        try:
+            return func(args)
+        except ModuleNotFoundError as exc:
+            top = (exc.name or "").split(".")[0]
+            if top not in EXTRA_PACKAGES:
+                raise
+            from posebench.errors import PosebenchError
+
+            raise PosebenchError(f"`reponet {args.command}` needs the Python package '{top}', "
+                                 f"which is not installed; install the reponet extra: "
+                                 f"{INSTALL_HINT}") from None
+
+    return run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -183,6 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     _add_export(sub)
     _add_predict(sub)
+    for p in sub.choices.values():
+        p.set_defaults(func=_needs_extra(p.get_default("func")))
     return parser
 
 

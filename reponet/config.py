@@ -25,6 +25,9 @@ class LossWeights:
         mask: lambda_4, weight of the negative-IoU silhouette loss.
         reg: weight of the deformation regulariser (mean offset magnitude), 0.01 in the paper.
         nocs_beta: the smooth-L1 transition point ``beta`` (NOCS units).
+        nocs_chamfer: add the Chamfer distance between the predicted and the GT NOCS points to
+            the NOCS term of symmetric categories and mugs (the release; weight ``nocs``).
+        quat: weight of the release's quaternion term ``1 - |<q, q*>|`` (0 = off, the paper).
     """
 
     pose: float = 0.2
@@ -33,6 +36,8 @@ class LossWeights:
     mask: float = 0.2
     reg: float = 0.01
     nocs_beta: float = 0.1
+    nocs_chamfer: bool = True
+    quat: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -63,9 +68,18 @@ class RePoNetConfig:
         pose_mlp: hidden widths of each pose head (outputs 4, 3, 1).
         deform_mlp: hidden widths of the implicit deformation function (output 3).
         nocs_to_pose: ablation switch: feed the predicted NOCS map to the pose heads.
+        nocs_detach: the NOCS map enters the pose heads detached (the release: pose-loss and
+            silhouette gradients then cannot rewrite the NOCS map, the only output used at
+            inference); False lets them through (part 1's path).
+        nocs_embed: widths of the per-point MLP (ReLU after each layer) that embeds the NOCS map
+            before it is concatenated to ``f_rgbd`` (the release: 3 -> 64 -> 64 -> 128); ``()``
+            concatenates the raw 3 coordinates (part 1's path).
         implicit: ablation switch: feed the point / vertex coordinates to the two MLPs.
         render_size: side of the rendered silhouette (the crop, resized).
-        sigma: soft rasteriser sharpness (squared NDC units).
+        sigma: soft rasteriser sharpness (squared NDC units, SoftRas's ``sigma_val`` exactly: the
+            same ``sigmoid(+-d^2 / sigma)`` with ``d`` in units where the image spans [-1, 1]).
+            ``paper``: 1e-5, the release's (an edge of ``sqrt(sigma) S / 2 = 0.30`` px at
+            ``S = 192``); ``tiny``: 1e-4 (0.24 px at 48: about the same in pixels).
         deform_init_scale: the last deformation layer's initial weights are scaled by this so
             that training starts from (almost) the undeformed prior.
         loss: the loss weights.
@@ -93,9 +107,11 @@ class RePoNetConfig:
     pose_mlp: tuple = (512, 256)
     deform_mlp: tuple = (512, 256)
     nocs_to_pose: bool = True
+    nocs_detach: bool = True
+    nocs_embed: tuple = (64, 64, 128)
     implicit: bool = True
     render_size: int = 192
-    sigma: float = 1e-4
+    sigma: float = 1e-5
     deform_init_scale: float = 0.01
     loss: LossWeights = field(default_factory=LossWeights)
 
@@ -134,6 +150,13 @@ class RePoNetConfig:
             bad("render_size must be >= 1")
 
     @property
+    def nocs_pose_channels(self) -> int:
+        """Channels the NOCS map adds to the pose heads' input (0 without ``nocs_to_pose``)."""
+        if not self.nocs_to_pose:
+            return 0
+        return int(self.nocs_embed[-1]) if self.nocs_embed else 3
+
+    @property
     def rgbd_channels(self) -> int:
         """Dimension of the point feature ``f_rgbd`` (1792 for the paper preset)."""
         return int(sum(self.gcn_channels))
@@ -164,6 +187,7 @@ PRESETS: dict[str, RePoNetConfig] = {
         pose_mlp=(128, 64),
         deform_mlp=(128, 64),
         render_size=48,
+        sigma=1e-4,
     ),
 }
 

@@ -38,6 +38,8 @@ from reponet.pose_net import box_center_size, project_center
 
 __all__ = [
     "SYMMETRIC_CATEGORIES",
+    "CHAMFER_NOCS_CATEGORIES",
+    "quaternion_loss",
     "symmetric_flags",
     "rotation_y",
     "closest_symmetric_rotation",
@@ -240,8 +242,22 @@ def deformation_regulariser(deltas: torch.Tensor) -> torch.Tensor:
     return _safe_norm(deltas).mean(-1)
 
 
+def quaternion_loss(q: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
+    """The release's rotation term ``1 - |<q, q*>|`` ``(B,)`` (``q (B, 4)`` unit, ``q*`` the
+    quaternion of ``R_gt (B, 3, 3)``; 0 for equal rotations, sign-invariant)."""
+    from reponet.pose_net import matrix_to_quaternion
+
+    q_gt = matrix_to_quaternion(R_gt.to(q.dtype))
+    return 1.0 - (q * q_gt).sum(-1).abs()
+
+
+#: Categories whose NOCS term gets the Chamfer distance (the release: symmetric ones and mug).
+CHAMFER_NOCS_CATEGORIES = tuple(SYMMETRIC_CATEGORIES) + ("mug",)
+
+
 def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.Tensor, labelled,
-                 symmetric=None, weights: LossWeights = LossWeights()) -> tuple[torch.Tensor, dict]:
+                 symmetric=None, weights: LossWeights = LossWeights(), *, chamfer_nocs=None,
+                 warmup: bool = False) -> tuple[torch.Tensor, dict]:
     """The semi-supervised objective (Eq. 9), averaged over the batch.
 
     ``L = mean_b [ 1[b labelled] (l_pose L_pose + l_nocs L_nocs + l_recon L_recon)
@@ -258,6 +274,10 @@ def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.
         labelled: ``(B,)`` bool indicator ``1[d in D_syn]``.
         symmetric: ``(B,)`` bool or None (see :func:`rotation_loss`).
         weights: the lambdas.
+        chamfer_nocs: ``(B,)`` bool or None: samples whose NOCS term adds the Chamfer distance
+            between predicted and GT NOCS points (with ``weights.nocs_chamfer``; the release does
+            it for the symmetric categories and mug: :data:`CHAMFER_NOCS_CATEGORIES`).
+        warmup: the release's first epochs: no silhouette and no pose (nor quaternion) terms.
 
     Returns:
         ``(total, parts)``: the scalar loss and a dict of detached batch means of every term
@@ -270,7 +290,9 @@ def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.
         raise ValueError(f"labelled must have {B} entries, got {labelled.shape[0]}")
     l_mask = neg_iou_loss(silhouette, mask)
     l_reg = deformation_regulariser(out["deltas"])
-    total = (weights.mask * l_mask + weights.reg * l_reg).sum()
+    w_mask = 0.0 if warmup else weights.mask
+    w_pose = 0.0 if warmup else weights.pose
+    total = (w_mask * l_mask + weights.reg * l_reg).sum()
     parts = {"mask": l_mask.mean().detach(), "reg": l_reg.mean().detach()}
     idx = torch.nonzero(labelled, as_tuple=False)[:, 0]
     nan = torch.tensor(float("nan"), dtype=total.dtype, device=total.device)
@@ -288,8 +310,17 @@ def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.
         sym = None if symmetric is None else sel(torch.as_tensor(symmetric, dtype=torch.bool, device=idx.device))
         lp = pose_loss(o, tgt, model, sym)
         l_nocs = nocs_loss(o["nocs"], sel(target["nocs"]), weights.nocs_beta)
+        if weights.nocs_chamfer and chamfer_nocs is not None:
+            flag = sel(torch.as_tensor(chamfer_nocs, dtype=torch.bool, device=idx.device)).to(l_nocs.dtype)
+            if bool(flag.any()):
+                l_nocs = l_nocs + flag * chamfer_loss(o["nocs"], sel(target["nocs"]).to(l_nocs.dtype))
         l_recon = chamfer_loss(o["shape"], model)
-        total = total + (weights.pose * lp["pose"] + weights.nocs * l_nocs + weights.recon * l_recon).sum()
+        lab_total = w_pose * lp["pose"] + weights.nocs * l_nocs + weights.recon * l_recon
+        if weights.quat and not warmup:
+            l_quat = quaternion_loss(sel(out["quat"]), sel(target["R"]))
+            lab_total = lab_total + weights.quat * l_quat
+            parts["quat"] = l_quat.mean().detach()
+        total = total + lab_total.sum()
         parts.update({k: v.mean().detach() for k, v in lp.items()})
         parts["nocs"] = l_nocs.mean().detach()
         parts["recon"] = l_recon.mean().detach()

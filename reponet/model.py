@@ -6,7 +6,9 @@ Paper: Sec. 3 (overview, Fig. 2) and Sec. 3.1. Data flow of :meth:`RePoNet.forwa
 2. ``f_rgbd = GCN3D(points, f_x)`` (:mod:`reponet.gcn3d`), 1792 channels in the paper preset;
 3. ``f_cate = PointNet(prior)`` (:mod:`reponet.pointnet`), 1024 channels;
 4. Pose Network (:mod:`reponet.pose_net`): NOCS ``Phi_nocs([f_rgbd, max f_cate, xyz])`` and the
-   pose heads over ``[f_rgbd, nocs]`` -> ``R, T, S``;
+   pose heads over ``[f_rgbd, E(sg(nocs))]`` -> ``R, T, S``, with ``sg`` a stop-gradient and ``E``
+   a per-point MLP 3 -> 64 -> 64 -> 128, as the authors' release (``config.nocs_detach``,
+   ``config.nocs_embed``; part 1's ``[f_rgbd, nocs]`` is ``nocs_detach=False, nocs_embed=()``);
 5. Shape Network (:mod:`reponet.shape_net`): ``M_deform = M + Phi_deform([f_cate, max f_rgbd, M])``;
 6. camera-frame vertices ``S R M_deform + T``, rendered by :meth:`RePoNet.render` with
    :func:`reponet.render.soft_silhouette` into the crop.
@@ -77,7 +79,14 @@ class RePoNet(nn.Module):
         self.gcn = GCN3D(cfg.rgb_channels, cfg.gcn_channels, cfg.gcn_support, cfg.gcn_neighbors,
                          cfg.gcn_pool_rate, cfg.gcn_pool_after)
         self.nocs_head = ImplicitNOCS(cfg.rgbd_channels, cfg.prior_feature_channels, cfg.nocs_mlp, cfg.implicit)
-        self.pose_heads = PoseHeads(cfg.rgbd_channels + (3 if cfg.nocs_to_pose else 0), cfg.pose_mlp)
+        self.nocs_embed = None
+        if cfg.nocs_to_pose and cfg.nocs_embed:
+            layers, c = [], 3
+            for h in cfg.nocs_embed:
+                layers += [nn.Conv1d(c, int(h), 1), nn.ReLU(inplace=True)]
+                c = int(h)
+            self.nocs_embed = nn.Sequential(*layers)
+        self.pose_heads = PoseHeads(cfg.rgbd_channels + cfg.nocs_pose_channels, cfg.pose_mlp)
         # Shape Network
         self.prior_encoder = PointNetEncoder(cfg.prior_channels)
         self.deform_head = ImplicitDeformation(cfg.prior_feature_channels, cfg.rgbd_channels, cfg.deform_mlp,
@@ -85,7 +94,8 @@ class RePoNet(nn.Module):
 
     def networks(self) -> dict[str, list[nn.Module]]:
         """The modules of the Pose Network and of the Shape Network."""
-        return {"pose": [self.psp, self.gcn, self.nocs_head, self.pose_heads],
+        pose = [self.psp, self.gcn, self.nocs_head] + ([self.nocs_embed] if self.nocs_embed is not None else [])
+        return {"pose": pose + [self.pose_heads],
                 "shape": [self.prior_encoder, self.deform_head]}
 
     def _check(self, rgb, points, choose, prior, K, box):
@@ -151,7 +161,12 @@ class RePoNet(nn.Module):
         g_prior = max_pool(f_cate).expand(B, -1)                        # (B, C_prior)
 
         nocs = self.nocs_head(f_rgbd, g_prior, centred / s_ref[:, None, None])
-        f_pose = torch.cat([f_rgbd, nocs], dim=-1) if self.config.nocs_to_pose else f_rgbd
+        f_pose = f_rgbd
+        if self.config.nocs_to_pose:
+            n_in = nocs.detach() if self.config.nocs_detach else nocs
+            if self.nocs_embed is not None:
+                n_in = self.nocs_embed(n_in.transpose(1, 2)).transpose(1, 2)
+            f_pose = torch.cat([f_rgbd, n_in], dim=-1)
         heads = self.pose_heads(f_pose)
         pose = assemble_pose(heads, box, K, z_ref, s_ref)
 

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,9 +48,27 @@ import numpy as np
 from posebench.errors import PosebenchError
 from posebench.runner import Estimate, RunReport
 
-__all__ = ["ENGINES", "ModelSpec", "find_models", "pose_from_nocs", "make_runner", "predict"]
+__all__ = ["ENGINES", "SIZE_RULES", "SCORES", "FEW_POINTS", "ModelSpec", "find_models",
+           "pose_from_nocs", "identity_estimate", "make_runner", "predict"]
 
 ENGINES = ("onnx", "torch")
+#: box size rules: the release's ``2 s max|M + dM|``, the deformed prior's proportions scaled to the
+#: Umeyama diagonal, the NOCS lineage's inlier extents.
+SIZE_RULES = ("release", "prior", "nocs")
+#: prediction scores: 1.0 for every prediction (the release) or the RANSAC inlier ratio.
+SCORES = ("one", "inlier")
+#: frames with fewer than 32 valid points: the identity pose (the release) or no prediction.
+FEW_POINTS = ("identity", "skip")
+#: the release's threshold on the valid points of a frame
+RELEASE_MIN_POINTS = 32
+
+
+def identity_estimate(shape: np.ndarray, n_points: int, score: float = 1.0) -> Estimate:
+    """The release's answer for a frame with fewer than 32 valid points: ``R = I``, ``t = 0``,
+    ``size = 2 max |shape|`` per axis (``shape`` in NOCS-normalised units, so about 1 m)."""
+    return Estimate(R=np.eye(3), t=np.zeros(3), size=np.maximum(2.0 * np.abs(shape).max(axis=0), 1e-4),
+                    score=float(score), info={"identity": True, "valid_points": int(n_points)},
+                    shape=np.asarray(shape, dtype=np.float64))
 
 
 @dataclass
@@ -210,7 +228,7 @@ def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng:
         shape: ``(M, 3)`` deformed prior, NOCS-normalised object frame.
         rng: drives RANSAC.
         inlier_threshold: in NOCS units (fraction of the object's diagonal).
-        size_from: ``"prior"`` or ``"nocs"``.
+        size_from: ``"release"`` (``2 s max |M + dM|`` per axis), ``"prior"`` or ``"nocs"``.
 
     Raises:
         FrameFailure: ``alignment_failed`` (no consensus), ``bad_output`` (non-finite output).
@@ -219,8 +237,8 @@ def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng:
     from metrics import ransac_umeyama
     from posebench.datasets.frames import FrameFailure
 
-    if size_from not in ("prior", "nocs"):
-        raise ValueError(f"size_from must be 'prior' or 'nocs', got {size_from!r}")
+    if size_from not in SIZE_RULES:
+        raise ValueError(f"size_from must be one of {', '.join(SIZE_RULES)}, got {size_from!r}")
     src = np.asarray(nocs, dtype=np.float64) - 0.5
     dst = np.asarray(points, dtype=np.float64)
     shape = np.asarray(shape, dtype=np.float64)
@@ -231,7 +249,9 @@ def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng:
     if not res.success:
         raise FrameFailure("alignment_failed", res.message, n_points=len(dst))
     inl = np.asarray(res.inliers)
-    if size_from == "prior":
+    if size_from == "release":
+        size = 2.0 * res.scale * np.abs(shape).max(axis=0)
+    elif size_from == "prior":
         e = shape.max(axis=0) - shape.min(axis=0)
         n = float(np.linalg.norm(e))
         if not n > 0:
@@ -249,13 +269,18 @@ def pose_from_nocs(nocs: np.ndarray, points: np.ndarray, shape: np.ndarray, rng:
 
 # ------------------------------------------------------------------------------------ driver
 
-def _check_args(engine: str, seed, size_from: str, inlier_threshold: float, limit) -> None:
+def _check_args(engine: str, seed, size_from: str, inlier_threshold: float, limit,
+                score: str = "one", few_points: str = "identity") -> None:
+    if score not in SCORES:
+        raise PosebenchError(f"must be one of {', '.join(SCORES)}, got {score!r}", field="score")
+    if few_points not in FEW_POINTS:
+        raise PosebenchError(f"must be one of {', '.join(FEW_POINTS)}, got {few_points!r}", field="few-points")
     if engine not in ENGINES:
         raise PosebenchError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})", field="engine")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise PosebenchError(f"must be a whole number >= 0, got {seed!r}", field="seed")
-    if size_from not in ("prior", "nocs"):
-        raise PosebenchError(f"must be prior or nocs, got {size_from!r}", field="size-from")
+    if size_from not in SIZE_RULES:
+        raise PosebenchError(f"must be one of {', '.join(SIZE_RULES)}, got {size_from!r}", field="size-from")
     if not (0 < inlier_threshold < 1):
         raise PosebenchError(f"must be in (0, 1), got {inlier_threshold}", field="inlier-threshold")
     if limit is not None and limit < 1:
@@ -308,9 +333,11 @@ class _Estimator:
     """RePoNet on one frame (steps 1-5 of the module docstring), one network per category; sums
     the time spent in the networks (``network_seconds``)."""
 
-    def __init__(self, runners: dict, specs: dict, inlier_threshold: float, size_from: str):
+    def __init__(self, runners: dict, specs: dict, inlier_threshold: float, size_from: str,
+                 score: str = "one", few_points: str = "identity"):
         self.runners, self.specs = runners, specs
         self.inlier_threshold, self.size_from = inlier_threshold, size_from
+        self.score, self.few_points = score, few_points
         self.network_seconds = 0.0
 
     @staticmethod
@@ -327,20 +354,28 @@ class _Estimator:
         from reponet.data import prepare_frame, sample_frame
 
         spec = self.specs[obs.category]
+        if self.few_points == "identity":
+            spec = replace(spec, min_points=1)
         prep = prepare_frame(obs.image, obs.depth, obs.mask, obs.K, spec, rng)
         s = sample_frame(prep, spec, rng)
         t1 = time.perf_counter()
         nocs, shape = self.runners[obs.category](
             s["rgb"][None], s["points"][None].astype(np.float32), s["choose"][None])
         self.network_seconds += time.perf_counter() - t1
-        return pose_from_nocs(nocs[0], s["points"], shape[0], rng,
-                              inlier_threshold=self.inlier_threshold, size_from=self.size_from)
+        if self.few_points == "identity" and prep.n_valid < RELEASE_MIN_POINTS:
+            return identity_estimate(shape[0], prep.n_valid)
+        est = pose_from_nocs(nocs[0], s["points"], shape[0], rng,
+                             inlier_threshold=self.inlier_threshold, size_from=self.size_from)
+        if self.score == "one":
+            est.info["inlier_ratio"] = est.score
+            est.score = 1.0
+        return est
 
 
 def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", categories=None,
-            seed: int = 0, size_from: str = "prior", inlier_threshold: float = 0.1,
+            seed: int = 0, size_from: str = "release", inlier_threshold: float = 0.1,
             threads: int = 1, limit: int | None = None, progress: bool = True,
-            overwrite: bool = False) -> RunReport:
+            overwrite: bool = False, score: str = "one", few_points: str = "identity") -> RunReport:
     """Run RePoNet on every evaluation frame of the given categories and write standard
     predictions (``<out>/predictions.csv`` and ``meta.json``) with :func:`posebench.runner.run_frames`.
 
@@ -351,8 +386,11 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
         engine: ``onnx`` (ONNX Runtime, default) or ``torch``.
         categories: restrict to these (default: every dataset category that has a model).
         seed: RANSAC and point sampling seed (>= 0).
-        size_from: ``prior`` (default) or ``nocs``.
+        size_from: ``release`` (default), ``prior`` or ``nocs`` (:data:`SIZE_RULES`).
         inlier_threshold: RANSAC threshold in NOCS units.
+        score: ``one`` (every prediction 1.0, the release; default) or ``inlier`` (RANSAC inlier ratio).
+        few_points: ``identity`` (frames with fewer than 32 valid points get the identity pose, the
+            release; default) or ``skip`` (no prediction below ``min_points``, recorded as a failure).
         threads: ONNX Runtime / torch threads.
         limit: run only the first N frames (a quick look).
         progress: a progress bar on stderr.
@@ -373,7 +411,7 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
     from reponet.data import CropSpec
     from reponet.train import config_from_dict
 
-    _check_args(engine, seed, size_from, inlier_threshold, limit)
+    _check_args(engine, seed, size_from, inlier_threshold, limit, score, few_points)
     t_start = time.perf_counter()
     info = get_dataset(dataset)
     if info.name not in ("wild6d", "synth"):
@@ -394,7 +432,7 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
     with tempfile.TemporaryDirectory(prefix="reponet-onnx-") as tmpdir:
         runners = {c: make_runner(models[c], engine, threads, Path(tmpdir), notes) for c in run_cats}
         specs = {c: CropSpec.from_config(config_from_dict(models[c].meta["config"])) for c in run_cats}
-        estimator = _Estimator(runners, specs, inlier_threshold, size_from)
+        estimator = _Estimator(runners, specs, inlier_threshold, size_from, score, few_points)
 
         def meta(run) -> dict:
             return {
@@ -402,9 +440,11 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
                 "notes": (f"reponet predict ({engine}): {run.predictions} predictions on {run.frames} "
                           f"evaluation frames of {', '.join(run_cats)}, {len(run.failures)} failure(s) "
                           f"(no prediction); pose by RANSAC Umeyama from the predicted NOCS, size from "
-                          f"the {'deformed prior' if size_from == 'prior' else 'NOCS extents'}"),
+                          f"the {'deformed prior' if size_from != 'nocs' else 'NOCS extents'} "
+                          f"({size_from} rule), score {score}"),
                 "reponet": {
-                    "engine": engine, "seed": int(seed), "size_from": size_from,
+                    "engine": engine, "seed": int(seed), "size_from": size_from, "score": score,
+                    "few_points": few_points,
                     "inlier_threshold": float(inlier_threshold), "categories": run_cats,
                     "models": used, "data_root": str(data_root), "frames": run.frames,
                     "predictions": run.predictions, "failures": run.failures,

@@ -51,7 +51,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -101,17 +101,46 @@ class TrainOptions:
     keep_epochs: bool = False
     force: bool = False
     progress: bool = True
+    labelled_format: str = "auto"
+    unlabelled_format: str = "auto"
+    fraction: float = 1.0
+    fraction_sample: str = "first"
+    jitter: bool = True
+    canonical_symmetry: bool = True
+    camera_box_scale: float = 1.5
+    warmup_epochs: int = 0
+    quat_weight: float = 0.0
+    nocs_chamfer: bool = True
+    nocs_path: str = "release"
+    backbone_weights: str | None = None
+    prior_frame: str = "box"
 
     #: options that must be equal to continue a run (``--resume``); the rest may change.
     IDENTITY = ("category", "labelled", "unlabelled", "config", "mode", "seed", "batch_size",
-                "ratio", "lr", "lr_step", "lr_gamma", "steps_per_epoch", "min_points", "prior")
+                "ratio", "lr", "lr_step", "lr_gamma", "steps_per_epoch", "min_points", "prior",
+                "labelled_format", "unlabelled_format", "fraction", "fraction_sample", "jitter",
+                "canonical_symmetry", "camera_box_scale", "warmup_epochs", "quat_weight",
+                "nocs_chamfer", "nocs_path", "backbone_weights", "prior_frame")
 
     def identity(self) -> dict:
         d = {k: getattr(self, k) for k in self.IDENTITY}
         d["labelled"] = [str(Path(p).resolve()) for p in self.labelled]
         d["unlabelled"] = None if self.unlabelled is None else str(Path(self.unlabelled).resolve())
-        d["prior"] = None if self.prior is None else str(Path(self.prior).resolve())
+        d["prior"] = (None if self.prior is None else self.prior if self.prior in ("release", "procedural")
+                      else str(Path(self.prior).resolve()))
+        d["backbone_weights"] = (None if self.backbone_weights is None
+                                 else str(Path(self.backbone_weights).resolve()))
         return d
+
+    def config_overrides(self) -> dict:
+        """The :class:`reponet.config.RePoNetConfig` fields these options set."""
+        from reponet.config import PRESETS
+
+        base = PRESETS[self.config].loss
+        ov = {"loss": replace(base, quat=float(self.quat_weight), nocs_chamfer=bool(self.nocs_chamfer))}
+        if self.nocs_path == "raw":
+            ov.update(nocs_detach=False, nocs_embed=())
+        return ov
 
 
 @dataclass
@@ -342,6 +371,8 @@ def config_from_dict(d: dict):
     from reponet.config import LossWeights, RePoNetConfig
 
     kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in dict(d).items() if k != "loss"}
+    if "nocs_detach" not in kw:  # written before the release's NOCS path: raw, not detached
+        kw.update(nocs_detach=False, nocs_embed=())
     kw["loss"] = LossWeights(**dict(d.get("loss", {})))
     return RePoNetConfig(**kw)
 
@@ -506,6 +537,23 @@ def _check_options(o: TrainOptions) -> None:
                      ("seed", not isinstance(o.seed, bool) and int(o.seed) >= 0)):
         if not ok:
             raise PosebenchError(f"invalid value {getattr(o, name.replace('-', '_'))!r}", field=name)
+    if o.prior_frame not in ("box", "release"):
+        raise PosebenchError(f"must be box or release, got {o.prior_frame!r}", field="prior-frame")
+    if o.nocs_path not in ("release", "raw"):
+        raise PosebenchError(f"must be release or raw, got {o.nocs_path!r}", field="nocs-path")
+    for name in ("labelled_format", "unlabelled_format"):
+        if getattr(o, name) not in ("auto", "wild6d", "camera25", "real275"):
+            raise PosebenchError(f"must be auto, wild6d, camera25 or real275, got {getattr(o, name)!r}",
+                                 field=name.replace("_", "-"))
+    if not 0 < o.fraction <= 1:
+        raise PosebenchError(f"must be in (0, 1], got {o.fraction!r}", field="fraction")
+    if o.fraction_sample not in ("first", "uniform"):
+        raise PosebenchError(f"must be first or uniform, got {o.fraction_sample!r}", field="fraction-sample")
+    if o.warmup_epochs < 0 or o.quat_weight < 0 or not o.camera_box_scale >= 1:
+        raise PosebenchError("--warmup-epochs and --quat-weight must be >= 0, --camera-box-scale >= 1",
+                             field="warmup-epochs")
+    if o.backbone_weights is not None and not Path(o.backbone_weights).is_file():
+        raise PosebenchError("no such file", file=o.backbone_weights, field="backbone-weights")
     if o.batch_size is not None and o.batch_size < 1:
         raise PosebenchError(f"must be >= 1, got {o.batch_size}", field="batch-size")
     if o.steps_per_epoch is not None and o.steps_per_epoch < 1:
@@ -514,16 +562,29 @@ def _check_options(o: TrainOptions) -> None:
         raise PosebenchError(f"must be >= 1, got {o.threads}", field="threads")
 
 
+def prior_source(o: TrainOptions) -> str:
+    """``release``, ``procedural`` or a mesh path: ``--prior`` if given, else ``procedural`` when
+    the first labelled root is ``posebench synth`` output (a ``synth.json`` in it or its parent),
+    else ``release`` (the authors' meshes, for real data)."""
+    if o.prior is not None:
+        return str(o.prior)
+    r = Path(o.labelled[0])
+    marks = (r / "synth.json", r.parent / "synth.json", r / "CAMERA" / "synth.json", r / "Real" / "synth.json")
+    return "procedural" if any(m.is_file() for m in marks) else "release"
+
+
 def _load_prior(o: TrainOptions):
-    from reponet.prior import load_prior, normalise_prior
+    from reponet.prior import PRIOR_SOURCES, load_prior, normalise_prior, read_obj_mesh
 
-    if o.prior is None:
-        return load_prior(o.category)
-    import trimesh
-
+    src = prior_source(o)
+    if src in PRIOR_SOURCES:
+        try:
+            return load_prior(o.category, src, o.prior_frame if src == "release" else "box")
+        except ValueError as exc:
+            raise PosebenchError(str(exc), field="prior") from None
     try:
-        mesh = trimesh.load(str(o.prior), force="mesh", process=False)
-        return normalise_prior(mesh.vertices), np.asarray(mesh.faces, dtype=np.int64)
+        v, f = read_obj_mesh(src)
+        return (normalise_prior(v) if o.prior_frame == "box" else v), f
     except (ValueError, OSError) as exc:
         raise PosebenchError(f"cannot use this prior mesh ({exc})", file=o.prior) from None
 
@@ -561,7 +622,7 @@ def train(o: TrainOptions) -> TrainResult:
 
     from reponet.config import get_config
     from reponet.data import CropSpec, collate
-    from reponet.losses import reponet_loss, symmetric_flags
+    from reponet.losses import CHAMFER_NOCS_CATEGORIES, reponet_loss, symmetric_flags
     from reponet.model import RePoNet
 
     t_start = time.perf_counter()
@@ -582,7 +643,7 @@ def train(o: TrainOptions) -> TrainResult:
 
             dist.barrier()
 
-        cfg = get_config(o.config)
+        cfg = get_config(o.config, **o.config_overrides())
         show = o.progress and D.main
         sets, counts, skipped = _training_sets(o, CropSpec.from_config(cfg, min_points=o.min_points),
                                                show)
@@ -595,6 +656,16 @@ def train(o: TrainOptions) -> TrainResult:
         faces = torch.tensor(prior_f, dtype=torch.int64, device=device)
         torch.manual_seed(int(o.seed))
         core = RePoNet(cfg).to(device)
+        if o.backbone_weights is not None and not resuming:
+            from reponet.backbone import load_torchvision_resnet
+
+            try:
+                rep = load_torchvision_resnet(core.psp.encoder, o.backbone_weights)
+            except (ValueError, RuntimeError, OSError) as exc:
+                raise PosebenchError(f"cannot load these backbone weights ({exc})",
+                                     file=o.backbone_weights, field="backbone-weights") from None
+            notes.append(f"backbone: {rep['loaded']} tensors loaded from {o.backbone_weights}"
+                         + (f" ({len(rep['ignored'])} classifier tensors ignored)" if rep["ignored"] else ""))
         opt = torch.optim.Adam(core.parameters(), lr=o.lr)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=o.lr_step, gamma=o.lr_gamma)
         start_epoch, step, rows = 0, 0, []
@@ -605,6 +676,7 @@ def train(o: TrainOptions) -> TrainResult:
         model = _distributed(core, D, device)
         samples = _Samples(sets, o.seed)
         sym_cat = bool(symmetric_flags([o.category])[0])
+        cham_cat = o.category in CHAMFER_NOCS_CATEGORIES
         info = _run_info(o, cfg, threads, D, counts, skipped, notes)
         seen: list = []
         if start_epoch >= o.epochs:
@@ -628,7 +700,9 @@ def train(o: TrainOptions) -> TrainResult:
                 out_ = model(tb["rgb"], tb["points"], tb["choose"], prior, tb["K"], tb["box"])
                 sil = core.render(out_, faces, tb["K"], tb["box"])
                 sym = torch.full((len(keys),), sym_cat, dtype=torch.bool, device=device)
-                loss, parts = reponet_loss(out_, tb, sil, tb["mask"], lab, sym, cfg.loss)
+                cham = torch.full((len(keys),), cham_cat, dtype=torch.bool, device=device)
+                loss, parts = reponet_loss(out_, tb, sil, tb["mask"], lab, sym, cfg.loss, chamfer_nocs=cham,
+                                           warmup=epoch < o.warmup_epochs)
                 if not torch.isfinite(loss):
                     raise RuntimeError(f"non-finite loss at epoch {epoch + 1}, step {step + 1} "
                                        f"(samples {batch['image_id']}): {parts}")
@@ -674,13 +748,19 @@ def _training_sets(o: TrainOptions, spec, show: bool):
     and ``sup`` (real labelled) runs, with their frame counts and skipped frames."""
     from reponet.data import TrainingSet
 
-    sets = [TrainingSet(o.labelled, o.category, spec, labelled=True, seed=o.seed, progress=show,
-                        cache=int(o.cache_frames), desc=f"scan labelled {o.category}")]
+    from reponet.data import ColorJitter
+
+    common = {"seed": o.seed, "progress": show, "cache": int(o.cache_frames),
+              "camera_box_scale": o.camera_box_scale, "jitter": ColorJitter() if o.jitter else None,
+              "canonical_symmetry": o.canonical_symmetry}
+    sets = [TrainingSet(o.labelled, o.category, spec, labelled=True, layout=o.labelled_format,
+                        desc=f"scan labelled {o.category}", **common)]
     second = o.unlabelled if o.mode in ("semi", "sup") else None
     if second:
-        sets.append(TrainingSet(second, o.category, spec, labelled=(o.mode == "sup"), seed=o.seed,
-                                cache=int(o.cache_frames), progress=show,
-                                desc=f"scan second set {o.category}"))
+        sets.append(TrainingSet(second, o.category, spec, labelled=(o.mode == "sup"),
+                                layout=o.unlabelled_format, fraction=o.fraction,
+                                fraction_sample=o.fraction_sample,
+                                desc=f"scan second set {o.category}", **common))
     counts = {"labelled": dict(sets[0].counts)}
     skipped = {"labelled": sets[0].skipped}
     if second:
@@ -736,7 +816,7 @@ def _run_info(o: TrainOptions, cfg, threads: int, D, counts: dict, skipped: dict
         "identity": o.identity(), "batch_size": o.batch_size,
         "per_process_batch": o.batch_size // D.world_size, "threads": int(threads),
         "device": D.device, "counts": counts, "skipped": skipped, "notes": notes,
-        "prior": o.prior or f"posebench.synth.priors.category_prior({o.category!r})",
+        "prior": prior_source(o), "prior_frame": o.prior_frame,
         "ddp": {"world_size": D.world_size, "backend": D.backend}, "versions": {
             "posebench": __version__, "torch": torch.__version__},
     }

@@ -155,7 +155,8 @@ def _silhouette_only_grads(**overrides):
 
 
 def test_silhouette_loss_alone_reaches_every_parameter_of_both_networks():
-    model = _silhouette_only_grads()
+    # the ablation path (raw NOCS into the pose heads, gradients flowing): every parameter trains
+    model = _silhouette_only_grads(nocs_detach=False, nocs_embed=())
     nets = model.networks()
     seen = 0
     for net, modules in nets.items():
@@ -165,6 +166,43 @@ def test_silhouette_loss_alone_reaches_every_parameter_of_both_networks():
                 assert float(p.grad.abs().max()) > 0, (net, name)
                 seen += 1
     assert seen == len(list(model.parameters()))
+
+
+def test_release_nocs_path_is_detached_and_embedded():
+    # the release: the NOCS map enters the pose heads detached and embedded 3 -> 64 -> 64 -> 128,
+    # so the silhouette / pose losses cannot rewrite the NOCS head; everything else still trains
+    model = _silhouette_only_grads()
+    cfg = model.config
+    assert cfg.nocs_detach and cfg.nocs_embed == (64, 64, 128)
+    widths = [(m.in_channels, m.out_channels) for m in model.nocs_embed if isinstance(m, torch.nn.Conv1d)]
+    assert widths == [(3, 64), (64, 64), (64, 128)]
+    assert model.pose_heads.rot.point[0].in_channels == cfg.rgbd_channels + 128
+    for p in model.nocs_head.parameters():
+        assert p.grad is None or float(p.grad.abs().max()) == 0
+    for name, p in model.nocs_embed.named_parameters():
+        assert p.grad is not None and float(p.grad.abs().max()) > 0, name
+    for m in [model.psp, model.gcn, model.pose_heads, model.prior_encoder, model.deform_head]:
+        for name, p in m.named_parameters():
+            assert p.grad is not None and float(p.grad.abs().max()) > 0, name
+
+
+def test_pose_loss_gives_no_gradient_to_the_nocs_head_when_detached():
+    from reponet.losses import pose_loss, pose_targets
+
+    for detach in (True, False):
+        torch.manual_seed(4)
+        cfg = get_config("tiny", nocs_detach=detach)
+        model = RePoNet(cfg)
+        b = toy_batch(cfg, n=2, seed=5)
+        prior, _ = prior_mesh()
+        out = run(model, b, prior)
+        R = torch.eye(3).expand(2, 3, 3)
+        tgt = pose_targets(R, out["T"].detach() + 0.01, out["scale"].detach() * 1.1, b["K"], b["box"],
+                           out["z_ref"], out["s_ref"])
+        lp = pose_loss(out, tgt, torch.rand(2, 50, 3) - 0.5)
+        lp["pose"].sum().backward()
+        g = max(float(p.grad.abs().max()) if p.grad is not None else 0.0 for p in model.nocs_head.parameters())
+        assert (g == 0.0) is detach, (detach, g)
 
 
 def test_without_the_nocs_input_the_pose_heads_do_not_train_the_nocs_function():

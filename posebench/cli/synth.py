@@ -34,6 +34,11 @@ def register(sub):
     p.add_argument("--keyframes-every", type=int, default=None, metavar="N",
                    help="also write each video's keyframe file for posebench annotate (GT poses "
                         "of frames 0, N, 2N, ...) to <split root>/keyframes/<cat>/<cat>-<obj>-<seq>.json")
+    p.add_argument("--layout", default="wild6d", metavar="L",
+                   help="wild6d (default), or camera25 / real275: the camera preset's train split in "
+                        "the NOCS layout (OUT/CAMERA or OUT/Real, Shape-Prior _label.pkl, obj_models/)")
+    p.add_argument("--no-labels", action="store_true",
+                   help="with --layout camera25/real275: no Shape-Prior _label.pkl (plain NOCS layout)")
     p.add_argument("--force", action="store_true",
                    help="replace this split if OUT already holds it")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -63,6 +68,17 @@ def run(args) -> int:
     cats = None
     if args.categories is not None:
         cats = [c.strip().lower() for arg in args.categories for c in arg.split(",") if c.strip()]
+    if args.layout != "wild6d":
+        from posebench.synth.nocs_layout import generate_nocs_layout
+
+        if args.split not in (None, "train"):
+            raise PosebenchError("--layout camera25/real275 writes the camera preset's train split "
+                                 "(no --split test)", field="layout")
+        r = generate_nocs_layout(args.out, args.layout, args.videos, args.frames, args.seed, cats,
+                                 progress=not args.quiet, shape_prior=not args.no_labels)
+        print(f"posebench synth: {r['frames']} frames in {r['scenes']} scenes ({args.layout} layout) "
+              f"under {r['base']}")
+        return 0
     from posebench.synth.generate import generate
 
     rep = generate(args.out, args.preset, args.split, args.videos, args.frames, args.seed, cats,
