@@ -384,3 +384,13 @@ def test_ci_computed_from_records_with_the_ci_flag(tmp_path, capsys):
     assert "computed by posebench site" in e.ci_info
     html = (tmp_path / "s2" / site.pages[0].href).read_text(encoding="utf-8")
     assert html.count('class="ci"') >= 8
+
+
+def test_a_fifo_among_the_boards_is_an_error_not_a_hang(tmp_path, capsys):
+    import os
+
+    boards, _ = make_boards(tmp_path)
+    os.mkfifo(boards / "trap.json")
+    assert main(["site", "--boards", str(boards), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "trap.json" in err and "FIFO" in err

@@ -2,10 +2,6 @@
 and write it (``posebench site``)."""
 from __future__ import annotations
 
-import json
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 from posebench.errors import PosebenchError
@@ -23,6 +19,19 @@ MARKER = ".posebench-site"
 # Inputs
 
 
+def _peek(path: Path):
+    """The parsed JSON of ``path``, or ``None`` when it is not (bounded) JSON; anything but a
+    regular file (a FIFO, a device) is an error, never a hang (:mod:`posebench.fileio`)."""
+    from posebench.fileio import check_regular
+    from posebench.jsonio import read_json
+
+    check_regular(path)
+    try:
+        return read_json(path)
+    except PosebenchError:
+        return None
+
+
 def find_boards(directory: Path) -> tuple[list[tuple[Path, dict]], list[Path]]:
     """The boards directly in ``directory`` (``*.json`` with the board schema), sorted by name,
     and the other ``*.json`` files there (score files kept next to the boards, or anything else;
@@ -35,12 +44,9 @@ def find_boards(directory: Path) -> tuple[list[tuple[Path, dict]], list[Path]]:
                              file=directory)
     boards, others = [], []
     for path in sorted(directory.glob("*.json")):
-        if path.name.startswith("."):
+        if path.name.startswith(".") or path.is_dir():
             continue
-        try:
-            head = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, ValueError):
-            head = None
+        head = _peek(path)
         if isinstance(head, dict) and head.get("schema") == SCHEMA:
             boards.append((path, load_board(path)))
         else:
@@ -68,14 +74,10 @@ def find_scores(directories, exclude=()) -> tuple[list, int]:
             if any(part.startswith(".") for part in rel.parts):
                 continue
             real = path.resolve()
-            if real in exclude or real in seen:
+            if real in exclude or real in seen or path.is_dir():
                 continue
             seen.add(real)
-            try:
-                data = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, UnicodeDecodeError, ValueError):
-                ignored += 1
-                continue
+            data = _peek(path)
             if not isinstance(data, dict) or data.get("schema") == SCHEMA or \
                     not all(k in data for k in ("protocol", "dataset", "metrics")):
                 ignored += 1
@@ -408,37 +410,21 @@ def check_out(out: Path, force: bool) -> None:
 
 def write_site(site: Site, out: Path, force: bool = False) -> list[Path]:
     """Render ``site`` into a temporary folder next to ``out``, then move it into place
-    (replacing a previous site there when ``force``). Returns the files written, relative to
-    ``out``."""
+    (:func:`posebench.fileio.atomic_folder`; a previous site there is replaced, with ``force``,
+    only once the new one is complete). Returns the files written, relative to ``out``."""
     from posebench import __version__
+    from posebench.fileio import atomic_folder
     from posebench.site import render
 
     check_out(out, force)
     files = render.render_site(site, __version__)
-    parent = out.parent if str(out.parent) else Path(".")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
-    except OSError as err:
-        raise PosebenchError(f"cannot write: {err.strerror or err}", file=out) from None
-    try:
+    with atomic_folder(out, force=force) as tmp:
         for rel, text in files.items():
             dest = tmp / rel
             dest.parent.mkdir(parents=True, exist_ok=True)
             dest.write_text(text, encoding="utf-8", newline="\n")
         (tmp / MARKER).write_text(f"written by posebench {__version__} `posebench site`; "
                                   "`--force` replaces this folder\n", encoding="utf-8")
-        os.chmod(tmp, 0o755)
-        if out.is_dir():
-            old = out.with_name(f".{out.name}.old.{os.getpid()}")
-            os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except OSError as err:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise PosebenchError(f"cannot write: {err.strerror or err}", file=out) from None
     return sorted(Path(p) for p in files)
 
 
