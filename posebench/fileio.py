@@ -221,7 +221,10 @@ def atomic_folder(path, *, force: bool = False):
         raise PosebenchError("exists and is not a folder", file=final)
     if final.exists() and any(final.iterdir()):
         check_overwrite(final, force)
-    parent = make_folder(final.parent if str(final.parent) else ".")
+    try:
+        parent = make_folder(final.parent if str(final.parent) else ".")
+    except PosebenchError as err:
+        raise PosebenchError(f"cannot write the folder: {err.message}", file=final) from None
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=parent))
     except OSError as err:

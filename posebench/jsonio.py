@@ -3,7 +3,7 @@ leaderboard boards).
 
 Limits (``docs/format.md``, *Limits*), all checked before or while parsing, each refusal a
 one-line :class:`posebench.errors.PosebenchError` naming the file and, for a value, its JSON path
-(``$.results.mean``):
+(``metrics.mean.iou50``):
 
 - size: at most :data:`posebench.fileio.MAX_JSON_BYTES` (read through
   :func:`posebench.fileio.read_input`: regular files only, never blocking);
@@ -48,11 +48,15 @@ def _max_depth(text: str) -> int:
 
 
 def _path(parts) -> str:
-    out = "$"
+    """``metrics.mean.iou50``, ``entries[2].name`` (the field names posebench reports)."""
+    out = ""
     for p in parts:
-        out += f"[{p}]" if isinstance(p, int) else "." + (p if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", p)
-                                                          else json.dumps(p)[:40])
-    return out
+        if isinstance(p, int):
+            out += f"[{p}]"
+        else:
+            key = p if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", p) else json.dumps(p)[:40]
+            out += ("." if out else "") + key
+    return out or "(top level)"
 
 
 def _find_bad(obj):
@@ -69,11 +73,12 @@ def _find_bad(obj):
     return None
 
 
-def loads_json(text: str, *, source=None, what: str = "JSON file"):
-    """Parse ``text`` with the limits above; ``source`` names it in errors."""
+def loads_json(text: str, *, source=None, lead: str = ""):
+    """Parse ``text`` with the limits above; ``source`` names it in errors, ``lead`` starts
+    their message (``"not a score file: "``)."""
     depth = _max_depth(text)
     if depth > MAX_DEPTH:
-        raise PosebenchError(f"invalid {what}: nested {depth} levels deep; at most {MAX_DEPTH} "
+        raise PosebenchError(f"{lead}invalid JSON: nested {depth} levels deep; at most {MAX_DEPTH} "
                              "are allowed", file=source)
     flagged = []
 
@@ -99,20 +104,21 @@ def loads_json(text: str, *, source=None, what: str = "JSON file"):
         obj = json.loads(text, parse_float=parse_float, parse_int=parse_int,
                          parse_constant=parse_constant)
     except json.JSONDecodeError as exc:
-        raise PosebenchError(f"invalid {what}: {exc.msg} (line {exc.lineno}, column {exc.colno})",
+        raise PosebenchError(f"{lead}invalid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})",
                              file=source) from None
     except (RecursionError, ValueError) as exc:  # pragma: no cover - guarded by the limits above
-        raise PosebenchError(f"invalid {what}: {type(exc).__name__}", file=source) from None
+        raise PosebenchError(f"{lead}invalid JSON ({type(exc).__name__})", file=source) from None
     if flagged:
         where, b = _find_bad(obj)
         shown = b.text if len(b.text) <= 24 else b.text[:12] + "..." + b.text[-4:]
-        raise PosebenchError(f"invalid {what}: the number {shown} {b.why}", file=source,
+        raise PosebenchError(f"{lead}invalid JSON: the number {shown} {b.why}", file=source,
                              field=where)
     return obj
 
 
-def read_json(path, *, what: str = "JSON file", max_bytes: int | None = None):
-    """Read and parse the JSON file ``path`` with the limits above.
+def read_json(path, *, what: str = "JSON file", lead: str = "", max_bytes: int | None = None):
+    """Read and parse the JSON file ``path`` with the limits above (``what`` names the kind of
+    file in the size message, ``lead`` starts every message).
 
     Raises:
         PosebenchError: not a regular file, too large, not UTF-8, invalid JSON, too deep, or a
@@ -125,6 +131,6 @@ def read_json(path, *, what: str = "JSON file", max_bytes: int | None = None):
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise PosebenchError(f"not UTF-8 text ({exc.reason} at byte {exc.start})",
+        raise PosebenchError(f"{lead}not UTF-8 text ({exc.reason} at byte {exc.start})",
                              file=path) from None
-    return loads_json(text, source=path, what=what)
+    return loads_json(text, source=path, lead=lead)

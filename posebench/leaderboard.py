@@ -119,16 +119,13 @@ def new_board(dataset: str, protocol: str, tracked=POSE_METRICS) -> dict:
 
 def load_board(path: str | Path) -> dict:
     """Read and validate a board. Raises :class:`PosebenchError` naming file and field."""
+    from posebench.jsonio import read_json
+
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    if not os.path.lexists(path):
         raise PosebenchError("no leaderboard here; create it with `posebench leaderboard add "
-                             "SCORES.json`", file=path) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise PosebenchError(f"cannot read: {err}", file=path) from None
-    except ValueError as err:
-        raise PosebenchError(f"not a leaderboard (invalid JSON: {err})", file=path) from None
+                             "SCORES.json`", file=path)
+    data = read_json(path, what="leaderboard", lead="not a leaderboard: ")
     if not isinstance(data, dict) or data.get("schema") != SCHEMA:
         raise PosebenchError(f"not a leaderboard (expected schema {SCHEMA!r})", file=path,
                              field="schema")

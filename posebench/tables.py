@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -124,20 +124,15 @@ def load_scores(path: str | Path, name: str | None = None) -> ScoreFile:
     JSON, lacks ``protocol``/``dataset``/``metrics``/``metrics.mean``, or holds a metric value
     that is not a finite number (``null`` is accepted as "not available").
     """
+    from posebench.jsonio import read_json
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise PosebenchError("no such score file", file=path) from None
-    except IsADirectoryError:
+    if not os.path.lexists(path):
+        raise PosebenchError("no such score file", file=path)
+    if path.is_dir():
         raise PosebenchError("is a folder, not a score file (SCORES.json written by `posebench "
-                             "score --out`)", file=path) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise PosebenchError(f"cannot read: {err}", file=path) from None
-    try:
-        data = json.loads(text, parse_constant=_reject_constant)
-    except ValueError as err:
-        raise PosebenchError(f"not a score file (invalid JSON: {err})", file=path) from None
+                             "score --out`)", file=path)
+    data = read_json(path, what="score file", lead="not a score file: ")
     if not isinstance(data, dict):
         raise PosebenchError("not a score file (expected a JSON object)", file=path)
     for key in ("protocol", "dataset"):
@@ -184,10 +179,6 @@ def load_scores(path: str | Path, name: str | None = None) -> ScoreFile:
                   posebench_version=None if data.get("posebench_version") is None
                   else str(data["posebench_version"]),
                   metrics=clean, raw=data)
-
-
-def _reject_constant(name):
-    raise ValueError(f"{name} is not allowed")
 
 
 def load_many(paths, names=None) -> list[ScoreFile]:

@@ -240,7 +240,7 @@ def test_out_file(tmp_path, capsys):
     ('{"dataset": "wild6d", "metrics": {"mean": {}}}', "protocol", "missing"),
     ('{"protocol": "exact", "dataset": "wild6d", "metrics": {}}', "metrics", "mean"),
     ('{"protocol": "exact", "dataset": "wild6d", "metrics": {"mean": {"iou50": NaN}}}',
-     None, "NaN"),
+     "metrics.mean.iou50", "NaN"),
     ('{"protocol": "exact", "dataset": "wild6d", "metrics": {"mean": {"iou50": "12"}}}',
      "metrics.mean.iou50", "finite number"),
 ])

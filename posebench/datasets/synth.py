@@ -16,7 +16,6 @@ Differences from ``wild6d``:
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from posebench.datasets.common import GroundTruth
@@ -45,10 +44,9 @@ def load_synth(data_root, *, problems: list | None = None) -> GroundTruth:
         raise PosebenchError(
             "no synth.json in this folder or its parent: not a posebench synth dataset "
             "(for a real Wild6D test_set/ use --dataset wild6d)", file=root)
-    try:
-        info = json.loads(sj.read_text(encoding="utf-8-sig"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PosebenchError(f"cannot read synth.json ({exc})", file=sj) from None
+    from posebench.jsonio import read_json
+
+    info = read_json(sj, what="synth.json", lead="cannot read synth.json: ")
     if not isinstance(info, dict):
         raise PosebenchError(f"must hold a JSON object, got {type(info).__name__}", file=sj)
     cats = info.get("categories")

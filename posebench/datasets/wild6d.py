@@ -42,7 +42,7 @@ the official evaluation's ``sorted(glob(...))``.
 """
 from __future__ import annotations
 
-import json
+import os
 import re
 from pathlib import Path
 from typing import Iterable
@@ -99,13 +99,12 @@ def read_metadata(path) -> dict:
         PosebenchError: missing file, invalid JSON, or a ``K`` that is not 9 finite numbers with
             positive focal lengths.
     """
+    from posebench.jsonio import read_json
+
     p = Path(path)
-    try:
-        meta = json.loads(p.read_text(encoding="utf-8-sig"))
-    except FileNotFoundError:
-        raise PosebenchError("no such metadata file", file=p) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PosebenchError(f"cannot read the video metadata ({exc})", file=p) from None
+    if not os.path.lexists(p):
+        raise PosebenchError("no such metadata file", file=p)
+    meta = read_json(p, what="video metadata file", lead="cannot read the video metadata: ")
     if not isinstance(meta, dict) or "K" not in meta:
         raise PosebenchError("expected a JSON object with 'K'", file=p, field="K")
     try:

@@ -18,6 +18,10 @@ from metrics._checks import ROTATION_TOL, check_rotation
 MAX_TRANSLATION_M = 20.0
 #: A box extent above this (metres) is refused as "looks like millimetres".
 MAX_SIZE_M = 5.0
+#: The smallest box extent accepted (metres; 0.1 mm), in every format and for GT as well as for
+#: predictions: below it a box is degenerate (``5e-324`` would give a legacy IoU of 100). Real
+#: objects of the benchmark categories are centimetres or more, so official GT is unaffected.
+MIN_SIZE_M = 1e-4
 
 #: ``|det M - 1|`` below which ``M`` is taken as a pure rotation (``s = 1`` exactly).
 DET_ONE_TOL = 1e-9
@@ -25,10 +29,24 @@ DET_ONE_TOL = 1e-9
 Problem = tuple  # (row_index: int, field: str, message: str)
 
 
+def _quiet(fn):
+    """Run ``fn`` with numpy's floating-point warnings off: hostile finite values (``1e300``)
+    overflow to ``inf`` in the checks, which then report them; no warning line is printed."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with np.errstate(all="ignore"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
 def _fmt(v) -> str:
     return "[" + " ".join(f"{float(x):.6g}" for x in np.ravel(v)) + "]"
 
 
+@_quiet
 def box_problems(R, t, size, *, score=None, names=None) -> list[Problem]:
     """Check metric boxes row by row; return every problem found.
 
@@ -41,7 +59,7 @@ def box_problems(R, t, size, *, score=None, names=None) -> list[Problem]:
     Returns:
         ``[(i, field, message), ...]`` in row order. Checks: finite values everywhere; ``R`` a
         proper rotation within :data:`metrics._checks.ROTATION_TOL` (message from
-        :func:`metrics._checks.check_rotation`); extents ``> 0``; units (``||t|| <=``
+        :func:`metrics._checks.check_rotation`); extents ``>=`` :data:`MIN_SIZE_M`; units (``||t|| <=``
         :data:`MAX_TRANSLATION_M`, extents ``<=`` :data:`MAX_SIZE_M`, else a millimetre hint).
     """
     names = dict(names or {})
@@ -89,6 +107,11 @@ def box_problems(R, t, size, *, score=None, names=None) -> list[Problem]:
     for i in np.flatnonzero(nonpos):
         out.append((int(i), nm["size"],
                     f"box extents must be positive (full extents in metres), got {_fmt(size[i])}"))
+    tiny = finite_s & ~nonpos & (size < MIN_SIZE_M).any(axis=1)
+    for i in np.flatnonzero(tiny):
+        out.append((int(i), nm["size"],
+                    f"box extents {_fmt(size[i])} are below the minimum of {MIN_SIZE_M:g} m "
+                    "(0.1 mm): a degenerate box"))
 
     tn = np.linalg.norm(np.where(finite_t[:, None], t, 0.0), axis=1)
     for i in np.flatnonzero(finite_t & (tn > MAX_TRANSLATION_M)):
@@ -106,6 +129,7 @@ def box_problems(R, t, size, *, score=None, names=None) -> list[Problem]:
     return out
 
 
+@_quiet
 def metric_from_legacy(RT, scale):
     """The metric box described by a legacy 4x4 matrix and its scales.
 

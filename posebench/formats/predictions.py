@@ -32,6 +32,8 @@ import io
 import itertools
 import json
 import math
+import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from functools import partial
@@ -39,7 +41,7 @@ from typing import Callable, Iterable, Mapping
 
 import numpy as np
 
-from posebench.errors import Collector, PosebenchError, list_folder, write_file
+from posebench.errors import Collector, PosebenchError, excerpt, list_folder, write_file
 from posebench.formats.checks import box_problems
 from posebench.records import NOCS_CATEGORIES, BoxTable
 
@@ -110,10 +112,16 @@ def read_predictions(path, *, dataset: str | None = None, categories: Iterable[s
     if not p.exists():
         raise PosebenchError("no such file or folder", file=p)
     if p.is_dir():
+        from posebench.fileio import check_inside
+
         entries = sorted(list_folder(p), key=lambda e: e.name)
-        files = [e for e in entries if e.is_file() and e.suffix.lower() == ".csv"]
+        # every *.csv entry that is not a folder is read: a FIFO, a dangling link or an
+        # unreadable file named *.csv is an error, never silently skipped
+        files = [e for e in entries if e.suffix.lower() == ".csv" and not e.is_dir()]
         meta_path = p / "meta.json"
-        if meta_path.is_file():
+        for f in files + ([meta_path] if os.path.lexists(meta_path) else []):
+            check_inside(f, p)
+        if os.path.lexists(meta_path):
             meta = read_meta(meta_path, dataset=dataset, problems=problems)
         skipped = [e.name + ("/" if e.is_dir() else "") for e in entries
                    if e not in files and e.name != "meta.json"]
@@ -154,24 +162,14 @@ def read_meta(path, *, dataset: str | None = None, problems: list | None = None)
     keys are kept. If ``dataset`` is given and ``meta.json`` names a different dataset
     (case-insensitive), that is an error.
     """
+    from posebench.jsonio import read_json
+
     col = Collector(problems)
     src = str(path)
     try:
-        text = Path(path).read_bytes().decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        col.add(PosebenchError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", file=src))
-        return {}
-    except OSError as exc:
-        col.add(PosebenchError(f"cannot read file ({exc.strerror or exc})", file=src))
-        return {}
-    except OSError as exc:
-        col.add(PosebenchError(f"cannot read file ({exc.strerror or exc})", file=src))
-        return {}
-    try:
-        meta = json.loads(text)
-    except json.JSONDecodeError as exc:
-        col.add(PosebenchError(f"invalid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})",
-                               file=src))
+        meta = read_json(path, what="meta.json")
+    except PosebenchError as err:
+        col.add(PosebenchError(err.message, file=src, field=err.field))
         return {}
     if not isinstance(meta, dict):
         col.add(PosebenchError(f"must hold a JSON object, got {type(meta).__name__}", file=src))
@@ -218,10 +216,12 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
     src = str(path)
     col = Collector(problems)
     info = {"rows": 0, "notes": []}
+    from posebench.fileio import MAX_CSV_BYTES, read_input
+
     try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        col.add(PosebenchError(f"cannot read file ({exc.strerror or exc})", file=src))
+        raw = read_input(path, max_bytes=MAX_CSV_BYTES, what="predictions CSV")
+    except PosebenchError as err:
+        col.add(err)
         return BoxTable.empty(), info
     try:
         text = _decode_text(raw, src)
@@ -252,7 +252,7 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         if name in want:
             c = want[name]
             if c in index:
-                col.add(PosebenchError(f"duplicate column '{header[j].strip()}' in the header",
+                col.add(PosebenchError(f"duplicate column '{excerpt(header[j])}' in the header",
                                        file=src, field=c))
                 header_ok = False
             index[c] = j
@@ -262,10 +262,10 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         if len(header) == 1 and (";" in header[0] or "\t" in header[0]):
             hint = "; the header has a single column: separate columns with commas"
         col.add(PosebenchError(
-            f"missing column '{c}' (header has: {', '.join(h.strip() for h in header)}){hint}",
+            f"missing column '{c}' (header has: '{excerpt(','.join(header))}'){hint}",
             file=src, field=c))
         header_ok = False
-    ignored = [header[j].strip() or f"(unnamed column {j + 1})" for j, nm in enumerate(names)
+    ignored = [excerpt(header[j]) or f"(unnamed column {j + 1})" for j, nm in enumerate(names)
                if nm not in want]
     if ignored:
         info["notes"].append(f"{src}: ignored columns: {', '.join(ignored)}")
@@ -397,20 +397,22 @@ def _parse_strings(strings, parse, fld, good, bad) -> list:
 def _parse_scalars(strings: list, fld: str, good, bad):
     """Parse a column of numbers; returns ``(values (n,), ok mask (n,))``."""
     n = len(strings)
-    try:  # python's float() over a list is several times faster than numpy's string casting
-        vals = np.fromiter(map(float, strings), dtype=np.float64, count=n)
-        return vals, np.ones(n, dtype=bool)
-    except ValueError:
-        pass
+    if _plain(strings):
+        try:  # python's float() over a list is several times faster than numpy's string casting
+            vals = np.fromiter(map(float, strings), dtype=np.float64, count=n)
+            return vals, np.ones(n, dtype=bool)
+        except ValueError:
+            pass
     vals = np.zeros(n)
     ok = np.ones(n, dtype=bool)
     for k, s in enumerate(strings):
         try:
-            vals[k] = float(s)
+            vals[k] = _number(s)
         except ValueError:
             ok[k] = False
             st = s.strip()
-            bad(int(good[k]), fld, f"not a number: '{st}'" if st else "empty cell, expected a number")
+            bad(int(good[k]), fld, f"not a number: '{_short(st)}' (plain ASCII decimal numbers only)"
+                if st else "empty cell, expected a number")
     return vals, ok
 
 
@@ -433,13 +435,15 @@ def _parse_vectors(strings: list, k: int, fld: str, good, bad):
     flat = itertools.chain.from_iterable(toks) if len(idx) == n else (
         x for j in idx for x in toks[j])
     try:
+        if not _plain(strings):
+            raise ValueError("not plain ASCII")
         vals[idx] = np.fromiter(map(float, flat), dtype=np.float64, count=len(idx) * k).reshape(-1, k)
         return vals, ok
     except ValueError:
         pass
     for j in idx:
         try:
-            vals[j] = [float(x) for x in toks[j]]
+            vals[j] = [_number(x) for x in toks[j]]
         except ValueError:
             ok[j] = False
             badtok = next(x for x in toks[j] if not _is_float(x))
@@ -447,16 +451,32 @@ def _parse_vectors(strings: list, k: int, fld: str, good, bad):
     return vals, ok
 
 
+#: A plain ASCII decimal number (what ``float()`` accepts minus Python's extensions: ``_``
+#: digit separators and non-ASCII digits or spaces); ``nan`` / ``inf`` parse and are then refused
+#: by the finiteness checks with their own message.
+_NUMBER_RE = re.compile(r"[ \t]*[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+                        r"|nan|inf|infinity)[ \t]*", re.IGNORECASE | re.ASCII)
+
+
+def _plain(strings) -> bool:
+    """True when no string can use Python's number extensions (all ASCII, no ``_``), so that
+    ``float()`` accepts exactly :data:`_NUMBER_RE`'s language (plus ASCII whitespace)."""
+    joined = "".join(strings)
+    return joined.isascii() and "_" not in joined
+
+
+def _number(s: str) -> float:
+    if not _NUMBER_RE.fullmatch(s):
+        raise ValueError(f"not a number: {s!r}")
+    return float(s)
+
+
 def _is_float(s: str) -> bool:
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
+    return _NUMBER_RE.fullmatch(s) is not None
 
 
-def _short(s: str, n: int = 60) -> str:
-    return s if len(s) <= n else s[: n - 3] + "..."
+def _short(s: str, n: int = 40) -> str:
+    return excerpt(s, n)
 
 
 # ----------------------------------------------------------------------------------------------
