@@ -330,7 +330,7 @@ CASES = [
     ("site-out-foreign-force", ["site", "--boards", "{w}/empty", "--published", "--out",
                                 "{w}/wrongfiles", "--force"], "refusing to replace it"),
     ("site-out-unwritable", ["site", "--boards", "{w}/empty", "--published", "--out",
-                             "{unwritable}/s"], "cannot write"),
+                             "{unwritable}/s"], "cannot create the folder"),
     # --- compare, score --ci -------------------------------------------------------------------
     ("compare-missing-score", ["compare", "{tmp}/nope.json", "{w}/s.json"],
      "nope.json: no such score file"),
