@@ -93,11 +93,14 @@ def find_result_files(path) -> tuple[list[Path], list[str]]:
         return [p], []
     if not p.is_dir():
         raise PosebenchError("no such file or folder", file=p)
+    from posebench.fileio import check_inside
+
     list_folder(p)  # an unreadable folder is an error, not an empty submission
     files, skipped = [], []
     for rel in sorted(_walk_files(p)):
         name = rel.rpartition("/")[2]
         if name.startswith("results_") and name.lower().endswith(".pkl"):
+            check_inside(p / rel, p)  # a link out of the submission is refused
             files.append(p / rel)
         elif rel != "meta.json":
             skipped.append(rel)
@@ -105,19 +108,21 @@ def find_result_files(path) -> tuple[list[Path], list[str]]:
 
 
 def _walk_files(root: Path, prefix: str = ""):
-    """Relative posix paths of the files under ``root``, as ``Path.rglob("*")`` + ``is_file()``
-    finds them (symlinked files count, symlinked folders are not entered, unreadable subfolders
-    are skipped), with one ``scandir`` per folder instead of a ``stat`` per path (20x faster on
-    2754 REAL275 pickles)."""
+    """Relative posix paths of every non-folder entry under ``root`` (files, symbolic links,
+    also dangling or to folders, which are not entered, FIFOs and other special files, which
+    the reader then refuses by name rather than skipping them silently), with one ``scandir``
+    per folder instead of a ``stat`` per path (20x faster on 2754 REAL275 pickles). An
+    unreadable subfolder is an error, not an empty part of the submission."""
     try:
         with os.scandir(root) as it:
             entries = list(it)
-    except OSError:
-        return
+    except OSError as err:
+        raise PosebenchError(f"cannot list the folder ({err.strerror or err}); a submission "
+                             "folder that cannot be read is an error", file=root) from None
     for e in entries:
         if e.is_dir(follow_symlinks=False):
             yield from _walk_files(Path(e.path), f"{prefix}{e.name}/")
-        elif e.is_file():
+        else:
             yield prefix + e.name
 
 
@@ -387,8 +392,8 @@ def _finish(entries: list, cats: tuple, counts: dict, found) -> tuple:
         probs = [(i, rt_fld, m) for i, _, m in pose_probs]
         probs += box_problems(R, t, size, score=score if side == "pred" else None, names=nm)
         if side == "gt":
-            probs += [(int(i), "gt_handle_visibility", "must be 0 or 1")
-                      for i in np.flatnonzero(~np.isfinite(hv))]
+            probs += [(int(i), "gt_handle_visibility", f"must be 0 or 1, got {hv[i]:.6g}")
+                      for i in np.flatnonzero(~((hv == 0) | (hv == 1)))]
         for i, fld, msg in probs:
             if not ignored[i]:
                 add(i, fld, msg)
