@@ -3,15 +3,24 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# the demo needs only the scorer and the baselines: no torch, onnx or pytest
+DEMO_STAMP := $(VENV)/.installed-demo
 
-.PHONY: install test test-fast demo bench annotate-eval site clean
+.PHONY: install install-demo test test-fast demo bench annotate-eval site clean
 
 install: $(STAMP)
 
-# torch is installed first and pinned: 2.13.0 is a CPU wheel that lies on this machine's disk;
-# any other request would pull a multi-GB CUDA build.
-$(STAMP): pyproject.toml
+install-demo: $(DEMO_STAMP)
+
+$(DEMO_STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet -e .
+	touch $(DEMO_STAMP)
+
+# Everything (tests, RePoNet). torch is installed first and pinned: 2.13.0 is a CPU wheel that
+# lies on this machine's disk; any other request would pull a multi-GB CUDA build (on another
+# machine: pip install torch --index-url https://download.pytorch.org/whl/cpu, see README.md).
+$(STAMP): $(DEMO_STAMP)
 	$(PY) -m pip install --quiet "torch==2.13.0"
 	$(PY) -m pip install --quiet -e ".[test,reponet]"
 	touch $(STAMP)
@@ -22,7 +31,7 @@ test: install
 test-fast: install
 	$(PY) -m pytest -n 2 -q -m "not slow"
 
-demo: install
+demo: install-demo
 	$(VENV)/bin/posebench demo
 
 # benchmarks run as modules from the repository root (they import tests' slow references)

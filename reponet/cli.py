@@ -225,22 +225,49 @@ EXTRA_PACKAGES = ("torch", "onnx", "onnxruntime")
 INSTALL_HINT = 'pip install "posebench[reponet]"'
 
 
+def _required(args) -> tuple[str, ...]:
+    """The extra packages a command always needs (checked before anything else)."""
+    if args.command == "train":
+        return ("torch",)
+    if args.command == "export":
+        return ("torch", "onnx", "onnxruntime")
+    if args.command == "predict":
+        return ("torch",) if str(args.engine).strip().lower() == "torch" else ("onnxruntime",)
+    return ()
+
+
+def _installed(name: str) -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def _missing(args, name: str):
+    from posebench.errors import PosebenchError
+
+    return PosebenchError(f"`reponet {args.command}` needs the Python package '{name}', which is "
+                          f"not installed; install the reponet extra: {INSTALL_HINT}")
+
+
 def _needs_extra(func):
-    """``func`` with a missing :data:`EXTRA_PACKAGES` module turned into one
-    ``reponet: error: ...`` line naming it and the install command (exit 2)."""
+    """``func`` with a missing :data:`EXTRA_PACKAGES` module (checked up front for what the
+    command always needs, caught on import for the rest) turned into one ``reponet: error:
+    ...`` line naming it and the install command (exit 2)."""
 
     def run(args):
+        for name in _required(args):
+            if not _installed(name):
+                raise _missing(args, name)
         try:
             return func(args)
         except ModuleNotFoundError as exc:
             top = (exc.name or "").split(".")[0]
             if top not in EXTRA_PACKAGES:
                 raise
-            from posebench.errors import PosebenchError
-
-            raise PosebenchError(f"`reponet {args.command}` needs the Python package '{top}', "
-                                 f"which is not installed; install the reponet extra: "
-                                 f"{INSTALL_HINT}") from None
+            raise _missing(args, top) from None
 
     return run
 

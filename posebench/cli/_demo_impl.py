@@ -56,8 +56,8 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         videos, frames: size of the generated split (per category / per video).
         methods: ``(display name, baseline, options)`` triples.
         reponet: optional RePoNet checkpoint (a run folder, a ``.pt``/``.onnx`` file or a folder
-            of them, as ``reponet predict --checkpoint``); adds a ``RePoNet`` row. Categories
-            without a model get no predictions (their GT counts as missed).
+            of them, as ``reponet predict --checkpoint``); adds a ``RePoNet`` row, scored on the
+            categories that have a model only (its mean is over those; the log says so).
         protocols: protocol names.
         progress: progress bars on stderr.
         log: where the narration goes.
@@ -85,15 +85,16 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
 
     t0 = time.perf_counter()
     log(f"[2/4] running {len(methods)} methods ...")
-    names = _run_methods(out, data_root, methods, reponet, seed, progress, log)
+    subsets: dict = {}
+    names = _run_methods(out, data_root, methods, reponet, seed, progress, log, subsets)
     res.seconds["methods"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     log(f"[3/4] scoring under {', '.join(protocols)} ...")
     make_folder(out / "scores")
     for proto in protocols:
-        res.scores[proto] = [_score(out, data_root, display, proto, shape=proto == protocols[0])
-                             for display in names]
+        res.scores[proto] = [_score(out, data_root, display, proto, shape=proto == protocols[0],
+                                    categories=subsets.get(display)) for display in names]
     res.seconds["score"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -124,9 +125,11 @@ def _clear_demo_folder(out: Path) -> None:
 
 
 def _run_methods(out: Path, data_root: Path, methods, reponet, seed: int, progress: bool,
-                 log) -> list[str]:
+                 log, subsets: dict | None = None) -> list[str]:
     """Predictions of every method (and RePoNet if a checkpoint is given) under
-    ``out/preds/<display name>``; returns the display names in table order."""
+    ``out/preds/<display name>``; returns the display names in table order. ``subsets`` gets
+    ``{display name: categories}`` for a method run on some categories only (RePoNet: those
+    with a model)."""
     from posebench.runner import run_method
 
     for display, name, options in methods:
@@ -143,17 +146,25 @@ def _run_methods(out: Path, data_root: Path, methods, reponet, seed: int, progre
         _rename_method(out / "preds" / "RePoNet" / "meta.json", "RePoNet")
         names.append("RePoNet")
         log(f"      RePoNet: {_summary(rep)}")
+        cats = tuple(rep.details.get("categories") or ())
+        if subsets is not None and cats:
+            subsets["RePoNet"] = cats
+            log(f"      RePoNet is scored on the {len(cats)} categories with a model only "
+                f"({', '.join(cats)}): its mean is over these, not over every category")
     return names
 
 
-def _score(out: Path, data_root: Path, display: str, proto: str, shape: bool = False) -> Path:
+def _score(out: Path, data_root: Path, display: str, proto: str, shape: bool = False,
+           categories=None) -> Path:
     """Score one method's predictions under one protocol (with ``shape``: also its shapes, as
-    ``posebench score --shape``); the score file written."""
+    ``posebench score --shape``; with ``categories``: on those only, as ``posebench score
+    --categories``); the score file written."""
     from posebench.datasets import load_eval_set
     from posebench.errors import write_file
     from posebench.scoring import dumps, evaluate, to_json
 
-    evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root)
+    evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root,
+                            categories=categories)
     report = to_json(evaluate(evalset, proto, progress=False),
                      meta=dict(getattr(evalset, "meta", None) or {}, method=display))
     if shape:

@@ -18,7 +18,14 @@ def register(sub):
     p.add_argument("--dataset", required=True, metavar="D",
                    help="dataset name: wild6d, synth, real275, camera25")
     p.add_argument("--data-root", metavar="DIR", default=None,
-                   help="dataset root (e.g. Wild6D's test_set/); not needed for nocs-pkl input")
+                   help="dataset root (e.g. Wild6D's test_set/); not needed for nocs-pkl input; "
+                        + _env_help())
+    p.add_argument("--categories", nargs="+", metavar="CAT", default=None,
+                   help="score only these categories (space or comma separated); the mean is "
+                        "over them, the others' GT and predictions are left out")
+    p.add_argument("--force-dataset", action="store_true",
+                   help="score even if meta.json names another, incompatible dataset "
+                        "(synth and wild6d are compatible without it)")
     p.add_argument("--protocol", metavar="P", default="exact",
                    help="exact (default), nocs, nocs-fixed; see docs/protocols.md")
     p.add_argument("--format", dest="fmt", choices=("auto", "csv", "nocs-pkl"), default="auto",
@@ -47,6 +54,12 @@ def register(sub):
     return p
 
 
+def _env_help() -> str:
+    from posebench.datasets.roots import ENV_HELP
+
+    return ENV_HELP
+
+
 def _meta(evalset, args) -> dict:
     meta = getattr(evalset, "meta", None)
     if isinstance(meta, dict):
@@ -57,7 +70,7 @@ def _meta(evalset, args) -> dict:
     if path.is_file():
         from posebench.formats.predictions import read_meta
 
-        return dict(read_meta(path, dataset=args.dataset))
+        return dict(read_meta(path))
     return {}
 
 
@@ -78,12 +91,24 @@ def run(args: argparse.Namespace) -> int:
     from posebench.datasets import load_eval_set
     from posebench.scoring import dumps, evaluate, format_table, to_json
 
-    evalset = load_eval_set(args.dataset, args.preds, data_root=args.data_root, fmt=args.fmt)
+    from posebench.datasets.roots import resolve_data_root
+
+    data_root, root_note = resolve_data_root(args.dataset, args.data_root)
+    if args.fmt == "nocs-pkl" and args.data_root is None:
+        data_root, root_note = None, None
+    evalset = load_eval_set(args.dataset, args.preds, data_root=data_root, fmt=args.fmt,
+                            categories=args.categories, force_dataset=args.force_dataset)
+    if root_note:
+        evalset.info.setdefault("notes", []).insert(0, root_note)
     from posebench.parallel import set_jobs
 
     set_jobs(args.jobs)
     scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
     report = to_json(scores, meta=_meta(evalset, args))
+    from posebench.sanity import check_evalset
+
+    warnings = check_evalset(evalset)
+    report["warnings"] = [w.to_json() for w in warnings]
     if getattr(args, "ci", False):
         from posebench import statistics
 
@@ -98,6 +123,8 @@ def run(args: argparse.Namespace) -> int:
 
         report["shape"] = score_shapes(evalset, proto, gt_samples=args.shape_samples)
     text = dumps(report)
+    for w in warnings:   # also with --quiet: a convention mistake must not pass unseen
+        print(f"posebench: warning: {w.message}", file=sys.stderr)
     if out is not None:
         write_file(out, text + "\n")
     if not args.quiet:

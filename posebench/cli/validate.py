@@ -6,6 +6,12 @@ evaluation frames, skipped files, ...), then one summary line (``OK: ...`` / ``F
 on stdout. Exit code 2 if there is any problem, 0 otherwise; with problems, stderr gets the
 usual single ``posebench: error: ...`` line (their number and the first one). A fatal error
 (unknown dataset, missing folder, unreadable data root) is that single stderr line alone.
+
+With the ground truth at hand (``--data-root`` or its environment variable), the predictions are
+also matched to the GT (same frame and category, nearest centre) and checked for convention
+mistakes (:mod:`posebench.sanity`: half-extents, normalised sizes, wrong units, transposed or
+flipped rotations, a mirrored camera, categories without predictions), reported as
+``warning:`` lines with the numbers. ``--strict`` makes such a suspected mistake exit 1.
 """
 from __future__ import annotations
 
@@ -21,7 +27,14 @@ def register(sub):
                    help="wild6d, synth, real275 or camera25")
     p.add_argument("--data-root", metavar="DIR", default=None,
                    help="dataset folder with the ground truth (for CSV predictions; without it "
-                        "the predictions are checked on their own)")
+                        "the predictions are checked on their own); " + _env_help())
+    p.add_argument("--categories", nargs="+", metavar="CAT", default=None,
+                   help="check only these categories (as `posebench score --categories`)")
+    p.add_argument("--force-dataset", action="store_true",
+                   help="accept a meta.json naming another, incompatible dataset")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when a convention mistake is suspected (the sanity warnings; "
+                        "notes about ignored files or rows do not count) and there is no error")
     p.add_argument("--format", dest="fmt", default="auto", metavar="FMT",
                    help="auto (default), csv or nocs-pkl")
     p.add_argument("--max-problems", type=int, default=0, metavar="N",
@@ -31,17 +44,32 @@ def register(sub):
     return p
 
 
+def _env_help() -> str:
+    from posebench.datasets.roots import ENV_HELP
+
+    return ENV_HELP
+
+
 def run(args) -> int:
     import sys
 
     from posebench.datasets import check_submission
+    from posebench.datasets.roots import resolve_data_root
     from posebench.errors import PosebenchError
+    from posebench.sanity import check_evalset
 
     if args.max_problems < 0:
         raise PosebenchError(f"must be >= 0 (0 = all), got {args.max_problems}",
                              field="max-problems")
-    problems, es = check_submission(args.dataset, args.preds, data_root=args.data_root,
-                                    fmt=args.fmt)
+    data_root, root_note = resolve_data_root(args.dataset, args.data_root)
+    if args.fmt == "nocs-pkl" and args.data_root is None:
+        data_root, root_note = None, None
+    problems, es = check_submission(args.dataset, args.preds, data_root=data_root,
+                                    fmt=args.fmt, categories=args.categories,
+                                    force_dataset=args.force_dataset)
+    notes = ([root_note] if root_note else []) + list(es.info.get("notes", []))
+    sanity = check_evalset(es)
+    warnings = [" ".join(str(n).split()) for n in notes] + [w.message for w in sanity]
     c = es.counts
     if not args.quiet:
         shown = problems if args.max_problems <= 0 else problems[: args.max_problems]
@@ -49,8 +77,8 @@ def run(args) -> int:
             print(f"error: {err}")
         if len(shown) < len(problems):
             print(f"error: ... and {len(problems) - len(shown)} more problems")
-        for note in es.info.get("notes", []):
-            print(f"warning: {' '.join(str(note).split())}")
+        for w in warnings:
+            print(f"warning: {w}")
     files = {str(getattr(e, "file", None)) for e in problems if getattr(e, "file", None)}
     parts = [f"{len(es.info.get('files', []))} file(s) read ({es.info.get('format')})"]
     if "pred_rows_read" in c:
@@ -71,5 +99,11 @@ def run(args) -> int:
         print(f"posebench: error: validation failed with {len(problems)} problem(s); first: "
               f"{problems[0]}", file=sys.stderr)
         return 2
+    if sanity:
+        parts.append(f"{len(sanity)} suspected convention mistake(s) (warnings above)")
+    if args.strict and sanity:
+        print(f"FAILED (--strict): no problems but {len(sanity)} suspected convention "
+              "mistake(s); " + "; ".join(parts))
+        return 1
     print("OK: no problems; " + "; ".join(parts))
     return 0

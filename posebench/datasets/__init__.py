@@ -136,7 +136,8 @@ def resolve_format(dataset: str, preds, fmt: str = "auto", data_root=None) -> st
 
 
 def load_eval_set(dataset: str, preds, *, data_root=None, fmt: str = "auto",
-                  problems: list | None = None) -> EvalSet:
+                  problems: list | None = None, categories=None,
+                  force_dataset: bool = False) -> EvalSet:
     """Load ground truth and predictions of one submission.
 
     Args:
@@ -149,6 +150,12 @@ def load_eval_set(dataset: str, preds, *, data_root=None, fmt: str = "auto",
             :class:`PosebenchError`; a list collects every problem instead (the offending rows are
             dropped and counted) — used by ``posebench validate``. Fatal problems (unknown
             dataset, missing folders, missing ``data_root``) always raise.
+        categories: score only these categories (a subset of the dataset's; the mean is taken
+            over them; GT and predictions of the others are left out and counted as
+            ``gt_excluded_category`` / ``pred_excluded_category``). ``None``: all of them.
+        force_dataset: accept a ``meta.json`` naming another dataset (noted). Without it only a
+            compatible dataset (:data:`posebench.datasets.roots.COMPATIBLE`: ``synth`` and
+            ``wild6d`` share the layout) is accepted, with a note.
 
     Returns:
         :class:`posebench.records.EvalSet`: ``frames`` in legacy order (sorted legacy results-file
@@ -177,10 +184,11 @@ def load_eval_set(dataset: str, preds, *, data_root=None, fmt: str = "auto",
         >>> tmp.cleanup()
     """
     return _load(dataset, preds, data_root=data_root, fmt=fmt, problems=problems,
-                 require_gt=True)
+                 require_gt=True, categories=categories, force_dataset=force_dataset)
 
 
-def check_submission(dataset: str, preds, *, data_root=None, fmt: str = "auto"):
+def check_submission(dataset: str, preds, *, data_root=None, fmt: str = "auto",
+                     categories=None, force_dataset: bool = False):
     """Validate a submission without scoring: ``(problems, evalset)``.
 
     Every problem found is returned (a list of :class:`PosebenchError`, in file / row order).
@@ -188,11 +196,15 @@ def check_submission(dataset: str, preds, *, data_root=None, fmt: str = "auto"):
     categories, image-id scheme) and ``evalset`` has no GT; ``evalset.info["notes"]`` says so.
     """
     problems: list = []
-    es = _load(dataset, preds, data_root=data_root, fmt=fmt, problems=problems, require_gt=False)
+    es = _load(dataset, preds, data_root=data_root, fmt=fmt, problems=problems, require_gt=False,
+               categories=categories, force_dataset=force_dataset)
     return problems, es
 
 
 def _load_gt(info: DatasetInfo, data_root, problems):
+    from posebench.datasets.roots import check_root
+
+    check_root(info.name, data_root)
     if info.name == "wild6d":
         from posebench.datasets.wild6d import load_wild6d
         return load_wild6d(data_root, categories=info.categories, problems=problems)
@@ -203,19 +215,23 @@ def _load_gt(info: DatasetInfo, data_root, problems):
     return load_shape_prior(data_root, info.name, problems=problems)
 
 
-def _load(dataset, preds, *, data_root, fmt, problems, require_gt) -> EvalSet:
+def _load(dataset, preds, *, data_root, fmt, problems, require_gt, categories=None,
+          force_dataset=False) -> EvalSet:
     info = get_dataset(dataset)
     name = info.name
+    subset = _category_subset(info, categories)
     f = resolve_format(name, preds, fmt, data_root)
     p = Path(preds)
     notes: list[str] = []
     load_info = {"format": f, "preds": str(p),
                  "data_root": None if data_root is None else str(data_root),
-                 "files": [], "skipped": [], "notes": notes}
+                 "files": [], "skipped": [], "notes": notes, "force_dataset": bool(force_dataset)}
     counts: dict = {}
     read = _load_nocs_pkl if f == "nocs-pkl" else _load_csv
     frames, gt, pred, meta, categories = read(info, p, data_root, problems, require_gt,
                                               counts, notes, load_info)
+    if subset is not None:
+        categories, gt, pred = _restrict(subset, categories, gt, pred, counts, notes)
 
     if isinstance(meta.get("split"), str) and meta["split"].strip().lower() != info.split:
         notes.append(f"meta.json says split '{meta['split']}'; posebench evaluates the "
@@ -239,7 +255,8 @@ def _load_nocs_pkl(info: DatasetInfo, p: Path, data_root, problems, require_gt, 
     name = info.name
     meta = {}
     if p.is_dir() and (p / "meta.json").is_file():
-        meta = read_meta(p / "meta.json", dataset=name, problems=problems)
+        meta = read_meta(p / "meta.json", problems=problems)
+        _check_meta_dataset(meta, name, p / "meta.json", problems, notes, load_info)
     if data_root is not None:
         notes.append("--data-root is not used with --format nocs-pkl: the results pickles "
                      "carry their own ground truth")
@@ -277,7 +294,10 @@ def _load_csv(info: DatasetInfo, p: Path, data_root, problems, require_gt, count
         counts.update(gtset.counts)
         notes.extend(gtset.notes)
         load_info.update({k: v for k, v in gtset.info.items()})
-    pf = read_predictions(p, dataset=name, categories=info.categories,
+    if p.is_dir() and (p / "meta.json").is_file():   # checked first: the first problem shown
+        _check_meta_dataset(_peek_json(p / "meta.json"), name, p / "meta.json", problems, notes,
+                            load_info)
+    pf = read_predictions(p, categories=info.categories,
                           image_id=partial(canonical_image_id, name), problems=problems)
     counts.update(pf.counts)
     notes.extend(pf.notes)
@@ -320,6 +340,78 @@ def _evaluated_predictions(boxes, gtset, categories: tuple, name: str, counts: d
                      f"evaluated on this dataset ({', '.join(categories)}), ignored")
     pred = boxes.take(np.flatnonzero(in_eval & cat_ok))
     return pred.take(group_order(pred.image_id, frames))
+
+
+def _check_meta_dataset(meta: dict, name: str, src, problems, notes: list, load_info: dict):
+    """``meta.json``'s ``dataset`` against ``--dataset``: equal or compatible (noted) passes;
+    another dataset is refused unless ``--force-dataset`` (noted)."""
+    from posebench.datasets.roots import compatible
+    from posebench.errors import Collector
+
+    said = meta.get("dataset")
+    if not isinstance(said, str) or said.strip().lower() == name:
+        return
+    if compatible(said, name):
+        notes.append(f"meta.json says dataset '{said}'; scored as {name}, which has the same "
+                     "layout and image ids")
+        return
+    if load_info.get("force_dataset"):
+        notes.append(f"meta.json says dataset '{said}'; scored as {name} because of "
+                     "--force-dataset")
+        return
+    Collector(problems).add(PosebenchError(
+        f"meta.json says the predictions are for dataset '{said}' but --dataset is '{name}'; "
+        "refusing to score them against the wrong ground truth (pass --force-dataset to score "
+        "them anyway)", file=str(src), field="dataset"))
+
+
+def _peek_json(path) -> dict:
+    """The JSON object in ``path``, or ``{}`` when unreadable (the reader reports that)."""
+    import json
+
+    try:
+        v = json.loads(Path(path).read_text(encoding="utf-8-sig"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return {}
+    return v if isinstance(v, dict) else {}
+
+
+def _category_subset(info: DatasetInfo, categories):
+    """``None`` or the requested categories, canonical, checked against the dataset's."""
+    if categories is None:
+        return None
+    from posebench.datasets.ids import canonical_category
+
+    wanted = []
+    for c in categories:
+        for part in str(c).split(","):
+            if part.strip():
+                wanted.append(canonical_category(part))
+    unknown = [c for c in wanted if c not in info.categories]
+    if unknown:
+        raise PosebenchError(f"unknown categories for {info.name}: {', '.join(unknown)} (known: "
+                             f"{', '.join(info.categories)})", field="categories")
+    if not wanted:
+        raise PosebenchError("no category given", field="categories")
+    return tuple(dict.fromkeys(wanted))
+
+
+def _restrict(subset: tuple, categories: tuple, gt, pred, counts: dict, notes: list):
+    """Keep the GT and predictions of ``subset`` only (in the dataset's category order)."""
+    missing = [c for c in subset if c not in categories]
+    if missing:
+        raise PosebenchError(f"--categories {', '.join(missing)}: not evaluated in this data "
+                             f"(evaluated: {', '.join(categories)})", field="categories")
+    keep = tuple(c for c in categories if c in subset)
+    arr = np.array(keep, dtype=object)
+    g = np.isin(gt.category, arr)
+    q = np.isin(pred.category, arr)
+    counts["gt_excluded_category"] = int((~g).sum())
+    counts["pred_excluded_category"] = int((~q).sum())
+    notes.append(f"scored on a subset of the categories: {', '.join(keep)} (the mean is over "
+                 f"these); left out: {int((~g).sum())} GT objects, {int((~q).sum())} predictions "
+                 "of other categories")
+    return keep, gt.take(np.flatnonzero(g)), pred.take(np.flatnonzero(q))
 
 
 def _empty_gt():

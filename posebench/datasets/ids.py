@@ -5,7 +5,11 @@ Schemes (canonical forms; see ``docs/format.md``):
 - ``wild6d``, ``synth``: ``<category>/<object>/<sequence>/<frame>``, the folder path of the video
   plus the frame number without leading zeros, e.g. ``bottle/0001/1/12``. ``<object>`` and
   ``<sequence>`` are kept exactly as the folder names; a zero-padded frame (``.../0012``) is
-  accepted and canonicalised to ``12``.
+  accepted and canonicalised to ``12``. A Wild6D test-list path is accepted too and
+  normalised to that form: ``test_set/bottle/0001/1/images/12.jpg``,
+  ``bottle/0001/1/images/12.jpg``, ``data/UCSD_POSE_RGBD/test_set/bottle/0001/1/rgbd/12.jpg``
+  (any prefix, ``images`` or ``rgbd``, ``.jpg`` / ``.jpeg`` / ``.png``) all give
+  ``bottle/0001/1/12``.
 - ``real275``: ``scene_<n>/<frame:04d>``, e.g. ``scene_1/0000`` (the NOCS ``Real/test`` folder
   and image index); a leading ``test/`` or ``Real/test/`` (as in Shape-Prior's
   ``test_list.txt``) is accepted and stripped, an unpadded frame is padded.
@@ -27,6 +31,9 @@ CATEGORY_ALIASES = {"cup": "mug"}
 _REAL = re.compile(r"^(?:real/)?(?:test/)?scene_(\d+)/(\d+)$", re.IGNORECASE)
 _CAMERA = re.compile(r"^(?:camera/)?(?:val/)?(\d+)/(\d+)$", re.IGNORECASE)
 _WILD = re.compile(r"^([^/\s]+)/([^/\s]+)/([^/\s]+)/(\d+)$")
+# a test-list path: [prefix/]<cat>/<obj>/<seq>/(images|rgbd)/<frame>.jpg
+_WILD_PATH = re.compile(r"^(?:.*/)?([^/\s]+)/([^/\s]+)/([^/\s]+)/(?:images|rgbd)/(\d+)"
+                        r"\.(?:jpg|jpeg|png)$", re.IGNORECASE)
 
 SCHEMES = {
     "wild6d": "<category>/<object>/<sequence>/<frame>, e.g. bottle/0001/1/12",
@@ -46,7 +53,7 @@ def canonical_image_id(dataset: str, image_id: str) -> str:
     """The canonical form of ``image_id`` for ``dataset``; ``ValueError`` if it is malformed."""
     s = str(image_id).strip().replace("\\", "/")
     if dataset in ("wild6d", "synth"):
-        m = _WILD.match(s)
+        m = _WILD.match(s) or _WILD_PATH.match(s)
         if not m:
             raise ValueError(f"image_id {image_id!r} does not follow the {dataset} scheme "
                              f"{SCHEMES[dataset]}")

@@ -1,0 +1,333 @@
+"""Convention mistakes in a submission, found by comparing predictions with the ground truth.
+
+A submission in the wrong convention is valid input (every number is finite, every rotation is a
+rotation) and scores near zero without any error. With the GT at hand, the usual mistakes leave
+a clear signature on the predictions matched to their GT (same frame, same category, nearest
+centre):
+
+=====================  =================================================================
+check                  signature (medians over matched pairs)
+=====================  =================================================================
+``size-half``          predicted / GT extents near 0.5: half-extents instead of full ones
+``size-normalised``    predicted extents near GT / GT diagonal: NOCS-normalised sizes
+``size-unit``          predicted / GT extents near 10, 100, 1000 (or 0.1, 0.01, 0.001)
+``translation-unit``   ``|t_pred| / |t_gt|`` near 10, 100, 1000 (or their inverses)
+``rotation-transposed`` ``R^T`` fits the GT far better than ``R`` (camera-to-object given)
+``rotation-flipped``   ``R`` with two object axes flipped (180 degrees about x, y or z) fits far
+                       better: another object-frame convention
+``camera-flipped``     ``diag(1, -1, -1) @ (R, t)`` fits far better: an OpenGL camera (y up,
+                       z backwards) instead of OpenCV's
+``category-missing``   a category with GT objects and no prediction at all
+=====================  =================================================================
+
+Everything here is pure numpy over arrays (no I/O); :func:`check_evalset` applies it to an
+:class:`posebench.records.EvalSet`. Conventions: ``docs/conventions.md``; rotations ``(N, 3, 3)``
+object to camera, translations ``(N, 3)`` metres, sizes ``(N, 3)`` full extents in metres.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: A median ratio within this factor of a suspicious value (0.5, 100, ...) triggers a warning.
+RATIO_TOL = 1.25
+#: Unit factors checked for sizes and translations (cm, mm and a factor of ten).
+UNIT_FACTORS = (10.0, 100.0, 1000.0, 0.1, 0.01, 0.001)
+#: A rotation alternative is reported when its median error (degrees) is below this fraction of
+#: the median error of the rotations as given, and the latter is at least MIN_ROT_ERR_DEG.
+ROT_BETTER = 0.5
+MIN_ROT_ERR_DEG = 15.0
+#: Fewest matched pairs for a median-based check.
+MIN_PAIRS = 5
+
+_FLIPS = {"x": np.diag([1.0, -1.0, -1.0]), "y": np.diag([-1.0, 1.0, -1.0]),
+          "z": np.diag([-1.0, -1.0, 1.0])}
+_GL = np.diag([1.0, -1.0, -1.0])
+_UNIT_WORDS = {10.0: "a factor of 10", 100.0: "centimetres?", 1000.0: "millimetres?",
+               0.1: "a factor of 1/10", 0.01: "metres divided by 100?",
+               0.001: "metres divided by 1000?"}
+
+
+@dataclass(frozen=True)
+class SanityWarning:
+    """One suspected convention mistake.
+
+    Attributes:
+        code: the check (``size-half``, ``rotation-transposed``, ...; see the module docstring).
+        message: one line, with the numbers.
+        category: the category it concerns, or ``None`` for all of them.
+        numbers: the figures behind it (medians, counts).
+    """
+
+    code: str
+    message: str
+    category: str | None = None
+    numbers: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return {"code": self.code, "category": self.category, "message": self.message,
+                "numbers": dict(self.numbers)}
+
+
+def match_nearest(gt_keys, gt_t, pred_keys, pred_t) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one matching of predictions to GT with the same key (frame and category), by
+    increasing centre distance (greedy).
+
+    Args:
+        gt_keys: ``(G,)`` hashable keys (e.g. ``(image_id, category)``). gt_t: ``(G, 3)``.
+        pred_keys: ``(P,)`` keys. pred_t: ``(P, 3)``.
+
+    Returns:
+        ``(gi, pi)``: indices of matched GT and predictions, equal lengths.
+    """
+    gt_t = np.asarray(gt_t, dtype=np.float64).reshape(-1, 3)
+    pred_t = np.asarray(pred_t, dtype=np.float64).reshape(-1, 3)
+    groups: dict = {}
+    for i, k in enumerate(gt_keys):
+        groups.setdefault(k, ([], []))[0].append(i)
+    for j, k in enumerate(pred_keys):
+        if k in groups:
+            groups[k][1].append(j)
+    gi: list[int] = []
+    pi: list[int] = []
+    for g, p in groups.values():
+        if not p:
+            continue
+        if len(g) == 1 and len(p) == 1:
+            gi.append(g[0])
+            pi.append(p[0])
+            continue
+        d = np.linalg.norm(gt_t[g][:, None, :] - pred_t[p][None, :, :], axis=2)
+        order = np.argsort(d, axis=None, kind="stable")
+        used_g, used_p = set(), set()
+        for flat in order:
+            a, b = divmod(int(flat), len(p))
+            if a in used_g or b in used_p:
+                continue
+            used_g.add(a)
+            used_p.add(b)
+            gi.append(g[a])
+            pi.append(p[b])
+            if len(used_g) == len(g) or len(used_p) == len(p):
+                break
+    return np.asarray(gi, dtype=np.int64), np.asarray(pi, dtype=np.int64)
+
+
+def rotation_errors_deg(R_pred, R_gt, symmetric=None) -> np.ndarray:
+    """``(N,)`` angles in degrees between ``R_pred (N, 3, 3)`` and ``R_gt (N, 3, 3)``; where
+    ``symmetric (N,)`` is true, the angle between the y axes (symmetry about y)."""
+    R_pred = np.asarray(R_pred, dtype=np.float64).reshape(-1, 3, 3)
+    R_gt = np.asarray(R_gt, dtype=np.float64).reshape(-1, 3, 3)
+    tr = np.einsum("nij,nij->n", R_pred, R_gt)
+    full = np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
+    if symmetric is None:
+        return full
+    ydot = np.einsum("ni,ni->n", R_pred[:, :, 1], R_gt[:, :, 1])
+    yang = np.degrees(np.arccos(np.clip(ydot, -1.0, 1.0)))
+    return np.where(np.asarray(symmetric, dtype=bool), yang, full)
+
+
+def _near(value: float, target: float, tol: float = RATIO_TOL) -> bool:
+    return bool(np.isfinite(value) and value > 0 and abs(np.log(value / target)) <= np.log(tol))
+
+
+def _gmean_ratio(a, b) -> np.ndarray:
+    """Per-row geometric mean of ``a / b`` over the last axis (``(N, 3)`` -> ``(N,)``)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.exp(np.mean(np.log(np.abs(a) / np.abs(b)), axis=-1))
+
+
+def size_checks(pred_size, gt_size, *, category=None) -> list[SanityWarning]:
+    """Half-extents, diagonal-normalised sizes and unit factors, from matched ``(N, 3)``
+    extents."""
+    ps = np.asarray(pred_size, dtype=np.float64).reshape(-1, 3)
+    gs = np.asarray(gt_size, dtype=np.float64).reshape(-1, 3)
+    if len(ps) < MIN_PAIRS:
+        return []
+    r = float(np.median(_gmean_ratio(ps, gs)))
+    diag = np.linalg.norm(gs, axis=1)
+    r_norm = float(np.median(_gmean_ratio(ps, gs / diag[:, None])))
+    med_diag = float(np.median(diag))
+    where = f" ({category})" if category else ""
+    n = len(ps)
+    nums = {"pairs": n, "median_size_ratio": round(r, 4), "median_gt_diagonal_m": round(med_diag, 4)}
+    if _near(r, 1.0):
+        return []
+    # The explanation closest to the observed ratio wins.
+    cands = [("size-normalised", abs(np.log(r_norm)) if r_norm > 0 else np.inf)]
+    cands.append(("size-half", abs(np.log(r / 0.5)) if r > 0 else np.inf))
+    for f in UNIT_FACTORS:
+        cands.append((f"size-unit:{f:g}", abs(np.log(r / f)) if r > 0 else np.inf))
+    code, dist = min(cands, key=lambda c: c[1])
+    if dist > np.log(RATIO_TOL):
+        return []
+    if code == "size-normalised" and not _near(med_diag, 1.0):
+        return [SanityWarning(
+            "size-normalised",
+            f"predicted sizes{where} look normalised by the object diagonal: median predicted/GT "
+            f"extent ratio {r:.3g}, i.e. {r_norm:.3g} x 1/(GT diagonal) (GT diagonals: median "
+            f"{med_diag:.3g} m), over {n} matched pairs; the CSV wants full metric extents in "
+            "metres", category, {**nums, "median_ratio_times_diagonal": round(r_norm, 4)})]
+    if code == "size-half":
+        return [SanityWarning(
+            "size-half",
+            f"predicted sizes{where} look like half-extents: median predicted/GT extent ratio "
+            f"{r:.3g} over {n} matched pairs; the CSV wants full extents (2 x half)", category,
+            nums)]
+    if code.startswith("size-unit"):
+        f = float(code.split(":")[1])
+        unit = _UNIT_WORDS[f]
+        return [SanityWarning(
+            "size-unit",
+            f"predicted sizes{where} are {r:.3g} x the GT extents (median over {n} matched "
+            f"pairs): wrong unit ({unit}); the CSV wants metres", category,
+            {**nums, "factor": f})]
+    return []
+
+
+def translation_checks(pred_t, gt_t, *, category=None) -> list[SanityWarning]:
+    """``|t_pred| / |t_gt|`` near a unit factor, from matched ``(N, 3)`` translations."""
+    pt = np.asarray(pred_t, dtype=np.float64).reshape(-1, 3)
+    gt = np.asarray(gt_t, dtype=np.float64).reshape(-1, 3)
+    if len(pt) < MIN_PAIRS:
+        return []
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.linalg.norm(pt, axis=1) / np.linalg.norm(gt, axis=1)
+    r = float(np.median(ratio[np.isfinite(ratio)])) if np.isfinite(ratio).any() else np.nan
+    where = f" ({category})" if category else ""
+    for f in UNIT_FACTORS:
+        if _near(r, f):
+            unit = _UNIT_WORDS[f]
+            return [SanityWarning(
+                "translation-unit",
+                f"predicted translations{where} are {r:.3g} x as far as the GT (median "
+                f"|t_pred|/|t_gt| over {len(pt)} matched pairs): wrong unit ({unit}); the CSV "
+                "wants metres", category, {"pairs": len(pt), "median_distance_ratio":
+                                           round(r, 4), "factor": f})]
+    return []
+
+
+def rotation_checks(pred_R, gt_R, symmetric=None, *, category=None) -> list[SanityWarning]:
+    """Transposed rotations, flipped object axes, from matched ``(N, 3, 3)`` rotations."""
+    pR = np.asarray(pred_R, dtype=np.float64).reshape(-1, 3, 3)
+    gR = np.asarray(gt_R, dtype=np.float64).reshape(-1, 3, 3)
+    n = len(pR)
+    if n < MIN_PAIRS:
+        return []
+    sym = np.zeros(n, bool) if symmetric is None else np.asarray(symmetric, bool).reshape(n)
+    base = float(np.median(rotation_errors_deg(pR, gR, sym)))
+    if base < MIN_ROT_ERR_DEG:
+        return []
+    where = f" ({category})" if category else ""
+    alts = {"rotation-transposed": rotation_errors_deg(np.swapaxes(pR, 1, 2), gR, sym)}
+    for axis, D in _FLIPS.items():
+        if axis == "y" or not sym.all():   # 180 degrees about y is invisible on symmetric objects
+            alts[f"rotation-flipped:{axis}"] = rotation_errors_deg(pR @ D, gR, sym)
+    meds = {k: float(np.median(v)) for k, v in alts.items()}
+    code, med = min(meds.items(), key=lambda kv: kv[1])
+    if med > ROT_BETTER * base:
+        return []
+    nums = {"pairs": n, "median_error_deg": round(base, 2), "median_error_alternative_deg":
+            round(med, 2)}
+    if code == "rotation-transposed":
+        return [SanityWarning(
+            code, f"rotations{where} fit far better transposed: median rotation error {base:.1f} "
+                  f"deg as given, {med:.1f} deg as R^T over {n} matched pairs; R must map object "
+                  "to camera coordinates (x_cam = R @ x_obj + t)", category, nums)]
+    axis = code.split(":")[1]
+    return [SanityWarning(
+        "rotation-flipped",
+        f"rotations{where} fit far better with the object frame turned 180 deg about {axis}: "
+        f"median rotation error {base:.1f} deg as given, {med:.1f} deg turned, over {n} matched "
+        "pairs; posebench's object frame is NOCS's (y up, mug handle along +x)", category,
+        {**nums, "axis": axis})]
+
+
+def camera_checks(pred_R, pred_t, gt_R, gt_t, symmetric=None) -> list[SanityWarning]:
+    """An OpenGL camera (``diag(1, -1, -1)`` applied to the camera frame), from matched pairs."""
+    pR = np.asarray(pred_R, dtype=np.float64).reshape(-1, 3, 3)
+    pt = np.asarray(pred_t, dtype=np.float64).reshape(-1, 3)
+    gR = np.asarray(gt_R, dtype=np.float64).reshape(-1, 3, 3)
+    gt = np.asarray(gt_t, dtype=np.float64).reshape(-1, 3)
+    n = len(pR)
+    if n < MIN_PAIRS:
+        return []
+    d0 = float(np.median(np.linalg.norm(pt - gt, axis=1)))
+    d1 = float(np.median(np.linalg.norm(pt @ _GL - gt, axis=1)))
+    behind = int((pt[:, 2] < 0).sum())
+    if not (d1 < 0.5 * d0 and d0 > 0.05):
+        return []
+    e1 = float(np.median(rotation_errors_deg(_GL @ pR, gR, symmetric)))
+    return [SanityWarning(
+        "camera-flipped",
+        f"poses fit far better in a mirrored camera frame (y and z negated, OpenGL style): "
+        f"median centre error {100 * d0:.1f} cm as given, {100 * d1:.1f} cm flipped "
+        f"(rotation error {e1:.1f} deg flipped); {behind} of {n} matched predictions are behind "
+        "the camera (z < 0); posebench uses the OpenCV camera (x right, y down, z forward)",
+        None, {"pairs": n, "median_centre_error_m": round(d0, 4),
+               "median_centre_error_flipped_m": round(d1, 4), "behind_camera": behind})]
+
+
+def missing_categories(categories, gt_category, pred_category) -> list[SanityWarning]:
+    """Categories (of ``categories``) with GT objects and no prediction at all."""
+    gt_c = np.asarray(gt_category, dtype=object)
+    pr = set(np.asarray(pred_category, dtype=object).tolist())
+    out = []
+    for c in categories:
+        n = int((gt_c == c).sum())
+        if n and c not in pr:
+            out.append(SanityWarning(
+                "category-missing",
+                f"no prediction for category {c} ({n} GT objects): its AP is 0 and pulls the "
+                "mean down; score a subset with --categories if that is intended", c,
+                {"gt_objects": n}))
+    return out
+
+
+def check_boxes(gt, pred, categories, *, symmetric_categories=()) -> list[SanityWarning]:
+    """Every check on ``gt`` and ``pred`` (:class:`posebench.records.BoxTable`), per category,
+    plus the whole-set camera check; categories without GT or predictions are skipped except by
+    :func:`missing_categories`."""
+    out = missing_categories(categories, gt.category, pred.category)
+    if len(gt) == 0 or len(pred) == 0:
+        return out
+    gkeys = list(zip(gt.image_id.tolist(), gt.category.tolist()))
+    pkeys = list(zip(pred.image_id.tolist(), pred.category.tolist()))
+    gi, pi = match_nearest(gkeys, gt.t, pkeys, pred.t)
+    if len(gi) == 0:
+        return out
+    cats = gt.category[gi]
+    sym_all = np.isin(cats, np.array(tuple(symmetric_categories), dtype=object))
+    out.extend(camera_checks(pred.R[pi], pred.t[pi], gt.R[gi], gt.t[gi], sym_all))
+    camera_flipped = any(w.code == "camera-flipped" for w in out)
+
+    def per_pairs(g, p, sym, category):
+        ws = size_checks(pred.size[p], gt.size[g], category=category)
+        ws += translation_checks(pred.t[p], gt.t[g], category=category)
+        if not camera_flipped:
+            ws += rotation_checks(pred.R[p], gt.R[g], sym, category=category)
+        return ws
+
+    # A mistake made everywhere shows on the pooled pairs: one line for all categories; the
+    # categories are then checked for the other mistakes only.
+    pooled = per_pairs(gi, pi, sym_all, None)
+    out.extend(pooled)
+    fired = {w.code for w in pooled}
+    for c in categories:
+        m = cats == c
+        if not m.any():
+            continue
+        out.extend(w for w in per_pairs(gi[m], pi[m], sym_all[m], c) if w.code not in fired)
+    return out
+
+
+def check_evalset(evalset) -> list[SanityWarning]:
+    """:func:`check_boxes` on a loaded :class:`posebench.records.EvalSet` (nothing to check
+    without GT)."""
+    from posebench.categories import Y_SYMMETRIC_CATEGORIES
+
+    if len(evalset.gt) == 0:
+        return []
+    return check_boxes(evalset.gt, evalset.pred, tuple(evalset.categories),
+                       symmetric_categories=Y_SYMMETRIC_CATEGORIES)

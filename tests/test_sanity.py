@@ -1,0 +1,195 @@
+"""posebench.sanity: convention mistakes detected on matched arrays (pure functions), and no
+false alarm on honest, noisy predictions."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from posebench import sanity
+from posebench.records import BoxTable
+
+
+def _rot(n, rng):
+    return Rotation.random(n, random_state=rng).as_matrix()
+
+
+def _gt(n=40, seed=0):
+    rng = np.random.default_rng(seed)
+    R = _rot(n, rng)
+    t = np.c_[rng.uniform(-0.3, 0.3, (n, 2)), rng.uniform(0.5, 1.5, n)]
+    size = rng.uniform(0.05, 0.4, (n, 3))
+    return R, t, size
+
+
+def _noisy(R, t, size, seed=1, deg=4.0, cm=1.0, rel=0.08):
+    """Honest predictions: a few degrees, a centimetre, 8 % size error."""
+    rng = np.random.default_rng(seed)
+    n = len(R)
+    dR = Rotation.from_rotvec(np.radians(deg) * rng.normal(size=(n, 3)) / np.sqrt(3)).as_matrix()
+    return (dR @ R, t + rng.normal(scale=cm / 100, size=(n, 3)),
+            size * np.exp(rng.normal(scale=rel, size=(n, 3))))
+
+
+def codes(ws):
+    return sorted(w.code for w in ws)
+
+
+def test_rotation_errors_match_scipy_and_symmetry_uses_the_y_axis():
+    rng = np.random.default_rng(3)
+    A, B = _rot(50, rng), _rot(50, rng)
+    ref = np.degrees((Rotation.from_matrix(A).inv() * Rotation.from_matrix(B)).magnitude())
+    assert np.allclose(sanity.rotation_errors_deg(A, B), ref, atol=1e-6)
+    # a turn about y is invisible on a y-symmetric object
+    Ry = Rotation.from_euler("y", rng.uniform(0, 2 * np.pi, (50, 1))).as_matrix()
+    e = sanity.rotation_errors_deg(A @ Ry, A, np.ones(50, bool))
+    assert np.allclose(e, 0, atol=1e-5)
+
+
+def test_match_nearest_is_one_to_one_within_frame_and_category():
+    gk = [("a", "mug"), ("a", "mug"), ("a", "bowl"), ("b", "mug")]
+    gt_t = np.array([[0, 0, 1], [0.5, 0, 1], [0, 0, 1], [0, 0, 1.0]])
+    pk = [("a", "mug"), ("a", "mug"), ("a", "mug"), ("c", "mug"), ("a", "bowl")]
+    pred_t = np.array([[0.49, 0, 1], [0.01, 0, 1], [0.3, 0, 1], [0, 0, 1], [5, 5, 5.0]])
+    gi, pi = sanity.match_nearest(gk, gt_t, pk, pred_t)
+    pairs = sorted(zip(gi.tolist(), pi.tolist()))
+    assert pairs == [(0, 1), (1, 0), (2, 4)]   # frame c has no GT, one mug pred left over
+
+
+def test_honest_predictions_raise_nothing():
+    R, t, size = _gt()
+    pR, pt, ps = _noisy(R, t, size)
+    assert sanity.size_checks(ps, size) == []
+    assert sanity.translation_checks(pt, t) == []
+    assert sanity.rotation_checks(pR, R) == []
+    assert sanity.camera_checks(pR, pt, R, t) == []
+
+
+def test_bad_but_honest_predictions_raise_nothing():
+    """A poor method (30 deg, 10 cm, 40 % size noise) is poor, not in the wrong convention."""
+    R, t, size = _gt(200)
+    pR, pt, ps = _noisy(R, t, size, deg=30, cm=10, rel=0.4)
+    ws = (sanity.size_checks(ps, size) + sanity.translation_checks(pt, t)
+          + sanity.rotation_checks(pR, R) + sanity.camera_checks(pR, pt, R, t))
+    assert ws == []
+
+
+@pytest.mark.parametrize("factor,code", [(0.5, "size-half"), (100.0, "size-unit"),
+                                         (1000.0, "size-unit"), (10.0, "size-unit"),
+                                         (0.01, "size-unit")])
+def test_size_factors(factor, code):
+    R, t, size = _gt()
+    _, _, ps = _noisy(R, t, size)
+    ws = sanity.size_checks(ps * factor, size, category="mug")
+    assert codes(ws) == [code]
+    assert code == "size-half" or ws[0].numbers["factor"] == factor
+    assert f"{ws[0].numbers['median_size_ratio']:.3g}" in ws[0].message
+    assert "(mug)" in ws[0].message
+
+
+def test_size_normalised_by_the_diagonal():
+    R, t, size = _gt()
+    _, _, ps = _noisy(R, t, size)
+    ws = sanity.size_checks(ps / np.linalg.norm(size, axis=1, keepdims=True), size)
+    assert codes(ws) == ["size-normalised"]
+    assert ws[0].numbers["median_ratio_times_diagonal"] == pytest.approx(1.0, abs=0.1)
+
+
+def test_no_normalised_alarm_when_gt_diagonals_are_about_one():
+    """Diagonal-normalised and metric sizes cannot be told apart on metre-sized objects."""
+    R, t, _ = _gt()
+    size = np.full((len(R), 3), 1 / np.sqrt(3))
+    assert sanity.size_checks(size / np.linalg.norm(size, axis=1, keepdims=True), size) == []
+
+
+@pytest.mark.parametrize("factor", [100.0, 10.0, 0.001])
+def test_translation_units(factor):
+    R, t, size = _gt()
+    _, pt, _ = _noisy(R, t, size)
+    ws = sanity.translation_checks(pt * factor, t)
+    assert codes(ws) == ["translation-unit"] and ws[0].numbers["factor"] == factor
+
+
+def test_transposed_rotations():
+    R, t, size = _gt()
+    pR, _, _ = _noisy(R, t, size)
+    ws = sanity.rotation_checks(np.swapaxes(pR, 1, 2), R)
+    assert codes(ws) == ["rotation-transposed"]
+    assert ws[0].numbers["median_error_alternative_deg"] < 10 < ws[0].numbers["median_error_deg"]
+
+
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+def test_flipped_object_axes(axis):
+    R, t, size = _gt()
+    pR, _, _ = _noisy(R, t, size)
+    D = {"x": np.diag([1., -1, -1]), "y": np.diag([-1., 1, -1]), "z": np.diag([-1., -1, 1])}[axis]
+    ws = sanity.rotation_checks(pR @ D, R)
+    assert codes(ws) == ["rotation-flipped"] and ws[0].numbers["axis"] == axis
+
+
+def test_flip_about_y_is_not_reported_on_symmetric_objects():
+    R, t, size = _gt()
+    D = np.diag([-1., 1, -1])
+    assert sanity.rotation_checks(R @ D, R, np.ones(len(R), bool)) == []
+
+
+def test_opengl_camera():
+    R, t, size = _gt()
+    pR, pt, _ = _noisy(R, t, size)
+    F = np.diag([1.0, -1.0, -1.0])
+    ws = sanity.camera_checks(F @ pR, pt @ F, R, t)
+    assert codes(ws) == ["camera-flipped"] and ws[0].numbers["behind_camera"] == len(R)
+
+
+def test_too_few_pairs_say_nothing():
+    R, t, size = _gt(sanity.MIN_PAIRS - 1)
+    assert sanity.size_checks(size / 2, size) == []
+    assert sanity.rotation_checks(np.swapaxes(R, 1, 2), R) == []
+
+
+def test_missing_categories():
+    ws = sanity.missing_categories(("bottle", "mug", "can"), ["bottle", "mug", "mug"], ["bottle"])
+    assert codes(ws) == ["category-missing"] and ws[0].category == "mug"
+    assert ws[0].numbers == {"gt_objects": 2} and "no prediction for category mug" in ws[0].message
+
+
+def _tables(R, t, size, pR, pt, ps, cats):
+    ids = [f"{c}/0001/1/{i}" for i, c in enumerate(cats)]
+    gt = BoxTable.from_poses(ids, cats, R, t, size)
+    pred = BoxTable.from_poses(ids, cats, pR, pt, ps, score=np.ones(len(ids)))
+    return gt, pred
+
+
+def test_check_boxes_one_line_for_a_mistake_made_everywhere_and_per_category_otherwise():
+    R, t, size = _gt(40)
+    pR, pt, ps = _noisy(R, t, size)
+    cats = np.array(["mug", "laptop"] * 20, dtype=object)
+    gt, pred = _tables(R, t, size, pR, pt, ps / 2, cats)
+    ws = sanity.check_boxes(gt, pred, ("mug", "laptop"))
+    assert [(w.code, w.category) for w in ws] == [("size-half", None)]
+    # only the laptops transposed
+    lap = cats == "laptop"
+    pR2 = pR.copy()
+    pR2[lap] = np.swapaxes(pR[lap], 1, 2)
+    gt, pred = _tables(R, t, size, pR2, pt, ps, cats)
+    ws = sanity.check_boxes(gt, pred, ("mug", "laptop"))
+    assert [(w.code, w.category) for w in ws] == [("rotation-transposed", "laptop")]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.7, 1.35))
+def test_property_an_honest_scale_error_under_tolerance_is_not_a_mistake(seed, scale):
+    """Sizes off by up to 35 % (any method's error) never trigger a size warning."""
+    R, t, size = _gt(30, seed)
+    _, _, ps = _noisy(R, t, size, seed=seed + 1, rel=0.05)
+    assert sanity.size_checks(ps * scale, size) == []
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000))
+def test_property_transposition_is_always_caught(seed):
+    R, t, size = _gt(20, seed)
+    pR, _, _ = _noisy(R, t, size, seed=seed + 1)
+    assert codes(sanity.rotation_checks(np.swapaxes(pR, 1, 2), R)) == ["rotation-transposed"]
