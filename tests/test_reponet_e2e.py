@@ -44,11 +44,12 @@ def test_train_export_predict_score(tmp_path, capsys):
     pf = read_predictions(preds)
     assert pf.meta["method"] == "reponet-semi" and pf.meta["dataset"] == "synth"
     rec = pf.meta["reponet"]
-    assert rec["engine"] == "onnx" and rec["size_from"] == "prior" and rec["categories"] == ["mug"]
+    assert rec["engine"] == "onnx" and rec["size_from"] == "release" and rec["categories"] == ["mug"]
+    assert rec["score"] == "one" and rec["few_points"] == "identity"
     assert rec["models"]["mug"]["onnx"].endswith("model.onnx") and rec["notes"][0].startswith("no model for laptop")
     b = pf.boxes
     assert len(b) == 4 and set(b.category) == {"mug"}
-    assert ((b.score > 0) & (b.score <= 1)).all() and (b.time > 0).all() and (b.size > 0).all()
+    assert (b.score == 1.0).all() and (b.time > 0).all() and (b.size > 0).all()   # the release's score
     # both protocols score it; every mug frame has a prediction
     for proto in ("exact", "nocs-fixed"):
         rep_path = tmp_path / f"{proto}.json"
