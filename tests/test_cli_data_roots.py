@@ -1,0 +1,147 @@
+"""Data roots and names through the CLI: --data-root from POSEBENCH_<DATASET>, the
+"did you mean" hint for a root one level off, Wild6D test-list paths as image ids, --help."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from posebench.cli import main
+from posebench.datasets import load_eval_set
+from posebench.datasets.ids import canonical_image_id
+from posebench.datasets.roots import ENV_VARS, suggest_root
+from posebench.formats.predictions import write_predictions
+from posebench.records import BoxTable
+
+from test_datasets_wild6d import standard_test_set
+
+
+@pytest.fixture()
+def root(tmp_path):
+    r = tmp_path / "Wild6D" / "test_set"
+    standard_test_set(r)
+    return r
+
+
+@pytest.fixture()
+def preds(root, tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    g = load_eval_set("wild6d", empty, data_root=root).gt
+    p = tmp_path / "preds"
+    write_predictions(p, BoxTable.from_poses(g.image_id, g.category, g.R, g.t, g.size,
+                                             score=np.ones(len(g))), meta={"dataset": "wild6d"})
+    return p
+
+
+def _run(argv, capsys):
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.mark.parametrize("cmd", ["score", "validate"])
+def test_data_root_from_the_environment(cmd, root, preds, monkeypatch, capsys):
+    argv = [cmd, str(preds), "--dataset", "wild6d"] + (["--quiet", "--jobs", "1"]
+                                                       if cmd == "score" else [])
+    monkeypatch.delenv("POSEBENCH_WILD6D", raising=False)
+    rc, out, err = _run(argv, capsys)
+    if cmd == "score":
+        assert rc == 2 and "--data-root is required" in err
+    else:   # validate without GT checks the predictions alone
+        assert rc == 0 and "ground truth not read" in out
+    monkeypatch.setenv("POSEBENCH_WILD6D", str(root))
+    rc, out, err = _run(argv, capsys)
+    assert rc == 0, err
+    if cmd == "score":
+        rep = json.loads(out)
+        assert rep["counts"]["gt"]["total"] == 13 and any("POSEBENCH_WILD6D" in n for n in rep["notes"])
+    else:
+        assert "13 GT objects" in out and "using $POSEBENCH_WILD6D" in out
+    # the flag wins over the variable
+    monkeypatch.setenv("POSEBENCH_WILD6D", str(root.parent / "nowhere"))
+    rc, out, err = _run(argv + ["--data-root", str(root)], capsys)
+    assert rc == 0, err
+
+
+@pytest.mark.parametrize("cmd", ["score", "validate"])
+def test_help_documents_the_variables(cmd, capsys):
+    with pytest.raises(SystemExit):
+        main([cmd, "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for var in ENV_VARS.values():
+        assert f"${var}" in out
+    assert "--force-dataset" in out and "--categories" in out
+
+
+@pytest.mark.parametrize("level", ["parent", "grandparent", "child"])
+def test_wrong_level_gets_a_did_you_mean_hint(level, root, preds, capsys):
+    given = {"parent": root.parent, "grandparent": root.parent.parent,
+             "child": root / "pkl_annotations"}[level]
+    for cmd in (["score", "--quiet"], ["validate"]):
+        rc, out, err = _run([cmd[0], str(preds), "--dataset", "wild6d", "--data-root",
+                             str(given)] + cmd[1:], capsys)
+        assert rc == 2
+        line = err.strip().splitlines()[-1]
+        assert line.startswith("posebench: error: ") and f"did you mean --data-root {root}?" in line
+
+
+def test_no_hint_when_nothing_near_has_the_layout(tmp_path, preds, capsys):
+    (tmp_path / "x" / "y").mkdir(parents=True)
+    assert suggest_root("wild6d", tmp_path / "x") is None
+    rc, out, err = _run(["score", str(preds), "--dataset", "wild6d", "--data-root",
+                         str(tmp_path / "x"), "--quiet"], capsys)
+    assert rc == 2 and "did you mean" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_real275_hint(tmp_path):
+    data = tmp_path / "sp" / "data"
+    (data / "Real").mkdir(parents=True)
+    (data / "Real" / "test_list.txt").write_text("test/scene_1/0000\n")
+    assert suggest_root("real275", tmp_path / "sp") == data
+    assert suggest_root("real275", data / "Real") == data
+
+
+@pytest.mark.parametrize("given", [
+    "test_set/bottle/0001/1/images/3.jpg", "bottle/0001/1/images/3.jpg",
+    "data/UCSD_POSE_RGBD/test_set/bottle/0001/1/rgbd/0003.jpg", "bottle/0001/1/rgbd/3.png",
+    "bottle/0001/1/3", "bottle/0001/1/0003"])
+def test_test_list_paths_are_image_ids(given):
+    assert canonical_image_id("wild6d", given) == "bottle/0001/1/3"
+    assert canonical_image_id("synth", given) == "bottle/0001/1/3"
+
+
+@pytest.mark.parametrize("bad", ["bottle/0001/images/3.jpg", "bottle/0001/1/depth/3.jpg",
+                                 "bottle/0001/1/images/x.jpg", "bottle/0001/1/images/3.txt"])
+def test_bad_ids_keep_the_precise_error(bad):
+    with pytest.raises(ValueError, match="does not follow the wild6d scheme"):
+        canonical_image_id("wild6d", bad)
+
+
+def test_path_ids_score_like_canonical_ones(root, preds, tmp_path, capsys):
+    text = (preds / "predictions.csv").read_text().splitlines()
+    out_rows = [text[0]]
+    for i, line in enumerate(text[1:]):
+        iid, rest = line.split(",", 1)
+        cat, obj, seq, frame = iid.split("/")
+        iid = (f"test_set/{cat}/{obj}/{seq}/images/{frame}.jpg" if i % 2
+               else f"{cat}/{obj}/{seq}/rgbd/{int(frame):04d}.jpg")
+        out_rows.append(f"{iid},{rest}")
+    alt = tmp_path / "alt"
+    alt.mkdir()
+    (alt / "predictions.csv").write_text("\n".join(out_rows) + "\n")
+    scores = []
+    for p in (preds, alt):
+        rc, out, err = _run(["score", str(p), "--dataset", "wild6d", "--data-root", str(root),
+                             "--quiet", "--jobs", "1"], capsys)
+        assert rc == 0, err
+        scores.append(json.loads(out))
+    assert scores[0]["metrics"] == scores[1]["metrics"]
+    assert scores[1]["counts"]["pred"]["total"] == 13
+    # a malformed one among them: the usual error naming file, row and field
+    (alt / "predictions.csv").write_text("\n".join(out_rows[:2] + [
+        "bottle/0001/images/1.jpg," + out_rows[2].split(",", 1)[1]]) + "\n")
+    rc, out, err = _run(["score", str(alt), "--dataset", "wild6d", "--data-root", str(root),
+                         "--quiet"], capsys)
+    assert rc == 2 and "row 2" in err and "image_id" in err and "wild6d scheme" in err
