@@ -1,0 +1,171 @@
+"""`pip install` of posebench (no extras) into a fresh venv without torch gives a working scorer:
+published tables, score, table and plot work there, and every `reponet` command names the
+missing package in one line.
+
+The package is built as a wheel from a copy of the sources and installed with plain pip into a
+new `python -m venv`. Its runtime dependencies (numpy, scipy, pandas, matplotlib, ...; no torch,
+onnx or pytest) are linked in from the running environment before the install, so that the
+test needs no network and takes seconds: pip then checks with `--no-index` that they satisfy
+the package's requirements. With POSEBENCH_INSTALL_FROM_INDEX=1 pip fetches them from the
+configured package index instead (what a user does; about 5 minutes on the loaded CI machine).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[1]
+SOURCES = ("pyproject.toml", "README.md", "LICENSE", "metrics", "posebench", "baselines",
+           "reponet")
+EXTRAS = ("torch", "onnx", "onnxruntime")
+
+
+def _runtime_distributions() -> list:
+    """The installed distributions posebench needs at run time (its requirements, recursively,
+    markers evaluated, no extras)."""
+    from packaging.requirements import Requirement
+
+    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    todo = [Requirement(d) for d in deps]
+    seen: dict = {}
+    while todo:
+        req = todo.pop()
+        if req.marker is not None and not req.marker.evaluate({"extra": ""}):
+            continue
+        key = req.name.lower().replace("_", "-")
+        if key in seen:
+            continue
+        dist = metadata.distribution(req.name)
+        seen[key] = dist
+        todo.extend(Requirement(r) for r in (dist.requires or []))
+    return list(seen.values())
+
+
+def _link_distribution(dist, site: Path) -> None:
+    """Make ``dist`` importable in ``site`` (symlinks to its top-level entries)."""
+    tops = {Path(str(f)).parts[0] for f in (dist.files or []) if not str(f).startswith("..")}
+    for top in tops:
+        src = Path(dist.locate_file(top))
+        dst = site / top
+        if src.exists() and not dst.exists() and top != "__pycache__":
+            dst.symlink_to(src)
+
+
+@pytest.fixture(scope="module")
+def venv(tmp_path_factory):
+    base = tmp_path_factory.mktemp("install")
+    src = base / "src"
+    src.mkdir()
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
+    for name in SOURCES:
+        p = REPO / name
+        if p.is_dir():
+            shutil.copytree(p, src / name, ignore=ignore, symlinks=False)
+        else:
+            shutil.copy2(p, src / name)
+    wheels = base / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                    "-q", "-w", str(wheels), str(src)], check=True, capture_output=True)
+    (wheel,) = wheels.glob("posebench-*.whl")
+    env_dir = base / "venv"
+    from_index = os.environ.get("POSEBENCH_INSTALL_FROM_INDEX") == "1"
+    subprocess.run([sys.executable, "-m", "venv", *([] if from_index else ["--without-pip"]),
+                    str(env_dir)], check=True)
+    py = env_dir / "bin" / "python"
+    if from_index:
+        cmd = [str(py), "-m", "pip", "install", "-q", str(wheel)]
+    else:
+        site = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()"
+                                    "['purelib'])"], check=True, capture_output=True,
+                                   text=True).stdout.strip())
+        for dist in _runtime_distributions():
+            assert dist.metadata["Name"].lower() not in EXTRAS
+            _link_distribution(dist, site)
+        cmd = [sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-index",
+               str(wheel)]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    return env_dir
+
+
+def _run(venv, args, cwd):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "VIRTUAL_ENV") and not k.startswith("POSEBENCH_")}
+    env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    env["MPLBACKEND"] = "Agg"
+    return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+
+
+def test_installed_without_torch_from_the_wheel(venv, tmp_path):
+    r = _run(venv, [str(venv / "bin" / "python"), "-c",
+                    "import posebench, metrics, baselines; print(posebench.__file__)"], tmp_path)
+    assert r.returncode == 0 and r.stdout.strip().startswith(str(venv)), r.stdout + r.stderr
+    for name in EXTRAS + ("pytest",):
+        r = _run(venv, [str(venv / "bin" / "python"), "-c", f"import {name}"], tmp_path)
+        assert r.returncode == 1 and "ModuleNotFoundError" in r.stderr, name
+
+
+def test_published_tables_ship_with_the_package(venv, tmp_path):
+    r = _run(venv, ["posebench", "table", "--published", "reponet-wild6d"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "RePoNet" in r.stdout and "IoU50" in r.stdout
+    r = _run(venv, [str(venv / "bin" / "python"), "-c",
+                    "import reponet.prior as p; print(sorted(x.name for x in "
+                    "p.RELEASE_DIR.iterdir()))"], tmp_path)
+    assert r.returncode == 0 and "mug.obj" in r.stdout and "LICENSE" in r.stdout, r.stderr
+    lic = list((venv / "lib").glob("python3*/site-packages/posebench-*.dist-info/**/LICENSE*"))
+    assert lic and "posebench contributors" in lic[0].read_text()
+
+
+def test_score_table_plot_in_the_fresh_venv(venv, tmp_path):
+    from test_datasets_wild6d import standard_test_set
+
+    from posebench.datasets import load_eval_set
+    from posebench.formats.predictions import write_predictions
+    from posebench.records import BoxTable
+
+    root = tmp_path / "test_set"
+    standard_test_set(root)
+    (tmp_path / "empty").mkdir()
+    g = load_eval_set("wild6d", tmp_path / "empty", data_root=root).gt
+    rng = np.random.default_rng(0)
+    write_predictions(tmp_path / "preds", BoxTable.from_poses(
+        g.image_id, g.category, g.R, g.t + rng.normal(scale=0.01, size=g.t.shape), g.size,
+        score=rng.uniform(size=len(g))), meta={"dataset": "wild6d", "method": "noisy-gt"})
+    r = _run(venv, ["posebench", "validate", "preds", "--dataset", "wild6d", "--data-root",
+                    "test_set"], tmp_path)
+    assert r.returncode == 0 and "OK: no problems" in r.stdout, r.stdout + r.stderr
+    r = _run(venv, ["posebench", "score", "preds", "--dataset", "wild6d", "--data-root",
+                    "test_set", "--out", "s.json", "--jobs", "1"], tmp_path)
+    assert r.returncode == 0 and (tmp_path / "s.json").is_file(), r.stderr
+    r = _run(venv, ["posebench", "table", "s.json"], tmp_path)
+    assert r.returncode == 0 and "noisy-gt" in r.stdout, r.stderr
+    r = _run(venv, ["posebench", "plot", "s.json", "--out", "figs"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert any((tmp_path / "figs").rglob("*.png")) and any((tmp_path / "figs").rglob("*.pdf"))
+
+
+@pytest.mark.parametrize("argv,missing", [
+    (["train", "--labelled", "x", "--category", "mug", "--out", "run"], "torch"),
+    (["export", "--checkpoint", "run", "--out", "m.onnx"], "torch"),
+    (["predict", "--checkpoint", "run", "--dataset", "wild6d", "--data-root", "x", "--out",
+      "p"], "onnxruntime"),
+    (["predict", "--checkpoint", "run", "--dataset", "wild6d", "--data-root", "x", "--out",
+      "p", "--engine", "torch"], "torch"),
+])
+def test_reponet_without_the_extra_is_one_line(venv, tmp_path, argv, missing):
+    r = _run(venv, ["reponet", *argv], tmp_path)
+    assert r.returncode == 2 and r.stdout == ""
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith("reponet: error: ") and f"'{missing}'" in line
+    assert 'pip install "posebench[reponet]"' in line
