@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # the demo needs only the scorer and the baselines: no torch, onnx or pytest
 DEMO_STAMP := $(VENV)/.installed-demo
 
-.PHONY: install install-demo test test-fast demo bench annotate-eval site clean
+.PHONY: install install-demo test test-fast check-boards boards demo bench annotate-eval site clean
 
 install: $(STAMP)
 
@@ -25,8 +25,17 @@ $(STAMP): $(DEMO_STAMP)
 	$(PY) -m pip install --quiet -e ".[test,reponet]"
 	touch $(STAMP)
 
-test: install
+test: install check-boards
 	$(PY) -m pytest -n 2 -q
+
+# the baselines on a fixed synth split, regenerated through the CLI and checked against the
+# committed boards in results/leaderboards/ (fails naming method and metric; README.md)
+check-boards: install
+	$(PY) -m posebench.testing.boards check
+
+# re-record those boards after a deliberate change of a baseline's numbers (then commit them)
+boards: install
+	$(PY) -m posebench.testing.boards record
 
 test-fast: install
 	$(PY) -m pytest -n 2 -q -m "not slow"

@@ -1,0 +1,134 @@
+"""The repository's own leaderboards: the baselines on a fixed, seeded synth split.
+
+``results/leaderboards/synth-exact.json`` and ``synth-nocs-fixed.json`` hold the scores of the
+baselines (:data:`METHODS`) on the split :data:`SPLIT` (``posebench synth`` with a fixed seed).
+CI (``make check-boards``, which ``make test`` runs) regenerates those scores through the real
+command line (synth -> baseline -> score, one process per step, as a user would) and runs
+``posebench leaderboard check --any-change`` against the committed boards: a change that moves a
+baseline's number by more than the tolerance, up or down, fails naming method and metric.
+
+Usage (from anywhere inside the checkout)::
+
+    python -m posebench.testing.boards check            # what CI runs
+    python -m posebench.testing.boards record           # re-record the boards (deliberate change)
+    python -m posebench.testing.boards scores --work DIR  # only regenerate the score files
+
+Everything is deterministic: the same checkout gives the same numbers run after run (the
+score files' ``metrics`` are identical; tested in ``tests/test_ci_boards.py``).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+#: The synth split: ``posebench synth OUT --seed 0 --videos 1 --frames 3`` (wild preset, test
+#: split, the five Wild6D categories: 15 frames, one object each).
+SPLIT = {"seed": 0, "videos": 1, "frames": 3}
+#: (board name, baseline, extra baseline arguments)
+METHODS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("pca-box", "pca-box", ()),
+    ("prior-icp", "prior-icp", ()),
+    ("nocs-oracle", "nocs-oracle", ()),
+    ("nocs-oracle-noisy", "nocs-oracle", ("--noise", "0.02", "--outliers", "0.2")),
+)
+#: Further ``posebench synth`` arguments (none: the five Wild6D categories; tests cut it down).
+EXTRA_SYNTH_ARGS: tuple[str, ...] = ()
+PROTOCOLS = ("exact", "nocs-fixed")
+DATASET = "synth"
+#: Fixed date recorded on the boards, so that re-recording unchanged numbers changes nothing.
+RECORD_DATE = "2026-01-01"
+#: Allowed change in percentage points (float noise across machines; one frame of the split
+#: moves a category's AP by several points, far above it).
+TOLERANCE = 0.1
+
+
+def _posebench(*args: str, quiet_out: bool = True) -> None:
+    cmd = [sys.executable, "-m", "posebench", *args]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        sys.stderr.write(res.stdout + res.stderr)
+        raise SystemExit(f"boards: failed ({res.returncode}): posebench {' '.join(args)}")
+    if not quiet_out:
+        sys.stdout.write(res.stdout)
+
+
+def regenerate(work: str | Path, jobs: int = 2) -> list[tuple[str, Path]]:
+    """Write the split, the baselines' predictions and their score files under ``work``
+    (``data/``, ``preds/<method>/``, ``scores/<method>-<protocol>.json``); returns
+    ``(method, score file)`` pairs. Steps run as ``python -m posebench`` processes, ``jobs`` at a time."""
+    work = Path(work)
+    data = work / "data"
+    _posebench("synth", str(data), "--seed", str(SPLIT["seed"]), "--videos",
+               str(SPLIT["videos"]), "--frames", str(SPLIT["frames"]), "--quiet", "--force", *EXTRA_SYNTH_ARGS)
+    root = str(data / "test_set")
+
+    def run_method(m):
+        name, baseline, extra = m
+        preds = work / "preds" / name
+        _posebench("baseline", baseline, "--dataset", DATASET, "--data-root", root, "--out",
+                   str(preds), "--seed", "0", "--quiet", "--force", *extra)
+        out = []
+        for protocol in PROTOCOLS:
+            score = work / "scores" / f"{name}-{protocol}.json"
+            score.parent.mkdir(parents=True, exist_ok=True)
+            _posebench("score", str(preds), "--dataset", DATASET, "--data-root", root,
+                       "--protocol", protocol, "--out", str(score), "--force", "--quiet",
+                       "--jobs", "1")
+            out.append((name, score))
+        return out
+
+    # the slowest method first, so that two workers finish together
+    order = sorted(METHODS, key=lambda m: m[1] != "prior-icp")
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        results = list(pool.map(run_method, order))
+    by_name = {m[0]: r for m, r in zip(order, results)}
+    return [p for m in METHODS for p in by_name[m[0]]]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m posebench.testing.boards",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("action", choices=["check", "record", "scores"])
+    ap.add_argument("--work", default=None, metavar="DIR",
+                    help="keep the split, predictions and score files here (default: a "
+                         "temporary folder, removed)")
+    ap.add_argument("--boards-dir", default=None, metavar="DIR",
+                    help="the boards (default: results/leaderboards of this checkout)")
+    ap.add_argument("--jobs", type=int, default=2, help="processes at a time (default 2)")
+    args = ap.parse_args(argv)
+    from posebench.paths import boards_dir, checkout_root
+
+    if args.boards_dir:
+        bdir = Path(args.boards_dir)
+    else:
+        root = checkout_root(Path(__file__).resolve().parent)
+        bdir = boards_dir() if root is None else root / "results" / "leaderboards"
+    with tempfile.TemporaryDirectory(prefix="posebench-boards-") as tmp:
+        work = Path(args.work) if args.work else Path(tmp)
+        scores = regenerate(work, args.jobs)
+        if args.action == "scores":
+            print("\n".join(str(p) for _, p in scores))
+            return 0
+        common = [str(p) for _, p in scores]
+        for name, _ in scores:
+            common += ["--name", name]
+        common += ["--boards-dir", str(bdir)]
+        if args.action == "record":
+            _posebench("leaderboard", "add", *common, "--date", RECORD_DATE, quiet_out=False)
+            return 0
+        res = subprocess.run([sys.executable, "-m", "posebench", "leaderboard", "check", *common,
+                              "--tolerance", str(TOLERANCE), "--any-change"])
+        if res.returncode == 1:
+            print("boards: a baseline's number moved. If the change is intended, re-record with "
+                  "`make boards` and commit results/leaderboards/.", file=sys.stderr)
+        return res.returncode
+
+
+if __name__ == "__main__":  # pragma: no cover
+    os.environ.setdefault("PYTHONHASHSEED", "0")
+    raise SystemExit(main())
