@@ -31,7 +31,7 @@ from pathlib import Path
 from posebench.errors import PosebenchError
 
 __all__ = ["read_input", "check_inside", "check_regular", "write_atomic", "atomic_folder",
-           "check_overwrite", "MAX_CSV_BYTES", "MAX_JSON_BYTES", "MAX_PICKLE_BYTES",
+           "staged_output", "check_overwrite", "MAX_CSV_BYTES", "MAX_JSON_BYTES", "MAX_PICKLE_BYTES",
            "MAX_TEXT_BYTES"]
 
 MiB = 1 << 20
@@ -174,9 +174,14 @@ def write_atomic(path, data, *, force: bool = True) -> Path:
 
     p = Path(path)
     if p.is_dir():
-        raise PosebenchError("is a folder; expected a file path", file=p)
+        raise PosebenchError("cannot write: is a folder; expected a file path", file=p)
     check_overwrite(p, force)
-    folder = make_folder(p.parent if str(p.parent) else ".")
+    try:
+        folder = make_folder(p.parent if str(p.parent) else ".")
+    except PosebenchError as err:
+        if not err.message.startswith("cannot"):  # a file in the way: its own message
+            raise
+        raise PosebenchError(f"cannot write: {err.message}", file=err.file) from None
     raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
@@ -253,4 +258,57 @@ def atomic_folder(path, *, force: bool = False):
                              file=final) from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+@contextlib.contextmanager
+def staged_output(out_dir, *, force: bool = False):
+    """Write several files into the (possibly existing, possibly shared) folder ``out_dir`` all
+    or nothing: yields a hidden staging folder inside ``out_dir``; when the block ends, every
+    file in it is checked against :func:`check_overwrite` (before anything moves), fsynced and
+    renamed into ``out_dir`` (subfolders included). On an exception, or a refused overwrite, the
+    staging folder is removed, ``out_dir`` holds nothing new (a folder this call created is
+    removed too) and existing files are untouched. Other files in ``out_dir`` are never
+    touched."""
+    import shutil
+
+    from posebench.errors import make_folder
+
+    out = Path(out_dir)
+    created = not out.exists()
+    try:
+        out = make_folder(out)
+        stage = Path(tempfile.mkdtemp(prefix=".posebench-staging-", dir=out))
+    except (OSError, PosebenchError) as err:
+        msg = err.message if isinstance(err, PosebenchError) else (err.strerror or str(err))
+        raise PosebenchError(f"cannot create folder: {msg}", file=out_dir) from None
+
+    def cleanup():
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                os.rmdir(out)
+
+    try:
+        yield stage
+        rels = sorted(p.relative_to(stage) for p in stage.rglob("*") if not p.is_dir())
+        for rel in rels:
+            check_overwrite(out / rel, force)
+        for rel in rels:
+            fd = os.open(stage / rel, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        for rel in rels:
+            (out / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(stage / rel, out / rel)
+        shutil.rmtree(stage, ignore_errors=True)
+        _fsync_folder(out)
+    except OSError as err:
+        cleanup()
+        raise PosebenchError(f"cannot write ({err.strerror or err}); nothing was written",
+                             file=out_dir) from None
+    except BaseException:
+        cleanup()
         raise

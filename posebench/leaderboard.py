@@ -20,6 +20,7 @@ carries a hash of its prediction files, else ``"score-metrics"`` (SHA-256 of the
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -85,6 +86,43 @@ def atomic_write_text(path: str | Path, text: str) -> None:
             pass
         raise
     _fsync_dir(folder)
+
+
+@contextlib.contextmanager
+def board_lock(path: str | Path):
+    """Hold an exclusive ``fcntl.flock`` on ``.<board>.lock`` beside the board ``path`` for a
+    read-modify-write, so that concurrent ``leaderboard add`` processes never lose an entry
+    (each waits for the previous one and then reads the board it wrote). The lock file stays
+    (removing it would race with a waiting process). Without ``fcntl`` (Windows) nothing is
+    locked."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / f".{path.name}.lock", os.O_RDWR | os.O_CREAT | os.O_NONBLOCK, 0o666)
+    except OSError as err:
+        raise PosebenchError(f"cannot write: cannot create the lock file beside the board "
+                             f"({err.strerror or err})", file=path) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def locked_boards(groups: dict):
+    """``(path, value)`` for each item of ``groups`` (``{board path: ...}``), each yielded while
+    :func:`board_lock` holds that board's lock: the loop body over one item is its
+    read-modify-write. The lock is released when the loop moves on or stops (or the process
+    ends)."""
+    for path, value in groups.items():
+        with board_lock(path):
+            yield path, value
 
 
 def _fsync_dir(folder: Path) -> None:

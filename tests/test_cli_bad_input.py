@@ -263,7 +263,7 @@ CASES = [
     ("table-mixed-protocols", ["table", "{w}/s.json", "{w}/s_nocs.json", "--name", "a", "--name",
                                "b"], "refusing to put numbers of different protocols in one table"),
     ("table-out-is-a-folder", ["table", "{w}/s.json", "--out", "{w}/a_folder"],
-     "a_folder: cannot write: Is a directory"),
+     "a_folder: cannot write: is a folder"),
     ("table-out-unwritable", ["table", "{w}/s.json", "--out", "{unwritable}/t.md"], "cannot write"),
     # --- leaderboard --------------------------------------------------------------------------
     ("leaderboard-no-action", ["leaderboard"], "missing ACTION"),

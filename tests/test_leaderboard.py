@@ -165,7 +165,8 @@ def test_default_board_is_per_dataset_and_protocol(tmp_path, monkeypatch, capsys
     monkeypatch.chdir(tmp_path)
     code, _, _ = lb(capsys, "add", str(A), str(FIXED))
     assert code == 0
-    assert sorted(p.name for p in (tmp_path / "results" / "leaderboards").iterdir()) == \
+    assert sorted(p.name for p in (tmp_path / "results" / "leaderboards").iterdir()
+                  if not p.name.startswith(".")) == \
         ["wild6d-exact.json", "wild6d-nocs-fixed.json"]
     assert default_board_path("wild6d", "exact") == Path("results/leaderboards/wild6d-exact.json")
     code, out, _ = lb(capsys, "check", str(A), str(FIXED))

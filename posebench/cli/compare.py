@@ -25,26 +25,26 @@ def register(sub):
                    help="bootstrap resamples (default 1000)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="random seed (default 0)")
     p.add_argument("--out", metavar="F.json", default=None, help="write the JSON result here")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing --out file (else it is refused)")
     p.set_defaults(func=run)
     return p
 
 
 def _read(path):
-    import json
+    import os
     from pathlib import Path
 
     from posebench.errors import PosebenchError
+    from posebench.jsonio import read_json
 
     p = Path(path)
     if p.is_dir():
         raise PosebenchError("expected a score file (JSON written by `posebench score --out`), "
                              "got a folder", file=p)
-    try:
-        rep = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PosebenchError("no such score file", file=p) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PosebenchError(f"not a score file ({str(exc).splitlines()[0]})", file=p) from None
+    if not os.path.lexists(p):
+        raise PosebenchError("no such score file", file=p)
+    rep = read_json(p, what="score file", lead="not a score file: ")
     if not isinstance(rep, dict) or "metrics" not in rep or "protocol" not in rep:
         raise PosebenchError("not a score file (no 'metrics' / 'protocol')", file=p)
     return rep
@@ -59,6 +59,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is not None and out.is_dir():
         raise PosebenchError("--out must be a file path, not a folder", file=out)
+    if out is not None:
+        from posebench.fileio import check_overwrite
+
+        check_overwrite(out, getattr(args, "force", False))
     keys = st.HEADLINE_KEYS if not args.metrics else tuple(
         k.strip() for k in args.metrics.split(",") if k.strip())
     if not keys:

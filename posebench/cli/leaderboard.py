@@ -75,11 +75,12 @@ def _board_for(args, scores):
 def run_add(args) -> int:
     from posebench.errors import PosebenchError
     from posebench.leaderboard import (add_entry, check, check_compatible, load_board,
-                                       make_entry, new_board, save_board)
+                                       locked_boards, make_entry, new_board, save_board)
     from posebench.tables import load_many
 
     scores = load_many(args.scores, args.name)
-    for path, group in _board_for(args, scores).items():
+    # each board's read-modify-write holds its lock (concurrent adds lose nothing)
+    for path, group in locked_boards(_board_for(args, scores)):
         board = load_board(path) if path.exists() else \
             new_board(group[0].dataset, group[0].protocol)
         report = []  # printed once the board is safely written

@@ -10,6 +10,8 @@ def register(sub):
     p.add_argument("scores", nargs="+", metavar="SCORES.json",
                    help="score files written by `posebench score`")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the figures")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite existing output files (else an existing output is refused)")
     p.add_argument("--name", action="append", default=[], metavar="NAME",
                    help="method name per score file, in order (default: meta.method, else the "
                         "file stem)")
@@ -55,9 +57,15 @@ def run(args) -> int:
                     seed=statistics.DEFAULT_SEED if args.seed is None else args.seed))
             except statistics.StatisticsError as exc:
                 raise PosebenchError(str(exc), file=s.path) from None
-    written = plot_scores(scores, args.out, kind=args.kind, formats=formats,
-                          allow_mixed_protocols=args.allow_mixed_protocols, bands=bands)
+    from pathlib import Path
+
+    from posebench.fileio import staged_output
+
+    # all figures or none: drawn into a staging folder, existing ones refused without --force
+    with staged_output(args.out, force=getattr(args, "force", False)) as stage:
+        written = plot_scores(scores, stage, kind=args.kind, formats=formats,
+                              allow_mixed_protocols=args.allow_mixed_protocols, bands=bands)
     for path in written:
-        print(f"wrote {path}")
+        print(f"wrote {Path(args.out) / Path(path).relative_to(stage)}")
     print(f"note: {CI_BANDS_NOTE if bands else CI_NOTE}")
     return 0

@@ -31,6 +31,8 @@ def register(sub):
     p.add_argument("--format", dest="fmt", choices=("auto", "csv", "nocs-pkl"), default="auto",
                    help="input format (default: auto)")
     p.add_argument("--out", metavar="FILE.json", default=None, help="write the JSON report here")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite existing output files (else an existing output is refused)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no table; without --out the JSON report goes to stdout")
     p.add_argument("--no-per-video", dest="per_video", action="store_false",
                    help="skip the per-video breakdown")
@@ -87,6 +89,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and out.is_dir():
         raise PosebenchError("--out must be a file path, not a folder", file=out)
+    if out is not None:  # refused before any scoring work
+        from posebench.fileio import check_overwrite
+
+        check_overwrite(out, getattr(args, "force", False))
 
     from posebench.datasets import load_eval_set
     from posebench.scoring import dumps, evaluate, format_table, to_json

@@ -24,6 +24,8 @@ def register(sub):
     p.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"],
                    help="output format (default markdown)")
     p.add_argument("--out", default=None, metavar="FILE", help="write here instead of stdout")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite existing output files (else an existing output is refused)")
     p.add_argument("--name", action="append", default=[], metavar="NAME",
                    help="method name for each score file, in order (default: meta.method, else "
                         "the file stem)")
@@ -81,12 +83,9 @@ def run(args) -> int:
                         ci=getattr(args, "ci", False))
     text = render(table, args.format)
     if args.out:
-        from posebench.leaderboard import atomic_write_text
+        from posebench.errors import write_file
 
-        try:
-            atomic_write_text(Path(args.out), text)
-        except OSError as err:
-            raise PosebenchError(f"cannot write: {err.strerror or err}", file=args.out) from None
+        write_file(Path(args.out), text, force=getattr(args, "force", False))
         print(f"wrote {args.out}")
     else:
         print(text, end="")
