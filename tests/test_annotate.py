@@ -56,7 +56,7 @@ GOOD = {"R": np.eye(3).tolist(), "t": [0.0, 0.0, 0.5], "size": [0.1, 0.2, 0.1]}
 
 
 @pytest.mark.parametrize("content,needle", [
-    ("{not json", "not valid JSON"),
+    ("{not json", "invalid JSON"),
     ("[1, 2]", "expected a JSON object"),
     ("{}", "no keyframes"),
     (json.dumps({"x1": GOOD}), "frame numbers"),

@@ -184,7 +184,7 @@ def test_bad_keyframe_outside_video(data, tmp_path, capsys):
     assert not (tmp_path / "a.pkl").exists()
 
 
-@pytest.mark.parametrize("content,needle", [("{oops", "not valid JSON"), ("[]", "JSON object"),
+@pytest.mark.parametrize("content,needle", [("{oops", "invalid JSON"), ("[]", "JSON object"),
                                             ({"0": dict(GOOD, R=1)}, "field '0.R'")])
 def test_bad_keyframe_json(data, tmp_path, capsys, content, needle):
     k = _keys(tmp_path, content)

@@ -351,7 +351,7 @@ CASES = [
                                     "{tmp}/nope.json", "--out", "{tmp}/a.pkl"],
      "nope.json: no such keyframe file"),
     ("annotate-malformed-json", ["annotate", "{root}/mug/0001/1", "--keyframes",
-                                 "{w}/not_json.json", "--out", "{tmp}/a.pkl"], "not valid JSON"),
+                                 "{w}/not_json.json", "--out", "{tmp}/a.pkl"], "invalid JSON"),
     ("annotate-unknown-mode", ["annotate", "{root}/mug/0001/1", "--keyframes", "{w}/not_json.json",
                                "--out", "{tmp}/a.pkl", "--mode", "x"], "unknown mode 'x'"),
     # --- the command itself -------------------------------------------------------------------

@@ -58,17 +58,14 @@ def read_keyframes(path) -> dict[int, Keyframe]:
         PosebenchError: missing or unreadable file, malformed JSON, no keyframes, a key that is
             not a frame number, a missing or malformed ``R`` / ``t`` / ``size``.
     """
+    from posebench.jsonio import read_json
+
     p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8-sig"))
-    except FileNotFoundError:
-        raise PosebenchError("no such keyframe file", file=p) from None
-    except IsADirectoryError:
-        raise PosebenchError("is a folder; expected the keyframe JSON file", file=p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PosebenchError(f"cannot read the keyframe file ({exc})", file=p) from None
-    except json.JSONDecodeError as exc:
-        raise PosebenchError(f"not valid JSON ({exc})", file=p) from None
+    if p.is_dir():
+        raise PosebenchError("is a folder; expected the keyframe JSON file", file=p)
+    if not p.exists():
+        raise PosebenchError("no such keyframe file", file=p)
+    data = read_json(p, what="keyframe file")     # bounded; NaN / Infinity refused
     if not isinstance(data, dict):
         raise PosebenchError('expected a JSON object {"<frame>": {"R": ..., "t": ..., "size": ...}}, '
                              f"got a {type(data).__name__}", file=p)
