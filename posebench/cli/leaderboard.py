@@ -38,11 +38,17 @@ def register(sub):
     c.add_argument("--tolerance", type=float, default=0.1,
                    help="allowed drop in percentage points (default 0.1)")
     c.add_argument("--quiet", action="store_true", help="print only problems")
+    c.add_argument("--any-change", action="store_true",
+                   help="a rise beyond the tolerance fails too (the board must then be "
+                        "re-recorded deliberately); what the repository's own CI uses")
     common(c)
     c.set_defaults(func=run_check)
 
-    s = lsub.add_parser("show", help="print a board as a table")
-    s.add_argument("--board", required=True, metavar="FILE")
+    s = lsub.add_parser("show", help="print boards as tables (default: every board in the "
+                                     "boards folder)")
+    common(s)
+    s.add_argument("--dataset", default=None, help="only the boards of this dataset")
+    s.add_argument("--protocol", default=None, help="only the boards of this protocol")
     s.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
     s.add_argument("--category", default="mean")
     s.set_defaults(func=run_show)
@@ -107,6 +113,8 @@ def run_add(args) -> int:
 
 
 def run_check(args) -> int:
+    from dataclasses import replace
+
     from posebench.leaderboard import check, check_compatible, load_board
     from posebench.tables import load_many
 
@@ -117,14 +125,19 @@ def run_check(args) -> int:
         for s in group:
             check_compatible(board, s, path)
         findings = check(board, group, args.tolerance)
-        fails = [f for f in findings if f.failed]
+        if getattr(args, "any_change", False):
+            findings = [replace(f, kind="changed", message=f.message.split(";")[0] +
+                                "; re-record with `posebench leaderboard add` if intended")
+                        if f.kind == "improved" else f for f in findings]
+        fails = [f for f in findings if f.failed or f.kind == "changed"]
         n_fail += len(fails)
         if not args.quiet:
             print(f"{path} ({board['dataset']}, {board['protocol']}): "
                   f"{len(board['entries'])} entries, tolerance {args.tolerance:g}")
         for f in findings:
-            if f.failed or not args.quiet:
-                tag = "FAIL" if f.failed else f.kind
+            bad = f.failed or f.kind == "changed"
+            if bad or not args.quiet:
+                tag = "FAIL" if bad else f.kind
                 print(f"{tag:<9} {f.method}: {f.message}")
     if n_fail:
         print(f"leaderboard check failed: {n_fail} problem{'s' if n_fail > 1 else ''}")
@@ -134,22 +147,50 @@ def run_check(args) -> int:
     return 0
 
 
-def run_show(args) -> int:
+def _boards_to_show(args):
+    """The boards ``show`` prints: ``--board``, else every ``<dataset>-<protocol>.json`` of the
+    boards folder (the one ``add`` and ``check`` default to), filtered by --dataset/--protocol."""
     from pathlib import Path
 
+    from posebench.errors import PosebenchError
+    from posebench.leaderboard import default_board_path
+    from posebench.paths import boards_dir
+
+    if args.board:
+        return [Path(args.board)]
+    if args.dataset and args.protocol:
+        return [default_board_path(args.dataset.lower(), args.protocol.lower(),
+                                   args.boards_dir)]
+    folder = boards_dir(args.boards_dir)
+    paths = sorted(p for p in folder.glob("*.json") if p.is_file()) if folder.is_dir() else []
+    if args.dataset:
+        paths = [p for p in paths if p.stem.startswith(args.dataset.lower() + "-")]
+    if args.protocol:
+        paths = [p for p in paths if p.stem.endswith("-" + args.protocol.lower())]
+    if not paths:
+        raise PosebenchError("no leaderboard here (--board FILE or --boards-dir DIR); create one "
+                             "with `posebench leaderboard add SCORES.json`", file=folder)
+    return paths
+
+
+def run_show(args) -> int:
     from posebench.leaderboard import load_board
     from posebench.tables import ScoreFile, build_table, render
 
-    path = Path(args.board)
-    board = load_board(path)
-    rows = [ScoreFile(path=path, method=e["method"], dataset=board["dataset"],
-                   protocol=board["protocol"], protocol_version=e.get("protocol_version"),
-                   posebench_version=e.get("posebench_version"), metrics=e["scores"], raw=e)
-            for e in board["entries"]]
-    if not rows:
-        print(f"{path}: no entries")
-        return 0
-    table = build_table(rows, layout="custom", columns=list(board["tracked_metrics"]),
-                        category=args.category, allow_mixed_protocols=True)
-    print(render(table, args.format), end="")
+    paths = _boards_to_show(args)
+    for n, path in enumerate(paths):
+        board = load_board(path)
+        if len(paths) > 1:
+            print(("\n" if n else "") + f"{path} ({board['dataset']}, {board['protocol']})\n")
+        rows = [ScoreFile(path=path, method=e["method"], dataset=board["dataset"],
+                          protocol=board["protocol"], protocol_version=e.get("protocol_version"),
+                          posebench_version=e.get("posebench_version"), metrics=e["scores"],
+                          raw=e)
+                for e in board["entries"]]
+        if not rows:
+            print(f"{path}: no entries")
+            continue
+        table = build_table(rows, layout="custom", columns=list(board["tracked_metrics"]),
+                            category=args.category, allow_mixed_protocols=True)
+        print(render(table, args.format), end="")
     return 0
