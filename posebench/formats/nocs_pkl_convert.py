@@ -270,10 +270,14 @@ def csv_to_pickles(preds, out, dataset: str, data_root, *, flavour: str = "auto"
         counts["pred_placeholders"] = sum(1 for f in es.frames if f not in with_pred)
     counts["predictions_written"] = len(pred)
     cams = FrameIntrinsics(name, data_root)
-    paths = write_results(out_dir, name, es.frames, es.gt, pred, flavour=fl, convention=conv,
-                          score_dtype="float32", intrinsics=cams,
-                          placeholder_score=placeholder_score)
-    files = [str(q) for q in paths]
+    from posebench.fileio import staged_output
+
+    # all pickles or none (a full disk or a kill leaves no partial set of results_*.pkl)
+    with staged_output(out_dir, force=overwrite) as stage:
+        paths = write_results(stage, name, es.frames, es.gt, pred, flavour=fl, convention=conv,
+                              score_dtype="float32", intrinsics=cams,
+                              placeholder_score=placeholder_score)
+    files = [str(out_dir / Path(q).relative_to(stage)) for q in paths]
     if counts["pred_dropped_extra"]:
         notes.append(f"{counts['pred_dropped_extra']} prediction(s) dropped: the wild6d flavour "
                      "keeps the highest-scoring prediction of each frame (use --flavour nocs to "
