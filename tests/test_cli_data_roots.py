@@ -145,3 +145,41 @@ def test_path_ids_score_like_canonical_ones(root, preds, tmp_path, capsys):
     rc, out, err = _run(["score", str(alt), "--dataset", "wild6d", "--data-root", str(root),
                          "--quiet"], capsys)
     assert rc == 2 and "row 2" in err and "image_id" in err and "wild6d scheme" in err
+
+
+@pytest.mark.slow
+def test_demo_scores_reponet_on_the_categories_with_a_model(tmp_path, monkeypatch):
+    """`posebench demo --reponet`: the RePoNet row is scored on the categories that have a
+    model (here a stand-in predictor with a mug model that predicts the GT), and the log says so;
+    the baselines keep every category."""
+    import sys
+    import types
+
+    from posebench.cli._demo_impl import run_demo
+    from posebench.runner import RunReport
+
+    def fake_predict(checkpoint, dataset, data_root, out, **kw):
+        empty = tmp_path / "empty-demo"
+        empty.mkdir(exist_ok=True)
+        g = load_eval_set(dataset, empty, data_root=data_root).gt
+        m = g.category == "mug"
+        write_predictions(out, BoxTable.from_poses(g.image_id[m], g.category[m], g.R[m], g.t[m],
+                                                   g.size[m], score=np.ones(int(m.sum()))),
+                          meta={"dataset": dataset, "method": "reponet-semi"})
+        return RunReport(label="reponet predict (fake)", dataset=dataset, out=str(out),
+                         frames=int(m.sum()), predictions=int(m.sum()),
+                         details={"categories": ["mug"]})
+
+    monkeypatch.setitem(sys.modules, "reponet.predict",
+                        types.SimpleNamespace(predict=fake_predict))
+    logged = []
+    res = run_demo(tmp_path / "demo", videos=1, frames=1, protocols=("exact",),
+                   methods=(("nocs-oracle", "nocs-oracle", {}),), reponet="fake-checkpoint",
+                   progress=False, log=logged.append)
+    reps = {p.stem: json.loads(p.read_text()) for p in res.scores["exact"]}
+    rp, oracle = reps["RePoNet-exact"], reps["nocs-oracle-exact"]
+    assert rp["categories"] == ["mug"] and rp["metrics"]["mean"]["iou25"] == 100.0
+    assert len(oracle["categories"]) == 5
+    assert any("RePoNet is scored on the 1 category with a model only (mug)" in x
+               for x in logged)
+    assert any("subset of the categories: mug" in n for n in rp["notes"])

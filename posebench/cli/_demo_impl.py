@@ -149,7 +149,8 @@ def _run_methods(out: Path, data_root: Path, methods, reponet, seed: int, progre
         cats = tuple(rep.details.get("categories") or ())
         if subsets is not None and cats:
             subsets["RePoNet"] = cats
-            log(f"      RePoNet is scored on the {len(cats)} categories with a model only "
+            log(f"      RePoNet is scored on the {len(cats)} "
+                f"categor{'y' if len(cats) == 1 else 'ies'} with a model only "
                 f"({', '.join(cats)}): its mean is over these, not over every category")
     return names
 
