@@ -56,10 +56,12 @@ annotate-eval: install
 	$(PY) -m benchmarks.bench_annotate --frames 100 --every 50 --modes direct chain \
 	  --work annotate-eval
 
-# the static leaderboard website (docs/site.md) from results/leaderboards (when present) and the
-# published comparison tables, into site/ (not committed); open site/index.html
+# the static leaderboard website (docs/site.md) from results/leaderboards and the published
+# comparison tables, into site/ (not committed); open site/index.html. The boards' score files
+# are regenerated first (as check-boards does, into build/) so that method pages have curves.
 site: install
-	$(VENV)/bin/posebench site --published --out site --force
+	$(PY) -m posebench.testing.boards scores --work build/site-scores > /dev/null
+	$(VENV)/bin/posebench site --published --scores build/site-scores/scores --out site --force
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
