@@ -120,3 +120,16 @@ def test_training_runs_end_to_end_on_each_layout(roots, tmp_path, layout, one_to
     info = json.loads((tmp_path / "run" / "run.json").read_text())
     assert info["prior"] == "procedural"                  # synth data: posebench's priors
     assert info["counts"]["labelled"]["frames_used"] == 4
+
+
+def test_bad_layout_names_are_one_line_errors(tmp_path, capsys):
+    from posebench.cli import main
+    from reponet.cli import main as reponet
+
+    assert main(["synth", str(tmp_path / "o"), "--layout", "nocs", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("posebench: error:") and "camera25" in err and err.count("\n") == 1
+    assert reponet(["train", "--labelled", str(tmp_path), "--category", "mug", "--out", str(tmp_path / "r"),
+                    "--mode", "syn", "--labelled-format", "nocs"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("reponet: error:") and "labelled-format" in err and err.count("\n") == 1
