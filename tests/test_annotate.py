@@ -60,6 +60,7 @@ GOOD = {"R": np.eye(3).tolist(), "t": [0.0, 0.0, 0.5], "size": [0.1, 0.2, 0.1]}
     ("[1, 2]", "expected a JSON object"),
     ("{}", "no keyframes"),
     (json.dumps({"x1": GOOD}), "frame numbers"),
+    (json.dumps({"\u0663": GOOD}), "frame numbers"),
     (json.dumps({"0": [1, 2]}), "expected"),
     (json.dumps({"0": {"R": GOOD["R"], "t": GOOD["t"]}}), "field '0.size'"),
     (json.dumps({"0": dict(GOOD, R=[[1, 0, 0], [0, 1, 0]])}), "shape (3, 3)"),

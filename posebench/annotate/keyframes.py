@@ -74,7 +74,7 @@ def read_keyframes(path) -> dict[int, Keyframe]:
     out: dict[int, Keyframe] = {}
     for key, val in data.items():
         k = key.strip()
-        if not k.isdigit():
+        if not (k.isascii() and k.isdigit()):
             raise PosebenchError(f"keys must be frame numbers (0, 1, ...), got {key!r}", file=p,
                                  field=key)
         frame = int(k)

@@ -71,7 +71,8 @@ def open_video(path, name: str | None = None) -> VideoInfo:
     if not img_dir.is_dir():
         raise PosebenchError("no images/ folder in the video folder", file=p)
     names = {e.name for e in list_folder(img_dir)}
-    frames = sorted(int(n[:-4]) for n in names if n.endswith(".jpg") and n[:-4].isdigit())
+    frames = sorted(int(n[:-4]) for n in names
+                    if n.endswith(".jpg") and n[:-4].isascii() and n[:-4].isdigit())
     if not frames:
         raise PosebenchError("no frames (<n>.jpg) in the folder", file=img_dir)
     n = frames[-1] + 1
