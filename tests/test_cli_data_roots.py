@@ -183,3 +183,17 @@ def test_demo_scores_reponet_on_the_categories_with_a_model(tmp_path, monkeypatc
     assert any("RePoNet is scored on the 1 category with a model only (mug)" in x
                for x in logged)
     assert any("subset of the categories: mug" in n for n in rp["notes"])
+
+
+def test_the_variable_is_not_used_for_results_pickles(tmp_path, monkeypatch, capsys):
+    """Results pickles carry their own GT: $POSEBENCH_REAL275 is not read (and not noted)."""
+    from test_formats_nocs_pkl import dump, make_result
+
+    d = tmp_path / "pkls"
+    dump(d / "results_test_scene_1_0000.pkl", make_result(1)[0])
+    monkeypatch.setenv("POSEBENCH_REAL275", str(tmp_path / "not-there"))
+    rc, out, err = _run(["score", str(d), "--dataset", "real275", "--quiet", "--jobs", "1"],
+                        capsys)
+    assert rc == 0, err
+    notes = json.loads(out)["notes"]
+    assert not any("POSEBENCH_REAL275" in n or "--data-root" in n for n in notes), notes

@@ -97,11 +97,9 @@ def run(args: argparse.Namespace) -> int:
     from posebench.datasets import load_eval_set
     from posebench.scoring import dumps, evaluate, format_table, to_json
 
-    from posebench.datasets.roots import resolve_data_root
+    from posebench.datasets.roots import data_root_for
 
-    data_root, root_note = resolve_data_root(args.dataset, args.data_root)
-    if args.fmt == "nocs-pkl" and args.data_root is None:
-        data_root, root_note = None, None
+    data_root, root_note = data_root_for(args.dataset, args.data_root, args.preds, args.fmt)
     evalset = load_eval_set(args.dataset, args.preds, data_root=data_root, fmt=args.fmt,
                             categories=args.categories, force_dataset=args.force_dataset)
     if root_note:

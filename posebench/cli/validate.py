@@ -54,16 +54,14 @@ def run(args) -> int:
     import sys
 
     from posebench.datasets import check_submission
-    from posebench.datasets.roots import resolve_data_root
+    from posebench.datasets.roots import data_root_for
     from posebench.errors import PosebenchError
     from posebench.sanity import check_evalset
 
     if args.max_problems < 0:
         raise PosebenchError(f"must be >= 0 (0 = all), got {args.max_problems}",
                              field="max-problems")
-    data_root, root_note = resolve_data_root(args.dataset, args.data_root)
-    if args.fmt == "nocs-pkl" and args.data_root is None:
-        data_root, root_note = None, None
+    data_root, root_note = data_root_for(args.dataset, args.data_root, args.preds, args.fmt)
     problems, es = check_submission(args.dataset, args.preds, data_root=data_root,
                                     fmt=args.fmt, categories=args.categories,
                                     force_dataset=args.force_dataset)

@@ -51,6 +51,22 @@ def resolve_data_root(dataset: str, data_root) -> tuple[str | None, str | None]:
     return value, f"--data-root not given: using ${var} = {value}"
 
 
+def data_root_for(dataset: str, data_root, preds, fmt: str = "auto") -> tuple[str | None, str | None]:
+    """:func:`resolve_data_root` for a command reading ``preds``: the variable is not used for
+    results pickles (``nocs-pkl``, given or detected), which carry their own GT."""
+    root, note = resolve_data_root(dataset, data_root)
+    if note is None:
+        return root, note
+    from posebench.datasets import resolve_format
+
+    try:
+        if resolve_format(dataset, preds, fmt, root) == "nocs-pkl":
+            return None, None
+    except PosebenchError:
+        pass   # the loader reports it
+    return root, note
+
+
 def has_layout(dataset: str, folder: Path) -> bool:
     """Whether ``folder`` holds ``dataset``'s expected root layout (test lists only; no
     annotation is read)."""
