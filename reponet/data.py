@@ -23,7 +23,11 @@ To bound the work per epoch, each frame keeps a fixed random *pool* of at most `
 (default ``16 n_points``) valid pixels (chosen once per frame from the seed), from which every
 epoch draws its ``n_points``; with or without the in-memory cache the samples are the same.
 
-Layouts read (``docs/synth.md``): a root with ``<cat>/train_list.txt`` (lines
+Layouts read (:data:`LAYOUTS`, detected per root by :func:`detect_layout`): CAMERA25 / REAL275
+training data in the NOCS layout, with or without Shape-Prior's labels
+(:mod:`posebench.datasets.nocs_train`; one crop per instance of the category, crops enlarged
+``camera_box_scale`` = 1.5 as the release), and the Wild6D layout (``docs/synth.md``): a root
+with ``<cat>/train_list.txt`` (any image folder, :mod:`posebench.datasets.wild6d_train`; lines
 ``<obj>/<seq>/images/<frame>.jpg``, the ``posebench synth --split train`` and Wild6D training
 layout), or, without a list, every ``<cat>/<obj>/<seq>/images/<frame>.jpg`` found (the real Wild6D
 training folders); ``<cat>/<obj>/<seq>/metadata`` (JSON, ``K`` column-major), ``<frame>-depth.png``
