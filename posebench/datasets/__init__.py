@@ -367,11 +367,11 @@ def _check_meta_dataset(meta: dict, name: str, src, problems, notes: list, load_
 
 def _peek_json(path) -> dict:
     """The JSON object in ``path``, or ``{}`` when unreadable (the reader reports that)."""
-    import json
+    from posebench.jsonio import read_json
 
-    try:
-        v = json.loads(Path(path).read_text(encoding="utf-8-sig"))
-    except (OSError, UnicodeDecodeError, ValueError):
+    try:  # bounded: a FIFO, deep nesting or NaN here is left to the reader to report
+        v = read_json(path)
+    except PosebenchError:
         return {}
     return v if isinstance(v, dict) else {}
 

@@ -28,11 +28,11 @@ import re
 #: Spellings of category names found in legacy files, mapped to the canonical name.
 CATEGORY_ALIASES = {"cup": "mug"}
 
-_REAL = re.compile(r"^(?:real/)?(?:test/)?scene_(\d+)/(\d+)$", re.IGNORECASE)
-_CAMERA = re.compile(r"^(?:camera/)?(?:val/)?(\d+)/(\d+)$", re.IGNORECASE)
-_WILD = re.compile(r"^([^/\s]+)/([^/\s]+)/([^/\s]+)/(\d+)$")
+_REAL = re.compile(r"^(?:real/)?(?:test/)?scene_([0-9]+)/([0-9]+)$", re.IGNORECASE)
+_CAMERA = re.compile(r"^(?:camera/)?(?:val/)?([0-9]+)/([0-9]+)$", re.IGNORECASE)
+_WILD = re.compile(r"^([^/\s]+)/([^/\s]+)/([^/\s]+)/([0-9]+)$")
 # a test-list path: [prefix/]<cat>/<obj>/<seq>/(images|rgbd)/<frame>.jpg
-_WILD_PATH = re.compile(r"^(?:.*/)?([^/\s]+)/([^/\s]+)/([^/\s]+)/(?:images|rgbd)/(\d+)"
+_WILD_PATH = re.compile(r"^(?:.*/)?([^/\s]+)/([^/\s]+)/([^/\s]+)/(?:images|rgbd)/([0-9]+)"
                         r"\.(?:jpg|jpeg|png)$", re.IGNORECASE)
 
 SCHEMES = {
@@ -93,14 +93,14 @@ def image_id_from_result_name(dataset: str, stem: str) -> str | None:
     """
     s = stem[len("results_"):] if stem.startswith("results_") else stem
     if dataset == "real275":
-        m = re.match(r"^(?:real_)?(?:test_)?scene_(\d+)_(\d+)$", s, re.IGNORECASE)
+        m = re.match(r"^(?:real_)?(?:test_)?scene_([0-9]+)_([0-9]+)$", s, re.IGNORECASE)
         return f"scene_{int(m.group(1))}/{int(m.group(2)):04d}" if m else None
     if dataset == "camera25":
-        m = re.match(r"^(?:val_)?(\d+)_(\d+)$", s, re.IGNORECASE)
+        m = re.match(r"^(?:val_)?([0-9]+)_([0-9]+)$", s, re.IGNORECASE)
         return f"{int(m.group(1)):05d}/{int(m.group(2)):04d}" if m else None
     if dataset in ("wild6d", "synth"):
         parts = s.split("_")
-        if len(parts) < 4 or not parts[-1].isdigit() or not parts[0]:
+        if len(parts) < 4 or not (parts[-1].isascii() and parts[-1].isdigit()) or not parts[0]:
             return None
         cat = canonical_category(parts[0])
         obj = "_".join(parts[1:-2])

@@ -61,7 +61,7 @@ from posebench.records import BoxTable
 #: :mod:`posebench.categories`).
 WILD6D_CATEGORIES = _categories.WILD6D_CATEGORIES
 
-_FRAME_FILE = re.compile(r"^(\d+)\.(?:jpg|jpeg|png)$", re.IGNORECASE)
+_FRAME_FILE = re.compile(r"^([0-9]+)\.(?:jpg|jpeg|png)$", re.IGNORECASE)
 
 
 def parse_test_list_line(line: str, category: str) -> tuple[str, str, int]:
@@ -305,9 +305,12 @@ def _handle_visible(o: dict, ap: Path, prefix: str, col) -> bool:
     for key in ("handle_visibility", "handle_visible"):
         if key in o:
             try:
-                return bool(float(np.asarray(o[key]).reshape(-1)[0]) != 0)
-            except (TypeError, ValueError, IndexError):
-                col.add(PosebenchError("must be 0 or 1", file=ap, field=f"{prefix}.{key}"))
+                v = float(np.asarray(o[key]).reshape(-1)[0])
+                if v in (0.0, 1.0):
+                    return v != 0
+            except (TypeError, ValueError, IndexError, OverflowError):
+                pass
+            col.add(PosebenchError("must be 0 or 1", file=ap, field=f"{prefix}.{key}"))
             break
     return True
 
@@ -371,9 +374,9 @@ def _name_mismatch(name, cat, obj, seq, frame) -> bool:
     if len(parts) != 4:
         return True
     c, o, s, f = parts
-    try:
-        same_frame = int(f) == frame
-    except ValueError:
+    if not (f.isascii() and f.isdigit()):  # plain ASCII digits only (no "0_9", no "٣")
         return True
-    same_obj = o == obj or (o.isdigit() and obj.isdigit() and int(o) == int(obj))
+    same_frame = int(f) == frame
+    same_obj = o == obj or (o.isascii() and o.isdigit() and obj.isascii() and obj.isdigit()
+                                and int(o) == int(obj))
     return not (canonical_category(c) == cat and same_obj and s == seq and same_frame)
