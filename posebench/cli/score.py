@@ -104,10 +104,14 @@ def run(args: argparse.Namespace) -> int:
                             categories=args.categories, force_dataset=args.force_dataset)
     if root_note:
         evalset.info.setdefault("notes", []).insert(0, root_note)
-    from posebench.parallel import set_jobs
+    from posebench.parallel import get_jobs, set_jobs
 
+    before = get_jobs()
     set_jobs(args.jobs)
-    scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
+    try:
+        scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
+    finally:
+        set_jobs(before)            # a process-wide setting: do not leak it to library callers
     report = to_json(scores, meta=_meta(evalset, args))
     from posebench.sanity import check_evalset
 
