@@ -130,9 +130,11 @@ def test_mixed_protocols_refused_then_footnoted(capsys):
 
 
 def test_published_protocol_must_match_too(capsys):
-    # REAL275 scores under nocs beside the paper's Table 5, whose RePoNet rows are 'unknown'
-    code, _, err = run_cli(capsys, str(REAL_NOCS), "--published", "reponet-real275")
-    assert code == 2 and "RePoNet-sup: unknown" in err
+    # REAL275 scores under nocs beside the paper's Table 5, whose CPS++ row is 'unknown'
+    for layout in ("custom", "paper"):
+        code, _, err = run_cli(capsys, str(REAL_NOCS), "--published", "reponet-real275",
+                               "--layout", layout)
+        assert code == 2 and "CPS++: unknown" in err and "RePoNet-sup: nocs" in err
 
 
 def test_protocol_versions_must_agree(tmp_path, capsys):
@@ -168,17 +170,23 @@ def test_category_selection(capsys):
     assert "category camera" in out
     # a mean-over-categories published table cannot sit beside per-category numbers ...
     code, _, err = run_cli(capsys, str(FIXED_B), "--published", "reponet-wild6d",
-                           "--category", "bottle")
+                           "--category", "bottle", "--layout", "custom")
     assert code == 2 and "--category mean" in err
-    # ... and a bottle-only one cannot sit beside means
-    code, _, err = run_cli(capsys, "--published", "reponet-ablation-co3d")
+    # ... and a bottle-only one cannot sit beside means in a flat table
+    code, _, err = run_cli(capsys, "--published", "reponet-ablation-co3d", "--layout", "custom")
     assert code == 2 and "bottle only" in err
-    code, out, _ = run_cli(capsys, "--published", "reponet-ablation-co3d", "--category", "bottle")
+    code, out, _ = run_cli(capsys, "--published", "reponet-ablation-co3d", "--category", "bottle",
+                           "--layout", "custom")
     assert code == 0 and "RePoNet (CAMERA25 + Wild6D)" in out
+    # the paper layout (the default for one published table) uses the table's own category
+    code, out, _ = run_cli(capsys, "--published", "reponet-ablation-co3d")
+    assert code == 0 and "| ✓ |  | 47.3 |" in out
+    code, _, err = run_cli(capsys, "--published", "reponet-ablation-co3d", "--category", "mug")
+    assert code == 2 and "reports bottle, not mug" in err
 
 
 def test_lower_is_better_for_chamfer(capsys):
-    code, out, _ = run_cli(capsys, "--published", "reponet-shape-chamfer")
+    code, out, _ = run_cli(capsys, "--published", "reponet-shape-chamfer", "--layout", "custom")
     assert code == 0 and "lower is better" in out
     head, rows = _md_rows(out)
     pub = load_published("reponet-shape-chamfer")

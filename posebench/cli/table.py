@@ -13,14 +13,23 @@ def register(sub):
     p.add_argument("--published", action="append", default=[], metavar="NAME",
                    help="add the rows of a published table (results/published/NAME.csv, or a "
                         "path to such a CSV); repeatable")
-    p.add_argument("--layout", default="custom",
-                   choices=["reponet-real275", "reponet-wild6d", "reponet-recon", "custom"],
-                   help="column order (default custom; reponet-recon: Table 8, the score files' "
-                        "Chamfer x1e-3 from `score --shape`)")
+    p.add_argument("--layout", default=None,
+                   choices=["paper", "reponet-real275", "reponet-wild6d", "reponet-recon",
+                            "custom"],
+                   help="paper: the published table as the paper prints it (parts, rules, "
+                        "setting columns, halves, bold as printed; the default with one "
+                        "--published); else one flat table in this column order (default "
+                        "custom; reponet-recon: Table 8, the score files' Chamfer x1e-3 from "
+                        "`score --shape`)")
+    p.add_argument("--slot", type=int, default=None, metavar="N",
+                   help="with the paper layout: put the scored rows at the end of part N "
+                        "(default: a new part after the last), or in half N of a side-by-side "
+                        "ablation (default 2, semi-supervised)")
     p.add_argument("--columns", default=None, metavar="KEY,KEY",
                    help="metric keys for --layout custom (default: all headline metrics)")
-    p.add_argument("--category", default="mean",
-                   help="which entry of the score files' metrics to show (default mean)")
+    p.add_argument("--category", default=None,
+                   help="which entry of the score files' metrics to show (default mean; the "
+                        "paper layout uses its table's own, e.g. bottle for Table 9)")
     p.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"],
                    help="output format (default markdown)")
     p.add_argument("--out", default=None, metavar="FILE", help="write here instead of stdout")
@@ -72,16 +81,54 @@ def run(args) -> int:
                     s.raw["ci"] = statistics.bootstrap_ci(s.raw, n_resamples=n, seed=seed)
                 except statistics.StatisticsError as exc:
                     raise PosebenchError(str(exc), file=s.path) from None
+    layout = args.layout
+    if layout is None:  # one published table by name: as the paper prints it
+        from posebench.paper_tables import load_layouts
+
+        one = args.published[0] if len(args.published) == 1 else None
+        layout = "paper" if one in load_layouts(args.published_dir) and args.columns is None \
+            and not getattr(args, "ci", False) else "custom"
+    if layout == "paper":
+        return _run_paper(args, scores)
     published = [load_published(n, args.published_dir) for n in args.published]
     columns = None
     if args.columns is not None:
         columns = [c.strip() for c in args.columns.split(",") if c.strip()]
-    table = build_table(scores, published, layout=args.layout, columns=columns,
-                        category=args.category, allow_mixed_protocols=args.allow_mixed_protocols,
-                        decimals=(2 if args.layout == "reponet-recon" else 1)
+    table = build_table(scores, published, layout=layout, columns=columns,
+                        category=args.category or "mean",
+                        allow_mixed_protocols=args.allow_mixed_protocols,
+                        decimals=(2 if layout == "reponet-recon" else 1)
                         if args.decimals is None else args.decimals,
                         ci=getattr(args, "ci", False))
-    text = render(table, args.format)
+    _emit(args, render(table, args.format))
+    return 0
+
+
+def _run_paper(args, scores) -> int:
+    """``--layout paper``: one published table as printed, scored rows slotted in."""
+    from posebench.errors import PosebenchError
+    from posebench.paper_tables import build_paper_table, render_paper
+
+    if len(args.published) != 1:
+        raise PosebenchError("--layout paper shows one published table: give --published NAME "
+                             "once")
+    if args.columns is not None:
+        raise PosebenchError("--columns does not apply to the paper layout (it has the paper's "
+                             "columns); use --layout custom")
+    if getattr(args, "ci", False):
+        raise PosebenchError("--ci does not apply to the paper layout; use --layout custom")
+    name = args.published[0]
+    table = build_paper_table(name, scores, slot=args.slot,
+                              allow_mixed_protocols=args.allow_mixed_protocols,
+                              decimals=1 if args.decimals is None else args.decimals,
+                              directory=args.published_dir, category=args.category)
+    _emit(args, render_paper(table, args.format))
+    return 0
+
+
+def _emit(args, text: str) -> None:
+    from pathlib import Path
+
     if args.out:
         from posebench.errors import write_file
 
@@ -89,4 +136,3 @@ def run(args) -> int:
         print(f"wrote {args.out}")
     else:
         print(text, end="")
-    return 0
