@@ -49,7 +49,8 @@ def write_input(folder: Path):
 def run_cli(folder: Path, protocol: str, out: Path):
     """``(seconds, peak RSS MiB)`` of one ``posebench score`` process."""
     cmd = [sys.executable, "-m", "posebench", "score", str(folder), "--dataset", "real275",
-           "--format", "nocs-pkl", "--protocol", protocol, "--quiet", "--out", str(out)]
+           "--format", "nocs-pkl", "--protocol", protocol, "--quiet", "--out", str(out),
+           "--force"]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
