@@ -17,7 +17,8 @@ block; this module does the rest, once for all of them:
 - **Output**: :func:`check_output` before the work (an output in the way is refused before the
   run, not after it), then ``<out>/predictions.csv`` and ``<out>/meta.json``
   (:func:`posebench.formats.predictions.write_predictions`).
-- **Progress**: a tqdm bar on stderr (frames, failures so far). The result is a
+- **Progress**: a tqdm bar on stderr when it is a terminal (frames, failures so far), else a
+  plain line every few seconds (:mod:`posebench.progress`). The result is a
   :class:`RunReport` with a one-line :meth:`RunReport.summary`.
 
 Methods by name (:func:`get_method`, ``posebench baseline NAME`` / ``posebench run NAME``): every
@@ -173,8 +174,6 @@ def run_frames(frames, estimate: Callable, out, meta, *, seed: int = 0, read: Ca
         progress: show the bar.
         t_start: ``time.perf_counter()`` at the start of the run (default: now).
     """
-    from tqdm import tqdm
-
     from posebench.datasets.frames import FrameFailure, MetaCache, frame_rng, load_observation
     from posebench.errors import make_folder
     from posebench.formats.predictions import write_predictions
@@ -192,8 +191,10 @@ def run_frames(frames, estimate: Callable, out, meta, *, seed: int = 0, read: Ca
     notes: list = []
     cache = MetaCache()
     method_seconds = 0.0
-    bar = tqdm(frames, desc=label, unit="frame", disable=not progress, leave=False,
-               dynamic_ncols=True)
+    from posebench.progress import progress_bar
+
+    # a bar on a terminal, a line every few seconds in a log, nothing with --quiet
+    bar = progress_bar(frames, desc=label, unit="frame", enabled=progress)
     for ref in bar:
         rng = frame_rng(int(seed), ref.image_id)
         try:

@@ -163,7 +163,8 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
         categories: NOCS category names (default: the preset's; ``wild``: Wild6D's five).
         image_size: ``(width, height)`` override of the preset's image size (tests).
         force: replace an existing split of the same preset in ``out``.
-        progress: show a tqdm progress bar on stderr.
+        progress: show progress on stderr (a bar on a terminal, else a line every few
+            seconds; :mod:`posebench.progress`).
         keyframes_every: also write, per video, the keyframe file of ``posebench annotate``
             with the GT pose of frames 0, N, 2N, ... (``<root>/keyframes/<cat>/<cat>-<obj>-<seq>.json``;
             labelled splits only).
@@ -171,8 +172,6 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
     Raises:
         PosebenchError: bad arguments, or ``out`` already holds this split / another preset.
     """
-    from tqdm import tqdm
-
     from posebench import __version__
     from posebench.synth.scenes import PRESETS, render_frame, sample_object, sample_video
 
@@ -199,8 +198,11 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
     root = make_folder(layout.split_root(out, split))
     spo = P.seqs_per_object
     t0 = time.perf_counter()
-    bar = tqdm(total=len(cats) * videos * frames, desc=f"synth {preset}/{split}", unit="frame",
-               disable=not progress, leave=False, dynamic_ncols=True)
+    from posebench.progress import progress_bar
+
+    # a bar on a terminal, a line every few seconds in a log, nothing with --quiet
+    bar = progress_bar(total=len(cats) * videos * frames, desc=f"synth {preset}/{split}",
+                       unit="frame", enabled=progress)
     n_frames = 0
     try:
         for cat in cats:
