@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # the demo needs only the scorer and the baselines: no torch, onnx or pytest
 DEMO_STAMP := $(VENV)/.installed-demo
 
-.PHONY: install install-demo test test-fast check-boards boards demo bench annotate-eval site clean
+.PHONY: install install-demo test test-fast check-boards boards demo bench annotate-eval site reproduce reproduce-smoke clean
 
 install: $(STAMP)
 
@@ -62,6 +62,15 @@ annotate-eval: install
 site: install
 	$(PY) -m posebench.testing.boards scores --work build/site-scores > /dev/null
 	$(VENV)/bin/posebench site --published --scores build/site-scores/scores --out site --force
+
+# RePoNet-semi vs RePoNet-syn (docs/reponet.md, "Reproducing the semi-supervised gain"): data,
+# lr search on a validation split, 3 seeds x 2 modes x bowl + mug, ablations, baselines, paired
+# bootstrap; writes results/reproduction/ (about 2 h on 2 cores) or results/reproduction-smoke/
+reproduce: install
+	$(PY) -m reponet.reproduce --budget full --jobs 2 --force
+
+reproduce-smoke: install
+	$(PY) -m reponet.reproduce --budget smoke --jobs 2 --force
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

@@ -1,0 +1,113 @@
+"""The reproduction pipeline (``python -m reponet.reproduce``): budgets, the report's verdicts,
+and (slow) the whole pipeline end to end on the ``test`` budget."""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from reponet import reproduce as rp
+
+
+def test_budgets_are_consistent():
+    for name in rp.BUDGETS:
+        b = rp.load_budget(name)
+        assert len(b["seeds"]) >= 2 and len(b["categories"]) >= 2
+        assert set(b["ablations"]) <= set(rp.ABLATIONS)
+    full = rp.load_budget("full")
+    assert len(full["seeds"]) >= 3 and "bowl" in full["categories"]
+    assert rp.estimate_seconds(full, 2) <= 2.5 * 3600
+    assert rp.estimate_seconds(rp.load_budget("smoke"), 2) < rp.estimate_seconds(full, 2)
+
+
+def test_budget_errors(tmp_path):
+    with pytest.raises(rp.ReproduceError, match="unknown budget"):
+        rp.load_budget("nope")
+    b = dict(rp.BUDGETS["test"], steps_per_epoch=100)
+    f = tmp_path / "b.json"
+    f.write_text(json.dumps(b))
+    with pytest.raises(rp.ReproduceError, match="exceeds"):
+        rp.load_budget(str(f))
+    f.write_text(json.dumps(dict(rp.BUDGETS["test"], ablations=["bogus"])))
+    with pytest.raises(rp.ReproduceError, match="unknown ablation"):
+        rp.load_budget(str(f))
+
+
+@pytest.mark.parametrize("ci, word", [([0.5, 3.0], "semi beats syn"), ([-3.0, -0.1], "syn beats semi"),
+                                      ([-1.0, 2.0], "no significant difference"), ([0.0, 0.0], "no difference at all")])
+def test_verdict_follows_the_numbers(ci, word):
+    cell = {"difference": (ci[0] + ci[1]) / 2, "ci95": ci, "p_b_not_better": 0.3}
+    text = rp.verdict(cell, "iou50")
+    assert word in text and f"{cell['difference']:+.2f}" in text
+    assert "undefined" in rp.verdict({"difference": None, "ci95": None, "p_b_not_better": None}, "iou50")
+
+
+@pytest.mark.slow
+@pytest.mark.torch
+def test_pipeline_end_to_end(tmp_path):
+    pytest.importorskip("torch")
+    out, work = tmp_path / "out", tmp_path / "work"
+    proc = subprocess.run([sys.executable, "-m", "reponet.reproduce", "--budget", "test", "--out", str(out),
+                           "--work", str(work), "--jobs", "2"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "estimated" in proc.stdout
+    s = json.loads((out / "summary.json").read_text())
+    b = s["budget"]
+    assert {"budget", "runs", "search", "differences", "baselines", "domain_gap", "published_table6"} <= set(s)
+
+    # every run: mode, category, seed, steps, wall time, score files, headline metrics
+    main = [r for r in s["runs"] if r["kind"] == "main"]
+    assert sorted((r["mode"], r["category"], r["seed"]) for r in main) == sorted(
+        (m, c, k) for m in ("syn", "semi") for c in b["categories"] for k in b["seeds"])
+    steps = {r["steps"] for r in s["runs"]}
+    assert steps == {b["epochs"] * b["steps_per_epoch"]}       # the same budget for every run
+    for r in main + [r for r in s["runs"] if r["kind"] == "ablation"]:
+        assert r["wall_seconds"] > 0 and set(r["score_files"]) == set(b["protocols"])
+        for p, f in r["score_files"].items():
+            assert (out / f).is_file()
+            assert set(r["metrics"][p]) >= set(rp.TABLE6_KEYS)
+        assert (out / r["predictions"]).is_file()
+    assert {r["ablation"] for r in s["runs"] if r["kind"] == "ablation"} == set(b["ablations"])
+    assert s["search"]["chosen_lr"] in b["lr_candidates"] and s["search"]["split"] == "wild_val"
+
+    # re-scoring a committed-style prediction CSV reproduces the recorded numbers exactly
+    from posebench.cli import main as posebench
+
+    r = next(r for r in main if r["mode"] == "semi" and r["seed"] == b["seeds"][-1])
+    rescored = tmp_path / "rescored.json"
+    test_set = Path(s["data"]["wild_test"]["root"]) / "test_set"
+    assert posebench(["score", str(out / r["predictions"]), "--dataset", "synth", "--data-root", str(test_set),
+                      "--protocol", "exact", "--out", str(rescored), "--quiet"]) == 0
+    new = json.loads(rescored.read_text())["metrics"]
+    old = json.loads((out / r["score_files"]["exact"]).read_text())["metrics"]
+    assert new == old
+    assert {k: new[r["category"]][k] for k in r["metrics"]["exact"]} == r["metrics"]["exact"]
+
+    # the seed-mean bootstrap with one seed per side equals posebench compare on the same draws
+    seed = str(b["seeds"][0])
+    cmp_file = s["differences"]["exact"]["per_seed"][seed]["file"]
+    cmp = json.loads((out / cmp_file).read_text())["metrics"]
+    a = json.loads((out / f"scores/syn-seed{seed}.exact.json").read_text())
+    bb = json.loads((out / f"scores/semi-seed{seed}.exact.json").read_text())
+    one = rp.seed_mean_difference([a], [bb], n_resamples=b["resamples"], seed=0)
+    for cat in cmp:
+        for k in rp.TABLE6_KEYS:
+            assert one[cat][k]["ci95"] == pytest.approx(cmp[cat][k]["ci95"], abs=1e-9)
+            assert one[cat][k]["difference"] == pytest.approx(cmp[cat][k]["difference"], abs=1e-9)
+
+    # the report states the semi - syn difference with its interval, from summary.json
+    report = (out / "report.md").read_text()
+    cell = s["differences"][b["primary_protocol"]]["seed_mean"]["mean"][b["primary_metric"]]
+    m = re.search(r"Answer on the primary metric \(iou50, exact\): (yes|no, syn is better|not shown|undefined)", report)
+    assert m, report[:3000]
+    if cell["ci95"] is not None:
+        assert f"semi - syn = {cell['difference']:+.2f} points, 95 % interval [{cell['ci95'][0]:+.1f}, " \
+               f"{cell['ci95'][1]:+.1f}]" in report
+    assert "RePoNet-semi | 70.3" in report.replace("70.3 |", "70.3")  # Table 6 row from the package data
+    assert (out / "semi-vs-syn.png").stat().st_size > 1000
+    cmds = (out / "commands.txt").read_text()
+    assert "reponet train" in cmds and "posebench compare" in cmds and "posebench baseline pca-box" in cmds
