@@ -31,7 +31,10 @@ FORMATS = ("markdown", "latex", "csv")
 #: Columns from a score file's ``summaries`` (``docs/statistics.md``); errors: lower is better.
 SUMMARY_COLUMNS = ("matched", "mean_iou", "mean_deg", "median_deg", "mean_cm", "median_cm",
                    "auc_iou", "auc_deg", "auc_cm")
-LOWER_IS_BETTER = ("mean_deg", "median_deg", "mean_cm", "median_cm")
+#: Columns from a score file's ``timing`` (the predictions' ``time`` column, per method, so
+#: only in the ``mean`` row): median milliseconds per image and total seconds.
+TIME_COLUMNS = ("time", "time_total")
+LOWER_IS_BETTER = ("mean_deg", "median_deg", "mean_cm", "median_cm") + TIME_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -59,11 +62,13 @@ RECON_METRIC = "chamfer_nocs_x1e3"
 
 _HEAD_MD = {"iou25": "IoU25", "iou50": "IoU50", "iou75": "IoU75", "5deg2cm": "5°2cm",
             "5deg5cm": "5°5cm", "10deg2cm": "10°2cm", "10deg5cm": "10°5cm",
-            "10deg10cm": "10°10cm", "mean": "Avg"}
+            "10deg10cm": "10°10cm", "mean": "Avg", "time": "ms/image",
+            "time_total": "total s"}
 _HEAD_TEX = {"iou25": r"IoU$_{25}$", "iou50": r"IoU$_{50}$", "iou75": r"IoU$_{75}$",
              "5deg2cm": r"5$^\circ$2\,cm", "5deg5cm": r"5$^\circ$5\,cm",
              "10deg2cm": r"10$^\circ$2\,cm", "10deg5cm": r"10$^\circ$5\,cm",
-             "10deg10cm": r"10$^\circ$10\,cm", "mean": "Avg"}
+             "10deg10cm": r"10$^\circ$10\,cm", "mean": "Avg", "time": "ms/image",
+             "time_total": "total s"}
 _QUAL_MD = {"<=": "≤", ">=": "≥", "<": "<", ">": ">"}
 _QUAL_TEX = {"<=": r"$\leq$", ">=": r"$\geq$", "<": "$<$", ">": "$>$"}
 _QUAL_CSV = {q: q for q in _QUAL_MD}  # the published CSV notation
@@ -169,6 +174,12 @@ def load_scores(path: str | Path, name: str | None = None) -> ScoreFile:
                             v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)
                                           and math.isfinite(v))):
                         clean[str(cat)][k] = None if v is None else float(v)
+    timing = data.get("timing")
+    if isinstance(timing, dict):  # per method: the mean row only (--columns ...,time)
+        for key, src, factor in (("time", "median_s", 1000.0), ("time_total", "total_s", 1.0)):
+            v = timing.get(src)
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            clean["mean"].setdefault(key, float(v) * factor if ok else None)
     meta = data.get("meta") if isinstance(data.get("meta"), dict) else {}
     if name is None:
         cands = [meta.get("method"), data.get("method")]
@@ -425,11 +436,21 @@ def _scored_rows(scores, cols, category: str, decimals: int, ci: bool = False) -
     return rows
 
 
+def valid_columns(scores, published, category: str = "mean") -> list[str]:
+    """The column keys some score file (its ``metrics`` and ``summaries`` of ``category``) or
+    published table has: headline metrics in their canonical order, then the others sorted."""
+    keys = {k for p in published for k in p.metrics} | \
+        {k for s in scores for k in s.metrics.get(category, {})}
+    head = [k for k in POSE_METRICS if k in keys]
+    return head + sorted(keys - set(head))
+
+
 def _check_columns_known(cols, scores, published, category: str) -> None:
     for c in cols:
         if all(c not in p.metrics for p in published) and \
                 all(c not in s.metrics[category] for s in scores):
-            raise PosebenchError(f"unknown column {c!r}: no score file or published table has it")
+            raise PosebenchError(f"unknown column {c!r} in --columns; valid keys: "
+                                 f"{', '.join(valid_columns(scores, published, category))}")
 
 
 def _dataset(scores, published) -> str:

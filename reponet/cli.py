@@ -277,6 +277,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = ArgumentParser(
         prog="reponet", description="RePoNet (Fu & Wang, NeurIPS 2022): train, export to ONNX, predict.")
+    from posebench import __version__
+
+    # the package version; works without torch (nothing heavy is imported)
+    parser.add_argument("--version", action="version",
+                        version=f"reponet {__version__} (posebench {__version__})")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_train(sub)
     _add_export(sub)

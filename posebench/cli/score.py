@@ -113,6 +113,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         set_jobs(before)            # a process-wide setting: do not leak it to library callers
     report = to_json(scores, meta=_meta(evalset, args))
+    from posebench.timing import timing_summary
+
+    # the predictions' `time` column per method: median and total seconds per image
+    report["timing"] = timing_summary(evalset.pred.image_id, evalset.pred.time)
     from posebench.sanity import check_evalset
 
     warnings = check_evalset(evalset)

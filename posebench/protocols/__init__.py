@@ -27,9 +27,12 @@ DEFAULT_PROTOCOL = "exact"
 
 
 def get_protocol(name: str):
-    """The protocol called ``name``; unknown names raise ``PosebenchError``."""
+    """The protocol called ``name`` (case-insensitive, like dataset names); unknown names raise
+    ``PosebenchError``."""
     from posebench.errors import PosebenchError
 
+    if isinstance(name, str):
+        name = name.strip().lower()
     if not isinstance(name, str) or name not in PROTOCOLS:
         raise PosebenchError(
             f"unknown protocol {name!r}; choose one of: {', '.join(PROTOCOLS)}")
