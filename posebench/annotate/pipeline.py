@@ -86,10 +86,9 @@ def annotate(video_dir, keyframes_path, out, *, report=None, preview=None, setti
     require_open3d()           # after the input checks: bad input is reported without Open3D
     bar = None
     if progress:
-        from tqdm import tqdm
+        from posebench.progress import progress_bar
 
-        bar = tqdm(total=video.n_frames, desc="annotate", unit="frame", leave=False,
-                   dynamic_ncols=True)
+        bar = progress_bar(total=video.n_frames, desc="annotate", unit="frame")
         last = [0]
 
         def tick(done):
