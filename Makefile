@@ -48,8 +48,8 @@ bench: install
 	for f in benchmarks/bench_*.py; do m=$$(basename $$f .py); echo "== $$m"; \
 	  $(PY) -m benchmarks.$$m || exit 1; done
 
-# the accuracy of posebench annotate on generated wild videos (docs/annotate.md; about an hour
-# of CPU): keyframes every 10 / 25 / 50 frames, the three propagation modes, the stress videos
+# the accuracy of posebench annotate on generated wild videos (docs/annotate.md; tens of
+# minutes of CPU): keyframes every 10 / 25 / 50 frames, the three propagation modes, the stress videos
 annotate-eval: install
 	$(PY) -m benchmarks.bench_annotate --frames 100 --every 10 25 50 --modes track \
 	  --work annotate-eval --json annotate-eval/results.json --stress
