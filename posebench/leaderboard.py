@@ -229,9 +229,14 @@ def make_entry(scores: ScoreFile, date: str | None = None) -> dict:
             raise PosebenchError(f"not an ISO 8601 date, got {date!r} (e.g. 2024-01-02 or "
                                  "2024-01-02T10:00:00+00:00)", field="date") from None
     h, of = predictions_hash(scores)
+    from posebench.tables import TIME_COLUMNS
+
+    # run times vary from run to run: not part of a board (they would change on every add)
+    metrics = {cat: {k: v for k, v in vals.items() if k not in TIME_COLUMNS}
+               for cat, vals in scores.metrics.items()}
     return {
         "method": scores.method,
-        "scores": scores.metrics,
+        "scores": metrics,
         "protocol_version": scores.protocol_version,
         "posebench_version": scores.posebench_version,
         "date": date or datetime.now(timezone.utc).isoformat(timespec="seconds"),
