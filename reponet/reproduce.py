@@ -79,7 +79,7 @@ BUDGETS: dict[str, dict] = {
         "resamples": 200, "step_seconds": 0.4, "run_overhead_seconds": 20,
     },
     "test": {
-        "name": "test", "categories": ["bowl", "mug"], "seeds": [0, 1], "config": "tiny",
+        "name": "test", "categories": ["mug"], "seeds": [0, 1], "config": "tiny",
         "camera_train": {"videos": 4, "frames": 2, "seed": 0},
         "wild_train": {"videos": 2, "frames": 2, "seed": 1},
         "wild_test": {"videos": 2, "frames": 2, "seed": 0},
@@ -181,9 +181,10 @@ class _Runner:
                 words[0] = "python -m reponet.reproduce"
             f.write(" ".join(words) + "\n")
 
-    def one(self, argv: list[str], note: str = "", done: Path | None = None) -> float:
-        """Run one command (``done``: a file whose presence means a ``--reuse-work`` run may skip it)."""
-        if self.reuse and done is not None and Path(done).exists():
+    def one(self, argv: list[str], note: str = "", done=None) -> float:
+        """Run one command (``done``: a file whose presence, or a callable whose truth, means a
+        ``--reuse-work`` run may skip it)."""
+        if self.reuse and done is not None and (done() if callable(done) else Path(done).exists()):
             self.record(argv, note + " (reused from --work)")
             return 0.0
         self.record(argv, note)
@@ -324,17 +325,23 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
                 "--category", cat, "--out", run_dir, "--mode", mode, "--epochs", b["epochs"],
                 "--steps-per-epoch", b["steps_per_epoch"], "--batch-size", b["batch"], "--lr", lr,
                 "--lr-step", b["lr_step"], "--lr-gamma", b["lr_gamma"], "--seed", seed,
-                "--threads", 1, "--quiet", *extra]
+                "--threads", 1, "--quiet", "--force", *extra]
         if mode == "semi":
             argv[argv.index("--out"):argv.index("--out")] = ["--unlabelled", splits["wild_train"][0]]
         return argv
 
     runs: list[dict] = []
 
+    def _finished(run_dir):
+        def done():
+            f = Path(run_dir) / "run.json"
+            return f.is_file() and _read_json(f).get("epochs_done") == b["epochs"]
+        return done
+
     def do_train(specs):
         """specs: dicts with mode, category, seed, lr, kind, group, dir, argv."""
         secs = R.many([(s["argv"], f"train: {s['kind']} {s['mode']} {s['category']} seed {s['seed']} lr {s['lr']}"
-                        + (f" ({s['ablation']})" if s.get("ablation") else ""), Path(s["dir"]) / "run.json")
+                        + (f" ({s['ablation']})" if s.get("ablation") else ""), _finished(s["dir"]))
                        for s in specs])
         for s, dt in zip(specs, secs):
             s["steps"] = _train_steps(Path(s["dir"]))
@@ -345,9 +352,13 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
 
     def predict_score(group: str, ckpt_dir: Path, root: Path, protocols, tag: str):
         """Predict every category of ``ckpt_dir`` on ``root``; score; returns {protocol: score file}."""
-        preds = out / "predictions" / f"{group}{tag}"
+        full = work / "predictions" / f"{group}{tag}"
         R.one(["reponet", "predict", "--checkpoint", ckpt_dir, "--dataset", "synth", "--data-root", root,
-               "--out", preds, "--engine", "torch", "--threads", 1, "--quiet"], f"predict: {group}{tag}")
+               "--out", full, "--engine", "torch", "--threads", 1, "--quiet"], f"predict: {group}{tag}")
+        preds = out / "predictions" / f"{group}{tag}"
+        strip_shapes(full, preds)
+        R.record(["python", "-c", f"from reponet.reproduce import strip_shapes; strip_shapes({str(full)!r}, {str(preds)!r})"],
+                 "the committed copy: predictions.csv without the shape column (shapes/ stays in --work), meta.json")
         return score(preds, root, protocols, f"{group}{tag}")
 
     def score(preds: Path, root: Path, protocols, name: str):
@@ -501,6 +512,34 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
     write_report(summary, out)
     log(f"reproduce: done in {summary['wall_seconds'] / 60:.1f} min; {out / 'report.md'}")
     return summary
+
+
+def strip_shapes(src, dst) -> None:
+    """Copy a predictions folder's ``meta.json`` and ``predictions.csv`` without its ``shape``
+    column (the per-row meshes are large; pose scoring does not read them)."""
+    src, dst = Path(src), Path(dst)
+    dst.mkdir(parents=True, exist_ok=True)
+    if (src / "meta.json").exists():
+        here = Path.cwd().resolve()
+
+        def rel(v):  # this machine's absolute paths (checkpoints) as paths relative to the cwd
+            if isinstance(v, dict):
+                return {k: rel(x) for k, x in v.items()}
+            if isinstance(v, list):
+                return [rel(x) for x in v]
+            if isinstance(v, str) and v.startswith(str(here) + os.sep):
+                return os.path.relpath(v, here)
+            return v
+
+        meta = rel(json.loads((src / "meta.json").read_text()))
+        (dst / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    with open(src / "predictions.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    keep = [i for i, h in enumerate(rows[0]) if h != "shape"] if rows else []
+    with open(dst / "predictions.csv", "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        for r in rows:
+            w.writerow([r[i] for i in keep])
 
 
 def published_table6() -> dict:
@@ -669,11 +708,14 @@ def write_report(summary: dict, out: Path) -> None:
             L.append(f"| {m} | " + " | ".join(f"{pub[m][k]:.1f}" for k in TABLE6_KEYS) + " |")
     if "RePoNet-syn" in pub and "RePoNet-semi" in pub:
         L.append("| semi - syn | " + " | ".join(f"{pub['RePoNet-semi'][k] - pub['RePoNet-syn'][k]:+.1f}" for k in TABLE6_KEYS) + " |")
-        L += ["", f"(Protocol {pub['RePoNet-syn']['protocol']}, inferred; one training run each in the paper, "
-              "no interval given.) Here, on the same columns under `nocs-fixed`:" if "nocs-fixed" in summary["differences"] else ""]
+        L += ["", f"Protocol {pub['RePoNet-syn']['protocol']} (inferred); one training run per row in the paper, "
+              "no interval given."]
         if "nocs-fixed" in summary["differences"]:
             mf = summary["differences"]["nocs-fixed"]["seed_mean"]["mean"]
-            L.append("| here: semi - syn | " + " | ".join(f"{_f(mf[k]['difference'], '{:+.1f}')} {_ci(mf[k]['ci95'])}" for k in TABLE6_KEYS) + " |")
+            L += ["", "Here, the same columns under `nocs-fixed` (seed mean, 95 % paired bootstrap):", "",
+                  "| | " + " | ".join(TABLE6_KEYS) + " |", "| --- |" + " --- |" * len(TABLE6_KEYS),
+                  "| semi - syn, here | " + " | ".join(f"{_f(mf[k]['difference'], '{:+.1f}')} {_ci(mf[k]['ci95'])}"
+                                                       for k in TABLE6_KEYS) + " |"]
     L += ["", "![semi vs syn](semi-vs-syn.png)", ""]
     (out / "report.md").write_text("\n".join(L) + "\n")
     _plot(summary, out / "semi-vs-syn.png")

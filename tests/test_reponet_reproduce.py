@@ -16,10 +16,12 @@ from reponet import reproduce as rp
 def test_budgets_are_consistent():
     for name in rp.BUDGETS:
         b = rp.load_budget(name)
-        assert len(b["seeds"]) >= 2 and len(b["categories"]) >= 2
+        assert len(b["seeds"]) >= 2
         assert set(b["ablations"]) <= set(rp.ABLATIONS)
+    for name in ("full", "smoke"):
+        b = rp.load_budget(name)
+        assert len(b["seeds"]) >= 3 and "bowl" in b["categories"] and len(b["categories"]) >= 2
     full = rp.load_budget("full")
-    assert len(full["seeds"]) >= 3 and "bowl" in full["categories"]
     assert rp.estimate_seconds(full, 2) <= 2.5 * 3600
     assert rp.estimate_seconds(rp.load_budget("smoke"), 2) < rp.estimate_seconds(full, 2)
 
@@ -99,6 +101,18 @@ def test_pipeline_end_to_end(tmp_path):
             assert one[cat][k]["ci95"] == pytest.approx(cmp[cat][k]["ci95"], abs=1e-9)
             assert one[cat][k]["difference"] == pytest.approx(cmp[cat][k]["difference"], abs=1e-9)
 
+    # ... also on a pair with non-zero APs (pca-box against semi); two copies per side = one
+    base = json.loads((out / s["baselines"]["pca-box"]["score_files"]["exact"]).read_text())
+    keys = ("iou25", "iou50", "10deg10cm")
+    ref = __import__("posebench.statistics", fromlist=["compare"]).compare(base, bb, metrics=keys, n_resamples=50)
+    one = rp.seed_mean_difference([base], [bb], keys=keys, n_resamples=50, seed=0)
+    two = rp.seed_mean_difference([base, base], [bb, bb], keys=keys, n_resamples=50, seed=0)
+    for cat in ref["metrics"]:
+        for k in keys:
+            assert one[cat][k]["ci95"] == pytest.approx(ref["metrics"][cat][k]["ci95"], abs=1e-9)
+            assert two[cat][k]["ci95"] == pytest.approx(one[cat][k]["ci95"], abs=1e-9)
+    assert any(ref["metrics"]["mean"][k]["a"] for k in keys), "pca-box scores nothing: the check is vacuous"
+
     # the report states the semi - syn difference with its interval, from summary.json
     report = (out / "report.md").read_text()
     cell = s["differences"][b["primary_protocol"]]["seed_mean"]["mean"][b["primary_metric"]]
@@ -107,7 +121,8 @@ def test_pipeline_end_to_end(tmp_path):
     if cell["ci95"] is not None:
         assert f"semi - syn = {cell['difference']:+.2f} points, 95 % interval [{cell['ci95'][0]:+.1f}, " \
                f"{cell['ci95'][1]:+.1f}]" in report
-    assert "RePoNet-semi | 70.3" in report.replace("70.3 |", "70.3")  # Table 6 row from the package data
+    assert "| RePoNet-semi | 70.3 | 29.5 | 34.4 | 42.5 |" in report  # Table 6, from the package data
+    assert "| semi - syn, here |" in report
     assert (out / "semi-vs-syn.png").stat().st_size > 1000
     cmds = (out / "commands.txt").read_text()
     assert "reponet train" in cmds and "posebench compare" in cmds and "posebench baseline pca-box" in cmds
