@@ -48,7 +48,22 @@ CI_BANDS_NOTE = ("shaded: 95 % bootstrap bands (percentile, resampling videos or
 # Colour-blind-safe cycle (Okabe-Ito), fixed so that a method keeps its colour in every panel.
 COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000",
           "#F0E442")
-LINESTYLES = ("-", "--", "-.", ":")
+#: Each method also gets its own dash pattern and marker, so that identical curves (two
+#: methods at 100 %) stay visible: the later one's dashes and markers show the earlier one.
+LINESTYLES = ("-", (0, (5, 2)), (0, (3, 1, 1, 1)), (0, (1, 1)))
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+#: The headline thresholds drawn as vertical lines (``docs/protocols.md``).
+HEADLINE_LINES: dict[str, tuple[float, ...]] = {"iou": (0.25, 0.5, 0.75), "degree": (5.0, 10.0),
+                                                "cm": (2.0, 5.0, 10.0)}
+#: Default right end of the rotation axis (degrees): the curves change below it; beyond, they
+#: are flat for any method worth plotting. ``posebench plot --degree-max``.
+DEGREE_MAX = 20.0
+#: What the files' names say: ``<kind>-vs-<family>.<fmt>``, ``<kind>-overview-mean.<fmt>``.
+FAMILY_NAMES = {"iou": "iou", "degree": "rotation", "cm": "translation"}
+KIND_NAMES = {"ap": "ap", "acc": "accuracy", "ap_gated": "ap-gated", "acc_gated": "accuracy-gated"}
+#: matplotlib settings of every figure: TrueType (Type 42) fonts embedded in PDF / PS, no
+#: Type 3 bitmaps (journals' checkers refuse them); SVG text as paths.
+RC = {"pdf.fonttype": 42, "ps.fonttype": 42, "svg.fonttype": "path"}
 
 
 def read_curves(scores: ScoreFile, kind: str = "ap") -> dict:
@@ -126,12 +141,17 @@ def _panels(curves_by_method: list[dict], family: str) -> list[str]:
 
 def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap",
                 formats=("png", "pdf"), allow_mixed_protocols: bool = False,
-                dpi: int = 120, bands: list | None = None) -> list[Path]:
+                dpi: int = 120, bands: list | None = None,
+                degree_max: float | None = DEGREE_MAX) -> list[Path]:
     """Write the figures for ``scores`` into ``out_dir``; returns the files written.
 
-    Files (``<p>`` is ``kind`` and a dash, empty for ``ap``): ``<p><family>.<fmt>`` for every
-    curve family present (panels: mean, then each category) and ``<p>overview.<fmt>`` (the
-    mean of each family side by side), e.g. ``iou.png``, ``degree.pdf``, ``overview.png``.
+    Files (``<k>`` is :data:`KIND_NAMES` of ``kind``: ``ap``, ``accuracy``, ...):
+    ``<k>-vs-iou``, ``<k>-vs-rotation``, ``<k>-vs-translation`` (panels: mean, then each
+    category) and ``<k>-overview-mean`` (the mean of each family side by side), each
+    ``.<fmt>``, e.g. ``ap-vs-rotation.pdf``. Every method has its own colour, dash pattern and
+    marker; dotted vertical lines mark the headline thresholds (:data:`HEADLINE_LINES`); the
+    rotation axis ends at ``degree_max`` degrees (``None``: the whole grid, 60). PDFs embed
+    TrueType fonts (:data:`RC`).
 
     ``bands`` (optional, one per score file, or ``None`` for a file): the
     :func:`posebench.statistics.curve_bands` of the AP curves, drawn as shaded bands.
@@ -154,7 +174,11 @@ def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap
         raise PosebenchError(f"no {kind} curves in any score file (curves.{kind} is missing or "
                              "empty); posebench score writes them", file=scores[0].path,
                              field="curves")
-    prefix = "" if kind == "ap" else f"{kind}-"
+    if degree_max is not None and not (isinstance(degree_max, (int, float)) and
+                                       math.isfinite(degree_max) and degree_max > 0):
+        raise PosebenchError(f"--degree-max must be a positive number of degrees, got "
+                             f"{degree_max!r}")
+    prefix = f"{KIND_NAMES[kind]}-"
     what = KINDS[kind]
 
     out_dir = Path(out_dir)
@@ -178,17 +202,17 @@ def plot_scores(scores: list[ScoreFile], out_dir: str | Path, *, kind: str = "ap
                       legend_rows)
         for k, panel in enumerate(panels):
             _draw(fig.add_subplot(nrows, ncols, k + 1), curves, labels, family, panel, what,
-                  shaded)
-        written += _save(fig, out_dir / (prefix + family), formats, dpi)
+                  shaded, degree_max)
+        written += _save(fig, out_dir / f"{prefix}vs-{FAMILY_NAMES[family]}", formats, dpi)
 
     mean_fams = [f for f in families if "mean" in _panels(curves, f)]
     if mean_fams:
         fig = _figure(1, len(mean_fams), 3.4, 2.9, f"mean {what} ({subtitle})", legend_rows)
         for k, family in enumerate(mean_fams):
             ax = fig.add_subplot(1, len(mean_fams), k + 1)
-            _draw(ax, curves, labels, family, "mean", what, shaded)
+            _draw(ax, curves, labels, family, "mean", what, shaded, degree_max)
             ax.set_title(f"mean vs {FAMILIES[family][1]}", fontsize=9)
-        written += _save(fig, out_dir / (prefix + "overview"), formats, dpi)
+        written += _save(fig, out_dir / f"{prefix}overview-mean", formats, dpi)
     return written
 
 
@@ -222,16 +246,21 @@ def _check_plot_request(scores, kind: str, formats, allow_mixed_protocols: bool)
 
 
 def _style(i: int) -> dict:
-    """Line style of the ``i``-th method (colours first, then dash patterns)."""
-    return dict(color=COLORS[i % len(COLORS)], linestyle=LINESTYLES[(i // len(COLORS)) %
-                                                                    len(LINESTYLES)],
-                linewidth=1.6)
+    """Line style of the ``i``-th method: its colour, dash pattern and marker (markers a tenth
+    of the axes apart, shifted per method so that coinciding curves show every marker)."""
+    return dict(color=COLORS[i % len(COLORS)], linestyle=LINESTYLES[i % len(LINESTYLES)],
+                marker=MARKERS[i % len(MARKERS)], markersize=4,
+                markevery=(0.025 * (i % 4), 0.1), linewidth=1.6)
 
 
 def _draw(ax, curves: list, labels: list, family: str, panel: str, what: str,
-          shaded: list | None = None) -> None:
+          shaded: list | None = None, degree_max: float | None = DEGREE_MAX) -> None:
     """One panel: every method's ``family`` curve of ``panel`` (a category or ``mean``), with
-    its band where ``shaded[method][family][panel]`` gives one."""
+    its band where ``shaded[method][family][panel]`` gives one, the headline thresholds as
+    dotted vertical lines, the rotation axis cut at ``degree_max``."""
+    for x in HEADLINE_LINES.get(family, ()):
+        if family != "degree" or degree_max is None or x <= degree_max:
+            ax.axvline(x, color="0.55", linestyle=":", linewidth=0.8, zorder=0)
     drawn = False
     for i, c in enumerate(curves):
         body = c.get(family)
@@ -246,6 +275,8 @@ def _draw(ax, curves: list, labels: list, family: str, panel: str, what: str,
     ax.set_xlabel(FAMILIES[family][0], fontsize=8)
     ax.set_ylabel(f"{what} (%)", fontsize=8)
     ax.set_ylim(-2, 102)
+    if family == "degree" and degree_max is not None:
+        ax.set_xlim(0, degree_max)
     ax.grid(True, alpha=0.3)
     ax.tick_params(labelsize=7)
     ax.set_title(panel, fontsize=9)
@@ -288,8 +319,11 @@ def _save(fig, stem: Path, formats, dpi: int) -> list[Path]:
     for fmt in formats:
         path = stem.parent / f"{stem.name}.{fmt}"
         meta = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt, {})
+        import matplotlib
+
         try:
-            fig.savefig(path, format=fmt, dpi=dpi, metadata=meta)
+            with matplotlib.rc_context(RC):   # fonts embedded as TrueType, never Type 3
+                fig.savefig(path, format=fmt, dpi=dpi, metadata=meta)
         except OSError as err:
             raise PosebenchError(f"cannot write: {err.strerror or err}", file=path) \
                 from None

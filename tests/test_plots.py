@@ -50,10 +50,10 @@ def test_cli_writes_png_and_pdf_for_every_family(tmp_path, capsys):
     assert main(["plot", str(A), str(B), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(f"{s}.{e}" for s in ("iou", "degree", "cm", "overview")
-                           for e in ("png", "pdf"))
+    stems = ("ap-vs-iou", "ap-vs-rotation", "ap-vs-translation", "ap-overview-mean")
+    assert names == sorted(f"{s}.{e}" for s in stems for e in ("png", "pdf"))
     assert "no confidence intervals" in printed
-    for stem in ("iou", "degree", "cm", "overview"):
+    for stem in stems:
         pdf = (out / f"{stem}.pdf").read_bytes()
         assert pdf.startswith(b"%PDF") and b"%%EOF" in pdf[-64:] and len(pdf) > 5000
         img = Image.open(out / f"{stem}.png")
@@ -68,7 +68,7 @@ def test_curves_are_drawn_where_the_data_says(tmp_path):
     zero = load_scores(constant_scores(tmp_path, "Zero", 0.0))
     full = load_scores(constant_scores(tmp_path, "Full", 100.0))
     files = plot_scores([zero, full], tmp_path / "f", formats=("png",))
-    png = next(p for p in files if p.name == "overview.png")
+    png = next(p for p in files if p.name == "ap-overview-mean.png")
     h = np.asarray(Image.open(png)).shape[0]
     body = slice(0, int(0.85 * h))  # above the legend
     y0 = np.nonzero(colour_mask(png, COLORS[0])[body])[0]
@@ -80,15 +80,16 @@ def test_curves_are_drawn_where_the_data_says(tmp_path):
 
 def test_one_method_one_colour(tmp_path):
     files = plot_scores([load_scores(B)], tmp_path, formats=("png",))
-    png = next(p for p in files if p.name == "iou.png")
+    png = next(p for p in files if p.name == "ap-vs-iou.png")
     assert colour_mask(png, COLORS[0]).sum() > 400
     assert colour_mask(png, COLORS[1]).sum() < 20
 
 
 def test_accuracy_curves(tmp_path):
     files = plot_scores([load_scores(A)], tmp_path, kind="acc", formats=("png",))
-    assert sorted(p.name for p in files) == ["acc-cm.png", "acc-degree.png", "acc-iou.png",
-                                             "acc-overview.png"]
+    assert sorted(p.name for p in files) == ["accuracy-overview-mean.png", "accuracy-vs-iou.png",
+                                             "accuracy-vs-rotation.png",
+                                             "accuracy-vs-translation.png"]
 
 
 def test_read_curves_drops_the_unbounded_threshold():
@@ -142,5 +143,60 @@ def test_refusals(tmp_path, capsys):
 def test_mixed_protocols_when_allowed(tmp_path):
     files = plot_scores([load_scores(A), load_scores(FIXED)], tmp_path, formats=("png",),
                         allow_mixed_protocols=True)
-    png = next(p for p in files if p.name == "overview.png")
+    png = next(p for p in files if p.name == "ap-overview-mean.png")
     assert colour_mask(png, COLORS[0]).sum() > 300 and colour_mask(png, COLORS[1]).sum() > 300
+
+
+def test_pdf_embeds_truetype_fonts_never_type3(tmp_path):
+    files = plot_scores([load_scores(A), load_scores(B)], tmp_path, formats=("pdf",))
+    for f in files:
+        pdf = f.read_bytes()
+        assert b"/Type3" not in pdf, f.name
+        assert b"/CIDFontType2" in pdf or b"/TrueType" in pdf, f.name   # Type 42 embedded
+
+
+def test_identical_curves_stay_visible_by_dashes_and_markers(tmp_path):
+    one = load_scores(constant_scores(tmp_path, "One", 100.0))
+    two = load_scores(constant_scores(tmp_path, "Two", 100.0))
+    files = plot_scores([one, two], tmp_path / "f", formats=("png",))
+    png = next(p for p in files if p.name == "ap-vs-iou.png")
+    h = np.asarray(Image.open(png)).shape[0]
+    body = slice(0, int(0.85 * h))
+    # the second method is drawn on top of the first, yet the first still shows (in the gaps
+    # of the second's dashes and at its own markers)
+    assert colour_mask(png, COLORS[0])[body].sum() > 200
+    assert colour_mask(png, COLORS[1])[body].sum() > 200
+    from posebench.plots import _style
+
+    assert len({(_style(i)["linestyle"], _style(i)["marker"]) for i in range(4)}) == 4
+
+
+def test_headline_thresholds_and_rotation_axis(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    import posebench.plots as plots
+
+    seen = []
+    monkeypatch.setattr(plots, "_save", lambda fig, stem, formats, dpi:
+                        seen.append((stem.name, fig)) or [stem])
+    plot_scores([load_scores(A)], tmp_path, formats=("png",))
+    figs = dict(seen)
+    assert set(figs) == {"ap-vs-iou", "ap-vs-rotation", "ap-vs-translation", "ap-overview-mean"}
+    for stem, fam in (("ap-vs-iou", "iou"), ("ap-vs-rotation", "degree"),
+                      ("ap-vs-translation", "cm")):
+        ax = figs[stem].axes[0]
+        vlines = sorted(ln.get_xdata()[0] for ln in ax.get_lines()
+                        if ln.get_linestyle() == ":" and ln.get_color() == "0.55")
+        assert vlines == list(plots.HEADLINE_LINES[fam]), stem
+    assert figs["ap-vs-rotation"].axes[0].get_xlim() == (0.0, 20.0)
+    seen.clear()
+    plot_scores([load_scores(A)], tmp_path, formats=("png",), degree_max=None)
+    assert dict(seen)["ap-vs-rotation"].axes[0].get_xlim()[1] >= 60
+    assert isinstance(figs["ap-vs-iou"], Figure)
+
+
+def test_cli_degree_max(tmp_path):
+    assert main(["plot", str(A), "--out", str(tmp_path / "a"), "--formats", "png",
+                 "--degree-max", "45"]) == 0
+    assert (tmp_path / "a" / "ap-vs-rotation.png").is_file()
+    assert main(["plot", str(A), "--out", str(tmp_path / "b"), "--degree-max", "-1"]) == 2

@@ -450,8 +450,8 @@ def test_class7_overwrite_rule_refuses_existing_output_unless_force(ws, tmp_path
             "compare": ["compare", s, s, "--resamples", "5", "--out", out]}[command]
     if command == "plot":
         out.mkdir()
-        (out / "overview.png").write_bytes(b"old")
-        target = out / "overview.png"
+        (out / "ap-overview-mean.png").write_bytes(b"old")
+        target = out / "ap-overview-mean.png"
     else:
         out.write_text("old")
         target = out

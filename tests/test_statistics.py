@@ -386,10 +386,10 @@ def test_cli_plot_bands(gt, tmp_path):
     out = tmp_path / "figs"
     assert main(["plot", str(a), "--ci", "--resamples", "40", "--out", str(out),
                  "--formats", "png"]) == 0
-    img = np.asarray(Image.open(out / "overview.png").convert("RGB")).astype(int)
+    img = np.asarray(Image.open(out / "ap-overview-mean.png").convert("RGB")).astype(int)
     # the band: the first colour (#0072B2) at alpha 0.2 over white is about (204, 227, 240)
     band = (np.abs(img - [204, 227, 240]).sum(axis=2) < 12).sum()
     assert main(["plot", str(a), "--out", str(tmp_path / "plain"), "--formats", "png"]) == 0
-    img = np.asarray(Image.open(tmp_path / "plain" / "overview.png").convert("RGB")).astype(int)
+    img = np.asarray(Image.open(tmp_path / "plain" / "ap-overview-mean.png").convert("RGB")).astype(int)
     plain = (np.abs(img - [204, 227, 240]).sum(axis=2) < 12).sum()  # line antialiasing only
     assert band > 4 * plain + 300, (band, plain)

@@ -6,10 +6,13 @@ def register(sub):
     p = sub.add_parser(
         "plot", help="plot AP against IoU, rotation and translation thresholds (PNG and PDF)",
         description="One figure per curve family with a panel per category and one for the "
-                    "mean, several methods overlaid, plus overview.png/pdf with the means.")
+                    "mean, several methods overlaid (ap-vs-iou, ap-vs-rotation, ap-vs-translation), plus ap-overview-mean.png/pdf with the means.")
     p.add_argument("scores", nargs="+", metavar="SCORES.json",
                    help="score files written by `posebench score`")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the figures")
+    p.add_argument("--degree-max", type=float, default=20.0, metavar="DEG",
+                   help="right end of the rotation axis in degrees (default 20, where the "
+                        "curves change; 0: the whole grid up to 60)")
     p.add_argument("--force", action="store_true",
                    help="overwrite existing output files (else an existing output is refused)")
     p.add_argument("--name", action="append", default=[], metavar="NAME",
@@ -64,7 +67,8 @@ def run(args) -> int:
     # all figures or none: drawn into a staging folder, existing ones refused without --force
     with staged_output(args.out, force=getattr(args, "force", False)) as stage:
         written = plot_scores(scores, stage, kind=args.kind, formats=formats,
-                              allow_mixed_protocols=args.allow_mixed_protocols, bands=bands)
+                              allow_mixed_protocols=args.allow_mixed_protocols, bands=bands,
+                              degree_max=None if args.degree_max == 0 else args.degree_max)
     for path in written:
         print(f"wrote {Path(args.out) / Path(path).relative_to(stage)}")
     print(f"note: {CI_BANDS_NOTE if bands else CI_NOTE}")
