@@ -76,6 +76,7 @@ BUDGETS: dict[str, dict] = {
         "primary_protocol": "exact", "primary_metric": "iou50",
         "baselines": ["pca-box", "prior-icp"],
         "ablations": ["no-silhouette", "no-implicit", "no-nocs-to-pose", "raw-nocs-path"],
+        "ablation_categories": ["bowl"],
         "resamples": 200, "step_seconds": 0.4, "run_overhead_seconds": 20,
     },
     "test": {
@@ -138,7 +139,7 @@ def _n_train_runs(b: dict) -> int:
     C = len(b["categories"])
     search = 2 * C * len(b["lr_candidates"])
     main = 2 * C * len(b["seeds"]) - 2 * C  # seed 0 at the chosen lr comes from the search
-    return search + main + C * len(b["ablations"])
+    return search + main + len(b.get("ablation_categories") or b["categories"]) * len(b["ablations"])
 
 
 def estimate_seconds(b: dict, jobs: int) -> float:
@@ -354,7 +355,7 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
         """Predict every category of ``ckpt_dir`` on ``root``; score; returns {protocol: score file}."""
         full = work / "predictions" / f"{group}{tag}"
         R.one(["reponet", "predict", "--checkpoint", ckpt_dir, "--dataset", "synth", "--data-root", root,
-               "--out", full, "--engine", "torch", "--threads", 1, "--quiet"], f"predict: {group}{tag}")
+               "--out", full, "--engine", "torch", "--threads", 1, "--quiet", "--force"], f"predict: {group}{tag}")
         preds = out / "predictions" / f"{group}{tag}"
         strip_shapes(full, preds)
         R.record(["python", "-c", f"from reponet.reproduce import strip_shapes; strip_shapes({str(full)!r}, {str(preds)!r})"],
@@ -422,7 +423,7 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
     abl_specs = []
     for a in b["ablations"]:
         spec = ABLATIONS[a]
-        for cat in cats:
+        for cat in b.get("ablation_categories") or cats:
             d = work / "runs" / "ablation" / f"semi-{a}" / cat
             argv = train_argv("semi", cat, 0, lr, d, spec.get("args", ()))
             if "set" in spec:
@@ -462,7 +463,7 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
     def baseline(name):
         preds = out / "predictions" / name
         R.one(["posebench", "baseline", name, "--dataset", "synth", "--data-root", test_root["wild_test"],
-               "--out", preds, "--quiet"], f"baseline: {name}")
+               "--out", preds, "--quiet", "--force"], f"baseline: {name}")
         return score(preds, test_root["wild_test"], b["protocols"], name)
 
     baselines = {}
