@@ -100,7 +100,13 @@ def test_real275_hint(tmp_path):
     (data / "Real").mkdir(parents=True)
     (data / "Real" / "test_list.txt").write_text("test/scene_1/0000\n")
     assert suggest_root("real275", tmp_path / "sp") == data
-    assert suggest_root("real275", data / "Real") == data
+    assert suggest_root("real275", tmp_path) == data
+    from posebench.datasets.roots import check_root
+
+    check_root("real275", data)            # data/ and data/Real/ are both accepted roots
+    check_root("real275", data / "Real")
+    with pytest.raises(Exception, match=f"did you mean --data-root {data}"):
+        check_root("real275", tmp_path / "sp")
 
 
 @pytest.mark.parametrize("given", [

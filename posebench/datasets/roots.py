@@ -77,8 +77,9 @@ def has_layout(dataset: str, folder: Path) -> bool:
             return any(folder.glob("test_list_*.txt"))
         from posebench.datasets.shape_prior import LAYOUT
 
-        sub, lst, img = LAYOUT[dataset]
-        return (folder / sub / lst).is_file() or (folder / sub / img).is_dir()
+        sub, lst, img = LAYOUT[dataset]   # what find_base accepts: data/ or data/Real/
+        return any((base / lst).is_file() or (base / img).is_dir()
+                   for base in (folder / sub, folder))
     except OSError:
         return False
 
