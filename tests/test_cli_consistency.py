@@ -87,7 +87,6 @@ def test_reponet_version():
 def test_real275_size_score_file_stays_under_5_mb():
     """The benchmarks' REAL275-size workload (2754 images, ~10,000 predictions), scored under
     nocs-fixed with the per-prediction records, written as `posebench score --out` writes it."""
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     from benchmarks.bench_score import make_real275_like
     from posebench.scoring import dumps, evaluate, to_json
 

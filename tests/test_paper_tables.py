@@ -3,8 +3,8 @@
 The structure of every table -- parts between rules, row labels, setting check marks, the
 printed numbers and which of them are bold, the halves of side-by-side ablations -- is compared
 with ``tests/data/paper_tables/expected.json`` (always), and that file with the paper's LaTeX
-source (when the paper is at hand: ``../shared/paper/reponet-wild6d.tex`` beside the checkout,
-or ``$POSEBENCH_PAPER_TEX``; skipped otherwise). Regenerate the expectations after a deliberate
+source (when the paper's LaTeX is at hand, found as tests/test_published.py finds it, or
+``$POSEBENCH_PAPER_TEX``; skipped otherwise). Regenerate the expectations after a deliberate
 change with ``POSEBENCH_UPDATE_EXPECTED=1`` (they are then parsed from the LaTeX) and review the
 diff.
 """

@@ -96,10 +96,13 @@ def test_boards_env_used_by_the_cli(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv(paths.ENV_BOARDS_DIR, str(tmp_path / "boards"))
     assert main(["leaderboard", "add", str(score)]) == 0
-    assert [p.name for p in (tmp_path / "boards").iterdir()] == ["wild6d-exact.json"]
+    # (the hidden lock file beside a board is the leaderboard's write lock)
+    assert [p.name for p in (tmp_path / "boards").iterdir()
+            if not p.name.startswith(".")] == ["wild6d-exact.json"]
     assert not (tmp_path / "results").exists()
     assert main(["leaderboard", "add", str(score), "--boards-dir", str(tmp_path / "f")]) == 0
-    assert [p.name for p in (tmp_path / "f").iterdir()] == ["wild6d-exact.json"]
+    assert [p.name for p in (tmp_path / "f").iterdir()
+            if not p.name.startswith(".")] == ["wild6d-exact.json"]
     capsys.readouterr()
 
 
