@@ -40,11 +40,13 @@ def test_generates_full_size_wild_frames(generated):
                                                                      "test_list_mug.txt"]
 
 
-def test_progress_bar_and_summary(tmp_path, capsys):
+def test_progress_bar_and_summary(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("POSEBENCH_PROGRESS_SECONDS", "0")   # not a terminal: a line per update
     code, out, err = _run(["synth", str(tmp_path / "o"), "--preset", "camera", "--split", "test",
                            "--videos", "1", "--frames", "1", "--categories", "can"], capsys)
     assert code == 0
-    assert "frame" in err and "synth camera/test" in err               # tqdm on stderr
+    assert "frame" in err and "synth camera/test" in err               # progress on stderr
+    assert "\r" not in err
     assert "wrote 1 frames in 1 videos (can) of the camera test split" in out
     assert "--dataset synth --data-root" in out
 
