@@ -20,7 +20,12 @@ def test_registry_names_versions_descriptions():
         assert info["threshold_rule"] and info["tie_rule"]
 
 
-@pytest.mark.parametrize("bad", ["NOCS", "nocs_fixed", "", "iou", None])
+@pytest.mark.parametrize("name", ["NOCS", "Nocs-Fixed", "EXACT", "Wild6D-Official"])
+def test_protocol_names_are_case_insensitive(name):
+    assert get_protocol(name).name == name.lower()
+
+
+@pytest.mark.parametrize("bad", ["nocs_fixed", "", "iou", "nocs fixed", None])
 def test_unknown_protocol_is_a_one_line_user_error(bad):
     with pytest.raises(PosebenchError) as e:
         get_protocol(bad)
