@@ -87,7 +87,7 @@ def _text(path: Path) -> str | None:
     ("a python in " + "/" + "tmp/venv/bin", ["machine path"]),
     ("output into report/test_set", []),
     ("REPO.parent / 'shared' / 'paper'", []),
-    ("relative path tests/data/work/x", []),
+    ("relative path tests/data/" + "work/x", []),
 ])
 def test_the_scanner_finds_what_it_must(text, kinds):
     assert sorted({k for _, k, _ in violations(text)}) == kinds
