@@ -212,7 +212,7 @@ def evaluation_frames(data_root, dataset: str, categories=None) -> tuple[list[Fr
         PosebenchError: not a test set of that dataset, unknown or unavailable categories.
     """
     from posebench.datasets import get_dataset
-    from posebench.datasets.wild6d import parse_test_list_line
+    from posebench.datasets.wild6d import listed_frames
 
     ds = get_dataset(dataset)
     root = Path(data_root)
@@ -238,16 +238,7 @@ def evaluation_frames(data_root, dataset: str, categories=None) -> tuple[list[Fr
         cats = tuple(c for c in cats if c in want)
     stems: dict[str, str] = {}
     for cat in cats:
-        lp = root / f"test_list_{cat}.txt"
-        if not lp.is_file():
-            continue
-        for line in lp.read_text(encoding="utf-8-sig").splitlines():
-            if not line.strip():
-                continue
-            try:
-                obj, seq, frame = parse_test_list_line(line, cat)
-            except ValueError:
-                continue  # the GT loader has already refused or counted it
+        for line, obj, seq, frame in listed_frames(root, cat):
             name = line.strip().replace("\\", "/").rsplit("/", 1)[-1]
             stems.setdefault(f"{cat}/{obj}/{seq}/{frame}", name.rsplit(".", 1)[0])
     frames = []

@@ -84,6 +84,23 @@ def parse_test_list_line(line: str, category: str) -> tuple[str, str, int]:
     return obj, seq, int(m.group(1))
 
 
+def listed_frames(root, category: str):
+    """``(line, obj, seq, frame)`` for each well-formed line of ``<root>/test_list_<cat>.txt``, in
+    file order; nothing if the list is absent. Blank and malformed lines are skipped: this is for
+    callers that run after :func:`load_wild6d`, which has already refused or counted them."""
+    lp = Path(root) / f"test_list_{category}.txt"
+    if not lp.is_file():
+        return
+    for line in lp.read_text(encoding="utf-8-sig").splitlines():
+        if not line.strip():
+            continue
+        try:
+            obj, seq, frame = parse_test_list_line(line, category)
+        except ValueError:
+            continue
+        yield line, obj, seq, frame
+
+
 def annotation_path(root, category: str, obj: str, seq: str) -> Path:
     """``<root>/pkl_annotations/<cat>/<cat>-<obj>-<seq>.pkl``."""
     return Path(root) / "pkl_annotations" / category / f"{category}-{obj}-{seq}.pkl"

@@ -161,7 +161,7 @@ def official_result_names(root, categories, frames) -> tuple[dict, list]:
     """
     from pathlib import Path
 
-    from posebench.datasets.wild6d import annotation_path, parse_test_list_line
+    from posebench.datasets.wild6d import annotation_path, listed_frames
     from posebench.formats.safe_pickle import safe_load
 
     root = Path(root)
@@ -170,16 +170,7 @@ def official_result_names(root, categories, frames) -> tuple[dict, list]:
     names: dict[str, str] = {}
     cache: dict = {}
     for cat in categories:
-        lp = root / f"test_list_{cat}.txt"
-        if not lp.is_file():
-            continue
-        for line in lp.read_text(encoding="utf-8-sig").splitlines():
-            if not line.strip():
-                continue
-            try:
-                obj, seq, fr = parse_test_list_line(line, cat)
-            except ValueError:
-                continue  # the loader has already refused such a list
+        for _line, obj, seq, fr in listed_frames(root, cat):
             iid = f"{cat}/{obj}/{seq}/{fr}"
             if iid not in want:
                 continue
