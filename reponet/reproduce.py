@@ -61,6 +61,7 @@ BUDGETS: dict[str, dict] = {
         "primary_protocol": "exact", "primary_metric": "iou50",
         "baselines": ["pca-box", "prior-icp"],
         "ablations": ["no-silhouette", "no-implicit", "no-nocs-to-pose", "raw-nocs-path"],
+        "ablation_categories": ["bowl"],
         "resamples": 1000, "step_seconds": 0.8, "run_overhead_seconds": 40,
     },
     "smoke": {
