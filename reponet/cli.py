@@ -39,6 +39,16 @@ def _nonneg_int(s: str) -> int:
     return v
 
 
+def _nonneg_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {s}")
+    return v
+
+
 def _add_train(sub) -> None:
     p = sub.add_parser(
         "train", help="train one category's model (semi-supervised, supervised or synthetic-only)",
@@ -110,6 +120,14 @@ def _add_train(sub) -> None:
     p.add_argument("--nocs-path", default="release", metavar="P",
                    help="release (NOCS into the pose heads detached and embedded 3-64-64-128; default) "
                         "or raw (the raw NOCS concatenated, gradients flowing: the ablation)")
+    p.add_argument("--silhouette-weight", type=_nonneg_float, default=None, metavar="W",
+                   help="weight of the silhouette loss (default: the preset's; 0 = the ablation "
+                        "without it, on labelled and unlabelled samples)")
+    p.add_argument("--no-implicit", action="store_true",
+                   help="ablation: no implicit networks (point / vertex coordinates not fed to "
+                        "the NOCS and deformation MLPs)")
+    p.add_argument("--no-nocs-to-pose", action="store_true",
+                   help="ablation: the predicted NOCS map is not fed to the pose heads")
     p.add_argument("--backbone-weights", metavar="PT", default=None,
                    help="initialise the ResNet from a local torchvision-layout state dict (resnet18/34)")
     p.add_argument("--workers", type=_nonneg_int, default=0, metavar="W", help="data loader workers (default 0)")
@@ -137,7 +155,8 @@ def _run_train(args) -> int:
         canonical_symmetry=not args.no_canonical_symmetry, camera_box_scale=args.camera_box_scale,
         warmup_epochs=args.warmup_epochs, quat_weight=args.quat_weight,
         nocs_chamfer=not args.no_nocs_chamfer, nocs_path=args.nocs_path,
-        backbone_weights=args.backbone_weights,
+        backbone_weights=args.backbone_weights, silhouette_weight=args.silhouette_weight,
+        implicit=not args.no_implicit, nocs_to_pose=not args.no_nocs_to_pose,
         workers=args.workers, threads=args.threads, device=args.device, keep_epochs=args.keep_epochs,
         force=args.force, progress=not args.quiet)
     res = train(opts)

@@ -21,9 +21,10 @@ in :data:`BUDGETS`, printed at the start with a time estimate):
    prediction CSVs in ``--out``; data and checkpoints in ``--work``.
 
 Everything RePoNet-specific runs as a subprocess of the ``reponet`` / ``posebench`` command lines,
-so ``commands.txt`` replays the experiment. The ablations that need a config switch the
-``reponet train`` command line does not have run through ``python -m reponet.reproduce train-with
---set FIELD=VALUE -- TRAIN ARGS`` (the same training, with those config fields overridden).
+so ``commands.txt`` replays the experiment. The ablations are ``reponet train`` flags
+(``--silhouette-weight 0``, ``--no-implicit``, ``--no-nocs-to-pose``, ``--nocs-path raw``); any
+other config switch can run through ``python -m reponet.reproduce train-with --set FIELD=VALUE --
+TRAIN ARGS`` (the same training, with those config fields overridden).
 Nothing here imports torch at module level.
 """
 from __future__ import annotations
@@ -97,14 +98,16 @@ BUDGETS: dict[str, dict] = {
     },
 }
 
-#: Ablations of the paper's Tables 2-3 (semi mode, seed 0): config overrides, or extra
-#: ``reponet train`` arguments.
+#: Ablations of the paper's Tables 2-3 (semi mode, seed 0): extra ``reponet train`` arguments;
+#: ``set`` is the config fields they change (runs before those flags existed used
+#: ``reproduce train-with --set``; the tests check that both give the same config).
 ABLATIONS: dict[str, dict] = {
-    "no-silhouette": {"set": {"loss.mask": 0.0},
+    "no-silhouette": {"args": ["--silhouette-weight", "0"], "set": {"loss.mask": 0.0},
                       "what": "silhouette loss weight 0 (on labelled and unlabelled samples)"},
-    "no-implicit": {"set": {"implicit": False},
+    "no-implicit": {"args": ["--no-implicit"], "set": {"implicit": False},
                     "what": "no implicit networks (point / vertex coordinates not fed to the NOCS and deformation MLPs)"},
-    "no-nocs-to-pose": {"set": {"nocs_to_pose": False}, "what": "NOCS map not fed to the pose heads"},
+    "no-nocs-to-pose": {"args": ["--no-nocs-to-pose"], "set": {"nocs_to_pose": False},
+                        "what": "NOCS map not fed to the pose heads"},
     "raw-nocs-path": {"args": ["--nocs-path", "raw"],
                       "what": "raw NOCS into the pose heads, gradients flowing (part 1's path)"},
 }
@@ -427,7 +430,7 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
         for cat in b.get("ablation_categories") or cats:
             d = work / "runs" / "ablation" / f"semi-{a}" / cat
             argv = train_argv("semi", cat, 0, lr, d, spec.get("args", ()))
-            if "set" in spec:
+            if "args" not in spec:  # a config switch without a flag
                 sets = [x for k, v in spec["set"].items() for x in ("--set", f"{k}={json.dumps(v)}")]
                 argv = ["reproduce", "train-with", *sets, "--", *argv[2:]]
             abl_specs.append({"kind": "ablation", "ablation": a, "what": spec["what"], "mode": "semi",

@@ -114,13 +114,17 @@ class TrainOptions:
     nocs_path: str = "release"
     backbone_weights: str | None = None
     prior_frame: str = "box"
+    silhouette_weight: float | None = None
+    implicit: bool = True
+    nocs_to_pose: bool = True
 
     #: options that must be equal to continue a run (``--resume``); the rest may change.
     IDENTITY = ("category", "labelled", "unlabelled", "config", "mode", "seed", "batch_size",
                 "ratio", "lr", "lr_step", "lr_gamma", "steps_per_epoch", "min_points", "prior",
                 "labelled_format", "unlabelled_format", "fraction", "fraction_sample", "jitter",
                 "canonical_symmetry", "camera_box_scale", "warmup_epochs", "quat_weight",
-                "nocs_chamfer", "nocs_path", "backbone_weights", "prior_frame")
+                "nocs_chamfer", "nocs_path", "backbone_weights", "prior_frame",
+                "silhouette_weight", "implicit", "nocs_to_pose")
 
     def identity(self) -> dict:
         d = {k: getattr(self, k) for k in self.IDENTITY}
@@ -137,7 +141,14 @@ class TrainOptions:
         from reponet.config import PRESETS
 
         base = PRESETS[self.config].loss
-        ov = {"loss": replace(base, quat=float(self.quat_weight), nocs_chamfer=bool(self.nocs_chamfer))}
+        loss = replace(base, quat=float(self.quat_weight), nocs_chamfer=bool(self.nocs_chamfer))
+        if self.silhouette_weight is not None:  # the ablation "without the silhouette loss" is 0
+            loss = replace(loss, mask=float(self.silhouette_weight))
+        ov = {"loss": loss}
+        if not self.implicit:
+            ov["implicit"] = False
+        if not self.nocs_to_pose:
+            ov["nocs_to_pose"] = False
         if self.nocs_path == "raw":
             ov.update(nocs_detach=False, nocs_embed=())
         return ov
@@ -775,6 +786,9 @@ def _resume(o: TrainOptions, path: Path, core, opt, sched, notes: list):
     Refuses a resume whose identity options differ from the checkpoint's."""
     ck = load_checkpoint(path)
     mine, theirs = o.identity(), ck.options.get("identity", {})
+    # options added after a checkpoint was written count as their defaults
+    later = {"silhouette_weight": None, "implicit": True, "nocs_to_pose": True}
+    theirs = {**later, **theirs}
     diff = [k for k in mine if _norm(mine[k]) != _norm(theirs.get(k))]
     if diff:
         k = diff[0]

@@ -143,3 +143,71 @@ def test_cli_train_prints_counts_and_errors_in_one_line(data, tmp_path, capsys):
                "--out", str(tmp_path / "run2"), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("reponet: error:") and err.count("\n") == 1 and "no such folder" in err
+
+
+# ----- the ablation switches as first-class options -------------------------------------------
+
+def _cfg(o: TrainOptions):
+    from reponet.config import get_config
+
+    return get_config(o.config, **o.config_overrides())
+
+
+def test_ablation_options_reach_the_config():
+    from reponet.config import PRESETS
+
+    base = TrainOptions(category="mug", out="unused")
+    cfg = _cfg(base)
+    assert cfg.loss.mask == PRESETS["tiny"].loss.mask > 0
+    assert cfg.implicit and cfg.nocs_to_pose
+    off = _cfg(TrainOptions(category="mug", out="unused", silhouette_weight=0.0, implicit=False,
+                            nocs_to_pose=False))
+    assert off.loss.mask == 0.0 and not off.implicit and not off.nocs_to_pose
+    assert off.loss.quat == cfg.loss.quat and off.loss.nocs == cfg.loss.nocs  # nothing else moves
+    assert _cfg(TrainOptions(category="mug", out="unused", silhouette_weight=0.7)).loss.mask == 0.7
+
+
+def test_ablation_flags_equal_the_reproduction_overrides(monkeypatch):
+    """``reponet train --silhouette-weight 0 / --no-implicit / --no-nocs-to-pose`` give the same
+    config as the reproduction's ``train-with --set`` ablations (so either command line re-runs
+    a committed ablation)."""
+    from reponet import cli
+    from reponet import train as T
+    from reponet.reproduce import ABLATIONS
+
+    flags = {name: a["args"] for name, a in ABLATIONS.items() if "set" in a}
+    assert set(flags) == {"no-silhouette", "no-implicit", "no-nocs-to-pose"}
+    seen = {}
+
+    def fake_train(o):
+        seen["cfg"] = _cfg(o)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(T, "train", fake_train)
+    common = ["train", "--labelled", "L", "--category", "mug", "--out", "O", "--mode", "syn"]
+    for name, extra in flags.items():
+        with pytest.raises(SystemExit):
+            cli.main(common + extra)
+        via_flag = seen.pop("cfg")
+        over = TrainOptions(category="mug", out="O").config_overrides()
+        for k, v in ABLATIONS[name]["set"].items():
+            if k.startswith("loss."):
+                from dataclasses import replace
+
+                over["loss"] = replace(over["loss"], **{k[5:]: v})
+            else:
+                over[k] = v
+        from reponet.config import get_config
+
+        assert via_flag == get_config("tiny", **over), name
+        assert via_flag != _cfg(TrainOptions(category="mug", out="O")), name
+
+
+@pytest.mark.parametrize("bad", ["-1", "nan", "inf", "x"])
+def test_silhouette_weight_must_be_a_finite_number_at_least_zero(bad, capsys):
+    from reponet import cli
+
+    code = cli.main(["train", "--labelled", "L", "--category", "mug", "--out", "O",
+                     "--silhouette-weight", bad])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "--silhouette-weight" in err and len(err.splitlines()) == 1, err
