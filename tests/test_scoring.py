@@ -332,6 +332,74 @@ def test_greedy_match_equals_naive_loop(seed, n_frames, max_gt, max_pred, chunk)
     assert (hit.sum(axis=1) == tp.sum(axis=1)).all()  # one GT per TP
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10 ** 6), st.integers(1, 6), st.integers(0, 6), st.integers(0, 8),
+       st.sampled_from([1, 3, 4096]), st.sampled_from([62, 4, 0]), st.booleans())
+def test_greedy_match_grid_equals_the_product_condition(seed, n_frames, max_gt, max_pred, chunk,
+                                                        max_bits, monotone):
+    """The grid matcher (distinct columns per group, spread over the grid) equals the direct
+    matcher on the row-major product condition, and the naive loop: monotone thresholds (as in
+    every protocol) and arbitrary ones, across chunk borders, with the direct path forced
+    (``max_bits`` 0 or 4) for some groups or all."""
+    from posebench.scoring import matching
+
+    rng = np.random.default_rng(seed)
+    rows = {"gt": [], "pred": []}
+    for f in range(n_frames):
+        for kind, mx in (("gt", max_gt), ("pred", max_pred)):
+            for _ in range(int(rng.integers(0, mx + 1))):
+                rows[kind].append((f"f{f}", str(rng.choice(["mug", "can"]))))
+
+    def table(rs):
+        n = len(rs)
+        return BoxTable.from_poses([r[0] for r in rs], [r[1] for r in rs],
+                                   np.tile(np.eye(3), (n, 1, 1)), rng.normal(size=(n, 3)),
+                                   rng.uniform(0.1, 1, size=(n, 3)), score=rng.random(n))
+
+    es = EvalSet("synth", ("can", "mug"), [f"f{f}" for f in range(n_frames)],
+                 table(rows["gt"]), table(rows["pred"]))
+    lay = build_layout(es, get_protocol("exact"))
+    K = lay.n_pairs
+    n_a, n_b = int(rng.integers(1, 9)), int(rng.integers(1, 7))
+    if monotone:  # value <= threshold, thresholds ascending: nested columns
+        va, vb = rng.integers(0, n_a + 1, K), rng.integers(0, n_b + 1, K)
+        fa = np.arange(n_a)[:, None] >= va[None]
+        fb = np.arange(n_b)[:, None] >= vb[None]
+    else:
+        fa, fb = rng.random((n_a, K)) < 0.5, rng.random((n_b, K)) < 0.5
+    vals = rng.integers(0, 3, size=K).astype(float)
+    keys = (lay.gt_rank[lay.pair_gt], -vals)
+    cond_matrix = (fa[:, None] & fb[None]).reshape(n_a * n_b, K)
+    old = matching._GROUP_CHUNK, matching._MAX_SIGNATURE_BITS
+    matching._GROUP_CHUNK, matching._MAX_SIGNATURE_BITS = chunk, max_bits
+    try:
+        got = matching.greedy_match_grid(lay, keys, lambda pk: (fa[:, pk], fb[:, pk]), n_a, n_b)
+        want, _ = greedy_match(lay, keys, lambda pk: cond_matrix[:, pk], n_a * n_b)
+    finally:
+        matching._GROUP_CHUNK, matching._MAX_SIGNATURE_BITS = old
+    assert got.shape == (n_a * n_b, lay.n_pred) and got.dtype == bool
+    np.testing.assert_array_equal(got, want)
+    if K <= 40:
+        np.testing.assert_array_equal(got, _naive_match(lay, keys, cond_matrix))
+
+
+def test_distinct_columns_numbers_and_represents_every_column():
+    from posebench.scoring.matching import _distinct_columns
+
+    rng = np.random.default_rng(3)
+    f = rng.random((9, 5, 2, 3)) < 0.4
+    f[:, 4] = False                                   # a group with a single column
+    u, rep, U = _distinct_columns(f)
+    for b in range(5):
+        cols = [f[i, b].tobytes() for i in range(9)]
+        distinct = sorted(set(cols), key=cols.index)
+        assert u[:, b].max() + 1 == len(distinct) <= U
+        for i in range(9):  # same number <=> same column; the representative has that column
+            assert cols[int(rep[u[i, b], b])] == cols[i]
+            assert all((u[i, b] == u[j, b]) == (cols[i] == cols[j]) for j in range(9))
+    assert U == max(len(set(f[i, b].tobytes() for i in range(9))) for b in range(5))
+
+
 # ---------------------------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from posebench.protocols.base import HEADLINE, PairValues, Protocol
 from posebench.records import EvalSet
 from posebench.scoring.aggregate import category_numbers, mean_over_categories
 from posebench.scoring.fingerprint import predictions_fingerprint
-from posebench.scoring.matching import greedy_match
+from posebench.scoring.matching import greedy_match, greedy_match_grid
 from posebench.scoring.pairs import Layout, build_layout
 
 #: Below this many pairs no progress bar is shown even on a terminal.
@@ -138,32 +138,32 @@ def match_pairs(pairs: Pairs, proto: Protocol, *, timings: dict | None = None) -
     timings["match_iou"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    n_pose = len(proto.degree_thresholds) * len(proto.cm_thresholds)
     pose_pref = proto.pose_pref(pv.deg, pv.cm, pairs.gt_rank)
     variants = proto.gating.variants()
     pose_tp = {}
+    D, Cm = len(proto.degree_thresholds), len(proto.cm_thresholds)
     for name, gated in variants.items():
-        cond = _pose_condition(pairs, proto, gate if gated else None)
-        pose_tp[name], _ = greedy_match(lay, pose_pref, cond, n_pose)
+        factors = _pose_factors(pairs, proto, gate if gated else None)
+        pose_tp[name] = greedy_match_grid(lay, pose_pref, factors, D, Cm)
     timings["match_pose"] = time.perf_counter() - t0
     return Matches(iou_tp=iou_tp, iou_hit=iou_hit, gate=gate, pose_tp=pose_tp,
                    gated=dict(variants))
 
 
-def _pose_condition(pairs: Pairs, proto: Protocol, gate: Gate | None):
-    """``cond(pk) -> (D * Cm, *pk.shape)`` bool for :func:`greedy_match`: the protocol's pose
-    condition, and (when ``gate`` is given) both rows of the pair admitted by the gate."""
+def _pose_factors(pairs: Pairs, proto: Protocol, gate: Gate | None):
+    """``factors(pk) -> (deg_ok (D, *pk.shape), cm_ok (Cm, *pk.shape))`` bool for
+    :func:`greedy_match_grid`: the protocol's pose condition (a product of a degree and a cm
+    test), and (when ``gate`` is given) both rows of the pair admitted by the gate."""
     lay, pv = pairs.layout, pairs.values
     D, Cm = proto.degree_thresholds, proto.cm_thresholds
-    n_pose = len(D) * len(Cm)
 
-    def cond(pk):
+    def factors(pk):
         a, b = proto.pose_factors(pv.deg[pk], pv.cm[pk], D, Cm)
         if gate is not None:
-            a &= gate.admits_pairs(lay, pk)[None]
-        return (a[:, None] & b[None, :]).reshape((n_pose,) + np.shape(pk))
+            a = a & gate.admits_pairs(lay, pk)[None]
+        return a, b
 
-    return cond
+    return factors
 
 
 # ----- stage 3: per-category numbers -------------------------------------------------------

@@ -11,6 +11,12 @@ prediction of every group that has one, for all thresholds at once, on ``(T, gro
 boolean arrays (at most ``_GROUP_CHUNK`` groups at a time, which bounds the memory). Groups with
 a single GT use a closed form (the first prediction whose condition holds takes it). The Python
 loop runs over buckets, chunks and prediction ranks only.
+
+Pose thresholds form a grid (degree x cm) whose condition is a product;
+:func:`greedy_match_grid` matches each group once per distinct pair of its condition columns
+(a group of ``K`` pairs has at most ``K + 1`` distinct columns per factor for monotone
+thresholds, against 62 x 22 grid points) and spreads the result over the grid: 3-4x less time
+than :func:`greedy_match` on the product, identical output (tested against it and the naive loop).
 """
 from __future__ import annotations
 
@@ -48,7 +54,146 @@ def greedy_match(layout: Layout, pref_keys: tuple[np.ndarray, ...],
     if layout.n_pairs == 0:
         return tp, gt_hit
 
+    for n, PI, PR, GL, GID, p_of_slot in _chunks(layout, pref_keys):
+        _match_slots(tp, gt_hit, cond, n_thr, n, PI, PR, GL, GID, p_of_slot)
+    return tp, gt_hit
+
+
+def greedy_match_grid(layout: Layout, pref_keys: tuple[np.ndarray, ...],
+                      factors: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                      n_a: int, n_b: int) -> np.ndarray:
+    """:func:`greedy_match` on a grid of thresholds whose condition is a product: pair ``k`` may
+    match at threshold ``(i, j)`` iff ``a[i, k] & b[j, k]`` (degree x cm thresholds).
+
+    The same result as ``greedy_match(layout, pref_keys, cond, n_a * n_b)[0]`` with ``cond`` the
+    row-major product of the factors, computed on fewer thresholds: within one group of pairs
+    the matching at ``(i, j)`` depends only on the group's column ``a[i, pairs]`` and
+    ``b[j, pairs]``, and a group of ``K`` pairs has at most ``min(n_a, 2**K)`` distinct columns
+    of ``a`` (``K + 1`` for monotone thresholds). Each group is matched once per distinct
+    (column of ``a``, column of ``b``) and the result is spread over the grid; groups with many
+    pairs (or as many distinct columns as thresholds) take the direct path.
+
+    Args:
+        layout, pref_keys: as :func:`greedy_match`.
+        factors: ``factors(pair_ids)`` with ``pair_ids`` of any shape ``S`` returns
+            ``(a (n_a, *S), b (n_b, *S))`` bool.
+        n_a, n_b: the grid's shape.
+
+    Returns:
+        ``tp (n_a * n_b, M)`` bool (row-major thresholds), the prediction is matched.
+    """
+    M, T = layout.n_pred, n_a * n_b
+    tp = np.zeros((M, T), dtype=bool)                             # rows: predictions
+    if layout.n_pairs == 0:
+        return tp.T
+
+    def cond(pk):
+        a, b = factors(pk)
+        return (a[:, None] & b[None, :]).reshape((T,) + np.shape(pk))
+
+    for n, PI, PR, GL, GID, p_of_slot in _chunks(layout, pref_keys):
+        B, P = PR.shape
+        if P * n > _MAX_SIGNATURE_BITS:
+            _match_slots(tp.T, _Sink(), cond, T, n, PI, PR, GL, GID, p_of_slot)
+            continue
+        a, b = factors(PI)                                        # (n_a, B, P, n), (n_b, ...)
+        valid = (PR >= 0)[None, :, :, None]
+        ua, ra, Ua = _distinct_columns(a & valid)                 # (n_a, B), (Ua, B)
+        ub, rb, Ub = _distinct_columns(b & valid)
+        if Ua * Ub >= T:
+            _match_slots(tp.T, _Sink(), cond, T, n, PI, PR, GL, GID, p_of_slot)
+            continue
+        ac = np.take_along_axis(a, ra[:, :, None, None], axis=0)  # (Ua, B, P, n)
+        bc = np.take_along_axis(b, rb[:, :, None, None], axis=0)  # (Ub, B, P, n)
+        c = (ac[:, None] & bc[None, :]).reshape(Ua * Ub, B, P, n)
+        loc = np.zeros((B, P, Ua * Ub), dtype=bool)               # local tp per cell
+        _match_local(loc, c, n, GL, p_of_slot)
+        # spread the cells over the grid: out[b, p, i, j] = loc[b, p, ua[i, b], ub[j, b]], first
+        # along j (small: Ua rows), then whole rows of n_b along i
+        z = np.take_along_axis(loc.reshape(B, P, Ua, Ub), ub.T[:, None, None, :], axis=3)
+        y = z[np.arange(B)[:, None, None], np.arange(P)[None, :, None], ua.T[:, None, :]]
+        ok = PR >= 0
+        if ok.all():
+            tp[PR.ravel()] = y.reshape(B * P, T)
+        else:
+            tp[PR[ok]] = y.reshape(B, P, T)[ok]
+    return tp.T
+
+
+#: Groups with more pairs than this take :func:`greedy_match_grid`'s direct path.
+_MAX_SIGNATURE_BITS = 62
+
+
+class _Sink:
+    """Stands in for ``gt_hit`` when only ``tp`` is wanted (item assignment is dropped)."""
+
+    def __setitem__(self, key, value):
+        pass
+
+
+def _distinct_columns(f: np.ndarray):
+    """The distinct columns of ``f (n_t, B, *rest)`` bool per group ``B`` (``prod(rest)`` <= 62).
+
+    Returns ``(u (n_t, B), rep (U, B), U)``: ``u[i, b]`` numbers threshold ``i``'s column
+    among group ``b``'s distinct columns, ``rep[v, b]`` is a threshold with column ``v``
+    (groups with fewer than ``U`` distinct columns repeat their first), ``U`` the largest count.
+    """
+    n_t, B = f.shape[:2]
+    bits = f.reshape(n_t, B, -1)
+    w = np.left_shift(np.int64(1), np.arange(bits.shape[2], dtype=np.int64))
+    sig = bits.astype(np.int64) @ w if bits.shape[2] else np.zeros((n_t, B), dtype=np.int64)
+    order = np.argsort(sig, axis=0, kind="stable")
+    srt = np.take_along_axis(sig, order, axis=0)
+    new = np.ones((n_t, B), dtype=bool)
+    new[1:] = srt[1:] != srt[:-1]
+    rank = np.cumsum(new, axis=0) - 1                             # (n_t, B), per sorted row
+    u = np.empty((n_t, B), dtype=np.int64)
+    np.put_along_axis(u, order, rank, axis=0)
+    U = int(rank[-1].max()) + 1
+    rep = np.broadcast_to(order[0], (U, B)).copy()
+    ii, bb = np.nonzero(new)
+    rep[rank[ii, bb], bb] = order[ii, bb]
+    return u, rep, U
+
+
+def _match_local(loc, c, n, GL, p_of_slot):
+    """Greedy matching of the groups of one chunk on precomputed conditions ``c (T, B, P, n)``
+    (slots sorted by descending number of predictions ``p_of_slot``); writes ``loc (B, P, T)``
+    (prediction slot matched at each threshold)."""
+    T, B = c.shape[0], c.shape[1]
+    P = int(p_of_slot[0]) if B else 0
+    if n == 1:
+        taken = np.zeros((T, B), dtype=bool)
+        for k in range(P):
+            a = int(np.count_nonzero(p_of_slot > k))
+            ck = c[:, :a, k, 0]
+            loc[:a, k] = (ck & ~taken[:, :a]).T
+            taken[:, :a] |= ck
+        return
+    hit = np.zeros((T, B, n), dtype=bool)
+    for k in range(P):
+        a = int(np.count_nonzero(p_of_slot > k))
+        gl = GL[:a, k, :]
+        used = np.take_along_axis(hit[:, :a, :], gl[None], axis=2)
+        elig = c[:, :a, k, :] & ~used
+        anyy = elig.any(axis=2)
+        if not anyy.any():
+            continue
+        first = elig.argmax(axis=2)
+        tt, aa = np.nonzero(anyy)
+        hit[tt, aa, gl[aa, first[tt, aa]]] = True
+        loc[:a, k] = anyy.T
+
+
+def _chunks(layout: Layout, pref_keys):
+    """The matching problems of ``layout``, in chunks of groups with the same number of GTs
+    ``n`` and a similar number of predictions: yields ``(n, PI, PR, GL, GID, p_of_slot)`` with
+    ``PI (B, P, n)`` pair ids (prediction slot ``p`` of group ``b`` tries them in that order),
+    ``PR (B, P)`` prediction ids (-1: no prediction in that slot), ``GL (B, P, n)`` the local
+    index of each pair's GT in its group, ``GID (B, n)`` the global GT ids by local index and
+    ``p_of_slot (B,)`` the number of predictions of each group (descending)."""
     pair_pred, pair_gt = layout.pair_pred, layout.pair_gt
+    M = layout.n_pred
     order = np.lexsort(tuple(pref_keys) + (pair_pred,))  # by prediction, then preference
     # Each prediction with candidates owns a contiguous run of `order` of length n_gt(group).
     n_cand = np.bincount(pair_pred, minlength=M)
@@ -85,9 +230,7 @@ def greedy_match(layout: Layout, pref_keys: tuple[np.ndarray, ...],
             p_of_slot = g_size[by_p]                             # descending
             for c0 in range(0, B, _GROUP_CHUNK):                 # bounds the memory per step
                 c1 = min(B, c0 + _GROUP_CHUNK)
-                _match_slots(tp, gt_hit, cond, n_thr, n, PI[c0:c1], PR[c0:c1], GL[c0:c1],
-                             GID[c0:c1], p_of_slot[c0:c1])
-    return tp, gt_hit
+                yield n, PI[c0:c1], PR[c0:c1], GL[c0:c1], GID[c0:c1], p_of_slot[c0:c1]
 
 
 def _match_slots(tp, gt_hit, cond, n_thr, n, PI, PR, GL, GID, p_of_slot):
