@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # the demo needs only the scorer and the baselines: no torch, onnx or pytest
 DEMO_STAMP := $(VENV)/.installed-demo
 
-.PHONY: install install-demo test test-fast check-boards boards demo bench annotate-eval site reproduce reproduce-smoke clean
+.PHONY: install install-demo test test-fast check-boards boards demo bench annotate-eval site reproduce reproduce-smoke reproduce-check clean
 
 install: $(STAMP)
 
@@ -71,6 +71,10 @@ reproduce: install
 
 reproduce-smoke: install
 	$(PY) -m reponet.reproduce --budget smoke --jobs 2 --force
+
+# re-score the committed prediction CSVs of results/reproduction on regenerated test splits
+reproduce-check: install
+	$(PY) -m reponet.reproduce_check results/reproduction
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

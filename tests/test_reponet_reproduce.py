@@ -126,3 +126,83 @@ def test_pipeline_end_to_end(tmp_path):
     assert (out / "semi-vs-syn.png").stat().st_size > 1000
     cmds = (out / "commands.txt").read_text()
     assert "reponet train" in cmds and "posebench compare" in cmds and "posebench baseline pca-box" in cmds
+
+
+# ----- checking a committed reproduction ------------------------------------------------------
+
+COMMITTED = [d for d in ("results/reproduction", "results/reproduction-smoke")
+             if (Path(__file__).resolve().parents[1] / d / "summary.json").is_file()]
+
+
+def test_score_files_of_lists_every_score_file_once():
+    from reponet.reproduce_check import score_files_of
+
+    root = Path(__file__).resolve().parents[1]
+    for d in COMMITTED:
+        s = json.loads((root / d / "summary.json").read_text())
+        items = score_files_of(s)
+        files = [x["file"] for x in items]
+        assert len(files) == len(set(files))
+        b = s["budget"]
+        for m in ("syn", "semi"):
+            for seed in b["seeds"]:
+                for p in b["protocols"]:
+                    assert f"scores/{m}-seed{seed}.{p}.json" in files
+        assert {x["split"] for x in items} == {"wild_test", "wild_val", "camera_test"}
+        for x in items:
+            assert (root / d / "predictions" / x["name"] / "predictions.csv").is_file(), x
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", COMMITTED)
+def test_committed_predictions_rescore_to_the_committed_numbers(which, tmp_path, capsys):
+    """The committed prediction CSVs, scored again on test splits regenerated from the recorded
+    seeds, give the committed score files (or, where those are not committed, the summary's
+    headline numbers) exactly: a few runs of each committed reproduction."""
+    from reponet.reproduce_check import check
+
+    root = Path(__file__).resolve().parents[1]
+    s = json.loads((root / which / "summary.json").read_text())
+    only = [f"semi-seed{s['budget']['seeds'][-1]}", "pca-box", f"syn-seed{s['budget']['seeds'][0]}.camera-test"]
+    n, bad = check(root / which, tmp_path / "work", only=only, log=lambda m: print(m))
+    out = capsys.readouterr().out
+    assert bad == 0, out
+    assert n >= len(s["budget"]["protocols"]) + 2, out
+
+
+def test_check_finds_a_changed_number(tmp_path):
+    """A committed number that the predictions do not give is reported (the check can fail)."""
+    import shutil
+
+    from reponet.reproduce_check import main as check_main
+
+    root = Path(__file__).resolve().parents[1]
+    if not COMMITTED:
+        pytest.skip("no committed reproduction")
+    src = root / COMMITTED[-1]
+    out = tmp_path / "out"
+    s = json.loads((src / "summary.json").read_text())
+    (out / "predictions").mkdir(parents=True)
+    shutil.copytree(src / "predictions" / "pca-box", out / "predictions" / "pca-box")
+    s["runs"] = []
+    s["domain_gap"] = {}
+    s["baselines"] = {"pca-box": {"score_files": {"exact": "scores/pca-box.exact.json"}}}
+    from posebench.cli import main as posebench
+
+    (out / "scores").mkdir()
+    d = s["data"]["wild_test"]
+    data = tmp_path / "work" / Path(d["root"]).name
+    assert posebench(["synth", str(data), "--preset", d["preset"], "--split", d["split"], "--videos", str(d["videos"]),
+                      "--frames", str(d["frames"]), "--seed", str(d["seed"]), "--categories",
+                      *s["budget"]["categories"], "--quiet"]) == 0
+    f = out / "scores" / "pca-box.exact.json"
+    assert posebench(["score", str(out / "predictions" / "pca-box"), "--dataset", "synth", "--data-root",
+                      str(data / "test_set"), "--protocol", "exact", "--out", str(f), "--quiet"]) == 0
+    (out / "summary.json").write_text(json.dumps(s))
+    assert check_main([str(out), "--work", str(tmp_path / "work")]) == 0
+    rep = json.loads(f.read_text())
+    cat = s["budget"]["categories"][0]
+    rep["metrics"][cat]["iou50"] = (rep["metrics"][cat]["iou50"] or 0) + 0.5
+    f.write_text(json.dumps(rep))
+    assert check_main([str(out), "--work", str(tmp_path / "work")]) == 1
+    assert check_main([str(tmp_path / "nowhere")]) == 2
