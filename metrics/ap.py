@@ -225,7 +225,27 @@ def average_precision_voc(scores: ArrayLike, is_tp: ArrayLike, n_gt: int | Array
 
 
 def _voc_legacy_rows(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
-    """The legacy AP of each row of ``tp_sorted (R, M)`` (already in rank order)."""
+    """The legacy AP of each row of ``tp_sorted (R, M)`` (already in rank order).
+
+    Rows repeat a lot across thresholds (all false at tight ones, all matched at loose ones):
+    each distinct (row, ``n_gt``) is computed once (the per-row sum below is a Python loop)."""
+    r, m = tp_sorted.shape
+    if r > 16:
+        key = np.concatenate([np.packbits(tp_sorted.astype(bool, copy=False), axis=1),
+                              np.ascontiguousarray(n_gt, dtype="<i8").view(np.uint8).reshape(r, 8)],
+                             axis=1)
+        seen: dict[bytes, int] = {}
+        inv = np.fromiter((seen.setdefault(row.tobytes(), len(seen)) for row in key),
+                          dtype=np.int64, count=r)
+        if len(seen) < r:
+            first = np.zeros(len(seen), dtype=np.int64)
+            first[inv[::-1]] = np.arange(r - 1, -1, -1)             # first row of each key
+            return _voc_legacy_rows_each(tp_sorted[first], n_gt[first])[inv]
+    return _voc_legacy_rows_each(tp_sorted, n_gt)
+
+
+def _voc_legacy_rows_each(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
+    """:func:`_voc_legacy_rows` computed row by row."""
     r, m = tp_sorted.shape
     with np.errstate(divide="ignore", invalid="ignore"):
         cum = np.cumsum(tp_sorted, axis=1)                          # int64, as np.cumsum(bool)

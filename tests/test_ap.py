@@ -259,6 +259,24 @@ def test_batched_rows_equal_single_rows():
     np.testing.assert_array_equal(accuracy(tp), tp.sum(-1) / m)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10 ** 6), st.integers(1, 80), st.integers(1, 50))
+def test_legacy_rows_computed_once_per_distinct_row_equal_every_row(seed, rows, m):
+    """The legacy AP computes each distinct (row, n_gt) once: the same values, bit for bit, as
+    row by row, with many repeated rows (as across pose thresholds) and with none."""
+    rng = np.random.default_rng(seed)
+    base = rng.uniform(size=(int(rng.integers(1, 6)), m)) < 0.4
+    tp = base[rng.integers(0, len(base), rows)] if seed % 2 else rng.uniform(size=(rows, m)) < 0.4
+    n_gt = tp.sum(axis=1) + rng.integers(0, 2, rows)
+    got = ap_mod._voc_legacy_rows(tp, n_gt)
+    want = ap_mod._voc_legacy_rows_each(tp, n_gt)
+    assert got.dtype == want.dtype and got.shape == (rows,)
+    np.testing.assert_array_equal(got, want)
+    for i in range(0, rows, max(1, rows // 5)):
+        ref = slow_legacy_ap(np.arange(m, 0, -1.0), tp[i], n_gt[i])
+        assert ref == got[i] or (np.isnan(ref) and np.isnan(got[i]))
+
+
 def test_chunking_does_not_change_results(monkeypatch):
     rng = np.random.default_rng(9)
     m = 50
