@@ -325,6 +325,34 @@ def test_csv_to_pickles_scores_like_the_csv(tmp_path, flavour, convention):
         _same(_metrics(csv_es, protocol)[0], _metrics(pk_es, protocol)[0])
 
 
+def test_csv_columns_the_pickles_cannot_hold_are_counted_not_dropped_silently(tmp_path):
+    """A CSV's ``time`` and ``shape`` cells have no place in the legacy pickles: the report counts
+    the non-empty ones and says so (nothing is lost without a word)."""
+    root = tmp_path / "test_set"
+    wild6d_fixture(root)
+    (tmp_path / "empty").mkdir()
+    es = load_eval_set("wild6d", tmp_path / "empty", data_root=root)
+    preds = _csv_preds(es, np.random.default_rng(4))
+    write_predictions(tmp_path / "preds", preds)
+    rep = csv_to_pickles(tmp_path / "preds", tmp_path / "pk0", "wild6d", root)
+    assert not any(k.endswith("_cells_not_carried") for k in rep.counts)
+    assert not any("not carried" in n for n in rep.notes)
+
+    csv_path = tmp_path / "preds" / "predictions.csv"
+    lines = csv_path.read_text().splitlines()
+    np.save(tmp_path / "preds" / "m.npy", np.random.default_rng(0).normal(size=(20, 3)))
+    out = [lines[0] + ",time,shape"]
+    for i, ln in enumerate(lines[1:]):
+        out.append(ln + ("," + ("0.05" if i % 2 else "") + "," + ("m.npy" if i % 3 == 0 else "")))
+    csv_path.write_text("\n".join(out) + "\n")
+    rep = csv_to_pickles(tmp_path / "preds", tmp_path / "pk", "wild6d", root)
+    n = len(lines) - 1
+    assert rep.counts["time_cells_not_carried"] == n // 2
+    assert rep.counts["shape_cells_not_carried"] == (n + 2) // 3
+    assert any(f"{(n + 2) // 3} non-empty 'shape' cell(s) not carried" in x for x in rep.notes)
+    assert any(f"{n // 2} non-empty 'time' cell(s) not carried" in x for x in rep.notes)
+
+
 def test_wild6d_flavour_keeps_the_best_prediction_and_fills_placeholders(tmp_path):
     root = tmp_path / "test_set"
     wild6d_fixture(root)

@@ -74,6 +74,30 @@ __all__ = ["FLAVOURS", "CONVENTIONS", "INTRINSICS", "ConvertReport", "pickles_to
 CONVENTIONS: tuple[str, ...] = ("srt", "rt")
 
 
+def _cells_not_carried(files) -> dict:
+    """``{column: non-empty cells}`` of the optional CSV columns (``time``, ``shape``) that the
+    legacy pickles cannot hold, over the CSV files read (only columns some file has)."""
+    import csv
+
+    out: dict = {}
+    for f in files:
+        if not str(f).lower().endswith(".csv"):
+            continue
+        with open(f, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            header = next((h for h in reader if h and any(x.strip() for x in h)), None)
+            if header is None:
+                continue
+            idx = {c: j for j, h in enumerate(header) if (c := h.strip().lower()) in ("time", "shape")}
+            for c in idx:
+                out.setdefault(c, 0)
+            for row in reader:
+                for c, j in idx.items():
+                    if j < len(row) and row[j].strip():
+                        out[c] += 1
+    return out
+
+
 @dataclass
 class ConvertReport:
     """What a conversion did.
@@ -269,6 +293,11 @@ def csv_to_pickles(preds, out, dataset: str, data_root, *, flavour: str = "auto"
         with_pred = set(pred.image_id)
         counts["pred_placeholders"] = sum(1 for f in es.frames if f not in with_pred)
     counts["predictions_written"] = len(pred)
+    for col, n in _cells_not_carried(es.info.get("files", [])).items():
+        counts[f"{col}_cells_not_carried"] = n
+        if n:
+            notes.append(f"{n} non-empty '{col}' cell(s) not carried into the pickles: the legacy "
+                         f"results format has no {'shapes' if col == 'shape' else 'run times'}")
     cams = FrameIntrinsics(name, data_root)
     from posebench.fileio import staged_output
 
