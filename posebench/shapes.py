@@ -129,17 +129,19 @@ def read_shape_points(path, *, source: str = "", n_samples: int = DEFAULT_SAMPLE
     def fail(msg):
         return PosebenchError(f"{name}: {msg}", file=file or p, row=row, field="shape")
 
-    try:
-        size = p.stat().st_size
-    except OSError as exc:
-        raise fail(f"cannot read ({exc.strerror or exc})") from None
-    if size > MAX_SHAPE_BYTES:
-        raise fail(f"{size} bytes, more than the {MAX_SHAPE_BYTES} accepted")
+    import io
+
+    from posebench.fileio import read_input
+
+    try:  # regular files only, never blocking, at most MAX_SHAPE_BYTES (a FIFO, a device ...)
+        raw = read_input(p, max_bytes=MAX_SHAPE_BYTES, what="shape file")
+    except PosebenchError as err:
+        raise fail(err.message) from None
     suffix = p.suffix.lower()
     tri = None
     if suffix == ".npy":
         try:
-            arr = np.load(p, allow_pickle=False)
+            arr = np.load(io.BytesIO(raw), allow_pickle=False)
         except (OSError, ValueError, EOFError) as exc:
             raise fail(f"not a readable .npy array without pickles ({_one_line(exc)})") from None
         if not isinstance(arr, np.ndarray) or arr.dtype.kind != "f":
@@ -149,14 +151,14 @@ def read_shape_points(path, *, source: str = "", n_samples: int = DEFAULT_SAMPLE
         pts = arr.astype(np.float64)
     elif suffix == ".obj":
         try:
-            verts, tri_idx = read_obj_triangles(p)
+            verts, tri_idx = read_obj_triangles(p, text=raw.decode("utf-8", errors="replace"))
         except ValueError as exc:
             raise fail(str(exc)) from None
         pts = verts
         if len(tri_idx):
             tri = (verts, tri_idx)
     elif suffix == ".ply":
-        pts, tri = _read_ply(p, fail)
+        pts, tri = _read_ply(io.BytesIO(raw), fail)
     else:
         raise fail(f"unknown shape file type (expected {', '.join(SHAPE_SUFFIXES)})")
     if pts.shape[0] == 0:
@@ -227,13 +229,13 @@ def prediction_shape_paths(pred) -> np.ndarray:
     return out
 
 
-def _read_ply(p: Path, fail):
+def _read_ply(fh, fail):
     try:
         import trimesh
     except ImportError:  # pragma: no cover - trimesh is a dependency
         raise fail("reading .ply needs trimesh") from None
     try:
-        geom = trimesh.load(str(p), file_type="ply", process=False)
+        geom = trimesh.load(fh, file_type="ply", process=False)
     except Exception as exc:  # noqa: BLE001 - any parser failure is bad input
         raise fail(f"not a readable PLY file ({_one_line(exc)})") from None
     if isinstance(geom, trimesh.Scene):
@@ -258,20 +260,22 @@ def _one_line(exc) -> str:
     return " ".join(str(exc).split())[:160]
 
 
-def read_obj_triangles(path) -> tuple[np.ndarray, np.ndarray]:
+def read_obj_triangles(path, *, text: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(vertices (V, 3) float64, triangles (F, 3) int64, 0-based)`` of a Wavefront OBJ.
 
     Reads ``v x y z`` and ``f`` lines (``a``, ``a/b``, ``a//c``, ``a/b/c`` tokens, negative
     indices relative to the vertices read so far, polygons fan-triangulated); everything else
     (normals, texture coordinates, materials, groups) is ignored. ``ValueError`` (one line,
     with the line number) for a malformed ``v`` or ``f`` line or an index out of range.
+    ``text``: the file's content, already read (``path`` is then only a name).
     """
     verts: list = []
     faces: list = []
-    try:
-        text = Path(path).read_text(encoding="utf-8", errors="replace")
-    except OSError as exc:
-        raise ValueError(f"cannot read ({exc.strerror or exc})") from None
+    if text is None:
+        try:
+            text = Path(path).read_text(encoding="utf-8", errors="replace")
+        except OSError as exc:
+            raise ValueError(f"cannot read ({exc.strerror or exc})") from None
     for lineno, line in enumerate(text.splitlines(), 1):
         if line.startswith("v "):
             parts = line.split()

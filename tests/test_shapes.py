@@ -169,6 +169,26 @@ def test_garbage_files(tmp_path):
             read_shape_points(tmp_path / name, source="x.csv:1")
 
 
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+@pytest.mark.parametrize("suffix", [".npy", ".obj", ".ply"])
+def test_shape_file_that_is_a_fifo_or_too_big_is_refused_without_blocking(tmp_path, suffix, monkeypatch):
+    """Shape files are read through posebench.fileio: a FIFO named ``x.npy`` (which a plain
+    open would block on) and a file over the size limit give one-line errors naming the row."""
+    import posebench.shapes as shapes
+
+    os.mkfifo(tmp_path / f"fifo{suffix}")
+    with pytest.raises(PosebenchError) as ei:
+        read_shape_points(tmp_path / f"fifo{suffix}", source="preds/a.csv:3")
+    msg = str(ei.value)
+    assert msg.startswith("preds/a.csv, row 3, field 'shape': fifo") and "not a regular file" in msg
+    assert "\n" not in msg
+    np.save(tmp_path / "big.npy", np.zeros((100, 3)))
+    (tmp_path / f"big{suffix}").write_bytes((tmp_path / "big.npy").read_bytes())
+    monkeypatch.setattr(shapes, "MAX_SHAPE_BYTES", 1000)
+    with pytest.raises(PosebenchError, match=r"row 3, field 'shape': big.*at most 1000 bytes"):
+        read_shape_points(tmp_path / f"big{suffix}", source="preds/a.csv:3")
+
+
 def test_mesh_shapes_are_sampled_and_seeded(tmp_path):
     box_obj([0.1, 0.2, 0.3], tmp_path / "m.obj", quads=True)
     a = read_shape_points(tmp_path / "m.obj", n_samples=2000)
