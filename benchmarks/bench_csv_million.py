@@ -25,9 +25,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import pickle
-import subprocess
 import sys
 import tempfile
 import time
@@ -133,15 +131,9 @@ def run_cli(preds: Path, data_root: Path, protocol: str, out: Path):
     cmd = [sys.executable, "-m", "posebench", "score", str(preds), "--dataset", "wild6d",
            "--data-root", str(data_root), "--protocol", protocol, "--quiet", "--out", str(out),
            "--force"]
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    secs = time.perf_counter() - t0
-    err = proc.stderr.read().decode()
-    proc.stderr.close()
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"posebench score failed: {err.strip()[-2000:]}")
-    return secs, usage.ru_maxrss / 1024.0
+    from benchmarks.bench_score_cli import timed_process
+
+    return timed_process(cmd, "posebench score")
 
 
 def profile(preds: Path, data_root: Path, protocol: str) -> None:

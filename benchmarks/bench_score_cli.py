@@ -51,6 +51,12 @@ def run_cli(folder: Path, protocol: str, out: Path):
     cmd = [sys.executable, "-m", "posebench", "score", str(folder), "--dataset", "real275",
            "--format", "nocs-pkl", "--protocol", protocol, "--quiet", "--out", str(out),
            "--force"]
+    return timed_process(cmd, f"posebench score ({protocol})")
+
+
+def timed_process(cmd: list, what: str) -> tuple[float, float]:
+    """Run ``cmd``; ``(wall seconds, peak RSS MiB)`` of that process (``wait4``); a failure
+    exits with its stderr."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -58,7 +64,7 @@ def run_cli(folder: Path, protocol: str, out: Path):
     err = proc.stderr.read().decode()
     proc.stderr.close()
     if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"posebench score failed ({protocol}): {err.strip()}")
+        raise SystemExit(f"{what} failed: {err.strip()[-2000:]}")
     return secs, usage.ru_maxrss / 1024.0
 
 

@@ -305,15 +305,22 @@ def _csv_preds(es, rng, drop=(), extra=0):
     return BoxTable.from_poses(ids, cats, R, t, s, score=scores.astype(np.float64))
 
 
-@pytest.mark.parametrize("flavour,convention", [("nocs", "srt"), ("nocs", "rt"),
-                                                ("wild6d", "srt"), ("wild6d", "rt")])
-def test_csv_to_pickles_scores_like_the_csv(tmp_path, flavour, convention):
+def _wild6d_csv_submission(tmp_path, seed):
+    """A Wild6D fixture in ``tmp_path/test_set``, its eval set and perturbed-GT predictions
+    written to ``tmp_path/preds``: ``(root, evalset, predictions)``."""
     root = tmp_path / "test_set"
     wild6d_fixture(root)
     (tmp_path / "empty").mkdir()
     es = load_eval_set("wild6d", tmp_path / "empty", data_root=root)
-    preds = _csv_preds(es, np.random.default_rng(3))
+    preds = _csv_preds(es, np.random.default_rng(seed))
     write_predictions(tmp_path / "preds", preds)
+    return root, es, preds
+
+
+@pytest.mark.parametrize("flavour,convention", [("nocs", "srt"), ("nocs", "rt"),
+                                                ("wild6d", "srt"), ("wild6d", "rt")])
+def test_csv_to_pickles_scores_like_the_csv(tmp_path, flavour, convention):
+    root, es, preds = _wild6d_csv_submission(tmp_path, seed=3)
     rep = csv_to_pickles(tmp_path / "preds", tmp_path / "pk", "wild6d", root, flavour=flavour,
                          convention=convention)
     assert len(rep.files) == len(es.frames)
@@ -328,12 +335,7 @@ def test_csv_to_pickles_scores_like_the_csv(tmp_path, flavour, convention):
 def test_csv_columns_the_pickles_cannot_hold_are_counted_not_dropped_silently(tmp_path):
     """A CSV's ``time`` and ``shape`` cells have no place in the legacy pickles: the report counts
     the non-empty ones and says so (nothing is lost without a word)."""
-    root = tmp_path / "test_set"
-    wild6d_fixture(root)
-    (tmp_path / "empty").mkdir()
-    es = load_eval_set("wild6d", tmp_path / "empty", data_root=root)
-    preds = _csv_preds(es, np.random.default_rng(4))
-    write_predictions(tmp_path / "preds", preds)
+    root, es, preds = _wild6d_csv_submission(tmp_path, seed=4)
     rep = csv_to_pickles(tmp_path / "preds", tmp_path / "pk0", "wild6d", root)
     assert not any(k.endswith("_cells_not_carried") for k in rep.counts)
     assert not any("not carried" in n for n in rep.notes)

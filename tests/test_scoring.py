@@ -298,6 +298,26 @@ def _naive_match(lay, keys, cond_matrix):
     return tp
 
 
+def _random_layout(rng, n_frames, max_gt, max_pred):
+    """The pairing (``exact``) of random GT and predictions of two categories on ``n_frames``
+    frames: up to ``max_gt`` / ``max_pred`` rows per frame."""
+    rows = {"gt": [], "pred": []}
+    for f in range(n_frames):
+        for kind, mx in (("gt", max_gt), ("pred", max_pred)):
+            for _ in range(int(rng.integers(0, mx + 1))):
+                rows[kind].append((f"f{f}", str(rng.choice(["mug", "can"]))))
+
+    def table(rs):
+        n = len(rs)
+        return BoxTable.from_poses([r[0] for r in rs], [r[1] for r in rs],
+                                   np.tile(np.eye(3), (n, 1, 1)), rng.normal(size=(n, 3)),
+                                   rng.uniform(0.1, 1, size=(n, 3)), score=rng.random(n))
+
+    es = EvalSet("synth", ("can", "mug"), [f"f{f}" for f in range(n_frames)],
+                 table(rows["gt"]), table(rows["pred"]))
+    return build_layout(es, get_protocol("exact"))
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10 ** 6), st.integers(1, 5), st.integers(0, 6), st.integers(0, 7),
        st.sampled_from([1, 2, 4096]))
@@ -305,19 +325,7 @@ def test_greedy_match_equals_naive_loop(seed, n_frames, max_gt, max_pred, chunk)
     from posebench.scoring import matching
 
     rng = np.random.default_rng(seed)
-    rows = {"gt": [], "pred": []}
-    for f in range(n_frames):
-        for kind, mx in (("gt", max_gt), ("pred", max_pred)):
-            for _ in range(int(rng.integers(0, mx + 1))):
-                rows[kind].append((f"f{f}", str(rng.choice(["mug", "can"]))))
-    def table(rs):
-        n = len(rs)
-        return BoxTable.from_poses([r[0] for r in rs], [r[1] for r in rs],
-                                   np.tile(np.eye(3), (n, 1, 1)), rng.normal(size=(n, 3)),
-                                   rng.uniform(0.1, 1, size=(n, 3)), score=rng.random(n))
-    es = EvalSet("synth", ("can", "mug"), [f"f{f}" for f in range(n_frames)],
-                 table(rows["gt"]), table(rows["pred"]))
-    lay = build_layout(es, get_protocol("exact"))
+    lay = _random_layout(rng, n_frames, max_gt, max_pred)
     K, T = lay.n_pairs, 7
     vals = rng.integers(0, 4, size=K).astype(float)  # many ties on purpose
     keys = (lay.gt_rank[lay.pair_gt], -vals)
@@ -344,21 +352,7 @@ def test_greedy_match_grid_equals_the_product_condition(seed, n_frames, max_gt, 
     from posebench.scoring import matching
 
     rng = np.random.default_rng(seed)
-    rows = {"gt": [], "pred": []}
-    for f in range(n_frames):
-        for kind, mx in (("gt", max_gt), ("pred", max_pred)):
-            for _ in range(int(rng.integers(0, mx + 1))):
-                rows[kind].append((f"f{f}", str(rng.choice(["mug", "can"]))))
-
-    def table(rs):
-        n = len(rs)
-        return BoxTable.from_poses([r[0] for r in rs], [r[1] for r in rs],
-                                   np.tile(np.eye(3), (n, 1, 1)), rng.normal(size=(n, 3)),
-                                   rng.uniform(0.1, 1, size=(n, 3)), score=rng.random(n))
-
-    es = EvalSet("synth", ("can", "mug"), [f"f{f}" for f in range(n_frames)],
-                 table(rows["gt"]), table(rows["pred"]))
-    lay = build_layout(es, get_protocol("exact"))
+    lay = _random_layout(rng, n_frames, max_gt, max_pred)
     K = lay.n_pairs
     n_a, n_b = int(rng.integers(1, 9)), int(rng.integers(1, 7))
     if monotone:  # value <= threshold, thresholds ascending: nested columns
