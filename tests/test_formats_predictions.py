@@ -389,3 +389,23 @@ def test_writer_accepts_arrays(tmp_path):
     tab, _ = read_csv(p)
     assert tab.score.tolist() == [0.5, 0.25] and tab.t[1].tolist() == [0, 0.1, 1]
     assert tab.time[0] == 0.01 and np.isnan(tab.time[1])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.sampled_from(["a", ",", '"', "\n", "\r", "\r\n", " ", "1", "\x0c", "\u2028", "\x85",
+                                 "é", "\x1e"]), max_size=40).map("".join))
+def test_csv_lines_parse_like_a_stringio(text):
+    """The reader's line splitting (``splitlines``, a quarter of a ``StringIO``'s memory) gives
+    ``csv`` exactly the records, and the errors, of ``io.StringIO(text, newline="")``."""
+    import csv
+    import io
+
+    from posebench.formats.predictions import _csv_lines
+
+    def parse(src):
+        try:
+            return list(csv.reader(src))
+        except csv.Error as exc:
+            return ("error", str(exc))
+
+    assert parse(_csv_lines(text)) == parse(io.StringIO(text, newline=""))

@@ -228,12 +228,13 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
     except PosebenchError as err:
         col.add(err)
         return BoxTable.empty(), info
+    del raw  # the decoded text is all that is needed (a second copy of a large file otherwise)
     if not text.strip():
         col.add(PosebenchError("empty file: a predictions CSV needs at least the header line "
                                "(image_id,category,score,R,t,size)", file=src))
         return BoxTable.empty(), info
 
-    reader = csv.reader(io.StringIO(text, newline=""))
+    reader = csv.reader(_csv_lines(text))
     try:
         header = None
         for header in reader:
@@ -243,6 +244,7 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
     except csv.Error as exc:
         col.add(PosebenchError(f"malformed CSV near line {reader.line_num}: {exc}", file=src))
         return BoxTable.empty(), info
+    del text, reader  # the cells are parsed; the line numbers of bad rows are found again below
 
     names = [h.strip().lower() for h in header]
     want = {c.lower(): c for c in REQUIRED_COLUMNS + OPTIONAL_COLUMNS}
@@ -346,7 +348,8 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
             bad(int(good[i]), fld, msg)
 
     # Report in row order; raise the first or collect all.
-    lines = _line_numbers(text) if found else []
+    lines = _line_numbers(_decode_text(read_input(path, max_bytes=MAX_CSV_BYTES,
+                                                  what="predictions CSV"), src)) if found else []
     for i in sorted(found):
         for fld, msg in sorted(found[i], key=lambda fm: _FIELD_ORDER.get(fm[0], -1)):
             col.add(PosebenchError(f"{msg} (line {lines[i]})", file=src, row=i + 1, field=fld))
@@ -361,6 +364,21 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         source=[f"{src}:{int(r) + 1}" for r in rows],
     )
     return table, info
+
+
+#: Line breaks of ``str.splitlines`` that ``csv`` (reading ``newline=""``) does not break on.
+_OTHER_BREAKS = re.compile("[\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029]")
+
+
+def _csv_lines(text: str):
+    """``text`` as the lines ``csv.reader`` reads from ``io.StringIO(text, newline="")``.
+
+    ``str.splitlines(keepends=True)`` gives the same lines (``\n``, ``\r\n``, ``\r``) at a
+    quarter of the memory (a ``StringIO`` holds 4 bytes per character) when the text has none of
+    the other characters ``splitlines`` breaks on; otherwise the ``StringIO`` itself."""
+    if _OTHER_BREAKS.search(text):
+        return io.StringIO(text, newline="")
+    return text.splitlines(keepends=True)
 
 
 def _line_numbers(text: str) -> list[int]:
