@@ -409,3 +409,48 @@ def test_csv_lines_parse_like_a_stringio(text):
             return ("error", str(exc))
 
     assert parse(_csv_lines(text)) == parse(io.StringIO(text, newline=""))
+
+
+_TOKENS = ["1", "-2.5", "+3e-5", "1e", "e5", ".", "1.", ".5", "nan", "-inf", "infinity", "Infinity",
+           "+nan", "inF", "in", "1-2", "--1", "1e5.5", ".e1", "1ee3", "nana", "1e+", "-", "+", "0e0",
+           "9" * 30, "1.7976931348623157e309", "4e-330", "infi", "infinityy", "ty", "1e5e", "-.5",
+           "nan1", "1nan", "E7", "1E7", "0.1", "1_0", "１", "\t2", "3 ", " 4", ""]
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.sampled_from([1, 3, 9]), st.lists(st.lists(st.sampled_from(_TOKENS), min_size=1, max_size=10),
+                                         min_size=1, max_size=4), st.booleans())
+def test_fast_vector_parse_agrees_with_the_general_parser(k, cells_tokens, exact_k):
+    """The one-pass parse of a vector column accepts only columns the token-by-token parser
+    accepts without a problem, with bit-identical values (and declines everything else)."""
+    from posebench.formats.predictions import _fast_vectors, _parse_vectors_general
+
+    cells = [" ".join((t * k)[:k] if exact_k else t) for t in cells_tokens]
+    fast = _fast_vectors(cells, k)
+    probs = []
+    vals, ok = _parse_vectors_general(cells, k, "R", np.arange(len(cells)),
+                                      lambda i, f, m: probs.append(m))
+    if fast is not None:
+        assert ok.all() and not probs, (cells, probs)
+        assert fast.shape == (len(cells), k)
+        np.testing.assert_array_equal(fast.view(np.int64), vals.view(np.int64))
+
+
+def test_fast_vector_parse_takes_what_write_predictions_writes(tmp_path):
+    """The fast path is the common path: a file written by write_predictions (repr floats,
+    including -0.0 and 1e-05 forms) is parsed by it, with the general parser's values."""
+    from posebench.formats import predictions as P
+
+    tab = random_table(200, 3)
+    tab.t[0] = [-0.0, 1e-05, 12345678.9e-7]
+    write_predictions(tmp_path / "p", tab)
+    calls = []
+    real = P._parse_vectors_general
+    try:
+        P._parse_vectors_general = lambda *a: calls.append(a[2]) or real(*a)
+        got, _ = read_csv(tmp_path / "p" / "predictions.csv")
+    finally:
+        P._parse_vectors_general = real
+    assert calls == []
+    np.testing.assert_array_equal(got.t, tab.t)
+    np.testing.assert_array_equal(got.R, tab.R)

@@ -367,7 +367,7 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
 
 
 #: Line breaks of ``str.splitlines`` that ``csv`` (reading ``newline=""``) does not break on.
-_OTHER_BREAKS = re.compile("[\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029]")
+_OTHER_BREAKS = ("\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x85", "\u2028", "\u2029")
 
 
 def _csv_lines(text: str):
@@ -376,7 +376,7 @@ def _csv_lines(text: str):
     ``str.splitlines(keepends=True)`` gives the same lines (``\n``, ``\r\n``, ``\r``) at a
     quarter of the memory (a ``StringIO`` holds 4 bytes per character) when the text has none of
     the other characters ``splitlines`` breaks on; otherwise the ``StringIO`` itself."""
-    if _OTHER_BREAKS.search(text):
+    if any(c in text for c in _OTHER_BREAKS):  # substring search: far faster than a regex
         return io.StringIO(text, newline="")
     return text.splitlines(keepends=True)
 
@@ -395,6 +395,13 @@ def _parse_strings(strings, parse, fld, good, bad) -> list:
     """``parse(s)`` of every cell, computed once per distinct string (ids and categories repeat
     a lot); a ``ValueError`` is reported with ``bad(row, fld, message)`` and gives ``""``."""
     cache: dict[str, object] = {}
+    for s in set(strings):  # each distinct string once; rows then map through the dict in C
+        try:
+            cache[s] = parse(s)
+        except ValueError as exc:
+            cache[s] = exc
+    if not any(isinstance(v, ValueError) for v in cache.values()):
+        return list(map(cache.__getitem__, strings))
     out = []
     for k, s in enumerate(strings):
         v = cache.get(s)
@@ -434,8 +441,45 @@ def _parse_scalars(strings: list, fld: str, good, bad):
     return vals, ok
 
 
+#: What :func:`_fast_vectors` admits: decimal digits, signs, points, exponents, nan / inf /
+#: infinity letters and single spaces (anything else takes the general path).
+_FAST_CHARS = b"0123456789+-.eEnNaAiIfFtTyY "
+
+
+def _fast_vectors(strings: list, k: int):
+    """``(n, k)`` values of a column whose every cell is exactly ``k`` numbers separated by
+    single spaces, parsed in one C pass (``numpy.fromstring``); ``None`` when the column is not
+    that simple (the general path then parses it and words the errors). Same values as
+    ``float()`` of each token (both round correctly; tested)."""
+    import warnings
+
+    n = len(strings)
+    joined = " ".join(strings)
+    if not joined or not joined.isascii() or "  " in joined or joined[0] == " " or joined[-1] == " ":
+        return None
+    if joined.encode("ascii").translate(None, _FAST_CHARS):  # a character outside the set
+        return None
+    if any(s.count(" ") != k - 1 for s in strings):
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            vals = np.fromstring(joined, dtype=np.float64, sep=" ")
+    except (ValueError, DeprecationWarning):
+        return None
+    return vals.reshape(n, k) if vals.size == n * k else None
+
+
 def _parse_vectors(strings: list, k: int, fld: str, good, bad):
     """Parse a column of ``k`` space-separated numbers; returns ``(values (n, k), ok (n,))``."""
+    fast = _fast_vectors(strings, k) if strings else None
+    if fast is not None:
+        return fast, np.ones(len(strings), dtype=bool)
+    return _parse_vectors_general(strings, k, fld, good, bad)
+
+
+def _parse_vectors_general(strings: list, k: int, fld: str, good, bad):
+    """:func:`_parse_vectors` for any column: token by token, every problem worded."""
     n = len(strings)
     toks = [s.split() for s in strings]
     lens = np.fromiter((len(t) for t in toks), dtype=np.int64, count=n)
