@@ -70,3 +70,72 @@ def test_map_ordered_over_processes_keeps_the_order():
                                                                           60]
     finally:
         parallel.set_jobs(1)
+
+
+def _write_pickles(folder, n=90, bad=(5, 40, 77)):
+    """``n`` REAL275-like results pickles, some of them corrupt, unsafe or truncated."""
+    import pickle
+
+    from posebench.datasets.ids import legacy_result_name
+
+    results, frames = real275_like_results(seed=5, n_images=n)
+    folder.mkdir()
+    for i, (d, f) in enumerate(zip(results, frames)):
+        data = pickle.dumps(d)
+        if i == bad[0]:
+            data = data[: len(data) // 2]                               # truncated
+        elif i == bad[1]:
+            data = pickle.dumps(__import__("collections").Counter(a=1))  # a forbidden global
+        elif i == bad[2]:
+            data = b"image_id,category\n"                                # text
+        (folder / legacy_result_name("real275", f)).write_bytes(data)
+
+
+def test_reading_pickles_over_workers_is_identical(tmp_path, monkeypatch):
+    """Results pickles and Wild6D annotation files unpickled in chunks over worker processes:
+    the same tables, counts and problems (in the same order) as in one process."""
+    from posebench.formats import safe_pickle
+    from posebench.formats.nocs_pkl import read_results
+
+    monkeypatch.setattr(safe_pickle, "LOAD_CHUNK", 8)
+    _write_pickles(tmp_path / "pk")
+    calls = []
+    real_map = parallel.map_ordered
+    monkeypatch.setattr(parallel, "map_ordered", lambda fn, items: calls.append(len(items)) or real_map(fn, items))
+    out = {}
+    try:
+        for jobs in (1, 3):
+            parallel.set_jobs(jobs)
+            probs = []
+            res = read_results(tmp_path / "pk", dataset="real275", problems=probs)
+            out[jobs] = (res.frames, res.counts, [str(p) for p in probs],
+                         res.gt.R.tobytes(), res.pred.t.tobytes(), list(res.pred.image_id))
+    finally:
+        parallel.set_jobs(1)
+    assert calls and max(calls) >= 10                  # 90 files in chunks of 8 went to workers
+    assert out[1] == out[3]
+    assert len(out[1][2]) == 3 and "truncated" in out[1][2][0] and "refusing" in out[1][2][1]
+
+
+def test_loading_wild6d_annotations_over_workers_is_identical(tmp_path, monkeypatch):
+    from benchmarks.bench_csv_million import make_input
+    from posebench.datasets.wild6d import load_wild6d
+    from posebench.formats import safe_pickle
+
+    monkeypatch.setattr(safe_pickle, "LOAD_CHUNK", 2)
+    import benchmarks.bench_csv_million as bench
+
+    monkeypatch.setattr(bench, "FRAMES_PER_VIDEO", 7)
+    make_input(tmp_path, 120)
+    (tmp_path / "test_set" / "pkl_annotations" / "mug" / "mug-0001-1.pkl").write_bytes(b"\x80\x04junk")
+    out = {}
+    try:
+        for jobs in (1, 2):
+            parallel.set_jobs(jobs)
+            probs = []
+            gt = load_wild6d(tmp_path / "test_set", problems=probs)
+            out[jobs] = (gt.frames, gt.counts, [str(p) for p in probs], gt.gt.R.tobytes(),
+                         list(gt.gt.image_id), gt.notes)
+    finally:
+        parallel.set_jobs(1)
+    assert out[1] == out[2] and len(out[1][2]) == 1 and "mug-0001-1.pkl" in out[1][2][0]

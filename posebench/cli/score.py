@@ -50,8 +50,9 @@ def register(sub):
     p.add_argument("--seed", type=int, default=None, metavar="S",
                    help="random seed for --ci (default 0)")
     p.add_argument("--jobs", type=int, default=0, metavar="N",
-                   help="worker processes for the pair values (IoU, errors) of large inputs; "
-                        "0 (default): all available cores; results do not depend on N")
+                   help="worker processes for reading many pickles and for the pair values "
+                        "(IoU, errors) of large inputs; 0 (default): all available cores; "
+                        "results do not depend on N")
     p.set_defaults(func=run)
     return p
 
@@ -100,15 +101,15 @@ def run(args: argparse.Namespace) -> int:
     from posebench.datasets.roots import data_root_for
 
     data_root, root_note = data_root_for(args.dataset, args.data_root, args.preds, args.fmt)
-    evalset = load_eval_set(args.dataset, args.preds, data_root=data_root, fmt=args.fmt,
-                            categories=args.categories, force_dataset=args.force_dataset)
-    if root_note:
-        evalset.info.setdefault("notes", []).insert(0, root_note)
     from posebench.parallel import get_jobs, set_jobs
 
     before = get_jobs()
-    set_jobs(args.jobs)
+    set_jobs(args.jobs)  # reading the pickles and the pair values use the cores
     try:
+        evalset = load_eval_set(args.dataset, args.preds, data_root=data_root, fmt=args.fmt,
+                                categories=args.categories, force_dataset=args.force_dataset)
+        if root_note:
+            evalset.info.setdefault("notes", []).insert(0, root_note)
         scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
     finally:
         set_jobs(before)            # a process-wide setting: do not leak it to library callers

@@ -54,7 +54,7 @@ from posebench import categories as _categories
 from posebench.datasets.ids import canonical_category, frame_sort_key
 from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
-from posebench.formats.safe_pickle import safe_load
+from posebench.formats.safe_pickle import safe_load, safe_load_many
 from posebench.records import BoxTable
 
 #: The five Wild6D categories, in the order of the official tables (defined in
@@ -237,16 +237,20 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
     rows = {"iid": [], "cat": [], "M": [], "t": [], "size": [], "hv": [], "src": [],
             "file": [], "prefix": []}
     missing_files = []
-    for (cat, obj, seq), frame_list in sorted(videos.items()):
-        ap = annotation_path(root, cat, obj, seq)
+    order = sorted(videos.items())
+    paths = [annotation_path(root, cat, obj, seq) for (cat, obj, seq), _ in order]
+    present = [ap.is_file() for ap in paths]
+    # unpickled first, over posebench.parallel's jobs (the same result for any job count)
+    loaded = iter(safe_load_many([ap for ap, ok in zip(paths, present) if ok]))
+    for ((cat, obj, seq), frame_list), ap, ok in zip(order, paths, present):
         ids = [f"{cat}/{obj}/{seq}/{fr}" for fr in frame_list]
-        if not ap.is_file():
+        if not ok:
             missing_files.append(str(ap.relative_to(root)))
             counts["annotation_files_missing"] += 1
             counts["frames_no_annotation_file"] += len(frame_list)
             known.update(ids)
             continue
-        anns = _annotation_list(ap, col)
+        anns = _annotation_list(ap, col, next(loaded))
         if anns is None:
             known.update(ids)
             continue
@@ -299,13 +303,20 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
     return frames, known, rows
 
 
-def _annotation_list(ap: Path, col):
-    """The ``annotations`` list of one video's annotation file, or ``None`` after a problem."""
-    try:
-        content = safe_load(ap)
-    except PosebenchError as err:
-        col.add(err)
-        return None
+def _annotation_list(ap: Path, col, loaded=None):
+    """The ``annotations`` list of one video's annotation file, or ``None`` after a problem.
+    ``loaded``: the file's ``(content, error)`` from :func:`safe_load_many` (else it is read)."""
+    if loaded is None:
+        try:
+            content = safe_load(ap)
+        except PosebenchError as err:
+            col.add(err)
+            return None
+    else:
+        content, err = loaded
+        if err is not None:
+            col.add(err)
+            return None
     anns = content.get("annotations") if isinstance(content, dict) else None
     if not isinstance(anns, (list, tuple)):
         what = ("a dict without 'annotations'" if isinstance(content, dict)

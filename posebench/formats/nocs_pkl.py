@@ -53,7 +53,7 @@ from posebench.datasets.ids import (
 from posebench.errors import PosebenchError, list_folder
 from posebench.formats.checks import box_problems, metric_from_legacy
 from posebench.formats.nocs_pkl_write import write_results  # the writer, re-exported
-from posebench.formats.safe_pickle import safe_load
+from posebench.formats.safe_pickle import safe_load_many
 from posebench.records import NOCS_CATEGORIES, BoxTable
 
 __all__ = ["NocsResults", "find_result_files", "read_results", "parse_result", "write_results",
@@ -165,11 +165,12 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
     found = _Found()
     seen: dict[str, str] = {}
     entries: list[_Entry] = []
+    loaded = safe_load_many(files)  # over posebench.parallel's jobs (same result for any)
     for fi, f in enumerate(files):
         src = str(f)
-        try:
-            obj = safe_load(f)
-        except PosebenchError as err:
+        obj, err = loaded[fi]
+        loaded[fi] = None
+        if err is not None:
             found.add((fi, -1), err)
             continue
         counts["files_read"] += 1
