@@ -364,3 +364,28 @@ def test_property_rotation_flag_agrees_with_metrics_check_rotation(seed, eps):
         oracle_ok = False
     flagged = [p for p in box_problems(R[None], [[0, 0, 1]], [[0.1, 0.1, 0.1]]) if p[1] == "R"]
     assert (not flagged) == oracle_ok
+
+
+def test_links_are_checked_at_any_depth_and_plain_files_need_no_resolving(tmp_path, monkeypatch):
+    """Only symbolic links are resolved (a folder reached through a link is never entered, so
+    every other entry lies inside): a link out of the submission in a subfolder is refused, a
+    link inside is read, and plain files never call ``realpath``."""
+    import os
+
+    from posebench import fileio
+    from posebench.formats.nocs_pkl import find_result_files
+
+    sub = tmp_path / "pk" / "scene_1"
+    sub.mkdir(parents=True)
+    (sub / "results_test_scene_1_0000.pkl").write_bytes(b"x")
+    os.symlink("results_test_scene_1_0000.pkl", sub / "results_test_scene_1_0001.pkl")
+    calls = []
+    real = fileio.check_inside
+    monkeypatch.setattr(fileio, "check_inside", lambda p, r: calls.append(str(p)) or real(p, r))
+    files, _ = find_result_files(tmp_path / "pk")
+    assert [f.name for f in files] == ["results_test_scene_1_0000.pkl", "results_test_scene_1_0001.pkl"]
+    assert calls == [str(sub / "results_test_scene_1_0001.pkl")]
+    (tmp_path / "elsewhere.pkl").write_bytes(b"x")
+    os.symlink(tmp_path / "elsewhere.pkl", sub / "results_test_scene_1_0002.pkl")
+    with pytest.raises(PosebenchError, match="outside the submission folder"):
+        find_result_files(tmp_path / "pk")

@@ -98,6 +98,7 @@ def test_reading_pickles_over_workers_is_identical(tmp_path, monkeypatch):
     from posebench.formats.nocs_pkl import read_results
 
     monkeypatch.setattr(safe_pickle, "LOAD_CHUNK", 8)
+    monkeypatch.setattr(safe_pickle, "PARALLEL_MIN_BYTES", 0)
     _write_pickles(tmp_path / "pk")
     calls = []
     real_map = parallel.map_ordered
@@ -123,6 +124,7 @@ def test_loading_wild6d_annotations_over_workers_is_identical(tmp_path, monkeypa
     from posebench.formats import safe_pickle
 
     monkeypatch.setattr(safe_pickle, "LOAD_CHUNK", 2)
+    monkeypatch.setattr(safe_pickle, "PARALLEL_MIN_BYTES", 0)
     import benchmarks.bench_csv_million as bench
 
     monkeypatch.setattr(bench, "FRAMES_PER_VIDEO", 7)

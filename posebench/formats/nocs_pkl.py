@@ -97,22 +97,25 @@ def find_result_files(path) -> tuple[list[Path], list[str]]:
 
     list_folder(p)  # an unreadable folder is an error, not an empty submission
     files, skipped = [], []
-    for rel in sorted(_walk_files(p)):
+    links: set = set()
+    for rel in sorted(_walk_files(p, links=links)):
         name = rel.rpartition("/")[2]
         if name.startswith("results_") and name.lower().endswith(".pkl"):
-            check_inside(p / rel, p)  # a link out of the submission is refused
+            if rel in links:  # a link out of the submission is refused (folders reached
+                check_inside(p / rel, p)  # through links are never entered)
             files.append(p / rel)
         elif rel != "meta.json":
             skipped.append(rel)
     return files, skipped
 
 
-def _walk_files(root: Path, prefix: str = ""):
+def _walk_files(root: Path, prefix: str = "", links: set | None = None):
     """Relative posix paths of every non-folder entry under ``root`` (files, symbolic links,
     also dangling or to folders, which are not entered, FIFOs and other special files, which
     the reader then refuses by name rather than skipping them silently), with one ``scandir``
     per folder instead of a ``stat`` per path (20x faster on 2754 REAL275 pickles). An
-    unreadable subfolder is an error, not an empty part of the submission."""
+    unreadable subfolder is an error, not an empty part of the submission. ``links`` (a set)
+    receives the entries that are symbolic links: every other entry lies inside ``root``."""
     try:
         with os.scandir(root) as it:
             entries = list(it)
@@ -121,8 +124,10 @@ def _walk_files(root: Path, prefix: str = ""):
                              "folder that cannot be read is an error", file=root) from None
     for e in entries:
         if e.is_dir(follow_symlinks=False):
-            yield from _walk_files(Path(e.path), f"{prefix}{e.name}/")
+            yield from _walk_files(Path(e.path), f"{prefix}{e.name}/", links)
         else:
+            if links is not None and e.is_symlink():
+                links.add(prefix + e.name)
             yield prefix + e.name
 
 
