@@ -465,9 +465,13 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
 
     # 5. baselines
     def baseline(name):
-        preds = out / "predictions" / name
+        full = work / "predictions" / name
         R.one(["posebench", "baseline", name, "--dataset", "synth", "--data-root", test_root["wild_test"],
-               "--out", preds, "--quiet", "--force"], f"baseline: {name}")
+               "--out", full, "--quiet", "--force"], f"baseline: {name}")
+        preds = out / "predictions" / name
+        strip_shapes(full, preds)  # prior-icp writes per-row shape files: they stay in --work
+        R.record(["python", "-c", f"from reponet.reproduce import strip_shapes; strip_shapes({str(full)!r}, {str(preds)!r})"],
+                 "the committed copy: predictions.csv without the shape column, meta.json")
         return score(preds, test_root["wild_test"], b["protocols"], name)
 
     baselines = {}
