@@ -167,7 +167,10 @@ def test_committed_predictions_rescore_to_the_committed_numbers(which, tmp_path,
     n, bad = check(root / which, tmp_path / "work", only=only, log=lambda m: print(m))
     out = capsys.readouterr().out
     assert bad == 0, out
-    assert n >= len(s["budget"]["protocols"]) + 2, out
+    # committed score files: every one of `only`; else (smoke) the summary's headline numbers of
+    # the RePoNet run (the baseline and camera-test files have none to compare with)
+    has_scores = (root / which / "scores").is_dir()
+    assert n >= len(s["budget"]["protocols"]) + (2 if has_scores else 0), out
 
 
 def test_check_finds_a_changed_number(tmp_path):
