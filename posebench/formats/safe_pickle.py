@@ -67,7 +67,29 @@ def _safe_codecs_encode(obj, encoding="utf-8", errors="strict"):
 ALLOWED_KINDS = "biufSUV"
 
 
+#: dtypes (and dtype descriptions) already accepted, by value (a results file holds ~10 arrays
+#: of 3-4 dtypes; checking each costs more than the array). Bounded: a hostile pickle with many
+#: distinct dtypes just takes the full check each time.
+_DTYPE_OK: dict = {}
+_DTYPE_OK_MAX = 256
+
+
 def _check_dtype(dt, where="array"):
+    try:
+        return _DTYPE_OK[dt]
+    except (KeyError, TypeError):  # not seen, or an unhashable description
+        pass
+    key = dt
+    dt = _check_dtype_full(dt, where)
+    try:
+        if len(_DTYPE_OK) < _DTYPE_OK_MAX:
+            _DTYPE_OK[key] = dt
+    except TypeError:
+        pass
+    return dt
+
+
+def _check_dtype_full(dt, where="array"):
     import numpy as np
 
     try:
@@ -129,24 +151,8 @@ def _numpy_globals(budget: _Budget) -> dict:
         from numpy.core import numeric as _num  # type: ignore[no-redef]
     guarded = _guarded_class()
 
-    def _shape(shape):
-        shape = (shape,) if isinstance(shape, int) else tuple(shape)
-        if not all(isinstance(d, int) and d >= 0 for d in shape) or len(shape) > 32:
-            raise PickleReadError(f"corrupt pickle (bad array shape {str(shape)[:60]})")
-        return shape
 
-    class _NdarrayGuard:
-        """``numpy.ndarray`` as a pickle global: as the class argument of ``_reconstruct``, or
-        called directly (never written by numpy) with the bytes it may touch bounded."""
-
-        def __call__(self, shape, dtype=float, buffer=None, offset=0, strides=None, order=None):
-            shape = _shape(shape)
-            dt = _check_dtype(dtype)
-            n = math.prod(shape) * dt.itemsize
-            budget.take(n, "an array")  # logical size, whatever the strides (no broadcast views)
-            return np.ndarray.__new__(guarded, shape, dt, buffer, offset, strides, order)
-
-    nd_guard = _NdarrayGuard()
+    nd_guard = _NdarrayGuard(budget, guarded)
 
     def reconstruct(cls, shape, typecode):
         if cls is not nd_guard and cls is not np.ndarray:
@@ -178,6 +184,34 @@ def _numpy_globals(budget: _Budget) -> dict:
         if frombuffer is not None:
             out[(f"{core}.numeric", "_frombuffer")] = from_buffer
     return out
+
+
+def _shape(shape):
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    if not all(isinstance(d, int) and d >= 0 for d in shape) or len(shape) > 32:
+        raise PickleReadError(f"corrupt pickle (bad array shape {str(shape)[:60]})")
+    return shape
+
+
+class _NdarrayGuard:
+    """``numpy.ndarray`` as a pickle global: as the class argument of ``_reconstruct``, or
+    called directly (never written by numpy) with the bytes it may touch bounded by the load's
+    ``budget``. One instance per load (defined once: a class per load cost more than small
+    files take to unpickle)."""
+
+    def __init__(self, budget, guarded):
+        self.budget, self.guarded = budget, guarded
+
+    def __call__(self, shape, dtype=float, buffer=None, offset=0, strides=None, order=None):
+        import math
+
+        import numpy as np
+
+        shape = _shape(shape)
+        dt = _check_dtype(dtype)
+        n = math.prod(shape) * dt.itemsize
+        self.budget.take(n, "an array")  # logical size, whatever the strides (no broadcast views)
+        return np.ndarray.__new__(self.guarded, shape, dt, buffer, offset, strides, order)
 
 
 _GUARDED = None
