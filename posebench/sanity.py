@@ -89,14 +89,17 @@ def match_nearest(gt_keys, gt_t, pred_keys, pred_t) -> tuple[np.ndarray, np.ndar
     for j, k in enumerate(pred_keys):
         if k in groups:
             groups[k][1].append(j)
-    gi: list[int] = []
-    pi: list[int] = []
+    out: list = []            # matched (gt, pred) pairs, group by group; None: filled below
+    one_gt = []               # groups of one GT and several predictions: (slot, gt, preds)
     for g, p in groups.values():
         if not p:
             continue
-        if len(g) == 1 and len(p) == 1:
-            gi.append(g[0])
-            pi.append(p[0])
+        if len(g) == 1:
+            if len(p) == 1:
+                out.append((g[0], p[0]))
+            else:
+                one_gt.append((len(out), g[0], p))
+                out.append(None)
             continue
         d = np.linalg.norm(gt_t[g][:, None, :] - pred_t[p][None, :, :], axis=2)
         order = np.argsort(d, axis=None, kind="stable")
@@ -107,10 +110,20 @@ def match_nearest(gt_keys, gt_t, pred_keys, pred_t) -> tuple[np.ndarray, np.ndar
                 continue
             used_g.add(a)
             used_p.add(b)
-            gi.append(g[a])
-            pi.append(p[b])
+            out.append((g[a], p[b]))
             if len(used_g) == len(g) or len(used_p) == len(p):
                 break
+    if one_gt:  # all at once: the nearest prediction (the first on a tie, as the stable sort)
+        slot = np.repeat([x[0] for x in one_gt], [len(x[2]) for x in one_gt])
+        G = np.repeat([x[1] for x in one_gt], [len(x[2]) for x in one_gt])
+        P = np.fromiter((j for x in one_gt for j in x[2]), dtype=np.int64, count=len(slot))
+        d = np.linalg.norm(gt_t[G] - pred_t[P], axis=1)
+        order = np.lexsort((P, d, slot))
+        first = order[np.r_[True, slot[order][1:] != slot[order][:-1]]]
+        for k in first:
+            out[int(slot[k])] = (int(G[k]), int(P[k]))
+    gi = [a for a, _ in out]
+    pi = [b for _, b in out]
     return np.asarray(gi, dtype=np.int64), np.asarray(pi, dtype=np.int64)
 
 

@@ -58,6 +58,43 @@ def test_match_nearest_is_one_to_one_within_frame_and_category():
     assert pairs == [(0, 1), (1, 0), (2, 4)]   # frame c has no GT, one mug pred left over
 
 
+def _match_nearest_reference(gt_keys, gt_t, pred_keys, pred_t):
+    """The slow readable greedy matching: per key, every (GT, prediction) by increasing
+    distance (stable), each side used once; groups in order of their first GT."""
+    gt_t, pred_t = np.asarray(gt_t, float), np.asarray(pred_t, float)
+    gi, pi = [], []
+    for key in dict.fromkeys(gt_keys):
+        g = [i for i, k in enumerate(gt_keys) if k == key]
+        p = [j for j, k in enumerate(pred_keys) if k == key]
+        cand = sorted(((np.linalg.norm(gt_t[a] - pred_t[b]), ai * len(p) + bi, a, b)
+                       for ai, a in enumerate(g) for bi, b in enumerate(p)))
+        used_g, used_p = set(), set()
+        for _, _, a, b in cand:
+            if a not in used_g and b not in used_p:
+                used_g.add(a)
+                used_p.add(b)
+                gi.append(a)
+                pi.append(b)
+    return gi, pi
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10 ** 6), st.integers(1, 30), st.integers(0, 40), st.booleans())
+def test_match_nearest_equals_the_slow_reference(seed, n_gt, n_pred, ties):
+    """Same pairs in the same order as the readable greedy loop: one-GT groups (done all at
+    once), several-GT groups, ties in distance (first prediction wins), keys without GT."""
+    rng = np.random.default_rng(seed)
+    keys = [(f"f{i}", "mug") for i in range(6)]
+    gk = [keys[i] for i in rng.integers(0, 6, n_gt)]
+    pk = [keys[i] for i in rng.integers(0, 7 if n_pred else 1, n_pred) if i < 6] + \
+         [("nowhere", "mug")] * int(rng.integers(0, 2))
+    gt_t = rng.integers(0, 3, (n_gt, 3)).astype(float) if ties else rng.normal(size=(n_gt, 3))
+    pred_t = rng.integers(0, 3, (len(pk), 3)).astype(float) if ties else rng.normal(size=(len(pk), 3))
+    gi, pi = sanity.match_nearest(gk, gt_t, pk, pred_t)
+    rg, rp = _match_nearest_reference(gk, gt_t, pk, pred_t)
+    assert gi.tolist() == rg and pi.tolist() == rp
+
+
 def test_honest_predictions_raise_nothing():
     R, t, size = _gt()
     pR, pt, ps = _noisy(R, t, size)
