@@ -94,20 +94,19 @@ def greedy_match_grid(layout: Layout, pref_keys: tuple[np.ndarray, ...],
     for n, PI, PR, GL, GID, p_of_slot in _chunks(layout, pref_keys):
         B, P = PR.shape
         if P * n > _MAX_SIGNATURE_BITS:
-            _match_slots(tp.T, _Sink(), cond, T, n, PI, PR, GL, GID, p_of_slot)
+            _match_slots(tp.T, None, cond, T, n, PI, PR, GL, GID, p_of_slot)
             continue
         a, b = factors(PI)                                        # (n_a, B, P, n), (n_b, ...)
         valid = (PR >= 0)[None, :, :, None]
         ua, ra, Ua = _distinct_columns(a & valid)                 # (n_a, B), (Ua, B)
         ub, rb, Ub = _distinct_columns(b & valid)
         if Ua * Ub >= T:
-            _match_slots(tp.T, _Sink(), cond, T, n, PI, PR, GL, GID, p_of_slot)
+            _match_slots(tp.T, None, cond, T, n, PI, PR, GL, GID, p_of_slot)
             continue
         ac = np.take_along_axis(a, ra[:, :, None, None], axis=0)  # (Ua, B, P, n)
         bc = np.take_along_axis(b, rb[:, :, None, None], axis=0)  # (Ub, B, P, n)
         c = (ac[:, None] & bc[None, :]).reshape(Ua * Ub, B, P, n)
-        loc = np.zeros((B, P, Ua * Ub), dtype=bool)               # local tp per cell
-        _match_local(loc, c, n, GL, p_of_slot)
+        loc, _ = _match_local(lambda k, a: c[:, :a, k, :], Ua * Ub, n, GL, p_of_slot)  # per cell
         # spread the cells over the grid: out[b, p, i, j] = loc[b, p, ua[i, b], ub[j, b]], first
         # along j (small: Ua rows), then whole rows of n_b along i
         z = np.take_along_axis(loc.reshape(B, P, Ua, Ub), ub.T[:, None, None, :], axis=3)
@@ -122,13 +121,6 @@ def greedy_match_grid(layout: Layout, pref_keys: tuple[np.ndarray, ...],
 
 #: Groups with more pairs than this take :func:`greedy_match_grid`'s direct path.
 _MAX_SIGNATURE_BITS = 62
-
-
-class _Sink:
-    """Stands in for ``gt_hit`` when only ``tp`` is wanted (item assignment is dropped)."""
-
-    def __setitem__(self, key, value):
-        pass
 
 
 def _distinct_columns(f: np.ndarray):
@@ -156,33 +148,37 @@ def _distinct_columns(f: np.ndarray):
     return u, rep, U
 
 
-def _match_local(loc, c, n, GL, p_of_slot):
-    """Greedy matching of the groups of one chunk on precomputed conditions ``c (T, B, P, n)``
-    (slots sorted by descending number of predictions ``p_of_slot``); writes ``loc (B, P, T)``
-    (prediction slot matched at each threshold)."""
-    T, B = c.shape[0], c.shape[1]
-    P = int(p_of_slot[0]) if B else 0
-    if n == 1:
-        taken = np.zeros((T, B), dtype=bool)
-        for k in range(P):
-            a = int(np.count_nonzero(p_of_slot > k))
-            ck = c[:, :a, k, 0]
-            loc[:a, k] = (ck & ~taken[:, :a]).T
-            taken[:, :a] |= ck
-        return
-    hit = np.zeros((T, B, n), dtype=bool)
-    for k in range(P):
-        a = int(np.count_nonzero(p_of_slot > k))
+def _match_local(cond_at, n_thr, n, GL, p_of_slot):
+    """The greedy matching of one chunk of groups (slots sorted by descending number of
+    predictions ``p_of_slot``), the one loop both matchers run: each prediction slot ``k`` takes,
+    at every threshold, the first GT in its preference order that is still free and whose
+    condition holds. ``cond_at(k, a) -> (T, a, n)`` bool is the condition of slot ``k`` of the
+    first ``a`` groups.
+
+    Returns ``(loc (B, P, T), hit (T, B, n))``: slot matched, GT (by local index) matched.
+    """
+    B, P = GL.shape[0], GL.shape[1]
+    loc = np.zeros((B, P, n_thr), dtype=bool)
+    hit = np.zeros((n_thr, B, n), dtype=bool)
+    for k in range(int(p_of_slot[0]) if B else 0):
+        a = int(np.count_nonzero(p_of_slot > k))                 # the first `a` slots
+        c = cond_at(k, a)                                        # (T, a, n)
+        if n == 1:  # one GT per group: the first prediction whose condition holds takes it
+            c = c[:, :, 0]
+            loc[:a, k] = (c & ~hit[:, :a, 0]).T
+            hit[:, :a, 0] |= c
+            continue
         gl = GL[:a, k, :]
         used = np.take_along_axis(hit[:, :a, :], gl[None], axis=2)
-        elig = c[:, :a, k, :] & ~used
+        elig = c & ~used
         anyy = elig.any(axis=2)
         if not anyy.any():
             continue
-        first = elig.argmax(axis=2)
+        first = elig.argmax(axis=2)                              # (T, a)
         tt, aa = np.nonzero(anyy)
         hit[tt, aa, gl[aa, first[tt, aa]]] = True
         loc[:a, k] = anyy.T
+    return loc, hit
 
 
 def _chunks(layout: Layout, pref_keys):
@@ -235,32 +231,10 @@ def _chunks(layout: Layout, pref_keys):
 
 def _match_slots(tp, gt_hit, cond, n_thr, n, PI, PR, GL, GID, p_of_slot):
     """Greedy matching of the groups ``PI (B, P, n)`` (slots sorted by descending number of
-    predictions ``p_of_slot``), writing into ``tp`` and ``gt_hit``."""
-    B = PI.shape[0]
-    P = int(p_of_slot[0]) if B else 0
-    if n == 1:
-        # One GT per group: the first prediction (in order) whose condition holds takes it.
-        taken = np.zeros((n_thr, B), dtype=bool)
-        for k in range(P):
-            a = int(np.count_nonzero(p_of_slot > k))             # the first `a` slots
-            c = cond(PI[:a, k, 0])                               # (T, a)
-            tp[:, PR[:a, k]] = c & ~taken[:, :a]
-            taken[:, :a] |= c
-        gt_hit[:, GID[:, 0]] = taken
-        return
-    hit = np.zeros((n_thr, B, n), dtype=bool)
-    for k in range(P):
-        a = int(np.count_nonzero(p_of_slot > k))                 # the first `a` slots
-        pk = PI[:a, k, :]
-        gl = GL[:a, k, :]
-        c = cond(pk)                                             # (T, a, n)
-        used = np.take_along_axis(hit[:, :a, :], gl[None], axis=2)
-        elig = c & ~used
-        anyy = elig.any(axis=2)
-        if not anyy.any():
-            continue
-        first = elig.argmax(axis=2)                              # (T, a)
-        tt, aa = np.nonzero(anyy)
-        hit[tt, aa, gl[aa, first[tt, aa]]] = True
-        tp[:, PR[:a, k]] = anyy
-    gt_hit[:, GID.ravel()] = hit.reshape(n_thr, -1)
+    predictions ``p_of_slot``) on ``cond(pair ids)``, writing into ``tp`` and ``gt_hit``
+    (``gt_hit=None``: only ``tp``)."""
+    loc, hit = _match_local(lambda k, a: cond(PI[:a, k, :]), n_thr, n, GL, p_of_slot)
+    ok = PR >= 0
+    tp[:, PR[ok]] = loc[ok].T
+    if gt_hit is not None:
+        gt_hit[:, GID.ravel()] = hit.reshape(n_thr, -1)
