@@ -31,8 +31,8 @@ from pathlib import Path
 from posebench.errors import PosebenchError
 
 __all__ = ["read_input", "check_inside", "check_regular", "write_atomic", "atomic_folder",
-           "staged_output", "check_overwrite", "MAX_CSV_BYTES", "MAX_JSON_BYTES", "MAX_PICKLE_BYTES",
-           "MAX_TEXT_BYTES"]
+           "fsync_folder", "staged_output", "check_overwrite", "MAX_CSV_BYTES", "MAX_JSON_BYTES",
+           "MAX_PICKLE_BYTES", "MAX_TEXT_BYTES"]
 
 MiB = 1 << 20
 #: Largest predictions CSV read (bytes).
@@ -145,7 +145,8 @@ def _umask() -> int:
     return _UMASK
 
 
-def _fsync_folder(folder) -> None:
+def fsync_folder(folder) -> None:
+    """fsync a folder (so a rename into it is durable); a no-op where folders cannot be opened."""
     try:
         dfd = os.open(folder, os.O_RDONLY)
     except OSError:  # pragma: no cover - platforms without folder descriptors
@@ -207,7 +208,7 @@ def write_atomic(path, data, *, force: bool = True) -> Path:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
-    _fsync_folder(folder)
+    fsync_folder(folder)
     return p
 
 
@@ -251,7 +252,7 @@ def atomic_folder(path, *, force: bool = False):
             raise
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
-        _fsync_folder(parent)
+        fsync_folder(parent)
     except OSError as err:
         shutil.rmtree(tmp, ignore_errors=True)
         raise PosebenchError(f"cannot write ({err.strerror or err}); nothing was written",
@@ -304,7 +305,7 @@ def staged_output(out_dir, *, force: bool = False):
             (out / rel).parent.mkdir(parents=True, exist_ok=True)
             os.replace(stage / rel, out / rel)
         shutil.rmtree(stage, ignore_errors=True)
-        _fsync_folder(out)
+        fsync_folder(out)
     except OSError as err:
         cleanup()
         raise PosebenchError(f"cannot write ({err.strerror or err}); nothing was written",

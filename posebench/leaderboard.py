@@ -31,6 +31,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from posebench.errors import PosebenchError
+from posebench.fileio import fsync_folder
 from posebench.paths import BOARDS_SUBDIR, boards_dir
 from posebench.published import POSE_METRICS
 from posebench.tables import ScoreFile
@@ -85,7 +86,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
         except FileNotFoundError:
             pass
         raise
-    _fsync_dir(folder)
+    fsync_folder(folder)
 
 
 @contextlib.contextmanager
@@ -123,19 +124,6 @@ def locked_boards(groups: dict):
     for path, value in groups.items():
         with board_lock(path):
             yield path, value
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        dfd = os.open(folder, os.O_RDONLY)
-    except OSError:  # pragma: no cover - e.g. platforms without directory fds
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:  # pragma: no cover
-        pass
-    finally:
-        os.close(dfd)
 
 
 # --------------------------------------------------------------------------------------------
