@@ -55,20 +55,10 @@ def parse_tex_table(tex: str, label: str) -> dict:
     for the tabular just before ``\\label{label}``: rows after the header's ``\\hlineB``, a
     new part after each ``\\hline``; ``numbers`` as printed (``--`` missing, ``<=x`` bounds),
     ``bold`` the indices of the numbers in ``\\textbf``; data tables keep every cell."""
-    tex = _strip_comments(tex)
-    at = tex.index(f"\\label{{{label}}}")
-    start = tex.rindex(r"\begin{tabular}", 0, at)
-    end = tex.index(r"\end{tabular}", start)
-    body = tex[start:end].split(r"\hlineB{2.5}", 1)[1]
     parts, halves, rule_next, has_label = [[]], [], False, None
-    for chunk in body.split(r"\\"):
-        chunk = chunk.strip()
-        while chunk.startswith(r"\hline"):
-            rule_next = True
-            chunk = chunk[len(r"\hline"):].strip()
-        if not chunk:
-            continue
-        if r"\multicolumn" in chunk:
+    for rule, chunk in _tabular_rows(tex, label):
+        rule_next |= rule
+        if r"\multicolumn" in chunk:  # a heading row: a rule before it belongs to the next row
             halves = re.findall(r"\\multicolumn\{\d+\}\{[^}]*\}\{\\bf ([^}]*)\}", chunk)
             continue
         if rule_next and parts[-1]:
@@ -89,23 +79,31 @@ def parse_tex_table(tex: str, label: str) -> dict:
     return {"parts": [p for p in parts if p], "halves": halves}
 
 
-def parse_tex_data_table(tex: str, label: str) -> dict:
+def _tabular_rows(tex: str, label: str) -> list:
+    """``[(rule_before, row text)]``: the rows after the header rule (``\\hlineB``) of the
+    tabular just before ``\\label{label}``; ``rule_before``: an ``\\hline`` since the last row."""
     tex = _strip_comments(tex)
     at = tex.index(f"\\label{{{label}}}")
     start = tex.rindex(r"\begin{tabular}", 0, at)
     end = tex.index(r"\end{tabular}", start)
-    head, body = tex[start:end].split(r"\hlineB{2.5}", 1)
-    parts, rule_next = [[]], False
+    body = tex[start:end].split(r"\hlineB{2.5}", 1)[1]
+    rows, rule = [], False
     for chunk in body.split(r"\\"):
         chunk = chunk.strip()
         while chunk.startswith(r"\hline"):
-            rule_next = True
+            rule = True
             chunk = chunk[len(r"\hline"):].strip()
-        if not chunk:
-            continue
-        if rule_next and parts[-1]:
+        if chunk:
+            rows.append((rule, chunk))
+            rule = False
+    return rows
+
+
+def parse_tex_data_table(tex: str, label: str) -> dict:
+    parts = [[]]
+    for rule, chunk in _tabular_rows(tex, label):
+        if rule and parts[-1]:
             parts.append([])
-        rule_next = False
         parts[-1].append(["yes" if r"\cmark" in c else _plain(c) for c in chunk.split("&")])
     return {"parts": [p for p in parts if p]}
 
