@@ -54,7 +54,7 @@ from posebench import categories as _categories
 from posebench.datasets.ids import canonical_category, frame_sort_key
 from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
-from posebench.formats.safe_pickle import safe_load, safe_load_many
+from posebench.formats.safe_pickle import safe_load_many
 from posebench.records import BoxTable
 
 #: The five Wild6D categories, in the order of the official tables (defined in
@@ -303,20 +303,13 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
     return frames, known, rows
 
 
-def _annotation_list(ap: Path, col, loaded=None):
+def _annotation_list(ap: Path, col, loaded):
     """The ``annotations`` list of one video's annotation file, or ``None`` after a problem.
-    ``loaded``: the file's ``(content, error)`` from :func:`safe_load_many` (else it is read)."""
-    if loaded is None:
-        try:
-            content = safe_load(ap)
-        except PosebenchError as err:
-            col.add(err)
-            return None
-    else:
-        content, err = loaded
-        if err is not None:
-            col.add(err)
-            return None
+    ``loaded``: the file's ``(content, error)`` from :func:`safe_load_many`."""
+    content, err = loaded
+    if err is not None:
+        col.add(err)
+        return None
     anns = content.get("annotations") if isinstance(content, dict) else None
     if not isinstance(anns, (list, tuple)):
         what = ("a dict without 'annotations'" if isinstance(content, dict)

@@ -403,14 +403,8 @@ def _parse_strings(strings, parse, fld, good, bad) -> list:
     if not any(isinstance(v, ValueError) for v in cache.values()):
         return list(map(cache.__getitem__, strings))
     out = []
-    for k, s in enumerate(strings):
-        v = cache.get(s)
-        if v is None:
-            try:
-                v = parse(s)
-            except ValueError as exc:
-                v = exc
-            cache[s] = v
+    for k, s in enumerate(strings):  # a problem somewhere: report it row by row
+        v = cache[s]
         if isinstance(v, ValueError):
             bad(int(good[k]), fld, str(v))
             out.append("")

@@ -150,8 +150,6 @@ def _numpy_globals(budget: _Budget) -> dict:
         from numpy.core import multiarray as _ma  # type: ignore[no-redef]
         from numpy.core import numeric as _num  # type: ignore[no-redef]
     guarded = _guarded_class()
-
-
     nd_guard = _NdarrayGuard(budget, guarded)
 
     def reconstruct(cls, shape, typecode):
@@ -369,7 +367,7 @@ def safe_load_many(paths) -> list:
         except PosebenchError as err:
             return None, err
 
-    if get_jobs() <= 1 or len(paths) < 2 * LOAD_CHUNK or _total_bytes(paths) < PARALLEL_MIN_BYTES:
+    if get_jobs() <= 1 or len(paths) < 2 * LOAD_CHUNK or _total_bytes(paths, PARALLEL_MIN_BYTES) < PARALLEL_MIN_BYTES:
         return [one(p) for p in paths]
     chunks = [paths[i:i + LOAD_CHUNK] for i in range(0, len(paths), LOAD_CHUNK)]
 
@@ -390,13 +388,16 @@ def safe_load_many(paths) -> list:
     return res
 
 
-def _total_bytes(paths) -> int:
+def _total_bytes(paths, enough: int) -> int:
+    """The files' sizes added up, stopping once ``enough`` is reached."""
     total = 0
     for p in paths:
         try:
             total += os.stat(p).st_size
         except (OSError, TypeError, ValueError):
             pass  # the load itself reports it
+        if total >= enough:
+            break
     return total
 
 
