@@ -41,7 +41,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 __all__ = ["BUDGETS", "ABLATIONS", "load_budget", "estimate_seconds", "run", "seed_mean_difference",
-           "write_report", "main"]
+           "synth_argv", "write_report", "main"]
 
 TABLE6_KEYS = ("iou50", "5deg2cm", "5deg5cm", "10deg5cm")
 SPLITS = ("camera_train", "wild_train", "wild_test", "wild_val", "camera_test")
@@ -268,6 +268,14 @@ def seed_mean_difference(a_reports: list[dict], b_reports: list[dict], *, keys=T
 
 # ----- the pipeline ----------------------------------------------------------------------------
 
+def synth_argv(root, spec: dict, categories) -> list:
+    """The ``posebench synth`` command line of one split: ``spec`` has ``preset``, ``split``,
+    ``videos``, ``frames`` and ``seed`` (a budget's split, or ``summary.json``'s ``data`` entry)."""
+    return ["posebench", "synth", str(root), "--preset", spec["preset"], "--split", spec["split"],
+            "--videos", str(spec["videos"]), "--frames", str(spec["frames"]), "--seed", str(spec["seed"]),
+            "--categories", *categories, "--quiet"]
+
+
 def _read_json(p) -> dict:
     return json.loads(Path(p).read_text())
 
@@ -312,12 +320,8 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
         "wild_val": (data / "wild-val", "wild", "test"),
         "camera_test": (data / "camera-test", "camera", "test"),
     }
-    items = []
-    for key, (root, preset, split) in splits.items():
-        s = b[key]
-        items.append((["posebench", "synth", root, "--preset", preset, "--split", split, "--videos", s["videos"],
-                       "--frames", s["frames"], "--seed", s["seed"], "--categories", *cats, "--quiet"],
-                      f"data: {key}", root / "synth.json"))
+    items = [(synth_argv(root, {"preset": preset, "split": split, **b[key]}, cats), f"data: {key}",
+              root / "synth.json") for key, (root, preset, split) in splits.items()]
     t0 = time.perf_counter()
     R.many(items)
     data_seconds = time.perf_counter() - t0

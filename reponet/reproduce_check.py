@@ -62,6 +62,7 @@ def score_files_of(summary: dict) -> list[dict]:
 
 def _regenerate(summary: dict, work: Path, splits: set, log) -> dict:
     from posebench.cli import main as posebench
+    from reponet.reproduce import synth_argv
 
     roots = {}
     cats = summary["budget"]["categories"]
@@ -69,9 +70,7 @@ def _regenerate(summary: dict, work: Path, splits: set, log) -> dict:
         d = summary["data"][key]
         root = work / Path(d["root"]).name
         if not (root / "synth.json").exists():
-            argv = ["synth", str(root), "--preset", d["preset"], "--split", d["split"],
-                    "--videos", str(d["videos"]), "--frames", str(d["frames"]), "--seed", str(d["seed"]),
-                    "--categories", *cats, "--quiet"]
+            argv = synth_argv(root, d, cats)[1:]
             log(f"reproduce-check: posebench {' '.join(argv)}")
             if posebench(argv) != 0:
                 raise PosebenchError(f"posebench synth failed for the {key} split")

@@ -195,9 +195,7 @@ def test_check_finds_a_changed_number(tmp_path):
     (out / "scores").mkdir()
     d = s["data"]["wild_test"]
     data = tmp_path / "work" / Path(d["root"]).name
-    assert posebench(["synth", str(data), "--preset", d["preset"], "--split", d["split"], "--videos", str(d["videos"]),
-                      "--frames", str(d["frames"]), "--seed", str(d["seed"]), "--categories",
-                      *s["budget"]["categories"], "--quiet"]) == 0
+    assert posebench(rp.synth_argv(data, d, s["budget"]["categories"])[1:]) == 0
     f = out / "scores" / "pca-box.exact.json"
     assert posebench(["score", str(out / "predictions" / "pca-box"), "--dataset", "synth", "--data-root",
                       str(data / "test_set"), "--protocol", "exact", "--out", str(f), "--quiet"]) == 0
