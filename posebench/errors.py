@@ -29,6 +29,10 @@ class PosebenchError(Exception):
         self.field = field
         super().__init__(self.format())
 
+    def __reduce__(self):
+        # picklable with every field: worker processes send their errors back
+        return (_rebuild_error, (type(self), self.message, self.file, self.row, self.field))
+
     def format(self) -> str:
         where = []
         if self.file is not None:
@@ -41,6 +45,10 @@ class PosebenchError(Exception):
         msg = " ".join(str(self.message).split())  # always one line
         text = f"{prefix}: {msg}" if prefix else msg
         return _printable(text, MAX_MESSAGE_CHARS)
+
+
+def _rebuild_error(cls, message, file, row, field):
+    return cls(message, file=file, row=row, field=field)
 
 
 #: Longest error message printed (characters); longer ones end in "...".

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from posebench import parallel
@@ -89,16 +90,24 @@ def _write_pickles(folder, n=90, bad=(5, 40, 77)):
         elif i == bad[2]:
             data = b"image_id,category\n"                                # text
         (folder / legacy_result_name("real275", f)).write_bytes(data)
+    # the same images again, in later blocks (sorted after the top level): a duplicate's own
+    # problems (here scores of the wrong length) must not be reported, only the duplication
+    for i in (3, 60):
+        d = dict(results[i], pred_scores=np.ones(len(results[i]["pred_scores"]) + 1))
+        (folder / "zz" / f"{i}").mkdir(parents=True)
+        (folder / "zz" / f"{i}" / legacy_result_name("real275", frames[i])).write_bytes(
+            pickle.dumps(d))
+    (folder / "zz" / "results_top_level_list_of_ints.pkl").write_bytes(pickle.dumps(7))
 
 
 def test_reading_pickles_over_workers_is_identical(tmp_path, monkeypatch):
-    """Results pickles and Wild6D annotation files unpickled in chunks over worker processes:
-    the same tables, counts and problems (in the same order) as in one process."""
-    from posebench.formats import safe_pickle
+    """Results pickles unpickled and checked in blocks over worker processes: the same
+    tables, counts and problems (in the same order) as in one process."""
+    from posebench.formats import nocs_pkl
     from posebench.formats.nocs_pkl import read_results
 
-    monkeypatch.setattr(safe_pickle, "LOAD_CHUNK", 8)
-    monkeypatch.setattr(safe_pickle, "PARALLEL_MIN_BYTES", 0)
+    monkeypatch.setattr(nocs_pkl, "READ_CHUNK", 8)
+    monkeypatch.setattr(nocs_pkl, "PARALLEL_MIN_FILES", 0)
     _write_pickles(tmp_path / "pk")
     calls = []
     real_map = parallel.map_ordered
@@ -113,9 +122,13 @@ def test_reading_pickles_over_workers_is_identical(tmp_path, monkeypatch):
                          res.gt.R.tobytes(), res.pred.t.tobytes(), list(res.pred.image_id))
     finally:
         parallel.set_jobs(1)
-    assert calls and max(calls) >= 10                  # 90 files in chunks of 8 went to workers
+    assert calls and max(calls) >= 10                  # 93 files in blocks of 8 went to workers
     assert out[1] == out[3]
-    assert len(out[1][2]) == 3 and "truncated" in out[1][2][0] and "refusing" in out[1][2][1]
+    probs = out[1][2]
+    assert len(probs) == 6, probs
+    assert "truncated" in probs[0] and "refusing" in probs[1] and "not a pickle" in probs[2]
+    assert all("appears twice" in p for p in probs[3:5]) and "got int" in probs[5]
+    assert out[1][1]["files_read"] == 90 - 3 + 3 and out[1][1]["frames"] == 90 - 3
 
 
 def test_loading_wild6d_annotations_over_workers_is_identical(tmp_path, monkeypatch):

@@ -53,7 +53,7 @@ from posebench.datasets.ids import (
 from posebench.errors import PosebenchError, list_folder
 from posebench.formats.checks import box_problems, metric_from_legacy
 from posebench.formats.nocs_pkl_write import write_results  # the writer, re-exported
-from posebench.formats.safe_pickle import safe_load_many
+from posebench.formats.safe_pickle import safe_load
 from posebench.records import NOCS_CATEGORIES, BoxTable
 
 __all__ = ["NocsResults", "find_result_files", "read_results", "parse_result", "write_results",
@@ -146,9 +146,11 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
     Returns:
         :class:`NocsResults`.
 
-    Files are unpickled and their structure checked one by one; the pose and value checks and
-    the metric conversion then run once, vectorised, over all boxes of all files (2754 REAL275
-    files load in well under a second).
+    Files are unpickled and their structure checked in blocks of :data:`READ_CHUNK` files
+    (over forked workers, :mod:`posebench.parallel`, from :data:`PARALLEL_MIN_FILES` files on;
+    the same result for any job count); duplicates are then decided in file order and the pose
+    and value checks and the metric conversion run once, vectorised, over all boxes of all
+    files (2754 REAL275 files: ~0.6 s in one process, ~0.4 s on two cores).
     """
     files, skipped = find_result_files(path)
     if skipped and not files:
@@ -170,46 +172,36 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
     found = _Found()
     seen: dict[str, str] = {}
     entries: list[_Entry] = []
-    loaded = safe_load_many(files)  # over posebench.parallel's jobs (same result for any)
-    for fi, f in enumerate(files):
-        src = str(f)
-        obj, err = loaded[fi]
-        loaded[fi] = None
-        if err is not None:
-            found.add((fi, -1), err)
-            continue
-        counts["files_read"] += 1
-        if isinstance(obj, dict):
-            dicts, is_list = [obj], False
-        elif isinstance(obj, (list, tuple)):
-            dicts, is_list = list(obj), True
-        else:
-            found.add((fi, -1), PosebenchError(
-                f"expected a dict of NOCS results (or a list of such dicts), got "
-                f"{type(obj).__name__}", file=src))
-            continue
-        for k, d in enumerate(dicts):
-            prefix = f"[{k}]." if is_list else ""
-            if not isinstance(d, dict):
-                found.add((fi, k), PosebenchError(
-                    f"expected a dict of NOCS results, got {type(d).__name__}", file=src,
-                    field=f"[{k}]"))
+    blocks, kept = [], []
+    for block in _read_blocks(files, dataset):
+        blocks.append(block)
+        keep = np.zeros(len(block.entries), dtype=bool)
+        for ev in block.events:
+            if ev[0] == "error":
+                found.add(ev[1], ev[2])
                 continue
-            iid, how = _image_id(dataset, f, d, k, is_list)
+            if ev[0] == "read":
+                counts["files_read"] += 1
+                continue
+            _, key, iid, how, errs, e_idx, dup_field = ev
             if how == "stem":
                 counts["image_id_from_stem"] += 1
-            if iid in seen:
-                found.add((fi, k), PosebenchError(f"image '{iid}' appears twice (also in "
-                                                  f"{seen[iid]})", file=src,
-                                                  field=prefix.rstrip(".") or None))
+            if iid in seen:  # a later file with an image already read: nothing else of it counts
+                found.add(key, PosebenchError(f"image '{iid}' appears twice (also in "
+                                              f"{seen[iid]})", file=str(files[key[0]]),
+                                              field=dup_field))
                 continue
-            entry = _extract(d, dataset=dataset, image_id=iid, source=src, prefix=prefix,
-                             key=(fi, k), found=found)
-            if entry is None:
+            for err in errs:
+                found.add(key, err)
+            if e_idx < 0:
                 continue
-            seen[iid] = src
-            entries.append(entry)
-    gt, pred = _finish(entries, cats, counts, found)
+            seen[iid] = str(files[key[0]])
+            entries.append(block.entries[e_idx])
+            keep[e_idx] = True
+        kept.append(keep)
+    for e in entries:
+        e.sides = None  # the arrays are in the blocks
+    gt, pred = _finish(entries, cats, counts, found, _Packed.join(blocks, kept))
     found.report(problems)
     frames = [e.image_id for e in entries]
     counts["frames"] = len(frames)
@@ -221,6 +213,123 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
                      "their image_id is the file name without 'results_'")
     return NocsResults(frames=frames, gt=gt, pred=pred, files=[str(f) for f in files],
                        skipped=skipped, counts=counts, notes=notes)
+
+
+#: Files per work item of the reader (fixed: the same blocks for any job count).
+READ_CHUNK = 128
+#: From this many files on, blocks are read in forked workers when there are several jobs
+#: (below it, starting the workers costs more than they save).
+PARALLEL_MIN_FILES = 512
+
+
+class _Block:
+    """What reading a run of files gave, in file order: ``events`` (plain tuples, see
+    :func:`_read_block`), the entries read (``sides`` moved into ``packed``) and their arrays
+    concatenated (:class:`_Packed`): a few large arrays cross the process boundary instead of
+    ten small ones per file."""
+
+    def __init__(self, events, entries, packed):
+        self.events, self.entries, self.packed = events, entries, packed
+
+
+class _Packed:
+    """Per side (``gt``, ``pred``): the entries' arrays ``RT, scale, ids, hv, score``
+    concatenated, and ``lens`` (rows per entry)."""
+
+    KEYS = ("RT", "scale", "ids", "hv", "score")
+    EMPTY = {"RT": (4, 4), "scale": (3,), "ids": (), "hv": (), "score": ()}
+
+    def __init__(self, sides):
+        self.sides = sides
+
+    @classmethod
+    def of(cls, entries):
+        sides = {}
+        for side in ("gt", "pred"):
+            parts = [e.sides[side] for e in entries]
+            d = {k: (np.concatenate([p[k] for p in parts]) if parts
+                     else np.zeros((0,) + cls.EMPTY[k])) for k in cls.KEYS}
+            d["lens"] = np.array([p["RT"].shape[0] for p in parts], dtype=np.int64)
+            sides[side] = d
+        return cls(sides)
+
+    @classmethod
+    def join(cls, blocks, kept):
+        """The rows of the kept entries of every block, in block order."""
+        sides = {}
+        for side in ("gt", "pred"):
+            got = {k: [] for k in cls.KEYS + ("lens",)}
+            for b, keep in zip(blocks, kept):
+                d = b.packed.sides[side]
+                rows = np.repeat(keep, d["lens"])
+                for k in cls.KEYS:
+                    got[k].append(d[k] if rows.all() else d[k][rows])
+                got["lens"].append(d["lens"][keep])
+            sides[side] = {k: (np.concatenate(v) if v else
+                               np.zeros((0,) + cls.EMPTY.get(k, ()),
+                                        dtype=np.int64 if k == "lens" else float))
+                           for k, v in got.items()}
+        return cls(sides)
+
+
+def _read_block(files, lo, hi, dataset) -> _Block:
+    """Unpickle (allow-list) and check files ``lo:hi``. Events, in order: ``("error", key, err)``
+    (an unreadable file or a top level that is not a dict), ``("read",)`` (a file read) and
+    ``("entry", key, image_id, how, errors, entry index or -1, field of a duplicate)`` per results
+    dict. Whether an image id repeats an earlier one is decided by the caller, over all blocks
+    in order (the entry's own problems count only when it does not)."""
+    events, entries = [], []
+    for fi in range(lo, hi):
+        f = files[fi]
+        src = str(f)
+        try:
+            obj = safe_load(f)
+        except PosebenchError as err:
+            events.append(("error", (fi, -1), err))
+            continue
+        events.append(("read",))
+        if isinstance(obj, dict):
+            dicts, is_list = [obj], False
+        elif isinstance(obj, (list, tuple)):
+            dicts, is_list = list(obj), True
+        else:
+            events.append(("error", (fi, -1), PosebenchError(
+                f"expected a dict of NOCS results (or a list of such dicts), got "
+                f"{type(obj).__name__}", file=src)))
+            continue
+        for k, d in enumerate(dicts):
+            prefix = f"[{k}]." if is_list else ""
+            if not isinstance(d, dict):
+                events.append(("error", (fi, k), PosebenchError(
+                    f"expected a dict of NOCS results, got {type(d).__name__}", file=src,
+                    field=f"[{k}]")))
+                continue
+            iid, how = _image_id(dataset, f, d, k, is_list)
+            own = _Found()
+            entry = _extract(d, dataset=dataset, image_id=iid, source=src, prefix=prefix,
+                             key=(fi, k), found=own)
+            e_idx = -1
+            if entry is not None:
+                e_idx = len(entries)
+                entries.append(entry)
+            events.append(("entry", (fi, k), iid, how, [err for _, _, err in own.items], e_idx,
+                           prefix.rstrip(".") or None))
+    packed = _Packed.of(entries)
+    for e in entries:
+        e.sides = None
+    return _Block(events, entries, packed)
+
+
+def _read_blocks(files, dataset) -> list:
+    """:func:`_read_block` over runs of :data:`READ_CHUNK` files, in forked workers
+    (:func:`posebench.parallel.map_ordered`) from :data:`PARALLEL_MIN_FILES` files on; the
+    blocks, hence everything read from them, are the same for any job count."""
+    from posebench.parallel import map_ordered
+
+    bounds = [(lo, min(lo + READ_CHUNK, len(files))) for lo in range(0, len(files), READ_CHUNK)]
+    if len(files) < PARALLEL_MIN_FILES:
+        return [_read_block(files, lo, hi, dataset) for lo, hi in bounds]
+    return map_ordered(lambda b: _read_block(files, b[0], b[1], dataset), bounds)
 
 
 def parse_result(d: dict, *, dataset: str, image_id: str, source: str,
@@ -341,22 +450,18 @@ class _KeyedCollector:
         self.found.add(self.key, err)
 
 
-def _finish(entries: list, cats: tuple, counts: dict, found) -> tuple:
-    """Class ids, metric boxes and value checks for all boxes at once; ``(gt, pred)``."""
+def _finish(entries: list, cats: tuple, counts: dict, found, packed=None) -> tuple:
+    """Class ids, metric boxes and value checks for all boxes at once; ``(gt, pred)``.
+    ``packed``: the entries' arrays (:class:`_Packed`; default: from ``entries``)."""
+    packed = _Packed.of(entries) if packed is None else packed
     out = []
     for s_i, side in enumerate(("gt", "pred")):
-        parts = [e.sides[side] for e in entries]
-        lens = np.array([p["RT"].shape[0] for p in parts], dtype=np.int64)
+        d = packed.sides[side]
+        lens = d["lens"]
         n = int(lens.sum())
         ent = np.repeat(np.arange(len(entries)), lens)
         local = np.arange(n) - np.repeat(np.cumsum(lens) - lens, lens)
-
-        def cat(key, shape):
-            return (np.concatenate([p[key] for p in parts]) if parts
-                    else np.zeros((0,) + shape))
-
-        RT, sc = cat("RT", (4, 4)), cat("scale", (3,))
-        ids, hv, score = cat("ids", ()), cat("hv", ()), cat("score", ())
+        RT, sc, ids, hv, score = (d[k] for k in _Packed.KEYS)
         folder = np.array([e.folder_cat for e in entries], dtype=object)[ent] if n else \
             np.zeros(0, dtype=object)
 
