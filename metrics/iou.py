@@ -1130,18 +1130,25 @@ def _symmetric_bb(ax, R1, t1, s1, R2, t2, s2, tol):
     w = v - u
     keep = w > 0
     pid, u, w, fu, fv = pid[keep], u[keep], w[keep], fu[keep], fv[keep]
+    apart = P.apart[pid]
+    pid, u, w, fu, fv = pid[~apart], u[~apart], w[~apart], fu[~apart], fv[~apart]
+    LV = KV = None       # bounds inherited from the parent interval (valid on its halves)
     for _ in range(_SYM_LEVELS):
+        if pid.size == 0:
+            break
+        if LV is not None:
+            # first the parent's bounds (no new work); fresh ones only where they do not prune
+            live = _sym_live(P, pid, fu, fv, w, LV, KV, best, tol)
+            pid, u, w, fu, fv = pid[live], u[live], w[live], fu[live], fv[live]
+            if pid.size == 0:
+                break
         h = 0.5 * w
         LV, KV = P.bounds(pid, u + h, h)
-        # dIoU/dV = S / (S - V)^2 <= gmax; then again with V bounded by the first bound
-        g = P.gmax[pid]
-        ub = np.minimum(0.5 * (fu + fv + g * LV * w), 1.0)
-        S = P.v1[pid] + P.v2[pid]
-        g = np.minimum(g, S / (S - ub * S / (1.0 + ub)) ** 2)
-        live = (_interval_bound(fu, fv, w, g * LV, g * KV) > best[pid] + tol) & ~P.apart[pid]
+        live = _sym_live(P, pid, fu, fv, w, LV, KV, best, tol)
         if not live.any():
             break
         pid, u, h, fu, fv = pid[live], u[live], h[live], fu[live], fv[live]
+        LV, KV = LV[live], KV[live]
         mid = u + h
         fm = P.iou(pid, mid)
         np.maximum.at(best, pid, fm)
@@ -1151,4 +1158,16 @@ def _symmetric_bb(ax, R1, t1, s1, R2, t2, s2, tol):
         u = np.concatenate((u, mid))
         w = np.concatenate((h, h))
         fu, fv = np.concatenate((fu, fm)), np.concatenate((fm, fv))
+        LV, KV = np.concatenate((LV, LV)), np.concatenate((KV, KV))
     return best, best_th % period
+
+
+def _sym_live(P, pid, fu, fv, w, LV, KV, best, tol):
+    """Intervals whose upper bound (from ``|dV/dtheta| <= LV``, ``|d2V/dtheta2| <= KV``) may
+    still exceed the pair's best value by more than ``tol``."""
+    # dIoU/dV = S / (S - V)^2 <= gmax; then again with V bounded by the first bound
+    g = P.gmax[pid]
+    ub = np.minimum(0.5 * (fu + fv + g * LV * w), 1.0)
+    S = P.v1[pid] + P.v2[pid]
+    g = np.minimum(g, S / (S - ub * S / (1.0 + ub)) ** 2)
+    return _interval_bound(fu, fv, w, g * LV, g * KV) > best[pid] + tol
