@@ -253,6 +253,24 @@ class _Workspace:
         return buf[:size].reshape(shape)
 
 
+_WS = None
+
+
+def _workspace():
+    """The process's scratch buffers (kept between calls: fresh buffers of a few MB are
+    page-faulted in again on every call, which cost more than the kernels on a 2000-pair batch;
+    at most ~60 MB, for a full chunk). Not shared between threads: a thread other than the
+    first (or of another process) gets buffers of its own for the call."""
+    global _WS
+    import os
+    import threading
+
+    key = (os.getpid(), threading.get_ident())
+    if _WS is None or _WS[0][0] != key[0]:      # the first call, or in a forked child
+        _WS = (key, _Workspace())
+    return _WS[1] if _WS[0] == key else _Workspace()
+
+
 def _scratch(ws, name, shape):
     return np.empty(shape) if ws is None else ws(name, shape)
 
@@ -728,7 +746,7 @@ def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto", normalized=False):
     """
     N = t1.shape[0]
     out = np.empty(N)
-    ws = _Workspace()
+    ws = _workspace()
     redo = []
     for lo in range(0, N, _CHUNK):
         hi = min(lo + _CHUNK, N)
@@ -765,7 +783,7 @@ def _volume_rel(R, c, a, b):
     :func:`_volume_flat` without the change of frame, degenerate pairs by face clipping."""
     n = a.shape[-1]
     out = np.empty(n)
-    ws = _Workspace()
+    ws = _workspace()
     redo = []
     for lo in range(0, n, _CHUNK):
         sl = slice(lo, min(lo + _CHUNK, n))

@@ -512,6 +512,28 @@ def test_chunking_and_disjoint_filtering(monkeypatch):
     assert 50 < (full == 0).sum() < 220
 
 
+def test_scratch_buffers_kept_between_calls_change_nothing(monkeypatch):
+    """The kernels' scratch buffers live on between calls (and are private to the first
+    thread): batches of different sizes in any order, and from two threads at once, give what
+    fresh buffers give, bit for bit."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    batches = [random_pairs(n, seed=40 + n, spread=0.2) for n in (700, 3, 5000, 1, 700)]
+    with monkeypatch.context() as m:
+        m.setattr(iou_mod, "_workspace", iou_mod._Workspace)       # fresh buffers every call
+        ref = [iou_3d(*b) for b in batches]
+        ref_sym = iou_3d_symmetric(*batches[0])
+    monkeypatch.setattr(iou_mod, "_WS", None)
+    for b, r in zip(batches + batches[::-1], ref + ref[::-1]):
+        np.testing.assert_array_equal(iou_3d(*b), r)
+    np.testing.assert_array_equal(iou_3d_symmetric(*batches[0]), ref_sym)
+    assert iou_mod._WS is not None and iou_mod._WS[1]._bufs      # the buffers were kept
+    with ThreadPoolExecutor(2) as ex:
+        got = list(ex.map(lambda k: iou_3d(*batches[k % 3]), range(12)))
+    for k, g in enumerate(got):
+        np.testing.assert_array_equal(g, ref[k % 3])
+
+
 def test_nearly_orthonormal_rotations_are_projected():
     # a rotation perturbed by 1e-6 (within the validation tolerance) is used as its polar factor
     R = rot("xyz", [10, 20, 30])
