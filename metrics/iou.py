@@ -1007,6 +1007,13 @@ class _SymPairs:
         self.exc = self.rxc[ax]                                 # (e_ax x r_m) . c
         C = np.abs(R[ax])
         self.rB_e = self.b[_NX] * C[_PV] + self.b[_PV] * C[_NX]
+        # everything bounds() reads per pair, one row per quantity: one gather per call
+        parts = (self.R.reshape(9, -1), self.c, self.b, self.aF, self.at, self.hy[None],
+                 self.yc[None], self.rho[None], self.rxc.reshape(9, -1), self.chord, self.rc,
+                 self.rB_e, self.flux)
+        self._rows = np.concatenate(parts, axis=0)
+        ends = np.cumsum([0] + [x.shape[0] for x in parts])
+        self._at = [slice(lo, hi) for lo, hi in zip(ends[:-1], ends[1:])]
 
     def iou(self, p, th):
         """IoU of pair(s) ``p (K,)`` with box 1 turned by ``th (K,)``: box 2 turned by ``-th``
@@ -1041,10 +1048,13 @@ class _SymPairs:
         """
         ax, i, j = self.ax, self.i, self.j
         co, si = np.cos(mid), np.sin(mid)
-        R = self.R[:, :, p]                                 # R[k, m]: component k of r_m
-        c, b = self.c[:, p], self.b[:, p]
-        aF, at, hy, yc = self.aF[:, p], self.at[:, p], self.hy[p], self.yc[p]
-        slack = self.rho[p] * h                             # travel of box 1's points
+        G = np.take(self._rows, p, axis=1)
+        (R, c, b, aF, at, hy, yc, rho, w, chord, rc, rB_e, flux) = (G[s] for s in self._at)
+        K_ = p.shape[0]
+        R = R.reshape(3, 3, K_)                             # R[k, m]: component k of r_m
+        w = w.reshape(3, 3, K_)                             # r_m x c, (3, 3m, K)
+        hy, yc = hy[0], yc[0]
+        slack = rho[0] * h                                  # travel of box 1's points
         # faces along Rot e_i (t = Rot e_j) and along Rot e_j (t = -Rot e_i): (2, 3m, K)
         d0 = co * R[i] + si * R[j]
         d1 = co * R[j] - si * R[i]
@@ -1052,16 +1062,13 @@ class _SymPairs:
         B = np.stack((d1, -d0))
         Cs = R[ax]                                          # signed, (3m, K)
         C = np.abs(Cs)
-        w = self.rxc[:, :, p]                               # r_m x c, (3, 3m, K)
         tw = np.stack((co * w[j] - si * w[i], -(co * w[i] + si * w[j])))   # t . (r_m x c)
         nc = np.stack((co * c[i] + si * c[j], co * c[j] - si * c[i]))       # n . c, (2, K)
         aD, aB = np.abs(D), np.abs(B)
         bb = b                                              # (3m, K)
         rB_n = (b[None] * aD).sum(axis=1)                   # (2, K)
         rB_t = b[_NX] * aB[:, _PV] + b[_PV] * aB[:, _NX]    # (2, 3m, K)
-        rc = self.rc[:, p]
-        exc = self.exc[:, p]
-        rB_e = self.rB_e[:, p]
+        exc = w[ax]
         n_e = np.sqrt(np.maximum(1.0 - C * C, 0.0))
         n_t = np.sqrt(np.maximum(1.0 - B * B, 0.0))
         sin_max = n_e
@@ -1069,7 +1076,6 @@ class _SymPairs:
         Bmax = np.minimum(aB + h, sin_max)
         Bmin = np.maximum(aB - h, 0.0)
         nmin = np.sqrt(np.maximum(1.0 - Dmax * Dmax, C * C))  # |grad of the cut| in the face
-        chord = self.chord[:, p]
         with np.errstate(divide="ignore", invalid="ignore"):
             # int over the cut segment of |z| |v| dl, |v| <= (aF |B| + |z| |D|) / |grad|
             t1 = (aF * at)[:, None] * np.minimum(np.minimum(chord, hy)[:, None],
@@ -1096,7 +1102,7 @@ class _SymPairs:
                 cut = ((q + r >= bb) & (q - r <= bb)).astype(float) + ((q - r <= -bb) &
                                                                         (q + r >= -bb))
                 meets = ~far & (cut > 0).any(axis=1)        # else outside, or inside box 2
-                L += np.where(meets, self.flux[:, p], 0.0).sum(axis=0)
+                L += np.where(meets, flux, 0.0).sum(axis=0)
                 K += np.where(meets, (np.where(cut > 0, seg, 0.0) * cut).sum(axis=1),
                               0.0).sum(axis=0)
         return L, K
