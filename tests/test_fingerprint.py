@@ -40,3 +40,33 @@ def test_any_value_change_matters():
 def test_empty_is_well_defined():
     fp = predictions_fingerprint(BoxTable.empty())
     assert fp.startswith("sha256:") and len(fp) == 7 + 64
+
+
+def _fingerprint_reference(pred) -> str:
+    """The definition, row by row: one line per row (image id, category, then score, R, t,
+    size as python ``repr`` floats, tab/space separated), lines sorted, each hashed with its
+    newline."""
+    import hashlib
+
+    lines = []
+    for i in range(len(pred)):
+        nums = [float(pred.score[i])] + [float(x) for x in pred.R[i].reshape(9)] + \
+            [float(x) for x in pred.t[i]] + [float(x) for x in pred.size[i]]
+        lines.append(f"{pred.image_id[i]}\t{pred.category[i]}\t" + " ".join(repr(x) for x in nums))
+    h = hashlib.sha256()
+    for line in sorted(lines):
+        h.update(line.encode("utf-8"))
+        h.update(b"\n")
+    return "sha256:" + h.hexdigest()
+
+
+def test_fast_fingerprint_equals_the_row_by_row_definition():
+    for n, seed in ((0, 0), (1, 1), (7, 2), (300, 3)):
+        a = _table(max(n, 1), seed).take(np.arange(n))
+        if n > 2:  # equal ids and extreme floats
+            a.image_id = np.array(["scene_1/0000"] * n, dtype=object)
+            t = a.t.copy()
+            t[0] = [-0.0, 5e-324, 1e308]
+            t[1] = [np.nextafter(1.0, 2.0), 1 / 3, -2.5e-7]
+            a.t = t
+        assert predictions_fingerprint(a) == _fingerprint_reference(a), n
