@@ -62,3 +62,60 @@ def map_ordered(fn, items: list) -> list:
             return pool.map(_call, items, chunksize=1)
     finally:
         _FN = None
+
+
+class Background:
+    """``fn(*args)`` computed beside this process's own work: in a forked worker process when
+    the job count is more than one (:func:`result` collects it), else right away in this
+    process. ``fn`` must be pure (its value is all that comes back) and its value picklable;
+    an exception it raises is raised again by :func:`result`. ``inline=True`` computes it in
+    this process whatever the job count (work too small to pay for a process)."""
+
+    def __init__(self, fn, *args, inline: bool = False):
+        self._proc = self._conn = None
+        self._value = self._error = None
+        if _JOBS > 1 and not inline:
+            import multiprocessing as mp
+
+            try:
+                ctx = mp.get_context("fork")
+            except ValueError:
+                ctx = None
+            if ctx is not None:
+                recv, send = ctx.Pipe(duplex=False)
+                self._proc = ctx.Process(target=_background_main, args=(fn, args, send),
+                                         daemon=True)
+                self._proc.start()
+                send.close()
+                self._conn = recv
+                return
+        try:
+            self._value = fn(*args)
+        except Exception as err:  # noqa: BLE001 - raised again by result()
+            self._error = err
+
+    def result(self):
+        if self._proc is not None:
+            try:
+                ok, value = self._conn.recv()
+            except EOFError:
+                ok, value = False, RuntimeError("a background worker process died")
+            self._conn.close()
+            self._proc.join()
+            self._proc = None
+            if ok:
+                self._value = value
+            else:
+                self._error = value
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+def _background_main(fn, args, conn):
+    try:
+        out = (True, fn(*args))
+    except Exception as err:  # noqa: BLE001 - sent back to the parent
+        out = (False, err)
+    conn.send(out)
+    conn.close()

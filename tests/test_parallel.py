@@ -35,6 +35,9 @@ def test_any_job_count_gives_identical_numbers(evalset, protocol, monkeypatch):
         return real_map(fn, items)
 
     monkeypatch.setattr(parallel, "map_ordered", spy)
+    import posebench.scoring.engine as engine_mod
+
+    monkeypatch.setattr(engine_mod, "_BACKGROUND_MIN_ROWS", 0)   # the fingerprint in a worker
     import posebench.protocols.exact as exact_mod
     import posebench.protocols._legacy as legacy_mod
     for mod in (exact_mod, legacy_mod):                 # small chunks: several per run
@@ -51,6 +54,31 @@ def test_any_job_count_gives_identical_numbers(evalset, protocol, monkeypatch):
     for d in (one, three):
         d.pop("timings", None)
     assert one == three
+
+
+def _boom(msg):
+    from posebench.errors import PosebenchError
+
+    raise PosebenchError(msg, file="f.csv", row=3, field="score")
+
+
+def test_background_returns_the_value_or_raises_the_error_in_every_mode():
+    import os
+
+    try:
+        for jobs, inline in ((1, False), (2, False), (2, True)):
+            parallel.set_jobs(jobs)
+            job = parallel.Background(os.getpid, inline=inline)
+            assert (job.result() == os.getpid()) == (jobs == 1 or inline), (jobs, inline)
+            job = parallel.Background(lambda a, b: a * b, 6, 7, inline=inline)
+            assert job.result() == 42 and job.result() == 42          # collected once
+            job = parallel.Background(_boom, "bad value", inline=inline)
+            with pytest.raises(Exception) as err:
+                job.result()
+            assert str(err.value) == "f.csv, row 3, field 'score': bad value"
+            assert (err.value.row, err.value.field) == (3, "score")
+    finally:
+        parallel.set_jobs(1)
 
 
 def test_set_jobs():

@@ -110,6 +110,11 @@ def run(args: argparse.Namespace) -> int:
                                 categories=args.categories, force_dataset=args.force_dataset)
         if root_note:
             evalset.info.setdefault("notes", []).insert(0, root_note)
+        from posebench.parallel import Background
+        from posebench.sanity import check_evalset
+
+        # the sanity checks read the input only: on another core, beside the scoring
+        sanity = Background(check_evalset, evalset, inline=len(evalset.pred) < 2000)
         scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
     finally:
         set_jobs(before)            # a process-wide setting: do not leak it to library callers
@@ -118,9 +123,7 @@ def run(args: argparse.Namespace) -> int:
 
     # the predictions' `time` column per method: median and total seconds per image
     report["timing"] = timing_summary(evalset.pred.image_id, evalset.pred.time)
-    from posebench.sanity import check_evalset
-
-    warnings = check_evalset(evalset)
+    warnings = sanity.result()
     report["warnings"] = [w.to_json() for w in warnings]
     if getattr(args, "ci", False):
         from posebench import statistics

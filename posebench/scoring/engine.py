@@ -297,6 +297,11 @@ class Evaluation:
         return {k: mean_over_categories(v) for k, v in table.items()}
 
 
+#: From this many predictions on, the fingerprint is computed in a worker process beside the
+#: scoring (when the job count allows; below it a process costs more than it saves).
+_BACKGROUND_MIN_ROWS = 2000
+
+
 def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
              per_video: bool = True) -> Evaluation:
     """Score ``evalset`` under ``protocol`` (a name or a Protocol).
@@ -333,6 +338,11 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
     proto = get_protocol(protocol) if isinstance(protocol, str) else protocol
     evalset = proto.prepare_evalset(evalset)
     timings: dict = {}
+    # the fingerprint needs only the predictions: computed beside the scoring on another core
+    from posebench.parallel import Background
+
+    fingerprint = Background(predictions_fingerprint, evalset.pred,
+                             inline=len(evalset.pred) < _BACKGROUND_MIN_ROWS)
     pairs = find_pairs(evalset, proto, progress=progress, timings=timings)
     matches = match_pairs(pairs, proto, timings=timings)
 
@@ -348,7 +358,7 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
     from posebench import statistics
 
     t0 = time.perf_counter()
-    ev = _evaluation(evalset, proto, pairs.layout, nums, videos, timings)
+    ev = _evaluation(evalset, proto, pairs.layout, nums, videos, timings, fingerprint.result())
     ev.records = statistics.records_of(pairs, matches, proto, evalset.dataset)
     ev.summaries = statistics.summaries_of(pairs, matches, proto, ev.iou["acc"], ev.pose["acc"])
     timings["records"] = time.perf_counter() - t0
@@ -356,7 +366,7 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
 
 
 def _evaluation(evalset: EvalSet, proto: Protocol, lay: Layout, nums: CategoryNumbers,
-                videos: dict | None, timings: dict) -> Evaluation:
+                videos: dict | None, timings: dict, fingerprint: str) -> Evaluation:
     pose, gated = nums.pose["pose"], nums.pose.get("pose_gated")
     n = {"gt": nums.iou.n_gt, "pred": nums.iou.n_pred,
          "pose_gt": pose.n_gt, "pose_pred": pose.n_pred}
@@ -368,7 +378,7 @@ def _evaluation(evalset: EvalSet, proto: Protocol, lay: Layout, nums: CategoryNu
                       pose_gated=None if gated is None else gated.table(), n=n,
                       per_video=videos, counts=_counts(evalset, lay, n),
                       notes=[str(x) for x in info.get("notes", [])], timings=timings,
-                      predictions_sha256=predictions_fingerprint(evalset.pred))
+                      predictions_sha256=fingerprint)
 
 
 # ----- helpers -----------------------------------------------------------------------------
