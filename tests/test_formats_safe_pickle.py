@@ -267,3 +267,101 @@ def test_module_does_no_work_at_import():
             "sp.safe_loads(__import__('pickle').dumps({1}, protocol=2)); assert sp._ALLOWED")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
+
+
+def _leaves():
+    ld = np.longdouble
+    return st.one_of(
+        st.none(), st.booleans(), st.text(max_size=3), st.binary(max_size=3),
+        st.floats(allow_nan=False), st.integers(-2 ** 1030, 2 ** 1030),
+        st.sampled_from([np.float64(1.5), np.int16(-3), np.float32(2.0), ld(1) * ld(2) ** 1030
+                         if np.finfo(ld).max > 1e308 else ld(3)]),
+        st.builds(lambda n, k: (np.arange(n) % 3).astype(k), st.integers(0, 4),
+                  st.sampled_from(["f8", "f4", "i4", "u1", "?", ld])),
+        st.just(np.array([1.0, 2.0], dtype=ld) * (ld(2) ** 1030 if np.finfo(ld).max > 1e308
+                                                  else ld(1))),
+        st.frozensets(st.integers(-3, 3), max_size=2),
+    )
+
+
+_nested = st.recursive(
+    _leaves(),
+    lambda kids: st.one_of(
+        st.lists(kids, max_size=3), st.tuples(kids, kids),
+        st.dictionaries(st.one_of(st.text(max_size=2), st.integers(-2 ** 1030, 2 ** 1030),
+                                  st.booleans()), kids, max_size=3),
+        st.builds(lambda d: collections.OrderedDict(d),
+                  st.dictionaries(st.text(max_size=2), kids, max_size=2)),
+        st.sets(st.integers(-2, 2), max_size=2)),
+    max_leaves=12)
+
+
+def _load_both(data, monkeypatch):
+    """``(result or error text)`` of safe_loads with the fast walk, and with the slow walk only."""
+    from posebench.formats import safe_pickle
+
+    out = []
+    for fast in (True, False):
+        with monkeypatch.context() as m:
+            if not fast:
+                def slow(*a):
+                    raise safe_pickle._Slow
+                m.setattr(safe_pickle, "_clean_fast", slow)
+            try:
+                out.append(("ok", safe_loads(data, source="x.pkl")))
+            except PickleReadError as err:
+                out.append(("err", str(err)))
+    return out
+
+
+def _same(a, b):
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    if isinstance(a, (dict, collections.OrderedDict)):
+        return list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b or (a != a and b != b)
+
+
+@settings(max_examples=300, deadline=None)
+@given(obj=_nested, protocol=st.sampled_from([2, 4, 5]))
+def test_fast_check_walk_equals_the_slow_one(obj, protocol):
+    """What a pickle built is checked by a fast walk that hands anything unusual (sets, ordered
+    dicts, long doubles, ints beyond 2^1023, deep nesting) to the key-path walk: the same
+    objects, types and errors (with their key paths) as the key-path walk alone."""
+    monkeypatch = pytest.MonkeyPatch()
+    try:
+        (k1, v1), (k2, v2) = _load_both(pickle.dumps(obj, protocol=protocol), monkeypatch)
+    finally:
+        monkeypatch.undo()
+    assert k1 == k2
+    assert (v1 == v2) if k1 == "err" else _same(v1, v2)
+    if k1 == "ok":
+        arrays = []
+        stack = [v1]
+        while stack:
+            x = stack.pop()
+            if isinstance(x, dict):
+                stack += list(x.values())
+            elif isinstance(x, (list, tuple)):
+                stack += list(x)
+            elif isinstance(x, np.ndarray):
+                arrays.append(x)
+        assert all(type(a) is np.ndarray for a in arrays)   # no guarded subclass leaks out
+
+
+def test_deep_nesting_is_refused_with_its_path_by_both_walks(monkeypatch):
+    from posebench.formats.safe_pickle import MAX_DEPTH
+
+    obj = x = {}
+    for _ in range(MAX_DEPTH + 3):
+        x["k"] = {}
+        x = x["k"]
+    (k1, v1), (k2, v2) = _load_both(pickle.dumps(obj), monkeypatch)
+    assert k1 == k2 == "err" and v1 == v2 and "nested more than" in v1 and "['k']" in v1
+    big = {"a": [1, (2, 2 ** 1100)]}
+    (k1, v1), (k2, v2) = _load_both(pickle.dumps(big), monkeypatch)
+    assert k1 == k2 == "err" and v1 == v2 and "['a'][1][1]" in v1

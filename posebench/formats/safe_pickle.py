@@ -50,6 +50,8 @@ class UnsafePickleError(PickleReadError):
 
 def _safe_codecs_encode(obj, encoding="utf-8", errors="strict"):
     """``_codecs.encode`` restricted to what pickle itself writes: ``(str, 'latin1')``."""
+    if encoding == "latin1" and type(obj) is str:  # what pickle writes (the common case)
+        return obj.encode("latin1", errors)
     if not isinstance(obj, str) or str(encoding).lower().replace("-", "").replace("_", "") not in (
         "latin1", "iso88591"
     ):
@@ -156,8 +158,9 @@ def _numpy_globals(budget: _Budget) -> dict:
         if cls is not nd_guard and cls is not np.ndarray:
             raise UnsafePickleError(f"refusing to load: _reconstruct of {type(cls).__name__} "
                                     "(only numpy.ndarray is allowed); nothing in the file was run")
-        shape = _shape(shape)
-        budget.take(math.prod(shape), "an array")
+        if shape.__class__ is not tuple or shape != (0,):  # numpy always writes (0,)
+            shape = _shape(shape)
+            budget.take(math.prod(shape), "an array")
         return _ma._reconstruct(guarded, shape, typecode)
 
     def scalar(dtype, obj=None):
@@ -220,8 +223,6 @@ def _guarded_class():
     dtype and that the data carried matches the shape before numpy sees it."""
     global _GUARDED
     if _GUARDED is None:
-        import math
-
         import numpy as np
 
         class _Guarded(np.ndarray):
@@ -235,8 +236,13 @@ def _guarded_class():
                 if not isinstance(raw, (bytes, bytearray)):
                     raise PickleReadError("corrupt pickle (array data is not a byte string)")
                 shape = (shape,) if isinstance(shape, int) else tuple(shape)
-                if not all(isinstance(d, int) and d >= 0 for d in shape) or \
-                        math.prod(shape) * dt.itemsize != len(raw):
+                n = dt.itemsize
+                for d in shape:
+                    if not isinstance(d, int) or d < 0:
+                        n = -1
+                        break
+                    n *= d
+                if n != len(raw):
                     raise PickleReadError(
                         f"corrupt pickle (array of shape {str(shape)[:60]} and dtype {dt.str} "
                         f"does not match the {len(raw)} data bytes it carries)")
@@ -460,11 +466,88 @@ MAX_INT = 2 ** 1023
 MAX_DEPTH = 100
 
 
+class _Slow(Exception):
+    """Raised by the fast walk of :func:`_clean` on anything it does not handle itself."""
+
+
+_PLAIN = (str, float, bool, type(None), bytes)
+
+
+def _clean_fast(obj, guarded, nd):
+    """:func:`_clean` for the usual content (dicts, lists, tuples, str/int/float/bool/None/bytes,
+    float64-or-narrower arrays and scalars, nothing out of range), keeping no key path; raises
+    :class:`_Slow` on anything else, which :func:`_clean` then walks again the slow way (arrays
+    already turned into plain views stay valid input for it)."""
+    import numpy as np
+
+    generic = np.generic
+    seen = set()
+    plain = _PLAIN
+
+    def walk(v, depth):
+        if depth > MAX_DEPTH:
+            raise _Slow
+        t = type(v)
+        if t is guarded:
+            if v.dtype.kind == "f" and v.dtype.itemsize > 8:
+                raise _Slow
+            return v.view(nd)
+        if t is dict:
+            if id(v) not in seen:
+                seen.add(id(v))
+                new = None
+                for k, x in v.items():
+                    tk = type(k)
+                    if tk is not str and (tk is not int or not -MAX_INT <= k <= MAX_INT) \
+                            and tk not in plain:
+                        raise _Slow
+                    nx = walk(x, depth + 1)
+                    if nx is not x:
+                        new = new or []
+                        new.append((k, nx))
+                if new:
+                    for k, nx in new:
+                        v[k] = nx
+            return v
+        if t in plain:
+            return v
+        if t is list:
+            if id(v) not in seen:
+                seen.add(id(v))
+                for i, x in enumerate(v):
+                    nx = walk(x, depth + 1)
+                    if nx is not x:
+                        v[i] = nx
+            return v
+        if t is int:
+            if -MAX_INT <= v <= MAX_INT:
+                return v
+            raise _Slow
+        if t is tuple:
+            items = [walk(x, depth + 1) for x in v]
+            return v if all(a is b for a, b in zip(items, v)) else tuple(items)
+        if isinstance(v, generic) and not (v.dtype.kind == "f" and v.dtype.itemsize > 8):
+            return v
+        if t is nd:
+            if v.dtype.kind == "f" and v.dtype.itemsize > 8:
+                raise _Slow
+            return v
+        raise _Slow
+
+    return walk(obj, 0)
+
+
 def _clean(obj, source):
     """Check and normalise what a pickle built, without recursion: guarded arrays become plain
     ``ndarray`` views; ints beyond :data:`MAX_INT`, floats in long double that overflow float64
-    are refused (no warning is printed); the error names the key path."""
+    are refused (no warning is printed); the error names the key path. The usual content takes
+    a fast walk (:func:`_clean_fast`); anything else, and every refusal, the walk below."""
     import numpy as np
+
+    try:
+        return _clean_fast(obj, _guarded_class(), np.ndarray)
+    except (_Slow, RecursionError):
+        pass
 
     guarded = _guarded_class()
 
