@@ -40,6 +40,8 @@ TIE_RULES = ("group", "stable-reversed", "stable")
 
 # rows x predictions processed at once (keeps the float64 temporaries at ~0.5 MB: cache-friendly)
 _CHUNK_ELEMENTS = 1 << 16
+#: The same for the legacy AP, which keeps only the rank-ordered rows of a chunk.
+_LEGACY_CHUNK_ELEMENTS = 1 << 22
 
 
 # ----------------------------------------------------------------------------------------------
@@ -131,8 +133,8 @@ def _point_ends(scores: np.ndarray, order: np.ndarray, ties: str) -> np.ndarray:
     return np.append(np.flatnonzero(s[1:] != s[:-1]), m - 1)
 
 
-def _chunks(n_rows: int, m: int):
-    step = max(1, _CHUNK_ELEMENTS // max(m, 1))
+def _chunks(n_rows: int, m: int, elements: int | None = None):
+    step = max(1, (elements or _CHUNK_ELEMENTS) // max(m, 1))
     for a in range(0, n_rows, step):
         yield slice(a, min(n_rows, a + step))
 
@@ -210,8 +212,8 @@ def average_precision_voc(scores: ArrayLike, is_tp: ArrayLike, n_gt: int | Array
     m = s.shape[0]
     order = _order(s, ties)
     out = np.empty(tp.shape[0], dtype=np.float64)
-    if legacy:
-        for sl in _chunks(tp.shape[0], m):
+    if legacy:  # O(TP) work per row after the gather: larger chunks (bool rows, 4 MB)
+        for sl in _chunks(tp.shape[0], m, _LEGACY_CHUNK_ELEMENTS):
             out[sl] = _voc_legacy_rows(tp[sl][:, order], n[sl])
         return _finish(out, batch)
     ends = _point_ends(s, order, ties)
@@ -245,7 +247,47 @@ def _voc_legacy_rows(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
 
 
 def _voc_legacy_rows_each(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
-    """:func:`_voc_legacy_rows` computed row by row."""
+    """:func:`_voc_legacy_rows` computed row by row, from each row's true positives only.
+
+    The legacy sum runs over the points where the (float32) recall changes; those are the true
+    positives, plus the final pad to recall 1 (a term ``(1 - recall) * 0``). At a true positive
+    the envelope (suffix maximum of the precision) is the suffix maximum over the true positives
+    alone: a false positive's precision is below that of the true positive before it. So the
+    selected terms, in order, come from ``O(TP)`` work per row (after one scan for the true
+    positives) and ``np.sum`` of them is bit for bit the legacy sum
+    (:func:`_voc_legacy_rows_dense` computes every point; rows with ``n_gt <= 0`` go there)."""
+    r, m = tp_sorted.shape
+    n_gt = np.asarray(n_gt)
+    out = np.empty(r, dtype=np.float64)
+    dense = n_gt <= 0
+    if dense.any():
+        out[dense] = _voc_legacy_rows_dense(tp_sorted[dense], n_gt[dense])
+    cum = np.arange(1, m + 1)                                       # int64, as np.cumsum(bool)
+    per_n: dict = {}
+    for i in np.flatnonzero(~dense).tolist():
+        n = int(n_gt[i])
+        if n not in per_n:  # what depends only on the TP count (the j-th TP has cum = j)
+            rec = (cum.astype(np.float32) / np.float32(n)).astype(np.float64)  # float32 / f32
+            prev = np.concatenate(([0.0], rec[:-1]))
+            per_n[n] = (rec, rec - prev, rec != prev)
+        rec, drec, step = per_n[n]
+        pos = np.flatnonzero(tp_sorted[i])                          # ranks of the true positives
+        k = pos.size
+        prec = cum[:k] / (pos + 1)                                  # float64
+        env = np.maximum.accumulate(prec[::-1])[::-1]
+        terms = drec[:k] * env
+        if not step[:k].all():
+            terms = terms[step[:k]]
+        last = rec[k - 1] if k else 0.0
+        if last != 1.0:                                             # the pad to recall 1
+            terms = np.concatenate((terms, [(1.0 - last) * 0.0]))
+        out[i] = np.sum(terms)
+    return out
+
+
+def _voc_legacy_rows_dense(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
+    """:func:`_voc_legacy_rows` over every point of every row (the legacy arithmetic, array by
+    array; also the reference of :func:`_voc_legacy_rows_each` in the tests)."""
     r, m = tp_sorted.shape
     with np.errstate(divide="ignore", invalid="ignore"):
         cum = np.cumsum(tp_sorted, axis=1)                          # int64, as np.cumsum(bool)

@@ -277,6 +277,30 @@ def test_legacy_rows_computed_once_per_distinct_row_equal_every_row(seed, rows, 
         assert ref == got[i] or (np.isnan(ref) and np.isnan(got[i]))
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 10 ** 6), st.integers(1, 30), st.integers(1, 70), st.sampled_from(
+    ["gt", "more_gt", "fewer_gt", "zero"]))
+def test_legacy_rows_from_true_positives_equal_the_point_by_point_arithmetic(seed, rows, m,
+                                                                               ngt):
+    """The legacy AP from each row's true positives only equals, bit for bit (also -0.0 and
+    NaN), the arithmetic over every point, including n_gt below the TP count and n_gt 0."""
+    rng = np.random.default_rng(seed)
+    tp = rng.uniform(size=(rows, m)) < rng.uniform(0, 1)
+    tp[0] = False
+    if rows > 1:
+        tp[1] = True
+    n_gt = {"gt": tp.sum(1), "more_gt": tp.sum(1) + rng.integers(1, 5, rows),
+            "fewer_gt": np.maximum(tp.sum(1) - rng.integers(1, 3, rows), 0),
+            "zero": np.zeros(rows, dtype=np.int64)}[ngt]
+    with np.errstate(all="ignore"):
+        got = ap_mod._voc_legacy_rows_each(tp, n_gt)
+        want = ap_mod._voc_legacy_rows_dense(tp, n_gt)
+    assert got.tobytes() == want.tobytes()
+    for i in range(0, rows, max(1, rows // 4)):
+        if n_gt[i] > 0:
+            assert slow_legacy_ap(np.arange(m, 0, -1.0), tp[i], n_gt[i]) == got[i]
+
+
 def test_chunking_does_not_change_results(monkeypatch):
     rng = np.random.default_rng(9)
     m = 50
