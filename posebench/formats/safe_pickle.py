@@ -225,8 +225,30 @@ def _guarded_class():
     if _GUARDED is None:
         import numpy as np
 
+        nd_setstate = np.ndarray.__setstate__
+
         class _Guarded(np.ndarray):
             def __setstate__(self, state):
+                # what numpy writes, with a dtype already accepted: the same checks, fewer steps
+                if state.__class__ is tuple and len(state) == 5:
+                    shape, dt, raw = state[1], state[2], state[4]
+                    if raw.__class__ is bytes and shape.__class__ is tuple:
+                        try:
+                            dt = _DTYPE_OK[dt]
+                        except (KeyError, TypeError):
+                            dt = None
+                        if dt is not None:
+                            n = dt.itemsize
+                            for d in shape:
+                                if d.__class__ is not int or d < 0:
+                                    n = -1
+                                    break
+                                n *= d
+                            if n == len(raw):
+                                return nd_setstate(self, (state[0], shape, dt, state[3], raw))
+                return self._setstate_checked(state)
+
+            def _setstate_checked(self, state):
                 if not isinstance(state, tuple) or len(state) not in (4, 5):
                     raise PickleReadError("corrupt pickle (bad array state)")
                 shape, dt, raw = state[-4], state[-3], state[-1]
@@ -246,7 +268,7 @@ def _guarded_class():
                     raise PickleReadError(
                         f"corrupt pickle (array of shape {str(shape)[:60]} and dtype {dt.str} "
                         f"does not match the {len(raw)} data bytes it carries)")
-                return np.ndarray.__setstate__(self, state[:-3] + (dt, state[-2], raw))
+                return nd_setstate(self, state[:-3] + (dt, state[-2], raw))
 
         _GUARDED = _Guarded
     return _GUARDED
