@@ -236,6 +236,7 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
     known: set[str] = set()
     rows = {"iid": [], "cat": [], "M": [], "t": [], "size": [], "hv": [], "src": [],
             "file": [], "prefix": []}
+    r_iid, r_cat, r_M, r_t, r_size, r_hv, r_src, r_file, r_prefix = rows.values()
     missing_files = []
     order = sorted(videos.items())
     paths = [annotation_path(root, cat, obj, seq) for (cat, obj, seq), _ in order]
@@ -251,6 +252,7 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
             known.update(ids)
             continue
         anns = _annotation_list(ap, col, next(loaded))
+        ap_s = str(ap)
         if anns is None:
             known.update(ids)
             continue
@@ -279,16 +281,22 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
                     counts["gt_objects_invalid"] += 1
                     continue
                 M, t, size = vals
-                if _name_mismatch(o.get("name"), cat, obj, seq, fr):
+                name = o.get("name")
+                if name != iid and _name_mismatch(name, cat, obj, seq, fr):
                     if counts["annotation_name_mismatch"] == 0:
                         notes.append(f"{ap}: {prefix}.name is {o.get('name')!r}, expected "
                                      f"{iid} (names are informational; the folder path is used)")
                     counts["annotation_name_mismatch"] += 1
                 hv = _handle_visible(o, ap, prefix, col) if handle_from_annotation else True
-                for key, value in (("iid", iid), ("cat", cat), ("M", M), ("t", t),
-                                   ("size", size), ("hv", hv), ("src", f"{ap}:{prefix}"),
-                                   ("file", ap), ("prefix", prefix)):
-                    rows[key].append(value)
+                r_iid.append(iid)
+                r_cat.append(cat)
+                r_M.append(M)
+                r_t.append(t)
+                r_size.append(size)
+                r_hv.append(hv)
+                r_src.append(f"{ap_s}:{prefix}")
+                r_file.append(ap)
+                r_prefix.append(prefix)
     if counts["frames_past_annotation_end"]:
         notes.append(f"{counts['frames_past_annotation_end']} listed frame(s) lie past the end of "
                      "their video's annotation list: they are not evaluation frames")
