@@ -615,9 +615,10 @@ def _sh_step(U, V, count, c0, cu, cv):
     d = c0[:, None] + cu[:, None] * U + cv[:, None] * V
     nxt = ar[None] + 1
     nxt = np.where(nxt >= count[:, None], 0, nxt)
-    dn = np.take_along_axis(d, nxt, axis=1)
-    Un = np.take_along_axis(U, nxt, axis=1)
-    Vn = np.take_along_axis(V, nxt, axis=1)
+    rows = np.arange(n)[:, None]                  # (gathers along axis 1, as take_along_axis)
+    dn = d[rows, nxt]
+    Un = U[rows, nxt]
+    Vn = V[rows, nxt]
     inside = d <= 0
     emit_v = valid & inside
     emit_x = valid & (inside != (dn <= 0))
@@ -631,8 +632,7 @@ def _sh_step(U, V, count, c0, cu, cv):
     new_count = flags.sum(axis=1)
     W2 = max(int(new_count.max(initial=0)), 1)
     order = np.argsort(~flags, axis=1, kind="stable")[:, :W2]
-    return (np.take_along_axis(cu_, order, axis=1), np.take_along_axis(cv_, order, axis=1),
-            new_count)
+    return cu_[rows, order], cv_[rows, order], new_count
 
 
 def _shoelace(U, V, count):
@@ -642,8 +642,9 @@ def _shoelace(U, V, count):
     valid = ar[None] < count[:, None]
     nxt = ar[None] + 1
     nxt = np.where(nxt >= count[:, None], 0, nxt)
-    Un = np.take_along_axis(U, nxt, axis=1)
-    Vn = np.take_along_axis(V, nxt, axis=1)
+    rows = np.arange(U.shape[0])[:, None]
+    Un = U[rows, nxt]
+    Vn = V[rows, nxt]
     cross = np.where(valid, U * Vn - Un * V, 0.0)
     return 0.5 * np.abs(cross.sum(axis=1))
 
