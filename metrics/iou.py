@@ -1133,27 +1133,35 @@ def _symmetric_bb(ax, R1, t1, s1, R2, t2, s2, tol):
     i, j = P.i, P.j
     square = np.isclose(s1[:, i], s1[:, j], rtol=1e-12, atol=0.0)
     period = np.where(square, 0.5 * np.pi, np.pi)
-    # starting points: theta = 0, a uniform grid, and the angles aligning box 1's axis i (or
-    # j) with the projection of one of box 2's axes on box 1's (i, j) plane (exact alignments,
-    # where the IoU has kinks, are then sampled exactly)
+    # starting points: theta = 0, a uniform grid and, for each axis of box 2 within _GRAZE of
+    # perpendicular to the symmetry axis, the angles aligning box 1's axis i (or j) with it:
+    # turned there, faces of the two boxes are (nearly) parallel and the IoU may peak at a kink
+    # (a box turned exactly about the shared axis reaches 1 exactly there). Other alignments
+    # are not special points (and evaluating them takes the slow degenerate-line checks).
     cand = np.arctan2(P.R[j], P.R[i]).T                                  # (N, 3m)
+    cand = np.where(np.abs(P.R[ax]).T < _GRAZE, cand, np.nan)
     pts = np.concatenate(((np.arange(_SYM_GRID) / _SYM_GRID)[None] * period[:, None],
                           cand % period[:, None], (cand + 0.5 * np.pi) % period[:, None]),
                          axis=1)
-    pts = np.sort(pts, axis=1)                                           # pts[:, 0] = 0
+    pts = np.sort(pts, axis=1)                               # pts[:, 0] = 0, NaNs (unused) last
     n0 = pts.shape[1]
-    pid = np.repeat(np.arange(N), n0)
-    fp = P.iou(pid, pts.reshape(-1)).reshape(N, n0)
+    ok = np.isfinite(pts)
+    fp = np.full((N, n0), -np.inf)
+    fp[ok] = P.iou(np.repeat(np.arange(N), n0)[ok.reshape(-1)], pts[ok])
     k = fp.argmax(axis=1)
     best = fp[np.arange(N), k]
     best_th = pts[np.arange(N), k]
     # intervals between consecutive points (the last one wraps around the period)
-    u = pts.reshape(-1)
-    v = np.concatenate((pts[:, 1:], pts[:, :1] + period[:, None]), axis=1).reshape(-1)
-    fu = fp.reshape(-1)
-    fv = np.concatenate((fp[:, 1:], fp[:, :1]), axis=1).reshape(-1)
-    w = v - u
-    keep = w > 0
+    nxt = np.arange(1, n0 + 1)[None]
+    wrap = nxt >= ok.sum(axis=1)[:, None]
+    nxt = np.minimum(nxt, n0 - 1)
+    v = np.where(wrap, pts[:, :1] + period[:, None], np.take_along_axis(pts, nxt, axis=1))
+    fv = np.where(wrap, fp[:, :1], np.take_along_axis(fp, nxt, axis=1)).reshape(-1)
+    u, v, fu = pts.reshape(-1), v.reshape(-1), fp.reshape(-1)
+    pid = np.repeat(np.arange(N), n0)
+    with np.errstate(invalid="ignore"):
+        w = v - u
+        keep = ok.reshape(-1) & (w > 0)
     pid, u, w, fu, fv = pid[keep], u[keep], w[keep], fu[keep], fv[keep]
     apart = P.apart[pid]
     pid, u, w, fu, fv = pid[~apart], u[~apart], w[~apart], fu[~apart], fv[~apart]

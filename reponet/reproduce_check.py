@@ -19,6 +19,7 @@ import argparse
 import contextlib
 import io
 import json
+import math
 import sys
 import tempfile
 import time
@@ -86,12 +87,18 @@ def _strip(report: dict, new_root: str, old_root: str) -> dict:
     return rep
 
 
-def _first_difference(a, b, path="") -> str | None:
+#: Relative tolerance of :func:`_first_difference` with ``rtol`` for floats: the ``exact``
+#: protocol's symmetric IoU is a maximum certified to 1e-9, so a different (faster) search may
+#: move a value such as a mean IoU in its tenth digit; any real change is far larger.
+RTOL = 1e-9
+
+
+def _first_difference(a, b, path="", rtol=0.0) -> str | None:
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b), key=str):
             if k not in a or k not in b:
                 return f"{path}/{k}: only in the {'committed' if k in a else 'new'} report"
-            d = _first_difference(a[k], b[k], f"{path}/{k}")
+            d = _first_difference(a[k], b[k], f"{path}/{k}", rtol)
             if d:
                 return d
         return None
@@ -99,9 +106,12 @@ def _first_difference(a, b, path="") -> str | None:
         if len(a) != len(b):
             return f"{path}: {len(a)} vs {len(b)} items"
         for i, (x, y) in enumerate(zip(a, b)):
-            d = _first_difference(x, y, f"{path}/{i}")
+            d = _first_difference(x, y, f"{path}/{i}", rtol)
             if d:
                 return d
+        return None
+    if rtol and type(a) is float and type(b) is float and math.isclose(a, b, rel_tol=rtol,
+                                                                       abs_tol=rtol):
         return None
     if a != b and not (a != a and b != b):  # NaN written as null either way
         return f"{path}: committed {a!r}, new {b!r}"
@@ -109,7 +119,9 @@ def _first_difference(a, b, path="") -> str | None:
 
 
 def check(out: Path, work: Path, only: list[str] | None = None, log=print) -> tuple[int, int]:
-    """Re-score ``out``'s prediction CSVs; returns ``(checked, differing)``."""
+    """Re-score ``out``'s prediction CSVs; returns ``(checked, differing)``. A file is the
+    same (identical), close (identical but for floats within :data:`RTOL`, relative) or
+    differs."""
     from posebench.cli import main as posebench
 
     sfile = out / "summary.json"
@@ -138,19 +150,23 @@ def check(out: Path, work: Path, only: list[str] | None = None, log=print) -> tu
             committed = out / x["file"]
             if committed.is_file():
                 what = "score file"
-                diff = _first_difference(_strip(json.loads(committed.read_text()), str(new_root), old_root),
-                                         _strip(new, str(new_root), old_root))
+                pair = (_strip(json.loads(committed.read_text()), str(new_root), old_root),
+                        _strip(new, str(new_root), old_root))
             elif x["metrics"]:
                 what = "headline metrics (score file not committed)"
                 got = {c: {k: new["metrics"][c].get(k) for k in m} for c, m in x["metrics"].items()}
-                diff = _first_difference(x["metrics"], got)
+                pair = (x["metrics"], got)
             else:
                 log(f"  skip  {x['file']}: neither the score file nor its metrics are committed")
                 continue
+            exact = _first_difference(*pair)
+            diff = exact and _first_difference(*pair, rtol=RTOL)
             checked += 1
-            differing += diff is not None
-            log(f"  {'same' if diff is None else 'DIFF'}  {x['file']}: {what}"
-                + (f"; first difference {diff}" if diff else ""))
+            differing += bool(diff)
+            state = "same" if exact is None else ("close" if not diff else "DIFF")
+            log(f"  {state:5s} {x['file']}: {what}"
+                + (f"; first difference {diff}" if diff else
+                   f"; floats within {RTOL:g} (first: {exact})" if exact else ""))
     return checked, differing
 
 
@@ -168,8 +184,9 @@ def main(argv: list[str] | None = None) -> int:
     except PosebenchError as exc:
         print(f"reproduce-check: error: {exc}", file=sys.stderr)
         return 2
-    print(f"reproduce-check: {n - bad} of {n} score files reproduced exactly from the committed "
-          f"prediction CSVs ({time.perf_counter() - t0:.0f} s)" + (f"; {bad} DIFFER" if bad else ""))
+    print(f"reproduce-check: {n - bad} of {n} score files reproduced from the committed "
+          f"prediction CSVs (exactly, or floats within {RTOL:g} relative; {time.perf_counter() - t0:.0f} s)"
+          + (f"; {bad} DIFFER" if bad else ""))
     return 1 if bad else 0
 
 

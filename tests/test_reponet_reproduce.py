@@ -207,3 +207,19 @@ def test_check_finds_a_changed_number(tmp_path):
     f.write_text(json.dumps(rep))
     assert check_main([str(out), "--work", str(tmp_path / "work")]) == 1
     assert check_main([str(tmp_path / "nowhere")]) == 2
+
+
+def test_difference_tolerates_only_float_noise_within_rtol():
+    """Floats within 1e-9 (relative) are 'close'; a larger change, another type, a missing key
+    or a changed string is a difference, with the tolerance or without."""
+    from reponet.reproduce_check import RTOL, _first_difference
+
+    a = {"m": {"iou": 69.86682102814443, "n": 3, "name": "x"}, "l": [1.0, None]}
+    near = {"m": {"iou": 69.86682102817328, "n": 3, "name": "x"}, "l": [1.0, None]}
+    assert _first_difference(a, near) and _first_difference(a, near, rtol=RTOL) is None
+    for bad in ({"m": {"iou": 69.8669, "n": 3, "name": "x"}, "l": [1.0, None]},
+                {"m": {"iou": 69.86682102814443, "n": 4, "name": "x"}, "l": [1.0, None]},
+                {"m": {"iou": 69.86682102814443, "n": 3, "name": "y"}, "l": [1.0, None]},
+                {"m": {"iou": 69.86682102814443, "n": 3}, "l": [1.0, None]},
+                {"m": {"iou": 69.86682102814443, "n": 3, "name": "x"}, "l": [1.0, 0.0]}):
+        assert _first_difference(a, bad, rtol=RTOL), bad
