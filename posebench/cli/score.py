@@ -50,9 +50,10 @@ def register(sub):
     p.add_argument("--seed", type=int, default=None, metavar="S",
                    help="random seed for --ci (default 0)")
     p.add_argument("--jobs", type=int, default=0, metavar="N",
-                   help="worker processes for reading many pickles and for the pair values "
-                        "(IoU, errors) of large inputs; 0 (default): all available cores; "
-                        "results do not depend on N")
+                   help="worker processes for reading many pickles, for the pair values "
+                        "(IoU, errors) of large inputs and, beside the scoring, for the "
+                        "predictions fingerprint and the sanity checks; 0 (default): all "
+                        "available cores; results do not depend on N")
     p.set_defaults(func=run)
     return p
 
