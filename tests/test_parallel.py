@@ -161,16 +161,32 @@ def test_reading_pickles_over_workers_is_identical(tmp_path, monkeypatch):
 
 def test_loading_wild6d_annotations_over_workers_is_identical(tmp_path, monkeypatch):
     from benchmarks.bench_csv_million import make_input
+    from posebench.datasets import wild6d
     from posebench.datasets.wild6d import load_wild6d
-    from posebench.formats import safe_pickle
 
-    monkeypatch.setattr(safe_pickle, "LOAD_CHUNK", 2)
-    monkeypatch.setattr(safe_pickle, "PARALLEL_MIN_BYTES", 0)
+    monkeypatch.setattr(wild6d, "READ_CHUNK", 2)
+    monkeypatch.setattr(wild6d, "PARALLEL_MIN_FILES", 0)
     import benchmarks.bench_csv_million as bench
 
     monkeypatch.setattr(bench, "FRAMES_PER_VIDEO", 7)
     make_input(tmp_path, 120)
-    (tmp_path / "test_set" / "pkl_annotations" / "mug" / "mug-0001-1.pkl").write_bytes(b"\x80\x04junk")
+    ann = tmp_path / "test_set" / "pkl_annotations"
+    (ann / "mug" / "mug-0001-1.pkl").write_bytes(b"\x80\x04junk")
+    import pickle
+
+    def edit(path, fn):
+        d = pickle.loads(path.read_bytes())
+        fn(d["annotations"])
+        path.write_bytes(pickle.dumps(d, protocol=2))
+
+    def bad(a):
+        a[1]["name"] = "bottle/9999/1/1"                 # a name mismatch (noted once)
+        a[2]["rotation"] = np.eye(2)                      # a problem: wrong shape
+        a[3] = {"rejected": True}                         # not an evaluation frame
+        del a[6]                                          # frame 6 past the end
+    edit(ann / "bowl" / "bowl-0001-1.pkl", bad)
+    edit(ann / "laptop" / "laptop-0002-1.pkl", lambda a: a[0].update(name="laptop/0002/1/5"))
+    (ann / "camera" / "camera-0002-1.pkl").unlink()      # a missing annotation file
     out = {}
     try:
         for jobs in (1, 2):
@@ -178,7 +194,16 @@ def test_loading_wild6d_annotations_over_workers_is_identical(tmp_path, monkeypa
             probs = []
             gt = load_wild6d(tmp_path / "test_set", problems=probs)
             out[jobs] = (gt.frames, gt.counts, [str(p) for p in probs], gt.gt.R.tobytes(),
-                         list(gt.gt.image_id), gt.notes)
+                         list(gt.gt.image_id), list(gt.gt.source), gt.notes,
+                         sorted(gt.known_frames))
     finally:
         parallel.set_jobs(1)
-    assert out[1] == out[2] and len(out[1][2]) == 1 and "mug-0001-1.pkl" in out[1][2][0]
+    assert out[1] == out[2]
+    frames, counts, probs, *_, notes, known = out[1]
+    assert len(probs) == 2 and "bowl-0001-1.pkl" in probs[0] and "rotation" in probs[0]
+    assert "mug-0001-1.pkl" in probs[1]
+    assert counts["annotation_name_mismatch"] == 2 and counts["frames_rejected_annotation"] == 1
+    assert counts["frames_past_annotation_end"] == 1 and counts["annotation_files_missing"] == 1
+    mismatch = [n for n in notes if ".name is" in n]
+    assert len(mismatch) == 1 and "bowl-0001-1.pkl" in mismatch[0]   # the first video's only
+    assert "bowl/0001/1/3" in known and "bowl/0001/1/3" not in frames

@@ -54,7 +54,7 @@ from posebench import categories as _categories
 from posebench.datasets.ids import canonical_category, frame_sort_key
 from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
-from posebench.formats.safe_pickle import safe_load_many
+from posebench.formats.safe_pickle import safe_load
 from posebench.records import BoxTable
 
 #: The five Wild6D categories, in the order of the official tables (defined in
@@ -230,73 +230,49 @@ def _read_test_lists(root: Path, cats: tuple, col, counts: dict, notes: list):
 def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
                       handle_from_annotation: bool):
     """Read every listed video's annotation file: ``(frames, known, rows)`` with the evaluation
-    frames, every frame id met (evaluation frames or not), and the raw GT rows (lists
-    ``iid, cat, M, t, size, hv, src, file, prefix``)."""
+    frames, every frame id met (evaluation frames or not), and the raw GT rows (``iid, cat, hv,
+    src, file, prefix``: lists; ``M, t, size``: lists of ``(k, 3, 3)`` / ``(k, 3)`` arrays).
+
+    The files are unpickled and checked in blocks of :data:`READ_CHUNK` videos
+    (:func:`_read_block`; over forked workers from :data:`PARALLEL_MIN_FILES` files on, each
+    sending back its rows as a few arrays), and what each video gave is taken in video order:
+    the same problems, counts and notes, in the same order, for any job count."""
     frames: list[str] = []
     known: set[str] = set()
     rows = {"iid": [], "cat": [], "M": [], "t": [], "size": [], "hv": [], "src": [],
             "file": [], "prefix": []}
-    r_iid, r_cat, r_M, r_t, r_size, r_hv, r_src, r_file, r_prefix = rows.values()
     missing_files = []
     order = sorted(videos.items())
     paths = [annotation_path(root, cat, obj, seq) for (cat, obj, seq), _ in order]
     present = [ap.is_file() for ap in paths]
-    # unpickled first, over posebench.parallel's jobs (the same result for any job count)
-    loaded = iter(safe_load_many([ap for ap, ok in zip(paths, present) if ok]))
+    todo = [(ap, key, frame_list) for (key, frame_list), ap, ok in zip(order, paths, present)
+            if ok]
+    done = iter(v for block in _read_blocks(todo, handle_from_annotation) for v in block)
     for ((cat, obj, seq), frame_list), ap, ok in zip(order, paths, present):
-        ids = [f"{cat}/{obj}/{seq}/{fr}" for fr in frame_list]
         if not ok:
             missing_files.append(str(ap.relative_to(root)))
             counts["annotation_files_missing"] += 1
             counts["frames_no_annotation_file"] += len(frame_list)
-            known.update(ids)
+            known.update(f"{cat}/{obj}/{seq}/{fr}" for fr in frame_list)
             continue
-        anns = _annotation_list(ap, col, next(loaded))
-        ap_s = str(ap)
-        if anns is None:
-            known.update(ids)
-            continue
-        counts["annotated_frames_not_listed"] += max(0, len(anns) - sum(
-            1 for fr in frame_list if fr < len(anns)))
-        for fr, iid in zip(frame_list, ids):
-            if fr >= len(anns):
-                counts["frames_past_annotation_end"] += 1
-                known.add(iid)
-                continue
-            if isinstance(anns[fr], dict) and anns[fr].get("rejected"):
-                counts["frames_rejected_annotation"] += 1
-                known.add(iid)
-                continue
-            objs = _objects(anns[fr], ap, fr, col)
-            if objs is None:
-                known.add(iid)
-                continue
-            frames.append(iid)
-            if not objs:
-                counts["frames_empty_gt"] += 1
-            for j, o in enumerate(objs):
-                prefix = f"annotations[{fr}]" + (f"[{j}]" if isinstance(anns[fr], (list, tuple)) else "")
-                vals = _read_object(o, ap, prefix, col)
-                if vals is None:
-                    counts["gt_objects_invalid"] += 1
-                    continue
-                M, t, size = vals
-                name = o.get("name")
-                if name != iid and _name_mismatch(name, cat, obj, seq, fr):
-                    if counts["annotation_name_mismatch"] == 0:
-                        notes.append(f"{ap}: {prefix}.name is {o.get('name')!r}, expected "
-                                     f"{iid} (names are informational; the folder path is used)")
-                    counts["annotation_name_mismatch"] += 1
-                hv = _handle_visible(o, ap, prefix, col) if handle_from_annotation else True
-                r_iid.append(iid)
-                r_cat.append(cat)
-                r_M.append(M)
-                r_t.append(t)
-                r_size.append(size)
-                r_hv.append(hv)
-                r_src.append(f"{ap_s}:{prefix}")
-                r_file.append(ap)
-                r_prefix.append(prefix)
+        v = next(done)
+        for err in v.errors:
+            col.add(err)
+        for k, n in v.counts.items():
+            if k == "annotation_name_mismatch" and n and counts[k] == 0:
+                notes.append(v.mismatch_note)
+            counts[k] += n
+        known.update(v.known)
+        frames.extend(v.frames)
+        n = len(v.iid)
+        rows["iid"] += v.iid
+        rows["cat"] += [cat] * n
+        rows["hv"] += v.hv
+        rows["src"] += v.src
+        rows["file"] += [ap] * n
+        rows["prefix"] += v.prefix
+        for key in ("M", "t", "size"):
+            rows[key].append(getattr(v, key))
     if counts["frames_past_annotation_end"]:
         notes.append(f"{counts['frames_past_annotation_end']} listed frame(s) lie past the end of "
                      "their video's annotation list: they are not evaluation frames")
@@ -311,9 +287,116 @@ def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
     return frames, known, rows
 
 
+#: Videos per work item of the annotation reader (fixed: the same blocks for any job count).
+READ_CHUNK = 16
+#: From this many annotation files on, blocks are read in forked workers when there are
+#: several jobs.
+PARALLEL_MIN_FILES = 64
+
+
+class _Video:
+    """What one video's annotation file gave: its problems (in order), count increments, the
+    first name-mismatch note, the frames met and evaluated, and its GT rows."""
+
+    __slots__ = ("errors", "counts", "mismatch_note", "known", "frames", "iid", "hv", "src",
+                 "prefix", "M", "t", "size")
+
+
+def _read_blocks(todo: list, handle_from_annotation: bool) -> list:
+    """:func:`_read_block` over runs of :data:`READ_CHUNK` videos, in forked workers
+    (:func:`posebench.parallel.map_ordered`) from :data:`PARALLEL_MIN_FILES` files on."""
+    from posebench.parallel import map_ordered
+
+    bounds = [(lo, min(lo + READ_CHUNK, len(todo))) for lo in range(0, len(todo), READ_CHUNK)]
+    if len(todo) < PARALLEL_MIN_FILES:
+        return [_read_block(todo[lo:hi], handle_from_annotation) for lo, hi in bounds]
+    return map_ordered(lambda b: _read_block(todo[b[0]:b[1]], handle_from_annotation), bounds)
+
+
+def _read_block(todo: list, handle_from_annotation: bool) -> list:
+    """Unpickle (allow-list) and check the annotation files of ``todo`` (``(path, (cat, obj,
+    seq), listed frames)``): one :class:`_Video` each."""
+    from posebench.errors import Collector
+
+    out = []
+    for ap, key, frame_list in todo:
+        errors: list = []
+        try:
+            loaded = (safe_load(ap), None)
+        except PosebenchError as err:
+            loaded = (None, err)
+        out.append(_read_video(ap, key, frame_list, loaded, Collector(errors), errors,
+                               handle_from_annotation))
+    return out
+
+
+def _read_video(ap: Path, key: tuple, frame_list: list, loaded, col, errors: list,
+                handle_from_annotation: bool) -> _Video:
+    cat, obj, seq = key
+    v = _Video()
+    v.errors, v.mismatch_note = errors, None
+    counts = v.counts = dict.fromkeys(("annotated_frames_not_listed",
+                                       "frames_past_annotation_end", "frames_rejected_annotation",
+                                       "frames_empty_gt", "gt_objects_invalid",
+                                       "annotation_name_mismatch"), 0)
+    ids = [f"{cat}/{obj}/{seq}/{fr}" for fr in frame_list]
+    known, frames = v.known, v.frames = [], []
+    r_iid, r_hv, r_src, r_prefix = v.iid, v.hv, v.src, v.prefix = [], [], [], []
+    r_M, r_t, r_size = [], [], []
+    anns = _annotation_list(ap, col, loaded)
+    if anns is None:
+        known.extend(ids)
+        frame_list = ()
+    else:
+        counts["annotated_frames_not_listed"] += max(0, len(anns) - sum(
+            1 for fr in frame_list if fr < len(anns)))
+    ap_s = str(ap)
+    for fr, iid in zip(frame_list, ids):
+        if fr >= len(anns):
+            counts["frames_past_annotation_end"] += 1
+            known.append(iid)
+            continue
+        if isinstance(anns[fr], dict) and anns[fr].get("rejected"):
+            counts["frames_rejected_annotation"] += 1
+            known.append(iid)
+            continue
+        objs = _objects(anns[fr], ap, fr, col)
+        if objs is None:
+            known.append(iid)
+            continue
+        frames.append(iid)
+        if not objs:
+            counts["frames_empty_gt"] += 1
+        for j, o in enumerate(objs):
+            prefix = f"annotations[{fr}]" + (f"[{j}]" if isinstance(anns[fr], (list, tuple)) else "")
+            vals = _read_object(o, ap, prefix, col)
+            if vals is None:
+                counts["gt_objects_invalid"] += 1
+                continue
+            M, t, size = vals
+            name = o.get("name")
+            if name != iid and _name_mismatch(name, cat, obj, seq, fr):
+                if counts["annotation_name_mismatch"] == 0:
+                    v.mismatch_note = (f"{ap}: {prefix}.name is {o.get('name')!r}, expected "
+                                       f"{iid} (names are informational; the folder path is used)")
+                counts["annotation_name_mismatch"] += 1
+            r_hv.append(_handle_visible(o, ap, prefix, col) if handle_from_annotation else True)
+            r_iid.append(iid)
+            r_M.append(M)
+            r_t.append(t)
+            r_size.append(size)
+            r_src.append(f"{ap_s}:{prefix}")
+            r_prefix.append(prefix)
+    n = len(r_iid)
+    v.M = np.stack(r_M) if n else np.zeros((0, 3, 3))
+    v.t = np.stack(r_t) if n else np.zeros((0, 3))
+    v.size = np.stack(r_size) if n else np.zeros((0, 3))
+    return v
+
+
 def _annotation_list(ap: Path, col, loaded):
     """The ``annotations`` list of one video's annotation file, or ``None`` after a problem.
-    ``loaded``: the file's ``(content, error)`` from :func:`safe_load_many`."""
+    ``loaded``: the file's ``(content, error)`` (unpickled with the allow-list)."""
     content, err = loaded
     if err is not None:
         col.add(err)
@@ -349,9 +432,9 @@ def _gt_table(rows: dict, col, counts: dict) -> BoxTable:
     n = len(rows["iid"])
     RT = np.tile(np.eye(4), (n, 1, 1))
     if n:
-        RT[:, :3, :3] = np.stack(rows["M"])
-        RT[:, :3, 3] = np.stack(rows["t"])
-    scale = np.stack(rows["size"]) if n else np.zeros((0, 3))
+        RT[:, :3, :3] = np.concatenate(rows["M"])
+        RT[:, :3, 3] = np.concatenate(rows["t"])
+    scale = np.concatenate(rows["size"]) if n else np.zeros((0, 3))
     R, t, size, pose_probs = metric_from_legacy(RT, scale)
     fieldname = {"RT": "rotation", "R": "rotation", "t": "translation", "size": "size"}
     bad = np.zeros(n, dtype=bool)
