@@ -368,11 +368,15 @@ def test_greedy_match_grid_equals_the_product_condition(seed, n_frames, max_gt, 
     matching._GROUP_CHUNK, matching._MAX_SIGNATURE_BITS = chunk, max_bits
     try:
         got = matching.greedy_match_grid(lay, keys, lambda pk: (fa[:, pk], fb[:, pk]), n_a, n_b)
+        packed = matching.greedy_match_grid(lay, keys, lambda pk: (fa[:, pk], fb[:, pk]), n_a,
+                                            n_b, packed=True)
         want, _ = greedy_match(lay, keys, lambda pk: cond_matrix[:, pk], n_a * n_b)
     finally:
         matching._GROUP_CHUNK, matching._MAX_SIGNATURE_BITS = old
     assert got.shape == (n_a * n_b, lay.n_pred) and got.dtype == bool
     np.testing.assert_array_equal(got, want)
+    assert packed.shape == got.shape and packed.bits.nbytes == lay.n_pred * ((n_a * n_b + 7) // 8)
+    np.testing.assert_array_equal(np.asarray(packed), want)
     if K <= 40:
         np.testing.assert_array_equal(got, _naive_match(lay, keys, cond_matrix))
 
@@ -468,3 +472,27 @@ def test_wild6d_frames_belong_to_their_video_category(protocol):
     # Elsewhere (REAL275-style scenes, fully annotated) it is a false positive like any other.
     es4 = EvalSet("real275", es.categories, es.frames, es.gt, BoxTable.concat([es.pred, extra]))
     assert score(es4, protocol)["counts"]["pred"]["laptop"] == base["counts"]["pred"]["laptop"] + 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10 ** 6), st.integers(1, 70), st.integers(0, 30))
+def test_packed_rows_index_like_the_bool_matrix(seed, T, M):
+    """PackedRows by threshold (int, negative int, list, array, slices with steps), by
+    predictions (columns: slice, mask, ids) and whole: the bool matrix's values and shapes."""
+    from posebench.scoring.matching import PackedRows
+
+    rng = np.random.default_rng(seed)
+    full = rng.random((T, M)) < 0.4
+    pr = PackedRows(np.packbits(full.T, axis=1), T)
+    assert pr.shape == (T, M) and len(pr) == T
+    picks = [0, T - 1, -1, [T - 1, 0, T // 2], np.array([1 % T, 0]), slice(None),
+             slice(T // 3, None, 3), slice(-min(T, 5), None), slice(None, None, -2)]
+    for key in picks:
+        np.testing.assert_array_equal(pr[key], full[key])
+        assert pr[key].dtype == bool and pr[key].shape == full[key].shape
+    for sel in (slice(None), slice(M // 2, None), rng.random(M) < 0.5,
+                rng.integers(0, max(M, 1), 4) if M else np.zeros(0, dtype=int)):
+        np.testing.assert_array_equal(pr.columns(sel), full[:, sel])
+    np.testing.assert_array_equal(np.asarray(pr), full)
+    with pytest.raises(TypeError):
+        pr[0, 1]

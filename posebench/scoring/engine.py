@@ -28,7 +28,7 @@ from posebench.protocols.base import HEADLINE, PairValues, Protocol
 from posebench.records import EvalSet
 from posebench.scoring.aggregate import category_numbers, mean_over_categories
 from posebench.scoring.fingerprint import predictions_fingerprint
-from posebench.scoring.matching import greedy_match, greedy_match_grid
+from posebench.scoring.matching import PackedRows, greedy_match, greedy_match_grid
 from posebench.scoring.pairs import Layout, build_layout
 
 #: Below this many pairs no progress bar is shown even on a terminal.
@@ -105,7 +105,9 @@ class Matches:
         gate: the rows matched at the gate's IoU threshold (:class:`Gate`).
         pose_tp: ``{variant: (D * Cm, M) bool}`` for each variant of
             ``protocol.gating.variants()`` (``"pose"``, and ``"pose_gated"`` where reported);
-            thresholds in row-major (degree, cm) order.
+            thresholds in row-major (degree, cm) order; stored bit-packed
+            (:class:`~posebench.scoring.matching.PackedRows`: index it by thresholds, or
+            ``columns(predictions)``, or ``numpy.asarray`` for the whole matrix).
         gated: ``{variant: bool}``, whether the variant is gated (the same dict as
             ``protocol.gating.variants()``).
     """
@@ -144,7 +146,7 @@ def match_pairs(pairs: Pairs, proto: Protocol, *, timings: dict | None = None) -
     D, Cm = len(proto.degree_thresholds), len(proto.cm_thresholds)
     for name, gated in variants.items():
         factors = _pose_factors(pairs, proto, gate if gated else None)
-        pose_tp[name] = greedy_match_grid(lay, pose_pref, factors, D, Cm)
+        pose_tp[name] = greedy_match_grid(lay, pose_pref, factors, D, Cm, packed=True)
     timings["match_pose"] = time.perf_counter() - t0
     return Matches(iou_tp=iou_tp, iou_hit=iou_hit, gate=gate, pose_tp=pose_tp,
                    gated=dict(variants))
@@ -223,7 +225,7 @@ def counted_numbers(proto: Protocol, score: np.ndarray, tp: np.ndarray, ps: slic
     if gate is not None:
         pm = gate.pred[ps] if pm is None else pm & gate.pred[ps]
         gm = gate.gt[gs] if gm is None else gm & gate.gt[gs]
-    sc, t = score[ps], tp[:, ps]
+    sc, t = score[ps], (tp.columns(ps) if isinstance(tp, PackedRows) else tp[:, ps])
     if pm is not None:
         sc, t = sc[pm], t[:, pm]
     n_gt = gs.stop - gs.start if gm is None else int(gm.sum())

@@ -59,9 +59,49 @@ def greedy_match(layout: Layout, pref_keys: tuple[np.ndarray, ...],
     return tp, gt_hit
 
 
+class PackedRows:
+    """A ``(T, M)`` bool matrix (thresholds x predictions) stored bit-packed per prediction,
+    ``bits (M, ceil(T / 8))`` uint8 (``numpy.packbits`` order): 8x less memory than the bools
+    (the pose matches of 10^6 predictions at 1,364 thresholds: 170 MB instead of 1.4 GB).
+
+    Indexing by thresholds (an int, a list or array of ints, a slice) gives those bool rows,
+    ``(M,)`` or ``(k, M)``; :meth:`columns` gives every threshold for some predictions, the
+    ``(T, m)`` bool matrix; ``numpy.asarray`` the whole ``(T, M)`` matrix."""
+
+    ndim = 2
+    dtype = np.dtype(bool)
+
+    def __init__(self, bits: np.ndarray, n_rows: int):
+        self.bits, self.n_rows = bits, int(n_rows)
+
+    @property
+    def shape(self) -> tuple:
+        return (self.n_rows, self.bits.shape[0])
+
+    def __len__(self) -> int:
+        return self.n_rows
+
+    def __getitem__(self, key):
+        if isinstance(key, tuple):
+            raise TypeError("PackedRows is indexed by thresholds; use columns() for predictions")
+        rows = np.arange(self.n_rows)[key]
+        r = np.atleast_1d(rows)
+        shift = (7 - (r & 7)).astype(np.uint8)
+        out = np.ascontiguousarray((((self.bits[:, r >> 3] >> shift) & 1) != 0).T)
+        return out[0] if rows.ndim == 0 else out
+
+    def columns(self, sel) -> np.ndarray:
+        """``(T, m)`` bool: every threshold for the predictions ``sel`` (slice, mask or ids)."""
+        return np.unpackbits(self.bits[sel], axis=1, count=self.n_rows).view(bool).T
+
+    def __array__(self, dtype=None, copy=None):
+        full = self.columns(slice(None))
+        return full if dtype is None else full.astype(dtype)
+
+
 def greedy_match_grid(layout: Layout, pref_keys: tuple[np.ndarray, ...],
                       factors: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-                      n_a: int, n_b: int) -> np.ndarray:
+                      n_a: int, n_b: int, packed: bool = False) -> np.ndarray | PackedRows:
     """:func:`greedy_match` on a grid of thresholds whose condition is a product: pair ``k`` may
     match at threshold ``(i, j)`` iff ``a[i, k] & b[j, k]`` (degree x cm thresholds).
 
@@ -78,30 +118,43 @@ def greedy_match_grid(layout: Layout, pref_keys: tuple[np.ndarray, ...],
         factors: ``factors(pair_ids)`` with ``pair_ids`` of any shape ``S`` returns
             ``(a (n_a, *S), b (n_b, *S))`` bool.
         n_a, n_b: the grid's shape.
+        packed: return the result bit-packed (:class:`PackedRows`; it is never held as bools).
 
     Returns:
         ``tp (n_a * n_b, M)`` bool (row-major thresholds), the prediction is matched.
     """
     M, T = layout.n_pred, n_a * n_b
-    tp = np.zeros((M, T), dtype=bool)                             # rows: predictions
+    tp = np.zeros((M, (T + 7) // 8 if packed else T), dtype=np.uint8 if packed else bool)
+
+    def done():
+        return PackedRows(tp, T) if packed else tp.T
+
+    def put(preds, rows):                                         # rows (len(preds), T) bool
+        tp[preds] = np.packbits(rows, axis=1) if packed else rows
+
     if layout.n_pairs == 0:
-        return tp.T
+        return done()
 
     def cond(pk):
         a, b = factors(pk)
         return (a[:, None] & b[None, :]).reshape((T,) + np.shape(pk))
 
+    def direct(n, PI, PR, GL, p_of_slot):
+        loc, _ = _match_local(lambda k, a: cond(PI[:a, k, :]), T, n, GL, p_of_slot)
+        ok = PR >= 0
+        put(PR[ok], loc[ok])
+
     for n, PI, PR, GL, GID, p_of_slot in _chunks(layout, pref_keys):
         B, P = PR.shape
         if P * n > _MAX_SIGNATURE_BITS:
-            _match_slots(tp.T, None, cond, T, n, PI, PR, GL, GID, p_of_slot)
+            direct(n, PI, PR, GL, p_of_slot)
             continue
         a, b = factors(PI)                                        # (n_a, B, P, n), (n_b, ...)
         valid = (PR >= 0)[None, :, :, None]
         ua, ra, Ua = _distinct_columns(a & valid)                 # (n_a, B), (Ua, B)
         ub, rb, Ub = _distinct_columns(b & valid)
         if Ua * Ub >= T:
-            _match_slots(tp.T, None, cond, T, n, PI, PR, GL, GID, p_of_slot)
+            direct(n, PI, PR, GL, p_of_slot)
             continue
         ac = np.take_along_axis(a, ra[:, :, None, None], axis=0)  # (Ua, B, P, n)
         bc = np.take_along_axis(b, rb[:, :, None, None], axis=0)  # (Ub, B, P, n)
@@ -113,10 +166,10 @@ def greedy_match_grid(layout: Layout, pref_keys: tuple[np.ndarray, ...],
         y = z[np.arange(B)[:, None, None], np.arange(P)[None, :, None], ua.T[:, None, :]]
         ok = PR >= 0
         if ok.all():
-            tp[PR.ravel()] = y.reshape(B * P, T)
+            put(PR.ravel(), y.reshape(B * P, T))
         else:
-            tp[PR[ok]] = y.reshape(B, P, T)[ok]
-    return tp.T
+            put(PR[ok], y.reshape(B, P, T)[ok])
+    return done()
 
 
 #: Groups with more pairs than this take :func:`greedy_match_grid`'s direct path.
