@@ -38,6 +38,7 @@ def test_any_job_count_gives_identical_numbers(evalset, protocol, monkeypatch):
     import posebench.scoring.engine as engine_mod
 
     monkeypatch.setattr(engine_mod, "_BACKGROUND_MIN_ROWS", 0)   # the fingerprint in a worker
+    monkeypatch.setattr(engine_mod, "_PARALLEL_MIN_PREDICTIONS", 0)  # categories over workers
     import posebench.protocols.exact as exact_mod
     import posebench.protocols._legacy as legacy_mod
     for mod in (exact_mod, legacy_mod):                 # small chunks: several per run

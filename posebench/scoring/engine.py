@@ -241,13 +241,31 @@ def category_numbers_of(pairs: Pairs, matches: Matches, proto: Protocol) -> Cate
     iou = Numbers.empty(C, (len(proto.iou_thresholds),))
     pose = {name: Numbers.empty(C, grid_p) for name in matches.pose_tp}
     score = lay.pred.score
-    for c in range(C):
+    tasks = [(c, name) for c in range(C) for name in (None, *matches.pose_tp)]
+
+    def one(task):
+        c, name = task
         ps, gs = lay.pred_slices[c], lay.gt_slices[c]
-        _store(iou, c, counted_numbers(proto, score, matches.iou_tp, ps, gs), None)
-        for name, tp in matches.pose_tp.items():
-            r = counted_numbers(proto, score, tp, ps, gs, matches.gate_of(name))
+        if name is None:
+            return counted_numbers(proto, score, matches.iou_tp, ps, gs)
+        return counted_numbers(proto, score, matches.pose_tp[name], ps, gs, matches.gate_of(name))
+
+    from posebench.parallel import map_ordered
+
+    # each (category, family) is independent: over the cores for large inputs (the same
+    # numbers for any job count; only the small results come back)
+    results = (map_ordered(one, tasks) if lay.n_pred >= _PARALLEL_MIN_PREDICTIONS
+               else [one(t) for t in tasks])
+    for (c, name), r in zip(tasks, results):
+        if name is None:
+            _store(iou, c, r, None)
+        else:
             _store(pose[name], c, r, grid_p)
     return CategoryNumbers(iou=iou, pose=pose)
+
+
+#: From this many predictions on, the per-category numbers are computed over the cores.
+_PARALLEL_MIN_PREDICTIONS = 2000
 
 
 def _store(numbers: Numbers, c: int, r: dict, grid) -> None:
