@@ -98,12 +98,18 @@ def test_validate_warns_and_strict_fails(split, tmp_path, capsys, name):
     assert rc == 1 and out.splitlines()[-1].startswith("FAILED (--strict)")
 
 
-def test_score_prints_the_warnings_and_keeps_them_in_the_report(split, tmp_path, capsys):
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_score_prints_the_warnings_and_keeps_them_in_the_report(split, tmp_path, capsys, jobs,
+                                                                monkeypatch):
+    """Also with the sanity checks and the fingerprint in a worker beside the scoring."""
+    from posebench.scoring import engine
+
+    monkeypatch.setattr(engine, "_BACKGROUND_MIN_ROWS", 0)
     root, preds = split
     bad = _corrupt(preds, tmp_path / "half", MISTAKES["half-extents"][0])
     out_json = tmp_path / "s.json"
     rc = main(["score", str(bad), "--dataset", "synth", "--data-root", str(root), "--out",
-               str(out_json), "--quiet", "--jobs", "1"])
+               str(out_json), "--quiet", "--jobs", jobs])
     out, err = capsys.readouterr()
     lines = [ln for ln in err.splitlines() if ln.startswith("posebench: warning: ")]
     assert rc == 0 and len(lines) == 1 and "half-extents" in lines[0]

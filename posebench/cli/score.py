@@ -113,9 +113,11 @@ def run(args: argparse.Namespace) -> int:
             evalset.info.setdefault("notes", []).insert(0, root_note)
         from posebench.parallel import Background
         from posebench.sanity import check_evalset
+        from posebench.scoring import engine
 
         # the sanity checks read the input only: on another core, beside the scoring
-        sanity = Background(check_evalset, evalset, inline=len(evalset.pred) < 2000)
+        sanity = Background(check_evalset, evalset,
+                            inline=len(evalset.pred) < engine._BACKGROUND_MIN_ROWS)
         scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
     finally:
         set_jobs(before)            # a process-wide setting: do not leak it to library callers

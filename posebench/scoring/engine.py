@@ -317,8 +317,9 @@ class Evaluation:
         return {k: mean_over_categories(v) for k, v in table.items()}
 
 
-#: From this many predictions on, the fingerprint is computed in a worker process beside the
-#: scoring (when the job count allows; below it a process costs more than it saves).
+#: From this many predictions on, the fingerprint (and, in ``posebench score``, the sanity
+#: checks) are computed in a worker process beside the scoring (when the job count allows;
+#: below it a process costs more than it saves).
 _BACKGROUND_MIN_ROWS = 2000
 
 
