@@ -1005,7 +1005,6 @@ class _SymPairs:
         R, c = self.R, self.c
         self.rc = (R * c[:, None]).sum(axis=0)                 # (3m, n)
         self.rxc = np.cross(R, c[:, None], axis=0)              # (3, 3m, n)
-        self.exc = self.rxc[ax]                                 # (e_ax x r_m) . c
         C = np.abs(R[ax])
         self.rB_e = self.b[_NX] * C[_PV] + self.b[_PV] * C[_NX]
         # everything bounds() reads per pair, one row per quantity: one gather per call

@@ -199,8 +199,6 @@ def read_results(path, *, dataset: str, categories: Iterable[str] | None = None,
             entries.append(block.entries[e_idx])
             keep[e_idx] = True
         kept.append(keep)
-    for e in entries:
-        e.sides = None  # the arrays are in the blocks
     gt, pred = _finish(entries, cats, counts, found, _Packed.join(blocks, kept))
     found.report(problems)
     frames = [e.image_id for e in entries]

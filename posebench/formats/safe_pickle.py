@@ -36,8 +36,7 @@ import pickle
 
 from posebench.errors import PosebenchError
 
-__all__ = ["PickleReadError", "UnsafePickleError", "safe_load", "safe_load_many", "safe_loads",
-           "ALLOWED_GLOBALS"]
+__all__ = ["PickleReadError", "UnsafePickleError", "safe_load", "safe_loads", "ALLOWED_GLOBALS"]
 
 
 class PickleReadError(PosebenchError):
@@ -365,68 +364,6 @@ def safe_load(path, *, source=None):
     except PosebenchError as exc:
         raise PickleReadError(exc.message, file=src) from None
     return _load(io.BytesIO(data), src, len(data))
-
-
-#: Files per work item of :func:`safe_load_many` (fixed: the same chunks for any job count).
-LOAD_CHUNK = 32
-#: Below this many bytes in all, :func:`safe_load_many` stays in this process: forking and
-#: sending the objects back cost what two workers save (2754 REAL275 pickles, 8 MB: no gain;
-#: 318 Wild6D annotation files, 80 MB: 1.2-1.5x on 2 cores).
-PARALLEL_MIN_BYTES = 32 * 2 ** 20
-
-
-def safe_load_many(paths) -> list:
-    """:func:`safe_load` of every path, in order: ``[(object, None) or (None, error)]`` with
-    ``error`` the :class:`PickleReadError` / :class:`UnsafePickleError` that file raised.
-
-    With :func:`posebench.parallel.get_jobs` > 1 and enough files and bytes
-    (:data:`PARALLEL_MIN_BYTES`), chunks of
-    :data:`LOAD_CHUNK` files are unpickled (with the allow-list) in forked workers, which send
-    back the checked objects (plain containers and arrays, re-pickled by this process's own
-    workers, never the file's bytes); the result is the same for any job count.
-    """
-    from posebench.parallel import get_jobs, map_ordered
-
-    paths = list(paths)
-
-    def one(p):
-        try:
-            return safe_load(p), None
-        except PosebenchError as err:
-            return None, err
-
-    if get_jobs() <= 1 or len(paths) < 2 * LOAD_CHUNK or _total_bytes(paths, PARALLEL_MIN_BYTES) < PARALLEL_MIN_BYTES:
-        return [one(p) for p in paths]
-    chunks = [paths[i:i + LOAD_CHUNK] for i in range(0, len(paths), LOAD_CHUNK)]
-
-    def work(ci):
-        out = []
-        for p in chunks[ci]:
-            obj, err = one(p)
-            out.append((obj, None if err is None else
-                        (type(err).__name__, err.message, err.file, err.row, err.field)))
-        return out
-
-    kinds = {"UnsafePickleError": UnsafePickleError, "PickleReadError": PickleReadError}
-    res = []
-    for part in map_ordered(work, list(range(len(chunks)))):
-        for obj, e in part:
-            res.append((obj, None) if e is None else
-                       (None, kinds.get(e[0], PosebenchError)(e[1], file=e[2], row=e[3], field=e[4])))
-    return res
-
-
-def _total_bytes(paths, enough: int) -> int:
-    """The files' sizes added up, stopping once ``enough`` is reached."""
-    total = 0
-    for p in paths:
-        try:
-            total += os.stat(p).st_size
-        except (OSError, TypeError, ValueError):
-            pass  # the load itself reports it
-        if total >= enough:
-            break
-    return total
 
 
 def _raise_if_text(fh, source):

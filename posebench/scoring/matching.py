@@ -284,10 +284,8 @@ def _chunks(layout: Layout, pref_keys):
 
 def _match_slots(tp, gt_hit, cond, n_thr, n, PI, PR, GL, GID, p_of_slot):
     """Greedy matching of the groups ``PI (B, P, n)`` (slots sorted by descending number of
-    predictions ``p_of_slot``) on ``cond(pair ids)``, writing into ``tp`` and ``gt_hit``
-    (``gt_hit=None``: only ``tp``)."""
+    predictions ``p_of_slot``) on ``cond(pair ids)``, writing into ``tp`` and ``gt_hit``."""
     loc, hit = _match_local(lambda k, a: cond(PI[:a, k, :]), n_thr, n, GL, p_of_slot)
     ok = PR >= 0
     tp[:, PR[ok]] = loc[ok].T
-    if gt_hit is not None:
-        gt_hit[:, GID.ravel()] = hit.reshape(n_thr, -1)
+    gt_hit[:, GID.ravel()] = hit.reshape(n_thr, -1)
