@@ -269,14 +269,17 @@ def _voc_legacy_rows_each(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray
         if n not in per_n:  # what depends only on the TP count (the j-th TP has cum = j)
             rec = (cum.astype(np.float32) / np.float32(n)).astype(np.float64)  # float32 / f32
             prev = np.concatenate(([0.0], rec[:-1]))
-            per_n[n] = (rec, rec - prev, rec != prev)
-        rec, drec, step = per_n[n]
+            step = rec != prev
+            # up to here every true positive is a recall step (float32 rounding can make two
+            # recalls equal only for n_gt near 2^24)
+            per_n[n] = (rec, rec - prev, step, m if step.all() else int(np.argmin(step)))
+        rec, drec, step, all_steps = per_n[n]
         pos = np.flatnonzero(tp_sorted[i])                          # ranks of the true positives
         k = pos.size
         prec = cum[:k] / (pos + 1)                                  # float64
         env = np.maximum.accumulate(prec[::-1])[::-1]
         terms = drec[:k] * env
-        if not step[:k].all():
+        if k > all_steps:
             terms = terms[step[:k]]
         last = rec[k - 1] if k else 0.0
         if last != 1.0:                                             # the pad to recall 1

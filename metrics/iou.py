@@ -47,6 +47,8 @@ Algorithm (design note; more in ``docs/metrics.md``, "Exact 3D IoU"):
 from __future__ import annotations
 
 import math
+import os
+import threading
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -262,9 +264,6 @@ def _workspace():
     at most ~60 MB, for a full chunk). Not shared between threads: a thread other than the
     first (or of another process) gets buffers of its own for the call."""
     global _WS
-    import os
-    import threading
-
     key = (os.getpid(), threading.get_ident())
     if _WS is None or _WS[0][0] != key[0]:      # the first call, or in a forked child
         _WS = (key, _Workspace())
@@ -1160,10 +1159,8 @@ def _symmetric_bb(ax, R1, t1, s1, R2, t2, s2, tol):
     pid = np.repeat(np.arange(N), n0)
     with np.errstate(invalid="ignore"):
         w = v - u
-        keep = ok.reshape(-1) & (w > 0)
+        keep = ok.reshape(-1) & (w > 0) & ~P.apart[pid]
     pid, u, w, fu, fv = pid[keep], u[keep], w[keep], fu[keep], fv[keep]
-    apart = P.apart[pid]
-    pid, u, w, fu, fv = pid[~apart], u[~apart], w[~apart], fu[~apart], fv[~apart]
     LV = KV = None       # bounds inherited from the parent interval (valid on its halves)
     for _ in range(_SYM_LEVELS):
         if pid.size == 0:

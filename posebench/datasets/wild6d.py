@@ -316,25 +316,22 @@ def _read_blocks(todo: list, handle_from_annotation: bool) -> list:
 def _read_block(todo: list, handle_from_annotation: bool) -> list:
     """Unpickle (allow-list) and check the annotation files of ``todo`` (``(path, (cat, obj,
     seq), listed frames)``): one :class:`_Video` each."""
-    from posebench.errors import Collector
-
     out = []
     for ap, key, frame_list in todo:
-        errors: list = []
         try:
             loaded = (safe_load(ap), None)
         except PosebenchError as err:
             loaded = (None, err)
-        out.append(_read_video(ap, key, frame_list, loaded, Collector(errors), errors,
-                               handle_from_annotation))
+        out.append(_read_video(ap, key, frame_list, loaded, handle_from_annotation))
     return out
 
 
-def _read_video(ap: Path, key: tuple, frame_list: list, loaded, col, errors: list,
+def _read_video(ap: Path, key: tuple, frame_list: list, loaded,
                 handle_from_annotation: bool) -> _Video:
     cat, obj, seq = key
     v = _Video()
-    v.errors, v.mismatch_note = errors, None
+    v.errors, v.mismatch_note = [], None
+    col = Collector(v.errors)
     counts = v.counts = dict.fromkeys(("annotated_frames_not_listed",
                                        "frames_past_annotation_end", "frames_rejected_annotation",
                                        "frames_empty_gt", "gt_objects_invalid",

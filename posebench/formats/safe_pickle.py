@@ -214,6 +214,17 @@ class _NdarrayGuard:
         return np.ndarray.__new__(self.guarded, shape, dt, buffer, offset, strides, order)
 
 
+def _data_bytes(shape: tuple, dt) -> int:
+    """The bytes an array of ``shape`` (a tuple) and dtype ``dt`` holds; -1 if a dimension is
+    not a non-negative int."""
+    n = dt.itemsize
+    for d in shape:
+        if not isinstance(d, int) or d < 0:
+            return -1
+        n *= d
+    return n
+
+
 _GUARDED = None
 
 
@@ -236,15 +247,8 @@ def _guarded_class():
                             dt = _DTYPE_OK[dt]
                         except (KeyError, TypeError):
                             dt = None
-                        if dt is not None:
-                            n = dt.itemsize
-                            for d in shape:
-                                if d.__class__ is not int or d < 0:
-                                    n = -1
-                                    break
-                                n *= d
-                            if n == len(raw):
-                                return nd_setstate(self, (state[0], shape, dt, state[3], raw))
+                        if dt is not None and _data_bytes(shape, dt) == len(raw):
+                            return nd_setstate(self, (state[0], shape, dt, state[3], raw))
                 return self._setstate_checked(state)
 
             def _setstate_checked(self, state):
@@ -257,13 +261,7 @@ def _guarded_class():
                 if not isinstance(raw, (bytes, bytearray)):
                     raise PickleReadError("corrupt pickle (array data is not a byte string)")
                 shape = (shape,) if isinstance(shape, int) else tuple(shape)
-                n = dt.itemsize
-                for d in shape:
-                    if not isinstance(d, int) or d < 0:
-                        n = -1
-                        break
-                    n *= d
-                if n != len(raw):
+                if _data_bytes(shape, dt) != len(raw):
                     raise PickleReadError(
                         f"corrupt pickle (array of shape {str(shape)[:60]} and dtype {dt.str} "
                         f"does not match the {len(raw)} data bytes it carries)")
