@@ -21,12 +21,12 @@ variation over videos / scenes and not the tie-order arbitrariness of those prot
 """
 from __future__ import annotations
 
-import hashlib
 import math
 
 import numpy as np
 
 from posebench.protocols.headline import HEADLINE, HEADLINE_KEYS
+from posebench.scoring.fingerprint import FINGERPRINT_VERSION, frames_fingerprint, gt_fingerprint
 
 RECORDS_VERSION = 1
 #: Bit ``HEADLINE_KEYS.index(k)`` of ``outcome`` = matched at headline threshold ``k``.
@@ -58,18 +58,6 @@ def unit_of(dataset: str, frame_id: str) -> tuple[str, str]:
 
 def _join(a) -> str:
     return " ".join(map(str, np.asarray(a, dtype=np.int64).tolist()))
-
-
-def _table_hash(t) -> str:
-    """SHA-256 of a BoxTable's ids, categories and boxes in its row order (bytes, fast)."""
-    h = hashlib.sha256()
-    h.update("\n".join(map(str, t.image_id.tolist())).encode())
-    h.update(b"\0")
-    h.update("\n".join(map(str, t.category.tolist())).encode())
-    for a in (t.R, t.t, t.size, t.RT, t.scale):
-        h.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
-    h.update(np.ascontiguousarray(t.handle_visible, dtype=np.uint8).tobytes())
-    return "sha256:" + h.hexdigest()
 
 
 def _split(s: str, dtype=np.int64) -> np.ndarray:
@@ -207,14 +195,14 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
             units.append(u)
         frame_unit.append(index[u])
     kind = kinds.pop() if len(kinds) == 1 else "frame"
-    frames_hash = hashlib.sha256("\n".join(map(str, lay.frames)).encode()).hexdigest()
     return {
         "version": RECORDS_VERSION,
         "unit": kind,
         "units": units,
         "frame_unit": _join(frame_unit),
-        "frames_sha256": "sha256:" + frames_hash,
-        "gt_sha256": _table_hash(lay.gt),
+        "fingerprint_version": FINGERPRINT_VERSION,
+        "frames_sha256": frames_fingerprint(lay.frames),
+        "gt_sha256": gt_fingerprint(lay.gt),
         "ap_ties": ties,
         "pose_gated": bool(gated),
         "outcome_bits": list(HEADLINE_KEYS),
@@ -325,6 +313,8 @@ class Records:
             self.g_count_pose = _split(g["count_pose"])
             self.gt_sha256 = rec["gt_sha256"]
             self.frames_sha256 = rec["frames_sha256"]
+            # absent: written before the canonical fingerprints (version 1, layout-dependent)
+            self.fingerprint_version = int(rec.get("fingerprint_version", 1))
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             raise StatisticsError(f"{what}: malformed 'records' ({exc})") from None
         m = len(self.p_cat)
@@ -535,9 +525,24 @@ def _check_comparable(a: dict, b: dict, ra: Records, rb: Records) -> None:
         if a.get(field) != b.get(field):
             raise StatisticsError(f"the two score files have different {field.replace('_', ' ')}s "
                                   f"({a.get(field)!r} and {b.get(field)!r}): not comparable")
-    if ra.gt_sha256 != rb.gt_sha256 or ra.frames_sha256 != rb.frames_sha256:
-        raise StatisticsError("the two score files were scored against different ground truth "
-                              "(GT or evaluation frames differ): not comparable")
+    va, vb = ra.fingerprint_version, rb.fingerprint_version
+    if va != vb:
+        old = "A" if va < vb else "B"
+        raise StatisticsError(
+            f"the two score files carry GT fingerprints of different versions (A: {va}, B: {vb}), "
+            "so whether they were scored against the same ground truth cannot be told from the "
+            f"files: score {old}'s predictions again with this posebench (fingerprint version "
+            f"{FINGERPRINT_VERSION}, docs/format.md 'Fingerprints'); not comparable")
+    differ = [what for what, x, y in (
+        ("evaluation frames", ra.frames_sha256, rb.frames_sha256),
+        ("GT boxes", ra.gt_sha256, rb.gt_sha256)) if x != y]
+    if differ:
+        def size(r):
+            return f"{len(r.frame_unit)} frames, {int(r.g_count.sum())} GT objects"
+
+        raise StatisticsError(
+            f"the two score files were scored against different ground truth ({' and '.join(differ)} "
+            f"differ; A: {size(ra)}, B: {size(rb)}): not comparable")
     if ra.categories != rb.categories or sorted(ra.units) != sorted(rb.units):
         raise StatisticsError("the two score files have different categories or units: "
                               "not comparable")

@@ -326,6 +326,12 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
     R.many(items)
     data_seconds = time.perf_counter() - t0
     test_root = {k: splits[k][0] / "test_set" for k in ("wild_test", "wild_val", "camera_test")}
+    # the evaluation GT is committed with the results: a split regenerated on another CPU can
+    # differ in its last bits (reponet.reproduce_check)
+    from reponet.reproduce_check import save_gt
+
+    for k in test_root:
+        save_gt(splits[k][0], out / "gt" / splits[k][0].name)
 
     steps = b["epochs"] * b["steps_per_epoch"]
 

@@ -1,17 +1,30 @@
-"""Check a committed reproduction: regenerate its test splits, re-score its prediction CSVs.
+"""Check a committed reproduction: re-score its prediction CSVs against its evaluation GT.
 
-    python -m reponet.reproduce_check [OUT] [--work DIR] [--only NAME ...]
+    python -m reponet.reproduce_check [OUT] [--work DIR] [--only NAME ...] [--regenerate]
+                                      [--rewrite-fingerprints]
 
 ``OUT`` (default ``results/reproduction``) is the output of ``python -m reponet.reproduce``.
-From its ``summary.json`` this regenerates the evaluation splits (``wild_test``, ``wild_val``,
-``camera_test``: ``posebench synth`` with the recorded preset, split, videos, frames, seed and
-categories) in ``--work`` (default ``build/reproduction-check``), re-scores every score file the
-summary lists (``posebench score OUT/predictions/NAME`` under the file's protocol, on the split
-it was made on) and compares the new report with the committed one: every field except the
-timings, with the regenerated data root written back to the recorded one in notes and warnings.
-Where the score files were not committed (the smoke budget) the summary's headline metrics are
-compared instead. Prints one line per score file and a count; exits 1 when anything differs,
-2 on bad input. Needs no torch (scoring only).
+Its evaluation splits (``wild_test``, ``wild_val``, ``camera_test``) are committed as GT only
+in ``OUT/gt/<split>/`` (``synth.json``, ``test_set/test_list_<cat>.txt`` and
+``test_set/pkl_annotations/``: what scoring reads, a few hundred KB): the generator's floats
+depend in their last bits on the CPU's SIMD kernels (numpy dispatches AVX-512 or AVX2 code for
+its transcendental functions), so a split regenerated on another machine can differ from the
+one the files were scored on by an ulp, which the exact GT fingerprint notices. Without
+``OUT/gt`` (older outputs) the splits are regenerated from the recorded seeds in ``--work``
+(default ``build/reproduction-check``).
+
+Every score file the summary lists is re-scored (``posebench score OUT/predictions/NAME`` under
+the file's protocol, on its split) and the new report compared with the committed one: every
+field except the timings, with the data root written back to the recorded one in notes and
+warnings. Where the score files were not committed (the smoke budget) the summary's headline
+metrics are compared instead. Prints one line per score file and a count; exits 1 when
+anything differs, 2 on bad input. Needs no torch (scoring only).
+
+``--regenerate`` also regenerates the splits with ``posebench synth`` and compares their GT with
+the committed GT (same fingerprint, or how many values differ and by how much; differences
+beyond 1e-9 fail). ``--rewrite-fingerprints`` writes the new report over a committed score file
+whose only differences are its ``records`` fingerprints (after a change of the fingerprint
+definition; any other difference is refused and counted as differing).
 """
 from __future__ import annotations
 
@@ -31,6 +44,10 @@ __all__ = ["score_files_of", "check", "main"]
 
 #: fields of a score report that legitimately change from run to run
 VOLATILE = ("timing",)
+#: ``records`` fields that ``--rewrite-fingerprints`` may replace (nothing else)
+FINGERPRINT_FIELDS = ("fingerprint_version", "gt_sha256", "frames_sha256")
+#: regenerated GT may differ from the committed GT by this much (last bits of the CPU's kernels)
+REGENERATE_ATOL = 1e-9
 
 
 def score_files_of(summary: dict) -> list[dict]:
@@ -61,6 +78,27 @@ def score_files_of(summary: dict) -> list[dict]:
     return list(items.values())
 
 
+def committed_gt(out: Path, summary: dict, key: str) -> Path:
+    """``OUT/gt/<split folder>``: where a reproduction keeps the GT of evaluation split ``key``."""
+    return Path(out) / "gt" / Path(summary["data"][key]["root"]).name
+
+
+def save_gt(split_root, dst) -> Path:
+    """Copy the GT of a generated split (``synth.json``, ``test_set/test_list_*.txt``,
+    ``test_set/pkl_annotations/``) from ``split_root`` to ``dst`` (replaced); returns ``dst``."""
+    import shutil
+
+    src, dst = Path(split_root), Path(dst)
+    if dst.exists():
+        shutil.rmtree(dst)
+    (dst / "test_set").mkdir(parents=True)
+    shutil.copy2(src / "synth.json", dst / "synth.json")
+    shutil.copytree(src / "test_set" / "pkl_annotations", dst / "test_set" / "pkl_annotations")
+    for f in sorted((src / "test_set").glob("test_list_*.txt")):
+        shutil.copy2(f, dst / "test_set" / f.name)
+    return dst
+
+
 def _regenerate(summary: dict, work: Path, splits: set, log) -> dict:
     from posebench.cli import main as posebench
     from reponet.reproduce import synth_argv
@@ -77,6 +115,43 @@ def _regenerate(summary: dict, work: Path, splits: set, log) -> dict:
                 raise PosebenchError(f"posebench synth failed for the {key} split")
         roots[key] = (root / "test_set", str(Path(d["root"]) / "test_set"))
     return roots
+
+
+def _gt_values(test_set: Path):
+    """``(fingerprint, keys, values)`` of a synth split's GT: rows sorted by their canonical
+    key (frame, category, handle flag), values ``(N, 34)`` as in the fingerprint."""
+    import numpy as np
+
+    from posebench.datasets.synth import load_synth
+    from posebench.scoring.fingerprint import gt_fingerprint
+
+    g = load_synth(test_set).gt
+    n = len(g)
+    keys = [(str(g.image_id[i]), str(g.category[i]), bool(g.handle_visible[i])) for i in range(n)]
+    vals = np.concatenate([np.asarray(a, dtype=np.float64).reshape(n, -1)
+                           for a in (g.R, g.t, g.size, g.RT, g.scale)], axis=1)
+    order = sorted(range(n), key=lambda i: (keys[i], vals[i].tobytes()))
+    return gt_fingerprint(g), [keys[i] for i in order], vals[order]
+
+
+def compare_regenerated(committed: Path, regenerated: Path) -> tuple[str, bool]:
+    """Compare the GT of a committed split with a regenerated one: ``(message, ok)``; ``ok``
+    unless frames or objects differ or a value moved by more than :data:`REGENERATE_ATOL`."""
+    import numpy as np
+
+    fa, ka, va = _gt_values(committed)
+    fb, kb, vb = _gt_values(regenerated)
+    if fa == fb:
+        return f"same GT (fingerprint {fa[:19]}...)", True
+    if ka != kb:
+        return (f"different GT objects ({len(ka)} committed, {len(kb)} regenerated; frames, "
+                "categories or handle flags differ)"), False
+    d = np.abs(va - vb)
+    n, worst = int((va != vb).sum()), float(d.max()) if d.size else 0.0
+    ok = worst <= REGENERATE_ATOL
+    return (f"GT values differ in their last bits on this machine: {n} of {va.size} values, "
+            f"max |difference| {worst:.3g} ({'within' if ok else 'BEYOND'} {REGENERATE_ATOL:g}; "
+            "the committed GT is the reference)"), ok
 
 
 def _strip(report: dict, new_root: str, old_root: str) -> dict:
@@ -118,12 +193,39 @@ def _first_difference(a, b, path="", rtol=0.0) -> str | None:
     return None
 
 
-def check(out: Path, work: Path, only: list[str] | None = None, log=print) -> tuple[int, int]:
+def _only_fingerprints_differ(committed: dict, new: dict) -> bool:
+    """Whether two (stripped) reports are equal once the records' fingerprint fields are set
+    aside."""
+    def drop(r):
+        r = dict(r)
+        if isinstance(r.get("records"), dict):
+            r["records"] = {k: v for k, v in r["records"].items() if k not in FINGERPRINT_FIELDS}
+        return r
+
+    return _first_difference(drop(committed), drop(new), rtol=RTOL) is None
+
+
+def _rewrite_fingerprints(path: Path, new: dict) -> None:
+    """Replace the records' fingerprint fields of the committed score file ``path`` by those of
+    the report ``new`` (every other byte of the file's content stays as committed)."""
+    from posebench.scoring.report import dumps
+
+    text = path.read_text()
+    rep = json.loads(text)
+    rec = rep["records"]
+    rep["records"] = {k: (new["records"][k] if k in FINGERPRINT_FIELDS else rec[k])
+                      for k in new["records"]}
+    path.write_text(dumps(rep) + ("\n" if text.endswith("\n") else ""))
+
+
+def check(out: Path, work: Path, only: list[str] | None = None, log=print, *,
+          regenerate: bool = False, rewrite_fingerprints: bool = False) -> tuple[int, int]:
     """Re-score ``out``'s prediction CSVs; returns ``(checked, differing)``. A file is the
     same (identical), close (identical but for floats within :data:`RTOL`, relative) or
-    differs."""
+    differs. See the module docstring for ``regenerate`` and ``rewrite_fingerprints``."""
     from posebench.cli import main as posebench
 
+    out = Path(out)
     sfile = out / "summary.json"
     if not sfile.is_file():
         raise PosebenchError(f"no summary.json in {out} (the output of python -m reponet.reproduce)")
@@ -131,8 +233,22 @@ def check(out: Path, work: Path, only: list[str] | None = None, log=print) -> tu
     items = [x for x in score_files_of(summary) if not only or x["name"] in only]
     if not items:
         raise PosebenchError(f"{sfile}: no score files to check" + (f" named {', '.join(only)}" if only else ""))
-    roots = _regenerate(summary, work, {x["split"] for x in items}, log)
+    splits = {x["split"] for x in items}
     checked = differing = 0
+    if all((committed_gt(out, summary, k) / "synth.json").is_file() for k in splits):
+        roots = {k: (committed_gt(out, summary, k) / "test_set",
+                     str(Path(summary["data"][k]["root"]) / "test_set")) for k in splits}
+        log(f"reproduce-check: scoring against the committed GT in {out / 'gt'}")
+        if regenerate:
+            for k, (new_root, _) in _regenerate(summary, work, splits, log).items():
+                msg, ok = compare_regenerated(roots[k][0], new_root)
+                checked += 1
+                differing += not ok
+                log(f"  {'same' if msg.startswith('same') else 'close' if ok else 'DIFF':5s} "
+                    f"gt/{committed_gt(out, summary, k).name}: regenerated split: {msg}")
+    else:
+        log("reproduce-check: no committed GT (gt/): regenerating the splits from the recorded seeds")
+        roots = _regenerate(summary, work, splits, log)
     with tempfile.TemporaryDirectory() as tmp:
         for x in items:
             preds = out / "predictions" / x["name"]
@@ -161,6 +277,13 @@ def check(out: Path, work: Path, only: list[str] | None = None, log=print) -> tu
                 continue
             exact = _first_difference(*pair)
             diff = exact and _first_difference(*pair, rtol=RTOL)
+            if diff and rewrite_fingerprints and what == "score file" and \
+                    _only_fingerprints_differ(*pair):
+                _rewrite_fingerprints(committed, new)
+                log(f"  fp    {x['file']}: only the records' fingerprints differed "
+                    f"({diff}); rewritten with the new report")
+                checked += 1
+                continue
             checked += 1
             differing += bool(diff)
             state = "same" if exact is None else ("close" if not diff else "DIFF")
@@ -177,10 +300,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", default="build/reproduction-check", help="where the splits are regenerated")
     p.add_argument("--only", nargs="+", default=None, metavar="NAME",
                    help="only these prediction folders (e.g. semi-seed1 pca-box)")
+    p.add_argument("--regenerate", action="store_true",
+                   help="also regenerate the splits from the recorded seeds and compare their GT "
+                        "with the committed GT")
+    p.add_argument("--rewrite-fingerprints", action="store_true",
+                   help="rewrite committed score files whose only differences are the records' "
+                        "fingerprints (after a change of their definition)")
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     try:
-        n, bad = check(Path(a.out), Path(a.work), a.only)
+        n, bad = check(Path(a.out), Path(a.work), a.only, regenerate=a.regenerate,
+                       rewrite_fingerprints=a.rewrite_fingerprints)
     except PosebenchError as exc:
         print(f"reproduce-check: error: {exc}", file=sys.stderr)
         return 2

@@ -223,3 +223,103 @@ def test_difference_tolerates_only_float_noise_within_rtol():
                 {"m": {"iou": 69.86682102814443, "n": 3}, "l": [1.0, None]},
                 {"m": {"iou": 69.86682102814443, "n": 3, "name": "x"}, "l": [1.0, 0.0]}):
         assert _first_difference(a, bad, rtol=RTOL), bad
+
+
+def test_committed_gt_is_what_the_committed_score_files_were_scored_on():
+    """Every committed score file's GT and frames fingerprints are those of the committed GT of
+    its split (``OUT/gt``): the files can be re-scored on any machine, whatever its CPU does to
+    the generator's last bits."""
+    from posebench.datasets.synth import load_synth
+    from posebench.scoring.fingerprint import FINGERPRINT_VERSION, frames_fingerprint, gt_fingerprint
+    from reponet.reproduce_check import committed_gt, score_files_of
+
+    root = Path(__file__).resolve().parents[1]
+    checked = 0
+    for d in COMMITTED:
+        s = json.loads((root / d / "summary.json").read_text())
+        fps = {}
+        for key in ("wild_test", "wild_val", "camera_test"):
+            g = load_synth(committed_gt(root / d, s, key) / "test_set")
+            fps[key] = (gt_fingerprint(g.gt), frames_fingerprint(g.frames))
+        for x in score_files_of(s):
+            f = root / d / x["file"]
+            if not f.is_file():
+                continue
+            rec = json.loads(f.read_text())["records"]
+            assert rec["fingerprint_version"] == FINGERPRINT_VERSION, f
+            assert (rec["gt_sha256"], rec["frames_sha256"]) == fps[x["split"]], f
+            checked += 1
+    assert checked >= 43 or not COMMITTED
+
+
+def test_rewrite_fingerprints_touches_nothing_else(tmp_path):
+    """``--rewrite-fingerprints`` replaces a committed file's fingerprint fields when they are
+    its only difference, and refuses (exit 1, file unchanged) when anything else differs."""
+    import shutil
+
+    from reponet.reproduce_check import main as check_main
+
+    root = Path(__file__).resolve().parents[1]
+    if "results/reproduction" not in COMMITTED:
+        pytest.skip("no committed reproduction")
+    src = root / "results/reproduction"
+    out = tmp_path / "out"
+    s = json.loads((src / "summary.json").read_text())
+    s["runs"], s["domain_gap"] = [], {}
+    s["baselines"] = {"pca-box": {"score_files": {"nocs-fixed": "scores/pca-box.nocs-fixed.json"}}}
+    shutil.copytree(src / "predictions" / "pca-box", out / "predictions" / "pca-box")
+    shutil.copytree(src / "gt", out / "gt")
+    (out / "scores").mkdir()
+    (out / "summary.json").write_text(json.dumps(s))
+    f = out / "scores" / "pca-box.nocs-fixed.json"
+    good = (src / "scores" / "pca-box.nocs-fixed.json").read_text()
+    rep = json.loads(good)
+    rep["records"]["gt_sha256"] = "sha256:" + "1" * 64            # an old-style fingerprint
+    del rep["records"]["fingerprint_version"]
+    f.write_text(json.dumps(rep, indent=1) + "\n")
+    assert check_main([str(out)]) == 1
+    assert check_main([str(out), "--rewrite-fingerprints"]) == 0
+    assert json.loads(f.read_text()) == json.loads(good)
+    assert check_main([str(out)]) == 0
+    rep = json.loads(good)
+    rep["records"]["gt_sha256"] = "sha256:" + "1" * 64
+    rep["metrics"]["mug"]["iou75"] += 0.25                       # and a metric moved
+    f.write_text(json.dumps(rep, indent=1) + "\n")
+    before = f.read_text()
+    assert check_main([str(out), "--rewrite-fingerprints"]) == 1
+    assert f.read_text() == before
+
+
+def test_regenerated_gt_is_compared_value_by_value(tmp_path):
+    """A regenerated split equal to the committed GT is 'same'; one whose values moved by an ulp
+    (another CPU's kernels) is within tolerance; a moved value beyond 1e-9 or another object
+    count is a difference."""
+    import pickle
+    import shutil
+
+    import numpy as np
+
+    from reponet.reproduce_check import compare_regenerated
+
+    root = Path(__file__).resolve().parents[1]
+    if not COMMITTED:
+        pytest.skip("no committed reproduction")
+    src = root / COMMITTED[-1] / "gt" / "wild-val"
+    a, b = tmp_path / "a", tmp_path / "b"
+    shutil.copytree(src, a)
+    shutil.copytree(src, b)
+    msg, ok = compare_regenerated(a / "test_set", b / "test_set")
+    assert ok and msg.startswith("same GT")
+    pk = sorted((b / "test_set" / "pkl_annotations").rglob("*.pkl"))[0]
+
+    def edit(fn):
+        d = pickle.loads(pk.read_bytes())
+        fn(d["annotations"])
+        pk.write_bytes(pickle.dumps(d, protocol=2))
+
+    edit(lambda an: an[0].__setitem__("translation", np.nextafter(an[0]["translation"], 9.0)))
+    msg, ok = compare_regenerated(a / "test_set", b / "test_set")
+    assert ok and "6 of" in msg and "last bits" in msg, msg      # t and the RT column
+    edit(lambda an: an[0].__setitem__("translation", an[0]["translation"] + 1e-6))
+    msg, ok = compare_regenerated(a / "test_set", b / "test_set")
+    assert not ok and "BEYOND" in msg, msg

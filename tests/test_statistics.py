@@ -244,7 +244,7 @@ def test_compare_refuses_different_settings(gt):
     with pytest.raises(st.StatisticsError, match="dataset"):
         st.compare(a, b)
     other = _gt(seed=99)  # other GT boxes on the same frames
-    with pytest.raises(st.StatisticsError, match="ground truth"):
+    with pytest.raises(st.StatisticsError, match=r"ground truth \(GT boxes differ; A: \d+ frames"):
         st.compare(a, _report(other, _noisy(other, 1)))
     with pytest.raises(st.StatisticsError, match="unknown metric"):
         st.compare(a, a, metrics=("iou51",))
@@ -252,6 +252,25 @@ def test_compare_refuses_different_settings(gt):
     del no["records"]
     with pytest.raises(st.StatisticsError, match="records"):
         st.compare(a, no)
+
+
+def test_compare_refuses_files_of_another_fingerprint_version(gt):
+    """A file written before the canonical fingerprints (no ``fingerprint_version``: version 1)
+    is not compared with a version-2 file, even when its hashes happen to be copied over; the
+    message names both versions and which file to re-score."""
+    a = _report(gt, _noisy(gt, 1))
+    assert a["records"]["fingerprint_version"] == 2
+    old = copy.deepcopy(a)
+    del old["records"]["fingerprint_version"]
+    with pytest.raises(st.StatisticsError, match=r"different versions \(A: 1, B: 2\).*score A's"):
+        st.compare(old, a)
+    with pytest.raises(st.StatisticsError, match=r"\(A: 2, B: 1\).*score B's"):
+        st.compare(a, old)
+    st.compare(old, copy.deepcopy(old), n_resamples=10)   # two old files: their own hashes decide
+    frames = copy.deepcopy(a)
+    frames["records"]["frames_sha256"] = "sha256:" + "0" * 64
+    with pytest.raises(st.StatisticsError, match=r"\(evaluation frames differ;"):
+        st.compare(a, frames)
 
 
 # ----- summaries ----------------------------------------------------------------------------

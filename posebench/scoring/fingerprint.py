@@ -1,16 +1,44 @@
-"""A content hash of the scored predictions, for leaderboards (no I/O).
+"""Content hashes of what a score file was computed from, for leaderboards and ``compare`` (no I/O).
 
-The fingerprint depends only on *what* was predicted, not on how it was stored: rows are
-serialised one per line (image id, category, score, R, t, size, with ``repr`` floats, so every bit
-counts), sorted, and hashed with SHA-256. Splitting the rows over several files, reordering rows
-or columns, or converting between formats that keep the floats does not change it; changing any
-value does.
+Each fingerprint depends only on *what* was scored, never on how it was stored or read: rows
+are serialised one per line, the lines sorted, and hashed with SHA-256. Splitting rows over
+files, reordering rows, reading with another job count or block size, or converting between
+formats that keep the floats does not change a fingerprint; changing any value does (one ulp
+is enough). The definitions (also in ``docs/format.md``, "Fingerprints"):
+
+- :func:`predictions_fingerprint` (``predictions_sha256``): per prediction ``image id <TAB>
+  category <TAB>`` and score, R (row-major), t, size as Python ``repr`` floats separated by
+  spaces.
+- :func:`gt_fingerprint` (``records.gt_sha256``, version :data:`FINGERPRINT_VERSION`): the
+  header line ``posebench-gt-fingerprint/2``, then per GT object ``frame id <TAB> category
+  <TAB> h <TAB> numbers`` with ``h`` = ``1`` / ``0`` the handle-visibility flag (the symmetry
+  input of the protocols: a mug without a visible handle is scored as symmetric) and
+  ``numbers`` the 34 values R (9, row-major), t (3, metres), size (3, metres), the legacy
+  ``RT`` (16, row-major) and ``scale`` (3) that the legacy protocols read, each as the 16
+  lower-case hex digits of its IEEE-754 binary64 bit pattern, big-endian, concatenated
+  without separators (so ``-0.0`` and ``0.0`` differ, every bit counts).
+- :func:`frames_fingerprint` (``records.frames_sha256``, same version): the header line
+  ``posebench-frames-fingerprint/2``, then the distinct evaluation frame ids (frames without
+  GT included), sorted.
+
+Lines are sorted by code point (the byte order of their UTF-8 encoding), each hashed with a
+trailing newline. Version 1 (posebench before these definitions) hashed the GT table in the
+order and column layout the reader produced; :data:`FINGERPRINT_VERSION` is written into every
+score file's ``records`` so that files of different versions are never compared as equal.
 """
 from __future__ import annotations
 
 import hashlib
 
 import numpy as np
+
+__all__ = ["FINGERPRINT_VERSION", "GT_HEADER", "FRAMES_HEADER", "predictions_fingerprint",
+           "gt_fingerprint", "frames_fingerprint"]
+
+#: Version of :func:`gt_fingerprint` and :func:`frames_fingerprint` (``records`` of a score file).
+FINGERPRINT_VERSION = 2
+GT_HEADER = "posebench-gt-fingerprint/2"
+FRAMES_HEADER = "posebench-frames-fingerprint/2"
 
 
 def predictions_fingerprint(pred) -> str:
@@ -30,8 +58,42 @@ def predictions_fingerprint(pred) -> str:
         f"{pred.image_id[i]}\t{pred.category[i]}\t" + " ".join(map(repr, nums[i].tolist()))
         for i in range(n)
     )
+    return _digest(None, lines)
+
+
+def gt_fingerprint(gt) -> str:
+    """Canonical SHA-256 of a ground-truth :class:`~posebench.records.BoxTable` (module docstring).
+
+    Args:
+        gt: the GT boxes: ``image_id (N,)``, ``category (N,)``, ``handle_visible (N,)``,
+            ``R (N, 3, 3)``, ``t (N, 3)``, ``size (N, 3)``, ``RT (N, 4, 4)``, ``scale (N, 3)``
+            are hashed; ``score``, ``source`` and ``time`` are not.
+
+    Returns:
+        ``"sha256:<64 hex digits>"``; the same for any row order or memory layout of ``gt``.
+    """
+    n = len(gt)
+    nums = np.concatenate([np.asarray(a, dtype=np.float64).reshape(n, k) for a, k in
+                           ((gt.R, 9), (gt.t, 3), (gt.size, 3), (gt.RT, 16), (gt.scale, 3))],
+                          axis=1) if n else np.zeros((0, 34))
+    width = nums.shape[1] * 16
+    hexes = np.ascontiguousarray(nums, dtype=">f8").tobytes().hex()
+    flags = np.asarray(gt.handle_visible, dtype=bool).reshape(n).tolist()
+    ids, cats = gt.image_id.tolist(), gt.category.tolist()
+    lines = sorted(f"{ids[i]}\t{cats[i]}\t{'1' if flags[i] else '0'}\t"
+                   f"{hexes[i * width:(i + 1) * width]}" for i in range(n))
+    return _digest(GT_HEADER, lines)
+
+
+def frames_fingerprint(frames) -> str:
+    """Canonical SHA-256 of the evaluation frame ids (a sequence of str; order and repeats do not
+    matter). Returns ``"sha256:<64 hex digits>"``."""
+    return _digest(FRAMES_HEADER, sorted({str(f) for f in frames}))
+
+
+def _digest(header: str | None, lines: list) -> str:
     h = hashlib.sha256()
-    for line in lines:
-        h.update(line.encode("utf-8"))
-        h.update(b"\n")
+    if header is not None:
+        h.update(header.encode("utf-8") + b"\n")
+    h.update("".join(line + "\n" for line in lines).encode("utf-8"))
     return "sha256:" + h.hexdigest()
