@@ -1,9 +1,10 @@
-"""The ``reponet`` command line: ``train``, ``export``, ``predict`` (``docs/reponet.md``,
+"""The ``reponet`` command line: ``train``, ``bn-adapt``, ``export``, ``predict`` (``docs/reponet.md``,
 "Training and inference").
 
     reponet train --config tiny|paper --labelled DIR [DIR ...] [--unlabelled DIR] --category C
                   --out RUN [--mode semi|sup|syn] [--epochs E] [--seed S] [--resume] ...
     torchrun --nproc_per_node N -m reponet.cli train ...        (DistributedDataParallel)
+    reponet bn-adapt --checkpoint RUN (--data DIR | --domain unlabelled) --out NEW.pt
     reponet export --checkpoint RUN --out model.onnx
     reponet predict --checkpoint RUN|DIR --dataset wild6d|synth --data-root DIR --out PREDS
                     [--engine onnx|torch] [--categories C ...]
@@ -76,6 +77,20 @@ def _add_train(sub) -> None:
                    help="global batch size (default: 32 for paper, 16 for tiny)")
     p.add_argument("--ratio", type=_positive_int, default=3, metavar="K",
                    help="labelled samples per unlabelled sample in a batch (default 3)")
+    p.add_argument("--semi-batch", default="release", metavar="HOW",
+                   help="batches with a second set (semi, sup): release (the full labelled batch of B "
+                        "rows plus B // K second-set rows, e.g. 8 + 2; default) or split (B rows split "
+                        "K:1, e.g. 6 + 2: the behaviour before)")
+    p.add_argument("--loss-norm", default="labelled", metavar="HOW",
+                   help="labelled (supervised terms averaged over the labelled rows, silhouette and "
+                        "regulariser over all rows, as the release; default) or batch (everything "
+                        "over the whole batch: the behaviour before); the same without unlabelled rows")
+    p.add_argument("--batchnorm", default="shared", metavar="HOW",
+                   help="shared (one set of batch-norm statistics over the mixed batch; default), "
+                        "domain (labelled and second-set rows in two forward passes, each with its own "
+                        "batch statistics and running statistics; inference uses the labelled ones "
+                        "unless bn-adapt --domain unlabelled) or frozen (batch-norm layers in eval "
+                        "mode: running statistics kept, e.g. to fine-tune with --init-from)")
     p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (default 1e-4)")
     p.add_argument("--lr-step", type=_positive_int, default=10, metavar="E",
                    help="multiply the learning rate by --lr-gamma every E epochs (default 10)")
@@ -111,8 +126,13 @@ def _add_train(sub) -> None:
     p.add_argument("--camera-box-scale", type=float, default=1.5, metavar="X",
                    help="crop enlargement of CAMERA25 / REAL275 crops (default 1.5, the release; "
                         "Wild6D-layout crops: 1.2)")
-    p.add_argument("--warmup-epochs", type=_nonneg_int, default=0, metavar="E",
-                   help="first E epochs without the silhouette and pose losses (the release's warm-up; default 0)")
+    p.add_argument("--warmup-epochs", type=_nonneg_int, default=1, metavar="E",
+                   help="first E epochs without the terms of --warmup-terms (the release's warm-up; "
+                        "default 1; 0 = none)")
+    p.add_argument("--warmup-terms", default="silhouette", metavar="T",
+                   help="what the warm-up leaves out: silhouette (default: the pose heads train from "
+                        "the first step) or silhouette+pose (the release's: silhouette, pose and "
+                        "quaternion terms)")
     p.add_argument("--quat-weight", type=float, default=0.0, metavar="W",
                    help="weight of the release's quaternion term 1 - |<q, q*>| (default 0: off)")
     p.add_argument("--no-nocs-chamfer", action="store_true",
@@ -130,6 +150,25 @@ def _add_train(sub) -> None:
                    help="ablation: the predicted NOCS map is not fed to the pose heads")
     p.add_argument("--backbone-weights", metavar="PT", default=None,
                    help="initialise the ResNet from a local torchvision-layout state dict (resnet18/34)")
+    p.add_argument("--rotation-repr", default="6d", metavar="R",
+                   help="rotation head output: 6d (two columns, Gram-Schmidt; default) or quat (a "
+                        "normalised quaternion: the head before)")
+    p.add_argument("--rotation-init", default="data", metavar="HOW",
+                   help="start of the rotation head: data (the chordal mean of the labelled GT "
+                        "rotations; y-symmetric categories: the mean symmetry axis; default) or "
+                        "identity (the behaviour before)")
+    p.add_argument("--init-from", metavar="RUN_OR_PT", default=None,
+                   help="start from the weights (and batch-norm statistics) of a run folder, "
+                        "checkpoint.pt, kept epoch or bn-adapt output: fine-tuning with a fresh "
+                        "optimiser and schedule (the network config must match)")
+    p.add_argument("--health-step", type=_positive_int, default=None, metavar="N",
+                   help="step of the health check (default: min(200, total steps); no check in runs "
+                        "under 50 steps): the rotation loss and the loss trend, see --health-rot-max")
+    p.add_argument("--health-rot-max", type=_nonneg_float, default=0.15, metavar="X",
+                   help="at the health step, the rotation loss (mean of the last 25 steps) must be "
+                        "below X and the loss (mean of the last 25 steps) below its mean over the first "
+                        "25, else the run stops with an error (default 0.15; 0 turns the rotation "
+                        "check off)")
     p.add_argument("--workers", type=_nonneg_int, default=0, metavar="W", help="data loader workers (default 0)")
     p.add_argument("--threads", type=_positive_int, default=None, metavar="T",
                    help="torch threads per process (default: available threads / processes)")
@@ -153,7 +192,10 @@ def _run_train(args) -> int:
         labelled_format=args.labelled_format, unlabelled_format=args.unlabelled_format,
         fraction=args.fraction, fraction_sample=args.fraction_sample, jitter=not args.no_jitter,
         canonical_symmetry=not args.no_canonical_symmetry, camera_box_scale=args.camera_box_scale,
-        warmup_epochs=args.warmup_epochs, quat_weight=args.quat_weight,
+        warmup_epochs=args.warmup_epochs, warmup_terms=args.warmup_terms, quat_weight=args.quat_weight,
+        semi_batch=args.semi_batch, loss_norm=args.loss_norm, batchnorm=args.batchnorm,
+        rotation_repr=args.rotation_repr, rotation_init=args.rotation_init, init_from=args.init_from,
+        health_step=args.health_step, health_rot_max=args.health_rot_max,
         nocs_chamfer=not args.no_nocs_chamfer, nocs_path=args.nocs_path,
         backbone_weights=args.backbone_weights, silhouette_weight=args.silhouette_weight,
         implicit=not args.no_implicit, nocs_to_pose=not args.no_nocs_to_pose,
@@ -170,7 +212,46 @@ def _run_train(args) -> int:
         if res.ddp.get("world_size", 1) > 1:
             print(f"ddp: {res.ddp['world_size']} processes ({res.ddp['backend']}), weights identical "
                   f"across ranks: {res.ddp.get('weights_identical')}")
+        h = res.health
+        if h.get("status") in ("passed", "failed"):
+            print(f"health check at step {h['step']}: {h['status']} (rotation loss {h['rot_mean_last']:.4f}, "
+                  f"loss {h['objective_mean_first']:.4f} -> {h['objective_mean_last']:.4f})")
         print(res.summary())
+    return 0
+
+
+def _add_bn_adapt(sub) -> None:
+    p = sub.add_parser("bn-adapt", help="re-estimate a checkpoint's batch-norm statistics (no training)",
+                       description="Write a copy of a checkpoint whose batch-norm running statistics are "
+                                   "re-estimated on a data folder (forward passes only, cumulative "
+                                   "average, no gradient) or taken from the second domain of a "
+                                   "--batchnorm domain run. The weights are unchanged.")
+    p.add_argument("--checkpoint", required=True, metavar="RUN", help="a run folder or a checkpoint .pt")
+    p.add_argument("--data", metavar="DIR", default=None,
+                   help="a data root (read as unlabelled crops of the checkpoint's category)")
+    p.add_argument("--domain", metavar="D", default=None,
+                   help="unlabelled: the stored second-domain statistics instead of --data")
+    p.add_argument("--out", required=True, metavar="NEW.pt", help="the checkpoint to write")
+    p.add_argument("--data-format", default="auto", metavar="L",
+                   help="layout of --data: auto (default), wild6d, camera25 or real275")
+    p.add_argument("--batch-size", type=_positive_int, default=16, metavar="B", help="default 16")
+    p.add_argument("--max-frames", type=_positive_int, default=None, metavar="N", help="only the first N frames")
+    p.add_argument("--seed", type=_nonneg_int, default=0, metavar="S", help="seed of the point draws (default 0)")
+    p.add_argument("--threads", type=_positive_int, default=1, metavar="T", help="threads (default 1)")
+    p.add_argument("--force", action="store_true", help="replace an existing file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_bn_adapt)
+
+
+def _run_bn_adapt(args) -> int:
+    from reponet.train import bn_adapt
+
+    rep = bn_adapt(args.checkpoint, args.out, data=args.data, domain=args.domain,
+                   data_format=args.data_format, batch_size=args.batch_size, max_frames=args.max_frames,
+                   seed=args.seed, threads=args.threads, overwrite=args.force, progress=not args.quiet)
+    for note in rep.notes:
+        print(f"note: {note}")
+    print(rep.summary())
     return 0
 
 
@@ -246,7 +327,7 @@ INSTALL_HINT = 'pip install "posebench[reponet]"'
 
 def _required(args) -> tuple[str, ...]:
     """The extra packages a command always needs (checked before anything else)."""
-    if args.command == "train":
+    if args.command in ("train", "bn-adapt"):
         return ("torch",)
     if args.command == "export":
         return ("torch", "onnx", "onnxruntime")
@@ -295,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     from posebench.cli import ArgumentParser
 
     parser = ArgumentParser(
-        prog="reponet", description="RePoNet (Fu & Wang, NeurIPS 2022): train, export to ONNX, predict.")
+        prog="reponet", description="RePoNet (Fu & Wang, NeurIPS 2022): train, adapt batch-norm statistics, export to ONNX, predict.")
     from posebench import __version__
 
     # the package version; works without torch (nothing heavy is imported)
@@ -303,6 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
                         version=f"reponet {__version__} (posebench {__version__})")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_train(sub)
+    _add_bn_adapt(sub)
     _add_export(sub)
     _add_predict(sub)
     for p in sub.choices.values():

@@ -65,7 +65,11 @@ class RePoNetConfig:
         gcn_pool_after: indices of the GCN layers followed by a pooling layer.
         prior_channels: PointNet widths over the prior vertices (last = prior feature dim).
         nocs_mlp: hidden widths of the implicit NOCS function (output 3).
-        pose_mlp: hidden widths of each pose head (outputs 4, 3, 1).
+        pose_mlp: hidden widths of each pose head (outputs 6 or 4, 3, 1).
+        rotation_repr: the rotation head's output: ``"6d"`` (default; two columns of ``R``,
+            Gram-Schmidt, :func:`reponet.pose_net.rotation_6d_to_matrix`) or ``"quat"`` (a
+            normalised quaternion: the paper's output size; what checkpoints written before the
+            6D head hold, :func:`reponet.train.config_from_dict` reads them so).
         deform_mlp: hidden widths of the implicit deformation function (output 3).
         nocs_to_pose: ablation switch: feed the predicted NOCS map to the pose heads.
         nocs_detach: the NOCS map enters the pose heads detached (the release: pose-loss and
@@ -105,6 +109,7 @@ class RePoNetConfig:
     prior_channels: tuple = (64, 128, 1024)
     nocs_mlp: tuple = (512, 256)
     pose_mlp: tuple = (512, 256)
+    rotation_repr: str = "6d"
     deform_mlp: tuple = (512, 256)
     nocs_to_pose: bool = True
     nocs_detach: bool = True
@@ -144,6 +149,8 @@ class RePoNetConfig:
                 f"{self.gcn_pool_rate ** len(self.gcn_pool_after)}")
         if deepest <= self.gcn_neighbors:
             bad(f"after pooling only {deepest} points remain, need more than gcn_neighbors={self.gcn_neighbors}")
+        if self.rotation_repr not in ("6d", "quat"):
+            bad(f"rotation_repr must be 6d or quat, got {self.rotation_repr!r}")
         if self.sigma <= 0:
             bad("sigma must be > 0")
         if self.render_size < 1:

@@ -753,6 +753,25 @@ class TrainingSet:
             s["rgb"] = self.jitter(s["rgb"], rng)
         return s
 
+    def rotation(self, i: int) -> np.ndarray:
+        """The ground-truth rotation ``(3, 3)`` float64 of labelled sample ``i``, as :meth:`sample`
+        gives it (mapped to the canonical member of its y orbit for the symmetric categories when
+        ``canonical_symmetry``), without drawing points or reading images (the annotations are
+        cached). Raises ``ValueError`` on an unlabelled set."""
+        if not self.labelled:
+            raise ValueError("an unlabelled set has no rotations")
+        e = self.frames[i]
+        if isinstance(e, NocsInstance):
+            if e.image_id not in self._annotations:
+                self._prepare_nocs(e)
+            R = self._annotations[e.image_id]["R"]
+        else:
+            R = self._annotation(e)["R"]
+        R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+        if self.canonical_symmetry and e.category in SYMMETRIC_CATEGORIES:
+            R = R @ symmetry_canonicaliser(R)
+        return R
+
     def summary(self) -> str:
         sk = ", ".join(f"{k[8:]} {v}" for k, v in sorted(self.counts.items()) if k.startswith("skipped_"))
         kind = "labelled" if self.labelled else "unlabelled"

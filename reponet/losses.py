@@ -19,7 +19,9 @@ Per-sample terms (each returns ``(B,)``):
 * :func:`deformation_regulariser` -- ``L_reg = 1/N_v sum_i ||m_delta^i||`` (supplementary).
 
 :func:`reponet_loss` combines them as Eq. (9) (the semi-supervised objective) with a per-sample
-labelled indicator; Eq. (8)'s fully supervised objective is the special case where every sample is
+labelled indicator (the supervised terms averaged over the labelled samples, the silhouette and
+regulariser over all of them, as the authors' release; ``normalise="batch"`` averages everything
+over the batch); Eq. (8)'s fully supervised objective is the special case where every sample is
 labelled.
 
 Conventions: rotations object-to-camera ``(B, 3, 3)``; model points, NOCS and shapes in the
@@ -51,6 +53,8 @@ __all__ = [
     "neg_iou_loss",
     "deformation_regulariser",
     "reponet_loss",
+    "WARMUP_MODES",
+    "NORMALISATIONS",
 ]
 
 #: Categories whose rotation loss ignores the rotation about the object's y axis (the
@@ -255,14 +259,38 @@ def quaternion_loss(q: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
 CHAMFER_NOCS_CATEGORIES = tuple(SYMMETRIC_CATEGORIES) + ("mug",)
 
 
+#: What a warm-up step leaves out (:func:`reponet_loss`'s ``warmup``): ``"silhouette"`` (the
+#: default of ``reponet train``: the pose heads train from the first step) or ``"silhouette+pose"``
+#: (the release's ``deform_epoch``: no silhouette, pose nor quaternion term).
+WARMUP_MODES = ("silhouette", "silhouette+pose")
+#: How :func:`reponet_loss` averages: ``"labelled"`` (the release: supervised terms over the
+#: labelled rows, silhouette and regulariser over all rows) or ``"batch"`` (everything over the
+#: whole batch, the normalisation before the release's).
+NORMALISATIONS = ("labelled", "batch")
+
+
+def _warmup_mode(warmup) -> str | None:
+    if warmup is None or warmup is False:
+        return None
+    if warmup is True:
+        return "silhouette+pose"
+    if warmup in WARMUP_MODES:
+        return str(warmup)
+    raise ValueError(f"warmup must be False, True or one of {WARMUP_MODES}, got {warmup!r}")
+
+
 def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.Tensor, labelled,
                  symmetric=None, weights: LossWeights = LossWeights(), *, chamfer_nocs=None,
-                 warmup: bool = False) -> tuple[torch.Tensor, dict]:
-    """The semi-supervised objective (Eq. 9), averaged over the batch.
+                 warmup=False, normalise: str = "labelled") -> tuple[torch.Tensor, dict]:
+    """The semi-supervised objective (Eq. 9).
 
-    ``L = mean_b [ 1[b labelled] (l_pose L_pose + l_nocs L_nocs + l_recon L_recon)
-    + l_mask L_mask + l_reg L_reg ]``. The labelled terms are computed on the labelled samples
-    only, so the targets of unlabelled samples may hold anything (zeros, NaN).
+    With ``L_sup = l_pose L_pose + l_nocs L_nocs + l_recon L_recon`` (per labelled sample) and
+    ``L_all = l_mask L_mask + l_reg L_reg`` (per sample), ``normalise="labelled"`` (default, the
+    authors' release) gives ``L = mean_{b labelled} L_sup + mean_b L_all`` and
+    ``normalise="batch"`` ``L = mean_b [1[b labelled] L_sup + L_all]`` (the supervised sum over
+    the whole batch). Both are the same when every sample is labelled (Eq. 8), and exactly so
+    (computed as the latter). The labelled terms are computed on the labelled samples only, so
+    the targets of unlabelled samples may hold anything (zeros, NaN).
 
     Args:
         out: :meth:`reponet.model.RePoNet.forward` output.
@@ -277,26 +305,39 @@ def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.
         chamfer_nocs: ``(B,)`` bool or None: samples whose NOCS term adds the Chamfer distance
             between predicted and GT NOCS points (with ``weights.nocs_chamfer``; the release does
             it for the symmetric categories and mug: :data:`CHAMFER_NOCS_CATEGORIES`).
-        warmup: the release's first epochs: no silhouette and no pose (nor quaternion) terms.
+        warmup: a warm-up step: ``False`` (none), ``"silhouette"`` (no silhouette term) or
+            ``"silhouette+pose"`` / ``True`` (the release's first epochs: no silhouette and no
+            pose nor quaternion terms). Every term is still computed and reported.
+        normalise: ``"labelled"`` or ``"batch"`` (above).
 
     Returns:
         ``(total, parts)``: the scalar loss and a dict of detached batch means of every term
         (``rot``, ``center``, ``z``, ``scale``, ``pose``, ``nocs``, ``recon`` over the labelled
-        samples, NaN when there is none; ``mask``, ``reg`` over all samples; ``total``).
+        samples, NaN when there is none; ``mask``, ``reg`` over all samples; ``total``; and
+        ``objective``, the loss with every weight on, i.e. ``total`` without the warm-up, the
+        quantity comparable across a warm-up boundary).
     """
+    mode = _warmup_mode(warmup)
+    if normalise not in NORMALISATIONS:
+        raise ValueError(f"normalise must be one of {NORMALISATIONS}, got {normalise!r}")
     B = silhouette.shape[0]
     labelled = torch.as_tensor(labelled, dtype=torch.bool, device=silhouette.device).reshape(-1)
     if labelled.shape[0] != B:
         raise ValueError(f"labelled must have {B} entries, got {labelled.shape[0]}")
     l_mask = neg_iou_loss(silhouette, mask)
     l_reg = deformation_regulariser(out["deltas"])
-    w_mask = 0.0 if warmup else weights.mask
-    w_pose = 0.0 if warmup else weights.pose
-    total = (w_mask * l_mask + weights.reg * l_reg).sum()
+    w_mask = 0.0 if mode else weights.mask
+    pose_on = mode != "silhouette+pose"
+    w_pose = weights.pose if pose_on else 0.0
+    all_sum = (w_mask * l_mask + weights.reg * l_reg).sum()
+    all_full = (weights.mask * l_mask + weights.reg * l_reg).detach().sum()
+    lab_sum = torch.zeros((), dtype=all_sum.dtype, device=all_sum.device)
+    lab_full = torch.zeros((), dtype=all_sum.dtype, device=all_sum.device)
     parts = {"mask": l_mask.mean().detach(), "reg": l_reg.mean().detach()}
     idx = torch.nonzero(labelled, as_tuple=False)[:, 0]
-    nan = torch.tensor(float("nan"), dtype=total.dtype, device=total.device)
-    if idx.numel():
+    n_lab = int(idx.numel())
+    nan = torch.tensor(float("nan"), dtype=all_sum.dtype, device=all_sum.device)
+    if n_lab:
         def sel(x):
             return x.index_select(0, idx)
 
@@ -315,17 +356,28 @@ def reponet_loss(out: dict, target: dict, silhouette: torch.Tensor, mask: torch.
             if bool(flag.any()):
                 l_nocs = l_nocs + flag * chamfer_loss(o["nocs"], sel(target["nocs"]).to(l_nocs.dtype))
         l_recon = chamfer_loss(o["shape"], model)
-        lab_total = w_pose * lp["pose"] + weights.nocs * l_nocs + weights.recon * l_recon
-        if weights.quat and not warmup:
+        base = weights.nocs * l_nocs + weights.recon * l_recon
+        lab_total = w_pose * lp["pose"] + base
+        full = weights.pose * lp["pose"].detach() + base.detach()
+        if weights.quat:
             l_quat = quaternion_loss(sel(out["quat"]), sel(target["R"]))
-            lab_total = lab_total + weights.quat * l_quat
+            if pose_on:
+                lab_total = lab_total + weights.quat * l_quat
+            full = full + weights.quat * l_quat.detach()
             parts["quat"] = l_quat.mean().detach()
-        total = total + lab_total.sum()
+        lab_sum = lab_total.sum()
+        lab_full = full.sum()
         parts.update({k: v.mean().detach() for k, v in lp.items()})
         parts["nocs"] = l_nocs.mean().detach()
         parts["recon"] = l_recon.mean().detach()
     else:
         parts.update({k: nan for k in ("rot", "center", "z", "scale", "pose", "nocs", "recon")})
-    total = total / B
+    if normalise == "batch" or n_lab == B:
+        total = (all_sum + lab_sum) / B
+        objective = (all_full + lab_full) / B
+    else:
+        total = all_sum / B + (lab_sum / n_lab if n_lab else 0.0)
+        objective = all_full / B + (lab_full / n_lab if n_lab else 0.0)
     parts["total"] = total.detach()
+    parts["objective"] = torch.as_tensor(objective, dtype=total.dtype, device=total.device).detach()
     return total, parts

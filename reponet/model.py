@@ -6,7 +6,8 @@ Paper: Sec. 3 (overview, Fig. 2) and Sec. 3.1. Data flow of :meth:`RePoNet.forwa
 2. ``f_rgbd = GCN3D(points, f_x)`` (:mod:`reponet.gcn3d`), 1792 channels in the paper preset;
 3. ``f_cate = PointNet(prior)`` (:mod:`reponet.pointnet`), 1024 channels;
 4. Pose Network (:mod:`reponet.pose_net`): NOCS ``Phi_nocs([f_rgbd, max f_cate, xyz])`` and the
-   pose heads over ``[f_rgbd, E(sg(nocs))]`` -> ``R, T, S``, with ``sg`` a stop-gradient and ``E``
+   pose heads over ``[f_rgbd, E(sg(nocs))]`` -> ``R, T, S`` (``R`` from a 6D output by
+   Gram-Schmidt, or a quaternion: ``config.rotation_repr``), with ``sg`` a stop-gradient and ``E``
    a per-point MLP 3 -> 64 -> 64 -> 128, as the authors' release (``config.nocs_detach``,
    ``config.nocs_embed``; part 1's ``[f_rgbd, nocs]`` is ``nocs_detach=False, nocs_embed=()``);
 5. Shape Network (:mod:`reponet.shape_net`): ``M_deform = M + Phi_deform([f_cate, max f_rgbd, M])``;
@@ -39,7 +40,7 @@ __all__ = ["RePoNet", "OUTPUT_KEYS", "count_parameters"]
 #: Keys of the dict returned by :meth:`RePoNet.forward` (B = batch, N = points, M = prior vertices).
 OUTPUT_KEYS = {
     "nocs": "(B, N, 3) predicted NOCS coordinates of the input points (Eq. 1)",
-    "quat": "(B, 4) unit quaternion (w, x, y, z), object to camera",
+    "quat": "(B, 4) unit quaternion (w, x, y, z), object to camera (the quaternion of R)",
     "R": "(B, 3, 3) rotation, object to camera",
     "center_offset": "(B, 2) box-normalised offset of the projected centre from the box centre",
     "center": "(B, 2) projected object centre (o_x, o_y), pixels of the original image",
@@ -86,7 +87,7 @@ class RePoNet(nn.Module):
                 layers += [nn.Conv1d(c, int(h), 1), nn.ReLU(inplace=True)]
                 c = int(h)
             self.nocs_embed = nn.Sequential(*layers)
-        self.pose_heads = PoseHeads(cfg.rgbd_channels + cfg.nocs_pose_channels, cfg.pose_mlp)
+        self.pose_heads = PoseHeads(cfg.rgbd_channels + cfg.nocs_pose_channels, cfg.pose_mlp, cfg.rotation_repr)
         # Shape Network
         self.prior_encoder = PointNetEncoder(cfg.prior_channels)
         self.deform_head = ImplicitDeformation(cfg.prior_feature_channels, cfg.rgbd_channels, cfg.deform_mlp,

@@ -8,7 +8,8 @@ image-plane centre and the depth) and the supplementary "Architecture Details":
   the ablation switch ``implicit=False`` drops it).
 * Three parallel heads over ``f_pose = [f_rgbd, p_nocs]`` (the ablation switch
   ``nocs_to_pose=False`` drops ``p_nocs``) with widths (512, 256, 4), (512, 256, 3), (512, 256, 1):
-  a quaternion, the translation as an image-plane centre offset and a depth, and the scale.
+  a quaternion, the translation as an image-plane centre offset and a depth, and the scale
+  (this implementation's default rotation output has 6 values instead of 4, see below).
 
 Head parameterisation (this implementation; the paper gives only the output sizes): the first two
 layers are per-point (1x1 convolutions), the per-point features are max-pooled, and the last layer
@@ -16,7 +17,15 @@ maps the pooled feature to the outputs. With ``c`` and ``(w, h)`` the centre and
 detection box, ``z_ref`` the mean depth of the observed points and ``s_ref`` their spread
 (:func:`reference_scale`):
 
-* rotation: a quaternion ``(w, x, y, z)`` (scalar first), normalised;
+* rotation (``config.rotation_repr``): ``"6d"`` (default) the continuous 6D representation of Zhou
+  et al. (CVPR 2019), two 3-vectors turned into the first two columns of ``R`` by Gram-Schmidt
+  (:func:`rotation_6d_to_matrix`), the quaternion output being the quaternion of that matrix;
+  ``"quat"`` (the paper's output size, checkpoints written before the 6D head) a quaternion
+  ``(w, x, y, z)`` (scalar first), normalised. A unit quaternion head cannot leave a start far
+  from the data in a few hundred Adam steps (its output moves ~1e-3 per step); the 6D map has no
+  such normalisation plateau. Either head's output bias can be set to a start rotation
+  (:meth:`PoseHeads.set_rotation_init`: the training data's mean rotation by default, see
+  :func:`mean_rotation`), kept in the ``rotation_init`` buffer so that checkpoints record it;
 * centre: ``o = c + (d_x w, d_y h)`` (``(d_x, d_y)`` is the box-normalised offset, Eq. (3)'s
   approximation ``o ~ c`` is the zero offset), depth ``t_z = z_ref + s_ref d_z``, and
   ``T = t_z K^-1 [o_x, o_y, 1]^T`` (Eq. 3);
@@ -41,6 +50,10 @@ __all__ = [
     "PoseHeads",
     "quaternion_to_matrix",
     "matrix_to_quaternion",
+    "rotation_6d_to_matrix",
+    "matrix_to_rotation_6d",
+    "mean_rotation",
+    "ROTATION_REPRS",
     "reference_depth",
     "reference_scale",
     "box_center_size",
@@ -90,29 +103,141 @@ class PoseHead(nn.Module):
         return self.out(self.point(f.transpose(1, 2)).max(dim=2).values)
 
 
+#: Rotation outputs of :class:`PoseHeads`: ``"6d"`` (Gram-Schmidt of two columns) or ``"quat"``.
+ROTATION_REPRS = ("6d", "quat")
+
+
 class PoseHeads(nn.Module):
     """The three parallel pose heads over ``f_pose``.
 
-    Returns a dict: ``quat (B, 4)`` unit quaternion, ``center_offset (B, 2)`` box-normalised
-    offset ``(d_x, d_y)``, ``depth_offset (B,)`` ``d_z``, ``log_scale (B,)`` ``d_s``.
+    Args:
+        c_in: channels of ``f_pose``; hidden: widths of the two per-point layers.
+        rotation_repr: ``"6d"`` (6 outputs, :func:`rotation_6d_to_matrix`) or ``"quat"`` (4
+            outputs, a normalised quaternion). The rotation output starts at its bias (the
+            output weights are scaled by 0.1), the identity until :meth:`set_rotation_init`.
+
+    Buffers: ``rotation_init (3, 3)`` the start rotation the bias was set to (identity by
+    default), saved with the weights.
+
+    Returns a dict: ``quat (B, 4)`` unit quaternion, ``R (B, 3, 3)`` its rotation matrix (the
+    6D head's Gram-Schmidt matrix; its quaternion is ``quat``), ``center_offset (B, 2)``
+    box-normalised offset ``(d_x, d_y)``, ``depth_offset (B,)`` ``d_z``, ``log_scale (B,)``
+    ``d_s``.
     """
 
-    def __init__(self, c_in: int, hidden=(512, 256)):
+    def __init__(self, c_in: int, hidden=(512, 256), rotation_repr: str = "6d"):
         super().__init__()
-        self.rot = PoseHead(c_in, hidden, 4, out_scale=0.1, out_bias=(1.0, 0.0, 0.0, 0.0))
+        if rotation_repr not in ROTATION_REPRS:
+            raise ValueError(f"rotation_repr must be one of {ROTATION_REPRS}, got {rotation_repr!r}")
+        self.rotation_repr = rotation_repr
+        eye = torch.eye(3)
+        n_rot = 6 if rotation_repr == "6d" else 4
+        bias = matrix_to_rotation_6d(eye) if rotation_repr == "6d" else torch.tensor([1.0, 0.0, 0.0, 0.0])
+        self.rot = PoseHead(c_in, hidden, n_rot, out_scale=0.1, out_bias=bias)
         self.trans = PoseHead(c_in, hidden, 3, out_scale=0.1)
         self.scale = PoseHead(c_in, hidden, 1, out_scale=0.1)
+        self.register_buffer("rotation_init", eye.clone())
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # weights written before the buffer existed (quaternion heads started at the identity)
+        key = prefix + "rotation_init"
+        if key not in state_dict and any(k.startswith(prefix) for k in state_dict):
+            state_dict[key] = torch.eye(3, dtype=self.rotation_init.dtype)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    @torch.no_grad()
+    def set_rotation_init(self, R) -> None:
+        """Start the rotation output at ``R (3, 3)`` (a rotation matrix): the rotation head's
+        output bias becomes its 6D vector (``"6d"``) or quaternion (``"quat"``), and the
+        ``rotation_init`` buffer records ``R``. Call before training (the weights stay)."""
+        R = torch.as_tensor(R, dtype=self.rotation_init.dtype, device=self.rotation_init.device).reshape(3, 3)
+        if not torch.allclose(R @ R.T, torch.eye(3, dtype=R.dtype, device=R.device), atol=1e-4) or \
+                abs(float(torch.linalg.det(R)) - 1.0) > 1e-4:
+            raise ValueError("set_rotation_init needs a rotation matrix")
+        b = matrix_to_rotation_6d(R) if self.rotation_repr == "6d" else matrix_to_quaternion(R)
+        self.rot.out.bias.copy_(b.to(self.rot.out.bias.dtype))
+        self.rotation_init.copy_(R)
 
     def forward(self, f_pose: torch.Tensor) -> dict:
-        q = self.rot(f_pose)
-        q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+        r = self.rot(f_pose)
+        if self.rotation_repr == "6d":
+            R = rotation_6d_to_matrix(r)
+            q = matrix_to_quaternion(R)
+        else:
+            q = r / r.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+            R = quaternion_to_matrix(q)
         t = self.trans(f_pose)
         return {
             "quat": q,
+            "R": R,
             "center_offset": t[:, :2],
             "depth_offset": t[:, 2],
             "log_scale": self.scale(f_pose)[:, 0],
         }
+
+
+def rotation_6d_to_matrix(x: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices ``(..., 3, 3)`` from the continuous 6D representation ``(..., 6)``.
+
+    Column convention (Zhou et al., "On the Continuity of Rotation Representations in Neural
+    Networks", CVPR 2019): ``x[..., 0:3] = a1`` and ``x[..., 3:6] = a2`` are (unnormalised)
+    estimates of the first two **columns** of ``R``. Gram-Schmidt: ``b1 = a1 / |a1|``,
+    ``b2 = (a2 - <b1, a2> b1) / |.|``, ``b3 = b1 x b2``, and ``R = [b1 | b2 | b3]`` (columns), so
+    ``R[..., :, 0] = b1``; ``det R = +1``. :func:`matrix_to_rotation_6d` is the inverse on
+    rotations. Norms are clamped at 1e-8 (degenerate inputs give a finite, arbitrary result).
+    """
+    if x.shape[-1] != 6:
+        raise ValueError(f"a 6D rotation needs 6 values in the last axis, got shape {tuple(x.shape)}")
+    a1, a2 = x[..., 0:3], x[..., 3:6]
+    b1 = a1 / a1.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    u2 = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
+    b2 = u2 / u2.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    b3 = torch.cross(b1, b2, dim=-1)
+    return torch.stack([b1, b2, b3], dim=-1)
+
+
+def matrix_to_rotation_6d(R: torch.Tensor) -> torch.Tensor:
+    """The 6D representation ``(..., 6)`` of rotation matrices ``(..., 3, 3)``: the first column
+    followed by the second (``[R[..., :, 0], R[..., :, 1]]``, the convention of
+    :func:`rotation_6d_to_matrix`)."""
+    return torch.cat([R[..., :, 0], R[..., :, 1]], dim=-1)
+
+
+def mean_rotation(rotations, y_symmetric: bool = False):
+    """The chordal L2 mean of rotations ``(n, 3, 3)`` (numpy or torch; returns a numpy ``(3, 3)``
+    float64 rotation).
+
+    Not symmetric: the mean of the matrices projected to SO(3) (``U diag(1, 1, det(U V^T)) V^T``
+    from the SVD ``U S V^T`` of the mean), the rotation minimising the summed squared Frobenius
+    distances. ``y_symmetric`` (bottle, bowl, can: the pose is only defined up to a rotation
+    about the object's y axis, ``R ~ R R_y(theta)``): the y columns (the image of the symmetry
+    axis, the same for every member of an orbit) are averaged and normalised to ``y``; the x and
+    z columns are then the orbit member the release's canonicaliser picks
+    (:func:`reponet.data.symmetry_canonicaliser`, the member maximising ``R_00 + R_22``), so the
+    start agrees with canonicalised labels. Averaging whole matrices would be meaningless there:
+    each label's x and z columns are an arbitrary member of its orbit.
+    """
+    import numpy as np
+
+    Rs = np.asarray(rotations.detach().cpu().numpy() if torch.is_tensor(rotations) else rotations,
+                    dtype=np.float64).reshape(-1, 3, 3)
+    if Rs.shape[0] == 0:
+        raise ValueError("mean_rotation needs at least one rotation")
+    if not y_symmetric:
+        U, _, Vt = np.linalg.svd(Rs.mean(axis=0))
+        d = np.sign(np.linalg.det(U @ Vt)) or 1.0
+        return U @ np.diag([1.0, 1.0, d]) @ Vt
+    y = Rs[:, :, 1].mean(axis=0)
+    n = np.linalg.norm(y)
+    y = np.array([0.0, 1.0, 0.0]) if n < 1e-9 else y / n
+    # any rotation with that y column, then the canonical member of its y orbit
+    helper = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    x = helper - (helper @ y) * y
+    x /= np.linalg.norm(x)
+    R0 = np.stack([x, y, np.cross(x, y)], axis=1)
+    from reponet.data import symmetry_canonicaliser
+
+    return R0 @ symmetry_canonicaliser(R0)
 
 
 def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
@@ -189,12 +314,13 @@ def project_center(T: torch.Tensor, K: torch.Tensor) -> tuple[torch.Tensor, torc
 
 def assemble_pose(heads: dict, box: torch.Tensor, K: torch.Tensor, z_ref: torch.Tensor, s_ref: torch.Tensor) -> dict:
     """Turn the heads' raw outputs into ``R (B, 3, 3)``, ``center (B, 2)`` (pixels), ``t_z (B,)``,
-    ``T (B, 3)`` and ``scale (B,)`` (see the module docstring for the parameterisation)."""
+    ``T (B, 3)`` and ``scale (B,)`` (see the module docstring for the parameterisation). ``R`` is
+    ``heads["R"]`` when the heads give it, else the matrix of ``heads["quat"]``."""
     c, wh = box_center_size(box.to(heads["center_offset"].dtype))
     o = c + heads["center_offset"] * wh
     t_z = z_ref + s_ref * heads["depth_offset"]
     return {
-        "R": quaternion_to_matrix(heads["quat"]),
+        "R": heads["R"] if "R" in heads else quaternion_to_matrix(heads["quat"]),
         "center": o,
         "t_z": t_z,
         "T": backproject_center(o, t_z, K),

@@ -113,6 +113,14 @@ ABLATIONS: dict[str, dict] = {
 }
 
 
+#: The training mechanics this (first) reproduction ran with, before the rotation head trained:
+#: the quaternion head from the identity, 6 + 2 split batches over the whole batch, no warm-up,
+#: no health check (it would stop these runs: that is the defect the paired reproduction,
+#: ``reponet.paired``, removes). Kept so that ``make reproduce-v1`` remains the same experiment.
+LEGACY_TRAIN_ARGS = ("--rotation-repr", "quat", "--rotation-init", "identity", "--semi-batch", "split",
+                     "--loss-norm", "batch", "--warmup-epochs", "0", "--health-rot-max", "0")
+
+
 class ReproduceError(RuntimeError):
     pass
 
@@ -340,7 +348,7 @@ def run(budget: dict, out: Path, work: Path, jobs: int = 2, force: bool = False,
                 "--category", cat, "--out", run_dir, "--mode", mode, "--epochs", b["epochs"],
                 "--steps-per-epoch", b["steps_per_epoch"], "--batch-size", b["batch"], "--lr", lr,
                 "--lr-step", b["lr_step"], "--lr-gamma", b["lr_gamma"], "--seed", seed,
-                "--threads", 1, "--quiet", "--force", *extra]
+                "--threads", 1, "--quiet", "--force", *LEGACY_TRAIN_ARGS, *extra]
         if mode == "semi":
             argv[argv.index("--out"):argv.index("--out")] = ["--unlabelled", splits["wild_train"][0]]
         return argv

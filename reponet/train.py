@@ -4,13 +4,36 @@ One model per category (the paper: "RePoNet is a category-specific model"). Mode
 
 * ``semi`` (RePoNet-semi, Eq. 9): every batch mixes labelled crops (``--labelled``, e.g.
   ``posebench synth --preset camera``) and unlabelled crops (``--unlabelled``, e.g. ``posebench
-  synth --preset wild --split train`` or the real Wild6D training videos) 3:1 (``ratio``); the
-  pose, NOCS and reconstruction terms apply to the labelled samples, the silhouette loss (and the
-  deformation regulariser) to all.
+  synth --preset wild --split train`` or the real Wild6D training videos) 3:1 (``ratio``): by
+  default (``--semi-batch release``, the authors' release) the full labelled batch of ``syn``
+  plus ``batch // ratio`` unlabelled rows (8 + 2), with ``split`` the batch cut 3:1 (6 + 2); the
+  pose, NOCS and reconstruction terms apply to the labelled samples (averaged over them:
+  ``--loss-norm labelled``; ``batch`` averages over the whole batch), the silhouette loss (and
+  the deformation regulariser) to all.
 * ``sup`` (RePoNet-sup, Eq. 8): every loss on every sample. With ``--unlabelled`` the second set
   is read *with* its labels (a labelled real set, e.g. REAL275-like data in the same layout) and
   mixed 3:1 as in ``semi``; without it, the labelled set alone.
 * ``syn`` (RePoNet-syn, Eq. 8): the labelled (synthetic) set alone; ``--unlabelled`` is not read.
+
+Rotation head: a 6D output (``--rotation-repr 6d``, :func:`reponet.pose_net.rotation_6d_to_matrix`)
+whose bias starts at the labelled data's mean rotation (``--rotation-init data``,
+:func:`data_rotation_init`), stored in the model (``pose_heads.rotation_init``).
+
+Warm-up: the first ``warmup_epochs`` (1) epochs leave out the silhouette term
+(``--warmup-terms silhouette``; ``silhouette+pose`` also the pose terms, as the release's
+``deform_epoch``); every term is still logged, with ``objective`` the loss at full weights.
+
+Batch norm (``--batchnorm``): ``shared`` one set of statistics over the mixed batch; ``domain``
+the labelled and second-set rows in two forward passes with separate running statistics (the
+second set's kept in the checkpoint, ``bn_domains``; :meth:`Checkpoint.model`'s
+``bn_domain="unlabelled"`` or ``reponet bn-adapt --domain unlabelled`` uses them); ``frozen``
+batch-norm layers in eval mode. ``--init-from`` starts from a checkpoint's weights (fresh
+optimiser); :func:`reestimate_batchnorm` / ``reponet bn-adapt`` re-estimate only the statistics.
+
+Health check: at ``--health-step`` (default ``min(200, total steps)``, none in runs under 50
+steps) the rotation loss (mean of the last 25 steps) must be below ``--health-rot-max`` (0.15)
+and the loss (``objective``) must have fallen (:func:`health_check`), else the run stops with a
+:class:`PosebenchError` naming the run folder, step, value and threshold.
 
 Optimisation: Adam, learning rate ``lr`` (1e-4) multiplied by ``lr_gamma`` (0.5) every
 ``lr_step`` (10) epochs. An epoch is one pass over the labelled set (sharded across processes);
@@ -40,7 +63,8 @@ Files in the run folder (written by rank 0):
   (:func:`load_checkpoint`), never with plain pickle.
 * ``metrics.csv``: one row per step (epoch, step, lr, samples, labelled, seconds and every loss
   term); ``loss.png``: the losses per step with epoch means; ``run.json``: options, data counts
-  (frames used and skipped by reason), timing, DDP record.
+  (frames used and skipped by reason), timing, DDP record, health record; ``losses.json``
+  (:func:`losses_record`): every term per step and its epoch means, and the health check.
 """
 from __future__ import annotations
 
@@ -60,17 +84,30 @@ from posebench.errors import PosebenchError
 
 __all__ = ["MODES", "DEFAULT_BATCH", "TrainOptions", "TrainResult", "epoch_batches", "train",
            "load_checkpoint", "Checkpoint", "config_from_dict", "METRIC_COLUMNS", "plot_losses",
-           "checkpoint_state", "save_checkpoint"]
+           "checkpoint_state", "save_checkpoint", "health_check", "losses_record",
+           "reestimate_batchnorm", "batchnorm_modules", "bn_adapt", "data_rotation_init",
+           "SEMI_BATCHES", "BATCHNORM_MODES", "ROTATION_INITS", "HEALTH_WINDOW", "HEALTH_MIN_STEPS"]
 
 MODES = ("semi", "sup", "syn")
 #: Default global batch size per preset (the paper: 32).
 DEFAULT_BATCH = {"paper": 32, "tiny": 16}
 #: Columns of ``metrics.csv``.
 METRIC_COLUMNS = ("epoch", "step", "lr", "samples", "labelled", "seconds", "total", "pose", "rot",
-                  "center", "z", "scale", "nocs", "recon", "mask", "reg")
+                  "center", "z", "scale", "nocs", "recon", "mask", "reg", "objective")
 _LOSS_KEYS = METRIC_COLUMNS[6:]
 _LABELLED_TERMS = ("pose", "rot", "center", "z", "scale", "nocs", "recon")
 CHECKPOINT_FORMAT = "reponet-checkpoint/1"
+#: ``--semi-batch``: ``release`` (a full labelled batch plus ``batch // ratio`` second-set rows)
+#: or ``split`` (the batch split ``ratio : 1`` between the sets).
+SEMI_BATCHES = ("release", "split")
+#: ``--batchnorm``: one set of statistics over the mixed batch, one per domain, or frozen.
+BATCHNORM_MODES = ("shared", "domain", "frozen")
+#: ``--rotation-init``: the rotation head's start (the labelled data's mean rotation, or identity).
+ROTATION_INITS = ("data", "identity")
+#: Steps of the health check's running means.
+HEALTH_WINDOW = 25
+#: Runs shorter than this have no health check unless ``--health-step`` asks for one.
+HEALTH_MIN_STEPS = 2 * HEALTH_WINDOW
 
 
 @dataclass
@@ -108,7 +145,8 @@ class TrainOptions:
     jitter: bool = True
     canonical_symmetry: bool = True
     camera_box_scale: float = 1.5
-    warmup_epochs: int = 0
+    warmup_epochs: int = 1
+    warmup_terms: str = "silhouette"
     quat_weight: float = 0.0
     nocs_chamfer: bool = True
     nocs_path: str = "release"
@@ -117,14 +155,29 @@ class TrainOptions:
     silhouette_weight: float | None = None
     implicit: bool = True
     nocs_to_pose: bool = True
+    rotation_repr: str = "6d"
+    rotation_init: str = "data"
+    semi_batch: str = "release"
+    loss_norm: str = "labelled"
+    batchnorm: str = "shared"
+    init_from: str | None = None
+    health_step: int | None = None
+    health_rot_max: float = 0.15
 
     #: options that must be equal to continue a run (``--resume``); the rest may change.
     IDENTITY = ("category", "labelled", "unlabelled", "config", "mode", "seed", "batch_size",
                 "ratio", "lr", "lr_step", "lr_gamma", "steps_per_epoch", "min_points", "prior",
                 "labelled_format", "unlabelled_format", "fraction", "fraction_sample", "jitter",
-                "canonical_symmetry", "camera_box_scale", "warmup_epochs", "quat_weight",
-                "nocs_chamfer", "nocs_path", "backbone_weights", "prior_frame",
-                "silhouette_weight", "implicit", "nocs_to_pose")
+                "canonical_symmetry", "camera_box_scale", "warmup_epochs", "warmup_terms",
+                "quat_weight", "nocs_chamfer", "nocs_path", "backbone_weights", "prior_frame",
+                "silhouette_weight", "implicit", "nocs_to_pose", "rotation_repr", "rotation_init",
+                "semi_batch", "loss_norm", "batchnorm", "init_from")
+    #: the values of the identity options added later that reproduce runs written before them
+    #: (a checkpoint without the key was trained so).
+    LEGACY_IDENTITY = {"silhouette_weight": None, "implicit": True, "nocs_to_pose": True,
+                       "warmup_terms": "silhouette+pose", "rotation_repr": "quat",
+                       "rotation_init": "identity", "semi_batch": "split", "loss_norm": "batch",
+                       "batchnorm": "shared", "init_from": None}
 
     def identity(self) -> dict:
         d = {k: getattr(self, k) for k in self.IDENTITY}
@@ -134,6 +187,7 @@ class TrainOptions:
                       else str(Path(self.prior).resolve()))
         d["backbone_weights"] = (None if self.backbone_weights is None
                                  else str(Path(self.backbone_weights).resolve()))
+        d["init_from"] = None if self.init_from is None else str(Path(self.init_from).resolve())
         return d
 
     def config_overrides(self) -> dict:
@@ -145,6 +199,8 @@ class TrainOptions:
         if self.silhouette_weight is not None:  # the ablation "without the silhouette loss" is 0
             loss = replace(loss, mask=float(self.silhouette_weight))
         ov = {"loss": loss}
+        if self.rotation_repr != "6d":
+            ov["rotation_repr"] = self.rotation_repr
         if not self.implicit:
             ov["implicit"] = False
         if not self.nocs_to_pose:
@@ -164,7 +220,8 @@ class TrainResult:
         seconds: wall time of this call; rows: the metrics rows (every epoch, all processes
         averaged); seen: ``(set, index)`` of every sample this process trained on in this call;
         counts: data counts; ddp: ``{"world_size", "rank", "backend", "weights_identical"}``;
-        resumed_from: the epoch a resumed run started from (0 = fresh).
+        resumed_from: the epoch a resumed run started from (0 = fresh); notes: what the run
+        noted (also in ``run.json``); health: the health-check record (also in ``losses.json``).
     """
 
     model: object
@@ -178,6 +235,7 @@ class TrainResult:
     ddp: dict
     resumed_from: int = 0
     notes: list = field(default_factory=list)
+    health: dict = field(default_factory=dict)
 
     def summary(self) -> str:
         last = self.rows[-1] if self.rows else {}
@@ -198,23 +256,34 @@ def _shard(n: int, world: int, rank: int, seed: int, epoch: int) -> list[int]:
 
 
 def epoch_batches(n_a: int, n_b: int, *, batch_size: int, ratio: int, world_size: int, rank: int,
-                  seed: int, epoch: int, steps_limit: int | None = None) -> list[list[tuple]]:
+                  seed: int, epoch: int, steps_limit: int | None = None,
+                  semi_batch: str = "release") -> list[list[tuple]]:
     """The batches of one epoch for one process: lists of ``(set, index)`` keys.
 
     Set 0 (``n_a`` samples, the labelled set) is sharded by ``DistributedSampler`` (shuffled with
     ``seed`` and ``epoch``; every process gets ``ceil(n_a / world_size)`` indices) and cut into
-    steps of ``batch_size / world_size`` samples; with a second set (``n_b > 0``) each step holds
-    ``b_a = round(b ratio / (ratio + 1))`` set-0 and ``b - b_a`` set-1 samples (3:1 for
-    ``ratio = 3``), the set-1 samples taken from consecutive shuffled shards (sub-epochs
-    ``epoch * 1000 + j``). The last step may be short (set 1 shrinks in proportion, keeping at
-    least one). Every process gets the same number of steps of the same sizes. ``steps_limit``
-    keeps the first steps only.
+    steps. With ``b = batch_size / world_size`` and a second set (``n_b > 0``):
+
+    * ``semi_batch="release"`` (default, the authors' release): each step holds ``b`` set-0
+      samples (the labelled batch of a run without the second set) followed by
+      ``max(1, b // ratio)`` set-1 samples (3:1 for ``ratio = 3``, e.g. 8 + 2);
+    * ``semi_batch="split"`` (before the release's composition): ``b`` samples in all,
+      ``b_a = round(b ratio / (ratio + 1))`` of set 0 and ``b - b_a`` of set 1 (e.g. 6 + 2).
+
+    The set-1 samples come after the set-0 ones, taken from consecutive shuffled shards
+    (sub-epochs ``epoch * 1000 + j``). The last step may be short (set 1 shrinks in proportion,
+    keeping at least one). Without a second set every step holds ``b`` set-0 samples. Every
+    process gets the same number of steps of the same sizes. ``steps_limit`` keeps the first
+    steps only.
     """
+    if semi_batch not in SEMI_BATCHES:
+        raise PosebenchError(f"must be one of {', '.join(SEMI_BATCHES)}, got {semi_batch!r}",
+                             field="semi-batch")
     if batch_size % world_size:
         raise PosebenchError(f"the batch size {batch_size} must be a multiple of the number of "
                              f"processes {world_size}", field="batch-size")
     b = batch_size // world_size
-    if n_b > 0:
+    if n_b > 0 and semi_batch == "split":
         b_a = int(round(b * ratio / (ratio + 1)))
         b_a = min(max(b_a, 1), b - 1)
         if b < 2:
@@ -232,7 +301,10 @@ def epoch_batches(n_a: int, n_b: int, *, batch_size: int, ratio: int, world_size
         return [[(0, i) for i in s] for s in steps]
     sizes = []
     for s in steps:
-        sizes.append(b - b_a if len(s) == b_a else max(1, int(round(len(s) / ratio))))
+        if semi_batch == "release":
+            sizes.append(max(1, len(s) // ratio))
+        else:
+            sizes.append(b - b_a if len(s) == b_a else max(1, int(round(len(s) / ratio))))
     need = sum(sizes)
     pool: list[int] = []
     j = 0
@@ -368,13 +440,27 @@ class Checkpoint:
     state: dict
     options: dict
 
-    def model(self, device: str = "cpu"):
-        """A ``RePoNet`` with these weights, in eval mode."""
+    def model(self, device: str = "cpu", bn_domain: str = "labelled"):
+        """A ``RePoNet`` with these weights, in eval mode. ``bn_domain="unlabelled"`` (a run
+        trained with ``--batchnorm domain``) puts the second domain's batch-norm running
+        statistics in place of the labelled domain's (:meth:`bn_domains`)."""
         from reponet.model import RePoNet
 
         m = RePoNet(self.config)
         m.load_state_dict(self.state["model"])
+        if bn_domain != "labelled":
+            doms = self.bn_domains()
+            if bn_domain not in doms:
+                raise PosebenchError(f"no batch-norm statistics for the {bn_domain!r} domain in this "
+                                     f"checkpoint (it has: labelled{''.join(', ' + d for d in doms)}; "
+                                     "train with --batchnorm domain)", file=self.path, field="bn-domain")
+            _load_bn_stats(m, doms[bn_domain])
         return m.to(device).eval()
+
+    def bn_domains(self) -> dict:
+        """The extra batch-norm statistics of a ``--batchnorm domain`` run: ``{"unlabelled":
+        {module name: {"running_mean", "running_var", "num_batches_tracked"}}}`` (else empty)."""
+        return dict(self.state.get("bn_domains") or {})
 
 
 def config_from_dict(d: dict):
@@ -384,6 +470,8 @@ def config_from_dict(d: dict):
     kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in dict(d).items() if k != "loss"}
     if "nocs_detach" not in kw:  # written before the release's NOCS path: raw, not detached
         kw.update(nocs_detach=False, nocs_embed=())
+    if "rotation_repr" not in kw:  # written before the 6D rotation head: a quaternion head
+        kw["rotation_repr"] = "quat"
     kw["loss"] = LossWeights(**dict(d.get("loss", {})))
     return RePoNetConfig(**kw)
 
@@ -486,7 +574,8 @@ def _write_metrics(path: Path, rows: list) -> None:
     w = csv.DictWriter(buf, fieldnames=list(METRIC_COLUMNS), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: (repr(r[k]) if isinstance(r[k], float) else r[k]) for k in METRIC_COLUMNS})
+        w.writerow({k: (repr(v) if isinstance(v, float) else v)
+                    for k, v in ((k, r.get(k, float("nan"))) for k in METRIC_COLUMNS)})
     _write_text(path, buf.getvalue())
 
 
@@ -563,6 +652,22 @@ def _check_options(o: TrainOptions) -> None:
     if o.warmup_epochs < 0 or o.quat_weight < 0 or not o.camera_box_scale >= 1:
         raise PosebenchError("--warmup-epochs and --quat-weight must be >= 0, --camera-box-scale >= 1",
                              field="warmup-epochs")
+    from reponet.losses import NORMALISATIONS, WARMUP_MODES
+    from reponet.pose_net import ROTATION_REPRS
+
+    for name, allowed in (("warmup_terms", WARMUP_MODES), ("rotation_repr", ROTATION_REPRS),
+                          ("rotation_init", ROTATION_INITS), ("semi_batch", SEMI_BATCHES),
+                          ("loss_norm", NORMALISATIONS), ("batchnorm", BATCHNORM_MODES)):
+        if getattr(o, name) not in allowed:
+            raise PosebenchError(f"must be one of {', '.join(allowed)}, got {getattr(o, name)!r}",
+                                 field=name.replace("_", "-"))
+    if o.init_from is not None:
+        resolve_checkpoint_path(o.init_from)
+    if o.health_step is not None and (isinstance(o.health_step, bool) or int(o.health_step) < 2):
+        raise PosebenchError(f"must be >= 2, got {o.health_step!r}", field="health-step")
+    if not (o.health_rot_max >= 0 and math.isfinite(o.health_rot_max)):
+        raise PosebenchError(f"must be a finite number >= 0 (0 disables), got {o.health_rot_max!r}",
+                             field="health-rot-max")
     if o.backbone_weights is not None and not Path(o.backbone_weights).is_file():
         raise PosebenchError("no such file", file=o.backbone_weights, field="backbone-weights")
     if o.batch_size is not None and o.batch_size < 1:
@@ -600,7 +705,7 @@ def _load_prior(o: TrainOptions):
         raise PosebenchError(f"cannot use this prior mesh ({exc})", file=o.prior) from None
 
 
-_RUN_FILES = ("checkpoint.pt", "metrics.csv", "loss.png", "run.json")
+_RUN_FILES = ("checkpoint.pt", "metrics.csv", "loss.png", "run.json", "losses.json")
 
 
 def _prepare_out(o: TrainOptions, main: bool) -> tuple[Path, bool]:
@@ -626,7 +731,7 @@ def train(o: TrainOptions) -> TrainResult:
 
     Raises:
         PosebenchError: bad options or data, a run folder in the way, a resume whose options
-            differ from the checkpoint's.
+            differ from the checkpoint's, a failed health check (:func:`health_check`).
     """
     import torch
     from tqdm import tqdm
@@ -667,7 +772,16 @@ def train(o: TrainOptions) -> TrainResult:
         faces = torch.tensor(prior_f, dtype=torch.int64, device=device)
         torch.manual_seed(int(o.seed))
         core = RePoNet(cfg).to(device)
-        if o.backbone_weights is not None and not resuming:
+        init_bn = None
+        if o.init_from is not None and not resuming:
+            init_bn = _init_from(o, core, notes)
+        elif o.rotation_init == "data" and not resuming:
+            R0 = data_rotation_init(sets, o.category)
+            core.pose_heads.set_rotation_init(torch.as_tensor(R0, dtype=torch.float32))
+            ang = math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(R0)) - 1) / 2))))
+            notes.append(f"rotation head starts at the labelled data's mean rotation ({ang:.1f} deg "
+                         "from the identity)")
+        if o.backbone_weights is not None and not resuming and o.init_from is None:
             from reponet.backbone import load_torchvision_resnet
 
             try:
@@ -677,11 +791,20 @@ def train(o: TrainOptions) -> TrainResult:
                                      file=o.backbone_weights, field="backbone-weights") from None
             notes.append(f"backbone: {rep['loaded']} tensors loaded from {o.backbone_weights}"
                          + (f" ({len(rep['ignored'])} classifier tensors ignored)" if rep["ignored"] else ""))
+        elif o.backbone_weights is not None and o.init_from is not None and not resuming:
+            notes.append("--backbone-weights ignored: --init-from gives every weight")
+        domains = None
+        if o.batchnorm == "domain":
+            if len(sets) < 2:
+                notes.append(f"--batchnorm domain: --mode {o.mode} reads one set only, so one set of "
+                             "batch-norm statistics (as shared)")
+            else:
+                domains = _DomainStats(core, init_bn)
         opt = torch.optim.Adam(core.parameters(), lr=o.lr)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=o.lr_step, gamma=o.lr_gamma)
         start_epoch, step, rows = 0, 0, []
         if resuming:
-            start_epoch, step, rows = _resume(o, out / "checkpoint.pt", core, opt, sched, notes)
+            start_epoch, step, rows = _resume(o, out / "checkpoint.pt", core, opt, sched, notes, domains)
         elif o.resume:
             notes.append("--resume: no checkpoint yet, started from scratch")
         model = _distributed(core, D, device)
@@ -690,13 +813,25 @@ def train(o: TrainOptions) -> TrainResult:
         cham_cat = o.category in CHAMFER_NOCS_CATEGORIES
         info = _run_info(o, cfg, threads, D, counts, skipped, notes)
         seen: list = []
+        n_b = len(sets[1]) if len(sets) > 1 else 0
+
+        def plan(epoch):
+            return epoch_batches(len(sets[0]), n_b, batch_size=o.batch_size, ratio=o.ratio,
+                                 world_size=D.world_size, rank=D.rank, seed=o.seed, epoch=epoch,
+                                 steps_limit=o.steps_per_epoch, semi_batch=o.semi_batch)
+
+        total_steps = len(plan(0)) * o.epochs
+        health_at = _health_step(o, total_steps)
+        health = ({"status": "off", "reason": f"the run has {total_steps} steps (< {HEALTH_MIN_STEPS}; "
+                   "--health-step N asks for a check)"} if health_at is None
+                  else {"status": "pending", "step": health_at})
+        if health_at is not None and step >= health_at:
+            health = health_check(rows, health_at, o.health_rot_max)
         if start_epoch >= o.epochs:
             notes.append(f"nothing to do: the run already has {start_epoch} epoch(s) (--epochs {o.epochs})")
         for epoch in range(start_epoch, o.epochs):
             torch.manual_seed(int(np.random.SeedSequence([o.seed, epoch, D.rank, 7]).generate_state(1)[0]))
-            batches = epoch_batches(len(sets[0]), len(sets[1]) if len(sets) > 1 else 0,
-                                    batch_size=o.batch_size, ratio=o.ratio, world_size=D.world_size,
-                                    rank=D.rank, seed=o.seed, epoch=epoch, steps_limit=o.steps_per_epoch)
+            batches = plan(epoch)
             keyed = [[(s, i, epoch) for s, i in b] for b in batches]
             loader = torch.utils.data.DataLoader(samples, batch_sampler=keyed, collate_fn=collate,
                                                  num_workers=o.workers)
@@ -704,16 +839,24 @@ def train(o: TrainOptions) -> TrainResult:
             bar = tqdm(total=len(keyed), desc=f"{o.category} {o.mode} epoch {epoch + 1}/{o.epochs}",
                        unit="step", disable=not show, leave=False, dynamic_ncols=True)
             model.train()
+            if o.batchnorm == "frozen":
+                for m in batchnorm_modules(core):
+                    m.eval()
+            warm = o.warmup_terms if epoch < o.warmup_epochs else False
             for keys, batch in zip(batches, loader):
                 t0 = time.perf_counter()
                 lab = batch["labelled"].to(device)
                 tb = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in batch.items()}
-                out_ = model(tb["rgb"], tb["points"], tb["choose"], prior, tb["K"], tb["box"])
+                n_first = sum(1 for s, _ in keys if s == 0)
+                if domains is not None and 0 < n_first < len(keys):
+                    out_ = _forward_domains(core, model, domains, tb, prior, n_first)
+                else:
+                    out_ = model(tb["rgb"], tb["points"], tb["choose"], prior, tb["K"], tb["box"])
                 sil = core.render(out_, faces, tb["K"], tb["box"])
                 sym = torch.full((len(keys),), sym_cat, dtype=torch.bool, device=device)
                 cham = torch.full((len(keys),), cham_cat, dtype=torch.bool, device=device)
                 loss, parts = reponet_loss(out_, tb, sil, tb["mask"], lab, sym, cfg.loss, chamfer_nocs=cham,
-                                           warmup=epoch < o.warmup_epochs)
+                                           warmup=warm, normalise=o.loss_norm)
                 if not torch.isfinite(loss):
                     raise RuntimeError(f"non-finite loss at epoch {epoch + 1}, step {step + 1} "
                                        f"(samples {batch['image_id']}): {parts}")
@@ -729,13 +872,29 @@ def train(o: TrainOptions) -> TrainResult:
                 rows.append(row)
                 bar.update(1)
                 bar.set_postfix(loss=f"{vals['total']:.4f}", refresh=False)
+                if step == health_at:
+                    health = health_check(rows, step, o.health_rot_max)
+                    if not health["passed"]:
+                        bar.close()
+                        if D.main:
+                            _write_losses(out, rows, health, o)
+                            _write_metrics(out / "metrics.csv", rows)
+                        raise PosebenchError(f"health check failed at step {step}: "
+                                             f"{'; '.join(health['failures'])} (per-step losses in "
+                                             "losses.json; --health-rot-max 0 turns the rotation check off)",
+                                             file=out)
             bar.close()
             sched.step()
             if D.active:
                 _average_buffers(core, D.world_size)
+                if domains is not None:
+                    domains.swap(core)
+                    _average_buffers(core, D.world_size)
+                    domains.swap(core)
             if D.main:
-                _save_epoch(o, out, core, opt, sched, prior_v, prior_f, D, epoch + 1, step, rows)
-                info.update({"epochs_done": epoch + 1, "steps": step,
+                _save_epoch(o, out, core, opt, sched, prior_v, prior_f, D, epoch + 1, step, rows, domains)
+                _write_losses(out, rows, health, o)
+                info.update({"epochs_done": epoch + 1, "steps": step, "health": health,
                              "seconds_this_call": time.perf_counter() - t_start})
                 _write_text(out / "run.json", json.dumps(info, indent=2, default=str) + "\n")
             if D.active:
@@ -745,13 +904,358 @@ def train(o: TrainOptions) -> TrainResult:
         ddp = _check_replicas(core, D, out, info)
         return TrainResult(model=core, out=out, epochs=max(start_epoch, o.epochs), steps=step,
                            seconds=time.perf_counter() - t_start, rows=rows, seen=seen,
-                           counts=counts, ddp=ddp, resumed_from=start_epoch, notes=notes)
+                           counts=counts, ddp=ddp, resumed_from=start_epoch, notes=notes, health=health)
     finally:
         if D.active:
             import torch.distributed as dist
 
             if dist.is_initialized():
                 dist.destroy_process_group()
+
+
+# ------------------------------------------------------------------------------ rotation start
+
+def data_rotation_init(sets, category: str) -> np.ndarray:
+    """The rotation head's data start ``(3, 3)``: :func:`reponet.pose_net.mean_rotation` of the
+    ground-truth rotations of every labelled set (as the losses see them: canonicalised for the
+    y-symmetric categories when the sets canonicalise), y-symmetric mean for
+    :data:`reponet.losses.SYMMETRIC_CATEGORIES`."""
+    from reponet.losses import SYMMETRIC_CATEGORIES
+    from reponet.pose_net import mean_rotation
+
+    Rs = [s.rotation(i) for s in sets if s.labelled for i in range(len(s))]
+    return mean_rotation(np.stack(Rs), y_symmetric=category in SYMMETRIC_CATEGORIES)
+
+
+def _init_from(o: TrainOptions, core, notes: list):
+    """``--init-from``: the weights (and batch-norm statistics) of a checkpoint, a kept epoch's
+    weights file or a ``bn-adapt`` output; returns the checkpoint's second-domain statistics (or
+    None). The optimiser, scheduler and step count start afresh."""
+    import torch
+
+    p = resolve_checkpoint_path(o.init_from)
+    try:
+        raw = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001
+        raise PosebenchError(f"cannot read the checkpoint ({type(exc).__name__})", file=p,
+                             field="init-from") from None
+    fmt = raw.get("format") if isinstance(raw, dict) else None
+    doms = None
+    if fmt == CHECKPOINT_FORMAT:
+        ck = load_checkpoint(p)
+        sd, what = ck.state["model"], f"{ck.category} {ck.mode} epoch {ck.epoch}"
+        doms = ck.bn_domains().get("unlabelled")
+        if ck.category != o.category:
+            notes.append(f"--init-from: the checkpoint is a {ck.category} model, this run trains {o.category}")
+        if ck.config.rotation_repr != core.config.rotation_repr:
+            raise PosebenchError(f"the checkpoint's rotation head is {ck.config.rotation_repr!r}, this run's "
+                                 f"{core.config.rotation_repr!r} (pass --rotation-repr "
+                                 f"{ck.config.rotation_repr})", file=p, field="init-from")
+    elif fmt == CHECKPOINT_FORMAT + "+weights":
+        sd, what = raw["model"], f"kept weights of epoch {raw.get('epoch')}"
+    else:
+        raise PosebenchError(f"not a RePoNet checkpoint (expected format {CHECKPOINT_FORMAT})", file=p,
+                             field="init-from")
+    try:
+        core.load_state_dict(sd)
+    except RuntimeError as exc:
+        first = " ".join(str(exc).split())[:200]
+        raise PosebenchError(f"its network does not match this run's config ({first})", file=p,
+                             field="init-from") from None
+    notes.append(f"--init-from: weights of {p} ({what}); fresh optimiser and schedule")
+    return doms
+
+
+# ------------------------------------------------------------------------------ batch norm
+
+def batchnorm_modules(model) -> list:
+    """The batch-norm layers of ``model`` (``torch.nn.modules.batchnorm._BatchNorm``)."""
+    from torch.nn.modules.batchnorm import _BatchNorm
+
+    return [m for m in model.modules() if isinstance(m, _BatchNorm)]
+
+
+_BN_BUFFERS = ("running_mean", "running_var", "num_batches_tracked")
+
+
+def _bn_stats(model) -> dict:
+    """``{module name: {buffer: tensor copy}}`` of every batch-norm layer with running stats."""
+    from torch.nn.modules.batchnorm import _BatchNorm
+
+    return {n: {b: getattr(m, b).detach().clone() for b in _BN_BUFFERS}
+            for n, m in model.named_modules() if isinstance(m, _BatchNorm) and m.track_running_stats}
+
+
+def _load_bn_stats(model, stats: dict) -> None:
+    from torch.nn.modules.batchnorm import _BatchNorm
+
+    mods = {n: m for n, m in model.named_modules() if isinstance(m, _BatchNorm) and m.track_running_stats}
+    if set(mods) != set(stats):
+        raise PosebenchError("the batch-norm statistics do not match the network's layers")
+    for n, m in mods.items():
+        for b in _BN_BUFFERS:
+            getattr(m, b).copy_(stats[n][b])
+
+
+class _DomainStats:
+    """The second domain's batch-norm running statistics (``--batchnorm domain``): kept here and
+    swapped with the model's buffers around the second domain's forward pass (the tensors are
+    exchanged, not copied: a batch-norm layer's backward may need the running-statistics
+    tensors of its forward unchanged). The model's own buffers hold the labelled (first)
+    domain's. Under DDP only the first domain's buffers are broadcast at each step; both
+    domains' are averaged over the ranks at every epoch end."""
+
+    def __init__(self, core, init=None):
+        self.stats = _bn_stats(core) if init is None else {n: {b: t.clone() for b, t in d.items()}
+                                                            for n, d in init.items()}
+        dev = next(core.parameters()).device
+        for d in self.stats.values():
+            for b in d:
+                d[b] = d[b].to(dev)
+
+    def swap(self, core) -> None:
+        from torch.nn.modules.batchnorm import _BatchNorm
+
+        for n, m in core.named_modules():
+            if isinstance(m, _BatchNorm) and m.track_running_stats:
+                mine = self.stats[n]
+                for b in _BN_BUFFERS:
+                    cur = m._buffers[b]
+                    m._buffers[b] = mine[b]
+                    mine[b] = cur
+
+    def state(self) -> dict:
+        return {"unlabelled": {n: {b: t.detach().cpu().clone() for b, t in d.items()}
+                               for n, d in self.stats.items()}}
+
+    def load(self, state: dict) -> None:
+        u = (state or {}).get("unlabelled")
+        if u is None:
+            raise PosebenchError("the checkpoint has no second-domain batch-norm statistics "
+                                 "(its run did not use --batchnorm domain)", field="batchnorm")
+        for n, d in u.items():
+            for b, t in d.items():
+                self.stats[n][b] = t.to(self.stats[n][b].device).clone()
+
+
+def _forward_domains(core, model, domains: _DomainStats, tb: dict, prior, n_first: int) -> dict:
+    """``--batchnorm domain``: the first ``n_first`` rows (set 0) and the rest (set 1) in two
+    forward passes, each batch-norm layer normalising each with its own batch statistics and
+    updating that domain's running statistics; the outputs concatenated in batch order. The
+    first pass runs the bare model, the second the (possibly DDP-wrapped) one, so DDP prepares
+    its gradient reduction once per step."""
+    import torch
+
+    def part(sl):
+        return [tb[k][sl] for k in ("rgb", "points", "choose")] + [prior] + [tb[k][sl] for k in ("K", "box")]
+
+    a = core(*part(slice(0, n_first)))
+    domains.swap(core)
+    try:
+        b = model(*part(slice(n_first, None)))
+    finally:
+        domains.swap(core)
+    return {k: torch.cat([a[k], b[k]], dim=0) for k in a}
+
+
+def reestimate_batchnorm(model, batches, prior) -> int:
+    """Re-estimate the batch-norm running statistics of ``model`` on ``batches`` without training.
+
+    Every batch-norm layer is reset and put in train mode with ``momentum=None`` (a cumulative
+    average: each batch's statistics count equally), the rest of the network in eval mode
+    (no dropout); forward passes under ``torch.no_grad()``; no weight changes. Afterwards the
+    momenta and train/eval modes are restored.
+
+    Args:
+        model: a ``RePoNet``.
+        batches: an iterable of :func:`reponet.data.collate` dicts (``rgb``, ``points``,
+            ``choose``, ``K``, ``box``; labels not needed).
+        prior: ``(M, 3)`` prior vertices (a tensor on the model's device).
+
+    Returns:
+        The number of samples seen.
+    """
+    import torch
+
+    bns = batchnorm_modules(model)
+    saved = [(m.momentum, m.training) for m in bns]
+    was = model.training
+    n = 0
+    try:
+        model.eval()
+        for m in bns:
+            m.reset_running_stats()
+            m.momentum = None
+            m.train()
+        dev = next(model.parameters()).device
+        with torch.no_grad():
+            for b in batches:
+                t = {k: b[k].to(dev) for k in ("rgb", "points", "choose", "K", "box")}
+                model(t["rgb"], t["points"], t["choose"], prior, t["K"], t["box"])
+                n += int(t["rgb"].shape[0])
+    finally:
+        for m, (mom, tr) in zip(bns, saved):
+            m.momentum = mom
+        model.train(was)
+        for m, (mom, tr) in zip(bns, saved):
+            m.train(tr)
+    if n == 0:
+        raise PosebenchError("no batch to re-estimate the batch-norm statistics on")
+    return n
+
+
+@dataclass
+class BNAdaptReport:
+    """What :func:`bn_adapt` did: the checkpoint written, its source, and what the statistics
+    came from (``samples`` frames of ``data``, or the stored ``domain``)."""
+
+    out: Path
+    source: Path
+    data: str | None
+    domain: str | None
+    samples: int
+    notes: list
+
+    def summary(self) -> str:
+        how = (f"re-estimated on {self.samples} crops of {self.data}" if self.data
+               else f"the {self.domain} domain's statistics")
+        return f"reponet bn-adapt: batch-norm statistics of {self.source}: {how}; wrote {self.out}"
+
+
+def bn_adapt(checkpoint, out, *, data=None, domain: str | None = None, data_format: str = "auto",
+             batch_size: int = 16, max_frames: int | None = None, seed: int = 0,
+             min_points: int = 50, camera_box_scale: float = 1.5, threads: int = 1,
+             overwrite: bool = False, progress: bool = False) -> BNAdaptReport:
+    """A copy of ``checkpoint`` whose batch-norm running statistics come from ``data`` (a data
+    folder read as unlabelled crops of the checkpoint's category, :func:`reestimate_batchnorm`)
+    or from a stored ``domain`` (``"unlabelled"``: the second domain of a ``--batchnorm domain``
+    run). The weights are unchanged; ``options["bn_adapt"]`` records what was done. The result
+    loads with :func:`load_checkpoint` (``predict``, ``export``, ``--init-from``)."""
+    import torch
+
+    from reponet.data import CropSpec, TrainingSet, collate
+
+    if (data is None) == (domain is None):
+        raise PosebenchError("give exactly one of --data DIR and --domain unlabelled", field="data")
+    outp = Path(out)
+    if outp.exists() and not overwrite:
+        raise PosebenchError("exists (pass --force to replace it)", file=outp)
+    if batch_size < 1:
+        raise PosebenchError(f"must be >= 1, got {batch_size}", field="batch-size")
+    torch.set_num_threads(int(threads))
+    ck = load_checkpoint(checkpoint)
+    notes: list = []
+    n = 0
+    if domain is not None:
+        model = ck.model(bn_domain=domain)
+    else:
+        model = ck.model()
+        spec = CropSpec.from_config(ck.config, min_points=min_points)
+        ds = TrainingSet(data, ck.category, spec, labelled=False, seed=seed, progress=progress,
+                         layout=data_format, camera_box_scale=camera_box_scale,
+                         desc=f"scan {ck.category}")
+        notes += ds.notes
+        idx = list(range(len(ds)))[: (None if max_frames is None else int(max_frames))]
+
+        def batches():
+            for i in range(0, len(idx), batch_size):
+                yield collate([ds.sample(j, np.random.default_rng(np.random.SeedSequence([seed, j])))
+                               for j in idx[i:i + batch_size]])
+
+        prior = torch.tensor(ck.prior_vertices, dtype=torch.float32)
+        n = reestimate_batchnorm(model, batches(), prior)
+    state = dict(ck.state)
+    state["model"] = model.state_dict()
+    opts = dict(state.get("options") or {})
+    opts["bn_adapt"] = {"source": str(ck.path), "source_sha256": ck.sha256,
+                        "data": None if data is None else str(Path(data).resolve()),
+                        "domain": domain, "samples": n}
+    state["options"] = opts
+    save_checkpoint(outp, state)
+    return BNAdaptReport(out=outp, source=ck.path, data=None if data is None else str(data), domain=domain,
+                         samples=n, notes=notes)
+
+
+# ------------------------------------------------------------------------------ health checks
+
+def _health_step(o: TrainOptions, total_steps: int) -> int | None:
+    """The step of the health check: ``--health-step`` if given (None if the run never gets
+    there), else ``min(200, total)`` for runs of at least :data:`HEALTH_MIN_STEPS` steps."""
+    if o.health_step is not None:
+        return int(o.health_step) if int(o.health_step) <= total_steps else None
+    return min(200, total_steps) if total_steps >= HEALTH_MIN_STEPS else None
+
+
+def health_check(rows: list, step: int, rot_max: float, window: int = HEALTH_WINDOW) -> dict:
+    """The training health check at ``step`` over the metrics rows up to it.
+
+    With ``w = min(window, step // 2)`` (two windows that do not overlap):
+
+    * **rotation**: the mean rotation loss ``rot`` over the last ``w`` steps must be below
+      ``rot_max`` (skipped when ``rot_max`` is 0). ``rot`` is measured on the labelled rows at
+      every step, whether or not a warm-up leaves the pose term out of the total;
+    * **falling loss**: the mean ``objective`` (the loss with every weight on, so a warm-up's end
+      does not count as a rise) over the last ``w`` steps must be below its mean over the first
+      ``w`` steps.
+
+    Returns ``{"status": "passed" | "failed", "passed", "step", "window", "rot_mean_last",
+    "rot_max", "objective_mean_first", "objective_mean_last", "failures": [one sentence each]}``.
+    """
+    rs = [r for r in rows if int(r["step"]) <= step]
+    w = max(1, min(int(window), step // 2))
+
+    def mean(key, part):
+        v = np.array([float(r.get(key, float("nan"))) for r in part], dtype=float)
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if v.size else float("nan")
+
+    rot = mean("rot", rs[-w:])
+    first, last = mean("objective", rs[:w]), mean("objective", rs[-w:])
+    failures = []
+    if rot_max > 0 and not rot < rot_max:
+        failures.append(f"the rotation loss (mean of the last {w} steps) is {rot:.4f}, not below "
+                        f"--health-rot-max {rot_max:g}")
+    if not last < first:
+        failures.append(f"the loss did not fall (mean of the last {w} steps {last:.4f}, of the first "
+                        f"{w} steps {first:.4f})")
+    return {"status": "failed" if failures else "passed", "passed": not failures, "step": int(step),
+            "window": w, "rot_mean_last": _finite_or_none(rot), "rot_max": float(rot_max),
+            "objective_mean_first": _finite_or_none(first), "objective_mean_last": _finite_or_none(last),
+            "failures": failures}
+
+
+def _finite_or_none(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def losses_record(rows: list, health: dict | None = None) -> dict:
+    """The content of ``losses.json``: every loss term's trajectory (``steps``: per-step lists
+    ``step``, ``epoch``, ``lr`` and one per term; ``epochs``: per-epoch means of every term) and
+    the health-check record. Non-finite values (a term without labelled rows) are ``null``."""
+    terms = [k for k in _LOSS_KEYS]
+    steps = {"step": [int(r["step"]) for r in rows], "epoch": [int(r["epoch"]) for r in rows],
+             "lr": [float(r["lr"]) for r in rows]}
+    for k in terms:
+        steps[k] = [_finite_or_none(r.get(k, float("nan"))) for r in rows]
+    epochs = []
+    for e in sorted({int(r["epoch"]) for r in rows}):
+        sel = [r for r in rows if int(r["epoch"]) == e]
+        means = {}
+        for k in terms:
+            v = np.array([float(r.get(k, float("nan"))) for r in sel], dtype=float)
+            v = v[np.isfinite(v)]
+            means[k] = float(v.mean()) if v.size else None
+        epochs.append({"epoch": e, "steps": len(sel), "mean": means})
+    return {"format": "reponet-losses/1", "terms": terms, "epochs": epochs, "steps": steps,
+            "health": dict(health or {})}
+
+
+def _write_losses(out: Path, rows: list, health: dict, o: TrainOptions) -> None:
+    rec = losses_record(rows, health)
+    rec["health_options"] = {"health_step": o.health_step, "health_rot_max": o.health_rot_max,
+                             "window": HEALTH_WINDOW}
+    _write_text(out / "losses.json", json.dumps(rec, indent=1, allow_nan=False) + "\n")
 
 
 def _training_sets(o: TrainOptions, spec, show: bool):
@@ -781,14 +1285,14 @@ def _training_sets(o: TrainOptions, spec, show: bool):
     return sets, counts, skipped
 
 
-def _resume(o: TrainOptions, path: Path, core, opt, sched, notes: list):
-    """Load a run's checkpoint into the model, optimiser and scheduler; ``(epoch, step, rows)``.
-    Refuses a resume whose identity options differ from the checkpoint's."""
+def _resume(o: TrainOptions, path: Path, core, opt, sched, notes: list, domains=None):
+    """Load a run's checkpoint into the model, optimiser and scheduler (and the second domain's
+    batch-norm statistics); ``(epoch, step, rows)``. Refuses a resume whose identity options
+    differ from the checkpoint's."""
     ck = load_checkpoint(path)
     mine, theirs = o.identity(), ck.options.get("identity", {})
-    # options added after a checkpoint was written count as their defaults
-    later = {"silhouette_weight": None, "implicit": True, "nocs_to_pose": True}
-    theirs = {**later, **theirs}
+    # options added after a checkpoint was written count as the values that reproduce it
+    theirs = {**TrainOptions.LEGACY_IDENTITY, **theirs}
     diff = [k for k in mine if _norm(mine[k]) != _norm(theirs.get(k))]
     if diff:
         k = diff[0]
@@ -796,6 +1300,8 @@ def _resume(o: TrainOptions, path: Path, core, opt, sched, notes: list):
                              f"({theirs.get(k)!r} in the checkpoint, {mine[k]!r} now)",
                              file=ck.path, field=k)
     core.load_state_dict(ck.state["model"])
+    if domains is not None:
+        domains.load(ck.bn_domains())
     opt.load_state_dict(ck.state["optimizer"])
     sched.load_state_dict(ck.state["scheduler"])
     start_epoch, step = ck.epoch, int(ck.state["step"])
@@ -837,12 +1343,14 @@ def _run_info(o: TrainOptions, cfg, threads: int, D, counts: dict, skipped: dict
 
 
 def _save_epoch(o: TrainOptions, out: Path, core, opt, sched, prior_v, prior_f, D, epochs_done: int,
-                step: int, rows: list) -> None:
+                step: int, rows: list, domains=None) -> None:
     """After an epoch (main process): the checkpoint, the kept epoch weights, metrics and plot."""
     state = checkpoint_state(core, o.category, o.mode, prior_v, prior_f, epoch=epochs_done,
                              step=step, optimizer=opt, scheduler=sched, rows=rows,
                              options={"identity": o.identity(), "batch_size": o.batch_size,
                                       "world_size": D.world_size})
+    if domains is not None:
+        state["bn_domains"] = domains.state()
     _atomic_save(state, out / "checkpoint.pt")
     if o.keep_epochs:
         (out / "epochs").mkdir(exist_ok=True)

@@ -42,7 +42,10 @@ WORKER = textwrap.dedent("""
 
 
 @pytest.mark.slow
-def test_two_cpu_processes_end_with_identical_weights(tmp_path):
+@pytest.mark.parametrize("batchnorm", ["shared", "domain"])
+def test_two_cpu_processes_end_with_identical_weights(tmp_path, batchnorm):
+    """Also with ``--batchnorm domain`` (two forward passes per step, one DDP reduction; both
+    domains' running statistics averaged over the ranks at every epoch end)."""
     from posebench.synth.generate import generate
     from reponet.train import load_checkpoint
 
@@ -56,7 +59,8 @@ def test_two_cpu_processes_end_with_identical_weights(tmp_path):
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            str(worker), str(tmp_path), "train", "--config", "tiny", "--labelled", str(tmp_path / "cam"),
            "--unlabelled", str(tmp_path / "wild"), "--category", "bowl", "--out", str(run),
-           "--mode", "semi", "--epochs", "2", "--batch-size", "8", "--threads", "1", "--quiet"]
+           "--mode", "semi", "--epochs", "2", "--batch-size", "8", "--threads", "1", "--quiet",
+           "--batchnorm", batchnorm]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore")
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp_path))
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
@@ -77,7 +81,8 @@ def test_two_cpu_processes_end_with_identical_weights(tmp_path):
     r0 = json.loads((tmp_path / "rank0.json").read_text())
     r1 = json.loads((tmp_path / "rank1.json").read_text())
     assert r0["ddp"]["world_size"] == 2 and r0["ddp"]["backend"] == "gloo" and r1["ddp"]["rank"] == 1
-    assert r0["steps"] == r1["steps"] == 2          # 6 labelled frames, 3 per rank per epoch, 3:1
+    # 6 labelled frames, 3 per rank per epoch: one step of 3 labelled + 3 // 3 unlabelled per rank
+    assert r0["steps"] == r1["steps"] == 2
     lab0 = [i for s, i in r0["seen"] if s == 0]
     lab1 = [i for s, i in r1["seen"] if s == 0]
     per_epoch = len(lab0) // 2
@@ -91,3 +96,7 @@ def test_two_cpu_processes_end_with_identical_weights(tmp_path):
     info = json.loads((run / "run.json").read_text())
     assert info["ddp"] == {"world_size": 2, "backend": "gloo", "rank": 0, "weights_identical": True}
     assert [r["samples"] for r in r0["rows"]] == [8, 8] and [r["labelled"] for r in r0["rows"]] == [6, 6]
+    if batchnorm == "domain":
+        dom = ck.bn_domains()["unlabelled"]
+        name = next(iter(dom))
+        assert not torch.equal(dom[name]["running_mean"], w0[name + ".running_mean"])

@@ -249,13 +249,28 @@ def test_reponet_loss_is_the_weighted_sum_of_eq_9():
     # recompute by hand, sample by sample
     tgt = pose_targets(tg["R"], tg["t"], tg["scale"], tg["K"].expand(4, 3, 3), tg["box"], out["z_ref"], out["s_ref"])
     lp = pose_loss(out, tgt, tg["model"], sym)
-    per = (w.mask * neg_iou_loss(sil, mask) + w.reg * deformation_regulariser(out["deltas"])
-           + labelled.to(DT) * (w.pose * lp["pose"] + w.nocs * nocs_loss(out["nocs"], tg["nocs"])
-                                + w.recon * chamfer_loss(out["shape"], tg["model"])))
-    np.testing.assert_allclose(float(total), float(per.mean()), rtol=1e-12)
+    every = w.mask * neg_iou_loss(sil, mask) + w.reg * deformation_regulariser(out["deltas"])
+    sup = (w.pose * lp["pose"] + w.nocs * nocs_loss(out["nocs"], tg["nocs"])
+           + w.recon * chamfer_loss(out["shape"], tg["model"]))
+    # default (the release): supervised terms over the labelled rows, the others over all rows
+    np.testing.assert_allclose(float(total), float(sup[labelled].mean() + every.mean()), rtol=1e-12)
+    # normalise="batch": everything over the whole batch (the normalisation before the release's)
+    total_b, parts_b = reponet_loss(out, tg, sil, mask, labelled, sym, w, normalise="batch")
+    np.testing.assert_allclose(float(total_b), float((every + labelled.to(DT) * sup).mean()), rtol=1e-12)
+    assert {k: float(v) for k, v in parts_b.items() if k not in ("total", "objective")} == \
+        {k: float(v) for k, v in parts.items() if k not in ("total", "objective")}
+    # with every row labelled the two are the same number, bit for bit
+    all_lab = torch.ones(4, dtype=torch.bool)
+    assert float(reponet_loss(out, tg, sil, mask, all_lab, sym, w)[0]) == \
+        float(reponet_loss(out, tg, sil, mask, all_lab, sym, w, normalise="batch")[0])
+    with pytest.raises(ValueError, match="normalise"):
+        reponet_loss(out, tg, sil, mask, labelled, sym, w, normalise="rows")
     np.testing.assert_allclose(float(parts["rot"]), float(lp["rot"][labelled].mean()), rtol=1e-12)
     np.testing.assert_allclose(float(parts["mask"]), float(neg_iou_loss(sil, mask).mean()), rtol=1e-12)
-    assert set(parts) == {"rot", "center", "z", "scale", "pose", "nocs", "recon", "mask", "reg", "total"}
+    # without a warm-up the objective is the total
+    assert float(parts["objective"]) == pytest.approx(float(total), rel=1e-12)
+    assert set(parts) == {"rot", "center", "z", "scale", "pose", "nocs", "recon", "mask", "reg", "total",
+                          "objective"}
 
 
 def test_unlabelled_samples_only_get_the_silhouette_and_regulariser_terms():

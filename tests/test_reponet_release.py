@@ -140,12 +140,28 @@ def test_nocs_chamfer_term_and_warmup():
     _, p3 = reponet_loss(out, perm, sil, mask, torch.tensor([True, False, False]), None,
                          LossWeights(nocs_chamfer=False), chamfer_nocs=torch.tensor([True, False, False]))
     assert float(p2["nocs"]) - float(p3["nocs"]) == pytest.approx(float(ch), rel=1e-5)
-    # warm-up: no silhouette and no pose terms in the total
-    tot_w, pw = reponet_loss(out, tgt, sil, mask, lab, None, LossWeights(quat=1.0), warmup=True)
-    want = (2 * (w.nocs * pw["nocs"] + w.recon * pw["recon"]) + 3 * w.reg * pw["reg"]) / 3
+    # the release's warm-up (True = "silhouette+pose"): no silhouette and no pose terms in the total
+    wq = LossWeights(quat=1.0)
+    tot_w, pw = reponet_loss(out, tgt, sil, mask, lab, None, wq, warmup=True)
+    want = w.nocs * pw["nocs"] + w.recon * pw["recon"] + w.reg * pw["reg"]
     assert float(tot_w) == pytest.approx(float(want), rel=1e-5)
-    tot, pq = reponet_loss(out, tgt, sil, mask, lab, None, LossWeights(quat=1.0))
+    tot_w2, _ = reponet_loss(out, tgt, sil, mask, lab, None, wq, warmup="silhouette+pose")
+    assert float(tot_w2) == float(tot_w)
+    # ... with the batch normalisation: the supervised sum over the whole batch (2 labelled of 3)
+    tot_wb, _ = reponet_loss(out, tgt, sil, mask, lab, None, wq, warmup=True, normalise="batch")
+    want_b = (2 * (w.nocs * pw["nocs"] + w.recon * pw["recon"]) + 3 * w.reg * pw["reg"]) / 3
+    assert float(tot_wb) == pytest.approx(float(want_b), rel=1e-5)
+    tot, pq = reponet_loss(out, tgt, sil, mask, lab, None, wq)
     assert float(tot) > float(tot_w) and float(pq["quat"]) > 0
+    # the objective is the loss with every weight on, warm-up or not
+    assert float(pw["objective"]) == pytest.approx(float(tot), rel=1e-6)
+    # the default warm-up of reponet train leaves out the silhouette term only
+    tot_s, ps = reponet_loss(out, tgt, sil, mask, lab, None, wq, warmup="silhouette")
+    want_s = (w.pose * ps["pose"] + w.nocs * ps["nocs"] + w.recon * ps["recon"] + pq["quat"]) + w.reg * ps["reg"]
+    assert float(tot_s) == pytest.approx(float(want_s), rel=1e-5)
+    assert float(tot_s) == pytest.approx(float(tot) - w.mask * float(pq["mask"]), rel=1e-5)
+    with pytest.raises(ValueError, match="warmup"):
+        reponet_loss(out, tgt, sil, mask, lab, None, wq, warmup="pose")
 
 
 # ------------------------------------------------------------------------------ inference rules

@@ -99,17 +99,22 @@ def test_seed_determinism_lr_schedule_and_the_log(data, tmp_path):
 
 
 def test_modes_mix_the_data_as_documented(data, tmp_path):
+    # the release's composition (default): the full labelled batch (4) plus 4 // 3 = 1 unlabelled
+    # row; the last step has the 2 labelled frames left plus 1
     semi = train(opts(data, tmp_path / "semi", epochs=1))
-    assert [(r["samples"], r["labelled"]) for r in semi.rows] == [(4, 3), (4, 3)]
+    assert [(r["samples"], r["labelled"]) for r in semi.rows] == [(5, 4), (3, 2)]
     assert {s for s, _ in semi.seen} == {0, 1}
     assert all(np.isfinite(r["nocs"]) and np.isfinite(r["mask"]) for r in semi.rows)
+    # --semi-batch split: the batch of 4 cut 3:1 (the behaviour before)
+    split = train(opts(data, tmp_path / "split", epochs=1, semi_batch="split"))
+    assert [(r["samples"], r["labelled"]) for r in split.rows] == [(4, 3), (4, 3)]
     # syn: labelled data only; the unlabelled root is not even read
     syn = train(opts(data, tmp_path / "syn", epochs=1, mode="syn", unlabelled=str(tmp_path / "missing")))
     assert [(r["samples"], r["labelled"]) for r in syn.rows] == [(4, 4), (2, 2)]
     assert {s for s, _ in syn.seen} == {0} and any("not read" in n for n in syn.notes)
     # sup with a second root: it is read with its labels, every sample labelled, mixed 3:1
     sup = train(opts(data, tmp_path / "sup", epochs=1, mode="sup", unlabelled=str(data / "cam")))
-    assert [(r["samples"], r["labelled"]) for r in sup.rows] == [(4, 4), (4, 4)]
+    assert [(r["samples"], r["labelled"]) for r in sup.rows] == [(5, 5), (3, 3)]
     assert {s for s, _ in sup.seen} == {0, 1} and "real_labelled" in sup.counts
     with pytest.raises(PosebenchError, match="not a labelled split"):
         train(opts(data, tmp_path / "sup2", epochs=1, mode="sup"))      # the wild root has no labels
@@ -125,7 +130,13 @@ def test_runs_in_the_way_and_bad_options(data, tmp_path):
     assert fresh.resumed_from == 0
     for kw, msg in ((dict(category="cup"), "unknown category"), (dict(config="huge"), "unknown preset"),
                     (dict(mode="weak"), "unknown mode"), (dict(unlabelled=None), "needs --unlabelled"),
-                    (dict(lr=-1.0), "field 'lr'"), (dict(batch_size=1), "at least 2 samples")):
+                    (dict(lr=-1.0), "field 'lr'"), (dict(batch_size=1, semi_batch="split"), "at least 2 samples"),
+                    (dict(semi_batch="half"), "field 'semi-batch'"), (dict(batchnorm="none"), "field 'batchnorm'"),
+                    (dict(rotation_init="zero"), "field 'rotation-init'"),
+                    (dict(rotation_repr="euler"), "field 'rotation-repr'"),
+                    (dict(warmup_terms="pose"), "field 'warmup-terms'"), (dict(loss_norm="x"), "field 'loss-norm'"),
+                    (dict(health_step=1), "field 'health-step'"), (dict(health_rot_max=-1.0), "health-rot-max"),
+                    (dict(init_from=str(tmp_path / "nowhere")), "no such checkpoint")):
         with pytest.raises(PosebenchError, match=msg):
             train(opts(data, tmp_path / "bad", **kw))
 

@@ -340,19 +340,29 @@ def test_collate_zero_fills_unlabelled_rows(synth):
 
 @settings(max_examples=60, deadline=None)
 @given(n_a=st.integers(1, 60), n_b=st.integers(0, 25), per=st.integers(2, 9), world=st.sampled_from([1, 2, 3]),
-       ratio=st.integers(1, 4), seed=st.integers(0, 1000), epoch=st.integers(0, 30))
-def test_epoch_batches_mix_and_shard(n_a, n_b, per, world, ratio, seed, epoch):
+       ratio=st.integers(1, 4), seed=st.integers(0, 1000), epoch=st.integers(0, 30),
+       how=st.sampled_from(["release", "split"]))
+def test_epoch_batches_mix_and_shard(n_a, n_b, per, world, ratio, seed, epoch, how):
     B = per * world
     plans = [epoch_batches(n_a, n_b, batch_size=B, ratio=ratio, world_size=world, rank=r, seed=seed,
-                           epoch=epoch) for r in range(world)]
+                           epoch=epoch, semi_batch=how) for r in range(world)]
     # every process runs the same number of steps of the same composition
     comp = [[(sum(s == 0 for s, _ in b), sum(s == 1 for s, _ in b)) for b in p] for p in plans]
     assert all(c == comp[0] for c in comp)
-    b_a = per if n_b == 0 else min(max(int(round(per * ratio / (ratio + 1))), 1), per - 1)
+    if how == "split":
+        b_a = per if n_b == 0 else min(max(int(round(per * ratio / (ratio + 1))), 1), per - 1)
+        b_u = per - b_a if n_b else 0
+    else:  # the release: the full labelled batch, plus batch // ratio second-set rows
+        b_a, b_u = per, (max(1, per // ratio) if n_b else 0)
     for a, u in comp[0][:-1]:
-        assert (a, u) == (b_a, per - b_a if n_b else 0)
+        assert (a, u) == (b_a, b_u)
     a_last, u_last = comp[0][-1]
-    assert 1 <= a_last <= b_a and (u_last >= 1 if n_b else u_last == 0)
+    assert 1 <= a_last <= b_a and (1 <= u_last <= max(b_u, 1) if n_b else u_last == 0)
+    # set-0 rows come first in every batch
+    for p in plans:
+        for b in p:
+            sets = [s for s, _ in b]
+            assert sets == sorted(sets)
     # set 0: one pass over the data, sharded: DistributedSampler pads to a multiple of the processes
     all_a = [i for p in plans for b in p for s, i in b if s == 0]
     assert set(all_a) == set(range(n_a)) and len(all_a) == -(-n_a // world) * world
@@ -362,16 +372,33 @@ def test_epoch_batches_mix_and_shard(n_a, n_b, per, world, ratio, seed, epoch):
         assert all(0 <= i < n_b for i in ub)
     # deterministic, and the order changes with the epoch
     assert plans[0] == epoch_batches(n_a, n_b, batch_size=B, ratio=ratio, world_size=world, rank=0,
-                                     seed=seed, epoch=epoch)
+                                     seed=seed, epoch=epoch, semi_batch=how)
 
 
 def test_epoch_batches_three_to_one_and_errors():
+    def comp(p):
+        return [(sum(s == 0 for s, _ in b), sum(s == 1 for s, _ in b)) for b in p]
+
+    # the release (default): 16 labelled rows plus 16 // 3 = 5; the short last step 8 + 2
     p = epoch_batches(24, 8, batch_size=16, ratio=3, world_size=1, rank=0, seed=0, epoch=0)
-    assert [(sum(s == 0 for s, _ in b), sum(s == 1 for s, _ in b)) for b in p] == [(12, 4), (12, 4)]
-    assert epoch_batches(24, 8, batch_size=16, ratio=3, world_size=1, rank=0, seed=0, epoch=1) != p
+    assert comp(p) == [(16, 5), (8, 2)]
+    assert comp(epoch_batches(24, 8, batch_size=8, ratio=3, world_size=1, rank=0, seed=0, epoch=0)) == \
+        [(8, 2)] * 3
+    # split: the batch cut 3:1
+    p = epoch_batches(24, 8, batch_size=16, ratio=3, world_size=1, rank=0, seed=0, epoch=0, semi_batch="split")
+    assert comp(p) == [(12, 4), (12, 4)]
+    assert epoch_batches(24, 8, batch_size=16, ratio=3, world_size=1, rank=0, seed=0, epoch=1,
+                         semi_batch="split") != p
     assert len(epoch_batches(24, 8, batch_size=16, ratio=3, world_size=1, rank=0, seed=0, epoch=0,
                              steps_limit=1)) == 1
+    # without a second set both are the same
+    assert epoch_batches(24, 0, batch_size=8, ratio=3, world_size=1, rank=0, seed=0, epoch=0) == \
+        epoch_batches(24, 0, batch_size=8, ratio=3, world_size=1, rank=0, seed=0, epoch=0, semi_batch="split")
     with pytest.raises(PosebenchError, match="multiple of the number of processes"):
         epoch_batches(24, 8, batch_size=15, ratio=3, world_size=2, rank=0, seed=0, epoch=0)
     with pytest.raises(PosebenchError, match="at least 2 samples per process"):
-        epoch_batches(24, 8, batch_size=2, ratio=3, world_size=2, rank=0, seed=0, epoch=0)
+        epoch_batches(24, 8, batch_size=2, ratio=3, world_size=2, rank=0, seed=0, epoch=0, semi_batch="split")
+    # one labelled row per process is fine in the release's composition (1 + 1)
+    assert comp(epoch_batches(4, 8, batch_size=2, ratio=3, world_size=2, rank=0, seed=0, epoch=0)) == [(1, 1)] * 2
+    with pytest.raises(PosebenchError, match="semi-batch"):
+        epoch_batches(24, 8, batch_size=8, ratio=3, world_size=1, rank=0, seed=0, epoch=0, semi_batch="mixed")
