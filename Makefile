@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # the demo needs only the scorer and the baselines: no torch, onnx or pytest
 DEMO_STAMP := $(VENV)/.installed-demo
 
-.PHONY: install install-demo test test-fast check-boards boards demo bench annotate-eval site reproduce reproduce-smoke reproduce-check clean
+.PHONY: install install-demo test test-fast check-boards boards demo bench annotate-eval site reproduce reproduce-smoke reproduce-v1 pretrained reproduce-check clean
 
 install: $(STAMP)
 
@@ -63,16 +63,26 @@ site: install
 	$(PY) -m posebench.testing.boards scores --work build/site-scores > /dev/null
 	$(VENV)/bin/posebench site --published --scores build/site-scores/scores --out site --force
 
-# RePoNet-semi vs RePoNet-syn (docs/reponet.md, "Reproducing the semi-supervised gain"): data,
-# lr search on a validation split, 3 seeds x 2 modes x bowl + mug, ablations, baselines, paired
-# bootstrap; writes results/reproduction/ (about 2 h on 2 cores) or results/reproduction-smoke/
+# Does unlabelled wild data help RePoNet? Paired fine-tunes from one pre-trained model (docs/reponet.md,
+# "Paired reproduction"): resumable, every task cached under build/reproduction-paired/; each call
+# starts no new task after MAX_MINUTES (exit 3: run it again to continue); results/reproduction-paired/
+MAX_MINUTES ?= 110
 reproduce: install
-	$(PY) -m reponet.reproduce --budget full --jobs 2 --force
+	$(PY) -m reponet.paired --budget full --jobs 2 --max-minutes $(MAX_MINUTES)
 
 reproduce-smoke: install
-	$(PY) -m reponet.reproduce --budget smoke --jobs 2 --force
+	$(PY) -m reponet.paired --budget smoke --jobs 2
 
-# re-score the committed prediction CSVs of results/reproduction on regenerated test splits
+# the shipped models (reponet/pretrained/): the paired reproduction's pre-training stage, packaged
+pretrained: install
+	$(PY) -m reponet.paired --budget full --jobs 2 --package
+
+# the first reproduction (RePoNet-semi vs -syn from scratch at 250 steps, before the rotation head
+# trained): results/reproduction/, kept for the record; make reproduce-check re-scores it
+reproduce-v1: install
+	$(PY) -m reponet.reproduce --budget full --jobs 2 --force
+
+# re-score the committed prediction CSVs of results/reproduction on their committed GT
 reproduce-check: install
 	$(PY) -m reponet.reproduce_check results/reproduction
 

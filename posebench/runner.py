@@ -268,10 +268,14 @@ class Method:
         name: the name on the command line (``pca-box``); the entry point's name must match.
         description: one line (``posebench baseline --list``).
         build: ``(options: dict) -> (estimate, resolved options dict)`` with ``estimate(obs, rng)
-            -> Estimate``; raises :class:`PosebenchError` for options it does not take.
+            -> Estimate``; raises :class:`PosebenchError` for options it does not take. An
+            ``estimate`` with a ``categories`` attribute declares the categories it handles:
+            frames of any other are refused before the run.
         check: optional ``(frames, data_root) -> None`` run before the frames, to refuse data the
             method cannot use (raises :class:`PosebenchError`).
         order: position in listings (posebench's baselines use 0-2; ties go by name).
+        read: optional ``(ref, meta_cache) -> Observation`` replacing the default frame reader
+            (e.g. to add the RGB image a learned method needs); not timed.
     """
 
     name: str
@@ -279,6 +283,7 @@ class Method:
     build: Callable
     check: Callable | None = None
     order: int = 100
+    read: Callable | None = None
 
 
 def _entry_points() -> list:
@@ -379,6 +384,13 @@ def run_method(name: str, dataset: str, data_root, out, *, seed: int = 0, catego
         frames = frames[:limit]
     if method.check is not None:
         method.check(frames, data_root)
+    handled = getattr(estimate, "categories", None)    # a method may declare what it can do
+    if handled is not None:
+        other = sorted({f.category for f in frames} - set(handled))
+        if other:
+            raise PosebenchError(f"{key} has no model for {', '.join(other)} (it handles "
+                                 f"{', '.join(sorted(handled))}); pass --categories "
+                                 f"{' '.join(sorted(handled))}", file=data_root)
 
     def meta(run: RunReport) -> dict:
         return {
@@ -398,8 +410,8 @@ def run_method(name: str, dataset: str, data_root, out, *, seed: int = 0, catego
             },
         }
 
-    report = run_frames(frames, estimate, out, meta, seed=seed, label=key, dataset=info.name,
-                        progress=progress)
+    report = run_frames(frames, estimate, out, meta, seed=seed, read=method.read, label=key,
+                        dataset=info.name, progress=progress)
     report.notes = sorted(report.notes) + list(finfo.get("notes", []))
     report.details = {"options": resolved}
     return report

@@ -267,6 +267,38 @@ def test_same_arguments_give_byte_identical_files(tmp_path):
     assert d["test_set/camera/0001/1/images/0.jpg"] != a["test_set/camera/0001/1/images/0.jpg"]
 
 
+def test_clean_masks_change_the_masks_only(tmp_path):
+    """``clean_masks``: the masks are the exact visible-object masks (the segmenter's noise is
+    gone); RGB, depth, metadata and the lists are byte-identical to the noisy split's."""
+    from posebench.synth.scenes import PRESETS, render_frame, sample_object, sample_video
+
+    kw = dict(videos=2, frames=2, seed=13, image_size=WILD_SIZE, progress=False)
+    generate(tmp_path / "noisy", "wild", "train", categories=["mug"], **kw)
+    generate(tmp_path / "clean", "wild", "train", categories=["mug"], clean_masks=True, **kw)
+    a, b = _tree(tmp_path / "noisy"), _tree(tmp_path / "clean")
+    assert a.keys() == b.keys()
+    masks = [k for k in a if k.endswith("-mask.png")]
+    assert len(masks) == 4
+    assert all(a[k] == b[k] for k in a if k not in masks and k != "synth.json")
+    assert any(a[k] != b[k] for k in masks)             # the wild preset's masks are corrupted
+    info = json.loads(b["synth.json"])
+    assert info["splits"]["train"]["clean_masks"] is True
+    assert "clean_masks" not in json.loads(a["synth.json"])["splits"]["train"]
+    # oracle: the clean mask is the rendered frame's visible-object mask
+    P = PRESETS["wild"]
+    from posebench.records import NOCS_CATEGORIES
+    from posebench.synth.generate import _SPLIT_CODE
+
+    base = [13, _SPLIT_CODE["train"], NOCS_CATEGORIES.index("mug")]
+    mesh = sample_object(P, "mug", np.random.default_rng(np.random.SeedSequence(base + [0, 0])))
+    video = sample_video(P, "mug", mesh, np.random.default_rng(np.random.SeedSequence(base + [1, 0])), 2,
+                         image_size=WILD_SIZE)
+    fr = render_frame(video, 1)
+    key = next(k for k in masks if k.endswith("/0001/1/images/1-mask.png"))
+    got = layout.read_mask_png(tmp_path / "clean" / key)
+    assert np.array_equal(got, fr.mask_visible)
+
+
 # ----------------------------------------------------------------------------------------------
 # the harness reads it
 # ----------------------------------------------------------------------------------------------

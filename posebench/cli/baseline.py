@@ -15,11 +15,11 @@ import argparse
 
 def register(sub):
     p = sub.add_parser(
-        "baseline", aliases=["run"], help="run a weight-free baseline (pca-box, prior-icp, nocs-oracle)",
+        "baseline", aliases=["run"], help="run a baseline or a shipped method (pca-box, prior-icp, nocs-oracle, reponet)",
         description="Run a baseline on the evaluation frames of a Wild6D-layout test set "
                     "(RGB-D, intrinsics and the provided masks) and write standard predictions.")
     p.add_argument("name", metavar="NAME", nargs="?", default=None,
-                   help="pca-box, prior-icp or nocs-oracle (--list describes them)")
+                   help="pca-box, prior-icp, nocs-oracle or reponet (--list describes them)")
     p.add_argument("--dataset", metavar="D", default=None, help="wild6d or synth")
     p.add_argument("--data-root", metavar="DIR", default=None,
                    help="the test_set/ folder (Wild6D layout)")
@@ -39,6 +39,10 @@ def register(sub):
                    help="prior-icp: number of yaw starts about the up axis (default 8)")
     p.add_argument("--rigid", action="store_true",
                    help="prior-icp: rigid ICP (keep the pca-box size) instead of scaled ICP")
+    p.add_argument("--engine", default=None, metavar="E",
+                   help="reponet: auto (ONNX Runtime if installed, else torch; default), onnx or torch")
+    p.add_argument("--inlier-threshold", type=float, default=None, metavar="X",
+                   help="nocs-oracle, reponet: RANSAC inlier threshold (NOCS units; defaults 0.05, 0.1)")
     p.add_argument("--force", action="store_true", help="replace an existing predictions.csv")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--list", action="store_true", help="list the baselines and exit")
@@ -62,16 +66,18 @@ def run(args: argparse.Namespace) -> int:
     key = args.name.strip().lower()
     options = {}
     given = {"noise": args.noise, "outliers": args.outliers, "yaw_starts": args.yaw_starts,
-             "scale": False if args.rigid else None}
-    owner = {"noise": "nocs-oracle", "outliers": "nocs-oracle", "yaw_starts": "prior-icp",
-             "scale": "prior-icp"}
+             "scale": False if args.rigid else None, "engine": args.engine,
+             "inlier_threshold": args.inlier_threshold}
+    owner = {"noise": ("nocs-oracle",), "outliers": ("nocs-oracle",), "yaw_starts": ("prior-icp",),
+             "scale": ("prior-icp",), "engine": ("reponet",),
+             "inlier_threshold": ("nocs-oracle", "reponet")}
     flag = {"scale": "rigid"}
     for opt, val in given.items():
         if val is None:
             continue
-        if key != owner[opt]:
+        if key not in owner[opt]:
             name = flag.get(opt, opt).replace("_", "-")
-            raise PosebenchError(f"--{name} applies to {owner[opt]} only", field=name)
+            raise PosebenchError(f"--{name} applies to {' and '.join(owner[opt])} only", field=name)
         options[opt] = val
     cats = None
     if args.categories is not None:

@@ -34,6 +34,9 @@ def register(sub):
     p.add_argument("--keyframes-every", type=int, default=None, metavar="N",
                    help="also write each video's keyframe file for posebench annotate (GT poses "
                         "of frames 0, N, 2N, ...) to <split root>/keyframes/<cat>/<cat>-<obj>-<seq>.json")
+    p.add_argument("--clean-masks", action="store_true",
+                   help="write the exact visible-object masks instead of the preset's segmenter "
+                        "masks (everything else identical; e.g. to measure what mask noise costs)")
     p.add_argument("--layout", default="wild6d", metavar="L",
                    help="wild6d (default), or camera25 / real275: the camera preset's train split in "
                         "the NOCS layout (OUT/CAMERA or OUT/Real, Shape-Prior _label.pkl, obj_models/)")
@@ -83,7 +86,7 @@ def run(args) -> int:
 
     rep = generate(args.out, args.preset, args.split, args.videos, args.frames, args.seed, cats,
                    force=args.force, progress=not args.quiet,
-                   keyframes_every=args.keyframes_every)
+                   keyframes_every=args.keyframes_every, clean_masks=args.clean_masks)
     print(rep.summary())
     if args.keyframes_every is not None:
         print(f"keyframes (every {args.keyframes_every} frames): {rep.root}/keyframes/")

@@ -150,7 +150,7 @@ def _handle_visible(frame) -> bool:
 def generate(out, preset: str = "wild", split: str | None = None, videos: int | None = None,
              frames: int | None = None, seed: int = 0, categories=None, *, image_size=None,
              force: bool = False, progress: bool = True,
-             keyframes_every: int | None = None) -> GenerationReport:
+             keyframes_every: int | None = None, clean_masks: bool = False) -> GenerationReport:
     """Generate one split of a preset into ``out`` (see the module docstring).
 
     Args:
@@ -168,6 +168,9 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
         keyframes_every: also write, per video, the keyframe file of ``posebench annotate``
             with the GT pose of frames 0, N, 2N, ... (``<root>/keyframes/<cat>/<cat>-<obj>-<seq>.json``;
             labelled splits only).
+        clean_masks: write each frame's exact visible-object mask instead of the preset's
+            segmenter mask (``wild``: eroded, dilated, cut; everything else, RGB, depth, poses and
+            the random draws, stays identical), recorded as the split's ``clean_masks``.
 
     Raises:
         PosebenchError: bad arguments, or ``out`` already holds this split / another preset.
@@ -230,7 +233,7 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
                     write_file(layout.frame_path(root, cat, obj, seq, f, "depth"),
                            layout.encode_depth_png(fr.depth))
                     write_file(layout.frame_path(root, cat, obj, seq, f, "mask"),
-                           layout.encode_mask_png(fr.mask))
+                           layout.encode_mask_png(fr.mask_visible if clean_masks else fr.mask))
                     if labelled:
                         write_file(layout.frame_path(root, cat, obj, seq, f, "nocs"),
                                layout.encode_nocs_png(fr.nocs))
@@ -285,6 +288,8 @@ def generate(out, preset: str = "wild", split: str | None = None, videos: int | 
         "videos": len(cats) * int(videos),
         "frames": n_frames,
     }
+    if clean_masks:
+        info["splits"][split]["clean_masks"] = True
     if keyframes_every is not None:
         info["splits"][split]["keyframes_every"] = int(keyframes_every)
     main = info["splits"].get("test") or info["splits"][split]
