@@ -3,8 +3,8 @@
     python -m reponet.paired [--budget full|smoke|test|FILE] [--out DIR] [--work DIR]
                              [--jobs N] [--max-minutes M] [--print-plan]
 
-The design (docs/reponet.md, "Paired reproduction"), fixed before anything runs and written into
-the report:
+The design (docs/reponet.md, "Paired reproduction"), fixed before anything runs and
+written into the report:
 
 1. **Data** (``posebench synth``, seeds in the budget): per category a labelled ``camera``
    pre-training split; an unlabelled ``wild`` train split of at least 60 videos per category and
@@ -403,7 +403,7 @@ def paired_difference(a_reports: list, b_reports: list, keys=TABLE6, *, n_resamp
     out = {}
     for c, cat in enumerate(cats):
         row = {}
-        for k in list(keys) + ["t6"]:
+        for k in list(keys) + (["t6"] if len(keys) > 1 else []):
             ks = keys if k == "t6" else (k,)
 
             def draws(rs):   # (K, B)
@@ -571,7 +571,7 @@ def summarise(b: dict, P: dict, work: Path) -> dict:
     for c, t in P["pretrain"].items():
         training[f"pretrain-{c}"] = _train_record(t)
     return {
-        "format": "reponet-paired/1", "budget": b, "design": __doc__.split("The design")[1].split("Every unit")[0].strip(),
+        "format": "reponet-paired/1", "budget": b, "design": __doc__.split("written into the report:")[1].split("Every unit")[0].strip(),
         "arms": {a: ARMS[a] for a in b["arms"]}, "rows": rows, "differences": diffs,
         "primary": {"protocol": pp, "metrics": list(pm), "what": b["primary"]["what"],
                     "comparisons": {k: dict(v, verdict=verdict(v, *k.split(" - ")[::-1]))
@@ -599,6 +599,49 @@ def write_outputs(summary: dict, P: dict, out: Path, work: Path) -> None:
     shutil.copy(work / "commands.txt", out / "commands.txt")
     (out / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True, default=str) + "\n")
     (out / "report.md").write_text(report_text(summary))
+
+
+def check(out: Path, only=None, log=print) -> tuple[int, int]:
+    """Re-score the committed prediction CSVs of a paired reproduction (``OUT/predictions``)
+    against its committed test GT (``OUT/gt``) and compare every headline number and the GT and
+    predictions fingerprints with ``summary.json``: ``(checked, differing)``. Needs no torch."""
+    import math
+    import tempfile
+
+    from posebench.cli import main as posebench
+
+    out = Path(out)
+    s = _read(out / "summary.json")
+    checked = differing = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for row, r in s["rows"].items():
+            for seed, per in r["runs"].items():
+                name = row + (f"-seed{seed}" if seed != "None" else "")
+                if only and name not in only and row not in only:
+                    continue
+                gt = out / "gt" / ("camera-test" if row == "pre-camera-test" else "test") / "test_set"
+                for proto, rec in per.items():
+                    f = Path(tmp) / f"{name}.{proto}.json"
+                    code = posebench(["score", str(out / "predictions" / name), "--dataset", "synth",
+                                      "--data-root", str(gt), "--protocol", proto, "--out", str(f),
+                                      "--quiet", "--force", "--jobs", "1"])
+                    if code != 0:
+                        raise PairedError(f"posebench score failed on {out / 'predictions' / name}")
+                    new = _read(f)
+                    bad = [f"{what} {a} != {b}" for what, a, b in (
+                        ("gt_sha256", rec["gt_sha256"], new["records"]["gt_sha256"]),
+                        ("predictions_sha256", rec["predictions_sha256"], new["predictions_sha256"]))
+                        if a != b]
+                    for cat, vals in rec["metrics"].items():
+                        for k, v in vals.items():
+                            w = new["metrics"].get(cat, {}).get(k)
+                            if not (v == w or (v is not None and w is not None
+                                               and math.isclose(v, w, rel_tol=1e-9, abs_tol=1e-9))):
+                                bad.append(f"{cat} {k} {v!r} != {w!r}")
+                    checked += 1
+                    differing += bool(bad)
+                    log(f"  {'same' if not bad else 'DIFF':5s} {name} {proto}" + (f": {bad[0]}" if bad else ""))
+    return checked, differing
 
 
 def _f(x, fmt=".1f"):
@@ -671,12 +714,20 @@ def main(argv=None) -> int:
                    help="after the pre-training stage: put the pre-trained models into "
                         "reponet/pretrained/ (the shipped models) with their recipe")
     p.add_argument("--print-plan", action="store_true", help="list the tasks and whether they are done")
+    p.add_argument("--check", action="store_true",
+                   help="re-score OUT's committed prediction CSVs on its committed GT and compare with "
+                        "summary.json (no training; exit 1 on any difference)")
     a = p.parse_args(argv)
     try:
         b = load_budget(a.budget)
         tag = "" if b["name"] == "full" else f"-{b['name']}"
         out = Path(a.out or f"results/reproduction-paired{tag}")
         work = Path(a.work or f"build/reproduction-paired{tag}")
+        if a.check:
+            n, bad = check(out)
+            print(f"paired: {n - bad} of {n} score files reproduced from the committed predictions"
+                  + (f"; {bad} DIFFER" if bad else ""))
+            return 1 if bad else 0
         if a.print_plan:
             P = plan(b, work)
             for stage in ("data", "pretrain", "arms", "predict", "score"):

@@ -131,3 +131,43 @@ def test_pipeline_end_to_end_and_resume(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0 and "paired: start" not in proc.stdout
     assert json.loads((out / "summary.json").read_text())["rows"] == json.loads(before)["rows"]
+
+
+# ----- the committed paired reproduction ----------------------------------------------------------
+
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMITTED = ROOT / "results" / "reproduction-paired"
+HAVE = (COMMITTED / "summary.json").is_file()
+
+
+@pytest.mark.skipif(not HAVE, reason="no committed paired reproduction")
+def test_committed_predictions_rescore_to_the_committed_numbers(capsys):
+    """A few rows of the committed reproduction, re-scored from the committed prediction CSVs on
+    the committed GT: every headline number and both fingerprints as in summary.json."""
+    n, bad = pr.check(COMMITTED, only=["semi-seed0", "syn-seed0", "bn-adapt-seed0", "pre-seed0", "pca-box"],
+                      log=print)
+    out = capsys.readouterr().out
+    assert bad == 0 and n >= 10, out
+
+
+@pytest.mark.skipif(not HAVE, reason="no committed paired reproduction")
+def test_check_finds_a_changed_number(tmp_path):
+    import shutil
+
+    out = tmp_path / "out"
+    shutil.copytree(COMMITTED / "gt", out / "gt")
+    shutil.copytree(COMMITTED / "predictions" / "syn-seed0", out / "predictions" / "syn-seed0")
+    s = json.loads((COMMITTED / "summary.json").read_text())
+    s["rows"] = {"syn": {"runs": {"0": s["rows"]["syn"]["runs"]["0"]}}}
+    (out / "summary.json").write_text(json.dumps(s))
+    assert pr.check(out, log=lambda m: None) == (len(s["rows"]["syn"]["runs"]["0"]), 0)
+    rec = s["rows"]["syn"]["runs"]["0"]["nocs-fixed"]
+    rec["metrics"]["mean"]["iou50"] = (rec["metrics"]["mean"]["iou50"] or 0) + 0.25
+    (out / "summary.json").write_text(json.dumps(s))
+    assert pr.check(out, log=lambda m: None)[1] == 1
+    rec["metrics"]["mean"]["iou50"] -= 0.25
+    rec["gt_sha256"] = "sha256:" + "0" * 64
+    (out / "summary.json").write_text(json.dumps(s))
+    assert pr.check(out, log=lambda m: None)[1] == 1
