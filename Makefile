@@ -73,7 +73,7 @@ reproduce: install
 reproduce-smoke: install
 	$(PY) -m reponet.paired --budget smoke --jobs 2
 
-# the shipped models (reponet/pretrained/): the paired reproduction's pre-training stage, packaged
+# the shipped models (reponet/weights/): the paired reproduction's pre-training stage, packaged
 pretrained: install
 	$(PY) -m reponet.paired --budget full --jobs 2 --package
 

@@ -12,7 +12,7 @@ written into the report:
    held-out ``wild`` test split (a seed nothing is tuned on), a ``wild`` validation split and a
    ``camera`` test split.
 2. **Pre-training**: RePoNet-syn per category from scratch (the recipe of the shipped models,
-   ``reponet/pretrained/``).
+   ``reponet/weights/``).
 3. **Paired arms**, every category x seed, all starting from that pre-trained checkpoint with the
    same labelled samples (same seed), steps, batch and schedule:
    ``syn`` (a: syn continued), ``semi`` (b: labelled + unlabelled, the release's batch and loss
@@ -712,7 +712,7 @@ def main(argv=None) -> int:
     p.add_argument("--until", choices=STAGES, default=None, help="stop after this stage")
     p.add_argument("--package", action="store_true",
                    help="after the pre-training stage: put the pre-trained models into "
-                        "reponet/pretrained/ (the shipped models) with their recipe")
+                        "reponet/weights/ (the shipped models) with their recipe")
     p.add_argument("--print-plan", action="store_true", help="list the tasks and whether they are done")
     p.add_argument("--check", action="store_true",
                    help="re-score OUT's committed prediction CSVs on its committed GT and compare with "

@@ -1,6 +1,6 @@
-"""The shipped pretrained RePoNet models (package data, ``reponet/pretrained/``).
+"""The shipped pretrained RePoNet models (package data, ``reponet/weights/``).
 
-Layout: ``reponet/pretrained/<category>/checkpoint.pt`` (weights only, in the format of
+Layout: ``reponet/weights/<category>/checkpoint.pt`` (weights only, in the format of
 :func:`reponet.train.load_checkpoint`; no optimiser state) and ``model.onnx`` (its export,
 :func:`reponet.export.export_onnx`), and ``MANIFEST.json``::
 
@@ -33,7 +33,7 @@ from posebench.errors import PosebenchError
 __all__ = ["PRETRAINED_DIR", "MANIFEST_NAME", "MANIFEST_FORMAT", "read_manifest", "shipped_models",
            "package", "sha256_file"]
 
-PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+PRETRAINED_DIR = Path(__file__).resolve().parent / "weights"
 MANIFEST_NAME = "MANIFEST.json"
 MANIFEST_FORMAT = "reponet-pretrained/1"
 
