@@ -85,9 +85,11 @@ BUDGETS: dict[str, dict] = {
         "data": _DATA,
         "pretrain": {"epochs": 12, "steps_per_epoch": None, "batch": 8, "lr": 1e-3, "lr_step": 8,
                      "lr_gamma": 0.5, "seed": 0, "warmup_epochs": 0},
-        "finetune": {"epochs": 4, "steps_per_epoch": 100, "batch": 8, "lr": 3e-4, "lr_step": 2,
+        "finetune": {"epochs": 3, "steps_per_epoch": 100, "batch": 8, "lr": 3e-4, "lr_step": 2,
                      "lr_gamma": 0.5, "warmup_epochs": 1, "ratio": 3},
         "arms": list(ARMS),
+        # the clean-mask comparison on one seed (the budget of a two-core session)
+        "arm_seeds": {"semi-clean": [0]},
         "baselines": ["pca-box", "prior-icp"],
         "protocols": ["nocs-fixed", "exact"],
         "primary": {"protocol": "nocs-fixed", "metrics": list(TABLE6),
@@ -223,6 +225,14 @@ class Runner:
 
 # ----- the plan ---------------------------------------------------------------------------------
 
+def arm_seeds(b: dict, arm: str) -> list:
+    """The seeds an arm runs: the budget's ``seeds`` (``pre``: the first only: one pre-trained
+    model), or its ``arm_seeds`` entry."""
+    if arm == "pre":
+        return [b["seeds"][0]]
+    return list(b.get("arm_seeds", {}).get(arm, b["seeds"]))
+
+
 def _synth_argv(root: Path, spec: dict, cats) -> list:
     argv = ["posebench", "synth", root, "--preset", spec["preset"], "--split", spec["split"],
             "--videos", spec["videos"], "--frames", spec["frames"], "--seed", spec["seed"],
@@ -274,7 +284,7 @@ def plan(b: dict, work: Path) -> dict:
         lab = root[f"data-pretrain-{c}"]
         for s in b["seeds"]:
             for arm in b["arms"]:
-                if arm == "pre":
+                if arm == "pre" or s not in arm_seeds(b, arm):
                     continue
                 cfg = {"arm": arm, "pre": pre[c].key, "opts": ft, "seed": s, "config": cfg_name}
                 t = Task(work, f"arm-{arm}-{c}-seed{s}", cfg)
@@ -303,7 +313,7 @@ def plan(b: dict, work: Path) -> dict:
     # prediction rows: every arm x seed (one folder of per-category models), the baselines, the ceiling
     predict, rows = {}, {}
     for arm in b["arms"]:
-        for s in (b["seeds"] if arm != "pre" else [b["seeds"][0]]):
+        for s in arm_seeds(b, arm):
             models = {c: (pre[c] if arm == "pre" else arms[(arm, c, s)]) for c in cats}
             cfg = {"models": {c: m.key for c, m in models.items()}, "test": data["data-test"].key}
             t = Task(work, f"predict-{arm}-seed{s}", cfg)
@@ -554,13 +564,14 @@ def summarise(b: dict, P: dict, work: Path) -> dict:
             "score_task": st.key}
     seeds = b["seeds"]
     diffs = {}
+    # comparisons over the seeds both arms ran (paired by seed; "pre" is one model for every seed)
     for proto, metrics in ((pp, pm), (b["secondary"]["protocol"], tuple(b["secondary"]["metrics"]))):
         for a, bb in COMPARISONS:
             if a not in b["arms"] or bb not in b["arms"]:
                 continue
-            sa = seeds if a != "pre" else [seeds[0]] * len(seeds)
-            ra = [_read(P["score"][(a, s, proto)].path("score")) for s in sa]
-            rb = [_read(P["score"][(bb, s, proto)].path("score")) for s in seeds]
+            common = [s for s in arm_seeds(b, bb) if a == "pre" or s in arm_seeds(b, a)]
+            ra = [_read(P["score"][(a, seeds[0] if a == "pre" else s, proto)].path("score")) for s in common]
+            rb = [_read(P["score"][(bb, s, proto)].path("score")) for s in common]
             d = paired_difference(ra, rb, metrics, n_resamples=b["resamples"], seed=0)
             diffs.setdefault(proto, {})[f"{bb} - {a}"] = d
     prim = {k: v["mean"]["t6" if len(pm) > 1 else pm[0]] for k, v in diffs.get(pp, {}).items()}
