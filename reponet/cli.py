@@ -167,7 +167,8 @@ def _add_train(sub) -> None:
     p.add_argument("--health-rot-max", type=_nonneg_float, default=0.15, metavar="X",
                    help="at the health step, the rotation loss (mean of the last 25 steps) must be "
                         "below X and the loss (mean of the last 25 steps) below its mean over the first "
-                        "25, else the run stops with an error (default 0.15; 0 turns the rotation "
+                        "25 (with --init-from: at most 10 %% above it, a converged model's loss may stay "
+                        "level), else the run stops with an error (default 0.15; 0 turns the rotation "
                         "check off)")
     p.add_argument("--workers", type=_nonneg_int, default=0, metavar="W", help="data loader workers (default 0)")
     p.add_argument("--threads", type=_positive_int, default=None, metavar="T",

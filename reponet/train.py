@@ -826,7 +826,7 @@ def train(o: TrainOptions) -> TrainResult:
                    "--health-step N asks for a check)"} if health_at is None
                   else {"status": "pending", "step": health_at})
         if health_at is not None and step >= health_at:
-            health = health_check(rows, health_at, o.health_rot_max)
+            health = health_check(rows, health_at, o.health_rot_max, rise_max=_rise_max(o))
         if start_epoch >= o.epochs:
             notes.append(f"nothing to do: the run already has {start_epoch} epoch(s) (--epochs {o.epochs})")
         for epoch in range(start_epoch, o.epochs):
@@ -873,7 +873,7 @@ def train(o: TrainOptions) -> TrainResult:
                 bar.update(1)
                 bar.set_postfix(loss=f"{vals['total']:.4f}", refresh=False)
                 if step == health_at:
-                    health = health_check(rows, step, o.health_rot_max)
+                    health = health_check(rows, step, o.health_rot_max, rise_max=_rise_max(o))
                     if not health["passed"]:
                         bar.close()
                         if D.main:
@@ -1186,7 +1186,8 @@ def _health_step(o: TrainOptions, total_steps: int) -> int | None:
     return min(200, total_steps) if total_steps >= HEALTH_MIN_STEPS else None
 
 
-def health_check(rows: list, step: int, rot_max: float, window: int = HEALTH_WINDOW) -> dict:
+def health_check(rows: list, step: int, rot_max: float, window: int = HEALTH_WINDOW,
+                 rise_max: float = 0.0) -> dict:
     """The training health check at ``step`` over the metrics rows up to it.
 
     With ``w = min(window, step // 2)`` (two windows that do not overlap):
@@ -1196,7 +1197,9 @@ def health_check(rows: list, step: int, rot_max: float, window: int = HEALTH_WIN
       every step, whether or not a warm-up leaves the pose term out of the total;
     * **falling loss**: the mean ``objective`` (the loss with every weight on, so a warm-up's end
       does not count as a rise) over the last ``w`` steps must be below its mean over the first
-      ``w`` steps.
+      ``w`` steps, times ``1 + rise_max`` (``rise_max`` 0: it must fall; a fine-tune from a
+      converged model, whose loss starts near its floor, may stay level: ``train`` uses 0.1
+      with ``--init-from``).
 
     Returns ``{"status": "passed" | "failed", "passed", "step", "window", "rot_mean_last",
     "rot_max", "objective_mean_first", "objective_mean_last", "failures": [one sentence each]}``.
@@ -1215,13 +1218,26 @@ def health_check(rows: list, step: int, rot_max: float, window: int = HEALTH_WIN
     if rot_max > 0 and not rot < rot_max:
         failures.append(f"the rotation loss (mean of the last {w} steps) is {rot:.4f}, not below "
                         f"--health-rot-max {rot_max:g}")
-    if not last < first:
+    if rise_max > 0 and not last <= first * (1.0 + rise_max):
+        failures.append(f"the loss rose by more than {100 * rise_max:g} % (mean of the last {w} steps "
+                        f"{last:.4f}, of the first {w} steps {first:.4f})")
+    elif rise_max <= 0 and not last < first:
         failures.append(f"the loss did not fall (mean of the last {w} steps {last:.4f}, of the first "
                         f"{w} steps {first:.4f})")
     return {"status": "failed" if failures else "passed", "passed": not failures, "step": int(step),
             "window": w, "rot_mean_last": _finite_or_none(rot), "rot_max": float(rot_max),
             "objective_mean_first": _finite_or_none(first), "objective_mean_last": _finite_or_none(last),
-            "failures": failures}
+            "rise_max": float(rise_max), "failures": failures}
+
+
+#: ``--init-from`` runs: the loss may end this much above its start and pass the health check.
+FINETUNE_RISE_MAX = 0.1
+
+
+def _rise_max(o) -> float:
+    """The health check's allowed rise of the loss: 0 (it must fall) from scratch,
+    :data:`FINETUNE_RISE_MAX` for a fine-tune (``--init-from``)."""
+    return FINETUNE_RISE_MAX if getattr(o, "init_from", None) else 0.0
 
 
 def _finite_or_none(v):

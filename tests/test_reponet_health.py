@@ -275,3 +275,20 @@ def test_bn_adapt_cli(data, tmp_path, capsys):
     rc = main(["bn-adapt", "--checkpoint", str(tmp_path / "run"), "--out", str(tmp_path / "x.pt"), "--quiet"])
     assert rc == 2 and "exactly one of" in capsys.readouterr().err
     train(opts(data, tmp_path / "ft", init_from=str(tmp_path / "adapted.pt"), steps_per_epoch=1))
+
+
+def test_a_fine_tune_may_stay_level_but_not_rise():
+    """From scratch the loss must fall; with --init-from (rise_max 0.1) a level loss passes and a
+    rise beyond 10 % fails, naming the rise."""
+    from reponet.train import FINETUNE_RISE_MAX, TrainOptions, _rise_max, health_check
+
+    def rows(first, last, n=200):
+        return [{"step": i + 1, "rot": 0.01, "objective": first if i < 100 else last} for i in range(n)]
+
+    level = rows(0.1005, 0.1006)
+    assert not health_check(level, 200, 0.15)["passed"]
+    assert health_check(level, 200, 0.15, rise_max=FINETUNE_RISE_MAX)["passed"]
+    up = health_check(rows(0.10, 0.12), 200, 0.15, rise_max=FINETUNE_RISE_MAX)
+    assert not up["passed"] and "rose by more than 10 %" in up["failures"][0]
+    assert _rise_max(TrainOptions(category="mug", out="x")) == 0.0
+    assert _rise_max(TrainOptions(category="mug", out="x", init_from="run")) == FINETUNE_RISE_MAX
