@@ -36,7 +36,7 @@ DEFAULT_SEED = 0
 
 __all__ = ["RECORDS_VERSION", "DEFAULT_RESAMPLES", "DEFAULT_SEED", "unit_of", "records_of",
            "summaries_of", "Records", "bootstrap_weights", "resampled_ap", "bootstrap_ci",
-           "curve_bands", "compare", "format_compare", "StatisticsError"]
+           "curve_bands", "compare", "format_compare", "resample_together", "StatisticsError"]
 
 
 class StatisticsError(ValueError):
@@ -447,6 +447,26 @@ def _interval(v: np.ndarray, level: float) -> list | None:
         return None
     lo, hi = np.percentile(v, [50 * (1 - level), 100 - 50 * (1 - level)])
     return [float(lo) * 100.0, float(hi) * 100.0]
+
+
+def resample_together(reports: list, keys=HEADLINE_KEYS, n_resamples: int = DEFAULT_RESAMPLES,
+                      seed: int = DEFAULT_SEED) -> list:
+    """:func:`resampled_ap` of several score files of the same GT on the *same* draws of units
+    (the first file's :func:`bootstrap_weights`, mapped onto each file's unit order): a list of
+    ``{key: (B, C), "mean": {key: (B,)}}``, one per report. Refuses files of other ground truth,
+    protocol or dataset (as :func:`compare`)."""
+    reports = list(reports)
+    for r in reports[1:]:
+        compare(reports[0], r, metrics=tuple(keys)[:1], n_resamples=1)
+    recs = [Records(r) for r in reports]
+    W = bootstrap_weights(recs[0], n_resamples, seed)
+    out = []
+    for rec in recs:
+        pos = {u: i for i, u in enumerate(rec.units)}
+        Wr = np.zeros_like(W)
+        Wr[:, [pos[u] for u in recs[0].units]] = W
+        out.append(resampled_ap(rec, Wr, keys))
+    return out
 
 
 def bootstrap_ci(report: dict, *, n_resamples: int = DEFAULT_RESAMPLES, seed: int = DEFAULT_SEED,

@@ -385,24 +385,15 @@ def paired_difference(a_reports: list, b_reports: list, keys=TABLE6, *, n_resamp
     """
     import numpy as np
 
-    from posebench.statistics import Records, bootstrap_weights, compare, resampled_ap
+    from posebench.statistics import resample_together
 
     if len(a_reports) != len(b_reports) or not a_reports:
         raise PairedError("paired_difference needs the same number (>= 1) of runs on both sides")
     reports = list(a_reports) + list(b_reports)
-    for r in reports[1:]:
-        compare(reports[0], r, metrics=keys[:1], n_resamples=1)     # refuses other GT / protocol
-    recs = [Records(r) for r in reports]
-    W = bootstrap_weights(recs[0], n_resamples, seed)
-    res = []
-    for rec in recs:
-        pos = {u: i for i, u in enumerate(rec.units)}
-        Wr = np.zeros_like(W)
-        Wr[:, [pos[u] for u in recs[0].units]] = W
-        res.append(resampled_ap(rec, Wr, keys))
+    res = resample_together(reports, keys, n_resamples, seed)      # refuses other GT / protocol
     K = len(a_reports)
     S = np.random.default_rng([seed, 1]).integers(0, K, size=(n_resamples, K))
-    cats = recs[0].categories + ["mean"]
+    cats = list(reports[0]["categories"]) + ["mean"]
     lo_q, hi_q = (1 - level) / 2 * 100, (1 + level) / 2 * 100
 
     def full(r, cat, k):
@@ -506,7 +497,6 @@ def run(budget: dict, out: Path, work: Path, *, jobs: int = 2, max_minutes: floa
             f"# reponet paired reproduction, budget {b['name']}; from the repository root\n"
             + "\n".join(R.commands) + "\n")
     summary = summarise(b, P, work)
-    summary["wall_seconds_this_call"] = round(time.time() - t0, 1)
     write_outputs(summary, P, out, work)
     log(f"paired: done; {out / 'report.md'}")
     return summary
@@ -588,6 +578,9 @@ def summarise(b: dict, P: dict, work: Path) -> dict:
                     "comparisons": {k: dict(v, verdict=verdict(v, *k.split(" - ")[::-1]))
                                     for k, v in prim.items()}},
         "answer": _answer(prim), "training": training,
+        # seconds each stage's tasks took when they ran (summed; tasks run two at a time)
+        "task_seconds": {stage: round(sum((_read(t.dir / "done.json").get("seconds") or 0)
+                                          for t in P[stage].values()), 1) for stage in STAGES},
         "tasks": {stage: {k if isinstance(k, str) else "/".join(map(str, k)): t.key
                           for k, t in P[stage].items()} for stage in ("data", "pretrain", "arms")},
     }

@@ -237,22 +237,13 @@ def seed_mean_difference(a_reports: list[dict], b_reports: list[dict], *, keys=T
     """
     import numpy as np
 
-    from posebench.statistics import Records, bootstrap_weights, compare, resampled_ap
+    from posebench.statistics import resample_together
 
     reports = list(a_reports) + list(b_reports)
-    for r in reports[1:]:
-        compare(reports[0], r, metrics=keys[:1], n_resamples=1)  # refuses other GT / protocol
-    recs = [Records(r) for r in reports]
-    W = bootstrap_weights(recs[0], n_resamples, seed)
-    res = []
-    for rec in recs:
-        pos = {u: i for i, u in enumerate(rec.units)}
-        Wr = np.zeros_like(W)
-        Wr[:, [pos[u] for u in recs[0].units]] = W
-        res.append(resampled_ap(rec, Wr, keys))
+    res = resample_together(reports, keys, n_resamples, seed)      # refuses other GT / protocol
     na = len(a_reports)
     out = {}
-    cats = recs[0].categories + ["mean"]
+    cats = list(reports[0]["categories"]) + ["mean"]
     lo_q, hi_q = (1 - level) / 2 * 100, (1 + level) / 2 * 100
     for c, cat in enumerate(cats):
         row = {}
