@@ -62,7 +62,7 @@ def main(argv=None) -> int:
             if mode == "semi":
                 args += ["--unlabelled", str(tmp / "wild")]
             cmd = ([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node",
-                    str(procs), *args[1:]] if procs > 1 else [sys.executable, *args])
+                    str(procs), *args] if procs > 1 else [sys.executable, *args])
             wall = _run(cmd, env)
             import csv
             import statistics
