@@ -126,3 +126,18 @@ def test_regeneration_is_deterministic(tmp_path, monkeypatch):
         assert da["metrics"] == db["metrics"]
         assert da["predictions_sha256"] == db["predictions_sha256"]
         assert da["metrics"]["mean"]["iou25"] is not None
+
+
+@pytest.mark.parametrize("protocol", boards.PROTOCOLS)
+def test_subset_boards_hold_their_methods_on_their_categories_only(protocol):
+    """The boards of methods that cover some categories (the shipped RePoNet: bowl, mug): every
+    row scored on a split of exactly those categories, so that the means are comparable."""
+    for sub, synth_args, methods in boards.SUBSET_BOARDS:
+        cats = set(synth_args[synth_args.index("--categories") + 1:])
+        board = load_board(BOARDS / sub / f"{boards.DATASET}-{protocol}.json")
+        assert [e["method"] for e in board["entries"]] == [m[0] for m in methods]
+        for e in board["entries"]:
+            assert set(e["scores"]) == cats | {"mean"}, (sub, e["method"])
+            assert e["date"] == boards.RECORD_DATE and e["hash_of"] == "predictions"
+        oracle = next(e for e in board["entries"] if e["method"] == "nocs-oracle")
+        assert oracle["scores"]["mean"]["iou50"] == 100.0

@@ -1,7 +1,10 @@
 """The repository's own leaderboards: the baselines on a fixed, seeded synth split.
 
 ``results/leaderboards/synth-exact.json`` and ``synth-nocs-fixed.json`` hold the scores of the
-baselines (:data:`METHODS`) on the split :data:`SPLIT` (``posebench synth`` with a fixed seed).
+baselines (:data:`METHODS`) on the split :data:`SPLIT` (``posebench synth`` with a fixed seed);
+``results/leaderboards/bowl-mug/`` the same for the methods that cover only bowl and mug (the
+shipped RePoNet models, :data:`SUBSET_BOARDS`) next to the baselines, on a split of those two
+categories.
 CI (``make check-boards``, which ``make test`` runs) regenerates those scores through the real
 command line (synth -> baseline -> score, one process per step, as a user would) and runs
 ``posebench leaderboard check --any-change`` against the committed boards: a change that moves a
@@ -38,6 +41,14 @@ METHODS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 )
 #: Further ``posebench synth`` arguments (none: the five Wild6D categories; tests cut it down).
 EXTRA_SYNTH_ARGS: tuple[str, ...] = ()
+#: The boards of methods that cover only some categories, each on a split of exactly those
+#: categories (so that every row's mean is over the same categories): ``(sub-folder of the
+#: boards, synth arguments, methods)``. The shipped RePoNet models cover bowl and mug.
+SUBSET_BOARDS: tuple = (
+    ("bowl-mug", ("--categories", "bowl", "mug"),
+     (("pca-box", "pca-box", ()), ("prior-icp", "prior-icp", ()), ("nocs-oracle", "nocs-oracle", ()),
+      ("reponet", "reponet", ("--engine", "onnx")))),
+)
 PROTOCOLS = ("exact", "nocs-fixed")
 DATASET = "synth"
 #: Fixed date recorded on the boards, so that re-recording unchanged numbers changes nothing.
@@ -57,14 +68,18 @@ def _posebench(*args: str, quiet_out: bool = True) -> None:
         sys.stdout.write(res.stdout)
 
 
-def regenerate(work: str | Path, jobs: int = 2) -> list[tuple[str, Path]]:
-    """Write the split, the baselines' predictions and their score files under ``work``
+def regenerate(work: str | Path, jobs: int = 2, methods=None,
+               synth_args=None) -> list[tuple[str, Path]]:
+    """Write the split, the methods' predictions and their score files under ``work``
     (``data/``, ``preds/<method>/``, ``scores/<method>-<protocol>.json``); returns
-    ``(method, score file)`` pairs. Steps run as ``python -m posebench`` processes, ``jobs`` at a time."""
+    ``(method, score file)`` pairs. Steps run as ``python -m posebench`` processes, ``jobs`` at a
+    time. ``methods`` / ``synth_args``: default :data:`METHODS` / :data:`EXTRA_SYNTH_ARGS`."""
+    METHODS_ = METHODS if methods is None else tuple(methods)
     work = Path(work)
     data = work / "data"
     _posebench("synth", str(data), "--seed", str(SPLIT["seed"]), "--videos",
-               str(SPLIT["videos"]), "--frames", str(SPLIT["frames"]), "--quiet", "--force", *EXTRA_SYNTH_ARGS)
+               str(SPLIT["videos"]), "--frames", str(SPLIT["frames"]), "--quiet", "--force",
+               *(EXTRA_SYNTH_ARGS if synth_args is None else synth_args))
     root = str(data / "test_set")
 
     def run_method(m):
@@ -83,11 +98,11 @@ def regenerate(work: str | Path, jobs: int = 2) -> list[tuple[str, Path]]:
         return out
 
     # the slowest method first, so that two workers finish together
-    order = sorted(METHODS, key=lambda m: m[1] != "prior-icp")
+    order = sorted(METHODS_, key=lambda m: m[1] != "prior-icp")
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         results = list(pool.map(run_method, order))
     by_name = {m[0]: r for m, r in zip(order, results)}
-    return [p for m in METHODS for p in by_name[m[0]]]
+    return [p for m in METHODS_ for p in by_name[m[0]]]
 
 
 def main(argv=None) -> int:
@@ -110,23 +125,29 @@ def main(argv=None) -> int:
         bdir = boards_dir() if root is None else root / "results" / "leaderboards"
     with tempfile.TemporaryDirectory(prefix="posebench-boards-") as tmp:
         work = Path(args.work) if args.work else Path(tmp)
-        scores = regenerate(work, args.jobs)
-        if args.action == "scores":
-            print("\n".join(str(p) for _, p in scores))
-            return 0
-        common = [str(p) for _, p in scores]
-        for name, _ in scores:
-            common += ["--name", name]
-        common += ["--boards-dir", str(bdir)]
-        if args.action == "record":
-            _posebench("leaderboard", "add", *common, "--date", RECORD_DATE, quiet_out=False)
-            return 0
-        res = subprocess.run([sys.executable, "-m", "posebench", "leaderboard", "check", *common,
-                              "--tolerance", str(TOLERANCE), "--any-change"])
-        if res.returncode == 1:
-            print("boards: a baseline's number moved. If the change is intended, re-record with "
-                  "`make boards` and commit results/leaderboards/.", file=sys.stderr)
-        return res.returncode
+        sets = [(work, bdir, None, None)] + [(work / sub, bdir / sub, synth, methods)
+                                             for sub, synth, methods in SUBSET_BOARDS]
+        code = 0
+        for w, bd, synth, methods in sets:
+            scores = regenerate(w, args.jobs, methods=methods, synth_args=synth)
+            if args.action == "scores":
+                print("\n".join(str(p) for _, p in scores))
+                continue
+            common = [str(p) for _, p in scores]
+            for name, _ in scores:
+                common += ["--name", name]
+            bd.mkdir(parents=True, exist_ok=True)
+            common += ["--boards-dir", str(bd)]
+            if args.action == "record":
+                _posebench("leaderboard", "add", *common, "--date", RECORD_DATE, quiet_out=False)
+                continue
+            res = subprocess.run([sys.executable, "-m", "posebench", "leaderboard", "check", *common,
+                                  "--tolerance", str(TOLERANCE), "--any-change"])
+            if res.returncode == 1:
+                print(f"boards: a method's number moved on {bd}. If the change is intended, "
+                      "re-record with `make boards` and commit results/leaderboards/.", file=sys.stderr)
+            code = max(code, res.returncode)
+        return code
 
 
 if __name__ == "__main__":  # pragma: no cover
