@@ -169,3 +169,45 @@ def test_reponet_without_the_extra_is_one_line(venv, tmp_path, argv, missing):
     (line,) = r.stderr.strip().splitlines()
     assert line.startswith("reponet: error: ") and f"'{missing}'" in line
     assert 'pip install "posebench[reponet]"' in line
+
+
+def test_shipped_reponet_runs_from_the_wheel_with_onnx_and_no_torch(venv, tmp_path):
+    """The wheel carries the shipped models; with the `reponet-onnx` packages (onnx,
+    onnxruntime and what they need, linked into a folder on PYTHONPATH) and no torch,
+    `posebench baseline reponet` predicts, and the hash check runs on the installed files."""
+    from importlib import metadata as md
+
+    from packaging.requirements import Requirement
+
+    extra = tmp_path / "onnx-site"
+    extra.mkdir()
+    todo, seen = [Requirement("onnx"), Requirement("onnxruntime")], set()
+    while todo:
+        req = todo.pop()
+        if req.marker is not None and not req.marker.evaluate({"extra": ""}):
+            continue
+        key = req.name.lower().replace("_", "-")
+        if key in seen:
+            continue
+        seen.add(key)
+        dist = md.distribution(req.name)
+        assert key != "torch"
+        _link_distribution(dist, extra)
+        todo.extend(Requirement(r) for r in (dist.requires or []))
+    from posebench.synth.generate import generate
+
+    generate(tmp_path / "data", "wild", "test", videos=1, frames=2, categories=["bowl", "mug"],
+             image_size=(120, 160), progress=False, seed=5)
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "VIRTUAL_ENV") and not k.startswith("POSEBENCH_")}
+    env.update(PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}", PYTHONPATH=str(extra))
+    r = subprocess.run([str(venv / "bin" / "posebench"), "baseline", "reponet", "--dataset", "synth",
+                        "--data-root", "data/test_set", "--out", "preds", "--quiet"], cwd=tmp_path,
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "4 predictions on 4 frames" in r.stdout
+    meta = (tmp_path / "preds" / "meta.json").read_text()
+    assert '"engine": "onnx"' in meta
+    r = subprocess.run([str(venv / "bin" / "python"), "-c", "import torch"], cwd=tmp_path,
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 1 and "ModuleNotFoundError" in r.stderr
