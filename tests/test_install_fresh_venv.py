@@ -33,10 +33,15 @@ EXTRAS = ("torch", "onnx", "onnxruntime")
 def _runtime_distributions() -> list:
     """The installed distributions posebench needs at run time (its requirements, recursively,
     markers evaluated, no extras)."""
+    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    return _distributions(deps)
+
+
+def _distributions(requirements) -> list:
+    """The installed distributions of ``requirements`` (strings) and theirs, recursively."""
     from packaging.requirements import Requirement
 
-    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
-    todo = [Requirement(d) for d in deps]
+    todo = [Requirement(d) for d in requirements]
     seen: dict = {}
     while todo:
         req = todo.pop()
@@ -175,25 +180,11 @@ def test_shipped_reponet_runs_from_the_wheel_with_onnx_and_no_torch(venv, tmp_pa
     """The wheel carries the shipped models; with the `reponet-onnx` packages (onnx,
     onnxruntime and what they need, linked into a folder on PYTHONPATH) and no torch,
     `posebench baseline reponet` predicts, and the hash check runs on the installed files."""
-    from importlib import metadata as md
-
-    from packaging.requirements import Requirement
-
     extra = tmp_path / "onnx-site"
     extra.mkdir()
-    todo, seen = [Requirement("onnx"), Requirement("onnxruntime")], set()
-    while todo:
-        req = todo.pop()
-        if req.marker is not None and not req.marker.evaluate({"extra": ""}):
-            continue
-        key = req.name.lower().replace("_", "-")
-        if key in seen:
-            continue
-        seen.add(key)
-        dist = md.distribution(req.name)
-        assert key != "torch"
+    for dist in _distributions(["onnx", "onnxruntime"]):
+        assert dist.metadata["Name"].lower() != "torch"
         _link_distribution(dist, extra)
-        todo.extend(Requirement(r) for r in (dist.requires or []))
     from posebench.synth.generate import generate
 
     generate(tmp_path / "data", "wild", "test", videos=1, frames=2, categories=["bowl", "mug"],
