@@ -36,7 +36,8 @@ DEFAULT_SEED = 0
 
 __all__ = ["RECORDS_VERSION", "DEFAULT_RESAMPLES", "DEFAULT_SEED", "unit_of", "records_of",
            "summaries_of", "Records", "bootstrap_weights", "resampled_ap", "bootstrap_ci",
-           "curve_bands", "compare", "format_compare", "resample_together", "StatisticsError"]
+           "curve_bands", "compare", "paired_cell", "format_compare", "resample_together", "NOISE_PP",
+           "StatisticsError"]
 
 
 class StatisticsError(ValueError):
@@ -568,6 +569,30 @@ def _check_comparable(a: dict, b: dict, ra: Records, rb: Records) -> None:
                               "not comparable")
 
 
+#: Differences at most this large (percentage points) are floating-point noise of the same
+#: number summed in another order, and count as exactly 0 (a tie).
+NOISE_PP = 1e-9
+
+
+def paired_cell(va, vb, d: np.ndarray, level: float = 0.95) -> dict:
+    """One cell of :func:`compare`: the full-data values ``va``, ``vb`` (percent or ``None``) and
+    the resampled differences ``d (B,)`` (fractions, NaN = undefined).
+
+    Differences within :data:`NOISE_PP` are 0. ``p_b_not_better`` is the fraction of resamples
+    with ``B - A <= 0``: a tie counts as B not better. ``degenerate`` is True when every resample
+    gives the same difference (e.g. one unit per stratum: the bootstrap then measures no
+    uncertainty, and the interval has no spread); the printed table says so."""
+    d = np.asarray(d, dtype=np.float64).copy()
+    d[np.abs(d) * 100.0 <= NOISE_PP] = 0.0
+    ok = ~np.isnan(d)
+    diff = None if va is None or vb is None else float(vb) - float(va)
+    if diff is not None and abs(diff) <= NOISE_PP:
+        diff = 0.0
+    return {"a": va, "b": vb, "difference": diff, "ci95": _interval(d, level),
+            "p_b_not_better": None if not ok.any() else float(np.mean(d[ok] <= 0)),
+            "degenerate": bool(ok.any() and np.ptp(d[ok]) == 0.0)}
+
+
 def compare(a: dict, b: dict, *, metrics=HEADLINE_KEYS, n_resamples: int = DEFAULT_RESAMPLES,
             seed: int = DEFAULT_SEED, level: float = 0.95) -> dict:
     """Paired bootstrap of ``B - A`` over the same resampled units.
@@ -577,7 +602,9 @@ def compare(a: dict, b: dict, *, metrics=HEADLINE_KEYS, n_resamples: int = DEFAU
         "resamples", "seed", "level", "unit", "units", "stratified", "dataset", "protocol",
         "method_a", "method_b"}``; values in percent (the full-data numbers of the two files),
         ``ci95`` the percentile interval of the resampled differences, ``p_b_not_better`` the
-        fraction of resamples in which B's value is <= A's.
+        fraction of resamples in which B's value is <= A's (ties count as not better),
+        ``degenerate`` whether every resample gave the same difference (:func:`paired_cell`;
+        differences within floating-point noise are 0).
     """
     keys = tuple(metrics)
     bad = [k for k in keys if k not in HEADLINE]
@@ -602,14 +629,7 @@ def compare(a: dict, b: dict, *, metrics=HEADLINE_KEYS, n_resamples: int = DEFAU
                 da, db = A["mean"][k], Bv["mean"][k]
             else:
                 da, db = A[k][:, c], Bv[k][:, c]
-            d = db - da
-            ok = ~np.isnan(d)
-            row[k] = {
-                "a": va, "b": vb,
-                "difference": None if va is None or vb is None else vb - va,
-                "ci95": _interval(d, level),
-                "p_b_not_better": None if not ok.any() else float(np.mean(d[ok] <= 0)),
-            }
+            row[k] = paired_cell(va, vb, db - da, level)
         out[cat] = row
     return {"metrics": out, "resamples": int(n_resamples), "seed": int(seed), "level": level,
             "method": "paired percentile bootstrap", "unit": ra.unit_kind,
@@ -629,10 +649,17 @@ def format_compare(result: dict, *, name_a: str = "A", name_b: str = "B") -> str
              f"seed {result['seed']}",
              f"{'category':<10} {'metric':<10} {'A':>7} {'B':>7} {'B-A':>7} "
              f"{'95% interval':>17} {'P(B<=A)':>8}"]
+    degenerate = any(v.get("degenerate") for row in result["metrics"].values() for v in row.values())
     for cat, row in result["metrics"].items():
         for k, v in row.items():
             ci = v["ci95"]
-            cis = "-" if ci is None else f"[{ci[0]:+.2f}, {ci[1]:+.2f}]"
+            cis = ("-" if ci is None else "no spread" if v.get("degenerate")
+                   else f"[{ci[0]:+.2f}, {ci[1]:+.2f}]")
             lines.append(f"{cat:<10} {k:<10} {f(v['a'], '.2f'):>7} {f(v['b'], '.2f'):>7} "
                          f"{f(v['difference']):>7} {cis:>17} {f(v['p_b_not_better'], '.3f'):>8}")
+    lines.append("P(B<=A): the fraction of resamples in which B does not beat A (a tie counts as "
+                 "not better); differences within 1e-9 points are 0")
+    if degenerate:
+        lines.append("no spread: every resample gives the same difference (e.g. one "
+                     f"{result['unit']} per category): the bootstrap measures no uncertainty here")
     return "\n".join(lines)

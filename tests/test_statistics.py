@@ -321,7 +321,7 @@ def test_cli_compare(gt, tmp_path):
     res = json.loads(out.read_text())
     assert set(res["metrics"]) == set(CATS) | {"mean"}
     v = res["metrics"]["mean"]["10deg5cm"]
-    assert set(v) == {"a", "b", "difference", "ci95", "p_b_not_better"}
+    assert set(v) == {"a", "b", "difference", "ci95", "p_b_not_better", "degenerate"}
     assert res["resamples"] == 200 and res["seed"] == 3
     bad = tmp_path / "bad.json"
     d = json.loads(b.read_text())
@@ -412,3 +412,29 @@ def test_cli_plot_bands(gt, tmp_path):
     img = np.asarray(Image.open(tmp_path / "plain" / "ap-overview-mean.png").convert("RGB")).astype(int)
     plain = (np.abs(img - [204, 227, 240]).sum(axis=2) < 12).sum()  # line antialiasing only
     assert band > 4 * plain + 300, (band, plain)
+
+
+def test_floating_point_noise_is_a_tie_not_a_win():
+    """A difference of 2e-14 points (the same AP summed in another order) is 0, P(B <= A) is 1
+    (a tie counts as not better), and a bootstrap whose resamples all agree says so."""
+    noise = np.full(200, 2e-16)                      # fractions: 2e-14 points
+    cell = st.paired_cell(62.22222222222222, 62.22222222222224, noise)
+    assert cell["difference"] == 0.0 and cell["ci95"] == [0.0, 0.0]
+    assert cell["p_b_not_better"] == 1.0 and cell["degenerate"] is True
+    real = st.paired_cell(60.0, 61.0, np.linspace(-0.01, 0.03, 200))
+    assert real["difference"] == pytest.approx(1.0) and real["degenerate"] is False
+    assert real["p_b_not_better"] == pytest.approx(np.mean(np.linspace(-0.01, 0.03, 200) <= 0))
+    constant = st.paired_cell(60.0, 65.0, np.full(50, 0.05))        # one unit per stratum
+    assert constant["degenerate"] is True and constant["p_b_not_better"] == 0.0
+
+
+def test_degenerate_comparison_is_printed_as_such(gt):
+    rep = _report(gt, _noisy(gt, 1))
+    other = copy.deepcopy(rep)
+    other["metrics"]["mean"]["iou75"] += 2e-14
+    res = st.compare(rep, other, metrics=("iou75",), n_resamples=50)
+    cell = res["metrics"]["mean"]["iou75"]
+    assert cell["difference"] == 0.0 and cell["p_b_not_better"] == 1.0 and cell["degenerate"]
+    text = st.format_compare(res)
+    assert "no spread" in text and "a tie counts as not better" in text
+    assert "+0.00 [+0.00, +0.00]" not in text

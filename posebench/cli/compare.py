@@ -13,8 +13,9 @@ def register(sub):
     p = sub.add_parser(
         "compare", help="paired bootstrap of the difference between two score files",
         description="Paired bootstrap over the same videos / scenes of B - A for every headline "
-                    "AP (per category and mean): the difference, its 95%% interval, and the "
-                    "fraction of resamples in which B is not better. Both score files must come "
+                    "AP (per category and mean): the difference, its 95 % interval, and the "
+                    "fraction of resamples in which B is not better (a tie counts as not better; "
+                    "differences within floating-point noise are 0). Both score files must come "
                     "from `posebench score` on the same dataset, protocol and ground truth.")
     p.add_argument("a", metavar="A.json", help="score file of the baseline")
     p.add_argument("b", metavar="B.json", help="score file of the method compared with it")

@@ -28,6 +28,28 @@ DET_ONE_TOL = 1e-9
 
 Problem = tuple  # (row_index: int, field: str, message: str)
 
+#: Plausible ranges in metres (after dividing by a unit factor) used to tell centimetres from
+#: millimetres: an object's largest box extent, and a translation's distance from the camera.
+PLAUSIBLE_EXTENT_M = (0.02, 2.0)
+PLAUSIBLE_DISTANCE_M = (0.1, 10.0)
+_UNITS = ((100.0, "centimetres", "divide by 100"), (1000.0, "millimetres", "divide by 1000"))
+
+
+def unit_advice(*lengths) -> str:
+    """What too-large lengths of one box most likely are. ``lengths``: ``(value, plausible)``
+    pairs, a value in the file's unit (the largest extent, the distance from the camera) and the
+    metre range it should fall in (:data:`PLAUSIBLE_EXTENT_M`, :data:`PLAUSIBLE_DISTANCE_M`).
+    The units among centimetres and millimetres whose conversion puts every value in its range
+    are named, e.g. ``"this looks like centimetres; posebench expects metres (divide by 100)"``;
+    both when both or neither fit (``"... centimetres (divide by 100) or millimetres (divide by
+    1000) ..."``)."""
+    fits = [u for u in _UNITS if all(lo <= v / u[0] <= hi for v, (lo, hi) in lengths)]
+    if len(fits) == 1:
+        _, name, how = fits[0]
+        return f"this looks like {name}; posebench expects metres ({how})"
+    return ("this looks like centimetres (divide by 100) or millimetres (divide by 1000); "
+            "posebench expects metres")
+
 
 def _quiet(fn):
     """Run ``fn`` with numpy's floating-point warnings off: hostile finite values (``1e300``)
@@ -114,15 +136,25 @@ def box_problems(R, t, size, *, score=None, names=None) -> list[Problem]:
                     "(0.1 mm): a degenerate box"))
 
     tn = np.linalg.norm(np.where(finite_t[:, None], t, 0.0), axis=1)
-    for i in np.flatnonzero(finite_t & (tn > MAX_TRANSLATION_M)):
-        out.append((int(i), nm["t"],
-                    f"translation {_fmt(t[i])} is {tn[i]:.4g} m from the camera: this looks like "
-                    "millimetres; posebench expects metres (divide by 1000)"))
+    far = finite_t & (tn > MAX_TRANSLATION_M)
     big = finite_s & ~nonpos & (size > MAX_SIZE_M).any(axis=1)
+
+    def lengths(i):  # every too-large length of row i: one unit must explain them all
+        out_ = []
+        if far[i]:
+            out_.append((float(tn[i]), PLAUSIBLE_DISTANCE_M))
+        if big[i]:
+            out_.append((float(np.max(size[i])), PLAUSIBLE_EXTENT_M))
+        return out_
+
+    for i in np.flatnonzero(far):
+        out.append((int(i), nm["t"],
+                    f"translation {_fmt(t[i])} is {tn[i]:.4g} m from the camera: "
+                    + unit_advice(*lengths(i))))
     for i in np.flatnonzero(big):
         out.append((int(i), nm["size"],
-                    f"box extents {_fmt(size[i])} exceed {MAX_SIZE_M:g} m: this looks like "
-                    "millimetres; posebench expects metres (divide by 1000)"))
+                    f"box extents {_fmt(size[i])} exceed {MAX_SIZE_M:g} m: "
+                    + unit_advice(*lengths(i))))
 
     order = {nm["R"]: 1, nm["t"]: 2, nm["size"]: 3, nm["score"]: 0}
     out.sort(key=lambda p: (p[0], order.get(p[1], 9)))
