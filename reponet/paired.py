@@ -151,11 +151,13 @@ def _key(cfg) -> str:
 # ----- tasks ------------------------------------------------------------------------------------
 
 class Task:
-    """One cached unit of work: ``argv`` (a posebench / reponet command line, or a Python
-    callable ``fn(task)``), its output folder ``dir`` keyed by the configuration."""
+    """One cached unit of work: ``argv`` (a posebench / reponet command line), run after the
+    optional Python callable ``fn(task)`` (preparation, or the whole work when there is no
+    ``argv``); its output folder ``dir`` keyed by the configuration."""
 
     def __init__(self, work: Path, name: str, cfg: dict, argv=None, fn=None, outputs=None):
         self.name, self.cfg, self.argv, self.fn = name, cfg, argv, fn
+        self.note = ""          # what ``fn`` prepares, for commands.txt
         self.key = _key({"name": name, **cfg})
         self.dir = Path(work) / "tasks" / f"{name}-{self.key}"
         self.outputs = outputs or {}
@@ -176,7 +178,6 @@ class Runner:
         self.work, self.jobs, self.deadline, self.log = Path(work), int(jobs), deadline, log
         self.lock = threading.Lock()
         self.commands: list[str] = []
-        self.ran = self.skipped = 0
         self.env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONHASHSEED="0")
 
     def _cmd(self, argv):
@@ -190,10 +191,8 @@ class Runner:
     def one(self, t: Task) -> Task:
         words = " ".join(shlex.quote(str(a)) for a in t.argv) if t.argv else f"(python) {t.name}"
         with self.lock:
-            self.commands.append(f"# {t.name} [{t.key}]\n{words}")
+            self.commands.append(f"# {t.name} [{t.key}]\n" + (f"# {t.note}\n" if t.note else "") + words)
         if t.done:
-            with self.lock:
-                self.skipped += 1
             return t
         if self.deadline is not None and time.time() > self.deadline:
             raise TimeLimit(t.name)
@@ -202,7 +201,7 @@ class Runner:
         self.log(f"paired: start {t.name} [{t.key}]")
         if t.fn is not None:
             t.fn(t)
-        else:
+        if t.argv:
             with open(t.dir / "log.txt", "a") as f:
                 proc = subprocess.run(self._cmd([str(a) for a in t.argv]), stdout=f,
                                       stderr=subprocess.STDOUT, env=self.env)
@@ -213,8 +212,6 @@ class Runner:
         (t.dir / "done.json").write_text(json.dumps(
             {"name": t.name, "key": t.key, "config": t.cfg, "argv": [str(a) for a in t.argv or []],
              "seconds": round(time.time() - t0, 1)}, indent=1, default=str) + "\n")
-        with self.lock:
-            self.ran += 1
         self.log(f"paired: done  {t.name} ({time.time() - t0:.0f} s)")
         return t
 
@@ -287,39 +284,34 @@ def plan(b: dict, work: Path) -> dict:
                 if arm == "pre" or s not in arm_seeds(b, arm):
                     continue
                 cfg = {"arm": arm, "pre": pre[c].key, "opts": ft, "seed": s, "config": cfg_name}
+                src = unc if arm == "semi-clean" else un        # the unlabelled set it reads
+                if arm != "syn":
+                    cfg["data"] = src.key
                 t = Task(work, f"arm-{arm}-{c}-seed{s}", cfg)
-                init = ["--init-from", pre[c].path("checkpoint")]
                 if arm == "bn-adapt":
-                    cfg["data"] = un.key
-                    t = Task(work, f"arm-{arm}-{c}-seed{s}", cfg)
                     t.argv = ["reponet", "bn-adapt", "--checkpoint", pre[c].path("checkpoint"),
-                              "--data", root[un.name], "--out", t.dir / "checkpoint.pt", "--seed", s,
+                              "--data", root[src.name], "--out", t.dir / "checkpoint.pt", "--seed", s,
                               "--threads", 1, "--quiet", "--force"]
                     t.outputs = {"checkpoint": "checkpoint.pt"}
                 else:
-                    mode = "syn" if arm == "syn" else "semi"
-                    extra = list(init)
-                    if mode == "semi":
-                        src = unc if arm == "semi-clean" else un
-                        cfg["data"] = src.key
+                    extra = ["--init-from", pre[c].path("checkpoint")]
+                    if arm != "syn":
                         extra += ["--unlabelled", root[src.name], "--ratio", ft["ratio"]]
                     if arm == "semi-bn-frozen":
                         extra += ["--batchnorm", "frozen"]
-                    t = Task(work, f"arm-{arm}-{c}-seed{s}", cfg)
-                    t.argv = train_argv(mode, c, t.dir / "run", ft, s, lab, extra)
+                    t.argv = train_argv("syn" if arm == "syn" else "semi", c, t.dir / "run", ft, s,
+                                        lab, extra)
                     t.outputs = {"checkpoint": "run/checkpoint.pt"}
                 arms[(arm, c, s)] = t
 
     # prediction rows: every arm x seed (one folder of per-category models), the baselines, the ceiling
-    predict, rows = {}, {}
+    predict = {}
     for arm in b["arms"]:
         for s in arm_seeds(b, arm):
             models = {c: (pre[c] if arm == "pre" else arms[(arm, c, s)]) for c in cats}
             cfg = {"models": {c: m.key for c, m in models.items()}, "test": data["data-test"].key}
-            t = Task(work, f"predict-{arm}-seed{s}", cfg)
-            t.fn = _predict_fn(models, test_root["test"])
-            predict[(arm, s)] = t
-            rows.setdefault(arm, []).append((s, t))
+            predict[(arm, s)] = _predict_task(Task(work, f"predict-{arm}-seed{s}", cfg), models,
+                                              test_root["test"])
     for name in list(b["baselines"]) + ["nocs-oracle"]:
         t = Task(work, f"baseline-{name}", {"test": data["data-test"].key, "name": name})
         t.argv = ["posebench", "baseline", name, "--dataset", "synth", "--data-root", test_root["test"],
@@ -328,12 +320,10 @@ def plan(b: dict, work: Path) -> dict:
             t.argv += ["--inlier-threshold", "0.1"]
         t.outputs = {"preds": "preds"}
         predict[(name, None)] = t
-        rows.setdefault(name, []).append((None, t))
     # the domain gap of the pre-trained model: the camera test split of the same size
     t = Task(work, "predict-pre-camera-test", {"models": {c: pre[c].key for c in cats},
                                                 "test": data["data-camera_test"].key})
-    t.fn = _predict_fn(pre, test_root["camera_test"])
-    predict[("pre-camera-test", None)] = t
+    predict[("pre-camera-test", None)] = _predict_task(t, pre, test_root["camera_test"])
 
     score = {}
     for (row, s), t in predict.items():
@@ -346,30 +336,29 @@ def plan(b: dict, work: Path) -> dict:
             st.outputs = {"score": "score.json"}
             score[(row, s, p)] = st
     return {"data": data, "pretrain": pre, "arms": arms, "predict": predict, "score": score,
-            "rows": rows, "test_root": test_root}
+            "test_root": test_root}
 
 
-def _predict_fn(models: dict, test_root: Path):
-    """A task body: a folder of links to each category's checkpoint, then ``reponet predict``
-    (torch engine: the same network as training) on ``test_root``."""
-    def fn(t: Task):
-        mdir = t.dir / "models"
+def _predict_task(t: Task, models: dict, test_root: Path) -> Task:
+    """``t`` as a prediction: ``reponet predict`` (torch engine: the same network as training)
+    on ``test_root`` with a folder of links to each category's checkpoint, made by ``t.fn``."""
+    mdir = t.dir / "models"
+
+    def link_models(t: Task):
         mdir.mkdir(parents=True, exist_ok=True)
         for c, m in models.items():
             link = mdir / f"{c}.pt"
             if link.is_symlink() or link.exists():
                 link.unlink()
             link.symlink_to(os.path.relpath(m.path("checkpoint"), mdir))
-        argv = [sys.executable, "-m", "reponet.cli", "predict", "--checkpoint", str(mdir),
-                "--dataset", "synth", "--data-root", str(test_root), "--out", str(t.dir / "preds"),
-                "--engine", "torch", "--threads", "1", "--quiet", "--force"]
-        with open(t.dir / "log.txt", "a") as f:
-            proc = subprocess.run(argv, stdout=f, stderr=subprocess.STDOUT,
-                                  env=dict(os.environ, OMP_NUM_THREADS="1"))
-        if proc.returncode != 0:
-            raise PairedError(f"{t.name}: reponet predict failed: "
-                              + " | ".join((t.dir / "log.txt").read_text().strip().splitlines()[-3:]))
-    return fn
+
+    t.fn = link_models
+    t.note = "first: " + ", ".join(f"{mdir / (c + '.pt')} -> {m.path('checkpoint')}" for c, m in models.items())
+    t.argv = ["reponet", "predict", "--checkpoint", mdir, "--dataset", "synth", "--data-root",
+              test_root, "--out", t.dir / "preds", "--engine", "torch", "--threads", 1, "--quiet",
+              "--force"]
+    t.outputs = {"preds": "preds"}
+    return t
 
 
 # ----- statistics -------------------------------------------------------------------------------
@@ -380,12 +369,14 @@ def paired_difference(a_reports: list, b_reports: list, keys=TABLE6, *, n_resamp
     percentile bootstrap: test units resampled (the same draw for every file), then seeds
     resampled with replacement (the same seed indices for A and B).
 
-    Returns ``{cat|"mean": {key|"t6": {"a", "b", "difference", "ci95", "p_b_not_better"}}}``;
-    ``t6`` is the mean over ``keys``.
+    Returns ``{cat|"mean": {key|"t6": {"a", "b", "difference", "ci95", "p_b_not_better",
+    "degenerate", "per_seed"}}}`` (the cell of :func:`posebench.statistics.paired_cell`: the same
+    noise and tie conventions as ``posebench compare``, plus the per-seed differences); ``t6`` is
+    the mean over ``keys``.
     """
     import numpy as np
 
-    from posebench.statistics import resample_together
+    from posebench.statistics import paired_cell, resample_together
 
     if len(a_reports) != len(b_reports) or not a_reports:
         raise PairedError("paired_difference needs the same number (>= 1) of runs on both sides")
@@ -394,7 +385,6 @@ def paired_difference(a_reports: list, b_reports: list, keys=TABLE6, *, n_resamp
     K = len(a_reports)
     S = np.random.default_rng([seed, 1]).integers(0, K, size=(n_resamples, K))
     cats = list(reports[0]["categories"]) + ["mean"]
-    lo_q, hi_q = (1 - level) / 2 * 100, (1 + level) / 2 * 100
 
     def full(r, cat, k):
         ks = keys if k == "t6" else (k,)
@@ -407,26 +397,17 @@ def paired_difference(a_reports: list, b_reports: list, keys=TABLE6, *, n_resamp
         for k in list(keys) + (["t6"] if len(keys) > 1 else []):
             ks = keys if k == "t6" else (k,)
 
-            def draws(rs):   # (K, B)
+            def draws(rs):   # (K, B) fractions
                 return np.stack([np.mean([r["mean"][x] if cat == "mean" else r[x][:, c] for x in ks], axis=0)
                                  for r in rs])
-            d = 100 * (draws(res[K:]) - draws(res[:K]))               # (K, B) per seed
+            d = draws(res[K:]) - draws(res[:K])                        # (K, B) per seed
             d = d[S.T, np.arange(n_resamples)].mean(axis=0)            # seeds resampled
-            ok = ~np.isnan(d)
             va = [full(r, cat, k) for r in a_reports]
             vb = [full(r, cat, k) for r in b_reports]
             ma = None if any(v is None for v in va) else float(np.mean(va))
             mb = None if any(v is None for v in vb) else float(np.mean(vb))
-            diff = None if ma is None or mb is None else mb - ma
-            if diff is not None and abs(diff) < 1e-9:
-                diff = 0.0
-            ci = None
-            if ok.any():
-                ci = [float(np.percentile(d[ok], lo_q)), float(np.percentile(d[ok], hi_q))]
-                ci = [0.0 if abs(x) < 1e-9 else x for x in ci]
-            row[k] = {"a": ma, "b": mb, "difference": diff, "ci95": ci,
-                      "per_seed": [None if x is None or y is None else y - x for x, y in zip(va, vb)],
-                      "p_b_not_better": None if not ok.any() else float(np.mean(d[ok] <= 1e-9))}
+            row[k] = dict(paired_cell(ma, mb, d, level),
+                          per_seed=[None if x is None or y is None else y - x for x, y in zip(va, vb)])
         out[cat] = row
     return out
 
