@@ -22,9 +22,10 @@ anything differs, 2 on bad input. Needs no torch (scoring only).
 
 ``--regenerate`` also regenerates the splits with ``posebench synth`` and compares their GT with
 the committed GT (same fingerprint, or how many values differ and by how much; differences
-beyond 1e-9 fail). ``--rewrite-fingerprints`` writes the new report over a committed score file
-whose only differences are its ``records`` fingerprints (after a change of the fingerprint
-definition; any other difference is refused and counted as differing).
+beyond 1e-9 fail). ``--rewrite-fingerprints`` replaces the ``records`` fingerprint fields of a
+committed score file whose only differences from the new report are those fields (after a change
+of the fingerprint definition; every other byte stays as committed; any other difference is
+refused and counted as differing).
 """
 from __future__ import annotations
 
@@ -120,16 +121,13 @@ def _regenerate(summary: dict, work: Path, splits: set, log) -> dict:
 def _gt_values(test_set: Path):
     """``(fingerprint, keys, values)`` of a synth split's GT: rows sorted by their canonical
     key (frame, category, handle flag), values ``(N, 34)`` as in the fingerprint."""
-    import numpy as np
-
     from posebench.datasets.synth import load_synth
-    from posebench.scoring.fingerprint import gt_fingerprint
+    from posebench.scoring.fingerprint import gt_fingerprint, gt_values
 
     g = load_synth(test_set).gt
     n = len(g)
     keys = [(str(g.image_id[i]), str(g.category[i]), bool(g.handle_visible[i])) for i in range(n)]
-    vals = np.concatenate([np.asarray(a, dtype=np.float64).reshape(n, -1)
-                           for a in (g.R, g.t, g.size, g.RT, g.scale)], axis=1)
+    vals = gt_values(g)
     order = sorted(range(n), key=lambda i: (keys[i], vals[i].tobytes()))
     return gt_fingerprint(g), [keys[i] for i in order], vals[order]
 
@@ -281,7 +279,7 @@ def check(out: Path, work: Path, only: list[str] | None = None, log=print, *,
                     _only_fingerprints_differ(*pair):
                 _rewrite_fingerprints(committed, new)
                 log(f"  fp    {x['file']}: only the records' fingerprints differed "
-                    f"({diff}); rewritten with the new report")
+                    f"({diff}); those fields replaced")
                 checked += 1
                 continue
             checked += 1

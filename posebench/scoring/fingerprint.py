@@ -33,7 +33,7 @@ import hashlib
 import numpy as np
 
 __all__ = ["FINGERPRINT_VERSION", "GT_HEADER", "FRAMES_HEADER", "predictions_fingerprint",
-           "gt_fingerprint", "frames_fingerprint"]
+           "gt_fingerprint", "gt_values", "frames_fingerprint"]
 
 #: Version of :func:`gt_fingerprint` and :func:`frames_fingerprint` (``records`` of a score file).
 FINGERPRINT_VERSION = 2
@@ -73,9 +73,7 @@ def gt_fingerprint(gt) -> str:
         ``"sha256:<64 hex digits>"``; the same for any row order or memory layout of ``gt``.
     """
     n = len(gt)
-    nums = np.concatenate([np.asarray(a, dtype=np.float64).reshape(n, k) for a, k in
-                           ((gt.R, 9), (gt.t, 3), (gt.size, 3), (gt.RT, 16), (gt.scale, 3))],
-                          axis=1) if n else np.zeros((0, 34))
+    nums = gt_values(gt)
     width = nums.shape[1] * 16
     hexes = np.ascontiguousarray(nums, dtype=">f8").tobytes().hex()
     flags = np.asarray(gt.handle_visible, dtype=bool).reshape(n).tolist()
@@ -83,6 +81,16 @@ def gt_fingerprint(gt) -> str:
     lines = sorted(f"{ids[i]}\t{cats[i]}\t{'1' if flags[i] else '0'}\t"
                    f"{hexes[i * width:(i + 1) * width]}" for i in range(n))
     return _digest(GT_HEADER, lines)
+
+
+def gt_values(gt) -> np.ndarray:
+    """``(N, 34)`` float64: per GT row the numbers :func:`gt_fingerprint` hashes, in its order:
+    R (9, row-major), t (3), size (3), RT (16, row-major), scale (3)."""
+    n = len(gt)
+    if not n:
+        return np.zeros((0, 34))
+    return np.concatenate([np.asarray(a, dtype=np.float64).reshape(n, k) for a, k in
+                           ((gt.R, 9), (gt.t, 3), (gt.size, 3), (gt.RT, 16), (gt.scale, 3))], axis=1)
 
 
 def frames_fingerprint(frames) -> str:
