@@ -511,6 +511,11 @@ def load_checkpoint(path) -> Checkpoint:
     except Exception as exc:  # noqa: BLE001 - any unreadable file is one clear message
         raise PosebenchError(f"cannot read the checkpoint ({type(exc).__name__}: "
                              f"{str(exc).splitlines()[0][:160] if str(exc) else ''})", file=p) from None
+    return _checkpoint_of(p, state)
+
+
+def _checkpoint_of(p: Path, state) -> Checkpoint:
+    """The :class:`Checkpoint` of a dict ``torch.load`` read from ``p`` (checked)."""
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise PosebenchError(f"not a RePoNet checkpoint (expected format {CHECKPOINT_FORMAT})", file=p)
     try:
@@ -942,7 +947,7 @@ def _init_from(o: TrainOptions, core, notes: list):
     fmt = raw.get("format") if isinstance(raw, dict) else None
     doms = None
     if fmt == CHECKPOINT_FORMAT:
-        ck = load_checkpoint(p)
+        ck = _checkpoint_of(p, raw)                 # the file read once
         sd, what = ck.state["model"], f"{ck.category} {ck.mode} epoch {ck.epoch}"
         doms = ck.bn_domains().get("unlabelled")
         if ck.category != o.category:
@@ -978,18 +983,22 @@ def batchnorm_modules(model) -> list:
 _BN_BUFFERS = ("running_mean", "running_var", "num_batches_tracked")
 
 
-def _bn_stats(model) -> dict:
-    """``{module name: {buffer: tensor copy}}`` of every batch-norm layer with running stats."""
+def _tracked_batchnorm(model) -> dict:
+    """``{module name: layer}`` of the batch-norm layers of ``model`` that keep running
+    statistics."""
     from torch.nn.modules.batchnorm import _BatchNorm
 
+    return {n: m for n, m in model.named_modules() if isinstance(m, _BatchNorm) and m.track_running_stats}
+
+
+def _bn_stats(model) -> dict:
+    """``{module name: {buffer: tensor copy}}`` of every batch-norm layer with running stats."""
     return {n: {b: getattr(m, b).detach().clone() for b in _BN_BUFFERS}
-            for n, m in model.named_modules() if isinstance(m, _BatchNorm) and m.track_running_stats}
+            for n, m in _tracked_batchnorm(model).items()}
 
 
 def _load_bn_stats(model, stats: dict) -> None:
-    from torch.nn.modules.batchnorm import _BatchNorm
-
-    mods = {n: m for n, m in model.named_modules() if isinstance(m, _BatchNorm) and m.track_running_stats}
+    mods = _tracked_batchnorm(model)
     if set(mods) != set(stats):
         raise PosebenchError("the batch-norm statistics do not match the network's layers")
     for n, m in mods.items():
@@ -1014,15 +1023,12 @@ class _DomainStats:
                 d[b] = d[b].to(dev)
 
     def swap(self, core) -> None:
-        from torch.nn.modules.batchnorm import _BatchNorm
-
-        for n, m in core.named_modules():
-            if isinstance(m, _BatchNorm) and m.track_running_stats:
-                mine = self.stats[n]
-                for b in _BN_BUFFERS:
-                    cur = m._buffers[b]
-                    m._buffers[b] = mine[b]
-                    mine[b] = cur
+        for n, m in _tracked_batchnorm(core).items():
+            mine = self.stats[n]
+            for b in _BN_BUFFERS:
+                cur = m._buffers[b]
+                m._buffers[b] = mine[b]
+                mine[b] = cur
 
     def state(self) -> dict:
         return {"unlabelled": {n: {b: t.detach().cpu().clone() for b, t in d.items()}
