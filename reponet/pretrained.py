@@ -116,8 +116,9 @@ def package(run_dir, category: str, training: dict, root=None) -> dict:
 
     Needs torch and onnx (the packaging side only).
     """
-    import torch
+    import onnx
 
+    from posebench.fileio import write_atomic
     from reponet.export import export_onnx
     from reponet.train import load_checkpoint, save_checkpoint
 
@@ -136,8 +137,6 @@ def package(run_dir, category: str, training: dict, root=None) -> dict:
     ckpt = save_checkpoint(dst / "checkpoint.pt", state)
     # the export records the checkpoint it came from: as a path inside the package
     export_onnx(ckpt, dst / "model.onnx")
-    import onnx
-
     m = onnx.load(str(dst / "model.onnx"))
     for p in m.metadata_props:
         if p.key == "reponet":
@@ -147,7 +146,6 @@ def package(run_dir, category: str, training: dict, root=None) -> dict:
     tmp = dst / "model.onnx.tmp"
     onnx.save(m, str(tmp))
     os.replace(tmp, dst / "model.onnx")
-    del torch
     entry = {
         "checkpoint": f"{category}/checkpoint.pt", "checkpoint_sha256": sha256_file(ckpt),
         "onnx": f"{category}/model.onnx", "onnx_sha256": sha256_file(dst / "model.onnx"),
@@ -162,7 +160,5 @@ def package(run_dir, category: str, training: dict, root=None) -> dict:
         man = {"format": MANIFEST_FORMAT, "models": {}}
     man["models"][category] = entry
     man["models"] = dict(sorted(man["models"].items()))
-    tmp = root / (MANIFEST_NAME + ".tmp")
-    tmp.write_text(json.dumps(man, indent=1, sort_keys=False) + "\n")
-    os.replace(tmp, root / MANIFEST_NAME)
+    write_atomic(root / MANIFEST_NAME, json.dumps(man, indent=1) + "\n")
     return entry
