@@ -241,6 +241,10 @@ def _load(dataset, preds, *, data_root, fmt, problems, require_gt, categories=No
     counts["predictions"] = len(pred)
     if problems is not None:
         counts["problems"] = len(problems)
+    from posebench.provenance import data_provenance
+
+    load_info["data"] = data_provenance(name, data_root,
+                                        "pickles" if f == "nocs-pkl" else "data root")
     return EvalSet(dataset=name, categories=tuple(categories), frames=list(frames), gt=gt,
                    pred=pred, counts=counts, meta=meta, info=load_info)
 

@@ -295,6 +295,7 @@ class Evaluation:
         timings: seconds per stage (not part of the report).
         predictions_sha256: content hash of the counted predictions
             (:func:`~posebench.scoring.fingerprint.predictions_fingerprint`).
+        data: where the GT came from (``EvalSet.info["data"]``; :mod:`posebench.provenance`).
     """
 
     protocol: object
@@ -309,6 +310,7 @@ class Evaluation:
     notes: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
     predictions_sha256: str = ""
+    data: dict = field(default_factory=dict)
     records: dict | None = None
     summaries: dict | None = None
 
@@ -399,7 +401,7 @@ def _evaluation(evalset: EvalSet, proto: Protocol, lay: Layout, nums: CategoryNu
                       pose_gated=None if gated is None else gated.table(), n=n,
                       per_video=videos, counts=_counts(evalset, lay, n),
                       notes=[str(x) for x in info.get("notes", [])], timings=timings,
-                      predictions_sha256=fingerprint)
+                      predictions_sha256=fingerprint, data=dict(info.get("data") or {}))
 
 
 # ----- helpers -----------------------------------------------------------------------------

@@ -77,6 +77,20 @@ def _curves(scores, pose: dict, with_iou: bool = True) -> dict:
     return out
 
 
+def _data(scores) -> dict:
+    """The ``data`` block (:mod:`posebench.provenance`), with the GT fingerprints of the
+    records when there are records."""
+    data = dict(getattr(scores, "data", None) or {})
+    if not data:
+        from posebench.provenance import data_provenance
+
+        data = data_provenance(scores.dataset, None)
+    rec = getattr(scores, "records", None)
+    if isinstance(rec, dict) and "gt_sha256" in rec:
+        data.update({k: rec[k] for k in ("fingerprint_version", "gt_sha256", "frames_sha256")})
+    return data
+
+
 def to_json(scores, *, meta: dict | None = None) -> dict:
     """The report of :class:`~posebench.scoring.engine.Evaluation` as a JSON-ready dict."""
     from posebench import __version__
@@ -88,6 +102,7 @@ def to_json(scores, *, meta: dict | None = None) -> dict:
         "protocol": proto.name,
         "protocol_version": proto.version,
         "dataset": scores.dataset,
+        "data": _data(scores),
         "method": meta.get("method"),
         "predictions_sha256": scores.predictions_sha256,
         "metrics": _table(scores, "ap", scores.pose),

@@ -114,7 +114,8 @@ def match_scores(entry: dict, board: dict, scores: list):
     used."""
     from posebench.leaderboard import predictions_hash
 
-    same = [s for s in scores if s.dataset == board["dataset"] and s.protocol == board["protocol"]]
+    same = [s for s in scores if s.data_source == board["dataset"] and
+            s.protocol == board["protocol"]]
     want = (entry.get("predictions_hash"), entry.get("hash_of"))
     hashed = [s for s in same if want[0] and predictions_hash(s) == want]
     named = [s for s in hashed if s.method == entry["method"]]
@@ -323,7 +324,7 @@ def build_model(boards, scores, published, decimals: int = 1,
             messages += [f"{path.name}: {e.method}: {n}" for n in e.messages]
         versions = sorted({e.protocol_version for e in entries if e.protocol_version})
         desc = next((s.raw.get("protocol_info", {}).get("description", "") for s in scores
-                     if s.dataset == board["dataset"] and s.protocol == board["protocol"] and
+                     if s.data_source == board["dataset"] and s.protocol == board["protocol"] and
                      isinstance(s.raw.get("protocol_info"), dict)), "")
         pages[(board["dataset"], board["protocol"])] = Page(
             dataset=board["dataset"], protocol=board["protocol"],
@@ -490,12 +491,13 @@ def site_from_scores(score_files, out, *, boards_dir, date: str | None = None,
     boards: dict = {}
     for p in score_files:
         s = load_scores(p)
-        path = default_board_path(s.dataset, s.protocol, boards_dir)
+        # a board per data source: synth data scored as wild6d is a synth board, never wild6d's
+        path = default_board_path(s.data_source, s.protocol, boards_dir)
         if path not in boards:
             if path.exists():
                 raise PosebenchError("a board is already there; give an empty --boards folder",
                                      file=path)
-            boards[path] = new_board(s.dataset, s.protocol)
+            boards[path] = new_board(s.data_source, s.protocol)
         add_entry(boards[path], make_entry(s, date))
     for path, board in boards.items():
         try:
