@@ -110,7 +110,7 @@ def _add_train(sub) -> None:
                    help="box (centre the prior on its tight box, unit diagonal; default) or release "
                         "(the release's vertices as they are: body-axis mug, for Shape-Prior mug labels)")
     p.add_argument("--labelled-format", default="auto", metavar="L",
-                   help="layout of --labelled: auto (default), wild6d, camera25 or real275 (NOCS layout, "
+                   help="layout of --labelled: %(reponet_layouts_or)s (default auto; NOCS layout, "
                         "with or without Shape-Prior's _label.pkl)")
     p.add_argument("--unlabelled-format", default="auto", metavar="L", help="layout of --unlabelled (as above)")
     p.add_argument("--fraction", type=float, default=1.0, metavar="F",
@@ -234,7 +234,7 @@ def _add_bn_adapt(sub) -> None:
                    help="unlabelled: the stored second-domain statistics instead of --data")
     p.add_argument("--out", required=True, metavar="NEW.pt", help="the checkpoint to write")
     p.add_argument("--data-format", default="auto", metavar="L",
-                   help="layout of --data: auto (default), wild6d, camera25 or real275")
+                   help="layout of --data: %(reponet_layouts_or)s (default auto)")
     p.add_argument("--batch-size", type=_positive_int, default=16, metavar="B", help="default 16")
     p.add_argument("--max-frames", type=_positive_int, default=None, metavar="N", help="only the first N frames")
     p.add_argument("--seed", type=_nonneg_int, default=0, metavar="S", help="seed of the point draws (default 0)")
@@ -283,7 +283,7 @@ def _add_predict(sub) -> None:
                                    "and meta.json.")
     p.add_argument("--checkpoint", required=True, metavar="RUN",
                    help="a run folder, checkpoint.pt, exported .onnx, or a folder of them (one per category)")
-    p.add_argument("--dataset", required=True, metavar="D", help="wild6d or synth")
+    p.add_argument("--dataset", required=True, metavar="D", help="%(frame_datasets_or)s")
     p.add_argument("--data-root", required=True, metavar="DIR", help="the test_set/ folder")
     p.add_argument("--out", required=True, metavar="PREDS", help="the predictions folder to write")
     p.add_argument("--engine", default="onnx", metavar="E", help="onnx (ONNX Runtime, default) or torch")

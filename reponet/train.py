@@ -647,8 +647,10 @@ def _check_options(o: TrainOptions) -> None:
     if o.nocs_path not in ("release", "raw"):
         raise PosebenchError(f"must be release or raw, got {o.nocs_path!r}", field="nocs-path")
     for name in ("labelled_format", "unlabelled_format"):
-        if getattr(o, name) not in ("auto", "wild6d", "camera25", "real275"):
-            raise PosebenchError(f"must be auto, wild6d, camera25 or real275, got {getattr(o, name)!r}",
+        from reponet.data import LAYOUTS
+
+        if getattr(o, name) not in ("auto", *LAYOUTS):
+            raise PosebenchError(f"must be auto, {', '.join(LAYOUTS)}, got {getattr(o, name)!r}",
                                  field=name.replace("_", "-"))
     if not 0 < o.fraction <= 1:
         raise PosebenchError(f"must be in (0, 1], got {o.fraction!r}", field="fraction")

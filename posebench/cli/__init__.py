@@ -41,7 +41,15 @@ COMMANDS: dict[str, str] = {
 class ArgumentParser(argparse.ArgumentParser):
     """argparse whose usage errors raise :class:`posebench.errors.PosebenchError` (printed as
     one line by :func:`run_cli`) instead of printing the usage block and exiting. Sub-parsers
-    inherit the class."""
+    inherit the class. Help texts may name registry lists as ``%(datasets)s`` and the like
+    (:mod:`posebench.cli.names`), filled when the help is printed."""
+
+    def __init__(self, *args, **kwargs):
+        if "formatter_class" not in kwargs:
+            from posebench.cli.names import HelpFormatter
+
+            kwargs["formatter_class"] = HelpFormatter
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         from posebench.errors import PosebenchError

@@ -15,12 +15,12 @@ import argparse
 
 def register(sub):
     p = sub.add_parser(
-        "baseline", aliases=["run"], help="run a baseline or a shipped method (pca-box, prior-icp, nocs-oracle, reponet)",
+        "baseline", aliases=["run"], help="run a baseline or a shipped method (%(methods)s)",
         description="Run a baseline on the evaluation frames of a Wild6D-layout test set "
                     "(RGB-D, intrinsics and the provided masks) and write standard predictions.")
     p.add_argument("name", metavar="NAME", nargs="?", default=None,
-                   help="pca-box, prior-icp, nocs-oracle or reponet (--list describes them)")
-    p.add_argument("--dataset", metavar="D", default=None, help="wild6d or synth")
+                   help="%(methods_or)s (--list describes them)")
+    p.add_argument("--dataset", metavar="D", default=None, help="%(frame_datasets_or)s")
     p.add_argument("--data-root", metavar="DIR", default=None,
                    help="the test_set/ folder (Wild6D layout)")
     p.add_argument("--out", metavar="PREDS", default=None, help="predictions folder to write")

@@ -16,6 +16,8 @@ import argparse
 
 
 def register(sub):
+    from posebench.cli.names import Choices
+
     p = sub.add_parser(
         "convert", help="convert NOCS-style results pickles to standard CSV and back",
         description="Convert NOCS-lineage per-image results pickles (results_*.pkl) to the "
@@ -24,22 +26,22 @@ def register(sub):
     p.add_argument("src", metavar="SRC", help="a folder of results_*.pkl (or one pickle), or a "
                    "standard predictions folder / CSV file")
     p.add_argument("--dataset", required=True, metavar="D",
-                   help="wild6d, synth, real275 or camera25")
+                   help="%(datasets_or)s")
     p.add_argument("--out", required=True, metavar="DST",
                    help="output: a predictions folder or .csv (from pickles), a folder of "
                         "pickles (from CSV)")
-    p.add_argument("--to", choices=("auto", "csv", "nocs-pkl"), default="auto",
-                   help="output format (default: the other one of SRC's)")
+    p.add_argument("--to", choices=Choices("input_formats"), default="auto", metavar="F",
+                   help="output format: %(choices)s (default auto: the other one of SRC's)")
     p.add_argument("--data-root", metavar="DIR", default=None,
                    help="dataset root with the GT (needed to write pickles)")
     p.add_argument("--flavour", "--flavor", dest="flavour", default="auto",
-                   choices=("auto", "nocs", "wild6d"),
-                   help="pickle layout: nocs (NOCS / Shape-Prior arrays) or wild6d (official "
-                        "Wild6D script: one object per frame, scalars); auto: wild6d for "
-                        "wild6d/synth, nocs otherwise")
-    p.add_argument("--convention", choices=("srt", "rt"), default="srt",
-                   help="prediction matrices in the pickles: srt (s*R, NOCS-normalised scales; "
-                        "default) or rt ([R|t], metric scales)")
+                   choices=Choices("flavours"), metavar="FL",
+                   help="pickle layout, one of %(choices)s: nocs (NOCS / Shape-Prior arrays) or "
+                        "wild6d (official Wild6D script: one object per frame, scalars); auto: "
+                        "wild6d for the Wild6D-layout datasets (%(frame_datasets_and)s), nocs otherwise")
+    p.add_argument("--convention", choices=Choices("conventions"), default="srt", metavar="C",
+                   help="prediction matrices in the pickles, one of %(choices)s: srt (s*R, "
+                        "NOCS-normalised scales; default) or rt ([R|t], metric scales)")
     p.add_argument("--drop-identity", action="store_true",
                    help="pickles to CSV: drop identity-matrix predictions (failed alignments)")
     p.add_argument("--method", default=None, help="method name for meta.json (pickles to CSV)")

@@ -5,8 +5,8 @@ from __future__ import annotations
 def register(sub):
     p = sub.add_parser("demo", help="run the end-to-end demo on generated default data",
                        description="Generate a small synth wild test split, run the baselines, "
-                                   "score them under exact and nocs-fixed, print the tables and "
-                                   "write score files, tables and plots.")
+                                   "score them under %(demo_protocols_and)s, print the tables "
+                                   "and write score files, tables and plots.")
     p.add_argument("--out", default="results/demo", metavar="DIR",
                    help="output folder (default results/demo; a previous demo there is replaced)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

@@ -9,6 +9,8 @@ import argparse
 
 
 def register(sub):
+    from posebench.cli.names import Choices
+
     p = sub.add_parser(
         "score", help="score predictions against a dataset's ground truth under a protocol",
         description="Score a predictions folder (or file) against a dataset's ground truth. "
@@ -16,7 +18,7 @@ def register(sub):
     p.add_argument("preds", metavar="PREDS", help="predictions folder (*.csv + meta.json), a CSV "
                    "file, or a folder of NOCS-style results_*.pkl (--format nocs-pkl)")
     p.add_argument("--dataset", required=True, metavar="D",
-                   help="dataset name: wild6d, synth, real275, camera25")
+                   help="dataset name: %(datasets)s")
     p.add_argument("--data-root", metavar="DIR", default=None,
                    help="dataset root (e.g. Wild6D's test_set/); not needed for nocs-pkl input; "
                         + _env_help())
@@ -25,11 +27,11 @@ def register(sub):
                         "over them, the others' GT and predictions are left out")
     p.add_argument("--force-dataset", action="store_true",
                    help="score even if meta.json names another, incompatible dataset "
-                        "(synth and wild6d are compatible without it)")
+                        "(%(compatible)s without it)")
     p.add_argument("--protocol", metavar="P", default="exact",
-                   help="exact (default), nocs, nocs-fixed; see docs/protocols.md")
-    p.add_argument("--format", dest="fmt", choices=("auto", "csv", "nocs-pkl"), default="auto",
-                   help="input format (default: auto)")
+                   help="%(protocols)s (default exact); see docs/protocols.md")
+    p.add_argument("--format", dest="fmt", choices=Choices("input_formats"), default="auto",
+                   metavar="F", help="input format: %(choices)s (default auto)")
     p.add_argument("--out", metavar="FILE.json", default=None, help="write the JSON report here")
     p.add_argument("--force", action="store_true",
                    help="overwrite existing output files (else an existing output is refused)")

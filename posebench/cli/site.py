@@ -16,8 +16,8 @@ def register(sub):
                    help="also search this folder (recursively) for the score files behind the "
                         "entries; repeatable (the boards folder is always searched)")
     p.add_argument("--published", nargs="*", default=None, metavar="NAME",
-                   help="add published rows: these tables of results/published (default: "
-                        "reponet-real275 and reponet-wild6d, the method comparisons)")
+                   help="add published rows: these tables of results/published (%(published)s; "
+                        "default: %(site_published_and)s, the method comparisons)")
     p.add_argument("--out", required=True, metavar="SITE",
                    help="output folder; refused when it exists and is not empty, unless --force "
                         "and it holds a site written by this command")

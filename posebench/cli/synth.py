@@ -19,7 +19,7 @@ def register(sub):
                     "--preview, write a PNG contact sheet of generated data.")
     p.add_argument("out", nargs="?", metavar="OUT", help="output folder")
     p.add_argument("--preset", default="wild", metavar="NAME",
-                   help="camera or wild (default wild)")
+                   help="%(synth_presets_or)s (default wild)")
     p.add_argument("--split", default=None, metavar="SPLIT",
                    help="train or test (default: train for camera, test for wild); test goes "
                         "to OUT/test_set/, train to OUT/<cat>/")
@@ -38,7 +38,7 @@ def register(sub):
                    help="write the exact visible-object masks instead of the preset's segmenter "
                         "masks (everything else identical; e.g. to measure what mask noise costs)")
     p.add_argument("--layout", default="wild6d", metavar="L",
-                   help="wild6d (default), or camera25 / real275: the camera preset's train split in "
+                   help="wild6d (default), or %(synth_nocs_layouts_or)s: the camera preset's train split in "
                         "the NOCS layout (OUT/CAMERA or OUT/Real, Shape-Prior _label.pkl, obj_models/)")
     p.add_argument("--no-labels", action="store_true",
                    help="with --layout camera25/real275: no Shape-Prior _label.pkl (plain NOCS layout)")

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 
 def register(sub):
+    from posebench.cli.names import Choices
+
     p = sub.add_parser(
         "table", help="make a paper-style table from score files and published numbers",
         description="One row per method: published rows (marked 'paper') first, then one row per "
@@ -11,12 +13,11 @@ def register(sub):
     p.add_argument("scores", nargs="*", metavar="SCORES.json",
                    help="score files written by `posebench score`")
     p.add_argument("--published", action="append", default=[], metavar="NAME",
-                   help="add the rows of a published table (results/published/NAME.csv, or a "
-                        "path to such a CSV); repeatable")
+                   help="add the rows of a published table: %(published)s, or a path to such "
+                        "a CSV; repeatable")
     p.add_argument("--layout", default=None,
-                   choices=["paper", "reponet-real275", "reponet-wild6d", "reponet-recon",
-                            "custom"],
-                   help="paper: the published table as the paper prints it (parts, rules, "
+                   choices=Choices("layouts"), metavar="L",
+                   help="%(choices)s; paper: the published table as the paper prints it (parts, rules, "
                         "setting columns, halves, bold as printed; the default with one "
                         "--published); else one flat table in this column order (default "
                         "custom; reponet-recon: Table 8, the score files' Chamfer x1e-3 from "
@@ -30,8 +31,8 @@ def register(sub):
     p.add_argument("--category", default=None,
                    help="which entry of the score files' metrics to show (default mean; the "
                         "paper layout uses its table's own, e.g. bottle for Table 9)")
-    p.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"],
-                   help="output format (default markdown)")
+    p.add_argument("--format", default="markdown", choices=Choices("table_formats"), metavar="F",
+                   help="output format: %(choices)s (default markdown)")
     p.add_argument("--out", default=None, metavar="FILE", help="write here instead of stdout")
     p.add_argument("--force", action="store_true",
                    help="overwrite existing output files (else an existing output is refused)")

@@ -24,7 +24,7 @@ def register(sub):
                     "Exit code 2 if there is any problem, 0 otherwise.")
     p.add_argument("preds", metavar="PREDS", help="predictions folder or file")
     p.add_argument("--dataset", required=True,
-                   help="wild6d, synth, real275 or camera25")
+                   help="%(datasets_or)s")
     p.add_argument("--data-root", metavar="DIR", default=None,
                    help="dataset folder with the ground truth (for CSV predictions; without it "
                         "the predictions are checked on their own); " + _env_help())
@@ -36,7 +36,7 @@ def register(sub):
                    help="exit 1 when a convention mistake is suspected (the sanity warnings; "
                         "notes about ignored files or rows do not count) and there is no error")
     p.add_argument("--format", dest="fmt", default="auto", metavar="FMT",
-                   help="auto (default), csv or nocs-pkl")
+                   help="%(input_formats)s (default auto)")
     p.add_argument("--max-problems", type=int, default=0, metavar="N",
                    help="print at most N problems (default 0 = all); the summary counts all")
     p.add_argument("--quiet", action="store_true", help="print only the summary line")

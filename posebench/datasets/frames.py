@@ -46,7 +46,10 @@ from posebench.errors import PosebenchError
 
 __all__ = ["FrameFailure", "FrameRef", "Observation", "read_metadata", "read_depth",
            "read_mask", "read_nocs", "backproject", "evaluation_frames", "load_observation",
-           "MetaCache", "frame_rng"]
+           "MetaCache", "frame_rng", "FRAME_DATASETS"]
+
+#: The datasets whose RGB-D frames these readers load (the Wild6D layout); methods run on them.
+FRAME_DATASETS: tuple[str, ...] = ("wild6d", "synth")
 
 
 class FrameFailure(Exception):
@@ -216,6 +219,10 @@ def evaluation_frames(data_root, dataset: str, categories=None) -> tuple[list[Fr
 
     ds = get_dataset(dataset)
     root = Path(data_root)
+    if ds.name not in FRAME_DATASETS:
+        raise PosebenchError(f"the baselines read RGB-D frames in the Wild6D layout "
+                             f"({', '.join(FRAME_DATASETS)}); {ds.name} images are not in that "
+                             "layout", field="dataset")
     if ds.name == "synth":
         from posebench.datasets.synth import load_synth
 
@@ -224,9 +231,6 @@ def evaluation_frames(data_root, dataset: str, categories=None) -> tuple[list[Fr
         from posebench.datasets.wild6d import load_wild6d
 
         gt = load_wild6d(root, categories=ds.categories)
-    else:
-        raise PosebenchError(f"the baselines read RGB-D frames in the Wild6D layout (wild6d, "
-                             f"synth); {ds.name} images are not in that layout", field="dataset")
     cats = tuple(gt.categories)
     if categories:
         want = [str(c).strip().lower() for c in categories]
