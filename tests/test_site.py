@@ -394,3 +394,39 @@ def test_a_fifo_among_the_boards_is_an_error_not_a_hang(tmp_path, capsys):
     assert main(["site", "--boards", str(boards), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "trap.json" in err and "FIFO" in err
+
+
+def _site_outside_checkout(tmp_path, *args, env_boards=None):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "POSEBENCH_BOARDS_DIR"}
+    if env_boards is not None:
+        env["POSEBENCH_BOARDS_DIR"] = env_boards
+    return subprocess.run([sys.executable, "-m", "posebench", "site", *args], cwd=tmp_path,
+                          env=env, capture_output=True, text=True)
+
+
+def test_outside_a_checkout_one_message_right_the_first_time(tmp_path):
+    """No boards anywhere and no --published: one error line with the way out, no note
+    promising a site first; with --published: the note, then the site."""
+    res = _site_outside_checkout(tmp_path, "--out", "s")
+    assert res.returncode == 2 and res.stdout == ""
+    assert res.stderr == ("posebench: error: nothing to show: no results/leaderboards folder "
+                          "here, no --boards and no $POSEBENCH_BOARDS_DIR; pass --boards DIR, or "
+                          "--published for a site of the published numbers only\n")
+    assert not (tmp_path / "s").exists()
+    res = _site_outside_checkout(tmp_path, "--out", "s", "--scores", ".")
+    assert res.returncode == 2
+    assert "score files (--scores) are shown through the board entries that `posebench " \
+           "leaderboard add` records; pass --boards DIR" in res.stderr
+    res = _site_outside_checkout(tmp_path, "--out", "s", env_boards=str(tmp_path / "gone"))
+    assert res.returncode == 2
+    assert res.stderr.startswith(f"posebench: error: nothing to show: no {tmp_path / 'gone'} "
+                                 "folder (from $POSEBENCH_BOARDS_DIR); pass --boards DIR")
+    res = _site_outside_checkout(tmp_path, "--out", "s", "--published")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.splitlines()[0] == ("note: no results/leaderboards folder; the site shows "
+                                          "published numbers only")
+    assert (tmp_path / "s" / "index.html").is_file()

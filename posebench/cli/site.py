@@ -37,6 +37,8 @@ def register(sub):
 
 
 def run(args) -> int:
+    import os
+
     from posebench.errors import PosebenchError
     from posebench.paths import boards_dir
     from posebench.site.build import build_site
@@ -48,8 +50,18 @@ def run(args) -> int:
         default = boards_dir()
         if default.is_dir():
             boards = default
+        elif args.published is None:   # nothing at all to show: say so once, with the way out
+            from posebench.paths import ENV_BOARDS_DIR
+
+            where = (f"no {default} folder (from ${ENV_BOARDS_DIR})"
+                     if os.environ.get(ENV_BOARDS_DIR) else
+                     f"no {default} folder here, no --boards and no ${ENV_BOARDS_DIR}")
+            scores = ("; score files (--scores) are shown through the board entries that "
+                      "`posebench leaderboard add` records" if args.scores else "")
+            raise PosebenchError(f"nothing to show: {where}{scores}; pass --boards DIR, or "
+                                 "--published for a site of the published numbers only")
         else:
-            print(f"note: no {default} folder; building from published numbers only")
+            print(f"note: no {default} folder; the site shows published numbers only")
     build_site(args.out, boards_dir=boards, score_dirs=args.scores, published=args.published,
                force=args.force, decimals=args.decimals,
                ci_resamples=args.resamples if args.ci else None, ci_seed=args.seed)
