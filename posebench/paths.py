@@ -74,3 +74,27 @@ def boards_dir(override: str | Path | None = None) -> Path:
     if root is None or root == cwd:
         return BOARDS_SUBDIR          # relative: the same folder, and the same messages
     return root / BOARDS_SUBDIR
+
+
+def in_checkout() -> bool:
+    """Whether this posebench runs from a checkout (an editable install or the source tree),
+    where ``results/``, ``docs/`` and the ``Makefile`` exist; ``False`` for an installed
+    package."""
+    return checkout_root(Path(__file__).resolve().parent) is not None
+
+
+def published_ref(path: str | Path) -> str:
+    """How a footer names a published table's CSV (or its ``README.md``) so that a reader finds
+    it in the install at hand: ``results/published/NAME`` in a checkout, the file inside the
+    installed package otherwise; any other file as given."""
+    p = Path(path)
+    try:
+        packaged = p.resolve().parent == PACKAGED_PUBLISHED_DIR
+    except OSError:
+        packaged = False
+    if not packaged:
+        return str(path)
+    if in_checkout():
+        return f"results/published/{p.name}"
+    return f"{p.name} in the installed package's posebench/data/published/"
+

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from posebench.errors import PosebenchError
+from posebench.paths import PACKAGED_PUBLISHED_DIR, published_ref
 from posebench.published import POSE_METRICS, UNITS, PublishedTable
 
 FORMATS = ("markdown", "latex", "csv")
@@ -279,7 +280,7 @@ def _protocol_note(row: Row) -> str:
                    "these numbers)"
         return f"protocol {row.protocol}, {row.protocol_basis} " + (
             "from the evaluation code the numbers most likely came from (see "
-            "results/published/README.md)" if row.protocol_basis == "inferred" else
+            f"{published_ref(PACKAGED_PUBLISHED_DIR / 'README.md')})" if row.protocol_basis == "inferred" else
             "by the paper")
     v = f", posebench {row.posebench_version}" if row.posebench_version else ""
     return f"protocol {_protocol_id(row)} (computed{v})"
@@ -598,7 +599,7 @@ def _caption(rows, scores, published, dataset: str, unit: str, category: str, hi
         lines.append(f"Protocol: {next(iter(names))} for every row{extra}.")
     if published:
         srcs = "; ".join(f"{p.rows[0].paper}, {p.rows[0].table} "
-                         f"(results/published/{p.path.name})" for p in published)
+                         f"({published_ref(p.path)})" for p in published)
         lines.append(f"paper: numbers as printed in {srcs}; missing: not reported.")
     if scores:
         vs = sorted({s.posebench_version or "unknown version" for s in scores})

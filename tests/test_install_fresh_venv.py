@@ -124,6 +124,12 @@ def test_published_tables_ship_with_the_package(venv, tmp_path):
     r = _run(venv, ["posebench", "table", "--published", "reponet-wild6d"], tmp_path)
     assert r.returncode == 0, r.stderr
     assert "RePoNet" in r.stdout and "IoU50" in r.stdout
+    # the footer names the CSV where this install has it (no results/ folder here)
+    assert "(reponet-wild6d.csv in the installed package's posebench/data/published/)" in r.stdout
+    assert "results/published" not in r.stdout
+    r = _run(venv, [str(venv / "bin" / "python"), "-c",
+                    "from posebench.cli.demo import site_hint; print(site_hint())"], tmp_path)
+    assert r.stdout.strip() == "a site of other boards: `posebench site --boards DIR --out SITE`"
     r = _run(venv, [str(venv / "bin" / "python"), "-c",
                     "import reponet.prior as p; print(sorted(x.name for x in "
                     "p.RELEASE_DIR.iterdir()))"], tmp_path)

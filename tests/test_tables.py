@@ -330,3 +330,22 @@ def test_reads_what_posebench_score_writes(tmp_path, capsys):
     board = new_board("wild6d", "nocs-fixed")
     board["entries"].append(make_entry(s))
     assert not any(f.failed for f in check(board, [s], 0.1))
+
+
+def test_footer_names_the_published_csv_where_the_install_has_it(monkeypatch):
+    """In a checkout the CSV is results/published/NAME.csv; in an installed package (no
+    results/ folder) the file inside the package; a CSV given by path as given."""
+    import posebench.paths as paths
+    from posebench.cli.demo import site_hint
+
+    pub = load_published("reponet-wild6d")
+    assert paths.in_checkout()
+    assert "(results/published/reponet-wild6d.csv)" in render(build_table([], [pub]))
+    assert "make site" in site_hint()
+    monkeypatch.setattr(paths, "checkout_root", lambda start=None: None)
+    assert not paths.in_checkout()
+    text = render(build_table([], [pub]))
+    assert "(reponet-wild6d.csv in the installed package's posebench/data/published/)" in text
+    assert "results/published" not in text
+    assert site_hint() == "a site of other boards: `posebench site --boards DIR --out SITE`"
+    assert paths.published_ref("elsewhere/mine.csv") == "elsewhere/mine.csv"

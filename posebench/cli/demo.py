@@ -41,5 +41,15 @@ def run(args) -> int:
     site_from_scores([p for v in res.scores.values() for p in v], res.out / "site",
                      boards_dir=res.out / "leaderboards", log=lambda *a: None)
     print(f"leaderboard website of these scores: {res.out / 'site' / 'index.html'} (boards in "
-          f"{res.out / 'leaderboards'}; the repository's boards: `make site`, docs/site.md)")
+          f"{res.out / 'leaderboards'}; {site_hint()})")
     return 0
+
+
+def site_hint() -> str:
+    """Where to go from the demo's site, in the install at hand (``make site`` and ``docs/``
+    exist only in a checkout)."""
+    from posebench.paths import in_checkout
+
+    if in_checkout():
+        return "the repository's boards: `make site`, docs/site.md"
+    return "a site of other boards: `posebench site --boards DIR --out SITE`"
