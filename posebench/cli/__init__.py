@@ -48,6 +48,14 @@ class ArgumentParser(argparse.ArgumentParser):
 
         raise PosebenchError(f"{message}; see `{self.prog} --help`")
 
+    def parse_args(self, args=None, namespace=None):
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:  # as argparse, with a hint for `--name a b` (posebench.cli._names)
+            from posebench.cli._names import extras_message
+
+            self.error(extras_message(sys.argv[1:] if args is None else args, extras, ns))
+        return ns
+
 
 def build_parser() -> argparse.ArgumentParser:
     from posebench import __version__

@@ -36,8 +36,8 @@ def register(sub):
     p.add_argument("--force", action="store_true",
                    help="overwrite existing output files (else an existing output is refused)")
     p.add_argument("--name", action="append", default=[], metavar="NAME",
-                   help="method name for each score file, in order (default: meta.method, else "
-                        "the file stem)")
+                   help="method name of a score file; repeat it, one per score file in file "
+                        "order: --name A --name B (default: meta.method, else the file stem)")
     p.add_argument("--allow-mixed-protocols", action="store_true",
                    help="allow rows of different protocols; each row is footnoted")
     p.add_argument("--decimals", type=int, default=None,
@@ -60,12 +60,14 @@ def register(sub):
 def run(args) -> int:
     from pathlib import Path
 
+    from posebench.cli._names import check_names
     from posebench.errors import PosebenchError
     from posebench.published import load_published
     from posebench.tables import build_table, load_many, render
 
     if not args.scores and not args.published:
         raise PosebenchError("give at least one score file or --published NAME")
+    check_names(args.scores, args.name)
     scores = load_many(args.scores, args.name)
     if getattr(args, "ci", False):
         from posebench import statistics
