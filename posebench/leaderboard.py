@@ -2,21 +2,33 @@
 
 A board holds one entry per method: the method, its scores (the score file's whole ``metrics``
 object, percent, unrounded), the protocol version, the posebench version, the date and a hash of
-the predictions. ``posebench leaderboard add`` records or replaces an entry;
-``posebench leaderboard check`` compares fresh score files against the board and fails, naming
-method and metric, when a tracked metric dropped by more than the tolerance, a tracked value
-vanished, or an entry has no score file any more. Writes are atomic (:func:`atomic_write_text`).
+the predictions; and, once for the board, the data split all its entries were scored on
+(``split``: the score files' ``data`` block, see :func:`split_of`). ``posebench leaderboard
+add`` records or replaces an entry (refusing a score file of another split unless
+``--replace-split``); ``posebench leaderboard check`` compares fresh score files against the
+board and fails, naming method and metric, when a tracked metric dropped by more than the
+tolerance, a tracked value vanished, or an entry has no score file any more; score files of
+another split fail with one line per board and are not compared (:func:`compare_splits`).
+Writes are atomic (:func:`atomic_write_text`).
 
-Board file (``schema`` ``posebench-leaderboard/1``)::
+Board file (``schema`` ``posebench-leaderboard/2``)::
 
-    {"schema": "posebench-leaderboard/1", "dataset": "wild6d", "protocol": "exact",
+    {"schema": "posebench-leaderboard/2", "dataset": "wild6d", "protocol": "exact",
+     "split": {"source": "synth", "synthetic": true, "fingerprint_version": 2,
+               "frames_sha256": "sha256:...", "gt_sha256": "sha256:...",
+               "synth": {"command": "posebench synth OUT --seed 0 ...", "preset", "split",
+                         "seed", "videos_per_category", "frames_per_video", "categories",
+                         "frames", "format_version", "generator"}} | null,
      "tracked_metrics": ["iou25", ..., "10deg10cm"],
      "entries": [{"method", "scores": {<category>: {<metric>: percent}}, "protocol_version",
                   "posebench_version", "date", "predictions_hash", "hash_of"}, ...]}
 
-``hash_of`` says what ``predictions_hash`` is a hash of: ``"predictions"`` when the score file
-carries a hash of its prediction files, else ``"score-metrics"`` (SHA-256 of the score file's
-``metrics`` object in canonical JSON), which changes whenever any number changes.
+``split`` is ``null`` when it is not known (the score files recorded none, or a board of schema
+``posebench-leaderboard/1``, which had no ``split`` and is still read; ``add`` writes schema /2
+and records the split once every entry was re-added). ``hash_of`` says what
+``predictions_hash`` is a hash of: ``"predictions"`` when the score file carries a hash of its
+prediction files, else ``"score-metrics"`` (SHA-256 of the score file's ``metrics`` object in
+canonical JSON), which changes whenever any number changes.
 """
 from __future__ import annotations
 
@@ -36,7 +48,11 @@ from posebench.paths import BOARDS_SUBDIR, boards_dir
 from posebench.published import POSE_METRICS
 from posebench.tables import ScoreFile
 
-SCHEMA = "posebench-leaderboard/1"
+SCHEMA = "posebench-leaderboard/2"
+#: Boards before ``split`` was recorded; read (their split unknown), written as :data:`SCHEMA`.
+SCHEMA_V1 = "posebench-leaderboard/1"
+#: Every board schema :func:`load_board` reads.
+SCHEMAS = (SCHEMA_V1, SCHEMA)
 #: Default folder of boards relative to a checkout's root (or, outside one, to the working
 #: directory); :func:`posebench.paths.boards_dir` resolves it (flag, ``$POSEBENCH_BOARDS_DIR``).
 BOARDS_DIR = BOARDS_SUBDIR
@@ -137,14 +153,16 @@ def default_board_path(dataset: str, protocol: str, directory: str | Path | None
     return boards_dir(directory) / f"{dataset}-{protocol}.json"
 
 
-def new_board(dataset: str, protocol: str, tracked=POSE_METRICS) -> dict:
-    """An empty board for ``dataset`` and ``protocol`` tracking ``tracked`` metric keys."""
-    return {"schema": SCHEMA, "dataset": dataset, "protocol": protocol,
+def new_board(dataset: str, protocol: str, tracked=POSE_METRICS, split: dict | None = None) -> dict:
+    """An empty board for ``dataset`` and ``protocol`` tracking ``tracked`` metric keys, on
+    ``split`` (:func:`split_of` of its score files; ``None``: not known)."""
+    return {"schema": SCHEMA, "dataset": dataset, "protocol": protocol, "split": split,
             "tracked_metrics": list(tracked), "entries": []}
 
 
 def load_board(path: str | Path) -> dict:
-    """Read and validate a board. Raises :class:`PosebenchError` naming file and field."""
+    """Read and validate a board (schema /2, or /1: read with ``split`` ``None``). Raises
+    :class:`PosebenchError` naming file and field."""
     from posebench.jsonio import read_json
 
     path = Path(path)
@@ -152,12 +170,19 @@ def load_board(path: str | Path) -> dict:
         raise PosebenchError("no leaderboard here; create it with `posebench leaderboard add "
                              "SCORES.json`", file=path)
     data = read_json(path, what="leaderboard", lead="not a leaderboard: ")
-    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-        raise PosebenchError(f"not a leaderboard (expected schema {SCHEMA!r})", file=path,
-                             field="schema")
+    if not isinstance(data, dict) or data.get("schema") not in SCHEMAS:
+        raise PosebenchError(f"not a leaderboard (expected schema {SCHEMA!r}, or "
+                             f"{SCHEMA_V1!r})", file=path, field="schema")
     for key in ("dataset", "protocol"):
         if not isinstance(data.get(key), str) or not data[key]:
             raise PosebenchError("missing or not a string", file=path, field=key)
+    if data["schema"] == SCHEMA_V1:
+        data["split"] = None
+    elif "split" not in data:
+        raise PosebenchError("missing (null when the board's split is not known)", file=path,
+                             field="split")
+    else:
+        _check_split(data["split"], path)
     tracked = data.get("tracked_metrics")
     if not isinstance(tracked, list) or not tracked or \
             not all(isinstance(m, str) for m in tracked):
@@ -187,9 +212,37 @@ def load_board(path: str | Path) -> dict:
     return data
 
 
+def _check_split(split, path) -> None:
+    """Validate a board's ``split`` record (``None`` or the object :func:`split_of` makes)."""
+    if split is None:
+        return
+    if not isinstance(split, dict):
+        raise PosebenchError("expected an object or null", file=path, field="split")
+    if not isinstance(split.get("source"), str) or not split["source"]:
+        raise PosebenchError("missing or not a string", file=path, field="split.source")
+    if not isinstance(split.get("synthetic"), bool):
+        raise PosebenchError("missing or not true/false", file=path, field="split.synthetic")
+    fv = split.get("fingerprint_version")
+    if fv is not None and (isinstance(fv, bool) or not isinstance(fv, int)):
+        raise PosebenchError(f"{fv!r} is not an integer", file=path,
+                             field="split.fingerprint_version")
+    for key in ("frames_sha256", "gt_sha256"):
+        if split.get(key) is not None and not isinstance(split[key], str):
+            raise PosebenchError("not a string", file=path, field=f"split.{key}")
+    synth = split.get("synth")
+    if synth is not None and not (isinstance(synth, dict) and
+                                  isinstance(synth.get("command"), str)):
+        raise PosebenchError("expected an object with the `posebench synth` command", file=path,
+                             field="split.synth")
+
+
 def save_board(board: dict, path: str | Path) -> None:
-    """Write ``board`` to ``path`` atomically (pretty-printed JSON, one trailing newline)."""
-    atomic_write_text(path, json.dumps(board, indent=2, ensure_ascii=False) + "\n")
+    """Write ``board`` to ``path`` atomically (pretty-printed JSON, one trailing newline), as
+    schema :data:`SCHEMA` (a board read as /1 is written as /2, ``split`` after ``protocol``)."""
+    head = {"schema": SCHEMA, "dataset": board["dataset"], "protocol": board["protocol"],
+            "split": board.get("split")}
+    out = {**head, **{k: v for k, v in board.items() if k not in head}}
+    atomic_write_text(path, json.dumps(out, indent=2, ensure_ascii=False) + "\n")
 
 
 def predictions_hash(scores: ScoreFile) -> tuple[str, str]:
@@ -242,6 +295,194 @@ def check_compatible(board: dict, scores: ScoreFile, board_path) -> None:
                                  field=key)
 
 
+# --------------------------------------------------------------------------------------------
+# The data split of a board
+
+#: The keys of a score file's ``data.synth`` that a board's ``split.synth`` keeps.
+SYNTH_KEYS = ("command", "preset", "split", "seed", "videos_per_category", "frames_per_video",
+              "categories", "frames", "format_version", "generator")
+
+
+def split_of(scores: ScoreFile) -> dict | None:
+    """The data split a score file was scored on, as a board records it (``split``): from its
+    ``data`` block (:mod:`posebench.provenance`) the ``source`` (``"synth"`` or the dataset),
+    ``synthetic``, the GT fingerprints (``fingerprint_version``, ``frames_sha256``,
+    ``gt_sha256``; ``docs/format.md``), ``gt_from`` where given and, for ``posebench synth``
+    data, ``synth``: :data:`SYNTH_KEYS` of ``data.synth`` (the command that writes the split
+    again, its seed, size, categories and generator). ``None`` for a score file without a
+    ``data`` block (written before posebench recorded it)."""
+    data = scores.raw.get("data")
+    if not isinstance(data, dict):
+        return None
+    out: dict = {"source": scores.data_source, "synthetic": scores.synthetic}
+    fv = data.get("fingerprint_version")
+    out["fingerprint_version"] = fv if isinstance(fv, int) and not isinstance(fv, bool) else None
+    for key in ("frames_sha256", "gt_sha256"):
+        out[key] = data[key] if isinstance(data.get(key), str) else None
+    if isinstance(data.get("gt_from"), str):
+        out["gt_from"] = data["gt_from"]
+    synth = data.get("synth")
+    if isinstance(synth, dict) and isinstance(synth.get("command"), str):
+        out["synth"] = {k: synth[k] for k in SYNTH_KEYS if k in synth}
+    return out
+
+
+def compare_splits(board_split: dict | None, split: dict | None) -> str:
+    """How a score file's split (``split``, :func:`split_of`) relates to a board's:
+
+    - ``"same"``: the same fingerprints (same version) and both synthetic or both not; where
+      the fingerprints cannot be compared, synth data of the same ``posebench synth`` command
+      and synth format version;
+    - ``"gt-bits"``: synth data of the same command and format version with the same frames
+      fingerprint but another GT fingerprint. ``posebench synth`` output differs in the last
+      bits of some floats across CPUs (numpy's SIMD kernels), every metric staying equal within
+      1e-9: the same split;
+    - ``"differs"``: another split (other frames, other GT, or synthetic against real data);
+    - ``"unknown"``: either records no split, or real data without comparable fingerprints.
+    """
+    if board_split is None or split is None:
+        return "unknown"
+    synthetic = bool(board_split.get("synthetic"))
+    if synthetic != bool(split.get("synthetic")):
+        return "differs"
+    a, b = board_split.get("synth"), split.get("synth")
+    both_synth = synthetic and isinstance(a, dict) and isinstance(b, dict)
+    same_synth = both_synth and a.get("command") == b.get("command") and \
+        a.get("format_version") == b.get("format_version")
+    keys = ("fingerprint_version", "frames_sha256", "gt_sha256")
+    if all(board_split.get(k) is not None and split.get(k) is not None for k in keys) and \
+            board_split["fingerprint_version"] == split["fingerprint_version"]:
+        if board_split["frames_sha256"] != split["frames_sha256"]:
+            return "differs"
+        if board_split["gt_sha256"] == split["gt_sha256"]:
+            return "same"
+        return "gt-bits" if same_synth else "differs"
+    if both_synth:
+        return "same" if same_synth else "differs"
+    return "unknown"
+
+
+def _short(digest) -> str:
+    """``sha256:`` and the first 12 hex digits of a fingerprint (enough to tell two apart)."""
+    return digest[:19] if isinstance(digest, str) else "none"
+
+
+def describe_split(split: dict | None, detail: bool = False) -> str:
+    """A split in a few words: ``synth data `posebench synth OUT --seed 0 ...` (15 frames)``, or
+    ``real275 data (fingerprints v2: frames sha256:..., GT sha256:...)`` (shortened
+    fingerprints). ``detail``: the fingerprints and synth format version of synth data too."""
+    if split is None:
+        return "a split it does not record"
+    synth = split.get("synth") if split.get("synthetic") else None
+    if isinstance(synth, dict):
+        text = f"synth data `{synth.get('command')}`"
+    else:
+        text = "synthetic data" if split.get("synthetic") else f"{split.get('source')} data"
+    parts = []
+    if isinstance(synth, dict) and isinstance(synth.get("frames"), int):
+        parts.append(f"{synth['frames']} frames")
+    if detail or not isinstance(synth, dict):
+        fp = (f"fingerprints v{split.get('fingerprint_version')}: frames "
+              f"{_short(split.get('frames_sha256'))}, GT {_short(split.get('gt_sha256'))}")
+        if isinstance(synth, dict):
+            fp = f"synth format {synth.get('format_version')}, {fp}"
+        parts.append(fp)
+    return text + (f" ({'; '.join(parts)})" if parts else "")
+
+
+def _files_text(files: list) -> str:
+    """``a.json`` / ``a.json and 3 more score files``."""
+    more = len(files) - 1
+    return str(files[0].path) + (f" and {more} more score file{'s' if more > 1 else ''}"
+                                 if more else "")
+
+
+def split_mismatch_message(board_split: dict, files: list) -> str:
+    """The one line of :func:`check` for score files on another split than the board's:
+    ``files`` are ``(ScoreFile, split)`` pairs."""
+    board_text = describe_split(board_split)
+    detail = any(describe_split(sp) == board_text for _, sp in files)
+    if detail:
+        board_text = describe_split(board_split, True)
+    groups: dict[str, list] = {}
+    for s, sp in files:
+        groups.setdefault(describe_split(sp, detail), []).append(s)
+    theirs = "; ".join(f"{_files_text(ss)} on {text}" for text, ss in groups.items())
+    msg = f"another data split: the board was recorded on {board_text}, {theirs}"
+    if any(bool(sp and sp.get("synthetic")) != bool(board_split.get("synthetic"))
+           for _, sp in files):
+        msg += "; synthetic and real data are never compared"
+    return msg + ("; not compared (if that is the board's new split: `posebench leaderboard "
+                  "add --replace-split`)")
+
+
+def no_predictions(scores: ScoreFile) -> str | None:
+    """Why a score file was made from no predictions, or ``None``. Its ``counts.pred.total``
+    (predictions scored) is 0, or, without it, ``counts.input.predictions`` (predictions read)
+    is 0; ``None`` when predictions were scored or the file has no ``counts``."""
+    counts = scores.raw.get("counts")
+    if not isinstance(counts, dict):
+        return None
+
+    def count(node, key):
+        v = node.get(key) if isinstance(node, dict) else None
+        return v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+    scored, read = count(counts.get("pred"), "total"), count(counts.get("input"), "predictions")
+    if scored == 0:
+        return "counts.pred.total is 0" + (f"; {read:g} predictions read, none of them scored "
+                                           "(see counts.input)" if read else "")
+    if scored is None and read == 0:
+        return "counts.input.predictions is 0"
+    return None
+
+
+def split_after_add(board: dict, group: list, replace: bool = False) -> tuple:
+    """The board's ``split`` once the score files ``group`` are added, as ``(split, dropped,
+    notes)``: ``dropped`` the methods whose entries go (``replace`` onto another split, or onto
+    a board that recorded none: the entries not re-added), ``notes`` lines to print.
+
+    An empty board, every entry re-added, or ``replace``: the files' split. A board that
+    records a split keeps it, and every file must be on it (:func:`compare_splits` ``"same"``
+    or ``"gt-bits"``). A board that records none and keeps entries not re-added keeps none (a
+    note says so). Raises :class:`PosebenchError` (one line naming the file) for a file on
+    another split, or one that records none where the board records one.
+    """
+    given = {s.method for s in group}
+    others = [e["method"] for e in board["entries"] if e["method"] not in given]
+    current = board.get("split")
+    notes = []
+    if replace or not board["entries"] or (current is None and not others):
+        split = next((sp for sp in map(split_of, group) if sp is not None), None)
+        moved = current is None or compare_splits(current, split) not in ("same", "gt-bits")
+        dropped = others if replace and moved else []
+    elif current is None:
+        split, dropped = None, []
+        notes.append(f"note: the board records no split: its entries {', '.join(others)} were "
+                     "recorded without one; re-add every entry's score file in one command (or "
+                     "use --replace-split) to record it")
+    else:
+        split, dropped = current, []
+    if split is None:
+        return None, dropped, notes
+    for s in group:
+        sp = split_of(s)
+        kind = compare_splits(split, sp)
+        if kind == "gt-bits":
+            notes.append(f"note: {s.path}: its GT fingerprint differs from the board's in the "
+                         "last bits (same synth command, same frames; synth floats differ "
+                         "across CPUs): the same split, the board keeps its record")
+        elif kind != "same":
+            detail = sp is not None and describe_split(sp) == describe_split(split)
+            what = ("records no data split (scored before posebench recorded it); re-score it"
+                    if sp is None else f"was scored on {describe_split(sp, detail)}")
+            raise PosebenchError(
+                f"{what}; the board's split is {describe_split(split, detail)}: one board holds "
+                "one split (use another --board, or --replace-split to make this the board's "
+                "split and remove the entries not given)", file=s.path, field="data")
+    return split, dropped, notes
+
+
 def add_entry(board: dict, entry: dict) -> dict | None:
     """Insert ``entry`` into ``board`` (in place), replacing the entry of the same method.
     Returns the replaced entry, or ``None``."""
@@ -258,8 +499,10 @@ class Finding:
     """One result of :func:`check`.
 
     ``kind`` is ``"regression"``, ``"missing-metric"``, ``"missing-entry"``,
-    ``"protocol-version"`` (failures), or ``"improved"``, ``"new"``, ``"hash-changed"``, ``"ok"``
-    (information). ``metric`` is ``"<category>/<key>"`` where it applies.
+    ``"protocol-version"``, ``"no-predictions"`` (failures of one method), ``"split"`` (a
+    failure of the board: score files on another data split, not compared), or ``"improved"``,
+    ``"new"``, ``"hash-changed"``, ``"ok"``, ``"note"`` (information). ``metric`` is
+    ``"<category>/<key>"`` where it applies; ``method`` is ``""`` for what concerns the board.
     """
 
     kind: str
@@ -274,32 +517,95 @@ class Finding:
         return self.kind in FAILURES
 
 
-FAILURES = frozenset({"regression", "missing-metric", "missing-entry", "protocol-version"})
+FAILURES = frozenset({"regression", "missing-metric", "missing-entry", "protocol-version",
+                      "no-predictions", "split"})
 
 
-def check(board: dict, scores: list[ScoreFile], tolerance: float = 0.1) -> list[Finding]:
+def _split_findings(board: dict, scores: list[ScoreFile]) -> tuple[list[Finding], set]:
+    """The findings of the split check of ``scores`` against ``board`` and the methods not to
+    compare (their score files are on another split)."""
+    board_split = board.get("split")
+    if not scores:
+        return [], set()
+    if board_split is None:
+        why = " (schema posebench-leaderboard/1)" if board.get("schema") == SCHEMA_V1 else ""
+        return [Finding("note", "", message=f"the board does not record its split{why}; "
+                        "compared as before (`posebench leaderboard add` of every entry's "
+                        "score file records it)")], set()
+    kinds: dict[str, list] = {"differs": [], "gt-bits": [], "unknown": []}
+    for s in scores:
+        sp = split_of(s)
+        kind = compare_splits(board_split, sp)
+        if kind != "same":
+            kinds[kind].append((s, sp))
+    out = []
+    if kinds["differs"]:
+        out.append(Finding("split", "", message=split_mismatch_message(board_split,
+                                                                       kinds["differs"])))
+    if kinds["gt-bits"]:
+        files = [s for s, _ in kinds["gt-bits"]]
+        out.append(Finding("note", "", message=f"the GT fingerprint of {_files_text(files)} "
+                           "differs from the board's in the last bits (same synth command, same "
+                           "frames; synth floats differ across CPUs): compared normally"))
+    if kinds["unknown"]:
+        files = [s for s, _ in kinds["unknown"]]
+        why = ("no data split (scored before posebench recorded it)"
+               if all(sp is None for _, sp in kinds["unknown"]) else
+               "no data split comparable with the board's (no fingerprints of its version)")
+        out.append(Finding("note", "", message=f"{_files_text(files)} record"
+                           f"{'s' if len(files) == 1 else ''} {why}; compared without the split "
+                           "check"))
+    return out, {s.method for s, _ in kinds["differs"]}
+
+
+def check(board: dict, scores: list[ScoreFile], tolerance: float = 0.1,
+          methods=None) -> list[Finding]:
     """Compare fresh ``scores`` with ``board``.
 
-    For every board entry, the score file of the same method must exist, and every tracked
-    metric (``tracked_metrics``) of every category on the entry must be present and not lower
-    than recorded by more than ``tolerance`` percentage points (a drop of exactly the tolerance
+    First the data: a score file made from no predictions (:func:`no_predictions`) fails and is
+    not compared; score files on another split than the board's (:func:`compare_splits`) fail
+    with one ``split`` finding for the board and are not compared (a board that records no
+    split, or a score file that records none, is compared with a note). Then for every board
+    entry, the score file of the same method must exist, and every tracked metric
+    (``tracked_metrics``) of every category on the entry must be present and not lower than
+    recorded by more than ``tolerance`` percentage points (a drop of exactly the tolerance
     passes). A differing protocol version fails too (re-record deliberately). Score files of
-    methods not on the board are reported as ``new``.
+    methods not on the board are reported as ``new``. ``methods`` (names): check only these
+    methods' entries and score files.
 
-    Returns the findings in board order, then the new methods; use ``f.failed``.
+    Returns the findings: the board's, then the entries' in board order, then the new methods;
+    use ``f.failed``.
     """
     if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance >= 0):
         raise PosebenchError(f"--tolerance must be a finite number >= 0, not {tolerance!r}")
+    entries = board["entries"]
+    if methods is not None:
+        methods = set(methods)
+        scores = [s for s in scores if s.method in methods]
+        entries = [e for e in entries if e["method"] in methods]
     by_method: dict[str, ScoreFile] = {}
     for s in scores:
         if s.method in by_method:
             raise PosebenchError(f"method {s.method!r} given twice ({by_method[s.method].path} "
                                  f"and {s.path})", file=s.path)
         by_method[s.method] = s
-    tracked = board["tracked_metrics"]
     out: list[Finding] = []
-    for e in board["entries"]:
+    empty = []
+    for s in scores:
+        why = no_predictions(s)
+        if why:
+            empty.append(Finding("no-predictions", s.method, message=f"{s.path} was made from "
+                                 f"no predictions ({why}); nothing compared"))
+    skip = {f.method for f in empty}
+    split_findings, other_split = _split_findings(board, [s for s in scores
+                                                          if s.method not in skip])
+    out += split_findings + empty
+    skip |= other_split
+    tracked = board["tracked_metrics"]
+    for e in entries:
         m = e["method"]
+        if m in skip:
+            continue
         s = by_method.get(m)
         if s is None:
             out.append(Finding("missing-entry", m, message="on the board but in none of the "
@@ -340,7 +646,7 @@ def check(board: dict, scores: list[ScoreFile], tolerance: float = 0.1) -> list[
             out.append(Finding("ok", m, message=f"{n_ok} tracked values within {tolerance:g}"))
     on_board = {e["method"] for e in board["entries"]}
     for s in scores:
-        if s.method not in on_board:
+        if s.method not in on_board and s.method not in skip:
             out.append(Finding("new", s.method, message="not on the board; `posebench "
                                "leaderboard add` starts tracking it"))
     return out

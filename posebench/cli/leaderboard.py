@@ -1,10 +1,19 @@
 """``posebench leaderboard add|check|show``: leaderboards that CI guards against regressions.
 
-Exit codes of ``check``: 0 when nothing regressed, 1 when a tracked metric dropped by more than
-the tolerance, a tracked value or a board entry disappeared, or a protocol version changed; 2 for
-bad input (unreadable files, a score file of another dataset or protocol than the board).
+Exit codes of ``check``: 0 when nothing regressed; 1 when a tracked metric dropped by more than
+the tolerance, a tracked value or a board entry disappeared, a protocol version changed, or a
+score file was made from no predictions; 3 when nothing of that but the score files of some
+board are on another data split than the board's (not compared: another split, not a
+regression); 2 for bad input (unreadable files, a score file of another dataset or protocol than
+the board, an unknown ``--method``).
 """
 from __future__ import annotations
+
+#: Exit code of ``check`` when score files are on another split than their board's.
+EXIT_OTHER_SPLIT = 3
+
+NAME_HELP = ("method name of a score file; repeat it, one per score file in file order: "
+             "--name A --name B (default: meta.method, else the file stem)")
 
 
 def register(sub):
@@ -22,22 +31,33 @@ def register(sub):
                             "directory, else ./results/leaderboards)")
 
     a = lsub.add_parser("add", help="add or replace the entries of these score files")
-    a.add_argument("scores", nargs="+", metavar="SCORES.json")
-    a.add_argument("--name", action="append", default=[], metavar="NAME",
-                   help="method name per score file, in order (default: meta.method, else the "
-                        "file stem)")
+    a.add_argument("scores", nargs="+", metavar="SCORES.json",
+                   help="score files written by `posebench score`, all on the board's data "
+                        "split")
+    a.add_argument("--name", action="append", default=[], metavar="NAME", help=NAME_HELP)
     a.add_argument("--date", default=None, help="date to record (default: now, UTC, ISO 8601)")
+    a.add_argument("--replace-split", action="store_true",
+                   help="record the data split of these score files as the board's; when "
+                        "that changes the board's split, the entries not given are removed "
+                        "(they are on the previous split). Without it a score file on another "
+                        "split than the board's is refused")
     common(a)
     a.set_defaults(func=run_add)
 
     c = lsub.add_parser("check", help="fail (exit 1) naming method and metric when a tracked "
                                       "metric dropped by more than the tolerance or an entry "
-                                      "has no score file")
-    c.add_argument("scores", nargs="+", metavar="SCORES.json")
-    c.add_argument("--name", action="append", default=[], metavar="NAME")
+                                      "has no score file; exit 3 when the score files are on "
+                                      "another data split than the board's")
+    c.add_argument("scores", nargs="+", metavar="SCORES.json",
+                   help="fresh score files written by `posebench score`")
+    c.add_argument("--name", action="append", default=[], metavar="NAME", help=NAME_HELP)
+    c.add_argument("--method", action="append", default=[], metavar="NAME",
+                   help="check only this method (a board entry and the score file of that "
+                        "method); repeatable. Default: every entry of the boards")
     c.add_argument("--tolerance", type=float, default=0.1,
                    help="allowed drop in percentage points (default 0.1)")
-    c.add_argument("--quiet", action="store_true", help="print only problems")
+    c.add_argument("--quiet", action="store_true",
+                   help="print only problems (FAIL and SPLIT lines)")
     c.add_argument("--any-change", action="store_true",
                    help="a rise beyond the tolerance fails too (the board must then be "
                         "re-recorded deliberately); what the repository's own CI uses")
@@ -49,8 +69,11 @@ def register(sub):
     common(s)
     s.add_argument("--dataset", default=None, help="only the boards of this dataset")
     s.add_argument("--protocol", default=None, help="only the boards of this protocol")
-    s.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"])
-    s.add_argument("--category", default="mean")
+    s.add_argument("--format", default="markdown", choices=["markdown", "latex", "csv"],
+                   help="output format (default markdown)")
+    s.add_argument("--category", default="mean",
+                   help="which entry of the boards' scores to show: a category, or mean "
+                        "(default)")
     s.set_defaults(func=run_show)
 
     p.set_defaults(func=lambda args: _no_action(p))
@@ -78,20 +101,37 @@ def _board_for(args, scores):
     return groups
 
 
-def run_add(args) -> int:
-    from posebench.errors import PosebenchError
-    from posebench.leaderboard import (add_entry, check, check_compatible, load_board,
-                                       locked_boards, make_entry, new_board, save_board)
+def _load(args):
+    from posebench.cli._names import check_names
     from posebench.tables import load_many
 
-    scores = load_many(args.scores, args.name)
+    check_names(args.scores, args.name)
+    return load_many(args.scores, args.name)
+
+
+def run_add(args) -> int:
+    from posebench.errors import PosebenchError
+    from posebench.leaderboard import (add_entry, check, check_compatible, describe_split,
+                                       load_board, locked_boards, make_entry, new_board,
+                                       no_predictions, save_board, split_after_add)
+
+    scores = _load(args)
     # each board's read-modify-write holds its lock (concurrent adds lose nothing)
     for path, group in locked_boards(_board_for(args, scores)):
         board = load_board(path) if path.exists() else \
             new_board(group[0].dataset, group[0].protocol)
-        report = []  # printed once the board is safely written
         for s in group:
             check_compatible(board, s, path)
+            why = no_predictions(s)
+            if why:
+                raise PosebenchError(f"made from no predictions ({why}); not recorded",
+                                     file=s.path, field="counts")
+        before = board.get("split")
+        split, dropped, notes = split_after_add(board, group, args.replace_split)
+        board["split"] = split
+        board["entries"] = [e for e in board["entries"] if e["method"] not in dropped]
+        report = []  # printed once the board is safely written
+        for s in group:
             old = [e for e in board["entries"] if e["method"] == s.method]
             # what changed: the findings of a zero-tolerance check against the old entry
             changes = [f for f in check({**board, "entries": old}, [s], 0.0) if f.metric]
@@ -104,6 +144,11 @@ def run_add(args) -> int:
                 report.append(f"  note: {s.path} carries no predictions hash; recorded a hash of "
                               "its metrics instead")
             report += [f"  {f.message.split(';')[0]}" for f in changes]
+        report += [f"removed {m!r} from {path} (recorded on the board's previous split)"
+                   for m in dropped]
+        if split is not None and split != before:
+            report.append(f"  split of {path}: {describe_split(split)}")
+        report += [f"  {n}" for n in notes]
         try:
             save_board(board, path)
         except OSError as err:
@@ -112,36 +157,81 @@ def run_add(args) -> int:
     return 0
 
 
+def _check_methods(wanted, boards: dict, scores) -> None:
+    """Refuse (one line) a ``--method`` that is on none of the ``boards`` (``{path: board}``)
+    and in none of the score files, listing the boards' methods and the closest one."""
+    import difflib
+
+    from posebench.errors import PosebenchError
+
+    on_boards = list(dict.fromkeys(e["method"] for b in boards.values() for e in b["entries"]))
+    known = set(on_boards) | {s.method for s in scores}
+    for name in wanted:
+        if name in known:
+            continue
+        where = (f"the board {next(iter(boards))}" if len(boards) == 1 else
+                 f"any of the {len(boards)} boards checked")
+        close = difflib.get_close_matches(name, on_boards or sorted(known), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        their = "its" if len(boards) == 1 else "their"
+        raise PosebenchError(f"--method {name!r} is not on {where} ({their} methods: "
+                             f"{', '.join(on_boards) or 'none'}) nor in the score files{hint}")
+
+
 def run_check(args) -> int:
     from dataclasses import replace
 
     from posebench.leaderboard import check, check_compatible, load_board
-    from posebench.tables import load_many
 
-    scores = load_many(args.scores, args.name)
-    n_fail = 0
-    for path, group in _board_for(args, scores).items():
-        board = load_board(path)
+    scores = _load(args)
+    groups = _board_for(args, scores)
+    boards = {path: load_board(path) for path in groups}
+    for path, group in groups.items():
         for s in group:
-            check_compatible(board, s, path)
-        findings = check(board, group, args.tolerance)
+            check_compatible(boards[path], s, path)
+    wanted = list(dict.fromkeys(args.method)) or None
+    if wanted:
+        _check_methods(wanted, boards, scores)
+        ignored = [s for s in scores if s.method not in wanted]
+        if ignored and not args.quiet:
+            n = len(ignored)
+            print(f"note: {n} score file{'s' if n > 1 else ''} of other methods not checked "
+                  f"(--method {' --method '.join(wanted)})")
+    n_fail, split_boards = 0, []
+    for path, group in groups.items():
+        board = boards[path]
+        entries = board["entries"]
+        if wanted:
+            entries = [e for e in entries if e["method"] in wanted]
+            if not entries and not any(s.method in wanted for s in group):
+                continue  # none of the methods asked for is on this board or its files
+        findings = check(board, group, args.tolerance, wanted)
         if getattr(args, "any_change", False):
             findings = [replace(f, kind="changed", message=f.message.split(";")[0] +
                                 "; re-record with `posebench leaderboard add` if intended")
                         if f.kind == "improved" else f for f in findings]
-        fails = [f for f in findings if f.failed or f.kind == "changed"]
+        fails = [f for f in findings if (f.failed or f.kind == "changed") and f.kind != "split"]
         n_fail += len(fails)
+        if any(f.kind == "split" for f in findings):
+            split_boards.append(path)
         if not args.quiet:
+            checking = f" ({len(entries)} checked: --method)" if wanted else ""
             print(f"{path} ({board['dataset']}, {board['protocol']}): "
-                  f"{len(board['entries'])} entries, tolerance {args.tolerance:g}")
+                  f"{len(board['entries'])} entries{checking}, tolerance {args.tolerance:g}")
         for f in findings:
             bad = f.failed or f.kind == "changed"
             if bad or not args.quiet:
-                tag = "FAIL" if bad else f.kind
-                print(f"{tag:<9} {f.method}: {f.message}")
+                tag = "SPLIT" if f.kind == "split" else "FAIL" if bad else f.kind
+                print(f"{tag:<9} {f.method or path}: {f.message}")
+    problems = []
     if n_fail:
-        print(f"leaderboard check failed: {n_fail} problem{'s' if n_fail > 1 else ''}")
-        return 1
+        problems.append(f"{n_fail} problem{'s' if n_fail > 1 else ''}")
+    if split_boards:
+        n = len(split_boards)
+        problems.append(f"{n} board{'s' if n > 1 else ''} on another data split (not compared)")
+    if problems:
+        print(f"leaderboard check failed: {'; '.join(problems)}")
+        return 1 if n_fail else EXIT_OTHER_SPLIT
     if not args.quiet:
         print("leaderboard check passed")
     return 0

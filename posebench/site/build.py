@@ -36,7 +36,7 @@ def find_boards(directory: Path) -> tuple[list[tuple[Path, dict]], list[Path]]:
     """The boards directly in ``directory`` (``*.json`` with the board schema), sorted by name,
     and the other ``*.json`` files there (score files kept next to the boards, or anything else;
     the caller reports them)."""
-    from posebench.leaderboard import SCHEMA, load_board
+    from posebench.leaderboard import SCHEMAS, load_board
 
     if not directory.is_dir():
         raise PosebenchError("no such folder of leaderboards (--boards)" if not directory.exists()
@@ -47,7 +47,7 @@ def find_boards(directory: Path) -> tuple[list[tuple[Path, dict]], list[Path]]:
         if path.name.startswith(".") or path.is_dir():
             continue
         head = _peek(path)
-        if isinstance(head, dict) and head.get("schema") == SCHEMA:
+        if isinstance(head, dict) and head.get("schema") in SCHEMAS:
             boards.append((path, load_board(path)))
         else:
             others.append(path)
@@ -485,7 +485,7 @@ def site_from_scores(score_files, out, *, boards_dir, date: str | None = None,
     refused if a board is already there) and build the site of those boards into ``out`` (what
     ``posebench demo`` does with its scores)."""
     from posebench.leaderboard import (add_entry, default_board_path, make_entry, new_board,
-                                       save_board)
+                                       save_board, split_of)
     from posebench.tables import load_scores
 
     boards: dict = {}
@@ -497,7 +497,7 @@ def site_from_scores(score_files, out, *, boards_dir, date: str | None = None,
             if path.exists():
                 raise PosebenchError("a board is already there; give an empty --boards folder",
                                      file=path)
-            boards[path] = new_board(s.data_source, s.protocol)
+            boards[path] = new_board(s.data_source, s.protocol, split=split_of(s))
         add_entry(boards[path], make_entry(s, date))
     for path, board in boards.items():
         try:
