@@ -7,6 +7,7 @@ directory, and the determinism of the regeneration on a cut-down split.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -20,6 +21,8 @@ from posebench.testing import boards
 
 ROOT = Path(__file__).resolve().parents[1]
 BOARDS = ROOT / "results" / "leaderboards"
+#: ``BOARDS/synth-exact.json`` as the CLI names it from the checkout's root
+EXACT = Path("results", "leaderboards", "synth-exact.json")
 
 
 def _cli(*args, cwd=ROOT, env=None):
@@ -29,21 +32,40 @@ def _cli(*args, cwd=ROOT, env=None):
                           capture_output=True, text=True, env=e)
 
 
-def _score_file_from_board(tmp_path, board, method, bump=None):
+def _score_file_from_board(tmp_path, board, method, bump=None, split=None):
     """A score file carrying exactly the board entry's numbers (``bump``: (category, metric,
-    delta) moved)."""
+    delta) moved), scored on the board's split (``split``: edits of its ``data`` block)."""
     entry = next(e for e in board["entries"] if e["method"] == method)
     metrics = json.loads(json.dumps(entry["scores"]))
     if bump:
         cat, key, delta = bump
         metrics[cat][key] += delta
+    data = {"source": board["split"]["source"], "scored_as": board["dataset"],
+            **json.loads(json.dumps(board["split"]))}
+    for key, value in (split or {}).items():
+        if key == "synth":
+            data["synth"].update(value)
+        else:
+            data[key] = value
     path = tmp_path / f"{method}-{board['protocol']}.json"
     path.write_text(json.dumps({
         "dataset": board["dataset"], "protocol": board["protocol"],
         "protocol_version": entry["protocol_version"],
-        "posebench_version": entry["posebench_version"],
-        "meta": {"method": method}, "metrics": metrics}))
+        "posebench_version": entry["posebench_version"], "data": data,
+        "meta": {"method": method}, "metrics": metrics,
+        "counts": {"pred": {"total": 15}, "input": {"predictions": 15}},
+        "records": {k: data[k] for k in ("fingerprint_version", "gt_sha256", "frames_sha256")}}))
     return path
+
+
+#: The split of the committed boards (``posebench.testing.boards.SPLIT``), as each records it.
+SPLIT_COMMAND = ("posebench synth OUT --seed 0 --videos 1 --frames 3 --categories bottle bowl "
+                 "camera laptop mug")
+#: The split ``posebench demo`` scores on (2 videos x 4 frames per category).
+DEMO_SPLIT = {"synth": {"command": "posebench synth OUT --seed 0 --videos 2 --frames 4 "
+                                   "--categories bottle bowl camera laptop mug",
+                        "videos_per_category": 2, "frames_per_video": 4, "frames": 40},
+              "frames_sha256": "sha256:" + "0" * 64, "gt_sha256": "sha256:" + "1" * 64}
 
 
 @pytest.mark.parametrize("protocol", boards.PROTOCOLS)
@@ -59,6 +81,20 @@ def test_committed_boards_hold_every_baseline(protocol):
             assert 0.0 <= e["scores"]["mean"][key] <= 100.0
     oracle = board["entries"][[m[0] for m in boards.METHODS].index("nocs-oracle")]
     assert oracle["scores"]["mean"]["5deg2cm"] == 100.0   # the oracle on clean NOCS is exact
+    # the board records its split: what boards.SPLIT generates
+    raw = json.loads((BOARDS / f"{boards.DATASET}-{protocol}.json").read_text())
+    assert raw["schema"] == "posebench-leaderboard/2"
+    split = board["split"]
+    assert split["source"] == "synth" and split["synthetic"] is True
+    assert split["fingerprint_version"] == 2
+    assert split["frames_sha256"].startswith("sha256:") and len(split["frames_sha256"]) == 71
+    assert split["gt_sha256"].startswith("sha256:") and len(split["gt_sha256"]) == 71
+    synth = split["synth"]
+    assert synth["command"] == SPLIT_COMMAND
+    assert (synth["seed"], synth["videos_per_category"], synth["frames_per_video"]) == \
+        (boards.SPLIT["seed"], boards.SPLIT["videos"], boards.SPLIT["frames"])
+    assert synth["frames"] == 15 and synth["format_version"] == 1
+    assert synth["generator"].startswith("posebench ")
 
 
 def test_check_passes_on_the_recorded_numbers_and_fails_naming_method_and_metric(tmp_path):
@@ -110,6 +146,68 @@ def test_boards_found_the_same_from_any_working_directory(tmp_path):
     assert len(none.stderr.strip().splitlines()) == 1
 
 
+def test_demo_split_is_one_line_per_board_not_a_regression(tmp_path):
+    """Score files of `posebench demo` (another split) against the committed boards: one SPLIT
+    line per board naming both splits, no FAIL line, exit 3."""
+    names = [m[0] for m in boards.METHODS]
+    files = []
+    for protocol in boards.PROTOCOLS:
+        board = load_board(BOARDS / f"{boards.DATASET}-{protocol}.json")
+        d = tmp_path / protocol
+        d.mkdir()
+        # the demo's numbers differ everywhere (one frame moves an AP by several points)
+        files += [_score_file_from_board(d, board, m, ("mean", "iou50", -20.0), DEMO_SPLIT)
+                  for m in names]
+    res = _cli("leaderboard", "check", *map(str, files), "--any-change")
+    assert res.returncode == 3, res.stdout + res.stderr
+    lines = res.stdout.splitlines()
+    assert not [ln for ln in lines if ln.startswith("FAIL")]
+    split_lines = [ln for ln in lines if ln.startswith("SPLIT")]
+    assert len(split_lines) == 2
+    for protocol, line in zip(boards.PROTOCOLS, split_lines):
+        board_path = Path("results", "leaderboards", f"{boards.DATASET}-{protocol}.json")
+        assert line == (
+            f"SPLIT     {board_path}: another data split: the board was recorded on synth data "
+            f"`{SPLIT_COMMAND}` (15 frames), {tmp_path / protocol / 'pca-box'}-{protocol}.json "
+            f"and 3 more score files on synth data `{DEMO_SPLIT['synth']['command']}` (40 "
+            "frames); not compared (if that is the board's new split: `posebench leaderboard "
+            "add --replace-split`)")
+    assert lines[-1] == "leaderboard check failed: 2 boards on another data split (not compared)"
+
+
+def test_gt_of_another_cpu_is_a_note_and_compared_normally(tmp_path):
+    """The boards' split regenerated on another CPU: same command, same frames, a GT differing
+    in the last bits of some floats (another GT fingerprint): a note, numbers compared."""
+    board = load_board(BOARDS / "synth-exact.json")
+    ulp = {"gt_sha256": "sha256:" + hashlib.sha256(b"one ulp off").hexdigest()}
+    files = [_score_file_from_board(tmp_path, board, m[0], split=ulp) for m in boards.METHODS]
+    res = _cli("leaderboard", "check", *map(str, files), "--any-change")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert (f"note      {EXACT}: the GT fingerprint of {files[0]} and 3 more score files "
+            "differs from the board's in the last bits (same synth command, "
+            "same frames; synth floats differ across CPUs): compared normally"
+            in res.stdout.splitlines())
+    assert res.stdout.count("ok        ") == len(boards.METHODS)
+    # still compared: a moved number fails
+    files[0] = _score_file_from_board(tmp_path, board, "pca-box", ("mean", "iou50", -1.0), ulp)
+    bad = _cli("leaderboard", "check", *map(str, files), "--any-change", "--quiet")
+    assert bad.returncode == 1 and bad.stdout.startswith("FAIL      pca-box: mean/iou50 dropped")
+
+
+def test_check_one_method_of_the_committed_board(tmp_path):
+    board = load_board(BOARDS / "synth-exact.json")
+    one = _score_file_from_board(tmp_path, board, "prior-icp")
+    res = _cli("leaderboard", "check", str(one), "--method", "prior-icp", "--any-change")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "ok        prior-icp: " in res.stdout and "pca-box" not in res.stdout
+    typo = _cli("leaderboard", "check", str(one), "--method", "prior_icp")
+    assert typo.returncode == 2 and typo.stdout == ""
+    assert typo.stderr == (f"posebench: error: --method 'prior_icp' is not on the board "
+                           f"{EXACT} (its methods: pca-box, prior-icp, nocs-oracle, "
+                           "nocs-oracle-noisy) nor in the score files; did you mean "
+                           "'prior-icp'?\n")
+
+
 @pytest.mark.slow
 def test_regeneration_is_deterministic(tmp_path, monkeypatch):
     """Twice the regeneration on a cut-down split (one category, two frames, the two fast
@@ -139,5 +237,9 @@ def test_subset_boards_hold_their_methods_on_their_categories_only(protocol):
         for e in board["entries"]:
             assert set(e["scores"]) == cats | {"mean"}, (sub, e["method"])
             assert e["date"] == boards.RECORD_DATE and e["hash_of"] == "predictions"
+        assert board["split"]["synth"]["command"] == ("posebench synth OUT --seed 0 --videos 1 "
+                                                      "--frames 3 --categories " +
+                                                      " ".join(synth_args[1:]))
+        assert board["split"]["synth"]["frames"] == 3 * len(cats)
         oracle = next(e for e in board["entries"] if e["method"] == "nocs-oracle")
         assert oracle["scores"]["mean"]["iou50"] == 100.0

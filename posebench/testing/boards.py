@@ -1,14 +1,23 @@
 """The repository's own leaderboards: the baselines on a fixed, seeded synth split.
 
 ``results/leaderboards/synth-exact.json`` and ``synth-nocs-fixed.json`` hold the scores of the
-baselines (:data:`METHODS`) on the split :data:`SPLIT` (``posebench synth`` with a fixed seed);
-``results/leaderboards/bowl-mug/`` the same for the methods that cover only bowl and mug (the
-shipped RePoNet models, :data:`SUBSET_BOARDS`) next to the baselines, on a split of those two
-categories.
+baselines (:data:`METHODS`) on the split :data:`SPLIT`: ``posebench synth OUT --seed 0 --videos 1
+--frames 3`` (wild preset, test split, the five Wild6D categories, one video of 3 frames each:
+15 frames, one object each); ``results/leaderboards/bowl-mug/`` the same for the methods that
+cover only bowl and mug (the shipped RePoNet models, :data:`SUBSET_BOARDS`) next to the
+baselines, on that split cut to those two categories (``--categories bowl mug``: 6 frames).
+Each board records that split (schema ``posebench-leaderboard/2``, ``split``: the synth command,
+seed, size, generator and the frames and GT fingerprints), so that checking score files of
+another split (``posebench demo``'s, say) fails with one line per board instead of one per
+metric.
 CI (``make check-boards``, which ``make test`` runs) regenerates those scores through the real
 command line (synth -> baseline -> score, one process per step, as a user would) and runs
 ``posebench leaderboard check --any-change`` against the committed boards: a change that moves a
-baseline's number by more than the tolerance, up or down, fails naming method and metric.
+baseline's number by more than the tolerance, up or down, fails naming method and metric (exit
+1); regenerated data of another split fails with the split named (exit 3). On another CPU the
+regenerated GT may differ from the recorded one in the last bits of some floats (numpy's SIMD
+kernels), so its GT fingerprint differs while the frames fingerprint and the synth command are
+the same: the check says so in a note and compares normally.
 
 Usage (from anywhere inside the checkout)::
 
@@ -139,13 +148,19 @@ def main(argv=None) -> int:
             bd.mkdir(parents=True, exist_ok=True)
             common += ["--boards-dir", str(bd)]
             if args.action == "record":
-                _posebench("leaderboard", "add", *common, "--date", RECORD_DATE, quiet_out=False)
+                # a deliberate re-record: the regenerated split becomes the boards' split
+                _posebench("leaderboard", "add", *common, "--date", RECORD_DATE,
+                           "--replace-split", quiet_out=False)
                 continue
             res = subprocess.run([sys.executable, "-m", "posebench", "leaderboard", "check", *common,
                                   "--tolerance", str(TOLERANCE), "--any-change"])
             if res.returncode == 1:
                 print(f"boards: a method's number moved on {bd}. If the change is intended, "
                       "re-record with `make boards` and commit results/leaderboards/.", file=sys.stderr)
+            elif res.returncode == 3:
+                print(f"boards: the regenerated split is not the one recorded on {bd}. If the "
+                      "split was changed deliberately, re-record with `make boards` and commit "
+                      "results/leaderboards/.", file=sys.stderr)
             code = max(code, res.returncode)
         return code
 
