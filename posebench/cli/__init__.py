@@ -58,8 +58,8 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def parse_args(self, args=None, namespace=None):
         ns, extras = self.parse_known_args(args, namespace)
-        if extras:  # as argparse, with a hint for `--name a b` (posebench.cli._names)
-            from posebench.cli._names import extras_message
+        if extras:  # as argparse, with a hint for `--name a b` (posebench.cli.name_option)
+            from posebench.cli.name_option import extras_message
 
             self.error(extras_message(sys.argv[1:] if args is None else args, extras, ns))
         return ns

@@ -102,7 +102,7 @@ def _board_for(args, scores):
 
 
 def _load(args):
-    from posebench.cli._names import check_names
+    from posebench.cli.name_option import check_names
     from posebench.tables import load_many
 
     check_names(args.scores, args.name)

@@ -61,7 +61,7 @@ def register(sub):
 def run(args) -> int:
     from pathlib import Path
 
-    from posebench.cli._names import check_names
+    from posebench.cli.name_option import check_names
     from posebench.errors import PosebenchError
     from posebench.published import load_published
     from posebench.tables import build_table, load_many, render
