@@ -51,6 +51,26 @@ def _rebuild_error(cls, message, file, row, field):
     return cls(message, file=file, row=row, field=field)
 
 
+def key_path(parts) -> str:
+    """The ``field`` of a value inside a JSON document or a pickled object, from its keys and
+    indices: ``metrics.mean.iou50``, ``entries[2].name``, ``[0].pred_RTs``; a key that is not an
+    identifier is quoted (``"a b"``), a dict key that is neither a string nor an int is shown as
+    Python writes it (``[b'k']``). The top level is ``(top level)``."""
+    import json
+    import re
+
+    out = ""
+    for p in parts:
+        if isinstance(p, int) and not isinstance(p, bool):
+            out += f"[{p}]"
+        elif isinstance(p, str):
+            key = p if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", p) else json.dumps(p)[:40]
+            out += ("." if out else "") + key
+        else:
+            out += f"[{repr(p)[:40]}]"
+    return out or "(top level)"
+
+
 #: Longest error message printed (characters); longer ones end in "...".
 MAX_MESSAGE_CHARS = 600
 #: Longest excerpt of a file's content an error message may quote.

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import re
 
-from posebench.errors import PosebenchError
+from posebench.errors import PosebenchError, key_path as _path
 
 __all__ = ["read_json", "loads_json", "MAX_DEPTH", "MAX_INT_DIGITS"]
 
@@ -45,18 +45,6 @@ def _max_depth(text: str) -> int:
     b = np.frombuffer(bare.encode("utf-8", "surrogatepass"), dtype=np.uint8)
     step = ((b == 0x5B) | (b == 0x7B)).astype(np.int32) - ((b == 0x5D) | (b == 0x7D))
     return int(np.cumsum(step).max()) if step.size else 0
-
-
-def _path(parts) -> str:
-    """``metrics.mean.iou50``, ``entries[2].name`` (the field names posebench reports)."""
-    out = ""
-    for p in parts:
-        if isinstance(p, int):
-            out += f"[{p}]"
-        else:
-            key = p if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", p) else json.dumps(p)[:40]
-            out += ("." if out else "") + key
-    return out or "(top level)"
 
 
 def _find_bad(obj):

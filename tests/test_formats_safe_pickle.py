@@ -361,7 +361,160 @@ def test_deep_nesting_is_refused_with_its_path_by_both_walks(monkeypatch):
         x["k"] = {}
         x = x["k"]
     (k1, v1), (k2, v2) = _load_both(pickle.dumps(obj), monkeypatch)
-    assert k1 == k2 == "err" and v1 == v2 and "nested more than" in v1 and "['k']" in v1
+    assert k1 == k2 == "err" and v1 == v2
+    assert v1 == (f"x.pkl, field 'k.k.k': refusing containers nested more than {MAX_DEPTH} "
+                  "levels deep")
     big = {"a": [1, (2, 2 ** 1100)]}
     (k1, v1), (k2, v2) = _load_both(pickle.dumps(big), monkeypatch)
-    assert k1 == k2 == "err" and v1 == v2 and "['a'][1][1]" in v1
+    assert k1 == k2 == "err" and v1 == v2
+    assert v1 == "x.pkl, field 'a[1][1]': refusing an integer that overflows a 64-bit float"
+
+
+# ---- refusals name the key path; object arrays of plain numbers are read as float64 ----------
+
+_ONLY = ("only boolean, integer, float and string arrays (and object arrays of plain int and "
+         "float numbers) are allowed")
+_OBJ = "an object array may hold only plain int and float numbers (read as float64)"
+
+
+def _obj(items, shape=None):
+    """An object array holding exactly ``items`` (no conversion by numpy)."""
+    a = np.empty(len(items), dtype=object)
+    a[:] = list(items) if items else []
+    return a.reshape(shape if shape is not None else (len(items),))
+
+
+_eye_with_str = _obj([1.0, 0, 0, 0] * 4, (1, 4, 4))
+_eye_with_str[0, 2, 3] = "1.0"
+
+REFUSED = {
+    "complex pred_scores": (
+        {"pred_scores": np.array([0.9 + 1j, 0.5])},
+        f"field 'pred_scores': refusing a numpy array of dtype '<c16' (complex): {_ONLY}"),
+    "object array with a string under pred_RTs": (
+        {"pred_RTs": _eye_with_str},
+        f"field 'pred_RTs[0][2][3]': refusing a numpy object array holding a string: {_OBJ}"),
+    "list of dicts": (
+        [{"pred_scores": np.ones(2)}, {"pred_RTs": _obj([1.0, 2, None, 4])}],
+        f"field '[1].pred_RTs[2]': refusing a numpy object array holding None: {_OBJ}"),
+    "bool in an object array": (
+        {"pred_scores": _obj([0.5, True])},
+        f"field 'pred_scores[1]': refusing a numpy object array holding a bool (True): {_OBJ}"),
+    "numpy scalar in an object array": (
+        {"pred_scores": _obj([0.5, np.float32(0.25)])},
+        f"field 'pred_scores[1]': refusing a numpy object array holding a numpy float32 "
+        f"scalar: {_OBJ}"),
+    "nested array in an object array": (
+        {"pred_RTs": _obj([np.eye(4), np.eye(4)])},
+        f"field 'pred_RTs[0]': refusing a numpy object array holding a numpy array: {_OBJ}"),
+    "dict in an object array": (
+        {"gt_scales": _obj([{"x": 1}])},
+        f"field 'gt_scales[0]': refusing a numpy object array holding a dict: {_OBJ}"),
+    "complex in an object array": (
+        {"pred_scores": _obj([0.5, 1j])},
+        f"field 'pred_scores[1]': refusing a numpy object array holding a complex number: {_OBJ}"),
+    "huge int in an object array": (
+        {"pred_scores": _obj([0.5, 2 ** 1100])},
+        f"field 'pred_scores[1]': refusing a numpy object array holding an integer that "
+        f"overflows a 64-bit float: {_OBJ}"),
+    "python complex in a list": (
+        {"pred_scores": [0.5, 0.25 + 1j]},
+        "field 'pred_scores[1]': refusing a complex number: poses, sizes and scores are real"),
+    "numpy complex scalar": (
+        {"meta": {"score": np.complex64(1)}},
+        f"field 'meta.score': refusing a numpy scalar of dtype '<c8' (complex): {_ONLY}"),
+    "record with an object field": (
+        {"pred_RTs": np.zeros(2, dtype=[("x", "<f8"), ("y", "O")])},
+        f"field 'pred_RTs': refusing a numpy array of dtype '|O' (object): {_ONLY}"),
+    "datetime array": (
+        {"gt_class_ids": np.array(["2020-01-01"], dtype="M8[D]")},
+        f"field 'gt_class_ids': refusing a numpy array of dtype '<M8[D]' (datetime): {_ONLY}"),
+    "non-string key": (
+        {3: {b"k": np.array([1j])}},
+        f"field '[3][b'k']': refusing a numpy array of dtype '<c16' (complex): {_ONLY}"),
+    "top level": (
+        np.array([1j]),
+        f"field '(top level)': refusing a numpy array of dtype '<c16' (complex): {_ONLY}"),
+}
+
+
+@pytest.mark.parametrize("protocol", [0, 2, 3, 4, 5])
+@pytest.mark.parametrize("case", sorted(REFUSED))
+def test_refusals_name_the_key_path(case, protocol):
+    obj, expected = REFUSED[case]
+    for data in (pickle.dumps(obj, protocol=protocol), _dumps_numpy1(obj, protocol)):
+        with pytest.raises(PickleReadError) as ei:
+            safe_loads(data, source="results_x.pkl")
+        assert str(ei.value) == "results_x.pkl, " + expected
+
+
+def test_an_object_array_given_raw_bytes_is_refused_without_reaching_numpy():
+    # numpy writes the items of an object array as a list; raw bytes for an object dtype would
+    # be pointers: refused, naming the key
+    data = pickle.dumps({"pred_RTs": np.zeros((1, 4, 4))}, protocol=2)
+    assert data.count(b"X\x02\x00\x00\x00f8") == 1
+    forged = data.replace(b"X\x02\x00\x00\x00f8", b"X\x02\x00\x00\x00O8")
+    with pytest.raises(PickleReadError) as ei:
+        safe_loads(forged, source="r.pkl")
+    assert str(ei.value) == ("r.pkl, field 'pred_RTs': refusing a numpy array of dtype '<O' "
+                             f"(object): {_ONLY}")
+
+
+@pytest.mark.parametrize("protocol", [2, 3, 4, 5])
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_object_arrays_of_plain_numbers_read_as_float64(protocol, order):
+    ref = np.array([[1, 2.5, -3], [2 ** 70, 0.0, -0.0], [float("nan"), float("inf"), 7]],
+                   dtype=np.float64)
+    items = [[1, 2.5, -3], [2 ** 70, 0.0, -0.0], [float("nan"), float("inf"), 7]]
+    obj = np.empty((3, 3), dtype=object)
+    for i in range(3):
+        for j in range(3):
+            obj[i, j] = items[i][j]
+    obj = np.asfortranarray(obj) if order == "F" else obj
+    out = safe_loads(pickle.dumps({"pred_RTs": obj, "x": [obj[0]]}, protocol=protocol))
+    a = out["pred_RTs"]
+    assert type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (3, 3)
+    assert a.flags.f_contiguous == (order == "F")
+    assert a.tobytes(order="A") == (np.asfortranarray(ref) if order == "F" else ref).tobytes(order="A")
+    np.testing.assert_array_equal(out["x"][0], ref[0])
+    for extra in (_obj([]), _obj([5]).reshape(()), _obj([3, 4.5])):
+        got = safe_loads(pickle.dumps(extra, protocol=protocol))
+        assert got.dtype == np.float64 and got.shape == extra.shape
+        np.testing.assert_array_equal(got, extra.astype(np.float64))
+
+
+_numbers = st.one_of(st.floats(), st.integers(-2 ** 1023, 2 ** 1023))
+_not_numbers = st.one_of(
+    st.none(), st.booleans(), st.text(max_size=3), st.binary(max_size=3),
+    st.integers(2 ** 1023 + 1, 2 ** 1100), st.integers(-2 ** 1100, -2 ** 1023 - 1),
+    st.complex_numbers(allow_nan=False), st.lists(st.integers(0, 3), max_size=2),
+    st.tuples(st.floats(allow_nan=False)), st.dictionaries(st.text(max_size=2), st.integers(), max_size=1),
+    st.sampled_from([np.float64(1.0), np.int64(2), np.bool_(True), np.float32(0.5),
+                     np.array([1.0]), np.zeros((2, 2)), np.str_("x")]),
+    st.frozensets(st.integers(0, 3), max_size=2))
+
+
+@settings(max_examples=150, deadline=None)
+@given(items=st.lists(st.one_of(_numbers, _not_numbers), min_size=1, max_size=8),
+       rows=st.sampled_from([1, 2]), protocol=st.sampled_from([2, 3, 4, 5]))
+def test_property_object_arrays_hold_only_plain_numbers(items, rows, protocol):
+    """Anything but a plain float or int (bool, None, strings, containers, numpy objects,
+    complex, ints beyond 2^1023) in an object array refuses it, naming the first such item;
+    an array of plain numbers loads as float64 with the same values."""
+    items = items[: len(items) - len(items) % rows] or items[:1]
+    rows = rows if len(items) % rows == 0 else 1
+    shape = (rows, len(items) // rows)
+    arr = _obj(items, shape)
+    data = pickle.dumps({"res": [{"pred_RTs": arr}]}, protocol=protocol)
+    bad = [i for i, x in enumerate(items)
+           if not (type(x) is float or (type(x) is int and abs(x) <= 2 ** 1023))]
+    if bad:
+        with pytest.raises(PickleReadError) as ei:
+            safe_loads(data, source="x.pkl")
+        r, c = divmod(bad[0], shape[1])
+        assert ei.value.field == f"res[0].pred_RTs[{r}][{c}]"
+        assert "refusing a numpy object array holding" in str(ei.value)
+    else:
+        got = safe_loads(data, source="x.pkl")["res"][0]["pred_RTs"]
+        assert got.dtype == np.float64 and got.shape == shape
+        np.testing.assert_array_equal(got, np.array([float(x) for x in items]).reshape(shape))

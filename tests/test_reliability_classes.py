@@ -150,7 +150,10 @@ HOSTILE_RESULTS = {
     "datetime_dtype": (lambda: _result(pred_scores=np.array(["2020-01-01"], dtype="M8[D]")),
                        "datetime"),
     "timedelta_dtype": (lambda: _result(pred_scores=np.array([3], dtype="m8[s]")), "timedelta"),
-    "object_dtype": (lambda: _result(pred_scores=np.array([0.9], dtype=object)), "object"),
+    "object_dtype": (lambda: _result(pred_scores=np.array([0.9, "a"], dtype=object)),
+                     "field 'pred_scores[1]': refusing a numpy object array holding a string"),
+    "record_with_objects": (lambda: _result(pred_RTs=np.zeros(1, dtype=[("m", "O")])),
+                            "field 'pred_RTs': refusing a numpy array of dtype '|O' (object)"),
     "longdouble_overflow": (lambda: _result(pred_scores=_longdouble_overflow()), "long double"),
     "handle_visibility_2": (lambda: _result(gt_handle_visibility=np.array([2])),
                             "gt_handle_visibility"),
@@ -169,6 +172,73 @@ def test_class2_pickle_hostile_values_rejected(tmp_path, case):
     line = assert_one_error(cli("score", d, "--dataset", "real275", "--format", "nocs-pkl",
                                 "--quiet"), "results_test_scene_1_0000.pkl", needle)
     assert "Warning" not in line
+
+
+_ONLY = ("only boolean, integer, float and string arrays (and object arrays of plain int and "
+         "float numbers) are allowed")
+
+
+def _object_array(a):
+    """``a`` as an object array of plain Python floats (how some legacy scripts store it)."""
+    out = np.empty(a.shape, dtype=object)
+    out.flat[:] = [float(x) for x in a.flat]
+    return out
+
+
+@pytest.mark.parametrize("command", ["score", "validate"])
+def test_class2_pickle_refusals_name_the_key_path(tmp_path, command):
+    d = tmp_path / "pkls"
+    d.mkdir()
+    f = d / "results_test_scene_1_0000.pkl"
+    cases = [
+        (_result(pred_scores=np.array([0.9 + 1j])),
+         f"field 'pred_scores': refusing a numpy array of dtype '<c16' (complex): {_ONLY}"),
+        (_result(pred_RTs=np.array([[[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, "1"], [0, 0, 0, 1]]],
+                                   dtype=object)),
+         "field 'pred_RTs[0][2][3]': refusing a numpy object array holding a string: an object "
+         "array may hold only plain int and float numbers (read as float64)"),
+        ([_result(), _result(gt_scales=_object_array(np.array([[0.1, 0.1, 0.1]]))),
+          _result(pred_scores=np.array([None], dtype=object))],
+         "field '[2].pred_scores[0]': refusing a numpy object array holding None: an object array "
+         "may hold only plain int and float numbers (read as float64)"),
+    ]
+    for obj, expected in cases:
+        f.write_bytes(pickle.dumps(obj, protocol=2))
+        args = (["score", d, "--format", "nocs-pkl", "--quiet"] if command == "score" else
+                ["validate", d])
+        r = cli(*args, "--dataset", "real275")
+        assert r.returncode == 2, r.stderr
+        if command == "score":
+            assert r.stderr.splitlines() == [f"posebench: error: {f}, {expected}"]
+        else:
+            assert f"error: {f}, {expected}" in r.stdout.splitlines()
+            assert r.stderr.splitlines() == [f"posebench: error: validation failed with 1 "
+                                             f"problem(s); first: {f}, {expected}"]
+
+
+def test_class2_object_arrays_of_plain_numbers_score_like_float64(tmp_path):
+    """An object array of plain floats / ints (a legacy script's np.array(..., dtype=object))
+    is read as float64: the same scores as the float64 file, to the last digit."""
+    reports = []
+    for kind in ("f64", "object"):
+        rng = np.random.default_rng(3)  # the same boxes for both files
+        d = tmp_path / kind
+        d.mkdir()
+        for k in range(3):
+            res = _result(pred_scores=rng.uniform(0.1, 1, 1), pred_class_ids=np.array([6]))
+            res["pred_RTs"][0, :3, 3] = rng.normal(0, 0.01, 3) + [0, 0, 1]
+            if kind == "object":
+                res = {key: (_object_array(v) if key.startswith("pred_") else v)
+                       for key, v in res.items()}
+                res["pred_class_ids"] = np.array([6], dtype=object)   # an int item
+            (d / f"results_test_scene_1_{k:04d}.pkl").write_bytes(pickle.dumps(res, protocol=4))
+        r = cli("score", d, "--dataset", "real275", "--format", "nocs-pkl", "--quiet",
+                "--out", tmp_path / f"{kind}.json", "--no-per-video")
+        assert r.returncode == 0, r.stderr
+        rep = json.loads((tmp_path / f"{kind}.json").read_text())
+        reports.append((rep["metrics"], rep["counts"]))
+    assert reports[0] == reports[1]
+    assert reports[0][1]["pred"]["total"] == 3
 
 
 class _Call:

@@ -19,7 +19,20 @@ module loads pickles with an allow-list: a pickle may only build
 Any other global (``os.system``, ``builtins.eval``, ``subprocess.Popen``, arbitrary classes,
 dotted attribute chains) and persistent ids are refused *before* anything is called: the unpickler
 looks globals up itself and raises on the first one that is not allowed, so nothing in a refused
-pickle runs. Truncated or corrupt files give a clear error.
+pickle runs (such a refusal names the file only: the load stops there, before the object holding
+it exists). Truncated or corrupt files give a clear error.
+
+What the allowed names build is checked too. Arrays and numpy scalars of a dtype other than
+boolean, integer, float or string (complex, datetime, object, records holding those) and Python
+``complex`` numbers are refused without any data reaching numpy, but not at once: the value is
+kept in place as a refusal marker, and the check of the loaded object (:func:`_clean`) raises it
+with its key path as the error's field (``pred_scores``, ``[0].pred_RTs``), the way
+:mod:`posebench.jsonio` names a refused JSON number. The one object array accepted is one whose
+items are all plain Python ``float`` or ``int`` numbers (what ``np.array(mixed_numbers,
+dtype=object)`` in some legacy scripts writes; numpy pickles its items as a list): it is read as a
+float64 array of the same shape and order. Any other item (``bool``, ``None``, a string, a
+container, an array, a numpy scalar, a complex number) refuses the array, naming the item's
+position (``pred_RTs[0][2][3]``).
 
 Every pickle is read with ``encoding="latin1"``: python-2 ``str`` objects (how python-2 pickles
 store numpy array buffers, as in the original NOCS results) then decode byte for byte, which numpy
@@ -34,7 +47,7 @@ import io
 import os
 import pickle
 
-from posebench.errors import PosebenchError
+from posebench.errors import PosebenchError, key_path
 
 __all__ = ["PickleReadError", "UnsafePickleError", "safe_load", "safe_loads", "ALLOWED_GLOBALS"]
 
@@ -64,8 +77,30 @@ def _safe_codecs_encode(obj, encoding="utf-8", errors="strict"):
 #: dtype kinds an array or numpy scalar in a pickle may have: booleans, integers, floats, byte
 #: and unicode strings, and records of those. Complex, datetime / timedelta and object dtypes
 #: (also inside records) are refused before any data is set (object arrays built from a pickle
-#: can crash numpy).
+#: can crash numpy); the one exception is an object array of plain numbers
+#: (:func:`_plain_numbers`), which is read as float64 and never given to numpy as objects.
 ALLOWED_KINDS = "biufSUV"
+
+
+class _Refusal(PickleReadError):
+    """A dtype (or value) the unpickler refuses; turned into a :class:`_Refused` marker (or a
+    refused array) where it is met, so that the check after loading names its key path."""
+
+
+class _Refused:
+    """A refused value kept where the pickle put it (as the JSON reader keeps a refused number):
+    a complex number, an array or scalar of a refused dtype, an object array holding something
+    other than plain numbers. Nothing of it reaches numpy; :func:`_clean` raises its ``message``
+    naming the key path (plus ``index``, the position inside an object array). ``what`` says
+    what it is when it turns up inside an object array."""
+
+    __slots__ = ("message", "what", "index")
+
+    def __init__(self, message, what, index=()):
+        self.message, self.what, self.index = message, what, tuple(index)
+
+    def __setstate__(self, state):  # a BUILD on a refused value: never written by pickle
+        raise PickleReadError("corrupt pickle (a state for a refused value)")
 
 
 #: dtypes (and dtype descriptions) already accepted, by value (a results file holds ~10 arrays
@@ -102,12 +137,62 @@ def _check_dtype_full(dt, where="array"):
         dt = bad[0] if bad else dt
         names = {"c": "complex", "M": "datetime", "m": "timedelta", "O": "object",
                  "V": "structured/void"}
-        raise PickleReadError(
+        raise _Refusal(
             f"refusing a numpy {where} of dtype {dt.str!r} ({names.get(dt.kind, dt.kind)}): only "
-            "boolean, integer, float and string arrays are allowed")
+            "boolean, integer, float and string arrays (and object arrays of plain int and float "
+            "numbers) are allowed")
     if dt.itemsize < 1:
-        raise PickleReadError(f"refusing a numpy {where} of zero-sized dtype {dt.str!r}")
+        raise _Refusal(f"refusing a numpy {where} of zero-sized dtype {dt.str!r}")
     return dt
+
+
+def _refused(err: _Refusal, what: str) -> _Refused:
+    return _Refused(err.message, what)
+
+
+def _describe(x) -> str:
+    """What ``x`` is, for the refusal of an object array holding it."""
+    import numpy as np
+
+    if x is None:
+        return "None"
+    if type(x) is bool:
+        return f"a bool ({x})"
+    if type(x) is int:
+        return "an integer that overflows a 64-bit float"
+    if type(x) is _Refused:
+        return x.what
+    if isinstance(x, np.ndarray):
+        return "a numpy array"
+    if isinstance(x, np.generic):
+        return f"a numpy {x.dtype.name} scalar"
+    return {str: "a string", bytes: "bytes", bytearray: "a bytearray", dict: "a dict",
+            list: "a list", tuple: "a tuple", set: "a set",
+            frozenset: "a frozenset"}.get(type(x), f"a {type(x).__name__}")
+
+
+def _plain_numbers(items: list, shape: tuple):
+    """The items of an object array (``items``, in C order, as numpy pickles them) as a float64
+    array of ``shape``, if every item is a plain Python ``float`` or ``int`` (of magnitude at most
+    :data:`MAX_INT`); else a :class:`_Refused` naming the first other item and its position.
+    Refused as well: ``bool`` (a flag is no pose, size or score, and a flag among numbers is
+    more likely a bug than a value), numpy scalars, strings, ``None``, containers, arrays."""
+    import math
+
+    import numpy as np
+
+    if len(items) != math.prod(shape):
+        raise PickleReadError(f"corrupt pickle (object array of shape {str(shape)[:60]} does not "
+                              f"match the {len(items)} items it carries)")
+    for i, x in enumerate(items):
+        t = type(x)
+        if t is float or (t is int and -MAX_INT <= x <= MAX_INT):
+            continue
+        index = tuple(int(k) for k in np.unravel_index(i, shape)) if shape else ()
+        return _Refused(f"refusing a numpy object array holding {_describe(x)}: an object array "
+                        "may hold only plain int and float numbers (read as float64)",
+                        "a numpy object array", index)
+    return np.array([float(x) for x in items], dtype=np.float64).reshape(shape)
 
 
 def _leaf_dtypes(dt, depth=0):
@@ -163,7 +248,10 @@ def _numpy_globals(budget: _Budget) -> dict:
         return _ma._reconstruct(guarded, shape, typecode)
 
     def scalar(dtype, obj=None):
-        dt = _check_dtype(dtype, "scalar")
+        try:
+            dt = _check_dtype(dtype, "scalar")
+        except _Refusal as err:
+            return _refused(err, "a refused numpy scalar")
         if isinstance(obj, str):  # a python-2 str, decoded byte for byte
             obj = obj.encode("latin1")
         if not isinstance(obj, (bytes, bytearray)) or len(obj) != dt.itemsize:
@@ -174,7 +262,10 @@ def _numpy_globals(budget: _Budget) -> dict:
     frombuffer = getattr(_num, "_frombuffer", None)
 
     def from_buffer(buf, dtype, shape, order):
-        dt = _check_dtype(dtype)
+        try:
+            dt = _check_dtype(dtype)
+        except _Refusal as err:
+            return _refused(err, "a refused numpy array")
         a = frombuffer(buf, dt, _shape(shape), order)
         return a.view(guarded)
 
@@ -208,7 +299,10 @@ class _NdarrayGuard:
         import numpy as np
 
         shape = _shape(shape)
-        dt = _check_dtype(dtype)
+        try:
+            dt = _check_dtype(dtype)
+        except _Refusal as err:
+            return _refused(err, "a refused numpy array")
         n = math.prod(shape) * dt.itemsize
         self.budget.take(n, "an array")  # logical size, whatever the strides (no broadcast views)
         return np.ndarray.__new__(self.guarded, shape, dt, buffer, offset, strides, order)
@@ -226,16 +320,30 @@ def _data_bytes(shape: tuple, dt) -> int:
 
 
 _GUARDED = None
+_REFUSED_ARRAY = None
+
+
+def _refused_array_class():
+    """The class a guarded array takes when its BUILD is refused (it then holds no data, only the
+    refusal, which :func:`_clean` raises naming the key path)."""
+    _guarded_class()
+    return _REFUSED_ARRAY
 
 
 def _guarded_class():
     """An ``ndarray`` subclass whose ``__setstate__`` (the pickle BUILD of an array) checks the
-    dtype and that the data carried matches the shape before numpy sees it."""
-    global _GUARDED
+    dtype and that the data carried matches the shape before numpy sees it. A refused dtype
+    leaves the array empty and turns it into a refused array (kept in place: the check after
+    loading names its key path); an object array of plain numbers becomes float64."""
+    global _GUARDED, _REFUSED_ARRAY
     if _GUARDED is None:
         import numpy as np
 
         nd_setstate = np.ndarray.__setstate__
+
+        class _RefusedArray(np.ndarray):
+            def __setstate__(self, state):  # a second BUILD: never written by numpy
+                raise PickleReadError("corrupt pickle (a state for a refused array)")
 
         class _Guarded(np.ndarray):
             def __setstate__(self, state):
@@ -255,7 +363,12 @@ def _guarded_class():
                 if not isinstance(state, tuple) or len(state) not in (4, 5):
                     raise PickleReadError("corrupt pickle (bad array state)")
                 shape, dt, raw = state[-4], state[-3], state[-1]
-                dt = _check_dtype(dt)
+                try:
+                    dt = _check_dtype(dt)
+                except _Refusal as err:
+                    if type(raw) is list and _is_plain_object(dt):
+                        return self._set_numbers(state, _shape(shape), raw)
+                    return self._refuse(_refused(err, "a refused numpy array"))
                 if isinstance(raw, str):
                     raw = raw.encode("latin1")
                 if not isinstance(raw, (bytes, bytearray)):
@@ -267,12 +380,36 @@ def _guarded_class():
                         f"does not match the {len(raw)} data bytes it carries)")
                 return nd_setstate(self, state[:-3] + (dt, state[-2], raw))
 
-        _GUARDED = _Guarded
+            def _set_numbers(self, state, shape, items):
+                values = _plain_numbers(items, shape)
+                if type(values) is _Refused:
+                    return self._refuse(values)
+                order = "F" if state[-2] else "C"  # the flag of the array, not of the items
+                return nd_setstate(self, state[:-4] + (shape, values.dtype, bool(state[-2]),
+                                                       values.tobytes(order=order)))
+
+            def _refuse(self, refused):
+                self.__class__ = _RefusedArray
+                self.refused = refused
+
+        _GUARDED, _REFUSED_ARRAY = _Guarded, _RefusedArray
     return _GUARDED
 
 
+def _is_plain_object(dt) -> bool:
+    """Whether the dtype description ``dt`` is the plain object dtype (not a record)."""
+    import numpy as np
+
+    try:
+        dt = np.dtype(dt)
+    except Exception:  # noqa: BLE001 - any malformed description
+        return False
+    return dt.kind == "O" and dt.fields is None and dt.subdtype is None
+
+
 def _refuse_complex(*args):
-    raise PickleReadError("refusing a complex number: poses, sizes and scores are real")
+    return _Refused("refusing a complex number: poses, sizes and scores are real",
+                    "a complex number")
 
 
 def _builtin_globals() -> dict:
@@ -497,8 +634,11 @@ def _clean_fast(obj, guarded, nd):
 def _clean(obj, source):
     """Check and normalise what a pickle built, without recursion: guarded arrays become plain
     ``ndarray`` views; ints beyond :data:`MAX_INT`, floats in long double that overflow float64
-    are refused (no warning is printed); the error names the key path. The usual content takes
-    a fast walk (:func:`_clean_fast`); anything else, and every refusal, the walk below."""
+    and the values refused while unpickling (:class:`_Refused`, refused arrays) are refused (no
+    warning is printed), the error naming the key path as its field
+    (:func:`posebench.errors.key_path`: ``pred_RTs``, ``[0].pred_scores``, ``pred_RTs[3]``
+    inside an object array). The usual content takes a fast walk (:func:`_clean_fast`);
+    anything else, and every refusal, the walk below."""
     import numpy as np
 
     try:
@@ -506,13 +646,16 @@ def _clean(obj, source):
     except (_Slow, RecursionError):
         pass
 
-    guarded = _guarded_class()
+    refused_array = _refused_array_class()
 
     def refuse(msg, where):
-        path = "".join(f"[{k!r}]" if not isinstance(k, int) else f"[{k}]" for k in where)
-        raise PickleReadError(f"{msg} (at {path or 'the top level'})", file=source)
+        raise PickleReadError(msg, file=source, field=key_path(where))
 
     def fix(v, where):
+        if type(v) is _Refused:
+            refuse(v.message, where + v.index)
+        if type(v) is refused_array:
+            refuse(v.refused.message, where + v.refused.index)
         if isinstance(v, np.ndarray):
             if type(v) is not np.ndarray:
                 v = v.view(np.ndarray)
@@ -561,5 +704,4 @@ def _clean(obj, source):
             return v
         return fix(v, where)
 
-    del guarded
     return walk(obj, ())
