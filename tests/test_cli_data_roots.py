@@ -203,3 +203,63 @@ def test_the_variable_is_not_used_for_results_pickles(tmp_path, monkeypatch, cap
     assert rc == 0, err
     notes = json.loads(out)["notes"]
     assert not any("POSEBENCH_REAL275" in n or "--data-root" in n for n in notes), notes
+
+
+def _posebench(*args, env_var=None, value=None, cwd=None):
+    """``python -m posebench ARGS`` with the variable ``env_var`` set to ``value`` (and every
+    other data-root variable unset)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ENV_VARS.values()}
+    if env_var is not None:
+        env[env_var] = str(value)
+    return subprocess.run([sys.executable, "-m", "posebench", *map(str, args)], env=env,
+                          cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("cmd", ["score", "validate", "baseline"])
+def test_a_root_from_the_variable_that_is_not_a_folder_names_the_variable(cmd, tmp_path):
+    (tmp_path / "preds").mkdir()
+    argv = {"score": ["score", "preds", "--dataset", "synth", "--quiet"],
+            "validate": ["validate", "preds", "--dataset", "synth"],
+            "baseline": ["baseline", "pca-box", "--dataset", "synth", "--out", "out"]}[cmd]
+    r = _posebench(*argv, env_var="POSEBENCH_SYNTH", value="nowhere", cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [
+        "posebench: error: nowhere: $POSEBENCH_SYNTH (the --data-root of synth) is not a folder"]
+    assert not (tmp_path / "out").exists()
+    # the flag still wins over a stale variable, and a file in the variable is no folder either
+    (tmp_path / "afile").write_text("x")
+    r = _posebench(*argv, env_var="POSEBENCH_SYNTH", value=tmp_path / "afile", cwd=tmp_path)
+    assert r.stderr.splitlines() == [f"posebench: error: {tmp_path / 'afile'}: $POSEBENCH_SYNTH "
+                                     "(the --data-root of synth) is not a folder"]
+
+
+@pytest.mark.parametrize("cmd", ["score", "validate", "baseline"])
+def test_a_root_from_the_variable_one_level_off_gets_a_hint_for_the_variable(cmd, root, preds,
+                                                                              tmp_path):
+    argv = {"score": ["score", preds, "--dataset", "wild6d", "--quiet"],
+            "validate": ["validate", preds, "--dataset", "wild6d"],
+            "baseline": ["baseline", "pca-box", "--dataset", "wild6d", "--out",
+                         tmp_path / "out"]}[cmd]
+    r = _posebench(*argv, env_var="POSEBENCH_WILD6D", value=root.parent)
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [
+        f"posebench: error: {root.parent}: no test_list_<cat>.txt in this folder, "
+        "$POSEBENCH_WILD6D (the --data-root of wild6d): not a wild6d root; did you mean "
+        f"POSEBENCH_WILD6D={root}?"]
+    if cmd != "baseline":   # a root given with the flag: the hint for the flag
+        r = _posebench(*argv, "--data-root", root.parent, env_var="POSEBENCH_WILD6D", value=root)
+        assert r.stderr.splitlines()[-1] == (
+            f"posebench: error: {root.parent}: no test_list_<cat>.txt in this folder: not a "
+            f"wild6d root; did you mean --data-root {root}?")
+
+
+def test_baseline_takes_the_root_from_the_variable(root, tmp_path):
+    r = _posebench("baseline", "pca-box", "--dataset", "wild6d", "--out", tmp_path / "out",
+                   "--limit", "2", "--quiet", env_var="POSEBENCH_WILD6D", value=root)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[0] == f"note: --data-root not given: using $POSEBENCH_WILD6D = {root}"
+    assert (tmp_path / "out" / "predictions.csv").is_file()

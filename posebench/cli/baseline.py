@@ -4,7 +4,9 @@
 group ``posebench.methods`` (:mod:`posebench.runner`: the weight-free baselines ``pca-box``,
 ``prior-icp``, ``nocs-oracle`` of :mod:`baselines.run`, and any third-party method) on the
 evaluation frames of a Wild6D-layout test set (``wild6d`` or ``synth``) and writes a standard
-predictions folder that ``posebench score`` reads. Prints a progress bar
+predictions folder that ``posebench score`` reads. ``--data-root`` falls back to the dataset's
+environment variable (``$POSEBENCH_WILD6D``, ``$POSEBENCH_SYNTH``), as for ``posebench score``.
+Prints a progress bar
 and a one-line summary (predictions, failures by reason, time); failures (frames with too few
 points, missing files) are recorded in ``meta.json``, never fatal. ``docs/baselines.md``.
 """
@@ -22,7 +24,8 @@ def register(sub):
                    help="pca-box, prior-icp, nocs-oracle or reponet (--list describes them)")
     p.add_argument("--dataset", metavar="D", default=None, help="wild6d or synth")
     p.add_argument("--data-root", metavar="DIR", default=None,
-                   help="the test_set/ folder (Wild6D layout)")
+                   help="the test_set/ folder (Wild6D layout); if not given: the folder in "
+                        "$POSEBENCH_WILD6D (wild6d), $POSEBENCH_SYNTH (synth)")
     p.add_argument("--out", metavar="PREDS", default=None, help="predictions folder to write")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--categories", nargs="+", metavar="CAT", default=None,
@@ -51,6 +54,7 @@ def register(sub):
 
 
 def run(args: argparse.Namespace) -> int:
+    from posebench.datasets.roots import check_env_root, resolve_data_root
     from posebench.errors import PosebenchError
     from posebench.runner import describe_methods, run_method
 
@@ -58,11 +62,16 @@ def run(args: argparse.Namespace) -> int:
         for k, v in describe_methods().items():
             print(f"{k:12s} {v}")
         return 0
+    data_root, root_note = args.data_root, None
+    if args.dataset is not None:   # --data-root, else the dataset's variable
+        data_root, root_note = resolve_data_root(args.dataset, args.data_root)
     for flag, val in (("NAME", args.name), ("--dataset", args.dataset),
-                      ("--data-root", args.data_root), ("--out", args.out)):
+                      ("--data-root", data_root), ("--out", args.out)):
         if val is None:
             raise PosebenchError(f"{flag} is required (posebench baseline NAME --dataset D "
                                  "--data-root DIR --out PREDS)")
+    if root_note is not None:
+        check_env_root(args.dataset, data_root)
     key = args.name.strip().lower()
     options = {}
     given = {"noise": args.noise, "outliers": args.outliers, "yaw_starts": args.yaw_starts,
@@ -84,10 +93,10 @@ def run(args: argparse.Namespace) -> int:
         cats = [c.strip() for arg in args.categories for c in arg.split(",") if c.strip()]
         if not cats:
             raise PosebenchError("no categories given", field="categories")
-    report = run_method(key, args.dataset, args.data_root, args.out, seed=args.seed,
+    report = run_method(key, args.dataset, data_root, args.out, seed=args.seed,
                         categories=cats, options=options, limit=args.limit,
                         progress=not args.quiet, overwrite=args.force)
-    for note in report.notes:
+    for note in ([root_note] if root_note else []) + report.notes:
         print(f"note: {' '.join(str(note).split())}")
     print(report.summary())
     return 0

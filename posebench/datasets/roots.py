@@ -10,8 +10,10 @@ dataset        environment variable      the folder it names
 ``camera25``   ``POSEBENCH_CAMERA25``    the Shape-Prior ``data/`` folder
 =============  ========================  ==============================================
 
-``--data-root`` wins over the variable; an empty variable counts as unset. Nothing here touches
-the file system at import time.
+``--data-root`` wins over the variable; an empty variable counts as unset. A root taken from the
+variable that is not a folder, or lacks the layout where a folder near it has it, is an error
+naming the variable (:func:`check_env_root`): ``nowhere: $POSEBENCH_SYNTH (the --data-root of
+synth) is not a folder``. Nothing here touches the file system at import time.
 """
 from __future__ import annotations
 
@@ -64,7 +66,24 @@ def data_root_for(dataset: str, data_root, preds, fmt: str = "auto") -> tuple[st
             return None, None
     except PosebenchError:
         pass   # the loader reports it
+    check_env_root(dataset, root)
     return root, note
+
+
+def env_source(dataset: str) -> str:
+    """How an error names a root taken from ``dataset``'s variable:
+    ``$POSEBENCH_SYNTH (the --data-root of synth)``."""
+    key = str(dataset).strip().lower()
+    return f"${ENV_VARS[key]} (the --data-root of {key})"
+
+
+def check_env_root(dataset: str, root) -> None:
+    """For ``root`` taken from ``dataset``'s environment variable: raise a
+    :class:`PosebenchError` naming the variable when it is not a folder, or when it lacks the
+    dataset's layout and a folder near it has it (:func:`check_root`); otherwise do nothing."""
+    if not Path(root).is_dir():
+        raise PosebenchError(f"{env_source(dataset)} is not a folder", file=root)
+    check_root(str(dataset).strip().lower(), root, from_env=True)
 
 
 def has_layout(dataset: str, folder: Path) -> bool:
@@ -115,10 +134,11 @@ def suggest_root(dataset: str, root) -> Path | None:
     return None
 
 
-def check_root(dataset: str, root) -> None:
+def check_root(dataset: str, root, *, from_env: bool = False) -> None:
     """Raise a :class:`PosebenchError` with a "did you mean" hint when ``root`` lacks
     ``dataset``'s layout and a folder near it has it; otherwise do nothing (the loaders report
-    the other problems)."""
+    the other problems). ``from_env``: ``root`` came from the dataset's variable, which the
+    message then names (and the hint is a new value for it)."""
     r = Path(root)
     if has_layout(dataset, r):
         return
@@ -127,5 +147,8 @@ def check_root(dataset: str, root) -> None:
         return
     want = ("test_list_<cat>.txt" if dataset in ("wild6d", "synth")
             else "Real/test_list.txt" if dataset == "real275" else "CAMERA/val_list.txt")
+    if from_env:
+        raise PosebenchError(f"no {want} in this folder, {env_source(dataset)}: not a {dataset} "
+                             f"root; did you mean {ENV_VARS[dataset]}={cand}?", file=r)
     raise PosebenchError(f"no {want} in this folder: not a {dataset} root; did you mean "
                          f"--data-root {cand}?", file=r)
