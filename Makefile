@@ -17,11 +17,21 @@ $(DEMO_STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e .
 	touch $(DEMO_STAMP)
 
-# Everything (tests, RePoNet). torch is installed first and pinned: 2.13.0 is a CPU wheel that
-# lies on this machine's disk; any other request would pull a multi-GB CUDA build (on another
-# machine: pip install torch --index-url https://download.pytorch.org/whl/cpu, see README.md).
+# Everything (tests, RePoNet). torch is installed first, as the CPU build of TORCH_VERSION: the
+# requirement names the build (torch==2.13.0+cpu), so pip cannot pick the multi-GB CUDA one.
+# A local wheel (one pip finds without an index: --find-links, e.g. $PIP_FIND_LINKS) is used
+# when there is one, its dependencies from the usual index; otherwise torch and its dependencies
+# come from PyTorch's CPU wheel index, TORCH_INDEX (make install TORCH_INDEX=URL for a mirror).
+TORCH_VERSION ?= 2.13.0
+TORCH_INDEX   ?= https://download.pytorch.org/whl/cpu
+TORCH_REQ     := torch==$(TORCH_VERSION)+cpu
+
 $(STAMP): $(DEMO_STAMP)
-	$(PY) -m pip install --quiet "torch==2.13.0"
+	if $(PY) -m pip install --quiet --dry-run --no-index --no-deps "$(TORCH_REQ)" >/dev/null 2>&1; \
+	then $(PY) -m pip install --quiet "$(TORCH_REQ)"; \
+	else $(PY) -m pip install --quiet "$(TORCH_REQ)" --index-url "$(TORCH_INDEX)" || { echo \
+	  "no local $(TORCH_REQ) wheel and none from $(TORCH_INDEX): give pip one or set TORCH_INDEX"; \
+	  exit 1; }; fi
 	$(PY) -m pip install --quiet -e ".[test,reponet]"
 	touch $(STAMP)
 
