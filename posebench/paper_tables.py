@@ -244,7 +244,9 @@ def render_paper(t: PaperTable, fmt: str = "latex") -> str:
         return _markdown(t)
     if fmt == "csv":
         return _csv(t)
-    raise PosebenchError(f"unknown format {fmt!r}; choose from latex, markdown, csv")
+    from posebench.text import unknown
+
+    raise PosebenchError(unknown("format", str(fmt), ("latex", "markdown", "csv")))
 
 
 def _tex(s: str) -> str:

@@ -221,12 +221,16 @@ def _check_plot_request(scores, kind: str, formats, allow_mixed_protocols: bool)
     if not scores:
         raise PosebenchError("no score files")
     if kind not in KINDS:
-        raise PosebenchError(f"unknown curve kind {kind!r}; choose from {', '.join(KINDS)}")
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("curve kind", str(kind), KINDS))
     if not formats:
         raise PosebenchError("no image format given; use png, pdf and/or svg")
     for f in formats:
         if f not in ("png", "pdf", "svg"):
-            raise PosebenchError(f"unknown image format {f!r}; use png, pdf or svg")
+            from posebench.text import unknown
+
+            raise PosebenchError(unknown("image format", str(f), ("png", "pdf", "svg")))
     datasets = {s.dataset for s in scores}
     if len(datasets) > 1:
         raise PosebenchError("cannot plot numbers of different datasets together: " +

@@ -162,8 +162,9 @@ def resolve(name_or_path: str | Path, directory: str | Path | None = None) -> Pa
         raise PosebenchError("no such folder of published tables (--published-dir)", file=d)
     cand = d / f"{name_or_path}.csv"
     if not cand.is_file():
-        names = ", ".join(available(d)) or "none"
-        raise PosebenchError(f"unknown published table {str(name_or_path)!r}; available: {names}")
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("published table", str(name_or_path), available(d)))
     return cand
 
 
@@ -251,9 +252,9 @@ def _metric_columns(header: list[str], path: Path) -> tuple[str, ...]:
     metrics = tuple(h for h in header if h not in PROVENANCE_COLUMNS)
     for m in metrics:
         if m not in METRIC_COLUMNS:
-            raise PosebenchError(
-                f"unknown column; metric columns are {', '.join(METRIC_COLUMNS)}",
-                file=path, field=m)
+            from posebench.text import unknown
+
+            raise PosebenchError(unknown("column", m, METRIC_COLUMNS), file=path, field=m)
     if not metrics:
         raise PosebenchError("no metric columns", file=path)
     return metrics
@@ -285,7 +286,11 @@ def _categories(text: str, path: Path, i: int) -> tuple[str, ...]:
     cats = tuple(text.split())
     for c in cats:
         if c not in KNOWN_CATEGORIES:
-            raise PosebenchError(f"unknown category {c!r}", file=path, row=i, field="categories")
+            from posebench.text import unknown
+
+            known = [k for k in CATEGORY_COLUMNS if k != "mean"]
+            raise PosebenchError(unknown("category", c, known), file=path, row=i,
+                                 field="categories")
     if len(set(cats)) != len(cats):
         raise PosebenchError("category listed twice", file=path, row=i, field="categories")
     return cats

@@ -141,9 +141,11 @@ class RunReport:
             timing += "".join(f", {k} {v / n * 1000:.0f} ms" for k, v in self.timings.items())
         else:
             timing += " in the method"
-        return (f"{self.label}: {self.predictions} predictions on {self.frames} frames of "
-                f"{self.dataset} in {self.seconds:.1f} s ({timing}); {len(self.failures)} "
-                f"failure(s) ({fails}); wrote {self.out}")
+        from posebench.text import plural
+
+        return (f"{self.label}: {plural(self.predictions, 'prediction')} on "
+                f"{plural(self.frames, 'frame')} of {self.dataset} in {self.seconds:.1f} s "
+                f"({timing}); {plural(len(self.failures), 'failure')} ({fails}); wrote {self.out}")
 
 
 def check_output(out, *, overwrite: bool = False) -> Path:
@@ -333,7 +335,9 @@ def get_method(name: str) -> Method:
     key = str(name).strip().lower()
     eps = available_methods()
     if key not in eps:
-        raise PosebenchError(f"unknown baseline '{name}' (known: {', '.join(eps)})", field="name")
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("baseline", name, eps), field="name")
     obj = eps[key].load()
     if not isinstance(obj, Method):
         raise PosebenchError(f"the entry point {eps[key].value} of {ENTRY_POINT_GROUP} gives "

@@ -609,7 +609,9 @@ def compare(a: dict, b: dict, *, metrics=HEADLINE_KEYS, n_resamples: int = DEFAU
     keys = tuple(metrics)
     bad = [k for k in keys if k not in HEADLINE]
     if bad:
-        raise StatisticsError(f"unknown metric {bad[0]!r}; choose from: {', '.join(HEADLINE)}")
+        from posebench.text import unknown
+
+        raise StatisticsError(unknown("metric", str(bad[0]), HEADLINE))
     ra, rb = Records(a, what="A"), Records(b, what="B")
     _check_comparable(a, b, ra, rb)
     W = bootstrap_weights(ra, n_resamples, seed)

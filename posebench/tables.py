@@ -314,7 +314,9 @@ def build_table(scores: list[ScoreFile], published: list[PublishedTable] | None 
 
 def _check_request(scores, published, layout: str, category: str, decimals: int) -> None:
     if layout not in LAYOUTS:
-        raise PosebenchError(f"unknown layout {layout!r}; choose from {', '.join(LAYOUTS)}")
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("layout", str(layout), LAYOUTS))
     if not scores and not published:
         raise PosebenchError("nothing to tabulate: give score files and/or --published")
     if not 0 <= decimals <= 6:
@@ -449,8 +451,10 @@ def _check_columns_known(cols, scores, published, category: str) -> None:
     for c in cols:
         if all(c not in p.metrics for p in published) and \
                 all(c not in s.metrics[category] for s in scores):
-            raise PosebenchError(f"unknown column {c!r} in --columns; valid keys: "
-                                 f"{', '.join(valid_columns(scores, published, category))}")
+            from posebench.text import unknown
+
+            raise PosebenchError(unknown("column", c, valid_columns(scores, published, category)),
+                                 field="columns")
 
 
 def _dataset(scores, published) -> str:
@@ -576,7 +580,9 @@ def render(table: Table, fmt: str = "markdown") -> str:
         return _render_latex(table)
     if fmt == "csv":
         return _render_csv(table)
-    raise PosebenchError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
+    from posebench.text import unknown
+
+    raise PosebenchError(unknown("format", str(fmt), FORMATS))
 
 
 def _format_cell(x: Cell, missing: str, qualifiers: dict, bold: str) -> str:

@@ -476,7 +476,9 @@ class TrainingSet:
                 raise PosebenchError("no such folder", file=r)
             fmt = detect_layout(r, self.category) if layout == "auto" else layout
             if fmt not in LAYOUTS:
-                raise PosebenchError(f"unknown layout {fmt!r} (known: auto, {', '.join(LAYOUTS)})",
+                from posebench.text import unknown
+
+                raise PosebenchError(unknown("layout", str(fmt), ["auto", *LAYOUTS]),
                                      field="labelled-format")
             self.layouts.append(fmt)
             if fmt in ("camera25", "real275"):

@@ -195,7 +195,9 @@ def make_runner(spec: ModelSpec, engine: str, threads: int = 1, tmpdir: Path | N
     if engine == "torch":
         return _TorchRunner(spec.checkpoint, threads)
     if engine != "onnx":
-        raise PosebenchError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})", field="engine")
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("engine", str(engine), ENGINES), field="engine")
     path = spec.onnx
     if spec.checkpoint is not None:
         from reponet.export import export_onnx, onnx_metadata
@@ -276,7 +278,9 @@ def _check_args(engine: str, seed, size_from: str, inlier_threshold: float, limi
     if few_points not in FEW_POINTS:
         raise PosebenchError(f"must be one of {', '.join(FEW_POINTS)}, got {few_points!r}", field="few-points")
     if engine not in ENGINES:
-        raise PosebenchError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})", field="engine")
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("engine", str(engine), ENGINES), field="engine")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise PosebenchError(f"must be a whole number >= 0, got {seed!r}", field="seed")
     if size_from not in SIZE_RULES:

@@ -119,7 +119,8 @@ def test_failures_are_recorded_not_fatal(wild, tmp_path):
     pf = read_predictions(tmp_path / "p")
     assert len(pf.boxes) == rep.predictions
     assert pf.meta["baseline"]["failure_counts"]["too_few_points"] == 1
-    assert "failure(s)" in rep.summary() and "too_few_points: 1" in rep.summary()
+    assert len(rep.failures) > 1 and f"; {len(rep.failures)} failures (" in rep.summary()
+    assert "too_few_points: 1" in rep.summary()
     es = load_eval_set("synth", tmp_path / "p", data_root=root)
     assert len(es.gt) == rep.frames  # failed frames are misses
 

@@ -162,7 +162,7 @@ CASES = [
     ("validate-max-not-int", ["validate", "{w}/preds", "--dataset", "synth", "--max-problems",
                               "x"], "argument --max-problems: invalid int value: 'x'"),
     ("validate-problems", ["validate", "{w}/bad_number"] + S,
-     "validation failed with 1 problem(s); first: "),
+     "validation failed with 1 problem; first: "),
     # --- convert ------------------------------------------------------------------------------
     ("convert-missing-src", ["convert", "{tmp}/nope", "--dataset", "synth", "--out", "{tmp}/o"],
      "nope: no such file or folder"),

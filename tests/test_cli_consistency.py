@@ -71,8 +71,8 @@ def test_table_columns_error_lists_the_valid_keys(scored):
     _, (lower, _) = scored
     r = _run("posebench", "table", str(lower), "--columns", "iou50,5deg2xm")
     assert r.returncode == 2 and len(r.stderr.splitlines()) == 1
-    assert r.stderr.startswith("posebench: error: unknown column '5deg2xm' in --columns; "
-                               "valid keys: iou25, iou50,")
+    assert r.stderr.startswith("posebench: error: field 'columns': unknown column '5deg2xm'; "
+                               "did you mean '5deg2cm'? (known: iou25, iou50,")
     assert "time" in r.stderr and "median_deg" in r.stderr
 
 

@@ -81,10 +81,10 @@ def test_every_bad_row_is_listed_with_file_row_and_field(tmp_path, root, capsys)
     assert len(errors) == len(expect)
     for got, want in zip(errors, expect):
         assert got.startswith(want), (got, want)
-    assert out.strip().splitlines()[-1].startswith("FAILED: 10 problem(s) in 2 file(s)")
+    assert out.strip().splitlines()[-1].startswith("FAILED: 10 problems in 2 files; 2 files read")
     err_lines = err.strip().splitlines()
     assert len(err_lines) == 1 and err_lines[0].startswith(
-        "posebench: error: validation failed with 10 problem(s); first: ")
+        "posebench: error: validation failed with 10 problems; first: ")
     assert "Traceback" not in out + err
 
 
@@ -136,7 +136,7 @@ def test_warnings_for_ignored_predictions(tmp_path, root, capsys):
     assert any("laptop/0077/1/0" in w for w in warnings)
     assert any("not evaluation frames" in w for w in warnings)
     assert any("README.txt" in w for w in warnings)
-    assert "2 predictions ignored" in out and "1 file(s) skipped" in out
+    assert "2 predictions ignored" in out and "; 1 file skipped" in out
 
 
 def test_without_data_root_checks_the_format_only(tmp_path, capsys):

@@ -291,7 +291,7 @@ def test_synth_layout(tmp_path):
     g = load_synth(root)
     assert g.categories == ("bottle", "mug") and g.counts["test_lists_missing"] == 1
     (root / "synth.json").write_text(json.dumps({"categories": ["chair"]}))
-    with pytest.raises(PosebenchError, match="unknown categories"):
+    with pytest.raises(PosebenchError, match="unknown category 'chair' \\(known: bottle, "):
         load_synth(root)
     (root / "synth.json").write_text("{oops")
     with pytest.raises(PosebenchError, match="cannot read synth.json"):

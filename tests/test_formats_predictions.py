@@ -220,7 +220,11 @@ def test_non_positive_sizes(tmp_path, size):
     assert err.field == "size" and "must be positive" in str(err)
 
 
-@pytest.mark.parametrize("cat,hint", [("cup", "'mug'"), ("chair", "expected one of"), ("", "empty")])
+@pytest.mark.parametrize("cat,hint", [
+    ("cup", "unknown category 'cup'; did you mean 'mug'? (known: bottle, bowl, camera, laptop, mug)"),
+    ("chair", "unknown category 'chair' (known: bottle, bowl, camera, laptop, mug)"),
+    ("bottel", "unknown category 'bottel'; did you mean 'bottle'? (known: bottle,"),
+    ("", "empty")])
 def test_unknown_category(tmp_path, cat, hint):
     err = _one_error(_write(tmp_path, HEADER + f"\nbottle/1/1/0,{cat},1,{EYE},0 0 1,0.1 0.1 0.1\n"),
                      categories=("bottle", "bowl", "camera", "laptop", "mug"))

@@ -334,7 +334,11 @@ def test_validator_rejects_unknown_column_and_ragged_row(tmp_path):
 
 
 def test_unknown_table_name_lists_the_available_ones():
-    with pytest.raises(PosebenchError, match="available: .*reponet-real275"):
-        load_published("reponet-cvpr")
+    with pytest.raises(PosebenchError) as ei:
+        load_published("reponet-real27")
+    assert str(ei.value).startswith("unknown published table 'reponet-real27'; did you mean "
+                                    "'reponet-real275'? (known: ")
+    with pytest.raises(PosebenchError, match=r"unknown published table 'xyz' \(known: .*reponet-real275"):
+        load_published("xyz")
     with pytest.raises(PosebenchError, match="no such file"):
         load_published("does/not/exist.csv")

@@ -213,7 +213,7 @@ def test_class2_pickle_refusals_name_the_key_path(tmp_path, command):
         else:
             assert f"error: {f}, {expected}" in r.stdout.splitlines()
             assert r.stderr.splitlines() == [f"posebench: error: validation failed with 1 "
-                                             f"problem(s); first: {f}, {expected}"]
+                                             f"problem; first: {f}, {expected}"]
 
 
 def test_class2_object_arrays_of_plain_numbers_score_like_float64(tmp_path):

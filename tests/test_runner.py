@@ -99,7 +99,8 @@ def test_a_third_party_method_runs_through_the_cli(plugin, data, tmp_path, capsy
     assert refused and len(refused) < len(frames)
     assert (f"toy-box: {len(frames) - len(refused)} predictions on {len(frames)} frames of synth"
             in summary)
-    assert f"{len(refused)} failure(s) (toy_refuses: {len(refused)})" in summary
+    fails = f"{len(refused)} failure{'s' if len(refused) != 1 else ''}"
+    assert f"{fails} (toy_refuses: {len(refused)})" in summary
     pf = read_predictions(out)
     assert len(pf.boxes) == len(frames) - len(refused)
     assert pf.meta["method"] == "toy-box"
@@ -172,7 +173,7 @@ def test_run_frames_records_failures_notes_and_meta(data, tmp_path):
     assert list(pf.boxes.image_id) == [f.image_id for f in frames[2:]]
     assert np.all(np.isfinite(pf.boxes.time)) and np.all(pf.boxes.time >= 0)
     assert json.loads((tmp_path / "o" / "meta.json").read_text())["method"] == "m"
-    assert "2 failure(s) (no_luck: 1, numerical_error: 1)" in rep.summary()
+    assert "2 failures (no_luck: 1, numerical_error: 1)" in rep.summary()
     assert "ms per image in the method" in rep.summary()
     rep.timings = {"network": 0.0}
     assert "ms per image, network 0 ms);" in rep.summary()

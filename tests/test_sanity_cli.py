@@ -160,4 +160,4 @@ def test_score_categories_subset(split, tmp_path, capsys):
     assert full["metrics"]["mean"]["iou25"] == pytest.approx(200 / 3)
     rc = main(base + ["--categories", "teapot"])
     out, err = capsys.readouterr()
-    assert rc == 2 and "unknown categories" in err and "teapot" in err
+    assert rc == 2 and "unknown synth category 'teapot' (known: bottle, " in err

@@ -279,7 +279,8 @@ def test_stale_score_file_is_not_used(tmp_path, capsys):
     site = build_site(tmp_path / "out", boards_dir=boards, log=print)
     e = next(x for p in site.pages for x in p.entries if x.method == "alpha")
     assert e.score_file is None and not e.curves
-    assert "do not match the board entry" in capsys.readouterr().out
+    assert ("1 score file of this method (" in (out := capsys.readouterr().out)
+            and ") does not match the board entry" in out)
     ok = next(x for p in site.pages for x in p.entries if x.method == "bravo")
     assert ok.curves and ok.score_file.endswith("bravo.json")
 

@@ -47,7 +47,7 @@ def test_progress_bar_and_summary(tmp_path, capsys, monkeypatch):
     assert code == 0
     assert "frame" in err and "synth camera/test" in err               # progress on stderr
     assert "\r" not in err
-    assert "wrote 1 frames in 1 videos (can) of the camera test split" in out
+    assert "wrote 1 frame in 1 video (can) of the camera test split" in out
     assert "--dataset synth --data-root" in out
 
 

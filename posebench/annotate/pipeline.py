@@ -26,10 +26,13 @@ class AnnotateReport:
         s = self.stats
         rej = f"{s['rejected']} rejected" + (f" (see {self.report})" if s["rejected"] and self.report
                                              else "")
-        ign = (f", {self.keyframes_ignored} keyframe(s) of the file ignored (--every)"
+        from posebench.text import plural
+
+        ign = (f", {plural(self.keyframes_ignored, 'keyframe')} of the file ignored (--every)"
                if self.keyframes_ignored else "")
-        return (f"annotated {s['frames']} frames of {self.video.image_id(0).rsplit('/', 1)[0]} "
-                f"from {s['keyframes']} keyframe(s){ign}: {s['accepted']} propagated, {rej}; "
+        return (f"annotated {plural(s['frames'], 'frame')} of "
+                f"{self.video.image_id(0).rsplit('/', 1)[0]} from "
+                f"{plural(s['keyframes'], 'keyframe')}{ign}: {s['accepted']} propagated, {rej}; "
                 f"{s['seconds_per_frame']:.2f} s per registered frame; wrote {self.out}")
 
 

@@ -57,12 +57,13 @@ class Settings:
     skip_empty_masks: bool = False
 
     def check(self) -> None:
+        from posebench.text import unknown
+
         if self.mode not in MODES:
-            raise PosebenchError(f"unknown mode '{self.mode}' (known: {', '.join(MODES)})",
-                                 field="mode")
+            raise PosebenchError(unknown("mode", str(self.mode), MODES), field="mode")
         if self.global_method not in ("ransac", "fgr"):
-            raise PosebenchError(f"unknown global registration '{self.global_method}' "
-                                 "(known: ransac, fgr)", field="global")
+            raise PosebenchError(unknown("global registration", str(self.global_method),
+                                         ("ransac", "fgr")), field="global")
         if not (0.0 <= self.min_fitness <= 1.0):
             raise PosebenchError(f"must be in [0, 1], got {self.min_fitness}", field="min-fitness")
         if self.voxel is not None and not (0 < self.voxel < 0.5):

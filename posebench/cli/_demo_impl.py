@@ -19,6 +19,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from posebench.text import plural
+
 #: Methods run by the demo, in table order: (display name, baseline name, options).
 DEMO_METHODS: tuple[tuple[str, str, dict], ...] = (
     ("pca-box", "pca-box", {}),
@@ -76,15 +78,15 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
     res = DemoResult(out=out)
 
     t0 = time.perf_counter()
-    log(f"[1/4] generating a synth wild test split ({videos} videos x {frames} frames per "
-        f"category, seed {seed}) ...")
+    log(f"[1/4] generating a synth wild test split ({plural(videos, 'video')} x "
+        f"{plural(frames, 'frame')} per category, seed {seed}) ...")
     generate(out / "data", preset="wild", split="test", videos=videos, frames=frames, seed=seed,
              progress=progress)
     data_root = out / "data" / "test_set"
     res.seconds["generate"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    log(f"[2/4] running {len(methods)} methods ...")
+    log(f"[2/4] running {plural(len(methods), 'method')} ...")
     subsets: dict = {}
     names = _run_methods(out, data_root, methods, reponet, seed, progress, log, subsets)
     res.seconds["methods"] = time.perf_counter() - t0
@@ -149,8 +151,8 @@ def _run_methods(out: Path, data_root: Path, methods, reponet, seed: int, progre
         cats = tuple(rep.details.get("categories") or ())
         if subsets is not None and cats:
             subsets["RePoNet"] = cats
-            log(f"      RePoNet is scored on the {len(cats)} "
-                f"categor{'y' if len(cats) == 1 else 'ies'} with a model only "
+            log(f"      RePoNet is scored on the {plural(len(cats), 'category', 'categories')} "
+                "with a model only "
                 f"({', '.join(cats)}): its mean is over these, not over every category")
     return names
 
@@ -216,5 +218,5 @@ def _rename_method(meta_path: Path, display: str) -> None:
 
 
 def _summary(rep) -> str:
-    return (f"{rep.frames} frames, {rep.predictions} predictions, {len(rep.failures)} failures, "
-            f"{rep.seconds:.1f} s")
+    return (f"{plural(rep.frames, 'frame')}, {plural(rep.predictions, 'prediction')}, "
+            f"{plural(len(rep.failures), 'failure')}, {rep.seconds:.1f} s")

@@ -56,12 +56,16 @@ def register(sub):
 def run(args: argparse.Namespace) -> int:
     from posebench.datasets.roots import check_env_root, resolve_data_root
     from posebench.errors import PosebenchError
-    from posebench.runner import describe_methods, run_method
+    from posebench.runner import describe_methods, method_names, run_method
 
     if args.list:
         for k, v in describe_methods().items():
             print(f"{k:12s} {v}")
         return 0
+    if args.name is not None and args.name.strip().lower() not in method_names():
+        from posebench.text import unknown   # a misspelt NAME first, before the other flags
+
+        raise PosebenchError(unknown("baseline", args.name, method_names()), field="name")
     data_root, root_note = args.data_root, None
     if args.dataset is not None:   # --data-root, else the dataset's variable
         data_root, root_note = resolve_data_root(args.dataset, args.data_root)

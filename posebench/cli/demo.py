@@ -33,9 +33,11 @@ def run(args) -> int:
     if res.shape_table:
         print("\n## Shape reconstruction (mean over categories)\n")
         print(res.shape_table)
-    print(f"\nwrote {sum(len(v) for v in res.scores.values())} score files, "
-          f"{len(res.tables)} tables and {len(res.plots)} plot files under {res.out} "
-          f"in {time.perf_counter() - t0:.0f} s")
+    from posebench.text import plural
+
+    print(f"\nwrote {plural(sum(len(v) for v in res.scores.values()), 'score file')}, "
+          f"{plural(len(res.tables), 'table')} and {plural(len(res.plots), 'plot file')} under "
+          f"{res.out} in {time.perf_counter() - t0:.0f} s")
     from posebench.site.build import site_from_scores
 
     site_from_scores([p for v in res.scores.values() for p in v], res.out / "site",

@@ -117,6 +117,7 @@ def run_check(args) -> int:
 
     from posebench.leaderboard import check, check_compatible, load_board
     from posebench.tables import load_many
+    from posebench.text import plural
 
     scores = load_many(args.scores, args.name)
     n_fail = 0
@@ -133,14 +134,15 @@ def run_check(args) -> int:
         n_fail += len(fails)
         if not args.quiet:
             print(f"{path} ({board['dataset']}, {board['protocol']}): "
-                  f"{len(board['entries'])} entries, tolerance {args.tolerance:g}")
+                  f"{plural(len(board['entries']), 'entry', 'entries')}, "
+                  f"tolerance {args.tolerance:g}")
         for f in findings:
             bad = f.failed or f.kind == "changed"
             if bad or not args.quiet:
                 tag = "FAIL" if bad else f.kind
                 print(f"{tag:<9} {f.method}: {f.message}")
     if n_fail:
-        print(f"leaderboard check failed: {n_fail} problem{'s' if n_fail > 1 else ''}")
+        print(f"leaderboard check failed: {plural(n_fail, 'problem')}")
         return 1
     if not args.quiet:
         print("leaderboard check passed")

@@ -79,8 +79,10 @@ def run(args) -> int:
                                  "(no --split test)", field="layout")
         r = generate_nocs_layout(args.out, args.layout, args.videos, args.frames, args.seed, cats,
                                  progress=not args.quiet, shape_prior=not args.no_labels)
-        print(f"posebench synth: {r['frames']} frames in {r['scenes']} scenes ({args.layout} layout) "
-              f"under {r['base']}")
+        from posebench.text import plural
+
+        print(f"posebench synth: {plural(r['frames'], 'frame')} in {plural(r['scenes'], 'scene')} "
+              f"({args.layout} layout) under {r['base']}")
         return 0
     from posebench.synth.generate import generate
 

@@ -57,6 +57,7 @@ def run(args) -> int:
     from posebench.datasets.roots import data_root_for
     from posebench.errors import PosebenchError
     from posebench.sanity import check_evalset
+    from posebench.text import plural
 
     if args.max_problems < 0:
         raise PosebenchError(f"must be >= 0 (0 = all), got {args.max_problems}",
@@ -74,34 +75,36 @@ def run(args) -> int:
         for err in shown:
             print(f"error: {err}")
         if len(shown) < len(problems):
-            print(f"error: ... and {len(problems) - len(shown)} more problems")
+            print(f"error: ... and {plural(len(problems) - len(shown), 'more problem')}")
         for w in warnings:
             print(f"warning: {w}")
     files = {str(getattr(e, "file", None)) for e in problems if getattr(e, "file", None)}
-    parts = [f"{len(es.info.get('files', []))} file(s) read ({es.info.get('format')})"]
+    parts = [f"{plural(len(es.info.get('files', [])), 'file')} read ({es.info.get('format')})"]
     if "pred_rows_read" in c:
-        parts.append(f"{c['pred_rows_read']} prediction rows")
-    parts.append(f"{c.get('predictions', 0)} predictions kept on {c.get('frames', 0)} evaluation "
-                 f"frames with {c.get('gt_objects', 0)} GT objects")
+        parts.append(plural(c["pred_rows_read"], "prediction row"))
+    parts.append(f"{plural(c.get('predictions', 0), 'prediction')} kept on "
+                 f"{plural(c.get('frames', 0), 'evaluation frame')} with "
+                 f"{plural(c.get('gt_objects', 0), 'GT object')}")
     ignored = sum(int(c.get(k, 0)) for k in ("pred_ignored_not_eval_frame",
                                              "pred_ignored_unknown_frame",
                                              "pred_ignored_category",
                                              "pred_ignored_background"))
     if ignored:
-        parts.append(f"{ignored} predictions ignored")
+        parts.append(f"{plural(ignored, 'prediction')} ignored")
     if c.get("files_skipped"):
-        parts.append(f"{c['files_skipped']} file(s) skipped")
+        parts.append(f"{plural(c['files_skipped'], 'file')} skipped")
     if problems:
-        print(f"FAILED: {len(problems)} problem(s) in {len(files)} file(s); " + "; ".join(parts))
+        print(f"FAILED: {plural(len(problems), 'problem')} in {plural(len(files), 'file')}; "
+              + "; ".join(parts))
         sys.stdout.flush()
-        print(f"posebench: error: validation failed with {len(problems)} problem(s); first: "
-              f"{problems[0]}", file=sys.stderr)
+        print(f"posebench: error: validation failed with {plural(len(problems), 'problem')}; "
+              f"first: {problems[0]}", file=sys.stderr)
         return 2
     if sanity:
-        parts.append(f"{len(sanity)} suspected convention mistake(s) (warnings above)")
+        parts.append(f"{plural(len(sanity), 'suspected convention mistake')} (warnings above)")
     if args.strict and sanity:
-        print(f"FAILED (--strict): no problems but {len(sanity)} suspected convention "
-              "mistake(s); " + "; ".join(parts))
+        print(f"FAILED (--strict): no problems but "
+              f"{plural(len(sanity), 'suspected convention mistake')}; " + "; ".join(parts))
         return 1
     print("OK: no problems; " + "; ".join(parts))
     return 0

@@ -86,7 +86,9 @@ def get_dataset(name: str) -> DatasetInfo:
     """The :class:`DatasetInfo` of ``name`` (case-insensitive); unknown -> PosebenchError."""
     key = str(name).strip().lower()
     if key not in DATASETS:
-        raise PosebenchError(f"unknown dataset '{name}' (known: {', '.join(DATASETS)})")
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("dataset", str(name), DATASETS))
     return DATASETS[key]
 
 
@@ -101,7 +103,9 @@ def resolve_format(dataset: str, preds, fmt: str = "auto", data_root=None) -> st
     info = get_dataset(dataset)
     f = str(fmt).strip().lower()
     if f not in FORMATS:
-        raise PosebenchError(f"unknown format '{fmt}' (known: {', '.join(FORMATS)})")
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("format", str(fmt), FORMATS))
     p = Path(preds)
     if not p.exists():
         raise PosebenchError("no such file or folder", file=p)
@@ -389,8 +393,11 @@ def _category_subset(info: DatasetInfo, categories):
                 wanted.append(canonical_category(part))
     unknown = [c for c in wanted if c not in info.categories]
     if unknown:
-        raise PosebenchError(f"unknown categories for {info.name}: {', '.join(unknown)} (known: "
-                             f"{', '.join(info.categories)})", field="categories")
+        from posebench.text import unknown as unknown_message
+
+        raise PosebenchError(unknown_message(f"{info.name} category", unknown, info.categories,
+                                             kinds=f"{info.name} categories"),
+                             field="categories")
     if not wanted:
         raise PosebenchError("no category given", field="categories")
     return tuple(dict.fromkeys(wanted))

@@ -55,8 +55,10 @@ def load_synth(data_root, *, problems: list | None = None) -> GroundTruth:
             raise PosebenchError("must be a list of category names", file=sj, field="categories")
         unknown = [c for c in cats if c not in NOCS_CATEGORIES]
         if unknown:
-            raise PosebenchError(f"unknown categories {unknown} (known: {', '.join(NOCS_CATEGORIES)})",
-                                 file=sj, field="categories")
+            from posebench.text import unknown as unknown_message
+
+            raise PosebenchError(unknown_message("category", unknown, NOCS_CATEGORIES,
+                                                 kinds="categories"), file=sj, field="categories")
         categories = tuple(c for c in NOCS_CATEGORIES if c in cats)
     else:
         categories = tuple(c for c in NOCS_CATEGORIES if (root / f"test_list_{c}.txt").is_file())

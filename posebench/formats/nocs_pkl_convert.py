@@ -118,15 +118,19 @@ class ConvertReport:
     notes: list = field(default_factory=list)
 
     def summary(self) -> str:
+        from posebench.text import plural
+
         c = self.counts
         if self.direction == "nocs-pkl->csv":
-            return (f"converted {c.get('predictions_written', 0)} predictions from "
-                    f"{c.get('files_read', 0)} results pickle(s) ({c.get('frames', 0)} images) "
-                    f"to {self.out}; {c.get('gt_objects_ignored', 0)} GT objects in the pickles "
+            return (f"converted {plural(c.get('predictions_written', 0), 'prediction')} from "
+                    f"{plural(c.get('files_read', 0), 'results pickle')} "
+                    f"({plural(c.get('frames', 0), 'image')}) to {self.out}; "
+                    f"{plural(c.get('gt_objects_ignored', 0), 'GT object')} in the pickles "
                     "ignored")
-        return (f"wrote {len(self.files)} results pickle(s) ({c.get('flavour')} flavour, "
-                f"{c.get('convention')} matrices) with {c.get('predictions_written', 0)} "
-                f"predictions and {c.get('gt_objects', 0)} GT objects to {self.out}")
+        return (f"wrote {plural(len(self.files), 'results pickle')} ({c.get('flavour')} flavour, "
+                f"{c.get('convention')} matrices) with "
+                f"{plural(c.get('predictions_written', 0), 'prediction')} and "
+                f"{plural(c.get('gt_objects', 0), 'GT object')} to {self.out}")
 
 
 def default_flavour(dataset: str) -> str:
@@ -248,13 +252,15 @@ def csv_to_pickles(preds, out, dataset: str, data_root, *, flavour: str = "auto"
     """
     from posebench.datasets import load_eval_set
 
+    from posebench.text import unknown
+
     fl = default_flavour(dataset) if flavour == "auto" else str(flavour).lower()
     if fl not in FLAVOURS:
-        raise PosebenchError(f"unknown flavour '{flavour}' (known: auto, {', '.join(FLAVOURS)})",
+        raise PosebenchError(unknown("flavour", str(flavour), ["auto", *FLAVOURS]),
                              field="flavour")
     conv = str(convention).lower()
     if conv not in CONVENTIONS:
-        raise PosebenchError(f"unknown convention '{convention}' (known: {', '.join(CONVENTIONS)})",
+        raise PosebenchError(unknown("convention", str(convention), CONVENTIONS),
                              field="convention")
     out_dir = Path(out)
     if out_dir.exists() and not out_dir.is_dir():

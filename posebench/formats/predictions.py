@@ -307,9 +307,11 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         if not c:
             raise ValueError("empty category")
         if c not in cats:
-            hint = " (the NOCS/Wild6D name is 'mug')" if c == "cup" and "mug" in cats else ""
-            raise ValueError(f"unknown category '{s.strip()}'{hint}; expected one of: "
-                             f"{', '.join(sorted(cats))}")
+            from posebench.datasets.ids import CATEGORY_ALIASES   # cup: the NOCS name is mug
+            from posebench.text import unknown
+
+            raise ValueError(unknown("category", s.strip(), sorted(cats),
+                                     aliases=CATEGORY_ALIASES))
         return c
 
     ids = _parse_strings(column("image_id"), parse_id, "image_id", good, bad)

@@ -30,12 +30,12 @@ def get_protocol(name: str):
     """The protocol called ``name`` (case-insensitive, like dataset names); unknown names raise
     ``PosebenchError``."""
     from posebench.errors import PosebenchError
+    from posebench.text import unknown
 
     if isinstance(name, str):
         name = name.strip().lower()
     if not isinstance(name, str) or name not in PROTOCOLS:
-        raise PosebenchError(
-            f"unknown protocol {name!r}; choose one of: {', '.join(PROTOCOLS)}")
+        raise PosebenchError(unknown("protocol", str(name), PROTOCOLS))
     proto = importlib.import_module(PROTOCOLS[name]).PROTOCOL
     assert proto.name == name, (proto.name, name)
     return proto

@@ -152,8 +152,11 @@ def format_table(report: dict) -> str:
             lines.append("-" * len(head))
         lines.append(f"{r:<{w0}} {cells}")
     c = report["counts"]
-    lines.append(f"{c['frames']} frames ({c['frames_without_gt']} without GT), "
-                 f"{c['gt']['total']} GT objects, {c['pred']['total']} predictions")
+    from posebench.text import plural
+
+    lines.append(f"{plural(c['frames'], 'frame')} ({c['frames_without_gt']} without GT), "
+                 f"{plural(c['gt']['total'], 'GT object')}, "
+                 f"{plural(c['pred']['total'], 'prediction')}")
     if isinstance(report.get("ci"), dict):
         lines += _ci_lines(report["ci"], rows, w0, len(head))
     return "\n".join(lines)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from posebench.errors import PosebenchError
 from posebench.published import POSE_METRICS
+from posebench.text import plural
 from posebench.site.model import (DEFAULT_PUBLISHED, DEFAULT_SORT, METRIC_HELP, SUMMARY_LABELS,
                                   Column, Entry, Page, Site, Value, check_page_key,
                                   format_number, metric_label, page_name, read_ci, read_meta,
@@ -124,8 +125,10 @@ def match_scores(entry: dict, board: dict, scores: list):
         return hashed[0], ""
     stale = [s for s in same if s.method == entry["method"]]
     if stale:
-        return None, (f"{len(stale)} score file(s) of this method ({stale[0].path}) do not "
-                      "match the board entry (other predictions or numbers): not used")
+        files = plural(len(stale), "score file")
+        verb = "does" if len(stale) == 1 else "do"
+        return None, (f"{files} of this method ({stale[0].path}) {verb} not match the board "
+                      "entry (other predictions or numbers): not used")
     return None, ""
 
 
@@ -243,7 +246,7 @@ def _time_text(t: dict) -> str:
     if "total" in t:
         parts.append(f"total {format_seconds(t['total'])} s")
     if "frames" in t:
-        parts.append(f"{int(t['frames'])} images")
+        parts.append(plural(int(t['frames']), "image"))
     return ", ".join(parts)
 
 
@@ -384,7 +387,7 @@ def _notes(page: Page) -> None:
         return
     for e in page.entries:
         if e.source == "paper" and set(e.categories) != set(ref):
-            e.notes.append(f"mean over {len(e.categories)} categories "
+            e.notes.append(f"mean over {plural(len(e.categories), 'category', 'categories')} "
                            f"({', '.join(e.categories)}), not the {len(ref)} of the scored rows")
 
 
@@ -467,11 +470,13 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
     c = site.counts
     if boards_dir is not None and not boards:
         log(f"note: no leaderboards in {boards_dir}; the site shows published numbers only")
-    log(f"wrote {len(files)} files to {out}: {len(site.pages)} table pages from {c['boards']} "
-        f"boards ({c['entries']} entries) and {c['published_rows']} published rows")
+    log(f"wrote {plural(len(files), 'file')} to {out}: {plural(len(site.pages), 'table page')} "
+        f"from {plural(c['boards'], 'board')} ({plural(c['entries'], 'entry', 'entries')}) and "
+        f"{plural(c['published_rows'], 'published row')}")
+    n_bare = c["entries_without_score_file"]
     log(f"score files: {c['score_files']} found, {c['score_files_used']} matched to entries; "
-        f"{c['entries_without_score_file']} entries have no score file (no curves)"
-        + (f"; {ignored} other JSON files ignored" if ignored else ""))
+        f"{plural(n_bare, 'entry has', 'entries have')} no score file (no curves)"
+        + (f"; {plural(ignored, 'other JSON file')} ignored" if ignored else ""))
     for m in site.messages:
         log(f"note: {m}")
     log(f"open {out / 'index.html'}")

@@ -12,6 +12,7 @@ import html
 
 from posebench.published import POSE_METRICS
 from posebench.site import assets, svg
+from posebench.text import plural
 from posebench.site.model import (META_FIELDS, SUMMARY_LABELS, Column, Entry, Page, Site, Value,
                                   dataset_label,
                                   format_number, format_seconds, metric_label, safe_url)
@@ -135,10 +136,10 @@ def table_page(page: Page, version: str) -> str:
     n_paper = len(page.entries) - n_scored
     what = []
     if page.board:
-        what.append(f"{n_scored} scored entr{'y' if n_scored == 1 else 'ies'} from the board "
+        what.append(f"{plural(n_scored, 'scored entry', 'scored entries')} from the board "
                     f"<code>{esc(page.board)}</code>")
     if n_paper:
-        what.append(f"{n_paper} published row{'s' if n_paper != 1 else ''} as printed")
+        what.append(f"{plural(n_paper, 'published row')} as printed")
     sort_label = next((c.label for c in cols if c.key == page.sort_key), page.sort_key)
     has_ci = any(v is not None and v.ci for e in page.entries for v in e.values.values())
     caption = f"AP (%), mean over categories; first sorted by {esc(sort_label)}"
@@ -360,12 +361,12 @@ def index_page(site: Site, version: str) -> str:
     body = f"""<h1>Leaderboards</h1>
 <p class="lead">Category-level 6D object pose estimation, scored by posebench. One page per
 dataset and protocol: numbers of different protocols never share a table. Every scored number
-comes from a leaderboard file ({c['boards']} board{'s' if c['boards'] != 1 else ''},
-{c['entries']} entr{'y' if c['entries'] == 1 else 'ies'}); published rows are marked with their
+comes from a leaderboard file ({plural(c['boards'], 'board')},
+{plural(c['entries'], 'entry', 'entries')}); published rows are marked with their
 source and whether their protocol is stated or inferred.</p>
 <div class="table-wrap">
 <table class="sortable" id="pages">
-<caption>{len(site.pages)} page{'s' if len(site.pages) != 1 else ''}; the leader is the first
+<caption>{plural(len(site.pages), 'page')}; the leader is the first
 row of each page's default order.</caption>
 <thead><tr>{head}</tr></thead>
 <tbody>

@@ -58,7 +58,9 @@ class GenerationReport:
     seconds: float
 
     def summary(self) -> str:
-        return (f"wrote {self.frames} frames in {self.videos} videos "
+        from posebench.text import plural
+
+        return (f"wrote {plural(self.frames, 'frame')} in {plural(self.videos, 'video')} "
                 f"({', '.join(self.categories)}) of the {self.preset} {self.split} split to "
                 f"{self.root} in {self.seconds:.1f} s")
 
@@ -72,12 +74,13 @@ def check_args(preset, split, videos, frames, seed, categories) -> tuple:
     """The categories to generate, in NOCS order, after checking every argument of
     :func:`generate` (PosebenchError naming the argument otherwise)."""
     from posebench.synth.scenes import PRESETS
+    from posebench.text import unknown as unknown_message
 
     if preset not in PRESETS:
-        raise PosebenchError(f"unknown preset '{preset}' (known: {', '.join(PRESETS)})",
-                             field="preset")
+        raise PosebenchError(unknown_message("preset", str(preset), PRESETS), field="preset")
     if split not in _SPLIT_CODE:
-        raise PosebenchError(f"unknown split '{split}' (known: train, test)", field="split")
+        raise PosebenchError(unknown_message("split", str(split), ("train", "test")),
+                             field="split")
     for name, val in (("videos", videos), ("frames", frames)):
         if not isinstance(val, (int, np.integer)) or isinstance(val, bool) or val < 1:
             raise PosebenchError(f"must be a whole number >= 1, got {val!r}", field=name)
@@ -91,9 +94,8 @@ def check_args(preset, split, videos, frames, seed, categories) -> tuple:
         raise PosebenchError("no categories given", field="categories")
     unknown = [c for c in cats if c not in NOCS_CATEGORIES]
     if unknown:
-        raise PosebenchError(f"unknown categor{'y' if len(unknown) == 1 else 'ies'} "
-                             f"{', '.join(map(repr, unknown))} (known: {', '.join(NOCS_CATEGORIES)})",
-                             field="categories")
+        raise PosebenchError(unknown_message("category", unknown, NOCS_CATEGORIES,
+                                             kinds="categories"), field="categories")
     return tuple(c for c in NOCS_CATEGORIES if c in cats)
 
 

@@ -74,7 +74,9 @@ def write_nocs_layout(src, out, kind: str, *, shape_prior: bool = True, n_model_
     from posebench.synth import layout
 
     if kind not in NOCS_LAYOUTS:
-        raise PosebenchError(f"unknown layout {kind!r} (known: wild6d, {', '.join(NOCS_LAYOUTS)})",
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("layout", str(kind), ["wild6d", *NOCS_LAYOUTS]),
                              field="layout")
     src, out = Path(src), Path(out)
     base = make_folder(out / NOCS_LAYOUTS[kind])
@@ -158,7 +160,9 @@ def generate_nocs_layout(out, kind: str, videos=None, frames=None, seed: int = 0
     from posebench.synth.generate import generate
 
     if kind not in NOCS_LAYOUTS:
-        raise PosebenchError(f"unknown layout {kind!r} (known: wild6d, {', '.join(NOCS_LAYOUTS)})",
+        from posebench.text import unknown
+
+        raise PosebenchError(unknown("layout", str(kind), ["wild6d", *NOCS_LAYOUTS]),
                              field="layout")
     out = Path(out)
     if (out / NOCS_LAYOUTS[kind]).exists():
