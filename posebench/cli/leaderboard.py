@@ -182,6 +182,7 @@ def run_check(args) -> int:
     from dataclasses import replace
 
     from posebench.leaderboard import check, check_compatible, load_board
+    from posebench.text import plural
 
     scores = _load(args)
     groups = _board_for(args, scores)
@@ -195,7 +196,7 @@ def run_check(args) -> int:
         ignored = [s for s in scores if s.method not in wanted]
         if ignored and not args.quiet:
             n = len(ignored)
-            print(f"note: {n} score file{'s' if n > 1 else ''} of other methods not checked "
+            print(f"note: {plural(n, 'score file')} of other methods not checked "
                   f"(--method {' --method '.join(wanted)})")
     n_fail, split_boards = 0, []
     for path, group in groups.items():
@@ -217,7 +218,8 @@ def run_check(args) -> int:
         if not args.quiet:
             checking = f" ({len(entries)} checked: --method)" if wanted else ""
             print(f"{path} ({board['dataset']}, {board['protocol']}): "
-                  f"{len(board['entries'])} entries{checking}, tolerance {args.tolerance:g}")
+                  f"{plural(len(board['entries']), 'entry', 'entries')}{checking}, "
+                  f"tolerance {args.tolerance:g}")
         for f in findings:
             bad = f.failed or f.kind == "changed"
             if bad or not args.quiet:
@@ -225,10 +227,10 @@ def run_check(args) -> int:
                 print(f"{tag:<9} {f.method or path}: {f.message}")
     problems = []
     if n_fail:
-        problems.append(f"{n_fail} problem{'s' if n_fail > 1 else ''}")
+        problems.append(plural(n_fail, "problem"))
     if split_boards:
-        n = len(split_boards)
-        problems.append(f"{n} board{'s' if n > 1 else ''} on another data split (not compared)")
+        problems.append(f"{plural(len(split_boards), 'board')} on another data split (not "
+                        "compared)")
     if problems:
         print(f"leaderboard check failed: {'; '.join(problems)}")
         return 1 if n_fail else EXIT_OTHER_SPLIT
