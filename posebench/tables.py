@@ -126,10 +126,13 @@ def load_scores(path: str | Path, name: str | None = None) -> ScoreFile:
             else the file stem.
 
     Raises :class:`PosebenchError` (naming file and field) when the file is missing, is not
-    JSON, lacks ``protocol``/``dataset``/``metrics``/``metrics.mean``, or holds a metric value
-    that is not a finite number (``null`` is accepted as "not available").
+    JSON, is another JSON file of posebench's (a compare result, a board, ...: named by what it
+    is, :func:`posebench.scorefiles.not_a_score_file`), lacks ``protocol``/``dataset``/
+    ``metrics``/``metrics.mean``, or holds a metric value that is not a finite number (``null``
+    is accepted as "not available").
     """
     from posebench.jsonio import read_json
+    from posebench.scorefiles import not_a_score_file
 
     path = Path(path)
     if not os.path.lexists(path):
@@ -138,8 +141,9 @@ def load_scores(path: str | Path, name: str | None = None) -> ScoreFile:
         raise PosebenchError("is a folder, not a score file (SCORES.json written by `posebench "
                              "score --out`)", file=path)
     data = read_json(path, what="score file", lead="not a score file: ")
-    if not isinstance(data, dict):
-        raise PosebenchError("not a score file (expected a JSON object)", file=path)
+    why = not_a_score_file(data)  # another JSON of posebench's, named by what it is
+    if why is not None:
+        raise PosebenchError(why, file=path)
     for key in ("protocol", "dataset"):
         if not isinstance(data.get(key), str) or not data[key]:
             raise PosebenchError("missing or not a string; is this a posebench score file?",
@@ -190,6 +194,30 @@ def load_scores(path: str | Path, name: str | None = None) -> ScoreFile:
                   posebench_version=None if data.get("posebench_version") is None
                   else str(data["posebench_version"]),
                   metrics=clean, raw=data)
+
+
+def score_paths(paths) -> tuple[list[Path], list[str]]:
+    """``paths`` with each folder replaced by the score files directly in it (sorted by name;
+    :func:`posebench.scorefiles.scan_folder`), and one note per folder that held other JSON
+    files (``"DIR: skipped 1 file that is not a score file: cmp.json (a compare result)"``).
+    Files are kept as given (:func:`load_scores` refuses one that is not a score file). A folder
+    without any score file is an error naming it."""
+    from posebench.scorefiles import scan_folder, skipped_note
+
+    out, notes = [], []
+    for p in map(Path, paths):
+        if not p.is_dir():
+            out.append(p)
+            continue
+        found, skipped = scan_folder(p)
+        if not found:
+            raise PosebenchError("holds no score file (*.json written by `posebench score "
+                                 "--out`; subfolders are not searched)"
+                                 + (f"; {skipped_note(skipped)}" if skipped else ""), file=p)
+        out += found
+        if skipped:
+            notes.append(f"{p}: {skipped_note(skipped)}")
+    return out, notes
 
 
 def load_many(paths, names=None) -> list[ScoreFile]:

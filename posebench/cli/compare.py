@@ -45,9 +45,12 @@ def _read(path):
                              "got a folder", file=p)
     if not os.path.lexists(p):
         raise PosebenchError("no such score file", file=p)
+    from posebench.scorefiles import not_a_score_file
+
     rep = read_json(p, what="score file", lead="not a score file: ")
-    if not isinstance(rep, dict) or "metrics" not in rep or "protocol" not in rep:
-        raise PosebenchError("not a score file (no 'metrics' / 'protocol')", file=p)
+    why = not_a_score_file(rep)  # another JSON of posebench's, named by what it is
+    if why is not None:
+        raise PosebenchError(why, file=p)
     return rep
 
 

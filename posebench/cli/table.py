@@ -9,7 +9,9 @@ def register(sub):
                     "score file, columns in the paper's order, best value per column in bold. "
                     "Refuses to mix protocols unless --allow-mixed-protocols.")
     p.add_argument("scores", nargs="*", metavar="SCORES.json",
-                   help="score files written by `posebench score`")
+                   help="score files written by `posebench score`, or folders of them (the "
+                        "score files directly in a folder, by name; other JSON files there are "
+                        "skipped with a note)")
     p.add_argument("--published", action="append", default=[], metavar="NAME",
                    help="add the rows of a published table (results/published/NAME.csv, or a "
                         "path to such a CSV); repeatable")
@@ -58,15 +60,18 @@ def register(sub):
 
 
 def run(args) -> int:
-    from pathlib import Path
+    import sys
 
     from posebench.errors import PosebenchError
     from posebench.published import load_published
-    from posebench.tables import build_table, load_many, render
+    from posebench.tables import build_table, load_many, render, score_paths
 
     if not args.scores and not args.published:
         raise PosebenchError("give at least one score file or --published NAME")
-    scores = load_many(args.scores, args.name)
+    paths, notes = score_paths(args.scores)
+    for note in notes:
+        print(f"posebench: note: {note}", file=sys.stderr)
+    scores = load_many(paths, args.name)
     if getattr(args, "ci", False):
         from posebench import statistics
 

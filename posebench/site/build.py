@@ -54,36 +54,33 @@ def find_boards(directory: Path) -> tuple[list[tuple[Path, dict]], list[Path]]:
     return boards, others
 
 
-def find_scores(directories, exclude=()) -> tuple[list, int]:
+def find_scores(directories, exclude=()) -> tuple[list, list[str]]:
     """Every score file under ``directories`` (recursive ``*.json``; hidden files and folders
-    skipped), loaded with :func:`posebench.tables.load_scores`, and the number of other JSON
-    files found (not score files: no ``protocol``/``dataset``/``metrics``). A file that claims
-    to be a score file but does not validate is an error naming it."""
-    from posebench.leaderboard import SCHEMA
+    skipped; :func:`posebench.scorefiles.scan_folder`), loaded with
+    :func:`posebench.tables.load_scores`, and one note per folder naming the other JSON files
+    found there and what they are (a compare result, a board, ...), which are skipped. A file
+    that claims to be a score file (it has ``protocol``, ``dataset``, ``metrics``) but does not
+    validate is an error naming it."""
+    from posebench.scorefiles import scan_folder, skipped_note
     from posebench.tables import load_scores
 
-    exclude = {Path(p).resolve() for p in exclude}
-    found, ignored, seen = [], 0, set()
+    found, notes, seen = [], [], set()
     for d in directories:
         d = Path(d)
         if not d.is_dir():
             raise PosebenchError("no such folder of score files (--scores)" if not d.exists()
                                  else "not a folder (--scores expects a folder)", file=d)
-        for path in sorted(d.rglob("*.json")):
-            rel = path.relative_to(d)
-            if any(part.startswith(".") for part in rel.parts):
-                continue
+        paths, skipped = scan_folder(d, recursive=True, exclude=exclude)
+        for path in paths:
             real = path.resolve()
-            if real in exclude or real in seen or path.is_dir():
-                continue
-            seen.add(real)
-            data = _peek(path)
-            if not isinstance(data, dict) or data.get("schema") == SCHEMA or \
-                    not all(k in data for k in ("protocol", "dataset", "metrics")):
-                ignored += 1
-                continue
-            found.append(load_scores(path))
-    return found, ignored
+            if real not in seen:  # a folder given twice, or inside another one
+                seen.add(real)
+                found.append(load_scores(path))
+        skipped = [(name, why) for name, why in skipped if (d / name).resolve() not in seen]
+        seen.update((d / name).resolve() for name, _ in skipped)
+        if skipped:
+            notes.append(f"{d}: {skipped_note(skipped)}")
+    return found, notes
 
 
 def published_tables(names) -> list:
@@ -452,7 +449,7 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
     check_out(out, force)
     boards, others = ([], []) if boards_dir is None else find_boards(Path(boards_dir))
     dirs = ([Path(boards_dir)] if boards_dir is not None else []) + [Path(d) for d in score_dirs]
-    scores, ignored = find_scores(dirs, exclude=[p for p, _ in boards])
+    scores, skipped = find_scores(dirs, exclude=[p for p, _ in boards])
     tables = [] if published is None else published_tables(published)
     if not boards and not tables:
         raise PosebenchError("nothing to show: no leaderboard in " +
@@ -470,9 +467,8 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
     log(f"wrote {len(files)} files to {out}: {len(site.pages)} table pages from {c['boards']} "
         f"boards ({c['entries']} entries) and {c['published_rows']} published rows")
     log(f"score files: {c['score_files']} found, {c['score_files_used']} matched to entries; "
-        f"{c['entries_without_score_file']} entries have no score file (no curves)"
-        + (f"; {ignored} other JSON files ignored" if ignored else ""))
-    for m in site.messages:
+        f"{c['entries_without_score_file']} entries have no score file (no curves)")
+    for m in skipped + site.messages:
         log(f"note: {m}")
     log(f"open {out / 'index.html'}")
     return site
