@@ -18,6 +18,9 @@ check                  signature (medians over matched pairs)
 ``camera-flipped``     ``diag(1, -1, -1) @ (R, t)`` fits far better: an OpenGL camera (y up,
                        z backwards) instead of OpenCV's
 ``category-missing``   a category with GT objects and no prediction at all
+``no-predictions``     no prediction is scored at all: no prediction file in the folder, files
+                       without a row, or every prediction ignored (on frames the GT does not
+                       list, ...); one warning instead of one per category
 =====================  =================================================================
 
 Everything here is pure numpy over arrays (no I/O); :func:`check_evalset` applies it to an
@@ -335,11 +338,67 @@ def check_boxes(gt, pred, categories, *, symmetric_categories=()) -> list[Sanity
     return out
 
 
+#: What each ``pred_ignored_*`` / ``pred_excluded_*`` count of an EvalSet means, for
+#: :func:`coverage_warning`.
+_IGNORED = (("pred_ignored_unknown_frame", "on image ids the ground truth does not list"),
+            ("pred_ignored_not_eval_frame", "on listed frames that are not evaluation frames"),
+            ("pred_ignored_category", "of categories not evaluated"),
+            ("pred_excluded_category", "of categories left out by --categories"),
+            ("pred_ignored_background", "of class 0 (background)"),
+            ("pred_rows_invalid", "invalid (dropped)"))
+
+
+def coverage_warning(evalset) -> SanityWarning | None:
+    """``no-predictions`` when not one prediction of ``evalset`` is scored, else ``None``.
+
+    Says why, from the loader's counts: no prediction file in the folder (naming what the
+    format expects: ``*.csv`` with the required header, or ``results_*.pkl`` searched
+    recursively), files that hold no prediction, or predictions that were all ignored (each
+    reason with its count); and how many evaluation frames get no prediction. An empty folder is
+    still a valid, empty submission (it scores 0): this is a warning, not an error.
+    """
+    if len(evalset.pred):
+        return None
+    from posebench.formats.predictions import REQUIRED_COLUMNS
+
+    c, info = evalset.counts, evalset.info
+    fmt, preds = info.get("format"), info.get("preds")
+    frames = int(c.get("frames", len(evalset.frames)))
+    if frames:
+        tail = f"{frames} evaluation frame{'s get' if frames > 1 else ' gets'} no prediction"
+    elif fmt == "nocs-pkl":
+        tail = "nothing is scored (the results pickles carry the ground truth too)"
+    else:
+        tail = "the evaluation frames are not known without --data-root"
+    files = int(c.get("files_read", len(info.get("files", []))))
+    ignored = [(int(c.get(k, 0)), why) for k, why in _IGNORED if int(c.get(k, 0))]
+    read = int(c["pred_rows_read"]) if "pred_rows_read" in c else sum(n for n, _ in ignored)
+    nums = {"files_read": files, "predictions_read": read, "frames": frames,
+            **{k: int(c.get(k, 0)) for k, _ in _IGNORED if k in c}}
+    if files == 0:
+        expected = ("results_*.pkl files, searched recursively" if fmt == "nocs-pkl" else
+                    f"*.csv files with the header {','.join(REQUIRED_COLUMNS)}")
+        msg = f"no prediction file found in {preds} (expected {expected}); {tail}"
+    elif read == 0:
+        names = info.get("files") or []
+        what = names[0] if len(names) == 1 else f"the {files} files read"
+        msg = (f"no prediction in {preds}: {what} hold{'s' if len(names) == 1 else ''} no "
+               f"prediction; {tail}")
+    else:
+        why = ", ".join(f"{n} {what}" for n, what in ignored) or "ignored"
+        msg = (f"none of the {read} prediction{'s' if read > 1 else ''} read from {preds} is "
+               f"scored: {why}; {tail}")
+    return SanityWarning("no-predictions", msg, None, nums)
+
+
 def check_evalset(evalset) -> list[SanityWarning]:
     """:func:`check_boxes` on a loaded :class:`posebench.records.EvalSet` (nothing to check
-    without GT)."""
+    without GT); with no prediction at all, only :func:`coverage_warning`."""
     from posebench.categories import Y_SYMMETRIC_CATEGORIES
 
+    empty = coverage_warning(evalset)
+    if empty is not None:  # one line, not one "no prediction for category ..." per category
+        return [empty]
     if len(evalset.gt) == 0:
         return []
     return check_boxes(evalset.gt, evalset.pred, tuple(evalset.categories),

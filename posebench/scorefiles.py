@@ -1,4 +1,4 @@
-"""Which JSON files are score files (no numpy, no torch).
+"""Which JSON files are score files, and a fact read off a score file (no numpy, no torch).
 
 posebench writes many JSON files besides score files (``posebench score --out``): compare
 results, leaderboard boards, predictions' ``meta.json``, ``synth.json``, RePoNet training
@@ -6,12 +6,16 @@ records. :func:`not_a_score_file` names such a file by what it is, from its dist
 that a command given one says so instead of failing on a field deep inside it, and a command
 that scans a folder (:func:`scan_folder`) skips it with a note (:func:`skipped_note`) instead of
 aborting or dropping it silently.
+
+:func:`empty_predictions` tells from a score file's ``counts`` that it was computed from no
+prediction at all (an empty or mistyped predictions folder scores 0 without an error).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["SCORE_KEYS", "not_a_score_file", "kind_of", "scan_folder", "skipped_note"]
+__all__ = ["SCORE_KEYS", "not_a_score_file", "kind_of", "scan_folder", "skipped_note",
+           "empty_predictions"]
 
 #: Top-level keys every score file has.
 SCORE_KEYS = ("protocol", "dataset", "metrics")
@@ -163,3 +167,33 @@ def skipped_note(skipped) -> str:
     more = f" and {n - MAX_LISTED} more" if n > MAX_LISTED else ""
     return (f"skipped {n} file{'s' if n > 1 else ''} that {'are' if n > 1 else 'is'} not "
             f"{'score files' if n > 1 else 'a score file'}: {listed}{more}")
+
+
+def empty_predictions(score) -> str | None:
+    """Why a score file was computed from no prediction at all, or ``None``.
+
+    ``score`` is a parsed score file (a dict, or a :class:`posebench.tables.ScoreFile`, whose
+    ``raw`` is used). It was made from zero predictions when ``counts.pred.total`` (the
+    predictions scored) is 0; ``counts.input`` then says whether none was read
+    (``pred_rows_read``, ``files_read``) or all were ignored. ``None`` also when ``counts`` does
+    not tell (a file of another writer).
+    """
+    data = getattr(score, "raw", score)
+    counts = data.get("counts") if isinstance(data, dict) else None
+    pred = counts.get("pred") if isinstance(counts, dict) else None
+    total = pred.get("total") if isinstance(pred, dict) else None
+    if isinstance(total, bool) or not isinstance(total, int) or total != 0:
+        return None
+    inp = counts.get("input") if isinstance(counts.get("input"), dict) else {}
+    frames = counts.get("frames")
+    tail = f" for its {frames} evaluation frames" if isinstance(frames, int) and frames else ""
+    read = inp.get("pred_rows_read")
+    if not isinstance(read, int) or isinstance(read, bool):  # results pickles: boxes dropped
+        read = sum(v for k, v in inp.items() if isinstance(v, int) and not isinstance(v, bool)
+                   and k.startswith(("pred_ignored_", "pred_excluded_", "pred_rows_invalid")))
+    if read > 0:
+        return (f"scored no prediction{tail}: all {read} predictions read were ignored (not on "
+                "an evaluation frame, or of a category not scored)")
+    if inp.get("files_read") == 0:
+        return f"scored no prediction{tail}: no prediction file was read (an empty folder?)"
+    return f"scored no prediction{tail}: the predictions were empty"

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from posebench.cli import main
-from posebench.scorefiles import kind_of, not_a_score_file, skipped_note
+from posebench.scorefiles import empty_predictions, kind_of, not_a_score_file, skipped_note
 
 
 @pytest.fixture(scope="module")
@@ -139,6 +139,34 @@ def test_site_skips_the_other_json_files_with_a_note(ws, tmp_path):
     # the valid score file is the one behind the entry
     assert "score files: 1 found, 1 matched to entries; 0 entries have no score file (no " \
            "curves)" in lines
+
+
+
+# ----------------------------------------------------------------------------------------------
+# a score file made from no prediction
+
+
+def test_empty_predictions_tells_a_score_file_of_nothing(ws):
+    w, scores = ws["w"], ws["scores"]
+    good = json.loads((scores / "gt.json").read_text())
+    empty = json.loads((w / "empty.json").read_text())
+    assert empty_predictions(good) is None
+    assert empty_predictions(empty) == ("scored no prediction for its 4 evaluation frames: no "
+                                        "prediction file was read (an empty folder?)")
+    from posebench.tables import load_scores
+
+    assert empty_predictions(load_scores(w / "empty.json")) == empty_predictions(empty)
+    ignored = json.loads(json.dumps(empty))
+    ignored["counts"]["input"].update(files_read=1, pred_rows_read=3, pred_ignored_unknown_frame=3)
+    assert empty_predictions(ignored) == (
+        "scored no prediction for its 4 evaluation frames: all 3 predictions read were ignored "
+        "(not on an evaluation frame, or of a category not scored)")
+    header_only = json.loads(json.dumps(empty))
+    header_only["counts"]["input"]["files_read"] = 1
+    assert empty_predictions(header_only) == ("scored no prediction for its 4 evaluation "
+                                              "frames: the predictions were empty")
+    # counts that do not tell: not called empty
+    assert empty_predictions({"counts": {}}) is None and empty_predictions([]) is None
 
 
 def test_the_meta_keys_are_the_readers():

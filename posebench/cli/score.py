@@ -33,6 +33,10 @@ def register(sub):
     p.add_argument("--out", metavar="FILE.json", default=None, help="write the JSON report here")
     p.add_argument("--force", action="store_true",
                    help="overwrite existing output files (else an existing output is refused)")
+    p.add_argument("--strict", action="store_true",
+                   help="warnings are errors: exit 1, with no table and no report, when there "
+                        "is a warning (a suspected convention mistake, no prediction to score, "
+                        "ground truth that may be another split; notes do not count)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no table; without --out the JSON report goes to stdout")
     p.add_argument("--no-per-video", dest="per_video", action="store_false",
                    help="skip the per-video breakdown")
@@ -127,6 +131,13 @@ def run(args: argparse.Namespace) -> int:
     # the predictions' `time` column per method: median and total seconds per image
     report["timing"] = timing_summary(evalset.pred.image_id, evalset.pred.time)
     warnings = sanity.result()
+    if getattr(args, "strict", False) and warnings:
+        for w in warnings:
+            print(f"posebench: warning: {w.message}", file=sys.stderr)
+        n = len(warnings)
+        print(f"posebench: error: {args.preds}: {n} warning{'s' if n > 1 else ''} (above) and "
+              "--strict, which makes warnings errors: no table, no report", file=sys.stderr)
+        return 1
     report["warnings"] = [w.to_json() for w in warnings]
     if getattr(args, "ci", False):
         from posebench import statistics

@@ -11,7 +11,9 @@ With the ground truth at hand (``--data-root`` or its environment variable), the
 also matched to the GT (same frame and category, nearest centre) and checked for convention
 mistakes (:mod:`posebench.sanity`: half-extents, normalised sizes, wrong units, transposed or
 flipped rotations, a mirrored camera, categories without predictions), reported as
-``warning:`` lines with the numbers. ``--strict`` makes such a suspected mistake exit 1.
+``warning:`` lines with the numbers. A submission of which not one prediction is scored (an
+empty folder, files without rows, every prediction ignored) is one ``warning:`` line saying why
+and how many evaluation frames get no prediction. ``--strict`` makes any warning exit 1.
 """
 from __future__ import annotations
 
@@ -33,8 +35,10 @@ def register(sub):
     p.add_argument("--force-dataset", action="store_true",
                    help="accept a meta.json naming another, incompatible dataset")
     p.add_argument("--strict", action="store_true",
-                   help="exit 1 when a convention mistake is suspected (the sanity warnings; "
-                        "notes about ignored files or rows do not count) and there is no error")
+                   help="warnings are errors: exit 1 when there is a warning (a suspected "
+                        "convention mistake, no prediction to score, ground truth that may be "
+                        "another split; notes about ignored files or rows do not count) and no "
+                        "error")
     p.add_argument("--format", dest="fmt", default="auto", metavar="FMT",
                    help="auto (default), csv or nocs-pkl")
     p.add_argument("--max-problems", type=int, default=0, metavar="N",
@@ -42,6 +46,10 @@ def register(sub):
     p.add_argument("--quiet", action="store_true", help="print only the summary line")
     p.set_defaults(func=run)
     return p
+
+
+#: Sanity warnings that are not convention mistakes, as the summary line counts them.
+NOT_CONVENTION = {"no-predictions": "no prediction to score"}
 
 
 def _env_help() -> str:
@@ -97,11 +105,15 @@ def run(args) -> int:
         print(f"posebench: error: validation failed with {len(problems)} problem(s); first: "
               f"{problems[0]}", file=sys.stderr)
         return 2
-    if sanity:
-        parts.append(f"{len(sanity)} suspected convention mistake(s) (warnings above)")
+    mistakes = [w for w in sanity if w.code not in NOT_CONVENTION]
+    if mistakes:
+        parts.append(f"{len(mistakes)} suspected convention mistake(s) (warnings above)")
+    parts += [f"{NOT_CONVENTION[w.code]} (warning above)" for w in sanity
+              if w.code in NOT_CONVENTION]
     if args.strict and sanity:
-        print(f"FAILED (--strict): no problems but {len(sanity)} suspected convention "
-              "mistake(s); " + "; ".join(parts))
+        n = len(sanity)
+        print(f"FAILED (--strict): no problems but {n} warning{'s' if n > 1 else ''}; "
+              + "; ".join(parts))
         return 1
     print("OK: no problems; " + "; ".join(parts))
     return 0
