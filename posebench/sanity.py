@@ -21,10 +21,16 @@ check                  signature (medians over matched pairs)
 ``no-predictions``     no prediction is scored at all: no prediction file in the folder, files
                        without a row, or every prediction ignored (on frames the GT does not
                        list, ...); one warning instead of one per category
+``other-split``        the predictions are hardly closer to the GT of their own frame than to
+                       the GT of other videos (:func:`split_check`): the GT may be another split
+                       (another synth seed: same image ids, other objects) than the one the
+                       predictions were made on; the GT fingerprint is shown to compare
 =====================  =================================================================
 
-Everything here is pure numpy over arrays (no I/O); :func:`check_evalset` applies it to an
-:class:`posebench.records.EvalSet`. Conventions: ``docs/conventions.md``; rotations ``(N, 3, 3)``
+The checks are pure numpy over arrays (no I/O); :func:`check_evalset` applies them to an
+:class:`posebench.records.EvalSet` and adds what only the EvalSet knows (its counts for
+``no-predictions``; for ``other-split`` the GT fingerprint and the data roots, compared on
+disk). Conventions: ``docs/conventions.md``; rotations ``(N, 3, 3)``
 object to camera, translations ``(N, 3)`` metres, sizes ``(N, 3)`` full extents in metres.
 """
 from __future__ import annotations
@@ -43,6 +49,12 @@ ROT_BETTER = 0.5
 MIN_ROT_ERR_DEG = 15.0
 #: Fewest matched pairs for a median-based check.
 MIN_PAIRS = 5
+#: :func:`split_check`: fewest matched pairs (and chance distances); the median centre error of
+#: the matched pairs must be at least SPLIT_OFF GT diagonals and at least SPLIT_RATIO times the
+#: median distance from a prediction to a GT of its category in another video or scene.
+SPLIT_MIN_PAIRS = 10
+SPLIT_OFF = 0.2
+SPLIT_RATIO = 0.6
 
 _FLIPS = {"x": np.diag([1.0, -1.0, -1.0]), "y": np.diag([-1.0, 1.0, -1.0]),
           "z": np.diag([-1.0, -1.0, 1.0])}
@@ -285,6 +297,75 @@ def camera_checks(pred_R, pred_t, gt_R, gt_t, symmetric=None) -> list[SanityWarn
                "median_centre_error_flipped_m": round(d1, 4), "behind_camera": behind})]
 
 
+def split_check(pred_t, gt_t, gt_size, frames, categories) -> list[SanityWarning]:
+    """``other-split``: predictions that carry no information about *this* GT.
+
+    From the matched pairs (``(N, 3)`` centres, GT extents, each pair's frame id and category):
+    ``d`` is each prediction's distance to its GT's centre; the *chance distance* is its
+    distance to the GT of another pair of the same category in another video or scene (the
+    frame id without its last part): the pairs a quarter, half and three quarters of the
+    category's pairs further on, in frame order, those of the same video or scene left out
+    (their object barely moves between frames; a category seen in one video only gives no
+    chance distance). Reported when, over at least :data:`SPLIT_MIN_PAIRS` (10) pairs and
+    chance distances, the median ``d`` is at least :data:`SPLIT_OFF` (0.2) GT diagonals **and**
+    at least :data:`SPLIT_RATIO` (0.6) times the median chance distance: the predictions are
+    about as close to other videos' objects of their category as to their own, which is what
+    predictions made on another split with the same image ids look like (another ``posebench
+    synth`` seed). A hopeless method (centres off by as much as the objects are spread) looks
+    the same, hence "may be ..., or hardly better than chance".
+
+    Measured (``posebench synth`` wild splits; ratio, then median ``d`` in GT diagonals):
+    predictions scored against the split they were made on: pca-box 0.02 at 0.01-0.02,
+    prior-icp 0.04 at 0.02, nocs-oracle with ``--noise 0.15 --outliers 0.4 --inlier-threshold
+    0.2`` / ``--noise 0.2 --outliers 0.5 --inlier-threshold 0.3`` (20 % / 53 % of the frames
+    without a prediction) 0.10 / 0.14 at 0.07 / 0.09 (2 videos x 6 frames per category).
+    Against another seed's split of the same shape: pca-box 0.78-1.48 at 0.71-1.07 (4 seed
+    pairs, 2 x 6), the GT of one seed against another's 0.45-2.6 (median 1.05) at 0.49 or more
+    (168 seed pairs, 2 x 3, 2 x 6 and 3 x 4), of which 86-93 % fire. Noise on the GT instead (30
+    deg, 40 % size, 5 / 10 / 15 / 20 cm on each axis, on those splits): 0.14-0.37 / 0.28-0.63 /
+    0.40-0.74 / 0.50-0.83; for objects spread over 0.5-1.5 m (``tests/test_sanity.py``) 0.16 /
+    0.30 / 0.44 / 0.55. A method whose centres are off by 15 cm on every axis is as close to
+    other videos' objects as to its own: the warning says "or hardly better than chance".
+    """
+    pt = np.asarray(pred_t, dtype=np.float64).reshape(-1, 3)
+    gt = np.asarray(gt_t, dtype=np.float64).reshape(-1, 3)
+    gs = np.asarray(gt_size, dtype=np.float64).reshape(-1, 3)
+    n = len(pt)
+    if n < SPLIT_MIN_PAIRS:
+        return []
+    d = np.linalg.norm(pt - gt, axis=1)
+    off = float(np.median(d / np.linalg.norm(gs, axis=1)))
+    if not off >= SPLIT_OFF:
+        return []
+    units = np.array([str(f).rpartition("/")[0] or str(f) for f in np.asarray(frames).tolist()],
+                     dtype=object)
+    cats = np.asarray(categories, dtype=object).reshape(-1)
+    chance = [np.zeros(0)]
+    for c in dict.fromkeys(cats.tolist()):
+        idx = np.flatnonzero(cats == c)
+        m = len(idx)
+        for k in sorted({m // 4, m // 2, (3 * m) // 4} - {0}):
+            other = np.roll(idx, k)
+            apart = units[idx] != units[other]
+            chance.append(np.linalg.norm(pt[idx[apart]] - gt[other[apart]], axis=1))
+    chance = np.concatenate(chance)
+    if len(chance) < SPLIT_MIN_PAIRS:
+        return []
+    med, med_chance = float(np.median(d)), float(np.median(chance))
+    ratio = med / med_chance if med_chance > 0 else float("inf")
+    if ratio < SPLIT_RATIO:
+        return []
+    return [SanityWarning(
+        "other-split",
+        f"the predictions may be of another split than this ground truth, or hardly better "
+        f"than chance: their centres are a median {100 * med:.1f} cm ({off:.2f} GT diagonals) "
+        f"from the matched GT, {ratio:.2f} x the median distance to a GT of the same category "
+        f"in another video or scene ({100 * med_chance:.1f} cm), over {n} matched pairs", None,
+        {"pairs": n, "median_centre_error_m": round(med, 4), "median_error_diagonals":
+         round(off, 4), "median_chance_distance_m": round(med_chance, 4),
+         "ratio": round(ratio, 4)})]
+
+
 def missing_categories(categories, gt_category, pred_category) -> list[SanityWarning]:
     """Categories (of ``categories``) with GT objects and no prediction at all."""
     gt_c = np.asarray(gt_category, dtype=object)
@@ -317,11 +398,15 @@ def check_boxes(gt, pred, categories, *, symmetric_categories=()) -> list[Sanity
     sym_all = np.isin(cats, np.array(tuple(symmetric_categories), dtype=object))
     out.extend(camera_checks(pred.R[pi], pred.t[pi], gt.R[gi], gt.t[gi], sym_all))
     camera_flipped = any(w.code == "camera-flipped" for w in out)
+    # far centres that a mirrored camera or a unit explains are not another split
+    split = [] if camera_flipped or translation_checks(pred.t[pi], gt.t[gi]) else \
+        split_check(pred.t[pi], gt.t[gi], gt.size[gi], gt.image_id[gi], cats)
+    out.extend(split)
 
     def per_pairs(g, p, sym, category):
         ws = size_checks(pred.size[p], gt.size[g], category=category)
         ws += translation_checks(pred.t[p], gt.t[g], category=category)
-        if not camera_flipped:
+        if not camera_flipped and not split:  # pairs of another split: no rotation to explain
             ws += rotation_checks(pred.R[p], gt.R[g], sym, category=category)
         return ws
 
@@ -401,5 +486,63 @@ def check_evalset(evalset) -> list[SanityWarning]:
         return [empty]
     if len(evalset.gt) == 0:
         return []
-    return check_boxes(evalset.gt, evalset.pred, tuple(evalset.categories),
-                       symmetric_categories=Y_SYMMETRIC_CATEGORIES)
+    out = check_boxes(evalset.gt, evalset.pred, tuple(evalset.categories),
+                      symmetric_categories=Y_SYMMETRIC_CATEGORIES)
+    return [_with_provenance(w, evalset) if w.code == "other-split" else w for w in out]
+
+
+def _with_provenance(w: SanityWarning, evalset) -> SanityWarning:
+    """The ``other-split`` warning with what tells the splits apart: the scored GT's
+    fingerprint (``records.gt_sha256`` of the score file) and, when the predictions'
+    ``meta.json`` records the data root they were made on and it is not the scored one, both."""
+    import dataclasses
+
+    sha = scored_gt_fingerprint(evalset)
+    msg = (f"{w.message}; the scored GT's fingerprint is {sha} (records.gt_sha256 of a score "
+           "file): compare it with a score file of the split the predictions were made on")
+    nums = dict(w.numbers, gt_sha256=sha)
+    scored = evalset.info.get("data_root")
+    for key, root in recorded_data_roots(evalset.meta):
+        if scored is not None and not _same_folder(root, scored):
+            msg += (f"; meta.json says they were made on data root {root} ({key}), they were "
+                    f"scored against {scored}")
+            nums[key] = root
+    return dataclasses.replace(w, message=msg, numbers=nums)
+
+
+def scored_gt_fingerprint(evalset) -> str:
+    """:func:`posebench.scoring.fingerprint.gt_fingerprint` of the GT the protocols score (as
+    ``records.gt_sha256``): without the GT of another category than a Wild6D-layout video's."""
+    from posebench.scoring.fingerprint import gt_fingerprint
+    from posebench.scoring.pairs import VIDEO_CATEGORY_DATASETS, _video_category
+
+    gt = evalset.gt
+    if evalset.dataset in VIDEO_CATEGORY_DATASETS:
+        vc = [_video_category(f) for f in gt.image_id.tolist()]
+        keep = np.array([v is None or v == c for v, c in zip(vc, gt.category.tolist())],
+                        dtype=bool)
+        if not keep.all():
+            gt = gt.take(np.flatnonzero(keep))
+    return gt_fingerprint(gt)
+
+
+def recorded_data_roots(meta) -> list[tuple[str, str]]:
+    """The data roots a predictions ``meta.json`` records (``posebench baseline`` writes
+    ``baseline.data_root``, ``reponet predict`` ``reponet.data_root``): ``[(key, root)]``."""
+    if not isinstance(meta, dict):
+        return []
+    out = [("data_root", meta["data_root"])] if isinstance(meta.get("data_root"), str) else []
+    out += [(f"{k}.data_root", v["data_root"]) for k, v in meta.items()
+            if isinstance(v, dict) and isinstance(v.get("data_root"), str)]
+    return out
+
+
+def _same_folder(a: str, b: str) -> bool:
+    import os
+
+    if os.path.normpath(a) == os.path.normpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False

@@ -109,8 +109,56 @@ def test_bad_but_honest_predictions_raise_nothing():
     R, t, size = _gt(200)
     pR, pt, ps = _noisy(R, t, size, deg=30, cm=10, rel=0.4)
     ws = (sanity.size_checks(ps, size) + sanity.translation_checks(pt, t)
-          + sanity.rotation_checks(pR, R) + sanity.camera_checks(pR, pt, R, t))
+          + sanity.rotation_checks(pR, R) + sanity.camera_checks(pR, pt, R, t)
+          + sanity.split_check(pt, t, size, *_videos(len(R))))
     assert ws == []
+
+
+def _videos(n, per_video=3):
+    """Frame ids and categories of ``n`` pairs: mugs, ``per_video`` frames in each video."""
+    frames = [f"mug/{i // per_video:04d}/1/{i % per_video}" for i in range(n)]
+    return np.array(frames, dtype=object), np.array(["mug"] * n, dtype=object)
+
+
+def test_split_check_reports_predictions_of_another_split():
+    """Perfect predictions of other objects at the same image ids (another synth seed) are as
+    close to other videos' objects as to their own."""
+    R, t, size = _gt(60, seed=0)
+    oR, ot, osize = _gt(60, seed=7)   # the other split: same ids, other objects
+    ws = sanity.split_check(ot, t, size, *_videos(60))
+    assert codes(ws) == ["other-split"]
+    n = ws[0].numbers
+    assert n["pairs"] == 60 and n["ratio"] >= sanity.SPLIT_RATIO
+    assert n["median_error_diagonals"] >= sanity.SPLIT_OFF
+    assert ws[0].message.startswith("the predictions may be of another split than this ground "
+                                    "truth, or hardly better than chance: their centres are a "
+                                    f"median {100 * n['median_centre_error_m']:.1f} cm")
+    # honest predictions of this split: nothing
+    _, pt, _ = _noisy(R, t, size)
+    assert sanity.split_check(pt, t, size, *_videos(60)) == []
+
+
+def test_split_check_needs_pairs_and_other_videos():
+    R, t, size = _gt(60, seed=0)
+    _, ot, _ = _gt(60, seed=7)
+    n = sanity.SPLIT_MIN_PAIRS - 1
+    assert sanity.split_check(ot[:n], t[:n], size[:n], *_videos(n)) == []
+    # every pair in one video: no chance distance to compare with
+    assert sanity.split_check(ot, t, size, *_videos(60, per_video=60)) == []
+
+
+def test_another_split_replaces_the_rotation_hints_and_a_turned_frame_keeps_its_own():
+    R, t, size = _gt(60, seed=0)
+    oR, ot, osize = _gt(60, seed=7)
+    frames, cats = _videos(60)
+    gt = BoxTable.from_poses(frames, cats, R, t, size)
+    other = BoxTable.from_poses(frames, cats, oR, ot, osize, score=np.ones(60))
+    assert codes(sanity.check_boxes(gt, other, ("mug",))) == ["other-split"]
+    pR, pt, ps = _noisy(R, t, size)
+    turned = BoxTable.from_poses(frames, cats, pR @ np.diag([1.0, -1.0, -1.0]), pt, ps,
+                                 score=np.ones(60))
+    ws = sanity.check_boxes(gt, turned, ("mug",))
+    assert codes(ws) == ["rotation-flipped"] and ws[0].numbers["axis"] == "x"
 
 
 @pytest.mark.parametrize("factor,code", [(0.5, "size-half"), (100.0, "size-unit"),

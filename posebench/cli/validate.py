@@ -10,10 +10,11 @@ usual single ``posebench: error: ...`` line (their number and the first one). A 
 With the ground truth at hand (``--data-root`` or its environment variable), the predictions are
 also matched to the GT (same frame and category, nearest centre) and checked for convention
 mistakes (:mod:`posebench.sanity`: half-extents, normalised sizes, wrong units, transposed or
-flipped rotations, a mirrored camera, categories without predictions), reported as
-``warning:`` lines with the numbers. A submission of which not one prediction is scored (an
-empty folder, files without rows, every prediction ignored) is one ``warning:`` line saying why
-and how many evaluation frames get no prediction. ``--strict`` makes any warning exit 1.
+flipped rotations, a mirrored camera, categories without predictions, predictions that may be
+of another split than the GT), reported as ``warning:`` lines with the numbers. A submission of
+which not one prediction is scored (an empty folder, files without rows, every prediction
+ignored) is one ``warning:`` line saying why and how many evaluation frames get no prediction.
+``--strict`` makes any warning exit 1.
 """
 from __future__ import annotations
 
@@ -49,7 +50,8 @@ def register(sub):
 
 
 #: Sanity warnings that are not convention mistakes, as the summary line counts them.
-NOT_CONVENTION = {"no-predictions": "no prediction to score"}
+NOT_CONVENTION = {"no-predictions": "no prediction to score",
+                  "other-split": "the ground truth may be another split"}
 
 
 def _env_help() -> str:
