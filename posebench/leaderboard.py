@@ -417,24 +417,11 @@ def split_mismatch_message(board_split: dict, files: list) -> str:
 
 
 def no_predictions(scores: ScoreFile) -> str | None:
-    """Why a score file was made from no predictions, or ``None``. Its ``counts.pred.total``
-    (predictions scored) is 0, or, without it, ``counts.input.predictions`` (predictions read)
-    is 0; ``None`` when predictions were scored or the file has no ``counts``."""
-    counts = scores.raw.get("counts")
-    if not isinstance(counts, dict):
-        return None
+    """Why a score file was made from no predictions (:func:`posebench.scorefiles.
+    empty_predictions`: ``counts.pred.total`` is 0), or ``None``."""
+    from posebench.scorefiles import empty_predictions
 
-    def count(node, key):
-        v = node.get(key) if isinstance(node, dict) else None
-        return v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
-
-    scored, read = count(counts.get("pred"), "total"), count(counts.get("input"), "predictions")
-    if scored == 0:
-        return "counts.pred.total is 0" + (f"; {read:g} predictions read, none of them scored "
-                                           "(see counts.input)" if read else "")
-    if scored is None and read == 0:
-        return "counts.input.predictions is 0"
-    return None
+    return empty_predictions(scores)
 
 
 def split_after_add(board: dict, group: list, replace: bool = False) -> tuple:
@@ -594,8 +581,8 @@ def check(board: dict, scores: list[ScoreFile], tolerance: float = 0.1,
     for s in scores:
         why = no_predictions(s)
         if why:
-            empty.append(Finding("no-predictions", s.method, message=f"{s.path} was made from "
-                                 f"no predictions ({why}); nothing compared"))
+            empty.append(Finding("no-predictions", s.method,
+                                 message=f"{s.path} {why}; nothing compared"))
     skip = {f.method for f in empty}
     split_findings, other_split = _split_findings(board, [s for s in scores
                                                           if s.method not in skip])

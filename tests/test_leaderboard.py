@@ -633,7 +633,7 @@ def test_unknown_method_is_one_line_with_a_suggestion(split_board, capsys):
 
 def _no_predictions(d):
     d["counts"] = {"frames": 100, "gt": {"total": 100}, "pred": {"total": 0},
-                   "input": {"predictions": 0}}
+                   "input": {"files_read": 0, "pred_rows_read": 0, "predictions": 0}}
     for vals in d["metrics"].values():
         for k in vals:
             vals[k] = 0.0
@@ -645,21 +645,24 @@ def test_score_file_of_no_predictions_fails_with_one_line(split_board, tmp_path,
     code, out, _ = lb(capsys, "check", str(a), str(empty), "--board", str(path), "--quiet")
     assert code == 1
     assert out.splitlines() == [
-        f"FAIL      RePoNet-repro: {empty} was made from no predictions (counts.pred.total is "
-        "0); nothing compared",
+        f"FAIL      RePoNet-repro: {empty} scored no prediction for its 100 evaluation frames: "
+        "no prediction file was read (an empty folder?); nothing compared",
         "leaderboard check failed: 1 problem"]
     # predictions read but none scored (all ignored) say so
     def ignored(d):
         _no_predictions(d)
-        d["counts"]["input"]["predictions"] = 12
+        d["counts"]["input"].update(files_read=1, pred_rows_read=12,
+                                    pred_ignored_unknown_frame=12)
     code, out, _ = lb(capsys, "check", str(a), str(on_split(tmp_path, B, "ig.json", ignored)),
                       "--board", str(path), "--quiet")
-    assert code == 1 and "(counts.pred.total is 0; 12 predictions read, none of them scored " \
-        "(see counts.input)); nothing compared" in out
+    assert code == 1 and ("scored no prediction for its 100 evaluation frames: all 12 "
+                          "predictions read were ignored (not on an evaluation frame, or of a "
+                          "category not scored); nothing compared") in out
     # and add refuses to record it
     code, _, err = lb(capsys, "add", str(empty), "--board", str(path))
-    assert code == 2 and err == (f"posebench: error: {empty}, field 'counts': made from no "
-                                 "predictions (counts.pred.total is 0); not recorded\n")
+    assert code == 2 and err == (f"posebench: error: {empty}, field 'counts': scored no "
+                                 "prediction for its 100 evaluation frames: no prediction file "
+                                 "was read (an empty folder?); not recorded\n")
 
 
 # ---------------------------------------------------------------------------------------------

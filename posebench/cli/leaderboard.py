@@ -124,7 +124,7 @@ def run_add(args) -> int:
             check_compatible(board, s, path)
             why = no_predictions(s)
             if why:
-                raise PosebenchError(f"made from no predictions ({why}); not recorded",
+                raise PosebenchError(f"{why}; not recorded",
                                      file=s.path, field="counts")
         before = board.get("split")
         split, dropped, notes = split_after_add(board, group, args.replace_split)

@@ -10,8 +10,11 @@ usual single ``posebench: error: ...`` line (their number and the first one). A 
 With the ground truth at hand (``--data-root`` or its environment variable), the predictions are
 also matched to the GT (same frame and category, nearest centre) and checked for convention
 mistakes (:mod:`posebench.sanity`: half-extents, normalised sizes, wrong units, transposed or
-flipped rotations, a mirrored camera, categories without predictions), reported as
-``warning:`` lines with the numbers. ``--strict`` makes such a suspected mistake exit 1.
+flipped rotations, a mirrored camera, categories without predictions, predictions that may be
+of another split than the GT), reported as ``warning:`` lines with the numbers. A submission of
+which not one prediction is scored (an empty folder, files without rows, every prediction
+ignored) is one ``warning:`` line saying why and how many evaluation frames get no prediction.
+``--strict`` makes any warning exit 1.
 """
 from __future__ import annotations
 
@@ -33,8 +36,10 @@ def register(sub):
     p.add_argument("--force-dataset", action="store_true",
                    help="accept a meta.json naming another, incompatible dataset")
     p.add_argument("--strict", action="store_true",
-                   help="exit 1 when a convention mistake is suspected (the sanity warnings; "
-                        "notes about ignored files or rows do not count) and there is no error")
+                   help="warnings are errors: exit 1 when there is a warning (a suspected "
+                        "convention mistake, no prediction to score, ground truth that may be "
+                        "another split; notes about ignored files or rows do not count) and no "
+                        "error")
     p.add_argument("--format", dest="fmt", default="auto", metavar="FMT",
                    help="%(input_formats)s (default auto)")
     p.add_argument("--max-problems", type=int, default=0, metavar="N",
@@ -42,6 +47,11 @@ def register(sub):
     p.add_argument("--quiet", action="store_true", help="print only the summary line")
     p.set_defaults(func=run)
     return p
+
+
+#: Sanity warnings that are not convention mistakes, as the summary line counts them.
+NOT_CONVENTION = {"no-predictions": "no prediction to score",
+                  "other-split": "the ground truth may be another split"}
 
 
 def _env_help() -> str:
@@ -100,11 +110,14 @@ def run(args) -> int:
         print(f"posebench: error: validation failed with {plural(len(problems), 'problem')}; "
               f"first: {problems[0]}", file=sys.stderr)
         return 2
-    if sanity:
-        parts.append(f"{plural(len(sanity), 'suspected convention mistake')} (warnings above)")
+    mistakes = [w for w in sanity if w.code not in NOT_CONVENTION]
+    if mistakes:
+        parts.append(f"{plural(len(mistakes), 'suspected convention mistake')} (warnings above)")
+    parts += [f"{NOT_CONVENTION[w.code]} (warning above)" for w in sanity
+              if w.code in NOT_CONVENTION]
     if args.strict and sanity:
-        print(f"FAILED (--strict): no problems but "
-              f"{plural(len(sanity), 'suspected convention mistake')}; " + "; ".join(parts))
+        print(f"FAILED (--strict): no problems but {plural(len(sanity), 'warning')}; "
+              + "; ".join(parts))
         return 1
     print("OK: no problems; " + "; ".join(parts))
     return 0
