@@ -87,7 +87,7 @@ def test_validate_empty_folder_exact_output(ws):
     r = _validate(ws, "empty")
     assert r.stdout.splitlines() == [
         f"warning: {_expected(ws, 'empty')}",
-        "OK: no problems; 0 file(s) read (csv); 0 prediction rows; 0 predictions kept on 4 "
+        "OK: no problems; 0 files read (csv); 0 prediction rows; 0 predictions kept on 4 "
         "evaluation frames with 4 GT objects; no prediction to score (warning above)"]
 
 

@@ -111,7 +111,7 @@ def test_table_on_a_folder_skips_the_other_json_files_with_a_note(ws):
         f"posebench: note: {scores}: skipped 2 files that are not score files: board.json (a "
         "leaderboard board), cmp.json (a compare result)"]
     rows = r.stdout.splitlines()
-    assert len(rows) == 2 and rows[1].startswith("gt,scored,synth,mean,")   # the valid one
+    assert len(rows) == 2 and rows[1].startswith('gt,"scored, synthetic data",synth,mean,')   # the valid one
 
 
 def test_table_on_a_compare_result_is_an_error_saying_so(ws):
