@@ -1,5 +1,5 @@
-"""The ``reponet`` command line: ``train``, ``bn-adapt``, ``export``, ``predict`` (``docs/reponet.md``,
-"Training and inference").
+"""The ``reponet`` command line: ``train``, ``bn-adapt``, ``export``, ``predict``
+(``docs/reponet-training.md``).
 
     reponet train --config tiny|paper --labelled DIR [DIR ...] [--unlabelled DIR] --category C
                   --out RUN [--mode semi|sup|syn] [--epochs E] [--seed S] [--resume] ...

@@ -1,5 +1,5 @@
-"""Reproduce the paper's semi-supervised gain: RePoNet-semi against RePoNet-syn (docs/reponet.md,
-"Reproducing the semi-supervised gain").
+"""Reproduce the paper's semi-supervised gain: RePoNet-semi against RePoNet-syn (the first
+reproduction: docs/reponet.md, "Re-checking a committed reproduction"; its verdict: CHANGELOG.md).
 
     python -m reponet.reproduce --budget full|smoke|test|BUDGET.json --out DIR [--work DIR] [--jobs N]
 
