@@ -514,10 +514,11 @@ def scored_gt_fingerprint(evalset) -> str:
     """:func:`posebench.scoring.fingerprint.gt_fingerprint` of the GT the protocols score (as
     ``records.gt_sha256``): without the GT of another category than a Wild6D-layout video's."""
     from posebench.scoring.fingerprint import gt_fingerprint
-    from posebench.scoring.pairs import VIDEO_CATEGORY_DATASETS, _video_category
+    from posebench.datasets.registry import has_video_ids
+    from posebench.scoring.pairs import _video_category
 
     gt = evalset.gt
-    if evalset.dataset in VIDEO_CATEGORY_DATASETS:
+    if has_video_ids(evalset.dataset):
         vc = [_video_category(f) for f in gt.image_id.tolist()]
         keep = np.array([v is None or v == c for v, c in zip(vc, gt.category.tolist())],
                         dtype=bool)

@@ -27,7 +27,9 @@ No torch; trimesh is imported only to read ``.ply``.
 from __future__ import annotations
 
 import zlib
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -309,6 +311,47 @@ def read_obj_triangles(path, *, text: str | None = None) -> tuple[np.ndarray, np
 # ground-truth shapes
 
 
+@dataclass(frozen=True)
+class ShapeSource:
+    """Where and how a dataset keeps its ground-truth meshes (given by
+    :meth:`posebench.datasets.base.Dataset.gt_shapes`).
+
+    Attributes:
+        obj_models: the folder of the meshes.
+        mesh_path: ``(obj_models, category, model key) -> Path`` of one mesh.
+        model_from_image_id: the model key is ``<category>/<object>`` of the frame id (synth);
+            else it is the Shape-Prior label's ``model_list`` entry of the GT row.
+        metric_meshes: the meshes are in metres and the GT box is the mesh's own box.
+        flip_z: the meshes' z axis is flipped into the NOCS frame (ShapeNet, as Shape-Prior).
+        normalised: the meshes are stored NOCS-normalised (unit box diagonal).
+        box_dims_txt: a ``<mesh>.txt`` beside a mesh may hold its 3 box extents (REAL275).
+        recentre_mugs: mugs are re-centred on the body axis (Shape-Prior's frame).
+    """
+
+    obj_models: Path
+    mesh_path: Callable
+    model_from_image_id: bool = False
+    metric_meshes: bool = False
+    flip_z: bool = False
+    normalised: bool = False
+    box_dims_txt: bool = False
+    recentre_mugs: bool = False
+
+
+def nocs_obj_models(data_root, obj_models=None) -> Path:
+    """The NOCS ``obj_models/`` folder: ``obj_models`` if given, else the first of
+    ``data_root/obj_models`` and its sibling that exists (the former when neither does)."""
+    if obj_models is not None:
+        return Path(obj_models)
+    root = Path(data_root)
+    cands = [root / "obj_models", root.parent / "obj_models"]
+    return next((c for c in cands if c.is_dir()), cands[0])
+
+
+#: Why a dataset's shapes cannot be read without a data root.
+NEEDS_DATA_ROOT = ("ground-truth shapes need --data-root (results pickles carry no model names)")
+
+
 class GTShapes:
     """Ground-truth shapes of one dataset, cached per model.
 
@@ -339,24 +382,16 @@ class GTShapes:
         self._labels: dict = {}
         self._mug_meta = None
         self.available, self.reason = True, ""
-        self.obj_models = None if obj_models is None else Path(obj_models)
-        if self.dataset == "wild6d":
-            self.available = False
-            self.reason = ("Wild6D releases no ground-truth shapes (no instance meshes in its "
-                           "test set): shape metrics are not computed")
-        elif self.data_root is None:
-            self.available = False
-            self.reason = ("ground-truth shapes need --data-root (results pickles carry no "
-                           "model names)")
-        elif self.dataset == "synth":
-            self.obj_models = self.obj_models or self.data_root / "obj_models"
-        elif self.dataset in ("real275", "camera25"):
-            if self.obj_models is None:
-                cands = [self.data_root / "obj_models", self.data_root.parent / "obj_models"]
-                self.obj_models = next((c for c in cands if c.is_dir()), cands[0])
-        else:
-            self.available = False
-            self.reason = f"no ground-truth shapes known for dataset '{self.dataset}'"
+        from posebench.datasets.registry import get_dataset
+
+        try:
+            src, reason = get_dataset(self.dataset).gt_shapes(self.data_root, obj_models)
+        except PosebenchError:
+            src, reason = None, f"no ground-truth shapes known for dataset '{self.dataset}'"
+        self.source: ShapeSource | None = src
+        self.obj_models = None if src is None else src.obj_models
+        if src is None:
+            self.available, self.reason = False, reason
         if self.available and not self.obj_models.is_dir():
             self.available = False
             self.reason = f"no obj_models/ folder with the ground-truth meshes ({self.obj_models})"
@@ -365,7 +400,7 @@ class GTShapes:
 
     def model_of(self, gt, i: int) -> str:
         """The model key of GT row ``i`` of ``gt`` (a :class:`posebench.records.BoxTable`)."""
-        if self.dataset == "synth":
+        if self.source.model_from_image_id:
             parts = str(gt.image_id[i]).split("/")
             return f"{parts[0]}/{parts[1]}"
         label_path, _, local = str(gt.source[i]).rpartition(":")
@@ -388,8 +423,8 @@ class GTShapes:
         key = self.model_of(gt, i)
         cat = str(gt.category[i])
         nocs, diag = self._model(cat, key)
-        if self.dataset == "synth":
-            scale = diag  # the synth meshes are metric: the GT box is the mesh's own box
+        if self.source.metric_meshes:
+            scale = diag  # metric meshes: the GT box is the mesh's own box
         else:
             M = np.asarray(gt.RT[i][:3, :3], dtype=np.float64)
             scale = float(np.cbrt(np.linalg.det(M)))
@@ -409,13 +444,8 @@ class GTShapes:
     def _load_model(self, cat: str, key: str):
         from metrics.shape import sample_surface
 
-        if self.dataset == "synth":
-            obj, _, inst = key.partition("/")
-            path = self.obj_models / obj / f"{inst}.obj"
-        elif self.dataset == "real275":
-            path = self.obj_models / "real_test" / f"{key}.obj"
-        else:
-            path = self.obj_models / "val" / NOCS_SYNSETS[cat] / key / "model.obj"
+        src = self.source
+        path = src.mesh_path(self.obj_models, cat, key)
         if not path.is_file():
             raise PosebenchError(f"ground-truth mesh of '{key}' missing", file=path)
         try:
@@ -424,10 +454,10 @@ class GTShapes:
             raise PosebenchError(str(exc), file=path) from None
         if len(faces) == 0:
             raise PosebenchError("the ground-truth mesh has no faces", file=path)
-        if self.dataset == "camera25":
+        if src.flip_z:
             verts = verts * np.array([1.0, 1.0, -1.0])  # into the NOCS frame, as Shape-Prior
         ext = verts.max(axis=0) - verts.min(axis=0)
-        if self.dataset == "real275":
+        if src.box_dims_txt:
             txt = path.with_suffix(".txt")
             if txt.is_file():
                 try:
@@ -446,12 +476,12 @@ class GTShapes:
                                  seed=shape_seed(f"{cat}/{key}", self.seed))
         except ValueError as exc:
             raise PosebenchError(str(exc), file=path) from None
-        if self.dataset == "camera25":
-            nocs = pts  # ShapeNet models are stored NOCS-normalised
+        if src.normalised:
+            nocs = pts  # stored NOCS-normalised (ShapeNet)
             diag = 1.0
         else:
             nocs = pts / diag
-        if cat == "mug" and self.dataset in ("real275", "camera25"):
+        if cat == "mug" and src.recentre_mugs:
             nocs = self._recentre_mug(key, nocs)
         return nocs, diag
 

@@ -49,12 +49,12 @@ def unit_of(dataset: str, frame_id: str) -> tuple[str, str]:
     """``(unit, kind)`` a frame is resampled with: ``("<cat>/<obj>/<seq>", "video")`` for
     Wild6D-layout ids, ``("scene_<n>", "scene")`` (REAL275), ``("<scene>", "scene")``
     (CAMERA25); otherwise the frame itself."""
-    parts = str(frame_id).split("/")
-    if dataset in ("wild6d", "synth") and len(parts) == 4:
-        return "/".join(parts[:3]), "video"
-    if dataset in ("real275", "camera25") and len(parts) == 2:
-        return parts[0], "scene"
-    return str(frame_id), "frame"
+    from posebench.datasets.registry import find_dataset
+
+    ds = find_dataset(dataset)
+    if ds is None:               # an evaluation set under a name no dataset has: frames
+        return str(frame_id), "frame"
+    return ds.unit_of(frame_id)
 
 
 def _join(a) -> str:

@@ -608,7 +608,8 @@ def _caption(rows, scores, published, dataset: str, unit: str, category: str, hi
         lines.append(f"Dataset {dataset}; {what}, {agg}; best per column in bold ({better} is "
                      "better).")
     elif n_synth == len(rows):
-        where = "" if dataset == "synth" else f" in the {dataset} layout"
+        own = all(s.data_source == s.dataset for s in scores)   # scored as their own data
+        where = "" if own else f" in the {dataset} layout"
         lines.append(f"Synthetic data (posebench synth{where}), not a real dataset; {what}, "
                      f"{agg}; best per column in bold ({better} is better).")
     else:

@@ -418,9 +418,12 @@ def predict(checkpoint, dataset: str, data_root, out, *, engine: str = "onnx", c
     _check_args(engine, seed, size_from, inlier_threshold, limit, score, few_points)
     t_start = time.perf_counter()
     info = get_dataset(dataset)
-    if info.name not in ("wild6d", "synth"):
-        raise PosebenchError(f"reponet predict reads RGB-D frames in the Wild6D layout (wild6d, synth); "
-                             f"{info.name} frames are not in that layout", field="dataset")
+    if not info.has_frames:
+        from posebench.datasets.frames import frame_datasets
+
+        raise PosebenchError(f"reponet predict reads RGB-D frames in the Wild6D layout "
+                             f"({', '.join(frame_datasets())}); {info.name} frames are not in "
+                             "that layout", field="dataset")
     check_output(out, overwrite=overwrite)
     models = find_models(checkpoint, engine)
     want = _wanted_categories(categories, models)

@@ -45,6 +45,9 @@ __all__ = ["score_files_of", "check", "main"]
 
 #: fields of a score report that legitimately change from run to run
 VOLATILE = ("timing",)
+#: fields a newer posebench adds to a score report (the ``data`` block: where the GT came
+#: from, which repeats the records' fingerprints): compared only when the committed file has them
+ADDED_LATER = ("data",)
 #: ``records`` fields that ``--rewrite-fingerprints`` may replace (nothing else)
 FINGERPRINT_FIELDS = ("fingerprint_version", "gt_sha256", "frames_sha256")
 #: regenerated GT may differ from the committed GT by this much (last bits of the CPU's kernels)
@@ -264,8 +267,9 @@ def check(out: Path, work: Path, only: list[str] | None = None, log=print, *,
             committed = out / x["file"]
             if committed.is_file():
                 what = "score file"
-                pair = (_strip(json.loads(committed.read_text()), str(new_root), old_root),
-                        _strip(new, str(new_root), old_root))
+                old = json.loads(committed.read_text())
+                new = {k: v for k, v in new.items() if k not in ADDED_LATER or k in old}
+                pair = (_strip(old, str(new_root), old_root), _strip(new, str(new_root), old_root))
             elif x["metrics"]:
                 what = "headline metrics (score file not committed)"
                 got = {c: {k: new["metrics"][c].get(k) for k in m} for c, m in x["metrics"].items()}

@@ -13,7 +13,7 @@ placeholder        registry
 ``protocols``      :data:`posebench.protocols.PROTOCOLS`
 ``input_formats``  :data:`posebench.datasets.FORMATS` (``--format`` of score / validate)
 ``methods``        :func:`posebench.runner.method_names` (the ``posebench.methods`` entry points)
-``frame_datasets`` :data:`posebench.datasets.frames.FRAME_DATASETS` (methods run on their frames)
+``frame_datasets`` :func:`posebench.datasets.frames.frame_datasets` (methods run on their frames)
 ``layouts``        ``paper`` and :data:`posebench.tables.LAYOUTS`
 ``table_formats``  :data:`posebench.tables.FORMATS`
 ``published``      :func:`posebench.published.available` (``results/published/*.csv``)
@@ -22,7 +22,8 @@ placeholder        registry
 ``conventions``    :data:`posebench.formats.nocs_pkl_convert.CONVENTIONS`
 ``synth_presets``  :data:`posebench.synth.scenes.PRESETS`
 ``synth_nocs_layouts`` :data:`posebench.synth.nocs_layout.NOCS_LAYOUTS` (besides ``wild6d``)
-``compatible``     :data:`posebench.datasets.roots.COMPATIBLE` as a sentence
+``compatible``     :func:`posebench.datasets.roots.compatible_groups` as a sentence
+``data_root_env``  :func:`posebench.datasets.roots.env_help` (the ``--data-root`` variables)
 ``reponet_layouts`` ``auto`` and :data:`reponet.data.LAYOUTS` (``reponet train`` / ``bn-adapt``)
 ``demo_protocols`` :data:`posebench.cli._demo_impl.DEMO_PROTOCOLS`
 =================  =====================================================================
@@ -50,7 +51,7 @@ REGISTRIES: dict = {
     "protocols": lambda: list(_attr("posebench.protocols", "PROTOCOLS")),
     "input_formats": lambda: list(_attr("posebench.datasets", "FORMATS")),
     "methods": lambda: list(_attr("posebench.runner", "method_names")()),
-    "frame_datasets": lambda: list(_attr("posebench.datasets.frames", "FRAME_DATASETS")),
+    "frame_datasets": lambda: _attr("posebench.datasets.frames", "frame_datasets")(),
     "layouts": lambda: ["paper", *_attr("posebench.tables", "LAYOUTS")],
     "table_formats": lambda: list(_attr("posebench.tables", "FORMATS")),
     "published": _published,
@@ -59,8 +60,9 @@ REGISTRIES: dict = {
     "conventions": lambda: list(_attr("posebench.formats.nocs_pkl_convert", "CONVENTIONS")),
     "synth_presets": lambda: list(_attr("posebench.synth.scenes", "PRESETS")),
     "synth_nocs_layouts": lambda: list(_attr("posebench.synth.nocs_layout", "NOCS_LAYOUTS")),
-    "compatible": lambda: ["; ".join(" and ".join(sorted(g)) + " are compatible" for g in
-                                     _attr("posebench.datasets.roots", "COMPATIBLE"))],
+    "compatible": lambda: ["; ".join(" and ".join(g) + " are compatible" for g in
+                                     _attr("posebench.datasets.roots", "compatible_groups")())],
+    "data_root_env": lambda: [_attr("posebench.datasets.roots", "env_help")()],
     "reponet_layouts": lambda: ["auto", *_attr("reponet.data", "LAYOUTS")],
     "demo_protocols": lambda: list(_attr("posebench.cli._demo_impl", "DEMO_PROTOCOLS")),
 }

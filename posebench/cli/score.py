@@ -20,8 +20,7 @@ def register(sub):
     p.add_argument("--dataset", required=True, metavar="D",
                    help="dataset name: %(datasets)s")
     p.add_argument("--data-root", metavar="DIR", default=None,
-                   help="dataset root (e.g. Wild6D's test_set/); not needed for nocs-pkl input; "
-                        + _env_help())
+                   help="dataset root (e.g. Wild6D's test_set/); not needed for nocs-pkl input; %(data_root_env)s")
     p.add_argument("--categories", nargs="+", metavar="CAT", default=None,
                    help="score only these categories (space or comma separated); the mean is "
                         "over them, the others' GT and predictions are left out")
@@ -63,11 +62,6 @@ def register(sub):
     p.set_defaults(func=run)
     return p
 
-
-def _env_help() -> str:
-    from posebench.datasets.roots import ENV_HELP
-
-    return ENV_HELP
 
 
 def _meta(evalset, args) -> dict:

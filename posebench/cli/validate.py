@@ -30,7 +30,7 @@ def register(sub):
                    help="%(datasets_or)s")
     p.add_argument("--data-root", metavar="DIR", default=None,
                    help="dataset folder with the ground truth (for CSV predictions; without it "
-                        "the predictions are checked on their own); " + _env_help())
+                        "the predictions are checked on their own); %(data_root_env)s")
     p.add_argument("--categories", nargs="+", metavar="CAT", default=None,
                    help="check only these categories (as `posebench score --categories`)")
     p.add_argument("--force-dataset", action="store_true",
@@ -53,11 +53,6 @@ def register(sub):
 NOT_CONVENTION = {"no-predictions": "no prediction to score",
                   "other-split": "the ground truth may be another split"}
 
-
-def _env_help() -> str:
-    from posebench.datasets.roots import ENV_HELP
-
-    return ENV_HELP
 
 
 def run(args) -> int:

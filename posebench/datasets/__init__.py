@@ -19,77 +19,26 @@ Imports stay light: the loaders are imported when used.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from posebench.datasets.ids import SCHEMES, canonical_image_id
+from posebench.datasets.base import Dataset
+from posebench.datasets.ids import canonical_image_id
+from posebench.datasets.registry import DATASETS, get_dataset
 from posebench.errors import PosebenchError, list_folder
 from posebench.records import NOCS_CATEGORIES, EvalSet
 
-__all__ = ["DatasetInfo", "DATASETS", "FORMATS", "get_dataset", "resolve_format",
+__all__ = ["Dataset", "DatasetInfo", "DATASETS", "FORMATS", "get_dataset", "resolve_format",
            "load_eval_set", "check_submission", "canonical_image_id"]
 
 #: Accepted values of ``fmt`` / ``--format``.
 FORMATS: tuple[str, ...] = ("auto", "csv", "nocs-pkl")
 
 
-@dataclass(frozen=True)
-class DatasetInfo:
-    """A dataset known to posebench.
-
-    Attributes:
-        name: the ``--dataset`` name.
-        categories: the categories the mean is taken over, in table order.
-        split: the evaluated split.
-        default_format: the format ``auto`` falls back to for an empty predictions folder.
-        data_root: what ``--data-root`` must point at (for CSV predictions).
-        image_id: the frame-id scheme with an example.
-        description: one line for ``--help`` and the docs.
-    """
-
-    name: str
-    categories: tuple
-    split: str
-    default_format: str
-    data_root: str
-    image_id: str
-    description: str
-
-
-DATASETS: dict[str, DatasetInfo] = {
-    "wild6d": DatasetInfo(
-        "wild6d", ("bottle", "bowl", "camera", "laptop", "mug"), "test", "csv",
-        "the Wild6D test_set/ folder (test_list_<cat>.txt, pkl_annotations/)", SCHEMES["wild6d"],
-        "Wild6D test set (Fu & Wang, NeurIPS 2022): 5 categories, GT from the released layout"),
-    "synth": DatasetInfo(
-        "synth", NOCS_CATEGORIES, "test", "csv",
-        "the test_set/ folder written by `posebench synth` (synth.json in it or its parent)",
-        SCHEMES["synth"],
-        "posebench's procedural benchmark in the Wild6D layout; categories from synth.json"),
-    "real275": DatasetInfo(
-        "real275", NOCS_CATEGORIES, "test", "nocs-pkl",
-        "the Shape-Prior data/ folder (Real/test_list.txt, Real/test/scene_*/*_label.pkl)",
-        SCHEMES["real275"],
-        "NOCS REAL275 test split: 6 categories; GT in the results pickles or Shape-Prior labels"),
-    "camera25": DatasetInfo(
-        "camera25", NOCS_CATEGORIES, "val", "nocs-pkl",
-        "the Shape-Prior data/ folder (CAMERA/val_list.txt, CAMERA/val/*/*_label.pkl)",
-        SCHEMES["camera25"],
-        "NOCS CAMERA25 validation split: 6 categories; GT in the results pickles or labels"),
-}
-
-
-def get_dataset(name: str) -> DatasetInfo:
-    """The :class:`DatasetInfo` of ``name`` (case-insensitive); unknown -> PosebenchError."""
-    key = str(name).strip().lower()
-    if key not in DATASETS:
-        from posebench.text import unknown
-
-        raise PosebenchError(unknown("dataset", str(name), DATASETS))
-    return DATASETS[key]
+#: A dataset known to posebench (:class:`posebench.datasets.base.Dataset`; the old name).
+DatasetInfo = Dataset
 
 
 def resolve_format(dataset: str, preds, fmt: str = "auto", data_root=None) -> str:
@@ -134,7 +83,7 @@ def resolve_format(dataset: str, preds, fmt: str = "auto", data_root=None) -> st
             f"holds .pkl files ({', '.join(other_pkl[:3])}) but none named results_*.pkl, the "
             "name the NOCS-lineage scripts give per-image results; rename them or pass one file",
             file=p)
-    if info.name in ("wild6d", "synth") or data_root is not None:
+    if info.gt_from_root() or data_root is not None:
         return "csv"
     return info.default_format
 
@@ -209,14 +158,7 @@ def _load_gt(info: DatasetInfo, data_root, problems):
     from posebench.datasets.roots import check_root
 
     check_root(info.name, data_root)
-    if info.name == "wild6d":
-        from posebench.datasets.wild6d import load_wild6d
-        return load_wild6d(data_root, categories=info.categories, problems=problems)
-    if info.name == "synth":
-        from posebench.datasets.synth import load_synth
-        return load_synth(data_root, problems=problems)
-    from posebench.datasets.shape_prior import load_shape_prior
-    return load_shape_prior(data_root, info.name, problems=problems)
+    return info.load_gt(data_root, problems)
 
 
 def _load(dataset, preds, *, data_root, fmt, problems, require_gt, categories=None,
@@ -274,10 +216,7 @@ def _load_nocs_pkl(info: DatasetInfo, p: Path, data_root, problems, require_gt, 
     counts["pred_ignored_unknown_frame"] = 0
     notes.extend(res.notes)
     load_info["files"], load_info["skipped"] = res.files, res.skipped
-    categories = info.categories
-    if name == "synth":
-        present = set(res.gt.category)
-        categories = tuple(c for c in NOCS_CATEGORIES if c in present) or NOCS_CATEGORIES
+    categories = info.evaluated_categories(set(res.gt.category))
     return res.frames, res.gt, res.pred, meta, categories
 
 
@@ -294,7 +233,7 @@ def _load_csv(info: DatasetInfo, p: Path, data_root, problems, require_gt, count
             raise PosebenchError(
                 f"--data-root is required for {name} with CSV predictions: it must be "
                 f"{info.data_root}" + (" (or pass --format nocs-pkl with per-image results "
-                                       "pickles)" if name in ("real275", "camera25") else ""))
+                                       "pickles)" if info.default_format == "nocs-pkl" else ""))
         notes.append("no --data-root: ground truth not read; predictions were checked on "
                      "their own (image ids are not matched to evaluation frames)")
     else:

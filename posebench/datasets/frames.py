@@ -46,10 +46,15 @@ from posebench.errors import PosebenchError
 
 __all__ = ["FrameFailure", "FrameRef", "Observation", "read_metadata", "read_depth",
            "read_mask", "read_nocs", "backproject", "evaluation_frames", "load_observation",
-           "MetaCache", "frame_rng", "FRAME_DATASETS"]
+           "MetaCache", "frame_rng", "frame_datasets"]
 
-#: The datasets whose RGB-D frames these readers load (the Wild6D layout); methods run on them.
-FRAME_DATASETS: tuple[str, ...] = ("wild6d", "synth")
+
+def frame_datasets() -> list[str]:
+    """The datasets whose RGB-D frames these readers load (the Wild6D layout; each dataset's
+    :attr:`~posebench.datasets.base.Dataset.has_frames`); methods run on them."""
+    from posebench.datasets.registry import loadable
+
+    return [d.name for d in loadable() if d.has_frames]
 
 
 class FrameFailure(Exception):
@@ -219,18 +224,11 @@ def evaluation_frames(data_root, dataset: str, categories=None) -> tuple[list[Fr
 
     ds = get_dataset(dataset)
     root = Path(data_root)
-    if ds.name not in FRAME_DATASETS:
+    if not ds.has_frames:
         raise PosebenchError(f"the baselines read RGB-D frames in the Wild6D layout "
-                             f"({', '.join(FRAME_DATASETS)}); {ds.name} images are not in that "
-                             "layout", field="dataset")
-    if ds.name == "synth":
-        from posebench.datasets.synth import load_synth
-
-        gt = load_synth(root)
-    elif ds.name == "wild6d":
-        from posebench.datasets.wild6d import load_wild6d
-
-        gt = load_wild6d(root, categories=ds.categories)
+                             f"({', '.join(frame_datasets())}); {ds.name} images are not in "
+                             "that layout", field="dataset")
+    gt = ds.frame_gt(root)
     cats = tuple(gt.categories)
     if categories:
         want = [str(c).strip().lower() for c in categories]

@@ -16,6 +16,9 @@ Schemes (canonical forms; see ``docs/format.md``):
 - ``camera25``: ``<scene:05d>/<frame:04d>``, e.g. ``00000/0000`` (the NOCS ``CAMERA/val``
   folders); a leading ``val/`` or ``CAMERA/val/`` is accepted and stripped.
 
+Each scheme is implemented by its dataset object (:mod:`posebench.datasets.base`); the functions
+here take a dataset name and ask it.
+
 Legacy results files (one pickle per image) are named as the NOCS / Shape-Prior / Wild6D scripts
 name them: ``results_test_scene_1_0000.pkl``, ``results_val_00000_0000.pkl``,
 ``results_bottle_0001_1_12.pkl``. The evaluation-frame order of an :class:`EvalSet` is the sorted
@@ -23,25 +26,8 @@ order of these names (what the legacy evaluators' ``sorted(glob(...))`` produces
 """
 from __future__ import annotations
 
-import re
-
 #: Spellings of category names found in legacy files, mapped to the canonical name.
 CATEGORY_ALIASES = {"cup": "mug"}
-
-_REAL = re.compile(r"^(?:real/)?(?:test/)?scene_([0-9]+)/([0-9]+)$", re.IGNORECASE)
-_CAMERA = re.compile(r"^(?:camera/)?(?:val/)?([0-9]+)/([0-9]+)$", re.IGNORECASE)
-_WILD = re.compile(r"^([^/\s]+)/([^/\s]+)/([^/\s]+)/([0-9]+)$")
-# a test-list path: [prefix/]<cat>/<obj>/<seq>/(images|rgbd)/<frame>.jpg
-_WILD_PATH = re.compile(r"^(?:.*/)?([^/\s]+)/([^/\s]+)/([^/\s]+)/(?:images|rgbd)/([0-9]+)"
-                        r"\.(?:jpg|jpeg|png)$", re.IGNORECASE)
-
-SCHEMES = {
-    "wild6d": "<category>/<object>/<sequence>/<frame>, e.g. bottle/0001/1/12",
-    "synth": "<category>/<object>/<sequence>/<frame>, e.g. bottle/0001/1/12",
-    "real275": "scene_<n>/<frame>, e.g. scene_1/0000",
-    "camera25": "<scene>/<frame>, e.g. 00000/0000",
-}
-
 
 def canonical_category(name: str) -> str:
     """Lower-case, stripped, with legacy aliases (``cup`` -> ``mug``) resolved."""
@@ -49,38 +35,20 @@ def canonical_category(name: str) -> str:
     return CATEGORY_ALIASES.get(c, c)
 
 
+def _dataset(name):
+    from posebench.datasets.registry import get_dataset
+
+    return get_dataset(name)
+
+
 def canonical_image_id(dataset: str, image_id: str) -> str:
     """The canonical form of ``image_id`` for ``dataset``; ``ValueError`` if it is malformed."""
-    s = str(image_id).strip().replace("\\", "/")
-    if dataset in ("wild6d", "synth"):
-        m = _WILD.match(s) or _WILD_PATH.match(s)
-        if not m:
-            raise ValueError(f"image_id {image_id!r} does not follow the {dataset} scheme "
-                             f"{SCHEMES[dataset]}")
-        cat, obj, seq, frame = m.groups()
-        return f"{canonical_category(cat)}/{obj}/{seq}/{int(frame)}"
-    if dataset == "real275":
-        m = _REAL.match(s)
-        if not m:
-            raise ValueError(f"image_id {image_id!r} does not follow the real275 scheme "
-                             f"{SCHEMES['real275']}")
-        return f"scene_{int(m.group(1))}/{int(m.group(2)):04d}"
-    if dataset == "camera25":
-        m = _CAMERA.match(s)
-        if not m:
-            raise ValueError(f"image_id {image_id!r} does not follow the camera25 scheme "
-                             f"{SCHEMES['camera25']}")
-        return f"{int(m.group(1)):05d}/{int(m.group(2)):04d}"
-    raise ValueError(f"unknown dataset {dataset!r}")
+    return _dataset(dataset).canonical_image_id(image_id)
 
 
 def legacy_result_name(dataset: str, image_id: str) -> str:
     """The legacy per-image results file name of ``image_id`` (e.g. ``results_test_scene_1_0000.pkl``)."""
-    if dataset == "real275":
-        return f"results_test_{image_id.replace('/', '_')}.pkl"
-    if dataset == "camera25":
-        return f"results_val_{image_id.replace('/', '_')}.pkl"
-    return f"results_{image_id.replace('/', '_')}.pkl"
+    return _dataset(dataset).legacy_result_name(image_id)
 
 
 def image_id_from_result_name(dataset: str, stem: str) -> str | None:
@@ -91,37 +59,12 @@ def image_id_from_result_name(dataset: str, stem: str) -> str | None:
     ``results_scene_...``); ``camera25``: ``results_val_<scene>_<frame>``; ``wild6d`` / ``synth``:
     ``results_<cat>_<obj>_<seq>_<frame>`` (``cup`` read as ``mug``).
     """
-    s = stem[len("results_"):] if stem.startswith("results_") else stem
-    if dataset == "real275":
-        m = re.match(r"^(?:real_)?(?:test_)?scene_([0-9]+)_([0-9]+)$", s, re.IGNORECASE)
-        return f"scene_{int(m.group(1))}/{int(m.group(2)):04d}" if m else None
-    if dataset == "camera25":
-        m = re.match(r"^(?:val_)?([0-9]+)_([0-9]+)$", s, re.IGNORECASE)
-        return f"{int(m.group(1)):05d}/{int(m.group(2)):04d}" if m else None
-    if dataset in ("wild6d", "synth"):
-        parts = s.split("_")
-        if len(parts) < 4 or not (parts[-1].isascii() and parts[-1].isdigit()) or not parts[0]:
-            return None
-        cat = canonical_category(parts[0])
-        obj = "_".join(parts[1:-2])
-        seq = parts[-2]
-        if not obj or not seq:
-            return None
-        return f"{cat}/{obj}/{seq}/{int(parts[-1])}"
-    return None
+    return _dataset(dataset).image_id_from_result_name(stem)
 
 
 def image_id_from_image_path(dataset: str, path: str) -> str | None:
     """An id from a legacy ``image_path`` entry (NOCS writes e.g. ``data/real/test/scene_1/0000``)."""
-    parts = [p for p in str(path).replace("\\", "/").split("/") if p]
-    try:
-        if dataset in ("real275", "camera25") and len(parts) >= 2:
-            return canonical_image_id(dataset, "/".join(parts[-2:]))
-        if dataset in ("wild6d", "synth") and len(parts) >= 4:
-            return canonical_image_id(dataset, "/".join(parts[-4:]))
-    except ValueError:
-        return None
-    return None
+    return _dataset(dataset).image_id_from_image_path(path)
 
 
 def frame_sort_key(dataset: str, image_id: str) -> str:

@@ -18,27 +18,63 @@ synth) is not a folder``. Nothing here touches the file system at import time.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 from posebench.errors import PosebenchError
 
+class _EnvVars(Mapping):
+    """dataset -> the environment variable ``--data-root`` falls back to (each dataset's
+    :attr:`~posebench.datasets.base.Dataset.env_var`)."""
+
+    def __getitem__(self, name):
+        from posebench.datasets.registry import DATASETS
+
+        var = DATASETS[name].env_var
+        if not var:
+            raise KeyError(name)
+        return var
+
+    def __iter__(self):
+        from posebench.datasets.registry import loadable
+
+        return iter([d.name for d in loadable() if d.env_var])
+
+    def __len__(self) -> int:
+        return len(list(iter(self)))
+
+
 #: dataset -> the environment variable ``--data-root`` falls back to.
-ENV_VARS: dict[str, str] = {"wild6d": "POSEBENCH_WILD6D", "synth": "POSEBENCH_SYNTH",
-                            "real275": "POSEBENCH_REAL275", "camera25": "POSEBENCH_CAMERA25"}
+ENV_VARS: Mapping = _EnvVars()
 
-#: Datasets whose predictions may be scored against each other's ground truth without
-#: ``--force-dataset``: ``posebench synth``'s wild preset writes exactly the Wild6D layout and
-#: image ids.
-COMPATIBLE: tuple[frozenset, ...] = (frozenset({"wild6d", "synth"}),)
 
-#: One line for ``--help``.
-ENV_HELP = ("if not given: the folder in $" + ", $".join(f"{v} ({k})" for k, v in ENV_VARS.items()))
+def env_help() -> str:
+    """One line for ``--help``: the variables ``--data-root`` falls back to."""
+    return "if not given: the folder in $" + ", $".join(f"{v} ({k})" for k, v in ENV_VARS.items())
+
+
+def compatible_groups() -> list[tuple[str, ...]]:
+    """The groups of datasets whose predictions may be scored as each other's (each dataset's
+    :attr:`~posebench.datasets.base.Dataset.compatible`), for messages."""
+    from posebench.datasets.registry import loadable
+
+    groups: list = []
+    for d in loadable():
+        group = tuple(sorted({d.name, *d.compatible}))
+        if len(group) > 1 and group not in groups:
+            groups.append(group)
+    return groups
 
 
 def compatible(a: str, b: str) -> bool:
     """True when predictions for dataset ``a`` may be scored as dataset ``b``."""
+    from posebench.datasets.registry import DATASETS
+
     a, b = str(a).strip().lower(), str(b).strip().lower()
-    return a == b or any(a in g and b in g for g in COMPATIBLE)
+    if a == b:
+        return True
+    return (b in DATASETS and a in DATASETS[b].compatible) or (
+        a in DATASETS and b in DATASETS[a].compatible)
 
 
 def resolve_data_root(dataset: str, data_root) -> tuple[str | None, str | None]:
@@ -46,7 +82,10 @@ def resolve_data_root(dataset: str, data_root) -> tuple[str | None, str | None]:
     (:data:`ENV_VARS`) with a note saying so, else ``(None, None)``."""
     if data_root is not None:
         return str(data_root), None
-    var = ENV_VARS.get(str(dataset).strip().lower())
+    try:
+        var = ENV_VARS.get(str(dataset).strip().lower())
+    except PosebenchError:   # an unknown dataset: the caller reports it
+        var = None
     value = os.environ.get(var, "") if var else ""
     if not value:
         return None, None
@@ -87,18 +126,12 @@ def check_env_root(dataset: str, root) -> None:
 
 
 def has_layout(dataset: str, folder: Path) -> bool:
-    """Whether ``folder`` holds ``dataset``'s expected root layout (test lists only; no
-    annotation is read)."""
-    try:
-        if not folder.is_dir():
-            return False
-        if dataset in ("wild6d", "synth"):
-            return any(folder.glob("test_list_*.txt"))
-        from posebench.datasets.shape_prior import LAYOUT
+    """Whether ``folder`` holds ``dataset``'s expected root layout (its lists only; no
+    annotation is read: :meth:`~posebench.datasets.base.Dataset.has_layout`)."""
+    from posebench.datasets.registry import get_dataset
 
-        sub, lst, img = LAYOUT[dataset]   # what find_base accepts: data/ or data/Real/
-        return any((base / lst).is_file() or (base / img).is_dir()
-                   for base in (folder / sub, folder))
+    try:
+        return Path(folder).is_dir() and get_dataset(dataset).has_layout(Path(folder))
     except OSError:
         return False
 
@@ -145,8 +178,9 @@ def check_root(dataset: str, root, *, from_env: bool = False) -> None:
     cand = suggest_root(dataset, r)
     if cand is None:
         return
-    want = ("test_list_<cat>.txt" if dataset in ("wild6d", "synth")
-            else "Real/test_list.txt" if dataset == "real275" else "CAMERA/val_list.txt")
+    from posebench.datasets.registry import get_dataset
+
+    want = get_dataset(dataset).root_marker()
     if from_env:
         raise PosebenchError(f"no {want} in this folder, {env_source(dataset)}: not a {dataset} "
                              f"root; did you mean {ENV_VARS[dataset]}={cand}?", file=r)

@@ -219,3 +219,57 @@ def _finish(labels, counts, col) -> BoxTable:
         [labels[ent[i]][0] for i in keep], lut[np.clip(ids_i[keep], 0, 6)], R[keep], t[keep],
         msize[keep], handle_visible=hv[keep] != 0, RT=poses[keep], scale=size[keep],
         source=[f"{labels[ent[i]][1]}:{int(local[i])}" for i in keep])
+
+
+# ----- the datasets --------------------------------------------------------------------------
+from posebench.datasets.base import SceneDataset  # noqa: E402  (after the reader it uses)
+
+
+class ShapePriorDataset(SceneDataset):
+    """A NOCS split read from the Shape-Prior ``data/`` folder (:mod:`posebench.datasets.base`)."""
+
+    def load_gt(self, data_root, problems=None) -> GroundTruth:
+        return load_shape_prior(data_root, self.name, problems=problems)
+
+
+class Real275(ShapePriorDataset):
+    def gt_shapes(self, data_root, obj_models=None):
+        """``obj_models/real_test/<model>.obj`` (metres; ``<model>.txt`` may hold its box)."""
+        from posebench.shapes import NEEDS_DATA_ROOT, ShapeSource, nocs_obj_models
+
+        if data_root is None:
+            return None, NEEDS_DATA_ROOT
+        return ShapeSource(nocs_obj_models(data_root, obj_models),
+                           lambda folder, category, key: folder / "real_test" / f"{key}.obj",
+                           box_dims_txt=True, recentre_mugs=True), ""
+
+
+class Camera25(ShapePriorDataset):
+    def gt_shapes(self, data_root, obj_models=None):
+        """``obj_models/val/<synset>/<model>/model.obj`` (ShapeNet: NOCS-normalised, z into
+        the NOCS frame as Shape-Prior does)."""
+        from posebench.shapes import NEEDS_DATA_ROOT, NOCS_SYNSETS, ShapeSource, nocs_obj_models
+
+        if data_root is None:
+            return None, NEEDS_DATA_ROOT
+        return ShapeSource(nocs_obj_models(data_root, obj_models),
+                           lambda folder, category, key:
+                           folder / "val" / NOCS_SYNSETS[category] / key / "model.obj",
+                           flip_z=True, normalised=True, recentre_mugs=True), ""
+
+
+REAL275 = Real275(    "real275", NOCS_CATEGORIES, split="test",
+    data_root="the Shape-Prior data/ folder (Real/test_list.txt, Real/test/scene_*/*_label.pkl)",
+    image_id="scene_<n>/<frame>, e.g. scene_1/0000",
+    description="NOCS REAL275 test split: 6 categories; GT in the results pickles or "
+                "Shape-Prior labels",
+    env_var="POSEBENCH_REAL275", folder="Real", subset="test", list_name="test_list.txt",
+    scene_prefix="scene_", result_lead=r"(?:real_)?(?:test_)?")
+CAMERA25 = Camera25(
+    "camera25", NOCS_CATEGORIES, split="val",
+    data_root="the Shape-Prior data/ folder (CAMERA/val_list.txt, CAMERA/val/*/*_label.pkl)",
+    image_id="<scene>/<frame>, e.g. 00000/0000",
+    description="NOCS CAMERA25 validation split: 6 categories; GT in the results pickles or "
+                "labels",
+    env_var="POSEBENCH_CAMERA25", folder="CAMERA", subset="val", list_name="val_list.txt",
+    scene_digits=5, result_lead=r"(?:val_)?")

@@ -69,3 +69,45 @@ def load_synth(data_root, *, problems: list | None = None) -> GroundTruth:
     gt.info["synth"] = info
     gt.info["synth_json"] = str(sj)
     return gt
+
+
+# ----- the dataset ---------------------------------------------------------------------------
+from posebench.datasets.base import VideoDataset  # noqa: E402  (after the reader it uses)
+
+
+class Synth(VideoDataset):
+    """``posebench synth`` data in the Wild6D layout (:mod:`posebench.datasets.base`); the
+    categories are those of its ``synth.json``."""
+
+    def load_gt(self, data_root, problems=None) -> GroundTruth:
+        return load_synth(data_root, problems=problems)
+
+    def frame_gt(self, data_root) -> GroundTruth:
+        return load_synth(data_root)
+
+    def evaluated_categories(self, present) -> tuple:
+        present = set(present)
+        return tuple(c for c in NOCS_CATEGORIES if c in present) or NOCS_CATEGORIES
+
+    def gt_shapes(self, data_root, obj_models=None):
+        """The generated meshes, metric: ``obj_models/<object>/<instance>.obj`` of the split
+        (the model key is ``<category>/<object>`` of the frame id)."""
+        from posebench.shapes import NEEDS_DATA_ROOT, ShapeSource
+
+        if data_root is None:
+            return None, NEEDS_DATA_ROOT
+
+        def mesh(folder, category, key):
+            obj, _, inst = key.partition("/")
+            return folder / obj / f"{inst}.obj"
+
+        folder = Path(obj_models) if obj_models is not None else Path(data_root) / "obj_models"
+        return ShapeSource(folder, mesh, model_from_image_id=True, metric_meshes=True), ""
+
+
+DATASET = Synth(
+    "synth", NOCS_CATEGORIES, split="test", default_format="csv",
+    data_root="the test_set/ folder written by `posebench synth` (synth.json in it or its parent)",
+    description="posebench's procedural benchmark in the Wild6D layout; categories from "
+                "synth.json",
+    env_var="POSEBENCH_SYNTH", compatible=("wild6d",), synthetic=True)

@@ -489,3 +489,29 @@ def _name_mismatch(name, cat, obj, seq, frame) -> bool:
     same_obj = o == obj or (o.isascii() and o.isdigit() and obj.isascii() and obj.isdigit()
                                 and int(o) == int(obj))
     return not (canonical_category(c) == cat and same_obj and s == seq and same_frame)
+
+
+# ----- the dataset ---------------------------------------------------------------------------
+from posebench.datasets.base import VideoDataset  # noqa: E402  (after the reader it uses)
+
+
+class Wild6D(VideoDataset):
+    """The Wild6D test set (:mod:`posebench.datasets.base`)."""
+
+    def load_gt(self, data_root, problems=None) -> GroundTruth:
+        return load_wild6d(data_root, categories=self.categories, problems=problems)
+
+    def frame_gt(self, data_root) -> GroundTruth:
+        return load_wild6d(data_root, categories=self.categories)
+
+    def gt_shapes(self, data_root, obj_models=None):
+        return None, ("Wild6D releases no ground-truth shapes (no instance meshes in its test "
+                      "set): shape metrics are not computed")
+
+
+DATASET = Wild6D(
+    "wild6d", tuple(WILD6D_CATEGORIES), split="test", default_format="csv",
+    data_root="the Wild6D test_set/ folder (test_list_<cat>.txt, pkl_annotations/)",
+    description="Wild6D test set (Fu & Wang, NeurIPS 2022): 5 categories, GT from the released "
+                "layout",
+    env_var="POSEBENCH_WILD6D", compatible=("synth",), category_from_file_name=True)

@@ -385,8 +385,10 @@ def _extract(d: dict, *, dataset, image_id, source, prefix, key, found) -> _Entr
                 file=source, field=prefix + k))
         return None
     folder_cat = None
-    if dataset == "wild6d":
-        folder_cat = canonical_category(image_id.split("/")[0]) if "/" in image_id else None
+    from posebench.datasets.registry import get_dataset
+
+    if get_dataset(dataset).category_from_file_name:
+        folder_cat = get_dataset(dataset).category_of_image_id(image_id)
         if folder_cat not in NOCS_CATEGORIES:
             found.add(key, PosebenchError(
                 f"cannot take the category from the file name (image_id '{image_id}'); Wild6D "

@@ -134,8 +134,11 @@ class ConvertReport:
 
 
 def default_flavour(dataset: str) -> str:
-    """``wild6d`` for ``wild6d`` / ``synth`` (the Wild6D script's layout), else ``nocs``."""
-    return "wild6d" if dataset in ("wild6d", "synth") else "nocs"
+    """The dataset's :attr:`~posebench.datasets.base.Dataset.pickle_flavour`: ``wild6d`` for
+    the Wild6D layout (the Wild6D script's), else ``nocs``."""
+    from posebench.datasets.registry import get_dataset
+
+    return get_dataset(dataset).pickle_flavour
 
 
 # ----------------------------------------------------------------------------------------------

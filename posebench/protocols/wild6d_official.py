@@ -38,9 +38,6 @@ from posebench.protocols._legacy import LEGACY_THRESHOLD_RULE, LegacyProtocol
 from posebench.protocols.base import GATED
 from posebench.records import BoxTable
 
-#: Datasets in the Wild6D layout.
-DATASETS = ("wild6d", "synth")
-
 SCORES_IGNORED_NOTE = ("wild6d-official: the submission's scores are ignored (every prediction "
                        "scores 1.0, as in the official Wild6D evaluation)")
 
@@ -68,9 +65,12 @@ class Wild6DOfficialProtocol(LegacyProtocol):
     def prepare_evalset(self, evalset):
         from posebench.errors import PosebenchError
 
-        if evalset.dataset not in DATASETS:
+        from posebench.datasets.registry import DATASETS, has_video_ids
+
+        if not has_video_ids(evalset.dataset):
+            layout = [n for n in DATASETS if has_video_ids(n)]
             raise PosebenchError(f"protocol wild6d-official scores Wild6D-layout datasets "
-                                 f"({', '.join(DATASETS)}), not {evalset.dataset!r}")
+                                 f"({', '.join(layout)}), not {evalset.dataset!r}")
         info = dict(getattr(evalset, "info", None) or {})
         notes = list(info.get("notes", []))
         root = info.get("data_root")

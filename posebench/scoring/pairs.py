@@ -10,7 +10,7 @@ same group is a candidate *pair*. The tables are re-ordered once, so that
 This order is also the order in which the NOCS-lineage code concatenates a class's predictions
 before its AP, which the legacy protocols rely on.
 
-Wild6D-layout datasets (:data:`VIDEO_CATEGORY_DATASETS`): a frame with an id of the form
+Wild6D-layout datasets (:attr:`posebench.datasets.base.Dataset.video_ids`): a frame with an id of the form
 ``<cat>/<obj>/<seq>/<frame>`` is an evaluation frame of category ``<cat>`` only. Only the video's own object is annotated
 (other objects in view are not), and the official Wild6D script evaluates one category at a time
 over that category's test list; so a row of another category on such a frame is not scored but
@@ -24,10 +24,6 @@ import numpy as np
 
 from posebench.errors import PosebenchError
 from posebench.records import BoxTable, EvalSet
-
-
-#: Datasets whose frames belong to one category (the first component of the frame id).
-VIDEO_CATEGORY_DATASETS = ("wild6d", "synth")
 
 
 @dataclass
@@ -122,7 +118,9 @@ def build_layout(evalset: EvalSet, protocol) -> Layout:
     counts: dict = {}
 
     frame_cat = None
-    if evalset.dataset in VIDEO_CATEGORY_DATASETS:
+    from posebench.datasets.registry import has_video_ids
+
+    if has_video_ids(evalset.dataset):
         # Only frame ids of the form <cat>/<obj>/<seq>/<frame> carry a category.
         frame_cat = np.array([_video_category(f) for f in frames] + [None], dtype=object)
 

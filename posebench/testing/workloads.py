@@ -118,8 +118,9 @@ def random_box_table(n: int, seed: int = 0, *, with_time: bool = False,
     Args:
         n: number of rows. seed: the seed of every draw.
         with_time: add a per-row ``time`` column (every third value NaN).
-        ids: ``"wild6d"`` (``<cat>/<obj>/<seq>/<frame>`` with random numbers) or ``"real275"``
-            (``scene_<k>/<frame>``, six scenes of up to 500 frames).
+        ids: a dataset whose id scheme the rows follow: one with video ids (``"wild6d"``:
+            ``<cat>/<obj>/<seq>/<frame>`` with random numbers) or scene ids (``"real275"``:
+            ``scene_<k>/<frame>``, six scenes of up to 500 frames).
 
     >>> tab = random_box_table(6, ids="real275")
     >>> len(tab), tab.image_id[0]
@@ -131,13 +132,16 @@ def random_box_table(n: int, seed: int = 0, *, with_time: bool = False,
 
     rng = np.random.default_rng(seed)
     R = Rotation.random(n, random_state=seed).as_matrix() if n else np.zeros((0, 3, 3))
-    if ids == "wild6d":
+    from posebench.datasets.registry import get_dataset
+
+    ds = get_dataset(ids)
+    if ds.video_ids:
         image_ids = [f"{NOCS_CATEGORIES[i % 6]}/{rng.integers(1, 50):04d}/{rng.integers(1, 4)}/"
                      f"{rng.integers(0, 500)}" for i in range(n)]
-    elif ids == "real275":
-        image_ids = [f"scene_{1 + i % 6}/{(i // 6) % 500:04d}" for i in range(n)]
-    else:
-        raise ValueError(f"ids: expected 'wild6d' or 'real275', got {ids!r}")
+    else:   # scene ids: six scenes of up to 500 frames, in the dataset's spelling
+        prefix = getattr(ds, "scene_prefix", "")
+        image_ids = [ds.canonical_image_id(f"{prefix}{1 + i % 6}/{(i // 6) % 500}")
+                     for i in range(n)]
     cats = [NOCS_CATEGORIES[i % 6] for i in range(n)]
     time = rng.uniform(0, 0.2, n) if with_time else None
     if with_time and n:
