@@ -13,10 +13,12 @@ Convention (for the whole package):
 # scoring path does not pay for scipy.spatial (metrics.shape) or the alignment code. Every
 # public name maps to its submodule; ``from metrics import iou_3d`` works as before.
 _LAZY = {
-    "iou_3d": "iou", "iou_3d_symmetric": "iou", "intersection_volume_3d": "iou",
+    "iou_3d": "iou", "iou_3d_symmetric": "iou", "iou_3d_symmetry": "iou",
+    "intersection_volume_3d": "iou",
     "legacy_iou_axis0": "legacy", "legacy_iou_axis1": "legacy", "legacy_pose_error": "legacy",
     "argsort_numpy1": "legacy_sort", "argsort_numpy1_desc": "legacy_sort",
     "rotation_error_deg": "rotation", "rotmat_geodesic_distance": "rotation",
+    "Symmetry": "symmetry",
     "translation_error_cm": "rotation",
     "RansacResult": "alignment", "ransac_umeyama": "alignment",
     "ransac_umeyama_batch": "alignment", "umeyama": "alignment",
@@ -45,6 +47,7 @@ def __dir__():
 __all__ = [
     "iou_3d",
     "iou_3d_symmetric",
+    "iou_3d_symmetry",
     "intersection_volume_3d",
     "legacy_iou_axis0",
     "legacy_iou_axis1",
@@ -52,6 +55,7 @@ __all__ = [
     "argsort_numpy1",
     "argsort_numpy1_desc",
     "rotation_error_deg",
+    "Symmetry",
     "rotmat_geodesic_distance",
     "translation_error_cm",
     "umeyama",

@@ -46,6 +46,7 @@ Algorithm (design note; more in ``docs/metrics.md``, "Exact 3D IoU"):
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import threading
@@ -61,7 +62,7 @@ from metrics._checks import (
     check_translation,
 )
 
-__all__ = ["iou_3d", "iou_3d_symmetric", "intersection_volume_3d"]
+__all__ = ["iou_3d", "iou_3d_symmetric", "iou_3d_symmetry", "intersection_volume_3d"]
 
 #: Pairs processed at once (bounds the memory: about 60 MB of temporaries per chunk).
 _CHUNK = 4096
@@ -959,6 +960,94 @@ def iou_3d_symmetric(R1: ArrayLike, t1: ArrayLike, size1: ArrayLike, R2: ArrayLi
     if return_angle:
         return _finish(best, lead), _finish(theta, lead)
     return _finish(best, lead)
+
+
+def iou_3d_symmetry(R1: ArrayLike, t1: ArrayLike, size1: ArrayLike, R2: ArrayLike,
+                    t2: ArrayLike, size2: ArrayLike, symmetry="none",
+                    tol: float = 1e-9) -> np.ndarray | float:
+    """Maximum exact IoU over box 1 turned by the rotations of a symmetry label.
+
+    ``max over g in G of iou_3d(R1 @ g, t1, size1, R2, t2, size2)`` with ``G`` the group of
+    ``symmetry`` (a label of :mod:`metrics.symmetry`, or a :class:`metrics.symmetry.Symmetry`):
+    the IoU of a prediction (box 1) of an object whose ground truth has that symmetry.
+
+    - ``"none"``: :func:`iou_3d` (the very same numbers).
+    - continuous (``"a"``, ``"a+flip"``): :func:`iou_3d_symmetric` about axis ``a``, certified
+      to ``tol`` (the very same numbers as ``iou_3d_symmetric(..., axis=a)``). The flip adds
+      nothing: a box is unchanged by a half turn about one of its own axes.
+    - discrete: the maximum of :func:`iou_3d` over the rotation set. A rotation that is a signed
+      permutation (quarter and half turns about x, y, z: every named discrete label) turns box
+      1 into the box with the same ``R1`` and permuted extents, which is what is computed (no
+      rounding from a matrix product); rotations giving the same box are evaluated once.
+    - ``"any"``: ValueError (no certified maximum over every rotation is implemented).
+
+    Args:
+        R1, t1, size1, R2, t2, size2: as :func:`iou_3d` (leading dimensions broadcast).
+        symmetry: the label (default ``"none"``).
+        tol: the certification tolerance of the continuous search (:func:`iou_3d_symmetric`).
+
+    Returns:
+        IoU ``(...)`` float64 in ``[0, 1]``.
+
+    Raises:
+        ValueError: as :func:`iou_3d`, an unknown label, or ``"any"``.
+
+    Example (a 10 x 30 x 10 cm square tube, predicted a quarter turn about y from the GT):
+        >>> import numpy as np
+        >>> from metrics import iou_3d, iou_3d_symmetry
+        >>> Ry90 = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+        >>> t, size = np.array([0.0, 0.0, 1.0]), np.array([0.1, 0.3, 0.1])
+        >>> R = np.eye(3)
+        >>> float(iou_3d_symmetry(Ry90, t, size, R, t, size, "y:4"))
+        1.0
+        >>> size2 = np.array([0.1, 0.3, 0.2])  # a box: only half turns are symmetries
+        >>> round(float(iou_3d(Ry90, t, size2, R, t, size2)), 6)
+        0.333333
+        >>> round(float(iou_3d_symmetry(Ry90, t, size2, R, t, size2, "y:4")), 6)
+        1.0
+        >>> round(float(iou_3d_symmetry(Ry90, t, size2, R, t, size2, "y:2")), 6)
+        0.333333
+    """
+    from metrics.symmetry import parse
+
+    sym = parse(symmetry)
+    if sym.kind == "none":
+        return iou_3d(R1, t1, size1, R2, t2, size2)
+    if sym.kind == "continuous":
+        return iou_3d_symmetric(R1, t1, size1, R2, t2, size2, axis=sym.axis_name, tol=tol)
+    if sym.kind == "any":
+        raise ValueError("symmetry 'any': the maximum IoU over every rotation has no certified "
+                         "computation in posebench (label the object with an axis instead)")
+    lead, R1, t1, s1, R2, t2, s2 = _prepare("iou_3d_symmetry", R1, t1, size1, R2, t2, size2)
+    best = None
+    for perm, D in _box_classes(sym):
+        if perm is not None:
+            v = _iou_flat(R1, t1, s1[:, list(perm)], R2, t2, s2)
+        else:
+            v = _iou_flat(_rotations(R1 @ D, "R1"), t1, s1, R2, t2, s2)
+        best = v if best is None else np.maximum(best, v)
+    return _finish(best, lead)
+
+
+@functools.lru_cache(maxsize=256)
+def _box_classes(sym) -> tuple:
+    """The rotations of a finite symmetry that give different boxes: ``(perm, None)`` for a
+    signed permutation matrix (box ``R1 @ D`` = box ``R1`` with extents ``size1[perm]``),
+    ``(None, D)`` for another rotation (one per class ``D @ diag(+-1, +-1, +-1)``, which all
+    give the same box); identity first."""
+    out, perms, general = [], set(), []
+    for D in sym.rotation_set:
+        nz = D != 0
+        if nz.sum(axis=1).tolist() == [1, 1, 1] and bool(np.all(np.abs(D[nz]) == 1.0)):
+            perm = tuple(int(j) for j in np.argmax(nz, axis=1))
+            if perm not in perms:
+                perms.add(perm)
+                out.append((perm, None))
+        elif not any(np.abs((G.T @ D) - np.diag(np.diag(G.T @ D))).max() < 1e-12
+                     for G in general):
+            general.append(np.array(D))
+            out.append((None, np.array(D)))
+    return tuple(out)
 
 
 #: Pairs per block of :func:`iou_3d_symmetric` (bounds the memory of the interval lists).

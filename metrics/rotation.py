@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from metrics._checks import check_rotation, check_translation
+from metrics.symmetry import Symmetry, parse
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -66,19 +67,27 @@ def rotmat_geodesic_distance(R1: ArrayLike, R2: ArrayLike) -> np.ndarray:
 
 
 def _parse_symmetry(symmetry):
-    """Return ``("none", None)``, ``("axis", k)`` or ``("set", S (..., K, 3, 3))``."""
+    """Return ``("none", None)``, ``("axis", k)``, ``("axis_flip", k)``, ``("any", None)`` or
+    ``("set", S (..., K, 3, 3))``."""
     if symmetry is None:
         return "none", None
-    if isinstance(symmetry, str):
+    if isinstance(symmetry, str) and symmetry.strip().lower() in ("none", *_AXES):
         key = symmetry.strip().lower()
-        if key == "none":
+        return ("none", None) if key == "none" else ("axis", _AXES[key])
+    if isinstance(symmetry, (str, Symmetry)):
+        try:
+            sym = parse(symmetry)
+        except ValueError as exc:
+            raise ValueError(
+                f"symmetry: {exc}; or an array of symmetry rotations of shape (K, 3, 3)"
+            ) from None
+        if sym.kind == "none":
             return "none", None
-        if key in _AXES:
-            return "axis", _AXES[key]
-        raise ValueError(
-            f"symmetry: unknown value {symmetry!r}; expected 'none', 'x', 'y', 'z' or an array "
-            f"of symmetry rotations of shape (K, 3, 3)"
-        )
+        if sym.kind == "any":
+            return "any", None
+        if sym.kind == "continuous":
+            return ("axis_flip" if sym.flip else "axis"), sym.axis
+        return "set", np.asarray(sym.rotation_set)
     S = check_rotation(symmetry, "symmetry")
     if S.ndim == 2:
         S = S[None]
@@ -109,13 +118,19 @@ def rotation_error_deg(R_pred: ArrayLike, R_gt: ArrayLike,
               frame, so every ``R_gt @ S_k`` is an equally correct ground truth, and the error is
               ``min_k geodesic(R_pred, R_gt @ S_k)``. The identity is always included (it is a
               symmetry of every object), whether or not ``S`` contains it.
+            * any other symmetry label of :mod:`metrics.symmetry` (a string such as
+              ``"y+flip"``, ``"y:4"``, ``"box"``, or a :class:`metrics.symmetry.Symmetry`):
+              ``min_g geodesic(R_pred, R_gt @ g)`` over the label's group. Closed forms:
+              ``"a+flip"`` gives ``min(e, 180 - e)`` with ``e`` the error of ``"a"`` (an
+              upside-down prediction is forgiven); a discrete label is its rotation set (as
+              the array form); ``"any"`` gives 0.
 
     Returns:
         ``(...)`` float64 errors in degrees, in ``[0, 180]``; exactly 0 for identical inputs.
 
     Raises:
         ValueError: non-finite input, wrong shapes, non-rotation matrices (in ``R_pred``,
-            ``R_gt`` or ``symmetry``), or an unknown symmetry name.
+            ``R_gt`` or ``symmetry``), or an unknown symmetry label.
 
     Convention: ``x_cam = R @ x_obj + t``; the symmetry axis is a column of ``R``. Angles are
     ``atan2(sin, cos)`` forms (module docstring), never ``arccos``.
@@ -138,6 +153,9 @@ def rotation_error_deg(R_pred: ArrayLike, R_gt: ArrayLike,
         0.0
         >>> round(float(rotation_error_deg(rot("x", 180), np.eye(3), symmetry="y")), 9)
         180.0
+        >>> # a can is also symmetric under an up/down flip: label "y+flip"
+        >>> round(float(rotation_error_deg(rot("x", 180), np.eye(3), symmetry="y+flip")), 9)
+        0.0
         >>> rotation_error_deg(np.stack([rot("x", 5), rot("x", 20)]), np.eye(3)).round(6)
         array([ 5., 20.])
     """
@@ -148,6 +166,13 @@ def rotation_error_deg(R_pred: ArrayLike, R_gt: ArrayLike,
         ang = _geodesic_rad(R_pred, R_gt)
     elif kind == "axis":
         ang = _vector_angle_rad(R_pred[..., :, arg], R_gt[..., :, arg])
+    elif kind == "axis_flip":
+        # min over the axis and its reverse: atan2(|a x b|, |a . b|), in [0, pi/2]
+        a, b = R_pred[..., :, arg], R_gt[..., :, arg]
+        c = np.cross(a, b, axis=-1)
+        ang = np.arctan2(np.sqrt(np.sum(c * c, axis=-1)), np.abs(np.sum(a * b, axis=-1)))
+    elif kind == "any":
+        ang = np.zeros(np.broadcast_shapes(R_pred.shape[:-2], R_gt.shape[:-2]))
     else:
         try:
             np.broadcast_shapes(R_pred.shape[:-2], R_gt.shape[:-2], arg.shape[:-3])
