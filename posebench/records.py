@@ -36,6 +36,11 @@ class BoxTable:
         scale: ``(N, 3)`` float64 legacy scales exactly as given.
         source: ``(N,)`` object array, ``"file:row"`` provenance for messages.
         time: ``(N,)`` float64 seconds spent on the image (NaN where not given).
+        symmetry: ``(N,)`` object array, ground truth only: the object's symmetry label
+            (:mod:`metrics.symmetry`, canonical spelling, e.g. ``"y"``, ``"y+flip"``,
+            ``"z:4"``), or ``None`` for the default of its category and handle visibility
+            (:func:`posebench.categories.default_symmetry`, applied when it is scored).
+            Ignored for predictions.
     """
 
     image_id: np.ndarray
@@ -49,6 +54,11 @@ class BoxTable:
     scale: np.ndarray
     source: np.ndarray
     time: np.ndarray
+    symmetry: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.symmetry is None:
+            self.symmetry = np.full(int(self.R.shape[0]), None, dtype=object)
 
     def __len__(self) -> int:
         return int(self.R.shape[0])
@@ -59,8 +69,12 @@ class BoxTable:
 
     @staticmethod
     def from_poses(image_id, category, R, t, size, score=None, handle_visible=None,
-                   RT=None, scale=None, source=None, time=None) -> "BoxTable":
-        """Build a table from metric poses; legacy ``RT``/``scale`` default to ``[R|t]``/``size``."""
+                   RT=None, scale=None, source=None, time=None, symmetry=None) -> "BoxTable":
+        """Build a table from metric poses; legacy ``RT``/``scale`` default to ``[R|t]``/``size``.
+
+        ``symmetry``: ``None`` (every row the default of its category), or ``(N,)`` labels
+        (``None`` entries take the default); labels are stored in canonical spelling, an
+        unknown one raises :class:`~posebench.errors.PosebenchError`."""
         R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
         n = R.shape[0]
         t = np.asarray(t, dtype=np.float64).reshape(n, 3)
@@ -87,6 +101,7 @@ class BoxTable:
             scale=np.asarray(scale, dtype=np.float64).reshape(n, 3),
             source=col(source, "", object),
             time=col(time, np.nan, np.float64),
+            symmetry=None if symmetry is None else symmetry_labels(symmetry, n),
         )
 
     def take(self, idx) -> "BoxTable":
@@ -126,3 +141,31 @@ class EvalSet:
     counts: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+
+
+def symmetry_labels(labels, n: int) -> np.ndarray:
+    """``(n,)`` object array of canonical symmetry labels (``None`` kept: the category's
+    default); an unknown label raises :class:`~posebench.errors.PosebenchError` (one line)."""
+    from metrics.symmetry import Symmetry, parse
+
+    from posebench.errors import PosebenchError
+
+    if isinstance(labels, (str, Symmetry)):
+        labels = [labels] * n
+    out = np.empty(n, dtype=object)
+    vals = list(labels)
+    if len(vals) != n:
+        raise PosebenchError(f"symmetry: {len(vals)} labels for {n} boxes", field="symmetry")
+    cache: dict = {}
+    for i, v in enumerate(vals):
+        if v is None:
+            continue
+        key = v if isinstance(v, Symmetry) else str(v)
+        if key not in cache:
+            try:
+                sym = parse(key)
+            except ValueError as exc:
+                raise PosebenchError(str(exc), field="symmetry") from None
+            cache[key] = sym.name or sym
+        out[i] = cache[key]
+    return out

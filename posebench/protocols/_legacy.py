@@ -17,6 +17,12 @@ Floating point, as in that code:
 - rotation errors with the cosine clipped to [-1, 1] (SPD), translation in cm;
 - AP with float32 recall (``metrics.average_precision_voc(..., legacy=True)``).
 
+Symmetry: the legacy code knows one rule, "continuous about y" (bottle, bowl, can, a mug whose
+handle is not visible), and otherwise none. The GT symmetry labels map onto it (``"y"`` ->
+symmetric, ``"none"`` -> not); a GT with any other label (``"y+flip"``, ``"z:4"``, ...) is refused
+with a ``PosebenchError`` (:func:`posebench.protocols.base.legacy_y_symmetric`), so that these
+protocols keep their historical numbers and never score an object under a rule they did not have.
+
 Tie rule (build-independent; the original ``np.argsort(x)[::-1]`` is not stable, so its order
 among equal values depends on the NumPy build and the array length): every ``argsort(x)[::-1]``
 of the original is replaced by ``argsort(x, kind="stable")[::-1]``, every ``argsort(x)`` by
@@ -34,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from posebench.protocols.base import Protocol, against, chunked_pair_values
+from posebench.protocols.base import Protocol, against, chunked_pair_values, legacy_y_symmetric
 from posebench.records import BoxTable
 
 _CHUNK = 4096
@@ -46,10 +52,13 @@ class LegacyProtocol(Protocol):
 
     axis: int = 0
 
-    def pair_values(self, pred: BoxTable, gt: BoxTable, pi, gi, symmetric, progress=None):
+    def pair_values(self, pred: BoxTable, gt: BoxTable, pi, gi, symmetry, progress=None):
         import metrics
 
         iou_fn = metrics.legacy_iou_axis0 if self.axis == 0 else metrics.legacy_iou_axis1
+        # The labels as the legacy code knew them: "y" -> symmetric, "none" -> not; any other
+        # label is refused (PosebenchError), never approximated.
+        symmetric = legacy_y_symmetric(symmetry, self.name)
 
         def compute(sl):
             p, g, sym = pi[sl], gi[sl], symmetric[sl]

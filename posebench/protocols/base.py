@@ -159,12 +159,18 @@ class Protocol(ABC):
     # ----- per-pair quantities -------------------------------------------------------------
     @abstractmethod
     def pair_values(self, pred: BoxTable, gt: BoxTable, pi: np.ndarray, gi: np.ndarray,
-                    symmetric: np.ndarray, progress=None) -> PairValues:
+                    symmetry: np.ndarray, progress=None) -> PairValues:
         """Quantities of the pairs ``(pred[pi[k]], gt[gi[k]])``.
 
         Args:
             pred, gt: the tables; ``pi``, ``gi``: ``(K,)`` row indices.
-            symmetric: ``(K,)`` bool, the GT of the pair is continuously symmetric about y.
+            symmetry: ``(K,)`` object array, the symmetry label of the GT of each pair
+                (:mod:`metrics.symmetry`: a canonical label string such as ``"none"``,
+                ``"y"``, ``"y+flip"``, ``"z:4"``, or a :class:`metrics.symmetry.Symmetry` for
+                an unnamed finite group); the table's own labels, or the category defaults
+                (:func:`posebench.categories.default_symmetry`). A protocol that knows only
+                some labels refuses the others with a ``PosebenchError``
+                (:func:`legacy_y_symmetric` for the NOCS-lineage rule).
             progress: optional callable ``progress(n)`` advanced by the number of pairs done.
         """
 
@@ -232,11 +238,56 @@ def content_keys(table: BoxTable) -> tuple[np.ndarray, ...]:
     Two rows with equal keys are the same box, so any order between them gives the same
     numbers: ordering by these keys makes results independent of row and file order.
     """
-    cols = [table.handle_visible.astype(np.float64)]
+    cols = [_label_codes(table.symmetry), table.handle_visible.astype(np.float64)]
     cols += [table.R[:, i, j] for i in (2, 1, 0) for j in (2, 1, 0)]
     cols += [table.size[:, i] for i in (2, 1, 0)]
     cols += [table.t[:, i] for i in (2, 1, 0)]
     return tuple(cols)
+
+
+def _label_codes(labels) -> np.ndarray:
+    """``(N,)`` float64 sort key of symmetry labels (0 for the default, ``None``): rows equal in
+    every other content key but not in their symmetry are ordered by it."""
+    labels = np.asarray(labels, dtype=object)
+    if labels.size == 0 or all(v is None for v in labels.tolist()):
+        return np.zeros(labels.shape[0], dtype=np.float64)
+    texts = ["" if v is None else (v if isinstance(v, str) else v.text())
+             for v in labels.tolist()]
+    index = {t: float(i) for i, t in enumerate(sorted(set(texts)))}
+    return np.array([index[t] for t in texts], dtype=np.float64)
+
+
+def legacy_y_symmetric(symmetry, protocol: str) -> np.ndarray:
+    """``(K,)`` bool for a NOCS-lineage protocol: the label ``"y"`` (continuous about y, the
+    symmetric rule of bottle, bowl, can and a mug without a visible handle) is True, ``"none"``
+    False. Those are the only two symmetries that code knows; any other label raises
+    ``PosebenchError`` naming the labels found (a legacy protocol is a fixed historical
+    algorithm: it is never extended, and an object it cannot represent is not silently
+    scored as something else)."""
+    from metrics.symmetry import parse
+
+    from posebench.errors import PosebenchError
+
+    labels = np.asarray(symmetry, dtype=object).reshape(-1)
+    out = np.zeros(labels.shape[0], dtype=bool)
+    bad: dict[str, int] = {}
+    for lab in set(labels.tolist()):
+        sel = labels == lab
+        try:
+            sym = parse(lab)
+        except ValueError as exc:
+            raise PosebenchError(str(exc), field="symmetry") from None
+        if sym.kind == "continuous" and sym.axis == 1 and not sym.flip:
+            out[sel] = True
+        elif sym.kind != "none":
+            bad[str(sym)] = int(sel.sum())
+    if bad:
+        found = ", ".join(f"{k!r} ({v} pair{'s' if v != 1 else ''})" for k, v in sorted(bad.items()))
+        raise PosebenchError(
+            f"protocol {protocol} knows only the symmetries 'none' and 'y' (continuous about y) "
+            f"of the NOCS-lineage code; the ground truth has {found}: score it with "
+            f"--protocol exact", field="symmetry")
+    return out
 
 
 def chunked_pair_values(k: int, chunk: int, compute, progress=None) -> PairValues:

@@ -1,12 +1,18 @@
 """Protocol ``exact`` (the default): posebench's own, geometrically exact evaluation.
 
-- IoU: the exact volume IoU of the oriented boxes (``metrics.iou_3d``); for a GT that is
-  continuously symmetric about y (:mod:`posebench.categories`) the maximum over rotations of the
-  prediction about its own y axis (``metrics.iou_3d_symmetric``, continuous). Computed from the
-  metric ``R, t, size`` columns, in float64. Pairs whose circumscribed spheres do not overlap
-  have IoU 0 and are not evaluated further.
-- Rotation error: ``metrics.rotation_error_deg`` (stable, exact at 0; ``symmetry="y"``, the
-  angle between the y axes, for symmetric GTs); translation error ``metrics.translation_error_cm``.
+- Symmetry: each GT's symmetry label (:mod:`metrics.symmetry`; ``BoxTable.symmetry``, default
+  :func:`posebench.categories.default_symmetry`: ``"y"`` for bottle, bowl, can and a mug whose
+  handle is not visible, ``"none"`` otherwise). Every label but ``"any"`` is scored; ``"any"``
+  (every rotation) is refused, as no certified maximum IoU over all rotations exists here.
+- IoU: the exact volume IoU of the oriented boxes (``metrics.iou_3d``), maximised over the
+  prediction turned by the GT's symmetries (``metrics.iou_3d_symmetry``): for a continuous
+  label about axis ``a`` the certified maximum over rotations of the prediction about its own
+  ``a`` axis (``metrics.iou_3d_symmetric``; ``"y"`` as before), for a discrete label the maximum
+  over its rotation set. Computed from the metric ``R, t, size`` columns, in float64. Pairs
+  whose circumscribed spheres do not overlap have IoU 0 and are not evaluated further.
+- Rotation error: ``metrics.rotation_error_deg`` with the label (stable, exact at 0; ``"y"``:
+  the angle between the y axes; ``"y+flip"``: that or its supplement, whichever is smaller; a
+  discrete label: the minimum over its set); translation error ``metrics.translation_error_cm``.
 - Threshold rule: a pair may match at IoU threshold ``t`` iff ``IoU >= t`` and ``IoU > 0``
   (boxes that do not overlap never match); at pose threshold ``(d, c)`` iff ``deg <= d`` and
   ``cm <= c``.
@@ -37,11 +43,29 @@ _CHUNK = 2048
 class ExactProtocol(Protocol):
     """The ``exact`` protocol (see the module docstring)."""
 
-    def pair_values(self, pred: BoxTable, gt: BoxTable, pi, gi, symmetric, progress=None):
+    def pair_values(self, pred: BoxTable, gt: BoxTable, pi, gi, symmetry, progress=None):
         import metrics
+        from metrics.symmetry import parse
+
+        from posebench.errors import PosebenchError
+
+        labels = np.asarray(symmetry, dtype=object).reshape(-1)
+        parsed = {}
+        for lab in set(labels.tolist()):
+            try:
+                parsed[lab] = parse(lab)
+            except ValueError as exc:
+                raise PosebenchError(str(exc), field="symmetry") from None
+            if parsed[lab].kind == "any":
+                n = int((labels == lab).sum())
+                raise PosebenchError(
+                    f"protocol exact: {n} pair{'s' if n != 1 else ''} of a ground truth labelled "
+                    f"'any' (every rotation is a symmetry): its maximum IoU over all rotations "
+                    f"is not computed; label the object with an axis (e.g. 'y+flip')",
+                    field="symmetry")
 
         def compute(sl):
-            p, g, sym = pi[sl], gi[sl], np.asarray(symmetric[sl], dtype=bool)
+            p, g, lab = pi[sl], gi[sl], labels[sl]
             R1, t1, s1 = pred.R[p], pred.t[p], pred.size[p]
             R2, t2, s2 = gt.R[g], gt.t[g], gt.size[g]
             # Circumscribed spheres disjoint (or touching) -> no overlap -> IoU 0.
@@ -49,20 +73,17 @@ class ExactProtocol(Protocol):
             reach = 0.5 * (np.linalg.norm(s1, axis=-1) + np.linalg.norm(s2, axis=-1))
             near = dist < reach
             v = np.zeros(len(p))
-            for mask, fn in ((near & sym, "sym"), (near & ~sym, "plain")):
-                if not mask.any():
-                    continue
-                if fn == "sym":
-                    v[mask] = metrics.iou_3d_symmetric(R1[mask], t1[mask], s1[mask],
-                                                       R2[mask], t2[mask], s2[mask], axis="y")
-                else:
-                    v[mask] = metrics.iou_3d(R1[mask], t1[mask], s1[mask],
-                                             R2[mask], t2[mask], s2[mask])
             d = np.zeros(len(p))
-            if sym.any():
-                d[sym] = metrics.rotation_error_deg(R1[sym], R2[sym], symmetry="y")
-            if (~sym).any():
-                d[~sym] = metrics.rotation_error_deg(R1[~sym], R2[~sym], symmetry="none")
+            # one batch per label (labels in a fixed order: "none" and "y" are the plain and
+            # the y-symmetric batches of before)
+            for key in sorted(set(lab.tolist()), key=lambda k: str(parsed[k].text())):
+                sym = parsed[key]
+                sel = lab == key
+                mask = near & sel
+                if mask.any():
+                    v[mask] = metrics.iou_3d_symmetry(R1[mask], t1[mask], s1[mask],
+                                                      R2[mask], t2[mask], s2[mask], sym)
+                d[sel] = metrics.rotation_error_deg(R1[sel], R2[sel], symmetry=sym)
             return v, d, metrics.translation_error_cm(t1, t2)
 
         return chunked_pair_values(len(pi), _CHUNK, compute, progress)

@@ -68,7 +68,7 @@ def find_pairs(evalset: EvalSet, proto: Protocol, *, progress: bool = False,
     bar = _progress_bar(progress, lay.n_pairs, f"scoring ({proto.name})")
     try:
         pv = proto.pair_values(lay.pred, lay.gt, lay.pair_pred, lay.pair_gt,
-                               lay.gt_symmetric[lay.pair_gt],
+                               lay.gt_symmetry[lay.pair_gt],
                                progress=None if bar is None else bar.update)
     finally:
         if bar is not None:

@@ -16,7 +16,10 @@ is enough). The definitions (also in ``docs/format.md``, "Fingerprints"):
   ``numbers`` the 34 values R (9, row-major), t (3, metres), size (3, metres), the legacy
   ``RT`` (16, row-major) and ``scale`` (3) that the legacy protocols read, each as the 16
   lower-case hex digits of its IEEE-754 binary64 bit pattern, big-endian, concatenated
-  without separators (so ``-0.0`` and ``0.0`` differ, every bit counts).
+  without separators (so ``-0.0`` and ``0.0`` differ, every bit counts). A GT object whose own
+  symmetry label (``BoxTable.symmetry``) differs from its category's default
+  (:func:`posebench.categories.default_symmetry`) adds ``<TAB> label`` (canonical spelling) to
+  its line; objects at their default add nothing, so tables without labels hash as before.
 - :func:`frames_fingerprint` (``records.frames_sha256``, same version): the header line
   ``posebench-frames-fingerprint/2``, then the distinct evaluation frame ids (frames without
   GT included), sorted.
@@ -67,7 +70,8 @@ def gt_fingerprint(gt) -> str:
     Args:
         gt: the GT boxes: ``image_id (N,)``, ``category (N,)``, ``handle_visible (N,)``,
             ``R (N, 3, 3)``, ``t (N, 3)``, ``size (N, 3)``, ``RT (N, 4, 4)``, ``scale (N, 3)``
-            are hashed; ``score``, ``source`` and ``time`` are not.
+            and the symmetry labels that differ from the defaults are hashed; ``score``,
+            ``source`` and ``time`` are not.
 
     Returns:
         ``"sha256:<64 hex digits>"``; the same for any row order or memory layout of ``gt``.
@@ -78,9 +82,38 @@ def gt_fingerprint(gt) -> str:
     hexes = np.ascontiguousarray(nums, dtype=">f8").tobytes().hex()
     flags = np.asarray(gt.handle_visible, dtype=bool).reshape(n).tolist()
     ids, cats = gt.image_id.tolist(), gt.category.tolist()
+    extra = _label_suffixes(gt, n)
     lines = sorted(f"{ids[i]}\t{cats[i]}\t{'1' if flags[i] else '0'}\t"
-                   f"{hexes[i * width:(i + 1) * width]}" for i in range(n))
+                   f"{hexes[i * width:(i + 1) * width]}{extra[i]}" for i in range(n))
     return _digest(GT_HEADER, lines)
+
+
+def _label_suffixes(gt, n: int) -> list:
+    """Per GT row ``""``, or ``"\t<label>"`` where its own symmetry label differs from the
+    default of its category and handle visibility (a category without a default: any label)."""
+    own = getattr(gt, "symmetry", None)
+    out = [""] * n
+    if own is None:
+        return out
+    own = np.asarray(own, dtype=object).reshape(n).tolist()
+    rows = [i for i, v in enumerate(own) if v is not None]
+    if not rows:
+        return out
+    from metrics.symmetry import canonical
+
+    from posebench.categories import default_symmetry
+
+    cats = gt.category.tolist()
+    vis = np.asarray(gt.handle_visible, dtype=bool).reshape(n).tolist()
+    for i in rows:
+        text = canonical(own[i])
+        try:
+            default = str(default_symmetry(cats[i], vis[i]))
+        except ValueError:
+            default = None
+        if text != default:
+            out[i] = "\t" + text
+    return out
 
 
 def gt_values(gt) -> np.ndarray:

@@ -43,7 +43,8 @@ class Layout:
         pred_group, gt_group: ``(M,)``, ``(N,)`` group id ``cat * len(frames) + frame``
             (non-decreasing).
         pred_rank, gt_rank: ``(M,)``, ``(N,)`` position within the group (0-based).
-        gt_symmetric: ``(N,)`` bool, continuous symmetry about y (:mod:`posebench.categories`).
+        gt_symmetry: ``(N,)`` object array, the symmetry label of each GT (its own
+            ``BoxTable.symmetry``, else :func:`posebench.categories.default_symmetry`).
         pair_pred, pair_gt: ``(K,)`` indices into ``pred`` / ``gt`` of every candidate pair,
             ordered by prediction.
         pred_slices, gt_slices: per category, the ``slice`` of its rows in ``pred`` / ``gt``.
@@ -62,12 +63,17 @@ class Layout:
     gt_group: np.ndarray
     pred_rank: np.ndarray
     gt_rank: np.ndarray
-    gt_symmetric: np.ndarray
+    gt_symmetry: np.ndarray
     pair_pred: np.ndarray
     pair_gt: np.ndarray
     pred_slices: list[slice]
     gt_slices: list[slice]
     counts: dict = field(default_factory=dict)
+
+    @property
+    def gt_symmetric(self) -> np.ndarray:
+        """``(N,)`` bool: the GT's label is ``"y"`` (continuous about y, the NOCS rule)."""
+        return np.asarray(self.gt_symmetry == "y", dtype=bool).reshape(-1)
 
     @property
     def n_pred(self) -> int:
@@ -108,10 +114,27 @@ def _slices(cat: np.ndarray, n_cat: int) -> list[slice]:
     return [slice(int(bounds[i]), int(bounds[i + 1])) for i in range(n_cat)]
 
 
-def build_layout(evalset: EvalSet, protocol) -> Layout:
-    """Sort and pair the rows of ``evalset`` for ``protocol`` (see :class:`Layout`)."""
+def gt_symmetry(gt: BoxTable) -> np.ndarray:
+    """``(N,)`` object array: each GT's symmetry label, its own (``gt.symmetry``) where set, else
+    :func:`posebench.categories.default_symmetry` of its category and handle visibility.
+    Raises ``PosebenchError`` for a row without a label whose category has no default."""
     from posebench import categories as cats_mod
 
+    n = len(gt)
+    out = np.empty(n, dtype=object)
+    own = np.asarray(gt.symmetry, dtype=object).reshape(n)
+    unset = np.fromiter((v is None for v in own.tolist()), dtype=bool, count=n)
+    out[~unset] = own[~unset]
+    if unset.any():
+        try:
+            out[unset] = cats_mod.default_symmetry(gt.category[unset], gt.handle_visible[unset])
+        except ValueError as exc:
+            raise PosebenchError(str(exc), field="category") from None
+    return out
+
+
+def build_layout(evalset: EvalSet, protocol) -> Layout:
+    """Sort and pair the rows of ``evalset`` for ``protocol`` (see :class:`Layout`)."""
     categories = tuple(evalset.categories)
     frames = list(evalset.frames)
     cat_index = {c: i for i, c in enumerate(categories)}
@@ -150,11 +173,7 @@ def build_layout(evalset: EvalSet, protocol) -> Layout:
                                    protocol.pred_sort_keys)
     gt, gc, gf, gg, gr = prepare(evalset.gt, "gt", protocol.gt_sort_keys)
 
-    try:
-        gt_sym = cats_mod.is_symmetric(gt.category, gt.handle_visible) if len(gt) else \
-            np.zeros(0, dtype=bool)
-    except ValueError as exc:
-        raise PosebenchError(str(exc), field="category") from None
+    gt_sym = gt_symmetry(gt)
 
     # Candidate pairs: every GT of the prediction's group.
     lo = np.searchsorted(gg, pg, side="left")
@@ -169,7 +188,7 @@ def build_layout(evalset: EvalSet, protocol) -> Layout:
         categories=categories, frames=frames, pred=pred, gt=gt,
         pred_cat=pc, gt_cat=gc, pred_frame=pf, gt_frame=gf,
         pred_group=pg, gt_group=gg, pred_rank=pr, gt_rank=gr,
-        gt_symmetric=np.asarray(gt_sym, dtype=bool),
+        gt_symmetry=gt_sym,
         pair_pred=pair_pred, pair_gt=pair_gt,
         pred_slices=_slices(pc, len(categories)), gt_slices=_slices(gc, len(categories)),
         counts=counts,
