@@ -18,6 +18,8 @@ MODULES = [
     "metrics.alignment",
     "metrics.ap",
     "metrics.legacy",
+    "metrics.symmetry",
+    "posebench.categories",
     "posebench.testing.workloads",
     "posebench.datasets",
     "posebench.scoring.engine",
@@ -27,6 +29,7 @@ MODULES = [
 MAIN_FUNCTIONS = [
     ("metrics", "iou_3d"),
     ("metrics", "iou_3d_symmetric"),
+    ("metrics", "iou_3d_symmetry"),
     ("metrics", "rotation_error_deg"),
     ("metrics", "umeyama"),
     ("metrics", "ransac_umeyama"),
