@@ -518,3 +518,14 @@ def test_gt_fingerprint_sees_labels_that_differ_from_the_default():
     flip = gt_fingerprint(_can_evalset("y+flip").gt)
     assert flip != base and flip == gt_fingerprint(_can_evalset("y-cylinder").gt)
     assert gt_fingerprint(_can_evalset("none").gt) not in (base, flip)
+
+
+def test_a_category_without_a_default_needs_labels():
+    R, t, size = np.eye(3)[None], np.array([[0, 0, 1.0]]), np.array([[0.1, 0.2, 0.3]])
+    plain = BoxTable.from_poses(["f"], ["teapot"], R, t, size)
+    with pytest.raises(PosebenchError, match="unknown category 'teapot'.*label its ground truth"):
+        find_pairs(EvalSet("synth", ("teapot",), ["f"], plain, plain), get_protocol("exact"))
+    labelled = BoxTable.from_poses(["f"], ["teapot"], R, t, size, symmetry=["none"])
+    pv = find_pairs(EvalSet("synth", ("teapot",), ["f"], labelled, plain),
+                    get_protocol("exact")).values
+    assert pv.iou[0] == 1.0 and pv.deg[0] == 0.0

@@ -129,7 +129,8 @@ def gt_symmetry(gt: BoxTable) -> np.ndarray:
         try:
             out[unset] = cats_mod.default_symmetry(gt.category[unset], gt.handle_visible[unset])
         except ValueError as exc:
-            raise PosebenchError(str(exc), field="category") from None
+            raise PosebenchError(f"{exc}: no default symmetry; label its ground truth "
+                                 f"(BoxTable.symmetry)", field="category") from None
     return out
 
 
