@@ -124,9 +124,10 @@ class Toy(Dataset):
                            gt=gt.take(order))
 
 
-DATASET = Toy("toyset", ("laptop", "bowl"), image_id="s<scene>-<frame>, e.g. s1-0",
+DATASET = Toy("toyset", ("crate", "tin"), image_id="s<scene>-<frame>, e.g. s1-0",
               description="a toy benchmark", env_var="POSEBENCH_TOYSET",
-              data_root="a folder with toy.json")
+              data_root="a folder with toy.json",
+              symmetries=(("crate", "box"), ("tin", "y+flip")))
 '''
 
 
@@ -153,24 +154,27 @@ def _run(site, *args, cwd):
 def test_a_plugin_dataset_is_scored_and_listed(toy_site, tmp_path):
     rows = [{"id": f"s{s}-{f}", "category": c, "R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
              "t": [0.1 * s, 0.0, 1.0 + 0.1 * f], "size": [0.1, 0.2, 0.1]}
-            for s in (1, 2) for f in (0, 1) for c in ("laptop", "bowl")]
+            for s in (1, 2) for f in (0, 1) for c in ("crate", "tin")]
     data = tmp_path / "data"
     data.mkdir()
     (data / "toy.json").write_text(json.dumps(rows))
     preds = tmp_path / "preds"
     preds.mkdir()
     lines = ["image_id,category,score,R,t,size"]
-    for r in rows[:7]:     # the last GT object (a bowl) gets no prediction
+    # upside down (a half turn about x): one of the symmetries of both categories, so every
+    # prediction is exact; the last GT object (a tin) gets none
+    for r in rows[:7]:
         t = " ".join(map(str, r["t"]))
-        lines.append(f"{r['id']},{r['category']},0.9,1 0 0 0 1 0 0 0 1,{t},0.1 0.2 0.1")
+        lines.append(f"{r['id']},{r['category']},0.9,1 0 0 0 -1 0 0 0 -1,{t},0.1 0.2 0.1")
     (preds / "p.csv").write_text("\n".join(lines) + "\n")
     res = _run(toy_site, "score", preds, "--dataset", "toyset", "--data-root", data,
                "--out", tmp_path / "s.json", "--quiet", "--jobs", "1", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     rep = json.loads((tmp_path / "s.json").read_text())
-    assert rep["dataset"] == "toyset" and rep["categories"] == ["laptop", "bowl"]
-    assert rep["metrics"]["laptop"]["iou50"] == pytest.approx(100.0)
-    assert rep["metrics"]["bowl"]["iou50"] < 100.0          # one bowl missed
+    assert rep["dataset"] == "toyset" and rep["categories"] == ["crate", "tin"]
+    assert rep["metrics"]["crate"]["iou75"] == pytest.approx(100.0)
+    assert rep["metrics"]["crate"]["5deg2cm"] == pytest.approx(100.0)   # the flip is no error
+    assert rep["metrics"]["tin"]["5deg2cm"] == pytest.approx(75.0)      # one tin missed
     assert rep["records"]["units"] == ["s1", "s2"] and rep["records"]["unit"] == "scene"
     assert rep["data"]["source"] == "toyset" and rep["data"]["synthetic"] is False
     # every list of datasets shows it, and a built-in name cannot be taken over
@@ -253,3 +257,17 @@ def test_the_name_check_can_fail():
             pass
     ''')
     assert name_comparisons(planted) == [2, 4, 6]
+
+
+def test_symmetry_table_labels_rows_without_their_own():
+    import numpy as np
+
+    from posebench.records import BoxTable
+
+    ds = Dataset("t", ("crate", "tin", "mug"), symmetries=(("crate", "box"), ("tin", "y+flip")))
+    eye = np.repeat(np.eye(3)[None], 4, axis=0)
+    gt = BoxTable.from_poses(["a"] * 4, ["crate", "tin", "tin", "mug"], eye, np.ones((4, 3)),
+                             np.ones((4, 3)), symmetry=[None, None, "y", None])
+    got = ds.with_symmetry(gt).symmetry.tolist()
+    assert got == ["box", "y+flip", "y", None]          # own label kept; mug: the default
+    assert Dataset("u", ("tin",)).with_symmetry(gt) is gt

@@ -158,7 +158,9 @@ def _load_gt(info: DatasetInfo, data_root, problems):
     from posebench.datasets.roots import check_root
 
     check_root(info.name, data_root)
-    return info.load_gt(data_root, problems)
+    gtset = info.load_gt(data_root, problems)
+    gtset.gt = info.with_symmetry(gtset.gt)
+    return gtset
 
 
 def _load(dataset, preds, *, data_root, fmt, problems, require_gt, categories=None,

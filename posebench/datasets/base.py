@@ -53,6 +53,10 @@ class Dataset:
             of a frame's objects is the one its file name (frame id) names (the official
             Wild6D script's files).
         aliases: other accepted spellings of ``name``.
+        symmetries: this dataset's symmetry table, ``((category, label), ...)`` with labels of
+            :mod:`metrics.symmetry` (``"y+flip"``, ``"z:2"``, ...): the label of a GT object
+            of that category that carries none of its own (its loader may set one per
+            instance). Categories not in it take :func:`posebench.categories.default_symmetry`.
     """
 
     name: str
@@ -70,6 +74,7 @@ class Dataset:
     pickle_flavour: str = "nocs"
     category_from_file_name: bool = False
     aliases: tuple = ()
+    symmetries: tuple = ()
 
     # ----- frame ids --------------------------------------------------------------------------
     def canonical_image_id(self, image_id: str) -> str:
@@ -116,6 +121,24 @@ class Dataset:
     def load_gt(self, data_root, problems=None):
         """The :class:`~posebench.datasets.wild6d.GroundTruth` under ``data_root``."""
         raise NotImplementedError
+
+    def with_symmetry(self, gt):
+        """``gt`` (a :class:`~posebench.records.BoxTable`) with the rows that carry no symmetry
+        label of their own labelled from :attr:`symmetries` (unchanged without a table)."""
+        if not self.symmetries or len(gt) == 0:
+            return gt
+        import dataclasses
+
+        import numpy as np
+
+        from posebench.records import symmetry_labels
+
+        table = dict(self.symmetries)
+        own = np.asarray(gt.symmetry, dtype=object).copy()
+        for i, (label, cat) in enumerate(zip(own.tolist(), gt.category.tolist())):
+            if label is None and cat in table:
+                own[i] = table[cat]
+        return dataclasses.replace(gt, symmetry=symmetry_labels(own, len(gt)))
 
     def evaluated_categories(self, present) -> tuple:
         """The categories evaluated when the GT holds ``present`` (results pickles):
