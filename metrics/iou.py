@@ -46,9 +46,8 @@ Algorithm (design note; more in ``docs/metrics.md``, "Exact 3D IoU"):
 """
 from __future__ import annotations
 
+import contextlib
 import math
-import os
-import threading
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -254,20 +253,48 @@ class _Workspace:
             buf = self._bufs[name] = np.empty(size)
         return buf[:size].reshape(shape)
 
+    def __enter__(self):        # a fresh workspace is also a (throw-away) ``_workspace()``
+        return self
 
-_WS = None
+    def __exit__(self, *exc):
+        return False
 
 
+#: Idle workspaces of this process, ready for the next call (normally at most one).
+_IDLE: list = []
+
+
+@contextlib.contextmanager
 def _workspace():
-    """The process's scratch buffers (kept between calls: fresh buffers of a few MB are
-    page-faulted in again on every call, which cost more than the kernels on a 2000-pair batch;
-    at most ~60 MB, for a full chunk). Not shared between threads: a thread other than the
-    first (or of another process) gets buffers of its own for the call."""
-    global _WS
-    key = (os.getpid(), threading.get_ident())
-    if _WS is None or _WS[0][0] != key[0]:      # the first call, or in a forked child
-        _WS = (key, _Workspace())
-    return _WS[1] if _WS[0] == key else _Workspace()
+    """Scratch buffers for one call of the kernels, kept between calls: fresh buffers of a few
+    MB are page-faulted in again on every call, which cost more than the kernels on a
+    2000-pair batch (at most ~60 MB, for a full chunk).
+
+    Safe under threads and fork, because a workspace belongs to one call at a time:
+
+    - **threads**: a call takes an idle workspace out of :data:`_IDLE` with ``list.pop`` (one
+      atomic operation: two calls never get the same one), or makes a new one when none is
+      idle, and gives it back when it is done (kept only when no other is idle, so concurrent
+      calls do not pile up buffers). Calls running at the same time therefore always write
+      into different buffers.
+    - **fork**: the child is a copy of the parent's memory with one thread. A workspace that
+      a parent thread was using at that moment is not in the child's ``_IDLE`` (it was taken
+      out) and no thread of the child holds it; the idle ones are the child's own copies
+      (private memory). The child's calls take and return them like any call.
+
+    Nothing else keeps state between calls: a workspace holds no results, only buffers that
+    every kernel overwrites before reading (``tests/test_iou.py`` checks concurrent threads and
+    a forked child against serial results).
+    """
+    try:
+        ws = _IDLE.pop()
+    except IndexError:
+        ws = _Workspace()
+    try:
+        yield ws
+    finally:
+        if not _IDLE:
+            _IDLE.append(ws)
 
 
 def _scratch(ws, name, shape):
@@ -744,9 +771,14 @@ def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto", normalized=False):
     divided by the pair's largest extent ``L`` (the kernels then see unit-sized boxes whatever
     the units). Returns the volumes, or with ``normalized`` the volumes divided by ``L^3``.
     """
+    with _workspace() as ws:
+        return _volume_flat_ws(R1, t1, size1, R2, t2, size2, method, normalized, ws)
+
+
+def _volume_flat_ws(R1, t1, size1, R2, t2, size2, method, normalized, ws):
+    """:func:`_volume_flat` with the scratch buffers ``ws`` of the call."""
     N = t1.shape[0]
     out = np.empty(N)
-    ws = _workspace()
     redo = []
     for lo in range(0, N, _CHUNK):
         hi = min(lo + _CHUNK, N)
@@ -757,8 +789,8 @@ def _volume_flat(R1, t1, size1, R2, t2, size2, method="auto", normalized=False):
         redo.append(lo + r)
     redo = np.concatenate(redo) if redo else np.zeros(0, dtype=np.intp)
     if redo.size:   # degenerate pairs: face clipping, all in one batch
-        out[redo] = _volume_flat(R1[redo], t1[redo], size1[redo], R2[redo], t2[redo],
-                                 size2[redo], "clip", normalized)
+        out[redo] = _volume_flat_ws(R1[redo], t1[redo], size1[redo], R2[redo], t2[redo],
+                                    size2[redo], "clip", normalized, ws)
     return out
 
 
@@ -783,12 +815,12 @@ def _volume_rel(R, c, a, b):
     :func:`_volume_flat` without the change of frame, degenerate pairs by face clipping."""
     n = a.shape[-1]
     out = np.empty(n)
-    ws = _workspace()
     redo = []
-    for lo in range(0, n, _CHUNK):
-        sl = slice(lo, min(lo + _CHUNK, n))
-        out[sl], r = _volume_chunk(R[:, :, sl], c[:, sl], a[:, sl], b[:, sl], "auto", ws)
-        redo.append(lo + r)
+    with _workspace() as ws:
+        for lo in range(0, n, _CHUNK):
+            sl = slice(lo, min(lo + _CHUNK, n))
+            out[sl], r = _volume_chunk(R[:, :, sl], c[:, sl], a[:, sl], b[:, sl], "auto", ws)
+            redo.append(lo + r)
     redo = np.concatenate(redo)
     if redo.size:
         out[redo] = _volume_chunk(R[:, :, redo], c[:, redo], a[:, redo], b[:, redo], "clip")[0]

@@ -513,9 +513,9 @@ def test_chunking_and_disjoint_filtering(monkeypatch):
 
 
 def test_scratch_buffers_kept_between_calls_change_nothing(monkeypatch):
-    """The kernels' scratch buffers live on between calls (and are private to the first
-    thread): batches of different sizes in any order, and from two threads at once, give what
-    fresh buffers give, bit for bit."""
+    """The kernels' scratch buffers live on between calls (``metrics.iou._workspace``):
+    batches of different sizes in any order, and from two threads at once, give what fresh
+    buffers give, bit for bit."""
     from concurrent.futures import ThreadPoolExecutor
 
     batches = [random_pairs(n, seed=40 + n, spread=0.2) for n in (700, 3, 5000, 1, 700)]
@@ -523,15 +523,117 @@ def test_scratch_buffers_kept_between_calls_change_nothing(monkeypatch):
         m.setattr(iou_mod, "_workspace", iou_mod._Workspace)       # fresh buffers every call
         ref = [iou_3d(*b) for b in batches]
         ref_sym = iou_3d_symmetric(*batches[0])
-    monkeypatch.setattr(iou_mod, "_WS", None)
+    monkeypatch.setattr(iou_mod, "_IDLE", [])
     for b, r in zip(batches + batches[::-1], ref + ref[::-1]):
         np.testing.assert_array_equal(iou_3d(*b), r)
     np.testing.assert_array_equal(iou_3d_symmetric(*batches[0]), ref_sym)
-    assert iou_mod._WS is not None and iou_mod._WS[1]._bufs      # the buffers were kept
+    assert len(iou_mod._IDLE) == 1 and iou_mod._IDLE[0]._bufs    # the buffers were kept
     with ThreadPoolExecutor(2) as ex:
         got = list(ex.map(lambda k: iou_3d(*batches[k % 3]), range(12)))
     for k, g in enumerate(got):
         np.testing.assert_array_equal(g, ref[k % 3])
+
+
+# batches of several chunks' worth of pairs each (the kernels then run long enough for the
+# threads to interleave inside them)
+_THREAD_BATCHES = ((3000, 60), (2500, 61), (3500, 62), (2000, 63))
+
+
+def _concurrent_mismatches(batches, ref, rounds: int = 3) -> int:
+    """Batches whose IoU, computed by one thread per batch started together (``rounds``
+    times), differs from the serial ``ref`` in any bit."""
+    import sys
+    import threading
+
+    bad = 0
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)                  # switch threads often: interleave the kernels
+    try:
+        for _ in range(rounds):
+            out = [None] * len(batches)
+            start = threading.Barrier(len(batches))
+
+            def work(k):
+                start.wait()
+                out[k] = iou_3d(*batches[k])
+
+            threads = [threading.Thread(target=work, args=(k,)) for k in range(len(batches))]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            bad += sum(not np.array_equal(o, r) for o, r in zip(out, ref))
+    finally:
+        sys.setswitchinterval(interval)
+    return bad
+
+
+def test_concurrent_threads_give_the_serial_results(monkeypatch):
+    """Threads computing the IoUs of different batches at the same time, each call with its
+    own workspace, give the serial results bit for bit; the check fails when the calls share
+    one workspace (a single process-wide buffer set), so it can tell."""
+    import contextlib
+
+    batches = [random_pairs(n, seed=seed, spread=0.2) for n, seed in _THREAD_BATCHES]
+    ref = [iou_3d(*b) for b in batches]
+    monkeypatch.setattr(iou_mod, "_IDLE", [])
+    assert _concurrent_mismatches(batches, ref) == 0
+    assert len(iou_mod._IDLE) == 1               # the concurrent calls left one workspace
+
+    shared = iou_mod._Workspace()
+
+    @contextlib.contextmanager
+    def one_for_all():
+        yield shared
+
+    monkeypatch.setattr(iou_mod, "_workspace", one_for_all)
+    assert _concurrent_mismatches(batches, ref, rounds=5) > 0
+
+
+def test_forked_child_after_the_parent_used_the_workspace():
+    """A child forked after the parent's calls filled the workspace (and while another parent
+    thread is inside a call) computes correct IoUs, and the parent's next call too."""
+    import multiprocessing as mp
+    import threading
+
+    try:
+        ctx = mp.get_context("fork")
+    except ValueError:
+        pytest.skip("no fork on this platform")
+    a, b = (random_pairs(n, seed=seed, spread=0.2) for n, seed in _THREAD_BATCHES[:2])
+    ref_a, ref_b = iou_3d(*a), iou_3d(*b)        # the parent's workspace now holds buffers
+    assert iou_mod._IDLE and iou_mod._IDLE[0]._bufs
+    busy = threading.Event()
+    stop = threading.Event()
+
+    def keep_busy():                             # another thread inside the kernels at the fork
+        busy.set()
+        while not stop.is_set():
+            iou_3d(*a)
+
+    t = threading.Thread(target=keep_busy)
+    t.start()
+    try:
+        busy.wait()
+        recv, send = ctx.Pipe(duplex=False)
+        child = ctx.Process(target=_child_ious, args=(send, [b, a, b]))
+        child.start()
+        send.close()
+        assert recv.poll(120), "the forked child sent nothing"
+        got = recv.recv()
+        child.join(60)
+    finally:
+        stop.set()
+        t.join()
+    assert child.exitcode == 0
+    for g, r in zip(got, [ref_b, ref_a, ref_b]):
+        np.testing.assert_array_equal(g, r)
+    np.testing.assert_array_equal(iou_3d(*b), ref_b)
+
+
+def _child_ious(conn, batches):
+    conn.send([iou_3d(*x) for x in batches])
+    conn.close()
 
 
 def test_nearly_orthonormal_rotations_are_projected():

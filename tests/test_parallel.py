@@ -20,8 +20,8 @@ def evalset():
     return results_to_evalset(results, frame_ids=frames)
 
 
-def _report(es, protocol):
-    rep = to_json(evaluate(es, protocol, progress=False))
+def _report(es, protocol, **kw):
+    rep = to_json(evaluate(es, protocol, progress=False, **kw))
     return json.loads(dumps(rep))
 
 
@@ -31,30 +31,84 @@ def test_any_job_count_gives_identical_numbers(evalset, protocol, monkeypatch):
     real_map = parallel.map_ordered
 
     def spy(fn, items):
-        calls.append(len(items))
+        calls.append((len(items), parallel.get_jobs()))
         return real_map(fn, items)
 
     monkeypatch.setattr(parallel, "map_ordered", spy)
     import posebench.scoring.engine as engine_mod
 
-    monkeypatch.setattr(engine_mod, "_BACKGROUND_MIN_ROWS", 0)   # the fingerprint in a worker
+    monkeypatch.setattr(parallel, "BACKGROUND_MIN_ROWS", 0)     # the fingerprint in a worker
     monkeypatch.setattr(engine_mod, "_PARALLEL_MIN_PREDICTIONS", 0)  # categories over workers
     import posebench.protocols.exact as exact_mod
     import posebench.protocols._legacy as legacy_mod
     for mod in (exact_mod, legacy_mod):                 # small chunks: several per run
         if hasattr(mod, "_CHUNK"):
             monkeypatch.setattr(mod, "_CHUNK", 16)
-    try:
-        parallel.set_jobs(1)
-        one = _report(evalset, protocol)
-        parallel.set_jobs(3)
-        three = _report(evalset, protocol)
-    finally:
-        parallel.set_jobs(1)
-    assert calls and max(calls) > 3                     # the parallel path did run
+    one = _report(evalset, protocol)                    # the library default: jobs=1
+    three = _report(evalset, protocol, jobs=3)
+    assert max(n for n, jobs in calls if jobs == 3) > 3  # the parallel path did run
     for d in (one, three):
         d.pop("timings", None)
     assert one == three
+
+
+def _small_work_forks(monkeypatch):
+    """Thresholds and chunks so small that every parallel piece of evaluate() would fork."""
+    import posebench.protocols._legacy as legacy_mod
+    import posebench.protocols.exact as exact_mod
+    import posebench.scoring.engine as engine_mod
+
+    monkeypatch.setattr(parallel, "BACKGROUND_MIN_ROWS", 0)
+    monkeypatch.setattr(engine_mod, "_PARALLEL_MIN_PREDICTIONS", 0)
+    for mod in (exact_mod, legacy_mod):
+        if hasattr(mod, "_CHUNK"):
+            monkeypatch.setattr(mod, "_CHUNK", 16)
+
+
+@pytest.mark.parametrize("protocol", ["nocs", "exact"])
+def test_library_evaluate_is_single_process_unless_asked(evalset, protocol, monkeypatch):
+    """evaluate() without jobs= starts no worker process, even where every parallel piece would
+    run over workers and a process-wide job count was set earlier; jobs=2 does fork (so the
+    check can fail), and gives the same report."""
+    import multiprocessing
+
+    _small_work_forks(monkeypatch)
+    contexts = []
+    real = multiprocessing.get_context
+
+    def spy(method=None):
+        contexts.append(method)
+        return real(method)
+
+    monkeypatch.setattr(multiprocessing, "get_context", spy)
+    try:
+        parallel.set_jobs(3)                    # a stale setting of an earlier caller
+        default = _report(evalset, protocol)
+        assert parallel.get_jobs() == 3         # evaluate() restored the caller's setting
+    finally:
+        parallel.set_jobs(1)
+    assert contexts == []                       # no Pool, no Process: nothing was forked
+    asked = _report(evalset, protocol, jobs=2)
+    assert "fork" in contexts                   # asked for: the workers ran
+    assert asked == default
+    with pytest.raises(ValueError, match="jobs: expected a positive integer"):
+        evaluate(evalset, protocol, jobs=-1)
+
+
+def test_using_jobs_is_scoped_to_the_block_and_the_thread():
+    import threading
+
+    assert parallel.get_jobs() == 1
+    seen = {}
+    with parallel.using_jobs(2) as n:
+        assert n == 2 == parallel.get_jobs()
+        t = threading.Thread(target=lambda: seen.setdefault("thread", parallel.get_jobs()))
+        t.start()
+        t.join()
+        with parallel.using_jobs(0):
+            assert parallel.get_jobs() == parallel.available_cores()
+        assert parallel.get_jobs() == 2
+    assert parallel.get_jobs() == 1 and seen == {"thread": 1}
 
 
 def _boom(msg):

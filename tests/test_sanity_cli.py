@@ -102,9 +102,9 @@ def test_validate_warns_and_strict_fails(split, tmp_path, capsys, name):
 def test_score_prints_the_warnings_and_keeps_them_in_the_report(split, tmp_path, capsys, jobs,
                                                                 monkeypatch):
     """Also with the sanity checks and the fingerprint in a worker beside the scoring."""
-    from posebench.scoring import engine
+    from posebench import parallel
 
-    monkeypatch.setattr(engine, "_BACKGROUND_MIN_ROWS", 0)
+    monkeypatch.setattr(parallel, "BACKGROUND_MIN_ROWS", 0)
     root, preds = split
     bad = _corrupt(preds, tmp_path / "half", MISTAKES["half-extents"][0])
     out_json = tmp_path / "s.json"

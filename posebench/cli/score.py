@@ -108,25 +108,21 @@ def run(args: argparse.Namespace) -> int:
     from posebench.datasets.roots import data_root_for
 
     data_root, root_note = data_root_for(args.dataset, args.data_root, args.preds, args.fmt)
-    from posebench.parallel import get_jobs, set_jobs
+    from posebench import parallel
+    from posebench.sanity import check_evalset
 
-    before = get_jobs()
-    set_jobs(args.jobs)  # reading the pickles and the pair values use the cores
-    try:
+    # the CLI asks for its job count explicitly (default 0: all cores): reading the pickles,
+    # the sanity checks beside the scoring, and evaluate()'s own workers
+    with parallel.using_jobs(args.jobs):
         evalset = load_eval_set(args.dataset, args.preds, data_root=data_root, fmt=args.fmt,
                                 categories=args.categories, force_dataset=args.force_dataset)
         if root_note:
             evalset.info.setdefault("notes", []).insert(0, root_note)
-        from posebench.parallel import Background
-        from posebench.sanity import check_evalset
-        from posebench.scoring import engine
-
         # the sanity checks read the input only: on another core, beside the scoring
-        sanity = Background(check_evalset, evalset,
-                            inline=len(evalset.pred) < engine._BACKGROUND_MIN_ROWS)
-        scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video)
-    finally:
-        set_jobs(before)            # a process-wide setting: do not leak it to library callers
+        sanity = parallel.Background(check_evalset, evalset,
+                                     inline=len(evalset.pred) < parallel.BACKGROUND_MIN_ROWS)
+        scores = evaluate(evalset, proto, progress=not args.quiet, per_video=args.per_video,
+                          jobs=args.jobs)
     report = to_json(scores, meta=_meta(evalset, args))
     from posebench.timing import timing_summary
 

@@ -26,9 +26,11 @@ from posebench.scoring.report import dumps, format_table, to_json
 
 
 def score(evalset, protocol: str = "exact", *, meta: dict | None = None,
-          progress: bool = False, per_video: bool = True) -> dict:
-    """Evaluate ``evalset`` under ``protocol`` and return the report dict (see ``to_json``)."""
-    return to_json(evaluate(evalset, protocol, progress=progress, per_video=per_video), meta=meta)
+          progress: bool = False, per_video: bool = True, jobs: int | None = 1) -> dict:
+    """Evaluate ``evalset`` under ``protocol`` and return the report dict (see ``to_json``);
+    ``jobs`` as for :func:`~posebench.scoring.engine.evaluate` (default 1: no worker process)."""
+    return to_json(evaluate(evalset, protocol, progress=progress, per_video=per_video,
+                            jobs=jobs), meta=meta)
 
 
 __all__ = ["Evaluation", "evaluate", "score", "to_json", "dumps", "format_table"]

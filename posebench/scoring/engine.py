@@ -319,14 +319,8 @@ class Evaluation:
         return {k: mean_over_categories(v) for k, v in table.items()}
 
 
-#: From this many predictions on, the fingerprint (and, in ``posebench score``, the sanity
-#: checks) are computed in a worker process beside the scoring (when the job count allows;
-#: below it a process costs more than it saves).
-_BACKGROUND_MIN_ROWS = 2000
-
-
 def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
-             per_video: bool = True) -> Evaluation:
+             per_video: bool = True, jobs: int | None = 1) -> Evaluation:
     """Score ``evalset`` under ``protocol`` (a name or a Protocol).
 
     Args:
@@ -334,6 +328,13 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
         protocol: ``"exact"`` (default), ``"nocs"``, ``"nocs-fixed"``, or a Protocol object.
         progress: show a tqdm bar on stderr for long runs (only when stderr is a terminal).
         per_video: compute the per-video breakdown when frame ids are Wild6D-style.
+        jobs: worker processes this call may fork (:mod:`posebench.parallel`). ``1`` (the
+            default): none, everything runs in this process. ``N > 1``: up to ``N`` forked
+            workers for the pair values (IoU and errors, when there is more than one chunk of
+            pairs), the per-category numbers (from 2,000 predictions on) and, beside the
+            scoring, the predictions fingerprint (from 2,000 predictions on). ``0`` or ``None``:
+            all the cores this process may use (``posebench score``'s default). The numbers do
+            not depend on ``jobs``; only the time does.
 
     Returns:
         :class:`Evaluation`.
@@ -356,16 +357,22 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
         >>> float(iou50), float(iou95)
         (1.0, 0.0)
     """
+    from posebench import parallel
     from posebench.protocols import get_protocol
 
     proto = get_protocol(protocol) if isinstance(protocol, str) else protocol
+    with parallel.using_jobs(jobs):
+        return _evaluate(evalset, proto, progress, per_video)
+
+
+def _evaluate(evalset: EvalSet, proto: Protocol, progress: bool, per_video: bool) -> Evaluation:
+    from posebench import parallel
+
     evalset = proto.prepare_evalset(evalset)
     timings: dict = {}
     # the fingerprint needs only the predictions: computed beside the scoring on another core
-    from posebench.parallel import Background
-
-    fingerprint = Background(predictions_fingerprint, evalset.pred,
-                             inline=len(evalset.pred) < _BACKGROUND_MIN_ROWS)
+    fingerprint = parallel.Background(predictions_fingerprint, evalset.pred,
+                                      inline=len(evalset.pred) < parallel.BACKGROUND_MIN_ROWS)
     pairs = find_pairs(evalset, proto, progress=progress, timings=timings)
     matches = match_pairs(pairs, proto, timings=timings)
 
