@@ -57,7 +57,7 @@ def write_textureless(root: Path, cat: str, frames: int, seed: int, image_size=N
     from posebench.synth import layout
     from posebench.synth.scenes import PRESETS, render_frame, sample_object, sample_video
     from posebench.annotate.keyframes import keyframes_json
-    from posebench.errors import write_file
+    from posebench.fileio import write_file
 
     P = replace(PRESETS["wild"], background="plain", n_distractors=(0, 0), n_clutter=(0, 0))
     ci = NOCS_CATEGORIES.index(cat)

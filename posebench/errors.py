@@ -1,8 +1,10 @@
 """User-facing errors: one line naming the file, the row and the field, and exit code 2.
 
 :class:`Collector` is how every reader either raises the first problem or collects them all
-(``posebench validate``). :func:`make_folder`, :func:`write_file` and :func:`list_folder` turn the
-``OSError`` of an unwritable output or an unlistable input folder into such an error too.
+(``posebench validate``). :func:`make_folder` and :func:`list_folder` turn the ``OSError`` of an
+uncreatable output folder or an unlistable input folder into such an error too (writing files:
+:func:`posebench.fileio.write_file`). This module imports nothing of posebench: every other
+module may import it.
 """
 from __future__ import annotations
 
@@ -126,18 +128,6 @@ def make_folder(path):
     except OSError as err:
         raise PosebenchError(f"cannot create the folder ({err.strerror or err})", file=p) from None
     return p
-
-
-def write_file(path, data, *, force: bool = True):
-    """Write ``data`` (``str``, as UTF-8 with ``\\n`` newlines, or ``bytes``) to ``path``,
-    creating its folder; returns the ``Path``. The write is atomic
-    (:func:`posebench.fileio.write_atomic`: a temporary file in the same folder, fsynced and
-    renamed), so a kill or a full disk leaves the previous content intact. ``force=False``
-    refuses an existing ``path`` (the overwrite rule). An ``OSError`` (a folder in the way, no
-    permission, disk full) raises :class:`PosebenchError` naming ``path``."""
-    from posebench.fileio import write_atomic
-
-    return write_atomic(path, data, force=force)
 
 
 def list_folder(path) -> list:

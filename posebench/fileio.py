@@ -13,12 +13,12 @@ boards and dataset annotations it reads) goes through one gate that
 :func:`check_inside` refuses a file found in a submission folder whose real path leaves that
 folder (a symbolic link to ``../outside/secret.txt``).
 
-Writing (:func:`write_atomic`, :func:`atomic_folder`): the data goes to a temporary file in the
-destination folder, is fsynced and renamed over the destination (``os.replace``); a multi-file
-output is built in a temporary folder renamed at the end. On any failure (a full disk, a kill)
-nothing new remains but possibly a hidden ``.NAME.*.tmp`` (removed on a handled failure) and the
-previous output is intact. :func:`check_overwrite` is the one overwrite rule: an existing output
-is refused unless ``--force``.
+Writing (:func:`write_file` / :func:`write_atomic`, :func:`atomic_folder`): the data goes to a
+temporary file in the destination folder, is fsynced and renamed over the destination
+(``os.replace``); a multi-file output is built in a temporary folder renamed at the end. On any
+failure (a full disk, a kill) nothing new remains but possibly a hidden ``.NAME.*.tmp`` (removed
+on a handled failure) and the previous output is intact. :func:`check_overwrite` is the one
+overwrite rule: an existing output is refused unless ``--force``.
 """
 from __future__ import annotations
 
@@ -30,9 +30,9 @@ from pathlib import Path
 
 from posebench.errors import PosebenchError
 
-__all__ = ["read_input", "check_inside", "check_regular", "write_atomic", "atomic_folder",
-           "fsync_folder", "staged_output", "check_overwrite", "MAX_CSV_BYTES", "MAX_JSON_BYTES",
-           "MAX_PICKLE_BYTES", "MAX_TEXT_BYTES"]
+__all__ = ["read_input", "check_inside", "check_regular", "write_file", "write_atomic",
+           "atomic_folder", "fsync_folder", "staged_output", "check_overwrite", "MAX_CSV_BYTES",
+           "MAX_JSON_BYTES", "MAX_PICKLE_BYTES", "MAX_TEXT_BYTES"]
 
 MiB = 1 << 20
 #: Largest predictions CSV read (bytes).
@@ -157,6 +157,16 @@ def fsync_folder(folder) -> None:
         pass
     finally:
         os.close(dfd)
+
+
+def write_file(path, data, *, force: bool = True) -> Path:
+    """Write ``data`` (``str``, as UTF-8 with ``\\n`` newlines, or ``bytes``) to ``path``,
+    creating its folder; returns the ``Path``. The write is atomic (:func:`write_atomic`: a
+    temporary file in the same folder, fsynced and renamed), so a kill or a full disk leaves the
+    previous content intact. ``force=False`` refuses an existing ``path`` (the overwrite rule).
+    An ``OSError`` (a folder in the way, no permission, disk full) raises
+    :class:`~posebench.errors.PosebenchError` naming ``path``."""
+    return write_atomic(path, data, force=force)
 
 
 def write_atomic(path, data, *, force: bool = True) -> Path:

@@ -40,6 +40,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from reponet.reproduce_check import synth_argv  # the splits' command line, shared with the re-check
+
 __all__ = ["BUDGETS", "ABLATIONS", "load_budget", "estimate_seconds", "run", "seed_mean_difference",
            "synth_argv", "write_report", "main"]
 
@@ -266,14 +268,6 @@ def seed_mean_difference(a_reports: list[dict], b_reports: list[dict], *, keys=T
 
 
 # ----- the pipeline ----------------------------------------------------------------------------
-
-def synth_argv(root, spec: dict, categories) -> list:
-    """The ``posebench synth`` command line of one split: ``spec`` has ``preset``, ``split``,
-    ``videos``, ``frames`` and ``seed`` (a budget's split, or ``summary.json``'s ``data`` entry)."""
-    return ["posebench", "synth", str(root), "--preset", spec["preset"], "--split", spec["split"],
-            "--videos", str(spec["videos"]), "--frames", str(spec["frames"]), "--seed", str(spec["seed"]),
-            "--categories", *categories, "--quiet"]
-
 
 def _read_json(p) -> dict:
     return json.loads(Path(p).read_text())

@@ -100,9 +100,16 @@ def save_gt(split_root, dst) -> Path:
     return dst
 
 
+def synth_argv(root, spec: dict, categories) -> list:
+    """The ``posebench synth`` command line of one split: ``spec`` has ``preset``, ``split``,
+    ``videos``, ``frames`` and ``seed`` (a budget's split, or ``summary.json``'s ``data`` entry)."""
+    return ["posebench", "synth", str(root), "--preset", spec["preset"], "--split", spec["split"],
+            "--videos", str(spec["videos"]), "--frames", str(spec["frames"]), "--seed", str(spec["seed"]),
+            "--categories", *categories, "--quiet"]
+
+
 def _regenerate(summary: dict, work: Path, splits: set, log) -> dict:
     from posebench.cli import main as posebench
-    from reponet.reproduce import synth_argv
 
     roots = {}
     cats = summary["budget"]["categories"]

@@ -481,7 +481,8 @@ def test_an_internal_bug_still_shows_its_traceback(ws, tmp_path, monkeypatch):
 
 
 def test_helpers_turn_os_errors_into_one_line_errors(tmp_path):
-    from posebench.errors import PosebenchError, list_folder, make_folder, write_file
+    from posebench.errors import PosebenchError, list_folder, make_folder
+    from posebench.fileio import write_file
 
     assert write_file(tmp_path / "a" / "b.txt", "x\n").read_text() == "x\n"
     assert write_file(tmp_path / "c.bin", b"\x00\x01").read_bytes() == b"\x00\x01"

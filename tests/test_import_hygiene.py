@@ -199,3 +199,154 @@ def test_layering_checker_reports_forbidden_imports(tmp_path):
     ]), bad
     assert any("the metrics layer imports nothing of ours, not posebench" in b for b in bad)
     assert any(b.endswith("not baselines") and b.startswith("reponet/data.py:2") for b in bad)
+
+
+# ------------------------------------------------------------------------------ import cycles
+#
+# The module import graph of the repository's packages (``OURS``), from the AST of every source
+# file. An edge ``A -> B`` for every import in ``A`` of ``B`` wherever it stands: at module
+# level, inside a function or class, under ``if TYPE_CHECKING:``, and
+# ``importlib.import_module`` / ``__import__`` with a literal (a function-level import is a
+# cycle postponed, not avoided: the two modules still need each other). ``from X import n`` is
+# an edge to ``X.n`` when that is a module, else to ``X``; ``import a.b.c`` is an edge to
+# ``a.b.c`` only: the parent packages' ``__init__`` run too, but a package's ``__init__`` that
+# imports its own submodules (``posebench.scoring`` importing ``engine``, which imports
+# ``posebench.scoring.pairs``) is not a circle of design. Imports of modules that are not ours
+# are no edges.
+
+
+def import_graph(root: Path) -> dict:
+    """``{module: {imported module: [(file, line, source text)]}}`` over ``root``'s packages."""
+    files = {}
+    for top in OURS:
+        for path in sorted((root / top).rglob("*.py")) if (root / top).is_dir() else ():
+            files[_module_name(path, root)] = path
+    modules = {m for m, _ in files}
+    graph = {m: {} for m in modules}
+    for (module, is_pkg), path in files.items():
+        rel = path.as_posix()[len(root.as_posix()) + 1:]
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.Import, ast.ImportFrom, ast.Call)):
+                continue
+            one = ast.Module(body=[node], type_ignores=[])
+            for line, target, src in _imports(one, module, is_pkg):
+                if isinstance(node, ast.ImportFrom) and node.module:
+                    # from X import a, b: each name a module of ours, or an attribute of X
+                    targets = [f"{target}.{a.name}" if f"{target}.{a.name}" in modules else target
+                               for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    # from . import a: the module a, else an attribute of the package
+                    targets = [target if target in modules else target.rpartition(".")[0]]
+                else:
+                    targets = [target]
+                for t in targets:
+                    if t in modules and t != module:
+                        graph[module].setdefault(t, []).append((rel, line, src))
+    return graph
+
+
+def import_cycles(graph: dict) -> list[list[str]]:
+    """The strongly connected components of more than one module (each a set of modules that
+    import each other, directly or through the others), sorted; [] when the graph is acyclic."""
+    index, low, on_stack, stack, out = {}, {}, set(), [], []
+    counter = 0
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = counter
+        counter += 1
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            v, children = work[-1]
+            for w in children:
+                if w not in index:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                    break
+                if w in on_stack:
+                    low[v] = min(low[v], index[w])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = []
+                    while True:
+                        w = stack.pop()
+                        on_stack.discard(w)
+                        comp.append(w)
+                        if w == v:
+                            break
+                    if len(comp) > 1:
+                        out.append(sorted(comp))
+    return sorted(out)
+
+
+def _describe(graph: dict, cycle: list) -> str:
+    inside = set(cycle)
+    lines = [" <-> ".join(cycle)]
+    for a in cycle:
+        for b, where in sorted(graph[a].items()):
+            if b in inside:
+                lines += [f"    {f}:{ln}: {src}" for f, ln, src in where]
+    return "\n".join(lines)
+
+
+def test_no_import_cycles():
+    graph = import_graph(ROOT)
+    assert len(graph) > 100 and graph["posebench.cli.score"]     # the whole tree was read
+    cycles = import_cycles(graph)
+    assert not cycles, "modules that import each other:\n" + "\n".join(
+        _describe(graph, c) for c in cycles)
+
+
+def test_cycle_checker_reports_cycles(tmp_path):
+    # The checker must be able to fail: a synthetic tree with cycles of every kind of import,
+    # and import patterns that are not cycles.
+    files = {
+        "posebench/__init__.py": "",
+        # module-level both ways
+        "posebench/a.py": "from posebench.b import x\n",
+        "posebench/b.py": "import posebench.a\n",
+        # one side inside a function (the errors <-> fileio shape)
+        "posebench/errs.py": "def write():\n    from posebench.files import w\n",
+        "posebench/files.py": "from posebench.errs import E\n",
+        # three modules, relative imports and `from package import module`
+        "posebench/p/__init__.py": "from .one import f\n",
+        "posebench/p/one.py": "from . import two\n",
+        "posebench/p/two.py": "from posebench.p import three\n",
+        "posebench/p/three.py": "from ..p.one import g\n",
+        # importlib with a literal
+        "posebench/dyn.py": "import importlib\nimportlib.import_module('posebench.dyn2')\n",
+        "posebench/dyn2.py": "class C:\n    def m(self):\n        import posebench.dyn\n",
+        # not cycles: a package's __init__ importing its submodules, which import siblings by
+        # their full name or an attribute of the package's parent; a module importing itself
+        "posebench/s/__init__.py": "from posebench.s.eng import run\n",
+        "posebench/s/eng.py": "from posebench.s.pairs import P\nfrom posebench import a\n",
+        "posebench/s/pairs.py": "import numpy\nimport posebench.s.pairs\n",
+        "metrics/__init__.py": "",
+        "metrics/iou.py": "from metrics import _checks\n",
+        "metrics/_checks.py": "import math\n",
+    }
+    for name, text in files.items():
+        p = tmp_path / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    graph = import_graph(tmp_path)
+    cycles = import_cycles(graph)
+    print("\n".join(_describe(graph, c) for c in cycles))
+    assert cycles == [
+        ["posebench.a", "posebench.b"],
+        ["posebench.dyn", "posebench.dyn2"],
+        ["posebench.errs", "posebench.files"],
+        ["posebench.p.one", "posebench.p.three", "posebench.p.two"],
+    ], cycles
+    text = _describe(graph, ["posebench.errs", "posebench.files"])
+    assert "posebench/errs.py:2: from posebench.files import w" in text
+    assert "posebench/files.py:1: from posebench.errs import E" in text

@@ -35,10 +35,10 @@ def test_any_job_count_gives_identical_numbers(evalset, protocol, monkeypatch):
         return real_map(fn, items)
 
     monkeypatch.setattr(parallel, "map_ordered", spy)
-    import posebench.scoring.engine as engine_mod
+    import posebench.scoring.aggregate as aggregate_mod
 
     monkeypatch.setattr(parallel, "BACKGROUND_MIN_ROWS", 0)     # the fingerprint in a worker
-    monkeypatch.setattr(engine_mod, "_PARALLEL_MIN_PREDICTIONS", 0)  # categories over workers
+    monkeypatch.setattr(aggregate_mod, "PARALLEL_MIN_PREDICTIONS", 0)  # categories over workers
     import posebench.protocols.exact as exact_mod
     import posebench.protocols._legacy as legacy_mod
     for mod in (exact_mod, legacy_mod):                 # small chunks: several per run
@@ -56,10 +56,10 @@ def _small_work_forks(monkeypatch):
     """Thresholds and chunks so small that every parallel piece of evaluate() would fork."""
     import posebench.protocols._legacy as legacy_mod
     import posebench.protocols.exact as exact_mod
-    import posebench.scoring.engine as engine_mod
+    import posebench.scoring.aggregate as aggregate_mod
 
     monkeypatch.setattr(parallel, "BACKGROUND_MIN_ROWS", 0)
-    monkeypatch.setattr(engine_mod, "_PARALLEL_MIN_PREDICTIONS", 0)
+    monkeypatch.setattr(aggregate_mod, "PARALLEL_MIN_PREDICTIONS", 0)
     for mod in (exact_mod, legacy_mod):
         if hasattr(mod, "_CHUNK"):
             monkeypatch.setattr(mod, "_CHUNK", 16)

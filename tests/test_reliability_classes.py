@@ -417,7 +417,7 @@ def test_class6_header_excerpt_short_and_sanitised(ws, tmp_path):
 
 KILL_MID_WRITE = textwrap.dedent("""
     import os, signal, sys
-    from posebench.errors import write_file
+    from posebench.fileio import write_file
     real = os.write
     def write(fd, data):
         real(fd, bytes(data[: len(data) // 2]))
@@ -445,7 +445,7 @@ def _enospc(monkeypatch):
 
 
 def test_class7_full_disk_write_file_keeps_old_and_leaves_nothing(tmp_path, monkeypatch):
-    from posebench.errors import write_file
+    from posebench.fileio import write_file
 
     out = tmp_path / "s.json"
     out.write_text("old\n")

@@ -391,8 +391,10 @@ def test_rle_round_trip():
     tp = rng.uniform(size=(37, 200)) < 0.4
     tp[:, :5] = False
     tp[:, 5:10] = True
-    assert np.array_equal(st._unrle(st._rle(tp), 37, 200), tp)
-    assert st._rle(np.zeros((3, 0), dtype=bool)) == ""
+    from posebench.scoring.records import _rle
+
+    assert np.array_equal(st._unrle(_rle(tp), 37, 200), tp)
+    assert _rle(np.zeros((3, 0), dtype=bool)) == ""
 
 
 def test_cli_plot_bands(gt, tmp_path):

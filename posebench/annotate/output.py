@@ -23,7 +23,7 @@ import pickle
 
 import numpy as np
 
-from posebench.errors import write_file
+from posebench.fileio import write_file
 
 __all__ = ["annotation_entries", "annotations_bytes", "report_csv", "summary", "REPORT_COLUMNS"]
 

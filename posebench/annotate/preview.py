@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from posebench.errors import write_file
+from posebench.fileio import write_file
 
 __all__ = ["box_corners", "project", "pick_frames", "contact_sheet"]
 

@@ -64,7 +64,8 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         progress: progress bars on stderr.
         log: where the narration goes.
     """
-    from posebench.errors import make_folder, write_file
+    from posebench.errors import make_folder
+    from posebench.fileio import write_file
     from posebench.protocols import get_protocol
     from posebench.synth.generate import check_args, generate
 
@@ -163,7 +164,7 @@ def _score(out: Path, data_root: Path, display: str, proto: str, shape: bool = F
     ``posebench score --shape``; with ``categories``: on those only, as ``posebench score
     --categories``); the score file written."""
     from posebench.datasets import load_eval_set
-    from posebench.errors import write_file
+    from posebench.fileio import write_file
     from posebench.scoring import dumps, evaluate, to_json
 
     evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root,
@@ -181,7 +182,7 @@ def _score(out: Path, data_root: Path, display: str, proto: str, shape: bool = F
 
 def _tables_and_plots(res: DemoResult, protocols) -> None:
     """One table (``table-<protocol>.md``) and one set of plots per protocol."""
-    from posebench.errors import write_file
+    from posebench.fileio import write_file
     from posebench.plots import plot_scores
     from posebench.tables import build_table, load_scores, render
 
@@ -196,7 +197,7 @@ def _tables_and_plots(res: DemoResult, protocols) -> None:
 def _shape_table(res: DemoResult, proto: str) -> None:
     """The shape table (``table-shape.md``): one row per method, from the score files of
     ``proto`` (those carry ``shape``)."""
-    from posebench.errors import write_file
+    from posebench.fileio import write_file
     from posebench.scoring.shape import format_methods_shape_table
 
     entries = []
@@ -212,7 +213,7 @@ def _shape_table(res: DemoResult, proto: str) -> None:
 def _rename_method(meta_path: Path, display: str) -> None:
     meta = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.is_file() else {}
     meta["method"] = display
-    from posebench.errors import write_file
+    from posebench.fileio import write_file
 
     write_file(meta_path, json.dumps(meta, indent=1) + "\n")
 

@@ -58,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from posebench import statistics as st
-    from posebench.errors import PosebenchError, write_file
+    from posebench.errors import PosebenchError
+    from posebench.fileio import write_file
 
     out = Path(args.out) if args.out else None
     if out is not None and out.is_dir():

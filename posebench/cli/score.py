@@ -88,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from posebench.errors import PosebenchError, write_file
+    from posebench.errors import PosebenchError
+    from posebench.fileio import write_file
     from posebench.protocols import get_protocol
 
     proto = get_protocol(args.protocol)  # unknown protocol: fail before reading anything
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     from posebench.datasets import load_eval_set
     from posebench.scoring import dumps, evaluate, format_table, to_json
 
-    from posebench.datasets.roots import data_root_for
+    from posebench.cli.options import data_root_for
 
     data_root, root_note = data_root_for(args.dataset, args.data_root, args.preds, args.fmt)
     from posebench import parallel

@@ -138,7 +138,7 @@ def _emit(args, text: str) -> None:
     from pathlib import Path
 
     if args.out:
-        from posebench.errors import write_file
+        from posebench.fileio import write_file
 
         write_file(Path(args.out), text, force=getattr(args, "force", False))
         print(f"wrote {args.out}")

@@ -64,7 +64,7 @@ def run(args) -> int:
     import sys
 
     from posebench.datasets import check_submission
-    from posebench.datasets.roots import data_root_for
+    from posebench.cli.options import data_root_for
     from posebench.errors import PosebenchError
     from posebench.sanity import check_evalset
     from posebench.text import plural

@@ -53,23 +53,6 @@ def resolve_data_root(dataset: str, data_root) -> tuple[str | None, str | None]:
     return value, f"--data-root not given: using ${var} = {value}"
 
 
-def data_root_for(dataset: str, data_root, preds, fmt: str = "auto") -> tuple[str | None, str | None]:
-    """:func:`resolve_data_root` for a command reading ``preds``: the variable is not used for
-    results pickles (``nocs-pkl``, given or detected), which carry their own GT."""
-    root, note = resolve_data_root(dataset, data_root)
-    if note is None:
-        return root, note
-    from posebench.datasets import resolve_format
-
-    try:
-        if resolve_format(dataset, preds, fmt, root) == "nocs-pkl":
-            return None, None
-    except PosebenchError:
-        pass   # the loader reports it
-    check_env_root(dataset, root)
-    return root, note
-
-
 def env_source(dataset: str) -> str:
     """How an error names a root taken from ``dataset``'s variable:
     ``$POSEBENCH_SYNTH (the --data-root of synth)``."""

@@ -58,7 +58,8 @@ from typing import Iterable
 import numpy as np
 
 from posebench.datasets.ids import legacy_result_name
-from posebench.errors import PosebenchError, make_folder, write_file
+from posebench.errors import PosebenchError, make_folder
+from posebench.fileio import write_file
 from posebench.records import NOCS_CATEGORIES, BoxTable
 
 __all__ = ["FLAVOURS", "CONVENTIONS", "SCORE_DTYPES", "INTRINSICS", "PICKLE_PROTOCOL",

@@ -41,7 +41,8 @@ from typing import Callable, Iterable, Mapping
 
 import numpy as np
 
-from posebench.errors import Collector, PosebenchError, excerpt, list_folder, write_file
+from posebench.errors import Collector, PosebenchError, excerpt, list_folder
+from posebench.fileio import write_file
 from posebench.formats.checks import box_problems
 from posebench.records import NOCS_CATEGORIES, BoxTable
 

@@ -1,18 +1,24 @@
 """Scoring: from an :class:`~posebench.records.EvalSet` to the numbers, under a named protocol.
 
-Four typed stages, wired in :mod:`~posebench.scoring.engine` (``evaluate``), each backed by a
-module (bop_toolkit style: matching kept apart from errors and from AP):
+One pipeline of typed stages, driven by :func:`~posebench.scoring.engine.evaluate`, each stage in
+its own module and entered once (bop_toolkit style: matching kept apart from errors and from AP):
 
 1. pairs (:class:`~posebench.scoring.engine.Pairs`): :mod:`~posebench.scoring.pairs` groups
    predictions and GTs by (image, category), orders them and enumerates the candidate pairs;
    the protocol (:mod:`posebench.protocols`) computes the pair quantities (IoU, errors);
-2. per-threshold matches (:class:`~posebench.scoring.engine.Matches`):
+2. per-threshold matches (:class:`~posebench.scoring.matching.Matches`):
    :mod:`~posebench.scoring.matching`, greedy matching vectorised over all thresholds, under
    the protocol's match conditions and gating;
-3. per-category numbers (:class:`~posebench.scoring.engine.CategoryNumbers`):
-   :mod:`~posebench.scoring.aggregate`, AP / accuracy / recall per category;
-4. report (:class:`~posebench.scoring.engine.Evaluation`): :mod:`~posebench.scoring.report`,
+3. numbers (:class:`~posebench.scoring.aggregate.CategoryNumbers`):
+   :mod:`~posebench.scoring.aggregate`, AP / accuracy / recall per category, and per video;
+4. records (:mod:`~posebench.scoring.records`): the per-prediction records that
+   :mod:`posebench.statistics` resamples, and the summaries;
+5. report (:class:`~posebench.scoring.engine.Evaluation`): :mod:`~posebench.scoring.report`,
    the JSON report and the printed table.
+
+Threshold positions (the gate, the headline columns) are defined once in
+:mod:`~posebench.scoring.thresholds`. Scoring runs in the calling process unless the caller
+passes ``jobs=`` (:mod:`posebench.parallel`).
 
 Typical use::
 

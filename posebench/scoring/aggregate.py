@@ -3,10 +3,28 @@
 All values here are fractions in [0, 1]; NaN marks an undefined value (e.g. the AP of a category
 without GT, the accuracy of a category without predictions). The report turns them into percent
 and NaN into ``null``.
+
+Stage 3 of the scoring pipeline (:mod:`posebench.scoring.engine`) is :func:`numbers_of`: the
+per-category numbers of the IoU thresholds and of every pose variant
+(:func:`category_numbers_of`, over worker processes for large inputs when the caller asked for
+jobs) and the per-video headline numbers (:func:`per_video_numbers`), as
+:class:`CategoryNumbers`.
 """
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
+
 import numpy as np
+
+from posebench.scoring.matching import PackedRows
+from posebench.scoring.thresholds import headline_indices
+
+_KINDS = ("ap", "acc", "recall")
+
+#: From this many predictions on, the per-category numbers are computed over the worker
+#: processes (when the job count is more than one: :mod:`posebench.parallel`).
+PARALLEL_MIN_PREDICTIONS = 2000
 
 
 #: Above this many thresholds, identical true-positive rows are evaluated once.
@@ -62,3 +80,176 @@ def mean_over_categories(values: np.ndarray) -> np.ndarray:
     if values.shape[0] == 0:
         return np.full(values.shape[1:], np.nan)
     return values.mean(axis=0)
+
+
+# ----- stage 3 of the pipeline: per-category (and per-video) numbers ----------------------
+@dataclass
+class Numbers:
+    """AP, accuracy and recall of one family of thresholds, per category (fractions in [0, 1],
+    NaN = undefined).
+
+    Attributes (``C`` categories, threshold grid shape ``G``: ``(Ti,)`` or ``(D, Cm)``):
+        ap, acc, recall: ``(C, *G)`` float64.
+        n_gt, n_pred: ``(C,)`` int64, the GTs and predictions counted.
+    """
+
+    ap: np.ndarray
+    acc: np.ndarray
+    recall: np.ndarray
+    n_gt: np.ndarray
+    n_pred: np.ndarray
+
+    @staticmethod
+    def empty(n_categories: int, grid: tuple) -> "Numbers":
+        shape = (n_categories,) + tuple(grid)
+        nan = [np.full(shape, np.nan) for _ in _KINDS]
+        return Numbers(*nan, n_gt=np.zeros(n_categories, dtype=np.int64),
+                       n_pred=np.zeros(n_categories, dtype=np.int64))
+
+    def table(self) -> dict:
+        """``{"ap", "acc", "recall"} -> (C, *G)`` (the layout of
+        :class:`~posebench.scoring.engine.Evaluation`)."""
+        return {"ap": self.ap, "acc": self.acc, "recall": self.recall}
+
+
+@dataclass
+class CategoryNumbers:
+    """Stage 3: the numbers per category (and per video).
+
+    Attributes:
+        iou: :class:`Numbers` over the IoU thresholds, ``(C, Ti)``.
+        pose: ``{variant: Numbers}`` over the pose thresholds, ``(C, D, Cm)``, one per
+            variant of :attr:`~posebench.scoring.matching.Matches.pose_tp`.
+        per_video: :func:`per_video_numbers`, or ``None`` (not asked for, or frame ids that
+            are not Wild6D-style).
+    """
+
+    iou: Numbers
+    pose: dict
+    per_video: dict | None = None
+
+
+def numbers_of(pairs, matches, proto, *, per_video: bool = True,
+               timings: dict | None = None) -> CategoryNumbers:
+    """Stage 3: :func:`category_numbers_of`, and with ``per_video`` the
+    :func:`per_video_numbers` of the headline thresholds.
+
+    ``timings`` (optional) receives the seconds of ``"ap"`` and ``"per_video"``.
+    """
+    timings = {} if timings is None else timings
+    t0 = time.perf_counter()
+    nums = category_numbers_of(pairs, matches, proto)
+    timings["ap"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    nums.per_video = per_video_numbers(proto, pairs.layout, matches) if per_video else None
+    timings["per_video"] = time.perf_counter() - t0
+    return nums
+
+
+def counted_numbers(proto, score: np.ndarray, tp: np.ndarray, ps: slice, gs: slice,
+                    gate=None, pm: np.ndarray | None = None,
+                    gm: np.ndarray | None = None) -> dict:
+    """:func:`category_numbers` of one category's counted rows.
+
+    Args:
+        score: ``(M,)`` scores of all predictions (layout order); tp: ``(T, M)`` bool.
+        ps, gs: the category's slices of the predictions and GTs.
+        gate: only the rows the gate (:class:`~posebench.scoring.matching.Gate`) admits count
+            (``None``: every row).
+        pm, gm: optional bool masks over ``ps`` / ``gs`` (e.g. one video's rows).
+    """
+    if gate is not None:
+        pm = gate.pred[ps] if pm is None else pm & gate.pred[ps]
+        gm = gate.gt[gs] if gm is None else gm & gate.gt[gs]
+    sc, t = score[ps], (tp.columns(ps) if isinstance(tp, PackedRows) else tp[:, ps])
+    if pm is not None:
+        sc, t = sc[pm], t[:, pm]
+    n_gt = gs.stop - gs.start if gm is None else int(gm.sum())
+    return category_numbers(proto, sc, t, n_gt)
+
+
+def category_numbers_of(pairs, matches, proto) -> CategoryNumbers:
+    """AP, accuracy and recall per category, for the IoU thresholds and each pose variant (a
+    gated variant counts only the rows its gate admits)."""
+    from posebench.parallel import get_jobs, map_ordered
+
+    lay = pairs.layout
+    C = len(lay.categories)
+    grid_p = (len(proto.degree_thresholds), len(proto.cm_thresholds))
+    iou = Numbers.empty(C, (len(proto.iou_thresholds),))
+    pose = {name: Numbers.empty(C, grid_p) for name in matches.pose_tp}
+    score = lay.pred.score
+    tasks = [(c, name) for c in range(C) for name in (None, *matches.pose_tp)]
+
+    def one(task):
+        c, name = task
+        ps, gs = lay.pred_slices[c], lay.gt_slices[c]
+        if name is None:
+            return counted_numbers(proto, score, matches.iou_tp, ps, gs)
+        return counted_numbers(proto, score, matches.pose_tp[name], ps, gs, matches.gate_of(name))
+
+    # each (category, family) is independent: over the worker processes for large inputs when
+    # the caller asked for jobs (the same numbers for any job count; only the small results
+    # come back)
+    results = (map_ordered(one, tasks)
+               if get_jobs() > 1 and lay.n_pred >= PARALLEL_MIN_PREDICTIONS
+               else [one(t) for t in tasks])
+    for (c, name), r in zip(tasks, results):
+        if name is None:
+            _store(iou, c, r, None)
+        else:
+            _store(pose[name], c, r, grid_p)
+    return CategoryNumbers(iou=iou, pose=pose)
+
+
+def _store(numbers: Numbers, c: int, r: dict, grid) -> None:
+    for k in _KINDS:
+        v = r[k]
+        getattr(numbers, k)[c] = v if grid is None else v.reshape(grid)
+    numbers.n_gt[c], numbers.n_pred[c] = r["n_gt"], r["n_pred"]
+
+
+def video_ids(frames: list[str]) -> list[str] | None:
+    """``<cat>/<obj>/<seq>`` per frame if every frame id looks like ``<cat>/<obj>/<seq>/<frame>``."""
+    if not frames:
+        return None
+    out = []
+    for f in frames:
+        parts = str(f).split("/")
+        if len(parts) != 4 or not all(parts):
+            return None
+        out.append("/".join(parts[:3]))
+    return out
+
+
+def per_video_numbers(proto, lay, matches) -> dict | None:
+    """Headline AP and accuracy per video (the headline pose variant), or ``None`` when the
+    frame ids are not Wild6D-style."""
+    vids = video_ids(lay.frames)
+    if vids is None:
+        return None
+    names, frame_vid = np.unique(np.asarray(vids, dtype=object), return_inverse=True)
+    heads = headline_indices(proto)
+    iou_keys = [k for k, (kind, _) in heads.items() if kind == "iou"]
+    pose_keys = [k for k, (kind, _) in heads.items() if kind == "pose"]
+    tp_iou = matches.iou_tp[[heads[k][1] for k in iou_keys]]
+    tp_pose = matches.pose_tp["pose"][[heads[k][1] for k in pose_keys]]
+    gate = matches.gate_of("pose")
+    cat_index = {c: i for i, c in enumerate(lay.categories)}
+    out = {}
+    score = lay.pred.score
+    for v, name in enumerate(names.tolist()):
+        c = cat_index.get(name.split("/")[0])
+        if c is None:
+            continue
+        ps, gs = lay.pred_slices[c], lay.gt_slices[c]
+        pm = frame_vid[lay.pred_frame[ps]] == v
+        gm = frame_vid[lay.gt_frame[gs]] == v
+        ri = counted_numbers(proto, score, tp_iou, ps, gs, None, pm, gm)
+        rp = counted_numbers(proto, score, tp_pose, ps, gs, gate, pm, gm)
+        keys = iou_keys + pose_keys
+        out[name] = {"category": lay.categories[c], "frames": int((frame_vid == v).sum()),
+                     "gt": int(gm.sum()), "pred": int(pm.sum()),
+                     "ap": dict(zip(keys, np.concatenate([ri["ap"], rp["ap"]]))),
+                     "acc": dict(zip(keys, np.concatenate([ri["acc"], rp["acc"]])))}
+    return out

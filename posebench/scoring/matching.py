@@ -17,14 +17,22 @@ Pose thresholds form a grid (degree x cm) whose condition is a product;
 (a group of ``K`` pairs has at most ``K + 1`` distinct columns per factor for monotone
 thresholds, against 62 x 22 grid points) and spreads the result over the grid: 3-4x less time
 than :func:`greedy_match` on the product, identical output (tested against it and the naive loop).
+
+Stage 2 of the scoring pipeline (:mod:`posebench.scoring.engine`) is :func:`match_pairs`: the
+IoU matching at every IoU threshold, the :class:`Gate` of the rows matched at the protocol's
+gate IoU, then the pose matching of every pose variant, as :class:`Matches`. The protocol's
+conditions are applied here (the callbacks handed to the greedy matching live in this module).
 """
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from posebench.scoring.pairs import Layout
+from posebench.scoring.thresholds import thr_index
 
 #: Groups processed together in one matching step (bounds the ``(T, groups, n)`` arrays).
 _GROUP_CHUNK = 4096
@@ -289,3 +297,95 @@ def _match_slots(tp, gt_hit, cond, n_thr, n, PI, PR, GL, GID, p_of_slot):
     ok = PR >= 0
     tp[:, PR[ok]] = loc[ok].T
     gt_hit[:, GID.ravel()] = hit.reshape(n_thr, -1)
+
+
+# ----- stage 2 of the pipeline: per-threshold matches -------------------------------------
+@dataclass
+class Gate:
+    """The rows a gate admits: those matched by the IoU matching at the gate's threshold.
+
+    Attributes (``M`` predictions, ``N`` GTs of the layout):
+        pred: ``(M,)`` bool. gt: ``(N,)`` bool.
+    """
+
+    pred: np.ndarray
+    gt: np.ndarray
+
+    def admits_pairs(self, layout: Layout, pk: np.ndarray) -> np.ndarray:
+        """``pk.shape`` bool: both the prediction and the GT of the pairs ``pk`` are admitted."""
+        return self.pred[layout.pair_pred[pk]] & self.gt[layout.pair_gt[pk]]
+
+
+@dataclass
+class Matches:
+    """Stage 2: the greedy matches at every threshold.
+
+    Attributes (``Ti`` IoU thresholds, ``D`` x ``Cm`` pose thresholds, ``M`` predictions,
+    ``N`` GTs):
+        iou_tp: ``(Ti, M)`` bool, the prediction is matched at IoU threshold ``i``.
+        iou_hit: ``(Ti, N)`` bool, the GT is matched at IoU threshold ``i``.
+        gate: the rows matched at the gate's IoU threshold (:class:`Gate`).
+        pose_tp: ``{variant: (D * Cm, M) bool}`` for each variant of
+            ``protocol.gating.variants()`` (``"pose"``, and ``"pose_gated"`` where reported);
+            thresholds in row-major (degree, cm) order; stored bit-packed
+            (:class:`PackedRows`: index it by thresholds, or ``columns(predictions)``, or
+            ``numpy.asarray`` for the whole matrix).
+        gated: ``{variant: bool}``, whether the variant is gated (the same dict as
+            ``protocol.gating.variants()``).
+    """
+
+    iou_tp: np.ndarray
+    iou_hit: np.ndarray
+    gate: Gate
+    pose_tp: dict
+    gated: dict
+
+    def gate_of(self, variant: str) -> Gate | None:
+        """The gate of a pose variant (``None`` when it is not gated)."""
+        return self.gate if self.gated[variant] else None
+
+
+def match_pairs(pairs, proto, *, timings: dict | None = None) -> Matches:
+    """Stage 2: IoU matching at every IoU threshold, the gate, then pose matching at every
+    (degree, cm) threshold pair for each pose variant of ``proto.gating``.
+
+    ``pairs`` is stage 1's :class:`~posebench.scoring.engine.Pairs`; ``timings`` (optional)
+    receives the seconds of ``"match_iou"`` and ``"match_pose"``.
+    """
+    timings = {} if timings is None else timings
+    lay, pv = pairs.layout, pairs.values
+    t0 = time.perf_counter()
+    thr_i = proto.iou_thresholds
+    iou_tp, iou_hit = greedy_match(lay, proto.iou_pref(pv.iou, pairs.gt_rank),
+                                   lambda pk: proto.iou_cond(pv.iou[pk], thr_i), len(thr_i))
+    g = thr_index(thr_i, proto.gating.iou)
+    gate = Gate(pred=iou_tp[g], gt=iou_hit[g])
+    timings["match_iou"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    pose_pref = proto.pose_pref(pv.deg, pv.cm, pairs.gt_rank)
+    variants = proto.gating.variants()
+    pose_tp = {}
+    D, Cm = len(proto.degree_thresholds), len(proto.cm_thresholds)
+    for name, gated in variants.items():
+        factors = _pose_factors(pairs, proto, gate if gated else None)
+        pose_tp[name] = greedy_match_grid(lay, pose_pref, factors, D, Cm, packed=True)
+    timings["match_pose"] = time.perf_counter() - t0
+    return Matches(iou_tp=iou_tp, iou_hit=iou_hit, gate=gate, pose_tp=pose_tp,
+                   gated=dict(variants))
+
+
+def _pose_factors(pairs, proto, gate: Gate | None):
+    """``factors(pk) -> (deg_ok (D, *pk.shape), cm_ok (Cm, *pk.shape))`` bool for
+    :func:`greedy_match_grid`: the protocol's pose condition (a product of a degree and a cm
+    test), and (when ``gate`` is given) both rows of the pair admitted by the gate."""
+    lay, pv = pairs.layout, pairs.values
+    D, Cm = proto.degree_thresholds, proto.cm_thresholds
+
+    def factors(pk):
+        a, b = proto.pose_factors(pv.deg[pk], pv.cm[pk], D, Cm)
+        if gate is not None:
+            a = a & gate.admits_pairs(lay, pk)[None]
+        return a, b
+
+    return factors

@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from posebench.errors import PosebenchError, make_folder, write_file
+from posebench.errors import PosebenchError, make_folder
+from posebench.fileio import write_file
 from posebench.records import NOCS_CATEGORIES
 from posebench.synth import DEFAULT_FRAMES, DEFAULT_VIDEOS, layout
 

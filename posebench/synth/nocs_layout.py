@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from posebench.errors import PosebenchError, make_folder, write_file
+from posebench.errors import PosebenchError, make_folder
+from posebench.fileio import write_file
 
 __all__ = ["NOCS_LAYOUTS", "SYNSETS", "write_nocs_layout", "generate_nocs_layout"]
 

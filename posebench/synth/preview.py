@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from posebench.errors import PosebenchError, write_file
+from posebench.errors import PosebenchError
+from posebench.fileio import write_file
 
 __all__ = ["find_videos", "contact_sheet"]
 
