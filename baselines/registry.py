@@ -6,7 +6,14 @@ scale conventions, camera frame, scores, failure marker, whether ``posebench con
 and, per dataset, which evaluation protocol its published numbers used
 (``docs/protocols.md``, section *Legacy protocols: specification*; vocabulary as in
 ``results/published/README.md``).
-The tables use it to footnote rows; ``docs/baselines.md`` prints it.
+
+It is reference data for people bringing those methods' outputs to posebench, not an input of
+any command: ``docs/baselines.md`` (section 2) prints it as a table, and the tests keep the two
+honest (``tests/test_baselines_registry.py``: every method, venue, ``convert`` flag and protocol
+of that table is the registry's; every row of the published tables, ``results/published``,
+agrees with the registry's protocol for it; every ``posebench convert`` command it gives
+parses). The published tables' footnotes come from their own ``protocol`` /
+``protocol_basis`` columns, not from here.
 
 Nothing heavy is imported; the JSON is read once and validated (:class:`RegistryError` names the
 file, the method and the field).

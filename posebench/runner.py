@@ -9,11 +9,13 @@ block; this module does the rest, once for all of them:
   ``estimate`` (the ``time`` column: seconds the method spent on the image).
 - **Seeds**: frame ``f`` gets :func:`~posebench.datasets.frames.frame_rng` ``(seed, f)``, so a
   frame's result depends only on the seed and the frame.
-- **Failures**: a frame that cannot be processed (:class:`~posebench.datasets.frames.FrameFailure`:
-  too few points, unreadable files, no consensus; or ``ValueError`` / ``LinAlgError`` from
-  degenerate geometry, reason ``numerical_error``) gets no prediction (its GT counts as a miss)
-  and one :class:`Failure` record (``image_id``, ``reason``, ``detail``, ``n_points``) in
-  ``meta.json``; it never stops the run.
+- **Failures**: a method says "no estimate for this frame" by raising
+  :class:`~posebench.datasets.frames.FrameFailure` (too few points, unreadable files, no
+  consensus, degenerate geometry: ``FrameFailure("numerical_error", ...)``); so do the frame
+  readers. Such a frame gets no prediction (its GT counts as a miss) and one :class:`Failure`
+  record (``image_id``, ``reason``, ``detail``, ``n_points``) in ``meta.json``; it never stops
+  the run. Any other exception (a ``ValueError``, ``IndexError``, ...) is a bug in the method
+  and stops the run with its traceback, which names the frame.
 - **Output**: :func:`check_output` before the work (an output in the way is refused before the
   run, not after it), then ``<out>/predictions.csv`` and ``<out>/meta.json``
   (:func:`posebench.formats.predictions.write_predictions`).
@@ -79,13 +81,9 @@ class Failure:
     n_points: int | None = None
 
     @classmethod
-    def of(cls, image_id: str, exc: BaseException) -> "Failure":
-        """The record of a :class:`FrameFailure` or of a numerical error raised on a frame."""
-        from posebench.datasets.frames import FrameFailure
-
-        if isinstance(exc, FrameFailure):
-            return cls(image_id, exc.reason, exc.detail, exc.n_points)
-        return cls(image_id, "numerical_error", " ".join(str(exc).split())[:200])
+    def of(cls, image_id: str, exc) -> "Failure":
+        """The record of a :class:`~posebench.datasets.frames.FrameFailure` raised on a frame."""
+        return cls(image_id, exc.reason, exc.detail, exc.n_points)
 
     def to_dict(self) -> dict:
         """The ``meta.json`` form."""
@@ -163,8 +161,8 @@ def run_frames(frames, estimate: Callable, out, meta, *, seed: int = 0, read: Ca
 
     Args:
         frames: :class:`~posebench.datasets.frames.FrameRef` s, in output order.
-        estimate: ``(obs, rng) -> Estimate``; timed. Raises ``FrameFailure`` (or ``ValueError``
-            / ``LinAlgError``) for a frame it cannot do.
+        estimate: ``(obs, rng) -> Estimate``; timed. Raises ``FrameFailure`` for a frame it
+            cannot do (recorded, the run goes on); any other exception propagates (a bug).
         out: the predictions folder (checked beforehand with :func:`check_output`; created now,
             so that an output that cannot be written fails before the run).
         meta: the ``meta.json`` content: a dict, or ``meta(report) -> dict`` called with the
@@ -208,11 +206,17 @@ def run_frames(frames, estimate: Callable, out, meta, *, seed: int = 0, read: Ca
             finally:
                 dt = time.perf_counter() - t0
                 method_seconds += dt
-        except (FrameFailure, ValueError, np.linalg.LinAlgError) as exc:
-            # a frame that cannot be processed, or degenerate geometry: a failure, not a crash
+        except FrameFailure as exc:
+            # the declared "no estimate for this frame": a failure, not a crash
             failures.append(Failure.of(ref.image_id, exc).to_dict())
             bar.set_postfix(failures=len(failures), refresh=False)
             continue
+        except Exception as exc:
+            # anything else is a bug (in the method, or in reading the frame): it stops the run
+            if hasattr(exc, "add_note"):
+                exc.add_note(f"raised on frame {ref.image_id}; a method signals a frame it "
+                             "cannot do with posebench.datasets.frames.FrameFailure")
+            raise
         rows["image_id"].append(ref.image_id)
         rows["category"].append(ref.category)
         rows["R"].append(est.R)

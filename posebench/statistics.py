@@ -41,14 +41,25 @@ from posebench.scoring.records import (  # noqa: F401
 DEFAULT_RESAMPLES = 1000
 DEFAULT_SEED = 0
 
-__all__ = ["RECORDS_VERSION", "DEFAULT_RESAMPLES", "DEFAULT_SEED", "unit_of", "records_of",
-           "summaries_of", "Records", "bootstrap_weights", "resampled_ap", "bootstrap_ci",
-           "curve_bands", "compare", "paired_cell", "format_compare", "resample_together", "NOISE_PP",
-           "StatisticsError"]
+__all__ = ["RECORDS_VERSION", "DEFAULT_RESAMPLES", "DEFAULT_SEED", "check_resamples", "unit_of",
+           "records_of", "summaries_of", "Records", "bootstrap_weights", "resampled_ap",
+           "bootstrap_ci", "curve_bands", "compare", "paired_cell", "format_compare",
+           "resample_together", "NOISE_PP", "StatisticsError"]
 
 
 class StatisticsError(ValueError):
     """A score file cannot be used for the statistics asked for (message for the user)."""
+
+
+def check_resamples(n: int) -> int:
+    """``n`` if it is a usable number of bootstrap resamples (at least 1), else
+    :class:`posebench.errors.PosebenchError` ``--resamples must be >= 1, got N`` (the rule of
+    every command with ``--resamples``, and of ``posebench.site.build.build_site``)."""
+    if n < 1:
+        from posebench.errors import PosebenchError
+
+        raise PosebenchError(f"--resamples must be >= 1, got {n}", field="resamples")
+    return n
 
 
 # ----- decoding the records block (written by posebench.scoring.records) ---------------------

@@ -1,4 +1,5 @@
-"""The registry of published methods (baselines/methods.json) agrees with the published tables."""
+"""The registry of published methods (baselines/methods.json) agrees with the published tables and
+with the table docs/baselines.md prints of it."""
 from __future__ import annotations
 
 import json
@@ -102,3 +103,63 @@ def test_malformed_registry_is_refused_with_the_field(tmp_path, mutate, field):
     if field is not None:
         assert exc.value.field == field
     assert str(p) in str(exc.value)
+
+
+def _docs_table() -> list[list[str]]:
+    """The rows of the registry table in docs/baselines.md, section 2 (cells stripped)."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "baselines.md").read_text()
+    section = text.split("## 2. The registry of published methods", 1)[1].split("\n## ", 1)[0]
+    rows = [ln for ln in section.splitlines() if ln.startswith("| ")]
+    assert rows[0].startswith("| method | venue |"), rows[0]
+    return [[c.strip() for c in ln.strip("|").replace("\\|", "\x00").split("|")]
+            for ln in rows[1:] if not set(ln) <= set("|-: ")]
+
+
+def _protocol_cell_problems(m, dataset: str, cell: str) -> list[str]:
+    pubs = [p for p in m.published if p.dataset == dataset]
+    if not pubs:
+        return [] if cell in ("—", "-") else [f"{m.name} {dataset}: {cell!r}, registry: none"]
+    p = pubs[0]
+    bad = []
+    if not cell.startswith(f"`{p.protocol}`"):
+        bad.append(f"{m.name} {dataset}: {cell!r}, registry: {p.protocol}")
+    if p.protocol_basis != "unknown" and f"({p.protocol_basis}" not in cell:
+        bad.append(f"{m.name} {dataset}: {cell!r} lacks the basis {p.protocol_basis}")
+    return bad
+
+
+def docs_table_problems(registry, rows) -> list[str]:
+    """What the docs table says that the registry does not (method order, venue and year,
+    whether posebench convert reads it, the protocol and basis per dataset)."""
+    bad = []
+    if [r[0] for r in rows] != [m.name for m in registry]:
+        bad.append(f"methods {[r[0] for r in rows]} != registry {[m.name for m in registry]}")
+    for m, r in zip(registry, rows):
+        if r[1] != f"{m.venue} {m.year}":
+            bad.append(f"{m.name}: venue {r[1]!r}, registry: {m.venue} {m.year}")
+        if r[3] != ("yes" if m.convertible else "no"):
+            bad.append(f"{m.name}: convert {r[3]!r}, registry: {m.convertible}")
+        bad += _protocol_cell_problems(m, "real275", r[4])
+        bad += _protocol_cell_problems(m, "wild6d", r[5])
+    return bad
+
+
+def test_the_docs_table_prints_the_registry():
+    assert docs_table_problems(load_registry(), _docs_table()) == []
+
+
+def test_the_docs_table_check_can_fail():
+    rows = _docs_table()
+    rows[0][1] = "ICCV 2019"                       # NOCS's venue
+    rows[1][3] = "yes"                             # CASS's output is not convertible
+    rows[2][5] = "`nocs` (inferred)"               # Shape-Prior on Wild6D: nocs-fixed
+    rows[3][4] = "`nocs`"                          # FS-Net REAL275: the basis is missing
+    assert docs_table_problems(load_registry(), rows) == [
+        "NOCS: venue 'ICCV 2019', registry: CVPR 2019",
+        "CASS: convert 'yes', registry: False",
+        "Shape-Prior wild6d: '`nocs` (inferred)', registry: nocs-fixed",
+        "FS-Net real275: '`nocs`' lacks the basis inferred",
+    ]
+    assert docs_table_problems(load_registry(), rows[::-1])[0].startswith("methods ")

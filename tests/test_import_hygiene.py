@@ -350,3 +350,73 @@ def test_cycle_checker_reports_cycles(tmp_path):
     text = _describe(graph, ["posebench.errs", "posebench.files"])
     assert "posebench/errs.py:2: from posebench.files import w" in text
     assert "posebench/files.py:1: from posebench.errs import E" in text
+
+
+# ------------------------------------------------------------------ the CLI reads public names
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_name_uses(path: Path, own_package: str = "posebench.cli") -> list[str]:
+    """``line: text`` of every private name of another module that ``path`` reads: ``m._x``
+    where ``m`` was bound by an import, ``from m import _x``, and an import of another
+    package's private module (``posebench.protocols._legacy``). Modules of ``own_package``
+    (``posebench.cli._demo_impl``) are the package's own business and allowed."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    imported, out = set(), []
+
+    def foreign_private_module(name: str) -> bool:
+        return any(_private(part) for part in name.split(".")) and not (
+            name == own_package or name.startswith(own_package + "."))
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                imported.add(a.asname or a.name.split(".")[0])
+                if foreign_private_module(a.name):
+                    out.append(f"{node.lineno}: import {a.name}")
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            for a in node.names:
+                imported.add(a.asname or a.name)
+                if _private(a.name) or foreign_private_module(node.module):
+                    out.append(f"{node.lineno}: from {node.module} import {a.name}")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and _private(node.attr):
+            root = node.value
+            while isinstance(root, ast.Attribute):
+                root = root.value
+            if isinstance(root, ast.Name) and root.id in imported:
+                out.append(f"{node.lineno}: {ast.unparse(node)}")
+    return sorted(set(out), key=lambda s: (int(s.split(":")[0]), s))
+
+
+def test_cli_reads_no_private_name_of_another_module():
+    paths = sorted((ROOT / "posebench" / "cli").glob("*.py")) + [ROOT / "posebench" / "__main__.py"]
+    bad = [f"{p.relative_to(ROOT).as_posix()}:{u}" for p in paths for u in private_name_uses(p)]
+    assert not bad, "the command line reads private names:\n" + "\n".join(bad)
+
+
+def test_private_name_checker_reports_private_reads(tmp_path):
+    # The checker must be able to fail: what posebench score once did, and the other forms.
+    src = tmp_path / "cmd.py"
+    src.write_text(
+        "import argparse\n"
+        "from posebench.scoring import engine\n"
+        "import posebench.parallel as par\n"
+        "from posebench.scoring.engine import _thr_index, evaluate\n"
+        "from posebench.protocols import _legacy\n"
+        "import posebench.protocols._legacy\n"
+        "from posebench.cli._demo_impl import run_demo\n"
+        "class F(argparse.HelpFormatter):\n"
+        "    def f(self):\n"
+        "        return self._prog, super()._format_text('x'), self.__class__\n"
+        "def run(n):\n"
+        "    return n < engine._BACKGROUND_MIN_ROWS, par._JOBS.get(), evaluate.__name__\n")
+    assert private_name_uses(src) == [
+        "4: from posebench.scoring.engine import _thr_index",
+        "5: from posebench.protocols import _legacy",
+        "6: import posebench.protocols._legacy",
+        "12: engine._BACKGROUND_MIN_ROWS",
+        "12: par._JOBS",
+    ]

@@ -150,7 +150,7 @@ def test_run_frames_records_failures_notes_and_meta(data, tmp_path):
         if i == 0:
             raise FrameFailure("no_luck", "first", n_points=7)
         if i == 1:
-            raise np.linalg.LinAlgError("SVD did not\n converge")
+            raise FrameFailure("numerical_error", "SVD did not converge")
         return Estimate(R=np.eye(3), t=np.array([0, 0, 1.0]), size=np.full(3, 0.1), score=0.25)
 
     metas = []
@@ -186,6 +186,28 @@ def test_run_frames_records_failures_notes_and_meta(data, tmp_path):
 def test_failure_records_are_one_shape():
     assert Failure.of("a/b/c/1", FrameFailure("x", "y", n_points=3)).to_dict() == {
         "image_id": "a/b/c/1", "reason": "x", "detail": "y", "n_points": 3}
-    long = ValueError("bad " * 100)
-    d = Failure.of("i", long).to_dict()
-    assert d["reason"] == "numerical_error" and len(d["detail"]) == 200 and d["n_points"] is None
+
+
+
+@pytest.mark.parametrize("error", [ValueError("operands could not be broadcast"),
+                                   np.linalg.LinAlgError("SVD did not converge"),
+                                   IndexError("index 3 is out of bounds")])
+def test_other_exceptions_of_a_method_are_bugs_and_stop_the_run(data, tmp_path, error):
+    """Only FrameFailure is a frame's failure: a ValueError (or any other exception) raised by
+    a method propagates, naming the frame, instead of becoming a "numerical_error" record that
+    hides the bug; nothing is written."""
+    frames, _ = evaluation_frames(data, "synth")
+    calls = []
+
+    def estimate(obs, rng):
+        calls.append(obs.image_id)
+        if len(calls) == 2:
+            raise error
+        return Estimate(R=np.eye(3), t=np.array([0, 0, 1.0]), size=np.full(3, 0.1), score=0.5)
+
+    with pytest.raises(type(error)) as exc:
+        run_frames(frames, estimate, tmp_path / "o", {"method": "m"}, progress=False)
+    assert exc.value is error and len(calls) == 2
+    if hasattr(error, "add_note"):
+        assert any(frames[1].image_id in note for note in exc.value.__notes__)
+    assert not (tmp_path / "o" / "predictions.csv").exists()

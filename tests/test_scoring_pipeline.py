@@ -127,7 +127,7 @@ def test_score_runs_each_stage_once_and_never_doubles_back(pickles, tmp_path, ca
     assert back == [], back
 
 
-def test_the_tracer_reports_a_module_that_doubles_back(tmp_path):
+def test_the_tracer_reports_a_module_that_doubles_back(tmp_path, monkeypatch):
     """The measure must be able to fail: ``a.f`` calls ``b.g``, which calls ``a.h`` while ``a``
     is still running; and ``b.g`` hands a callback back into ``a``."""
     pkg = tmp_path / "pkg"
@@ -137,13 +137,12 @@ def test_the_tracer_reports_a_module_that_doubles_back(tmp_path):
                               "def h():\n    return 1\n")
     (pkg / "b.py").write_text("def g(callback):\n    from pkg import a\n"
                               "    return a.h() + callback()\n")
-    sys.path.insert(0, str(tmp_path))
+    monkeypatch.syspath_prepend(str(tmp_path))
     try:
         import pkg.a
 
         calls = trace_calls(pkg.a.f, root=tmp_path, packages=("pkg",))
     finally:
-        sys.path.remove(str(tmp_path))
         for name in ("pkg", "pkg.a", "pkg.b"):
             sys.modules.pop(name, None)
     assert entries(calls, "pkg.a") == {("pkg.b", "h"): 1, ("pkg.b", "f.<locals>.<lambda>"): 1}

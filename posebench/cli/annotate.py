@@ -6,6 +6,8 @@ from __future__ import annotations
 
 
 def register(sub):
+    from posebench.cli.options import add_out_force
+
     p = sub.add_parser(
         "annotate", help="propagate keyframe poses through a Wild6D-layout RGB-D video",
         description="Turn keyframe poses into a Wild6D annotation pickle for every frame of a "
@@ -18,8 +20,8 @@ def register(sub):
                    help="the video folder <cat>/<obj>/<seq>/ (metadata, images/)")
     p.add_argument("--keyframes", required=True, metavar="KEYS.json",
                    help='keyframe poses {"<frame>": {"R": [[...]], "t": [...], "size": [...]}}')
-    p.add_argument("--out", required=True, metavar="ANNOTATIONS.pkl",
-                   help="the annotation pickle to write")
+    add_out_force(p, metavar="ANNOTATIONS.pkl", required=True,
+                  help="the annotation pickle to write")
     p.add_argument("--every", type=int, default=None, metavar="N",
                    help="use only the keyframes whose frame number is a multiple of N")
     p.add_argument("--report", default=None, metavar="CSV",
@@ -45,7 +47,6 @@ def register(sub):
     p.add_argument("--skip-empty-masks", action="store_true",
                    help="reject frames with an empty mask instead of stopping (keyframes must "
                         "have a mask)")
-    p.add_argument("--force", action="store_true", help="replace existing output files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p

@@ -16,6 +16,8 @@ import argparse
 
 
 def register(sub):
+    from posebench.cli.options import add_out_force, add_seed
+
     p = sub.add_parser(
         "baseline", aliases=["run"], help="run a baseline or a shipped method (%(methods)s)",
         description="Run a baseline on the evaluation frames of a Wild6D-layout test set "
@@ -26,8 +28,9 @@ def register(sub):
     p.add_argument("--data-root", metavar="DIR", default=None,
                    help="the test_set/ folder (Wild6D layout); if not given: the folder in "
                         "$POSEBENCH_WILD6D (wild6d), $POSEBENCH_SYNTH (synth)")
-    p.add_argument("--out", metavar="PREDS", default=None, help="predictions folder to write")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    add_out_force(p, metavar="PREDS", help="predictions folder to write",
+                  force_help="replace an existing predictions.csv")
+    add_seed(p)
     p.add_argument("--categories", nargs="+", metavar="CAT", default=None,
                    help="only these categories, space or comma separated (default: all of "
                         "the dataset's)")
@@ -46,7 +49,6 @@ def register(sub):
                    help="reponet: auto (ONNX Runtime if installed, else torch; default), onnx or torch")
     p.add_argument("--inlier-threshold", type=float, default=None, metavar="X",
                    help="nocs-oracle, reponet: RANSAC inlier threshold (NOCS units; defaults 0.05, 0.1)")
-    p.add_argument("--force", action="store_true", help="replace an existing predictions.csv")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--list", action="store_true", help="list the baselines and exit")
     p.set_defaults(func=run)

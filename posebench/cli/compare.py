@@ -10,6 +10,8 @@ import argparse
 
 
 def register(sub):
+    from posebench.cli.options import add_out_force, add_resamples, add_seed
+
     p = sub.add_parser(
         "compare", help="paired bootstrap of the difference between two score files",
         description="Paired bootstrap over the same videos / scenes of B - A for every headline "
@@ -22,12 +24,9 @@ def register(sub):
     p.add_argument("--metrics", metavar="KEYS", default=None,
                    help="comma-separated headline keys (default all: iou25,iou50,iou75,"
                         "5deg2cm,5deg5cm,10deg2cm,10deg5cm,10deg10cm)")
-    p.add_argument("--resamples", type=int, default=None, metavar="N",
-                   help="bootstrap resamples (default 1000)")
-    p.add_argument("--seed", type=int, default=None, metavar="S", help="random seed (default 0)")
-    p.add_argument("--out", metavar="F.json", default=None, help="write the JSON result here")
-    p.add_argument("--force", action="store_true",
-                   help="overwrite an existing --out file (else it is refused)")
+    add_resamples(p)
+    add_seed(p, default=None)
+    add_out_force(p, metavar="F.json", help="write the JSON result here")
     p.set_defaults(func=run)
     return p
 
@@ -72,10 +71,9 @@ def run(args: argparse.Namespace) -> int:
         k.strip() for k in args.metrics.split(",") if k.strip())
     if not keys:
         raise PosebenchError("--metrics: no metric given", field="metrics")
-    n = st.DEFAULT_RESAMPLES if args.resamples is None else args.resamples
-    if n < 1:
-        raise PosebenchError(f"--resamples must be >= 1, got {n}", field="resamples")
-    seed = st.DEFAULT_SEED if args.seed is None else args.seed
+    from posebench.cli.options import resamples_value, seed_value
+
+    n, seed = resamples_value(args.resamples), seed_value(args.seed)
     a, b = _read(args.a), _read(args.b)
     try:
         res = st.compare(a, b, metrics=keys, n_resamples=n, seed=seed)

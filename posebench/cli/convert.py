@@ -17,6 +17,7 @@ import argparse
 
 def register(sub):
     from posebench.cli.names import Choices
+    from posebench.cli.options import add_out_force
 
     p = sub.add_parser(
         "convert", help="convert NOCS-style results pickles to standard CSV and back",
@@ -27,9 +28,9 @@ def register(sub):
                    "standard predictions folder / CSV file")
     p.add_argument("--dataset", required=True, metavar="D",
                    help="%(datasets_or)s")
-    p.add_argument("--out", required=True, metavar="DST",
-                   help="output: a predictions folder or .csv (from pickles), a folder of "
-                        "pickles (from CSV)")
+    add_out_force(p, metavar="DST", required=True,
+                  help="output: a predictions folder or .csv (from pickles), a folder of "
+                       "pickles (from CSV)")
     p.add_argument("--to", choices=Choices("input_formats"), default="auto", metavar="F",
                    help="output format: %(choices)s (default auto: the other one of SRC's)")
     p.add_argument("--data-root", metavar="DIR", default=None,
@@ -45,7 +46,6 @@ def register(sub):
     p.add_argument("--drop-identity", action="store_true",
                    help="pickles to CSV: drop identity-matrix predictions (failed alignments)")
     p.add_argument("--method", default=None, help="method name for meta.json (pickles to CSV)")
-    p.add_argument("--force", action="store_true", help="replace existing output files")
     p.set_defaults(func=run)
     return p
 

@@ -3,13 +3,15 @@ from __future__ import annotations
 
 
 def register(sub):
+    from posebench.cli.options import add_seed
+
     p = sub.add_parser("demo", help="run the end-to-end demo on generated default data",
                        description="Generate a small synth wild test split, run the baselines, "
                                    "score them under %(demo_protocols_and)s, print the tables "
                                    "and write score files, tables and plots.")
     p.add_argument("--out", default="results/demo", metavar="DIR",
                    help="output folder (default results/demo; a previous demo there is replaced)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    add_seed(p)
     p.add_argument("--videos", type=int, default=2, help="videos per category (default 2)")
     p.add_argument("--frames", type=int, default=4, help="frames per video (default 4)")
     p.add_argument("--reponet", default=None, metavar="CHECKPOINT",

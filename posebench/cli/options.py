@@ -26,3 +26,54 @@ def data_root_for(dataset: str, data_root, preds, fmt: str = "auto") -> tuple[st
         pass   # the loader reports it
     check_env_root(dataset, root)
     return root, note
+
+
+#: ``--force`` of a command that writes files.
+FORCE_HELP = "overwrite existing output files (else an existing output is refused)"
+
+
+def add_out_force(p, *, metavar: str, help: str, required: bool = False, default=None,
+                  force_help: str = FORCE_HELP) -> None:
+    """``--out`` (``metavar``, ``help``; ``required`` or ``default``) and its ``--force``
+    (the one overwrite rule, :func:`posebench.fileio.check_overwrite`)."""
+    p.add_argument("--out", metavar=metavar, required=required, default=default, help=help)
+    add_force(p, force_help)
+
+
+def add_force(p, help: str = FORCE_HELP) -> None:
+    """``--force`` alone (a command whose output is not ``--out``)."""
+    p.add_argument("--force", action="store_true", help=help)
+
+
+def add_seed(p, what: str = "", default: int | None = 0) -> None:
+    """``--seed S`` (an integer; shown default 0, :data:`posebench.statistics.DEFAULT_SEED`).
+    ``what``: what it seeds, e.g. ``"for --ci"``; ``default=None``: the command applies the
+    default itself (:func:`seed_value`), so that it can tell whether ``--seed`` was given."""
+    p.add_argument("--seed", type=int, default=default, metavar="S",
+                   help=f"random seed{' ' + what if what else ''} (default 0)")
+
+
+def add_resamples(p, what: str = "", shown_default: int = 1000, default: int | None = None) -> None:
+    """``--resamples N``, the bootstrap resamples (``what``: e.g. ``"for --ci"``); checked by
+    :func:`resamples_value` when used."""
+    p.add_argument("--resamples", type=int, default=default, metavar="N",
+                   help=f"bootstrap resamples{' ' + what if what else ''} "
+                        f"(default {shown_default})")
+
+
+def resamples_value(value: int | None, default: int | None = None) -> int:
+    """The ``--resamples`` to use: ``value``, else ``default``, else
+    :data:`posebench.statistics.DEFAULT_RESAMPLES`; checked
+    (:func:`posebench.statistics.check_resamples`: at least 1)."""
+    from posebench import statistics
+
+    if value is None:
+        value = statistics.DEFAULT_RESAMPLES if default is None else default
+    return statistics.check_resamples(value)
+
+
+def seed_value(value: int | None) -> int:
+    """The ``--seed`` to use: ``value``, else :data:`posebench.statistics.DEFAULT_SEED`."""
+    from posebench.statistics import DEFAULT_SEED
+
+    return DEFAULT_SEED if value is None else value

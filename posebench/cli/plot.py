@@ -1,20 +1,23 @@
 """``posebench plot``: AP curves (IoU, rotation, translation thresholds) of score files."""
 from __future__ import annotations
 
+#: ``--ci`` bands: bootstrap resamples when ``--resamples`` is not given.
+CI_BAND_RESAMPLES = 200
+
 
 def register(sub):
+    from posebench.cli.options import add_out_force, add_resamples, add_seed
+
     p = sub.add_parser(
         "plot", help="plot AP against IoU, rotation and translation thresholds (PNG and PDF)",
         description="One figure per curve family with a panel per category and one for the "
                     "mean, several methods overlaid (ap-vs-iou, ap-vs-rotation, ap-vs-translation), plus ap-overview-mean.png/pdf with the means.")
     p.add_argument("scores", nargs="+", metavar="SCORES.json",
                    help="score files written by `posebench score`")
-    p.add_argument("--out", required=True, metavar="DIR", help="folder for the figures")
+    add_out_force(p, metavar="DIR", help="folder for the figures", required=True)
     p.add_argument("--degree-max", type=float, default=20.0, metavar="DEG",
                    help="right end of the rotation axis in degrees (default 20, where the "
                         "curves change; 0: the whole grid up to 60)")
-    p.add_argument("--force", action="store_true",
-                   help="overwrite existing output files (else an existing output is refused)")
     p.add_argument("--name", action="append", default=[], metavar="NAME",
                    help="method name per score file, in order (default: meta.method, else the "
                         "file stem)")
@@ -27,10 +30,8 @@ def register(sub):
     p.add_argument("--ci", action="store_true",
                    help="draw 95%% bootstrap bands around the AP curves (resampling videos or "
                         "scenes; needs the score files' records; docs/statistics.md)")
-    p.add_argument("--resamples", type=int, default=None, metavar="N",
-                   help="bootstrap resamples for --ci (default 200)")
-    p.add_argument("--seed", type=int, default=None, metavar="S",
-                   help="random seed for --ci (default 0)")
+    add_resamples(p, "for --ci", shown_default=CI_BAND_RESAMPLES)
+    add_seed(p, "for --ci", default=None)
     p.set_defaults(func=run)
     return p
 
@@ -49,15 +50,14 @@ def run(args) -> int:
         if args.kind != "ap":
             raise PosebenchError("--ci draws bands around AP curves only (--kind ap)",
                                  field="kind")
-        n = 200 if args.resamples is None else args.resamples
-        if n < 1:
-            raise PosebenchError(f"--resamples must be >= 1, got {n}", field="resamples")
+        from posebench.cli.options import resamples_value, seed_value
+
+        n = resamples_value(args.resamples, CI_BAND_RESAMPLES)
         bands = []
         for s in scores:
             try:
-                bands.append(statistics.curve_bands(
-                    s.raw, n_resamples=n,
-                    seed=statistics.DEFAULT_SEED if args.seed is None else args.seed))
+                bands.append(statistics.curve_bands(s.raw, n_resamples=n,
+                                                    seed=seed_value(args.seed)))
             except statistics.StatisticsError as exc:
                 raise PosebenchError(str(exc), file=s.path) from None
     from pathlib import Path

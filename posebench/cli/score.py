@@ -10,6 +10,7 @@ import argparse
 
 def register(sub):
     from posebench.cli.names import Choices
+    from posebench.cli.options import add_out_force, add_resamples, add_seed
 
     p = sub.add_parser(
         "score", help="score predictions against a dataset's ground truth under a protocol",
@@ -32,9 +33,7 @@ def register(sub):
                    help="%(protocols)s (default exact); see docs/protocols.md")
     p.add_argument("--format", dest="fmt", choices=Choices("input_formats"), default="auto",
                    metavar="F", help="input format: %(choices)s (default auto)")
-    p.add_argument("--out", metavar="FILE.json", default=None, help="write the JSON report here")
-    p.add_argument("--force", action="store_true",
-                   help="overwrite existing output files (else an existing output is refused)")
+    add_out_force(p, metavar="FILE.json", help="write the JSON report here")
     p.add_argument("--strict", action="store_true",
                    help="warnings are errors: exit 1, with no table and no report, when there "
                         "is a warning (a suspected convention mistake, no prediction to score, "
@@ -51,13 +50,12 @@ def register(sub):
     p.add_argument("--ci", action="store_true",
                    help="add 95%% bootstrap intervals of every headline AP (resampling videos or "
                         "scenes; docs/statistics.md) to the table and the report")
-    p.add_argument("--resamples", type=int, default=None, metavar="N",
-                   help="bootstrap resamples for --ci (default 1000)")
-    p.add_argument("--seed", type=int, default=None, metavar="S",
-                   help="random seed for --ci (default 0)")
+    add_resamples(p, "for --ci")
+    add_seed(p, "for --ci", default=None)
     p.add_argument("--jobs", type=int, default=0, metavar="N",
                    help="worker processes for reading many pickles, for the pair values "
-                        "(IoU, errors) of large inputs and, beside the scoring, for the "
+                        "(IoU, errors) and the per-category numbers of large inputs and, beside "
+                        "the scoring, for the "
                         "predictions fingerprint and the sanity checks; 0 (default): all "
                         "available cores; results do not depend on N")
     p.set_defaults(func=run)
@@ -140,13 +138,10 @@ def run(args: argparse.Namespace) -> int:
     report["warnings"] = [w.to_json() for w in warnings]
     if getattr(args, "ci", False):
         from posebench import statistics
+        from posebench.cli.options import resamples_value, seed_value
 
-        n = statistics.DEFAULT_RESAMPLES if args.resamples is None else args.resamples
-        if n < 1:
-            raise PosebenchError(f"--resamples must be >= 1, got {n}", field="resamples")
-        report["ci"] = statistics.bootstrap_ci(
-            report, n_resamples=n,
-            seed=statistics.DEFAULT_SEED if args.seed is None else args.seed)
+        report["ci"] = statistics.bootstrap_ci(report, n_resamples=resamples_value(args.resamples),
+                                               seed=seed_value(args.seed))
     if getattr(args, "shape", False):
         from posebench.scoring.shape import score_shapes
 

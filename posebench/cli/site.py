@@ -3,6 +3,8 @@ from __future__ import annotations
 
 
 def register(sub):
+    from posebench.cli.options import add_out_force, add_resamples, add_seed
+
     p = sub.add_parser(
         "site", help="write a static leaderboard website from the boards",
         description="Write a static website (plain HTML, CSS and a little JavaScript; works from "
@@ -18,20 +20,18 @@ def register(sub):
     p.add_argument("--published", nargs="*", default=None, metavar="NAME",
                    help="add published rows: these tables of results/published (%(published)s; "
                         "default: %(site_published_and)s, the method comparisons)")
-    p.add_argument("--out", required=True, metavar="SITE",
-                   help="output folder; refused when it exists and is not empty, unless --force "
-                        "and it holds a site written by this command")
-    p.add_argument("--force", action="store_true",
-                   help="replace a previous site in --out")
+    add_out_force(p, metavar="SITE", required=True,
+                  help="output folder; refused when it exists and is not empty, unless --force "
+                       "and it holds a site written by this command",
+                  force_help="replace a previous site in --out")
     p.add_argument("--decimals", type=int, default=1,
                    help="decimals shown for scored values (default 1; the exact value is in "
                         "each cell's tooltip)")
     p.add_argument("--ci", action="store_true",
                    help="entries whose score file has no intervals get 95%% bootstrap intervals "
                         "computed from its records (as `posebench table --ci`)")
-    p.add_argument("--resamples", type=int, default=1000,
-                   help="bootstrap resamples for --ci (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="random seed for --ci (default 0)")
+    add_resamples(p, "for --ci", default=1000)
+    add_seed(p, "for --ci")
     p.set_defaults(func=run)
     return p
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 
 def register(sub):
+    from posebench.cli.options import add_force, add_seed
     from posebench.synth import DEFAULT_FRAMES, DEFAULT_VIDEOS
 
     p = sub.add_parser(
@@ -27,7 +28,7 @@ def register(sub):
                    help=f"videos per category (default {DEFAULT_VIDEOS})")
     p.add_argument("--frames", type=int, default=None, metavar="F",
                    help=f"frames per video (default {DEFAULT_FRAMES})")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    add_seed(p)
     p.add_argument("--categories", nargs="+", default=None, metavar="CAT",
                    help="categories (space or comma separated; default: camera all six NOCS "
                         "categories, wild the five Wild6D ones)")
@@ -42,8 +43,7 @@ def register(sub):
                         "the NOCS layout (OUT/CAMERA or OUT/Real, Shape-Prior _label.pkl, obj_models/)")
     p.add_argument("--no-labels", action="store_true",
                    help="with --layout camera25/real275: no Shape-Prior _label.pkl (plain NOCS layout)")
-    p.add_argument("--force", action="store_true",
-                   help="replace this split if OUT already holds it")
+    add_force(p, "replace this split if OUT already holds it")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--preview", metavar="PATH", default=None,
                    help="instead of generating: write a contact sheet of the videos under PATH")

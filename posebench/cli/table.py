@@ -4,6 +4,7 @@ from __future__ import annotations
 
 def register(sub):
     from posebench.cli.names import Choices
+    from posebench.cli.options import add_out_force, add_resamples, add_seed
 
     p = sub.add_parser(
         "table", help="make a paper-style table from score files and published numbers",
@@ -35,9 +36,7 @@ def register(sub):
                         "paper layout uses its table's own, e.g. bottle for Table 9)")
     p.add_argument("--format", default="markdown", choices=Choices("table_formats"), metavar="F",
                    help="output format: %(choices)s (default markdown)")
-    p.add_argument("--out", default=None, metavar="FILE", help="write here instead of stdout")
-    p.add_argument("--force", action="store_true",
-                   help="overwrite existing output files (else an existing output is refused)")
+    add_out_force(p, metavar="FILE", help="write here instead of stdout")
     p.add_argument("--name", action="append", default=[], metavar="NAME",
                    help="method name of a score file; repeat it, one per score file in file "
                         "order: --name A --name B (default: meta.method, else the file stem)")
@@ -52,10 +51,8 @@ def register(sub):
     p.add_argument("--ci", action="store_true",
                    help="show each scored AP with its 95%% bootstrap interval (from the score "
                         "file's 'ci', else computed from its records; docs/statistics.md)")
-    p.add_argument("--resamples", type=int, default=None, metavar="N",
-                   help="bootstrap resamples when --ci computes intervals (default 1000)")
-    p.add_argument("--seed", type=int, default=None, metavar="S",
-                   help="random seed when --ci computes intervals (default 0)")
+    add_resamples(p, "when --ci computes intervals")
+    add_seed(p, "when --ci computes intervals", default=None)
     p.set_defaults(func=run)
     return p
 
@@ -77,11 +74,9 @@ def run(args) -> int:
     scores = load_many(paths, args.name)
     if getattr(args, "ci", False):
         from posebench import statistics
+        from posebench.cli.options import resamples_value, seed_value
 
-        n = statistics.DEFAULT_RESAMPLES if args.resamples is None else args.resamples
-        if n < 1:
-            raise PosebenchError(f"--resamples must be >= 1, got {n}", field="resamples")
-        seed = statistics.DEFAULT_SEED if args.seed is None else args.seed
+        n, seed = resamples_value(args.resamples), seed_value(args.seed)
         for s in scores:
             if not isinstance(s.raw.get("ci"), dict) or args.resamples is not None \
                     or args.seed is not None:

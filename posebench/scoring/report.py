@@ -10,12 +10,13 @@ import math
 
 import numpy as np
 
-from posebench.protocols.base import HEADLINE, HEADLINE_KEYS, POSE_KEYS
+from posebench.protocols.headline import HEADLINE_KEYS, POSE_KEYS
 from posebench.scoring.aggregate import mean_over_categories
+from posebench.scoring.thresholds import headline_indices
 
 __all__ = ["to_json", "dumps", "format_table", "HEADLINE_KEYS", "POSE_KEYS", "TABLE_TITLES"]
-TABLE_TITLES = ("IoU25", "IoU50", "IoU75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm",
-                "10deg10cm")
+#: The printed table's column titles, one per headline key (``iou25`` -> ``IoU25``).
+TABLE_TITLES = tuple(key.replace("iou", "IoU") for key in HEADLINE_KEYS)
 
 
 def _pct(x) -> float | None:
@@ -30,19 +31,14 @@ def _pct_list(a) -> list:
     return [_pct_list(v) for v in a]
 
 
-def _idx(grid, value) -> int:
-    return int(np.nonzero(np.isclose(grid, value, rtol=0, atol=1e-12))[0][0])
-
-
 def _headline(proto, iou_row, pose_mat, keys=HEADLINE_KEYS) -> dict:
-    D, Cm, I = proto.degree_thresholds, proto.cm_thresholds, proto.iou_thresholds
+    """The headline values (percent) of one row: ``iou_row (Ti,)``, ``pose_mat (D, Cm)``."""
+    heads = headline_indices(proto)
+    pose_flat = np.asarray(pose_mat).reshape(-1)        # (D * Cm,), the indices' row-major order
     out = {}
     for key in keys:
-        spec = HEADLINE[key]
-        if spec[0] == "iou":
-            out[key] = _pct(iou_row[_idx(I, spec[1])])
-        else:
-            out[key] = _pct(pose_mat[_idx(D, spec[1]), _idx(Cm, spec[2])])
+        kind, i = heads[key]
+        out[key] = _pct(iou_row[i] if kind == "iou" else pose_flat[i])
     return out
 
 

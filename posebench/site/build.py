@@ -459,8 +459,10 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
         raise PosebenchError("nothing to show: no leaderboard in " +
                              (str(boards_dir) if boards_dir is not None else "(no --boards)") +
                              "; add boards with `posebench leaderboard add` or pass --published")
-    if ci_resamples is not None and ci_resamples < 1:
-        raise PosebenchError(f"--resamples must be >= 1, got {ci_resamples}", field="resamples")
+    if ci_resamples is not None:
+        from posebench.statistics import check_resamples
+
+        check_resamples(ci_resamples)
     site = build_model(boards, scores, tables, decimals,
                        None if ci_resamples is None else
                        {"resamples": ci_resamples, "seed": ci_seed})
