@@ -31,9 +31,9 @@ def _pct_list(a) -> list:
     return [_pct_list(v) for v in a]
 
 
-def _headline(proto, iou_row, pose_mat, keys=HEADLINE_KEYS) -> dict:
-    """The headline values (percent) of one row: ``iou_row (Ti,)``, ``pose_mat (D, Cm)``."""
-    heads = headline_indices(proto)
+def _headline(heads: dict, iou_row, pose_mat, keys=HEADLINE_KEYS) -> dict:
+    """The headline values (percent) of one row: ``iou_row (Ti,)``, ``pose_mat (D, Cm)``, at
+    the positions ``heads`` (:func:`~posebench.scoring.thresholds.headline_indices`)."""
     pose_flat = np.asarray(pose_mat).reshape(-1)        # (D * Cm,), the indices' row-major order
     out = {}
     for key in keys:
@@ -43,13 +43,13 @@ def _headline(proto, iou_row, pose_mat, keys=HEADLINE_KEYS) -> dict:
 
 
 def _table(scores, kind: str, pose: dict, keys=HEADLINE_KEYS) -> dict:
-    proto = scores.protocol
+    heads = headline_indices(scores.protocol)
     iou = scores.iou[kind]
     out = {}
     for c, cat in enumerate(scores.categories):
-        out[cat] = _headline(proto, iou[c], pose[kind][c], keys)
+        out[cat] = _headline(heads, iou[c], pose[kind][c], keys)
     mi, mp = mean_over_categories(iou), mean_over_categories(pose[kind])
-    out["mean"] = _headline(proto, mi, mp, keys)
+    out["mean"] = _headline(heads, mi, mp, keys)
     return out
 
 
