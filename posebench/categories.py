@@ -123,3 +123,13 @@ def is_symmetric(category, handle_visible) -> np.ndarray:
     import numpy as np
 
     return np.asarray(default_symmetry(category, handle_visible) == "y", dtype=bool)
+
+
+#: Spellings of category names found in legacy files, mapped to the canonical name.
+CATEGORY_ALIASES = {"cup": "mug"}
+
+
+def canonical_category(name: str) -> str:
+    """Lower-case, stripped, with legacy aliases (``cup`` -> ``mug``) resolved."""
+    c = str(name).strip().lower()
+    return CATEGORY_ALIASES.get(c, c)

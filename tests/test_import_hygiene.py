@@ -199,3 +199,224 @@ def test_layering_checker_reports_forbidden_imports(tmp_path):
     ]), bad
     assert any("the metrics layer imports nothing of ours, not posebench" in b for b in bad)
     assert any(b.endswith("not baselines") and b.startswith("reponet/data.py:2") for b in bad)
+
+
+# ------------------------------------------------------------------------------ import cycles
+#
+# The module import graph of the repository's packages (``OURS``), from the AST of every source
+# file. An edge ``A -> B`` for every import in ``A`` of ``B`` wherever it stands: at module
+# level, inside a function or class, under ``if TYPE_CHECKING:``, and
+# ``importlib.import_module`` / ``__import__`` with a literal (a function-level import is a
+# cycle postponed, not avoided: the two modules still need each other). ``from X import n`` is
+# an edge to ``X.n`` when that is a module, else to ``X``; ``import a.b.c`` is an edge to
+# ``a.b.c`` only: the parent packages' ``__init__`` run too, but a package's ``__init__`` that
+# imports its own submodules (``posebench.scoring`` importing ``engine``, which imports
+# ``posebench.scoring.pairs``) is not a circle of design. Imports of modules that are not ours
+# are no edges.
+
+
+def import_graph(root: Path) -> dict:
+    """``{module: {imported module: [(file, line, source text)]}}`` over ``root``'s packages."""
+    files = {}
+    for top in OURS:
+        for path in sorted((root / top).rglob("*.py")) if (root / top).is_dir() else ():
+            files[_module_name(path, root)] = path
+    modules = {m for m, _ in files}
+    graph = {m: {} for m in modules}
+    for (module, is_pkg), path in files.items():
+        rel = path.as_posix()[len(root.as_posix()) + 1:]
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in ast.walk(tree):
+            if not isinstance(node, (ast.Import, ast.ImportFrom, ast.Call)):
+                continue
+            one = ast.Module(body=[node], type_ignores=[])
+            for line, target, src in _imports(one, module, is_pkg):
+                if isinstance(node, ast.ImportFrom) and node.module:
+                    # from X import a, b: each name a module of ours, or an attribute of X
+                    targets = [f"{target}.{a.name}" if f"{target}.{a.name}" in modules else target
+                               for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    # from . import a: the module a, else an attribute of the package
+                    targets = [target if target in modules else target.rpartition(".")[0]]
+                else:
+                    targets = [target]
+                for t in targets:
+                    if t in modules and t != module:
+                        graph[module].setdefault(t, []).append((rel, line, src))
+    return graph
+
+
+def import_cycles(graph: dict) -> list[list[str]]:
+    """The strongly connected components of more than one module (each a set of modules that
+    import each other, directly or through the others), sorted; [] when the graph is acyclic."""
+    index, low, on_stack, stack, out = {}, {}, set(), [], []
+    counter = 0
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = counter
+        counter += 1
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            v, children = work[-1]
+            for w in children:
+                if w not in index:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                    break
+                if w in on_stack:
+                    low[v] = min(low[v], index[w])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = []
+                    while True:
+                        w = stack.pop()
+                        on_stack.discard(w)
+                        comp.append(w)
+                        if w == v:
+                            break
+                    if len(comp) > 1:
+                        out.append(sorted(comp))
+    return sorted(out)
+
+
+def _describe(graph: dict, cycle: list) -> str:
+    inside = set(cycle)
+    lines = [" <-> ".join(cycle)]
+    for a in cycle:
+        for b, where in sorted(graph[a].items()):
+            if b in inside:
+                lines += [f"    {f}:{ln}: {src}" for f, ln, src in where]
+    return "\n".join(lines)
+
+
+def test_no_import_cycles():
+    graph = import_graph(ROOT)
+    assert len(graph) > 100 and graph["posebench.cli.score"]     # the whole tree was read
+    cycles = import_cycles(graph)
+    assert not cycles, "modules that import each other:\n" + "\n".join(
+        _describe(graph, c) for c in cycles)
+
+
+def test_cycle_checker_reports_cycles(tmp_path):
+    # The checker must be able to fail: a synthetic tree with cycles of every kind of import,
+    # and import patterns that are not cycles.
+    files = {
+        "posebench/__init__.py": "",
+        # module-level both ways
+        "posebench/a.py": "from posebench.b import x\n",
+        "posebench/b.py": "import posebench.a\n",
+        # one side inside a function (the errors <-> fileio shape)
+        "posebench/errs.py": "def write():\n    from posebench.files import w\n",
+        "posebench/files.py": "from posebench.errs import E\n",
+        # three modules, relative imports and `from package import module`
+        "posebench/p/__init__.py": "from .one import f\n",
+        "posebench/p/one.py": "from . import two\n",
+        "posebench/p/two.py": "from posebench.p import three\n",
+        "posebench/p/three.py": "from ..p.one import g\n",
+        # importlib with a literal
+        "posebench/dyn.py": "import importlib\nimportlib.import_module('posebench.dyn2')\n",
+        "posebench/dyn2.py": "class C:\n    def m(self):\n        import posebench.dyn\n",
+        # not cycles: a package's __init__ importing its submodules, which import siblings by
+        # their full name or an attribute of the package's parent; a module importing itself
+        "posebench/s/__init__.py": "from posebench.s.eng import run\n",
+        "posebench/s/eng.py": "from posebench.s.pairs import P\nfrom posebench import a\n",
+        "posebench/s/pairs.py": "import numpy\nimport posebench.s.pairs\n",
+        "metrics/__init__.py": "",
+        "metrics/iou.py": "from metrics import _checks\n",
+        "metrics/_checks.py": "import math\n",
+    }
+    for name, text in files.items():
+        p = tmp_path / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    graph = import_graph(tmp_path)
+    cycles = import_cycles(graph)
+    print("\n".join(_describe(graph, c) for c in cycles))
+    assert cycles == [
+        ["posebench.a", "posebench.b"],
+        ["posebench.dyn", "posebench.dyn2"],
+        ["posebench.errs", "posebench.files"],
+        ["posebench.p.one", "posebench.p.three", "posebench.p.two"],
+    ], cycles
+    text = _describe(graph, ["posebench.errs", "posebench.files"])
+    assert "posebench/errs.py:2: from posebench.files import w" in text
+    assert "posebench/files.py:1: from posebench.errs import E" in text
+
+
+# ------------------------------------------------------------------ the CLI reads public names
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_name_uses(path: Path, own_package: str = "posebench.cli") -> list[str]:
+    """``line: text`` of every private name of another module that ``path`` reads: ``m._x``
+    where ``m`` was bound by an import, ``from m import _x``, and an import of another
+    package's private module (``posebench.protocols._legacy``). Modules of ``own_package``
+    (``posebench.cli._demo_impl``) are the package's own business and allowed."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    imported, out = set(), []
+
+    def foreign_private_module(name: str) -> bool:
+        return any(_private(part) for part in name.split(".")) and not (
+            name == own_package or name.startswith(own_package + "."))
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                imported.add(a.asname or a.name.split(".")[0])
+                if foreign_private_module(a.name):
+                    out.append(f"{node.lineno}: import {a.name}")
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            for a in node.names:
+                imported.add(a.asname or a.name)
+                if _private(a.name) or foreign_private_module(node.module):
+                    out.append(f"{node.lineno}: from {node.module} import {a.name}")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and _private(node.attr):
+            root = node.value
+            while isinstance(root, ast.Attribute):
+                root = root.value
+            if isinstance(root, ast.Name) and root.id in imported:
+                out.append(f"{node.lineno}: {ast.unparse(node)}")
+    return sorted(set(out), key=lambda s: (int(s.split(":")[0]), s))
+
+
+def test_cli_reads_no_private_name_of_another_module():
+    paths = sorted((ROOT / "posebench" / "cli").glob("*.py")) + [ROOT / "posebench" / "__main__.py"]
+    bad = [f"{p.relative_to(ROOT).as_posix()}:{u}" for p in paths for u in private_name_uses(p)]
+    assert not bad, "the command line reads private names:\n" + "\n".join(bad)
+
+
+def test_private_name_checker_reports_private_reads(tmp_path):
+    # The checker must be able to fail: what posebench score once did, and the other forms.
+    src = tmp_path / "cmd.py"
+    src.write_text(
+        "import argparse\n"
+        "from posebench.scoring import engine\n"
+        "import posebench.parallel as par\n"
+        "from posebench.scoring.engine import _thr_index, evaluate\n"
+        "from posebench.protocols import _legacy\n"
+        "import posebench.protocols._legacy\n"
+        "from posebench.cli._demo_impl import run_demo\n"
+        "class F(argparse.HelpFormatter):\n"
+        "    def f(self):\n"
+        "        return self._prog, super()._format_text('x'), self.__class__\n"
+        "def run(n):\n"
+        "    return n < engine._BACKGROUND_MIN_ROWS, par._JOBS.get(), evaluate.__name__\n")
+    assert private_name_uses(src) == [
+        "4: from posebench.scoring.engine import _thr_index",
+        "5: from posebench.protocols import _legacy",
+        "6: import posebench.protocols._legacy",
+        "12: engine._BACKGROUND_MIN_ROWS",
+        "12: par._JOBS",
+    ]

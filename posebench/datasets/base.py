@@ -26,7 +26,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from posebench.datasets.ids import canonical_category
+from posebench.categories import canonical_category
 
 
 @dataclass(frozen=True)

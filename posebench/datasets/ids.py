@@ -26,13 +26,7 @@ order of these names (what the legacy evaluators' ``sorted(glob(...))`` produces
 """
 from __future__ import annotations
 
-#: Spellings of category names found in legacy files, mapped to the canonical name.
-CATEGORY_ALIASES = {"cup": "mug"}
-
-def canonical_category(name: str) -> str:
-    """Lower-case, stripped, with legacy aliases (``cup`` -> ``mug``) resolved."""
-    c = str(name).strip().lower()
-    return CATEGORY_ALIASES.get(c, c)
+from posebench.categories import CATEGORY_ALIASES, canonical_category  # noqa: F401 (re-exported)
 
 
 def _dataset(name):
