@@ -46,6 +46,7 @@ from posebench.errors import PosebenchError
 from posebench.fileio import fsync_folder
 from posebench.paths import BOARDS_SUBDIR, boards_dir
 from posebench.published import POSE_METRICS
+from posebench.scorefiles import empty_predictions
 from posebench.tables import ScoreFile
 
 SCHEMA = "posebench-leaderboard/2"
@@ -416,14 +417,6 @@ def split_mismatch_message(board_split: dict, files: list) -> str:
                   "add --replace-split`)")
 
 
-def no_predictions(scores: ScoreFile) -> str | None:
-    """Why a score file was made from no predictions (:func:`posebench.scorefiles.
-    empty_predictions`: ``counts.pred.total`` is 0), or ``None``."""
-    from posebench.scorefiles import empty_predictions
-
-    return empty_predictions(scores)
-
-
 def split_after_add(board: dict, group: list, replace: bool = False) -> tuple:
     """The board's ``split`` once the score files ``group`` are added, as ``(split, dropped,
     notes)``: ``dropped`` the methods whose entries go (``replace`` onto another split, or onto
@@ -549,7 +542,7 @@ def check(board: dict, scores: list[ScoreFile], tolerance: float = 0.1,
           methods=None) -> list[Finding]:
     """Compare fresh ``scores`` with ``board``.
 
-    First the data: a score file made from no predictions (:func:`no_predictions`) fails and is
+    First the data: a score file made from no predictions (:func:`posebench.scorefiles.empty_predictions`) fails and is
     not compared; score files on another split than the board's (:func:`compare_splits`) fail
     with one ``split`` finding for the board and are not compared (a board that records no
     split, or a score file that records none, is compared with a note). Then for every board
@@ -579,7 +572,7 @@ def check(board: dict, scores: list[ScoreFile], tolerance: float = 0.1,
     out: list[Finding] = []
     empty = []
     for s in scores:
-        why = no_predictions(s)
+        why = empty_predictions(s)
         if why:
             empty.append(Finding("no-predictions", s.method,
                                  message=f"{s.path} {why}; nothing compared"))

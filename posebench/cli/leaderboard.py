@@ -113,7 +113,8 @@ def run_add(args) -> int:
     from posebench.errors import PosebenchError
     from posebench.leaderboard import (add_entry, check, check_compatible, describe_split,
                                        load_board, locked_boards, make_entry, new_board,
-                                       no_predictions, save_board, split_after_add)
+                                       save_board, split_after_add)
+    from posebench.scorefiles import empty_predictions
 
     scores = _load(args)
     # each board's read-modify-write holds its lock (concurrent adds lose nothing)
@@ -122,7 +123,7 @@ def run_add(args) -> int:
             new_board(group[0].dataset, group[0].protocol)
         for s in group:
             check_compatible(board, s, path)
-            why = no_predictions(s)
+            why = empty_predictions(s)
             if why:
                 raise PosebenchError(f"{why}; not recorded",
                                      file=s.path, field="counts")

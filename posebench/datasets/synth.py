@@ -21,16 +21,8 @@ from pathlib import Path
 from posebench.datasets.common import GroundTruth
 from posebench.datasets.wild6d import load_wild6d
 from posebench.errors import PosebenchError
+from posebench.provenance import find_synth_json  # noqa: F401 (re-exported)
 from posebench.records import NOCS_CATEGORIES
-
-
-def find_synth_json(data_root) -> Path | None:
-    """``synth.json`` in ``data_root`` or its parent, or ``None``."""
-    root = Path(data_root)
-    for cand in (root / "synth.json", root.parent / "synth.json"):
-        if cand.is_file():
-            return cand
-    return None
 
 
 def load_synth(data_root, *, problems: list | None = None) -> GroundTruth:
