@@ -8,6 +8,10 @@ onnx or pytest) are linked in from the running environment before the install, s
 test needs no network and takes seconds: pip then checks with `--no-index` that they satisfy
 the package's requirements. With POSEBENCH_INSTALL_FROM_INDEX=1 pip fetches them from the
 configured package index instead (what a user does; about 5 minutes on the loaded CI machine).
+
+The wheel is built with ``setup.py``, so it carries the optional compiled IoU kernel where a C
+compiler exists (checked to load and agree with the numpy path in the venv), and a build with no
+working compiler still succeeds without it.
 """
 from __future__ import annotations
 
@@ -25,8 +29,8 @@ import pytest
 pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
-SOURCES = ("pyproject.toml", "README.md", "LICENSE", "metrics", "posebench", "baselines",
-           "reponet")
+SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "metrics", "posebench",
+           "baselines", "reponet")
 EXTRAS = ("torch", "onnx", "onnxruntime")
 
 
@@ -66,18 +70,31 @@ def _link_distribution(dist, site: Path) -> None:
             dst.symlink_to(src)
 
 
-@pytest.fixture(scope="module")
-def venv(tmp_path_factory):
-    base = tmp_path_factory.mktemp("install")
+def _copy_sources(base: Path) -> Path:
+    """A copy of the package's sources (no built extension, no bytecode) under ``base``."""
     src = base / "src"
     src.mkdir()
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "*.so", "*.pyd")
     for name in SOURCES:
         p = REPO / name
         if p.is_dir():
             shutil.copytree(p, src / name, ignore=ignore, symlinks=False)
         else:
             shutil.copy2(p, src / name)
+    return src
+
+
+def _has_c_compiler() -> bool:
+    import sysconfig
+
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    return shutil.which(cc) is not None
+
+
+@pytest.fixture(scope="module")
+def venv(tmp_path_factory):
+    base = tmp_path_factory.mktemp("install")
+    src = _copy_sources(base)
     wheels = base / "wheels"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
                     "-q", "-w", str(wheels), str(src)], check=True, capture_output=True)
@@ -118,6 +135,51 @@ def test_installed_without_torch_from_the_wheel(venv, tmp_path):
     for name in EXTRAS + ("pytest",):
         r = _run(venv, [str(venv / "bin" / "python"), "-c", f"import {name}"], tmp_path)
         assert r.returncode == 1 and "ModuleNotFoundError" in r.stderr, name
+
+
+_KERNEL_CHECK = """
+import os, numpy as np, metrics.iou as m
+K = m._kernel()
+print("kernel", None if K is None else K.__file__)
+R = np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
+a = m.iou_3d(np.eye(3), np.zeros(3), np.ones(3), R, np.full(3, 0.1), np.array([1.0, 2.0, 0.5]))
+print("value", repr(float(a)))
+"""
+
+
+@pytest.mark.skipif(not _has_c_compiler(), reason="no C compiler: the wheel is built without "
+                    "the optional kernel")
+def test_wheel_carries_the_compiled_iou_kernel(venv, tmp_path):
+    """The optional extension is built into the wheel and loads from the install; it and the
+    numpy path give the same IoU there."""
+    r = _run(venv, [str(venv / "bin" / "python"), "-c", _KERNEL_CHECK], tmp_path)
+    assert r.returncode == 0, r.stderr
+    kern, val = r.stdout.split("\n")[:2]
+    assert kern.startswith(f"kernel {venv}") and "_iou_c" in kern, kern
+    env_numpy = {**os.environ, "POSEBENCH_IOU_KERNEL": "numpy"}
+    r2 = subprocess.run([str(venv / "bin" / "python"), "-c", _KERNEL_CHECK], cwd=tmp_path,
+                        env={k: v for k, v in env_numpy.items() if k != "PYTHONPATH"},
+                        capture_output=True, text=True, timeout=300)
+    kern2, val2 = r2.stdout.split("\n")[:2]
+    assert kern2 == "kernel None", r2.stdout + r2.stderr
+    assert abs(float(val.split()[1]) - float(val2.split()[1])) <= 1e-12, (val, val2)
+
+
+def test_build_goes_on_without_a_c_compiler(tmp_path):
+    """With no working C compiler the optional extension is skipped, not fatal: the wheel
+    builds, carries no compiled module, and ``metrics.iou`` then uses its numpy path."""
+    src = _copy_sources(tmp_path)
+    env = {**os.environ, "CC": str(tmp_path / "no-such-cc"), "LDSHARED": str(tmp_path / "no-ld")}
+    res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
+                          "--no-build-isolation", "-q", "-w", str(tmp_path / "w"), str(src)],
+                         env=env, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    (wheel,) = (tmp_path / "w").glob("posebench-*.whl")
+    import zipfile
+
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "metrics/iou.py" in names
+    assert not [n for n in names if "_iou_c" in n and n.endswith((".so", ".pyd"))], names
 
 
 def test_published_tables_ship_with_the_package(venv, tmp_path):
