@@ -109,7 +109,8 @@ def score_predictions(preds, dataset: str, protocol="exact", *, data_root=None,
         # the sanity checks read the input only: on another core, beside the scoring
         sanity = parallel.Background(check_evalset, evalset,
                                      inline=len(evalset.pred) < parallel.BACKGROUND_MIN_ROWS)
-        scores = evaluate(evalset, proto, progress=progress, per_video=per_video, jobs=jobs)
+        scores = evaluate(evalset, proto, progress=progress, per_video=per_video, jobs=jobs,
+                          keep_pairs=breakdown)
     report = to_json(scores, meta=meta_of(evalset, preds))
     report.update(proto.report_blocks(evalset, scores, jobs=jobs))  # a protocol's own tables
     # the predictions' `time` column per method: median and total seconds per image
@@ -133,8 +134,11 @@ def score_predictions(preds, dataset: str, protocol="exact", *, data_root=None,
     if breakdown:
         from posebench.scoring.breakdown import breakdown_of
 
-        with parallel.using_jobs(jobs):   # the pair values again, over the same workers
-            report["breakdown"] = breakdown_of(evalset, proto, data_root=data_root)
+        # the scoring run's own pair values (not computed again)
+        with parallel.using_jobs(jobs):
+            report["breakdown"] = breakdown_of(evalset, proto, data_root=data_root,
+                                               pairs=scores.pairs)
+        scores.pairs = None
     if native:
         out.native = proto.native_document(evalset, report)
     return out

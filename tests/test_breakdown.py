@@ -362,6 +362,32 @@ def test_score_breakdown_block_matches_the_report(scored, capsys):
     assert "Failure breakdown" in text and "in_plane" in text
 
 
+def test_score_breakdown_reuses_the_runs_pair_values(scored, monkeypatch):
+    """``score --breakdown`` computes the pair values once (the evaluation keeps them) and its
+    block equals a breakdown computed on its own."""
+    import posebench.scoring.engine as engine
+    from posebench.scorer import score_predictions
+
+    d, out, _ = scored
+    calls = []
+    real = engine.find_pairs
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(engine, "find_pairs", counting)
+    proto = json.loads(out.read_text())["protocol"]
+    res = score_predictions(d, dataset="real275", fmt="nocs-pkl", protocol=proto, jobs=1,
+                            breakdown=True)
+    assert len(calls) == 1
+    want = json.loads(out.read_text())["breakdown"]
+    assert json.loads(json.dumps(res.report["breakdown"])) == want
+    alone = breakdown_of(res.evalset, res.protocol)
+    assert json.loads(json.dumps(alone)) == want
+    assert len(calls) == 2          # the separate call computed its own
+
+
 def test_plot_breakdown(scored, tmp_path, capsys):
     d, out, plain = scored
     figs = tmp_path / "figs"

@@ -112,6 +112,8 @@ class Evaluation:
         predictions_sha256: content hash of the counted predictions
             (:func:`~posebench.scoring.fingerprint.predictions_fingerprint`).
         data: where the GT came from (``EvalSet.info["data"]``; :mod:`posebench.provenance`).
+        pairs: the stage-1 :class:`Pairs` when :func:`evaluate` was asked to keep them
+            (``keep_pairs=True``: for a failure breakdown of the same run), else ``None``.
     """
 
     protocol: object
@@ -129,6 +131,7 @@ class Evaluation:
     data: dict = field(default_factory=dict)
     records: dict | None = None
     summaries: dict | None = None
+    pairs: object = None
 
     def mean(self, table: dict) -> dict:
         """``{key: mean over categories}`` of one of ``iou`` / ``pose`` / ``pose_gated``."""
@@ -136,7 +139,8 @@ class Evaluation:
 
 
 def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
-             per_video: bool = True, jobs: int | None = 1) -> Evaluation:
+             per_video: bool = True, jobs: int | None = 1,
+             keep_pairs: bool = False) -> Evaluation:
     """Score ``evalset`` under ``protocol`` (a name or a Protocol).
 
     Args:
@@ -151,6 +155,9 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
             scoring, the predictions fingerprint (from 2,000 predictions on). ``0`` or ``None``:
             all the cores this process may use (``posebench score``'s default). The numbers do
             not depend on ``jobs``; only the time does.
+        keep_pairs: keep the pair values in ``Evaluation.pairs`` (memory: a few arrays of the
+            pairs' length), so that a failure breakdown of the same run does not compute them
+            again (:func:`posebench.scoring.breakdown.breakdown_of`, ``pairs=``).
 
     Returns:
         :class:`Evaluation`.
@@ -178,10 +185,11 @@ def evaluate(evalset: EvalSet, protocol="exact", *, progress: bool = False,
 
     proto = get_protocol(protocol) if isinstance(protocol, str) else protocol
     with parallel.using_jobs(jobs):
-        return _evaluate(evalset, proto, progress, per_video)
+        return _evaluate(evalset, proto, progress, per_video, keep_pairs)
 
 
-def _evaluate(evalset: EvalSet, proto: Protocol, progress: bool, per_video: bool) -> Evaluation:
+def _evaluate(evalset: EvalSet, proto: Protocol, progress: bool, per_video: bool,
+              keep_pairs: bool = False) -> Evaluation:
     """The pipeline (module docstring), in the job count :func:`evaluate` set."""
     from posebench import parallel
 
@@ -198,6 +206,8 @@ def _evaluate(evalset: EvalSet, proto: Protocol, progress: bool, per_video: bool
     timings["records"] = time.perf_counter() - t0
     ev = _evaluation(evalset, proto, pairs.layout, nums, timings, fingerprint.result())
     ev.records, ev.summaries = records, summaries
+    if keep_pairs:
+        ev.pairs = pairs
     return ev
 
 
