@@ -58,10 +58,14 @@ test-fast: install
 demo: install-demo
 	$(VENV)/bin/posebench demo
 
-# benchmarks run as modules from the repository root (they import tests' slow references)
+# benchmarks run as modules from the repository root (they import tests' slow references);
+# every script runs, a script that misses its target exits 1, and the failing ones are listed
+# at the end (exit 1 then); the figures of each are on its own output
 bench: install
-	for f in benchmarks/bench_*.py; do m=$$(basename $$f .py); echo "== $$m"; \
-	  $(PY) -m benchmarks.$$m || exit 1; done
+	@failed=""; for f in benchmarks/bench_*.py; do m=$$(basename $$f .py); echo "== $$m"; \
+	  $(PY) -m benchmarks.$$m || failed="$$failed $$m"; done; \
+	if [ -n "$$failed" ]; then echo "bench: missed a target or failed:$$failed"; exit 1; fi; \
+	echo "bench: every script met its targets"
 
 # the accuracy of posebench annotate on generated wild videos (docs/annotate.md; tens of
 # minutes of CPU): keyframes every 10 / 25 / 50 frames, the three propagation modes, the stress videos
