@@ -5,9 +5,12 @@ packages); the command module :mod:`posebench.cli.demo` imports this one inside 
 
 1. generate a small ``synth`` wild test split (Wild6D layout, deterministic given the seed);
 2. run the runnable baselines on it (and RePoNet where a trained checkpoint is given);
-3. score every method under the ``exact`` and ``nocs-fixed`` protocols;
+3. score every method under the ``exact`` and ``nocs-fixed`` protocols, with the failure
+   breakdown (``posebench score --breakdown``);
 4. print one table per protocol (numbers of different protocols never share a table) and write
-   the score files, tables and plots under ``out``.
+   the score files, tables and plots under ``out``;
+5. draw the worst frames of each method per category (``posebench show``'s library,
+   :func:`posebench.tools.show.pipeline.worst_frame_pictures`) for the site's method pages.
 
 Everything is regenerated from scratch on each run; nothing is downloaded.
 """
@@ -31,6 +34,10 @@ DEMO_METHODS: tuple[tuple[str, str, dict], ...] = (
 
 #: Protocols the demo scores under, each giving its own table.
 DEMO_PROTOCOLS: tuple[str, ...] = ("exact", "nocs-fixed")
+#: The site's worst-frame thumbnails: per method, protocol and category this many frames, this
+#: many pixels wide (each links to the frame at full size).
+THUMBNAILS_PER_CATEGORY = 2
+THUMBNAIL_WIDTH = 240
 
 
 @dataclass
@@ -43,11 +50,14 @@ class DemoResult:
     plots: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     shape_table: str = ""                        # shape metrics of the first protocol's pairs
+    #: {(dataset, protocol, method): [(caption, thumbnail PNG, full-size JPEG)]} for the site
+    thumbnails: dict = field(default_factory=dict)
 
 
 def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int = 4,
              methods=DEMO_METHODS, protocols=DEMO_PROTOCOLS, reponet=None,
-             progress: bool = True, log=print) -> DemoResult:
+             progress: bool = True, log=print,
+             thumbnails: int = THUMBNAILS_PER_CATEGORY) -> DemoResult:
     """Run the demo into ``out`` (replaced if it holds a previous demo).
 
     Args:
@@ -63,6 +73,8 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         protocols: protocol names.
         progress: progress bars on stderr.
         log: where the narration goes.
+        thumbnails: worst frames drawn per method, protocol and category for the site
+            (``0``: none).
     """
     from posebench.errors import make_folder
     from posebench.fileio import write_file
@@ -79,7 +91,8 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
     res = DemoResult(out=out)
 
     t0 = time.perf_counter()
-    log(f"[1/4] generating a synth wild test split ({plural(videos, 'video')} x "
+    steps = 5 if thumbnails else 4
+    log(f"[1/{steps}] generating a synth wild test split ({plural(videos, 'video')} x "
         f"{plural(frames, 'frame')} per category, seed {seed}) ...")
     generate(out / "data", preset="wild", split="test", videos=videos, frames=frames, seed=seed,
              progress=progress)
@@ -87,25 +100,34 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
     res.seconds["generate"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    log(f"[2/4] running {plural(len(methods), 'method')} ...")
+    log(f"[2/{steps}] running {plural(len(methods), 'method')} ...")
     subsets: dict = {}
     names = _run_methods(out, data_root, methods, reponet, seed, progress, log, subsets)
     res.seconds["methods"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    log(f"[3/4] scoring under {', '.join(protocols)} ...")
+    log(f"[3/{steps}] scoring under {', '.join(protocols)}, with the failure breakdown ...")
     make_folder(out / "scores")
+    evalsets: dict = {}
     for proto in protocols:
         res.scores[proto] = [_score(out, data_root, display, proto, shape=proto == protocols[0],
-                                    categories=subsets.get(display)) for display in names]
+                                    categories=subsets.get(display), evalsets=evalsets)
+                             for display in names]
     res.seconds["score"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    log("[4/4] tables and plots ...")
+    log(f"[4/{steps}] tables and plots ...")
     _tables_and_plots(res, protocols)
     if protocols:
         _shape_table(res, protocols[0])
     res.seconds["tables_plots"] = time.perf_counter() - t0
+
+    if thumbnails:
+        t0 = time.perf_counter()
+        log(f"[5/{steps}] worst frames for the site ({thumbnails} per method, protocol and "
+            f"category) ...")
+        _thumbnails(res, evalsets, data_root, thumbnails)
+        res.seconds["thumbnails"] = time.perf_counter() - t0
 
     write_file(out / "demo.json", json.dumps({
         "seed": seed, "videos": videos, "frames": frames,
@@ -159,18 +181,23 @@ def _run_methods(out: Path, data_root: Path, methods, reponet, seed: int, progre
 
 
 def _score(out: Path, data_root: Path, display: str, proto: str, shape: bool = False,
-           categories=None) -> Path:
-    """Score one method's predictions under one protocol (with ``shape``: also its shapes, as
-    ``posebench score --shape``; with ``categories``: on those only, as ``posebench score
-    --categories``); the score file written."""
+           categories=None, evalsets: dict | None = None) -> Path:
+    """Score one method's predictions under one protocol with the failure breakdown (as
+    ``posebench score --breakdown``; with ``shape``: also its shapes, as ``--shape``; with
+    ``categories``: on those only, as ``--categories``); the score file written.
+    ``evalsets`` gets ``{(protocol, display): evalset}``."""
     from posebench.datasets import load_eval_set
     from posebench.fileio import write_file
     from posebench.scoring import dumps, evaluate, to_json
+    from posebench.scoring.breakdown import breakdown_of
 
     evalset = load_eval_set("synth", out / "preds" / display, data_root=data_root,
                             categories=categories)
+    if evalsets is not None:
+        evalsets[(proto, display)] = evalset
     report = to_json(evaluate(evalset, proto, progress=False),
                      meta=dict(getattr(evalset, "meta", None) or {}, method=display))
+    report["breakdown"] = breakdown_of(evalset, proto, data_root=data_root)
     if shape:
         from posebench.scoring.shape import score_shapes
 
@@ -178,6 +205,17 @@ def _score(out: Path, data_root: Path, display: str, proto: str, shape: bool = F
     path = out / "scores" / f"{display}-{proto}.json"
     write_file(path, dumps(report) + "\n")
     return path
+
+
+def _thumbnails(res: DemoResult, evalsets: dict, data_root: Path, per_category: int) -> None:
+    """``res.thumbnails``: the worst frames of each scored method per category, drawn by
+    ``posebench show``'s library (a thumbnail and the full-size frame each)."""
+    from posebench.tools.show.pipeline import worst_frame_pictures
+
+    for (proto, display), evalset in evalsets.items():
+        res.thumbnails[(evalset.dataset, proto, display)] = worst_frame_pictures(
+            evalset, proto, data_root, per_category=per_category, width=THUMBNAIL_WIDTH,
+            full=True)
 
 
 def _tables_and_plots(res: DemoResult, protocols) -> None:

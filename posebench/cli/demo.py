@@ -48,10 +48,16 @@ def run(args) -> int:
           f"{res.out} in {time.perf_counter() - t0:.0f} s")
     from posebench.tools.site.build import site_from_scores
 
-    site_from_scores([p for v in res.scores.values() for p in v], res.out / "site",
-                     boards_dir=res.out / "leaderboards", log=lambda *a: None)
+    site = site_from_scores([p for v in res.scores.values() for p in v], res.out / "site",
+                            boards_dir=res.out / "leaderboards", log=lambda *a: None,
+                            thumbnails=res.thumbnails)
     print(f"leaderboard website of these scores: {res.out / 'site' / 'index.html'} (boards in "
           f"{res.out / 'leaderboards'}; {site_hint()})")
+    c = site.counts
+    print(f"  its method pages: {c['breakdowns']} of {c['entries']} with the failure breakdown"
+          f", {c['thumbnail_pages']} with thumbnails of their worst frames "
+          f"({plural(c['thumbnails'], 'picture')}, each linked to the full-size frame; "
+          f"{res.seconds.get('thumbnails', 0):.1f} s to draw)")
     return 0
 
 

@@ -12,7 +12,8 @@ import numpy as np
 from posebench.errors import PosebenchError
 
 __all__ = ["BY", "ShowReport", "FrameObjects", "frame_objects", "select_frames", "show",
-           "render_frame", "contact_sheet", "safe_name", "worst_thumbnails"]
+           "render_frame", "contact_sheet", "safe_name", "worst_thumbnails",
+           "worst_frame_pictures"]
 
 #: ``--worst N --by KEY`` keys, in help order.
 BY = ("rotation", "translation", "iou", "missed", "false-positive")
@@ -20,6 +21,10 @@ BY = ("rotation", "translation", "iou", "missed", "false-positive")
 #: Thumbnail width of a contact sheet and the largest width of a GIF frame, pixels.
 THUMB_WIDTH = 320
 GIF_WIDTH = 480
+#: JPEG quality of the full-size frames behind the site's thumbnails, and the thumbnails' zlib
+#: level.
+FULL_JPEG_QUALITY = 88
+THUMB_PNG_LEVEL = 3
 
 
 @dataclass
@@ -234,9 +239,9 @@ def render_frame(rgb, K, m, fo: FrameObjects, protocol_name: str, method: str = 
     return draw_frame(rgb, K, boxes, header), counts
 
 
-def _png(img) -> bytes:
+def _png(img, level: int = 6) -> bytes:
     buf = io.BytesIO()
-    img.save(buf, format="PNG", compress_level=6)
+    img.save(buf, format="PNG", compress_level=level)
     return buf.getvalue()
 
 
@@ -356,25 +361,48 @@ def show(preds, dataset: str, data_root, out, *, protocol="exact", fmt: str = "a
 
 
 def worst_thumbnails(preds, dataset: str, data_root, protocol="exact", *, per_category: int = 1,
-                     width: int = THUMB_WIDTH, fmt: str = "auto") -> list:
+                     width: int = THUMB_WIDTH, fmt: str = "auto", full: bool = False) -> list:
     """``[(caption, PNG bytes)]``: per category the frames of its ``per_category`` largest
     rotation errors among the matched pairs (then its missed GT, when it has no matched pair),
     drawn as :func:`show` draws them and shrunk to ``width`` pixels (for the site's method
-    pages). Frames without a readable image are left out; no RGB reader: ``[]``."""
+    pages). Frames without a readable image are left out; no RGB reader: ``[]``. With ``full``:
+    ``[(caption, PNG bytes, full-size JPEG bytes)]`` (:func:`worst_frame_pictures`)."""
+    from posebench.datasets import get_dataset
+    from posebench.datasets.rgb import rgb_reader
+    from posebench.scorer import score_predictions
+
+    ds = get_dataset(dataset)
+    if rgb_reader(ds, data_root) is None:
+        return []
+    scored = score_predictions(preds, ds.name, protocol, data_root=data_root, fmt=fmt,
+                               per_video=False)
+    return worst_frame_pictures(scored.evalset, protocol, data_root, per_category=per_category,
+                                width=width, full=full)
+
+
+def worst_frame_pictures(evalset, protocol, data_root, *, per_category: int = 1,
+                         width: int = THUMB_WIDTH, full: bool = False,
+                         quality: int = FULL_JPEG_QUALITY) -> list:
+    """What :func:`worst_thumbnails` returns, from an evaluation set already loaded (e.g. the
+    one the caller scored; :func:`posebench.datasets.load_eval_set`): per category the frames of
+    its ``per_category`` largest rotation errors of a matched pair (else of its missed GT),
+    ``[(caption, thumbnail PNG)]``, or with ``full`` ``[(caption, thumbnail PNG, full-size
+    JPEG)]`` (the whole frame as drawn, JPEG ``quality``: a tenth of the PNG's bytes and
+    encoding time). Frames without a readable image are left out; no RGB reader: ``[]``."""
     from posebench.datasets import get_dataset
     from posebench.datasets.rgb import rgb_reader
     from posebench.protocols import get_protocol
-    from posebench.scorer import score_predictions
     from posebench.scoring.matched import matched_objects
 
-    ds = get_dataset(dataset)
+    if per_category < 1:
+        raise PosebenchError(f"thumbnails per category must be a positive number, got "
+                             f"{per_category}")
+    ds = get_dataset(evalset.dataset)
     proto = get_protocol(protocol) if isinstance(protocol, str) else protocol
     reader = rgb_reader(ds, data_root)
     if reader is None:
         return []
-    scored = score_predictions(preds, ds.name, proto, data_root=data_root, fmt=fmt,
-                               per_video=False)
-    m = matched_objects(scored.evalset, proto)
+    m = matched_objects(evalset, proto)
     lay = m.layout
     objs = frame_objects(m)
     out = []
@@ -397,8 +425,16 @@ def worst_thumbnails(preds, dataset: str, data_root, protocol="exact", *, per_ca
             except PosebenchError:
                 continue
             img, _ = render_frame(rgb, K, m, fo, proto.name)
-            out.append((f"{caption} ({fo.frame})", _png(_resized(img, width))))
+            # zlib level 3: a third of level 6's time for 8 % more bytes on these frames
+            pic = (f"{caption} ({fo.frame})", _png(_resized(img, width), THUMB_PNG_LEVEL))
+            out.append(pic + (_jpeg(img, quality),) if full else pic)
             n_cat += 1
             if n_cat == per_category:
                 break
     return out
+
+
+def _jpeg(img, quality: int) -> bytes:
+    buf = io.BytesIO()
+    img.convert("RGB").save(buf, format="JPEG", quality=int(quality))
+    return buf.getvalue()

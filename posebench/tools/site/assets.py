@@ -75,8 +75,11 @@ tbody th a.short { white-space: nowrap; }
 .note { display: block; font-weight: 400; font-size: .8rem; color: var(--muted); }
 .status { position: absolute; width: 1px; height: 1px; overflow: hidden; clip: rect(0 0 0 0); }
 .legend-text { font-size: .9rem; color: var(--muted); }
-figure.thumb { display: inline-block; margin: 0 8px 8px 0; max-width: 320px; }
-figure.thumb img { max-width: 100%; }
+.thumbs { display: grid; grid-template-columns: repeat(auto-fill, minmax(12rem, 1fr));
+  gap: .8rem; }
+figure.thumb { max-width: 320px; }
+figure.thumb img { max-width: 100%; height: auto; display: block; }
+figure.thumb a.full { display: block; line-height: 0; }
 dl.facts { display: grid; grid-template-columns: max-content 1fr; gap: .3rem 1rem;
   margin: .6rem 0 1rem; }
 dl.facts dt { font-weight: 600; color: var(--muted); }
@@ -94,6 +97,9 @@ svg.chart .tick { fill: var(--muted); font-size: 11px; }
 svg.chart .label { fill: var(--fg); font-size: 12px; }
 svg.chart polyline.series { stroke-width: 1.6; stroke-linejoin: round; }
 svg.chart polyline.mean { stroke-width: 3; }
+svg.bars rect { stroke: var(--bg); stroke-width: .5; }
+table.breakdown tr[data-category="total"] th,
+table.breakdown tr[data-category="total"] td { font-weight: 700; }
 ul.legend { list-style: none; padding: 0; margin: .4rem 0 0; display: flex; flex-wrap: wrap;
   gap: .2rem .9rem; font-size: .85rem; }
 ul.legend svg { width: 1.4rem; height: .6rem; vertical-align: middle; margin-right: .25rem;

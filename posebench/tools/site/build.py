@@ -219,7 +219,10 @@ def _scored_entry(entry: dict, board: dict, board_path: Path, scores: list, cols
               score_notes=[str(n) for n in raw.get("notes", [])
                            if isinstance(n, (str, int, float))]
               if isinstance(raw.get("notes"), list) else [])
-    e.messages += [n for n in (note, ci_note) if n]
+    from posebench.tools.site.failures import read_breakdown
+
+    e.breakdown, e.breakdown_note = read_breakdown(raw)
+    e.messages += [n for n in (note, ci_note, e.breakdown_note) if n]
     return e
 
 
@@ -470,7 +473,8 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
             of ``(dataset, protocol, method)`` returning that list): pictures shown
             on the method pages of those scored entries (``posebench site --thumbnails`` passes
             the worst frames per category that ``posebench show`` draws); written under
-            ``methods/thumbs/``.
+            ``methods/thumbs/``. An item ``(caption, PNG bytes, full-size PNG or JPEG bytes)``
+            makes the thumbnail a link to its full-size picture.
 
     Raises :class:`PosebenchError` for bad input or an output that cannot be written.
     """
@@ -494,6 +498,10 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
     images = attach_thumbnails(site, thumbnails or {})
     files = write_site(site, out, force, images)
     c = site.counts
+    scored = [e for p in site.pages for e in p.entries if e.source == "scored"]
+    c["breakdowns"] = sum(1 for e in scored if e.breakdown)
+    c["thumbnails"] = sum(len(e.thumbnails) for e in scored)
+    c["thumbnail_pages"] = sum(1 for e in scored if e.thumbnails)
     if boards_dir is not None and not boards:
         log(f"note: no leaderboards in {boards_dir}; the site shows published numbers only")
     log(f"wrote {plural(len(files), 'file')} to {out}: {plural(len(site.pages), 'table page')} "
@@ -502,6 +510,9 @@ def build_site(out, *, boards_dir=None, score_dirs=(), published=None, force: bo
     n_bare = c["entries_without_score_file"]
     log(f"score files: {c['score_files']} found, {c['score_files_used']} matched to entries; "
         f"{plural(n_bare, 'entry has', 'entries have')} no score file (no curves)")
+    log(f"method pages of the {plural(len(scored), 'scored entry', 'scored entries')}: "
+        f"{c['breakdowns']} with a failure breakdown, {c['thumbnail_pages']} with thumbnails "
+        f"of their worst frames ({plural(c['thumbnails'], 'picture')})")
     for m in skipped + site.messages:
         log(f"note: {m}")
     log(f"open {out / 'index.html'}")
@@ -519,19 +530,34 @@ def attach_thumbnails(site: Site, thumbnails: dict) -> dict:
                 continue
             key = (p.dataset, p.protocol, e.method)
             pics = thumbnails(*key) if callable(thumbnails) else thumbnails.get(key)
-            for k, (caption, data) in enumerate(pics or ()):
+            for k, pic in enumerate(pics or ()):
+                caption, data = pic[0], pic[1]
                 stem = Path(e.href).stem
                 rel = f"methods/thumbs/{stem}-{k + 1}.png"
                 images[rel] = bytes(data)
-                e.thumbnails.append((rel, str(caption)))
+                full = ""
+                if len(pic) > 2 and pic[2]:
+                    full = f"methods/thumbs/{stem}-{k + 1}-full.{_image_ext(pic[2])}"
+                    images[full] = bytes(pic[2])
+                e.thumbnails.append((rel, str(caption), full))
     return images
 
 
+def _image_ext(data: bytes) -> str:
+    """``png`` or ``jpg`` from the image's first bytes (anything else is refused)."""
+    if bytes(data[:8]) == b"\x89PNG\r\n\x1a\n":
+        return "png"
+    if bytes(data[:3]) == b"\xff\xd8\xff":
+        return "jpg"
+    raise PosebenchError("thumbnails: a full-size image that is neither PNG nor JPEG",
+                         field="thumbnails")
+
+
 def site_from_scores(score_files, out, *, boards_dir, date: str | None = None,
-                     force: bool = False, log=print) -> Site:
+                     force: bool = False, log=print, thumbnails: dict | None = None) -> Site:
     """Record ``score_files`` on fresh boards in ``boards_dir`` (one per dataset and protocol;
     refused if a board is already there) and build the site of those boards into ``out`` (what
-    ``posebench demo`` does with its scores)."""
+    ``posebench demo`` does with its scores; ``thumbnails`` as :func:`build_site`'s)."""
     from posebench.leaderboard import (add_entry, default_board_path, make_entry, new_board,
                                        save_board, split_of)
     from posebench.tables import load_scores
@@ -552,4 +578,4 @@ def site_from_scores(score_files, out, *, boards_dir, date: str | None = None,
             save_board(board, path)
         except OSError as err:
             raise PosebenchError(f"cannot write: {err.strerror or err}", file=path) from None
-    return build_site(out, boards_dir=boards_dir, force=force, log=log)
+    return build_site(out, boards_dir=boards_dir, force=force, log=log, thumbnails=thumbnails)

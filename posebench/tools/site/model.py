@@ -153,7 +153,11 @@ class Entry:
     score_notes: list = field(default_factory=list)  # the score file's own notes
     summaries: dict = field(default_factory=dict)  # {category: {key: number}} of the score file
     index: int = 0
-    thumbnails: list = field(default_factory=list)  # [(image path from the site root, caption)]
+    #: [(thumbnail path from the site root, caption, full-size image path or "")]
+    thumbnails: list = field(default_factory=list)
+    #: the score file's failure breakdown (:func:`posebench.tools.site.failures.read_breakdown`)
+    breakdown: dict = field(default_factory=dict)
+    breakdown_note: str = ""   # why a score file's breakdown block is not shown
 
 
 @dataclass

@@ -11,7 +11,7 @@ from __future__ import annotations
 import html
 
 from posebench.published import POSE_METRICS
-from posebench.tools.site import assets, svg
+from posebench.tools.site import assets, failures, svg
 from posebench.text import plural
 from posebench.tools.site.model import (
     META_FIELDS,
@@ -302,23 +302,34 @@ def _curves(e: Entry) -> str:
 
 
 def _thumbnails(e: Entry) -> str:
-    """The worst frames per category (``posebench site --thumbnails``), or nothing."""
+    """The worst frames per category (``posebench site --thumbnails``), or nothing; a
+    thumbnail with a full-size picture links to it."""
     if not e.thumbnails:
         return ""
-    figs = "".join(
-        f'<figure class="thumb">'
-        f'<img src="{esc(rel[len("methods/"):])}" alt="{esc(cap)}">'
-        f'<figcaption class="legend-text">{esc(cap)}</figcaption></figure>'
-        for rel, cap in e.thumbnails)
-    return (f"\n<h2>Worst frames</h2>\n<p class=\"legend-text\">Per category, the frame of the "
-            f"largest rotation error of a matched pair (GT cyan, prediction magenta, missed GT "
-            f"yellow, false positives red; <code>posebench show</code>).</p>\n<div>{figs}</div>")
+    figs = []
+    for rel, cap, *rest in e.thumbnails:
+        img = f'<img src="{esc(rel[len("methods/"):])}" alt="{esc(cap)}">'
+        full = rest[0] if rest else ""
+        if full:
+            img = (f'<a class="full" href="{esc(full[len("methods/"):])}" '
+                   f'title="the full-size picture">{img}</a>')
+        figs.append(f'<figure class="thumb">{img}'
+                    f'<figcaption class="legend-text">{esc(cap)}</figcaption></figure>')
+    linked = " Click a picture for its full size." if any(t[2:] and t[2] for t in e.thumbnails) \
+        else ""
+    return (f"\n<h2>Worst frames</h2>\n<p class=\"legend-text\">Per category, the frames of the "
+            f"largest rotation errors of a matched pair (GT cyan, prediction magenta, missed GT "
+            f"yellow, false positives red; <code>posebench show</code>).{linked}</p>\n"
+            f'<div class="thumbs">{"".join(figs)}</div>')
 
 
 def method_page(e: Entry, page: Page, version: str) -> str:
     if e.source == "scored":
         numbers = _category_table(e) + _summary_table(e)
-        curves = f"<h2>Curves</h2>{_curves(e)}"
+        curves = f"<h2>Curves</h2>{_curves(e)}\n" + failures.render(
+            e.breakdown, "its score file's block does not read" if e.breakdown_note else
+            "its score file has none" if e.score_file else
+            "its score file was not found next to the boards or in --scores")
         kind = f"Scored by posebench under protocol {e.protocol}" + \
             (f" v{e.protocol_version}" if e.protocol_version else "")
     else:

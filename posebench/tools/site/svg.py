@@ -1,5 +1,6 @@
-"""Curves as inline SVG (no matplotlib): one chart per curve family, a line per category and a
-thicker one for the mean, AP (%) against the threshold. Text is XML-escaped."""
+"""Charts as inline SVG (no matplotlib): the curves (one chart per curve family, a line per
+category and a thicker one for the mean, AP (%) against the threshold) and stacked bars (the
+failure breakdown). Text is XML-escaped."""
 from __future__ import annotations
 
 import math
@@ -110,5 +111,60 @@ def chart(family: str, curves: dict, chart_id: str) -> str:
             else:
                 parts.append(f'<polyline class="{cls}" fill="none" stroke="{colors[n]}" '
                              f'points="{" ".join(run)}" data-series="{escape(n)}"/>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+BW, BH = 360, 250
+BL, BR, BT, BB = 44, 10, 12, 62  # margins of the bar charts (room for slanted bin labels)
+
+
+def bars(labels, counts: dict, order, colors: dict, chart_id: str, title: str,
+         xlabel: str) -> str:
+    """One ``<svg>`` of stacked bars: a bar per label, its segments ``counts[name][i]`` in
+    ``order`` coloured by ``colors``; each segment's ``<title>`` gives its name and count."""
+    n = len(labels)
+    totals = [sum(counts[k][i] for k in order) for i in range(n)]
+    top = max(totals + [1])
+    ticks = [t for t in _nice_ticks(0, top, 4) if t == int(t)] or [0]
+    ymax = max(top, ticks[-1])
+    pw, ph = BW - BL - BR, BH - BT - BB
+    step = pw / max(n, 1)
+    bw = step * 0.7
+
+    def py(y):
+        return BT + (1 - y / ymax) * ph
+
+    parts = [f'<svg class="chart bars" viewBox="0 0 {BW} {BH}" role="img" '
+             f'aria-labelledby="{chart_id}-t" data-bars="{n}">',
+             f'<title id="{chart_id}-t">{escape(title)}: GTs and predictions by class</title>']
+    for y in ticks:
+        parts.append(f'<line class="grid" x1="{BL}" x2="{BL + pw}" y1="{py(y):.1f}" '
+                     f'y2="{py(y):.1f}"/>')
+        parts.append(f'<text class="tick" x="{BL - 6}" y="{py(y) + 4:.1f}" '
+                     f'text-anchor="end">{int(y)}</text>')
+    for i, lab in enumerate(labels):
+        x = BL + i * step + (step - bw) / 2
+        y0 = 0
+        parts.append(f'<g class="bar" data-label="{escape(str(lab))}" data-total="{totals[i]}">')
+        for k in order:
+            v = counts[k][i]
+            if v <= 0:
+                continue
+            parts.append(f'<rect x="{x:.1f}" y="{py(y0 + v):.1f}" width="{bw:.1f}" '
+                         f'height="{py(y0) - py(y0 + v):.1f}" fill="{colors[k]}" '
+                         f'data-class="{escape(k)}"><title>{escape(str(lab))}: '
+                         f'{escape(k.replace("_", " "))} {v}</title></rect>')
+            y0 += v
+        parts.append("</g>")
+        cx = BL + (i + 0.5) * step
+        parts.append(f'<text class="tick" x="{cx:.1f}" y="{BT + ph + 12}" text-anchor="end" '
+                     f'transform="rotate(-35 {cx:.1f} {BT + ph + 12})">{escape(str(lab))}</text>')
+    parts.append(f'<line class="axis" x1="{BL}" x2="{BL + pw}" y1="{BT + ph}" y2="{BT + ph}"/>')
+    parts.append(f'<line class="axis" x1="{BL}" x2="{BL}" y1="{BT}" y2="{BT + ph}"/>')
+    parts.append(f'<text class="label" x="{BL + pw / 2:.1f}" y="{BH - 4}" '
+                 f'text-anchor="middle">{escape(xlabel)}</text>')
+    parts.append(f'<text class="label" transform="translate(12 {BT + ph / 2:.1f}) rotate(-90)" '
+                 f'text-anchor="middle">GTs and predictions</text>')
     parts.append("</svg>")
     return "".join(parts)
