@@ -21,6 +21,39 @@ def _write(path: Path, data: dict) -> Path:
     return path
 
 
+def make_breakdown(seed: int = 0) -> dict:
+    """A ``breakdown`` block as ``posebench score --breakdown`` writes it (its counting code,
+    :mod:`posebench.scoring.breakdown`), from seeded random classes of 90 rows over three
+    categories (every class present, so that a wrong column shows); no visible fractions."""
+    import numpy as np
+
+    from posebench.scoring import breakdown as bd
+
+    rng = np.random.default_rng(seed)
+    cls = np.concatenate([np.arange(len(bd.CLASSES)), rng.integers(0, len(bd.CLASSES), 80)])
+    cat = rng.integers(0, 3, len(cls))
+    dist = rng.uniform(0.2, 3.5, len(cls))
+    dist[:3] = np.nan   # rows of no bin: the figure's "unknown" bar
+    inplane = rng.uniform(0, 180, len(cls))
+    names = ["bottle", "mug", "laptop"]
+    cats = {n: bd._counts(cls[cat == i]) for i, n in enumerate(names)}
+    cats["total"] = bd._counts(cls)
+    return {"version": bd.BREAKDOWN_VERSION, "protocol": "exact",
+            "thresholds": {"iou": bd.IOU, "degree": bd.DEGREE, "cm": bd.CM,
+                           "flip_degree": bd.FLIP_DEGREE},
+            "classes": {"gt": list(bd.GT_CLASSES), "pred": list(bd.PRED_CLASSES),
+                        "codes": list(bd.CLASSES)},
+            "categories": cats,
+            "by": {"distance": bd._binned(cls, dist, bd.DISTANCE_EDGES, "m", "distance"),
+                   "in_plane": bd._binned(cls, inplane, bd.IN_PLANE_EDGES, "deg", "in-plane"),
+                   "visible_fraction": {"available": False, "reason": bd.NO_VISIBILITY}},
+            "category_names": names, "frames": [], "rows": {}}
+
+
+#: The method whose score file carries a breakdown block, and the one whose block is broken.
+WITH_BREAKDOWN, BROKEN_BREAKDOWN = "alpha", "charlie"
+
+
 def make_scores(folder: Path) -> dict:
     """Write the score files; returns ``{name: path}``."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -45,6 +78,10 @@ def make_scores(folder: Path) -> dict:
                               "mean": {"matched": 100, "median_deg": 4.5}}
         if name == "charlie":
             d["time"] = {"median": 1.5, "total": 150.0, "frames": 100}
+        if name == WITH_BREAKDOWN:
+            d["breakdown"] = make_breakdown()
+        if name == BROKEN_BREAKDOWN:
+            d["breakdown"] = {"categories": {"mug": {"gt": "eight", "pred": 8}}, "by": {}}
         out[name] = _write(folder / f"{name}.json", d)
     hostile = copy.deepcopy(base)
     hostile["meta"] = {"method": HOSTILE, "venue": "<b>venue</b>", "code": "javascript:alert(1)",

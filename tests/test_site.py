@@ -431,3 +431,120 @@ def test_outside_a_checkout_one_message_right_the_first_time(tmp_path):
     assert res.stdout.splitlines()[0] == ("note: no results/leaderboards folder; the site shows "
                                           "published numbers only")
     assert (tmp_path / "s" / "index.html").is_file()
+
+
+# ----- the failure breakdown and the thumbnails on the method pages --------------------------
+def _entry(site, method, protocol="exact"):
+    page = next(p for p in site.pages if p.protocol == protocol)
+    return next(x for x in page.entries if x.method == method)
+
+
+def _breakdown_rows(html):
+    """``{category: {column key: int}}`` of the page's breakdown table."""
+    doc = Doc(html.split('id="breakdown"', 1)[1].split("</table>", 1)[0])
+    keys = [th["attrs"]["data-key"] for th in doc.find("th", scope="col")][1:]
+    out, cur = {}, None
+    for e in doc.elems:
+        if e["tag"] == "tr" and "data-category" in e["attrs"]:
+            cur = out.setdefault(e["attrs"]["data-category"], {})
+        elif e["tag"] == "td" and cur is not None:
+            k = keys[len(cur)]
+            assert e["text"] == e["attrs"]["data-sort"]   # shown = sorted by
+            cur[k] = int(e["text"])
+    return out
+
+
+def test_method_page_shows_the_score_files_breakdown(built):
+    from site_boards import WITH_BREAKDOWN
+
+    from posebench.scoring.breakdown import CLASSES, GT_CLASSES, PRED_CLASSES
+
+    out, boards, site = built
+    e = _entry(site, WITH_BREAKDOWN)
+    block = json.loads(Path(e.score_file).read_text(encoding="utf-8"))["breakdown"]
+    html = (out / e.href).read_text(encoding="utf-8")
+    rows = _breakdown_rows(html)
+    assert list(rows) == ["bottle", "mug", "laptop", "total"]   # categories, then the total
+    for cat, counts in block["categories"].items():
+        assert rows[cat] == {k: counts[k] for k in ("gt", "pred", *CLASSES)}, cat
+        assert rows[cat]["gt"] == sum(rows[cat][k] for k in GT_CLASSES)
+        assert rows[cat]["pred"] == sum(rows[cat][k] for k in PRED_CLASSES)
+    assert rows["total"]["missed"] > 0 and rows["total"]["flip"] > 0
+    # one stacked-bar figure per available variable; each bar's total is the file's bin count
+    doc = Doc(html)
+    figs = [f["attrs"]["data-variable"] for f in doc.find("figure")
+            if "data-variable" in f["attrs"]]
+    assert figs == ["distance", "in_plane"]
+    bars = [g for g in doc.find("g") if g["attrs"].get("class") == "bar"]
+    by = block["by"]
+    want = []
+    for var in figs:
+        b = by[var]
+        want += [(lab, sum(b["counts"][c][j] for c in CLASSES)) for j, lab in enumerate(b["bins"])]
+        if any(b["unknown"].values()):
+            want.append(("unknown", sum(b["unknown"].values())))
+    assert [(g["attrs"]["data-label"], int(g["attrs"]["data-total"])) for g in bars] == want
+    assert ("unknown", 3) in want   # the fixture's three rows without a distance
+    text = "".join(doc.text)
+    assert "Against visible fraction: not available (no visible fractions" in text
+    assert "No failure breakdown" not in text
+
+
+def test_pages_without_a_breakdown_say_how_to_get_one(built, capsys):
+    from site_boards import BROKEN_BREAKDOWN, WITH_BREAKDOWN
+
+    out, _, site = built
+    scored = [e for p in site.pages for e in p.entries if e.source == "scored"]
+    assert site.counts["breakdowns"] == 1 == sum(1 for e in scored if e.breakdown)
+    for e in scored:
+        doc = Doc((out / e.href).read_text(encoding="utf-8"))
+        hint = [p for p in doc.find("p") if "breakdown-hint" in p["attrs"].get("class", "")]
+        if e.method == WITH_BREAKDOWN and e.protocol == "exact":
+            assert not hint
+            continue
+        assert len(hint) == 1 and not doc.find("table", id="breakdown"), e.method
+        line = hint[0]["text"]
+        assert "\n" not in line and "posebench score --breakdown" in line
+        if e.method == BROKEN_BREAKDOWN:
+            assert "does not read" in line
+            assert any("breakdown block does not read" in m and "categories.mug.gt" in m
+                       for m in e.messages), e.messages
+        else:
+            assert ("its score file has none" if e.score_file else "was not found") in line
+
+
+def _image(fmt, size=(40, 30)):
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.new("RGB", size, (200, 10, 30)).save(buf, format=fmt)
+    return buf.getvalue()
+
+
+def test_thumbnails_are_png_files_linking_to_their_full_size_frames(tmp_path):
+    import re
+
+    boards, _ = make_boards(tmp_path)
+    thumb, full = _image("PNG"), _image("JPEG", (400, 300))
+    pics = {("wild6d", "exact", "bravo"): [("mug: 12 deg", thumb, full), ("bowl: 3 deg", thumb)]}
+    site = build_site(tmp_path / "out", boards_dir=boards, published=[], log=lambda *a: None,
+                      thumbnails=pics)
+    e = _entry(site, "bravo")
+    assert [(cap, bool(f)) for _, cap, f in e.thumbnails] == [("mug: 12 deg", True),
+                                                              ("bowl: 3 deg", False)]
+    html = (tmp_path / "out" / e.href).read_text(encoding="utf-8")
+    srcs = re.findall(r'<img src="([^"]+)"', html)
+    assert len(srcs) == 2
+    for src in srcs:
+        data = (tmp_path / "out" / "methods" / src).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and data == thumb
+    links = re.findall(r'<a class="full" href="([^"]+)"[^>]*><img src="([^"]+)"', html)
+    assert len(links) == 1 and links[0][1] == srcs[0]
+    target = tmp_path / "out" / "methods" / links[0][0]
+    assert target.suffix == ".jpg" and target.read_bytes() == full
+    assert site.counts["thumbnails"] == 2 and site.counts["thumbnail_pages"] == 1
+    with pytest.raises(PosebenchError, match="neither PNG nor JPEG"):
+        build_site(tmp_path / "out2", boards_dir=boards, published=[], log=lambda *a: None,
+                   thumbnails={("wild6d", "exact", "bravo"): [("x", thumb, b"GIF89a")]})

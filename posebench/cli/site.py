@@ -99,7 +99,7 @@ def _thumbnails(preds_dir, data_root):
         if not folder.is_dir():
             return []
         try:
-            return worst_thumbnails(folder, dataset, data_root, protocol)
+            return worst_thumbnails(folder, dataset, data_root, protocol, full=True)
         except PosebenchError as err:
             print(f"note: no thumbnails for {method} ({dataset}, {protocol}): {err.format()}")
             return []

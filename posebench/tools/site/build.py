@@ -556,8 +556,9 @@ def _image_ext(data: bytes) -> str:
 def site_from_scores(score_files, out, *, boards_dir, date: str | None = None,
                      force: bool = False, log=print, thumbnails: dict | None = None) -> Site:
     """Record ``score_files`` on fresh boards in ``boards_dir`` (one per dataset and protocol;
-    refused if a board is already there) and build the site of those boards into ``out`` (what
-    ``posebench demo`` does with its scores; ``thumbnails`` as :func:`build_site`'s)."""
+    refused if a board is already there) and build the site of those boards, with the score
+    files' folders searched for the files behind the entries, into ``out`` (what ``posebench
+    demo`` does with its scores; ``thumbnails`` as :func:`build_site`'s)."""
     from posebench.leaderboard import (add_entry, default_board_path, make_entry, new_board,
                                        save_board, split_of)
     from posebench.tables import load_scores
@@ -578,4 +579,6 @@ def site_from_scores(score_files, out, *, boards_dir, date: str | None = None,
             save_board(board, path)
         except OSError as err:
             raise PosebenchError(f"cannot write: {err.strerror or err}", file=path) from None
-    return build_site(out, boards_dir=boards_dir, force=force, log=log, thumbnails=thumbnails)
+    folders = sorted({str(Path(p).parent) for p in score_files})   # their curves, breakdowns
+    return build_site(out, boards_dir=boards_dir, score_dirs=folders, force=force, log=log,
+                      thumbnails=thumbnails)

@@ -1,27 +1,33 @@
 """The failure breakdown on a method page: a score file's ``breakdown`` block
 (``posebench score --breakdown``, :mod:`posebench.scoring.breakdown`) read into plain data
-(:func:`read_breakdown`) and rendered as a per-category table of counts and stacked bars against
-distance, in-plane rotation and visible fraction (inline SVG, :func:`posebench.tools.site.svg.bars`).
+(:func:`read_breakdown`) and rendered as a per-category table of counts and stacked bars
+against distance, in-plane rotation and visible fraction (inline SVG,
+:func:`posebench.tools.site.svg.bars`).
 """
 from __future__ import annotations
 
 import html
 
-#: The classes, in the table's and the bars' order (as :data:`posebench.scoring.breakdown.CLASSES`)
-#: with their column headings and tooltips.
-CLASS_TEXT: dict[str, tuple[str, str]] = {
-    "correct": ("OK", "matched: IoU >= 0.5, rotation <= 10 degrees, translation <= 5 cm"),
-    "size": ("Size", "wrong size: pose within 10 degrees and 5 cm, IoU < 0.5"),
-    "rotation": ("Rotation", "wrong rotation: error in (10, 150) degrees, translation <= 5 cm"),
-    "flip": ("Flip", "a half-turn: rotation error >= 150 degrees, translation <= 5 cm"),
-    "depth": ("Depth", "wrong translation (> 5 cm), mostly along the viewing ray; "
-                       "rotation <= 10 degrees"),
-    "image_plane": ("Image plane", "wrong translation (> 5 cm), mostly across the viewing ray; "
-                                   "rotation <= 10 degrees"),
-    "rotation_translation": ("Rot. + transl.", "rotation > 10 degrees and translation > 5 cm"),
-    "missed": ("Missed", "a GT no prediction was associated with"),
-    "duplicate": ("Duplicate", "a prediction whose near GT was taken by a better-ranked one"),
-    "false_positive": ("False pos.", "a prediction with no GT of its category near it"),
+#: The classes, in the order of :data:`posebench.scoring.breakdown.CLASSES`, with their column
+#: headings, legend names and tooltips.
+CLASS_TEXT: dict[str, tuple[str, str, str]] = {   # class -> (heading, legend, tooltip)
+    "correct": ("OK", "OK", "matched: IoU >= 0.5, rotation <= 10 degrees, translation <= 5 cm"),
+    "size": ("Size", "wrong size", "wrong size: pose within 10 degrees and 5 cm, IoU < 0.5"),
+    "rotation": ("Rot.", "wrong rotation", "wrong rotation: error in (10, 150) degrees, "
+                                           "translation <= 5 cm"),
+    "flip": ("Flip", "flip (half-turn)", "a half-turn: rotation error >= 150 degrees, "
+                                         "translation <= 5 cm"),
+    "depth": ("Depth", "wrong depth", "wrong translation (> 5 cm), mostly along the viewing "
+                                      "ray; rotation <= 10 degrees"),
+    "image_plane": ("Plane", "wrong image-plane position", "wrong translation (> 5 cm), mostly "
+                    "across the viewing ray; rotation <= 10 degrees"),
+    "rotation_translation": ("Rot.+tr.", "rotation and translation",
+                             "rotation > 10 degrees and translation > 5 cm"),
+    "missed": ("Missed", "missed GT", "a GT no prediction was associated with"),
+    "duplicate": ("Dup.", "duplicate", "a prediction whose near GT was taken by a better-ranked "
+                                       "one"),
+    "false_positive": ("FP", "false positive", "a prediction with no GT of its category near "
+                                               "it"),
 }
 #: The figures: block key of ``by`` -> (title, x-axis label).
 FIGURES: dict[str, tuple[str, str]] = {
@@ -107,11 +113,11 @@ def render(block: dict, why: str = "its score file has none") -> str:
         return (f'<h2>Failure breakdown</h2>\n<p class="legend-text breakdown-hint">'
                 f'{_esc(HINT.format(why=why))}</p>')
     cols = ["gt", "pred", *CLASSES]
-    labels = {"gt": ("GT", "GT objects = OK + size + rotation + flip + depth + image plane + "
-                           "rot. + transl. + missed"),
-              "pred": ("Predictions", "predictions = OK + size + rotation + flip + depth + "
-                                      "image plane + rot. + transl. + duplicate + false pos."),
-              **CLASS_TEXT}
+    labels = {"gt": ("GT", "GT objects = OK + Size + Rot. + Flip + Depth + Plane + Rot.+tr. "
+                           "+ Missed"),
+              "pred": ("Pred.", "predictions = OK + Size + Rot. + Flip + Depth + Plane + "
+                                "Rot.+tr. + Dup. + FP"),
+              **{k: (v[0], v[2]) for k, v in CLASS_TEXT.items()}}
     head = ['<th scope="col" data-key="category" data-type="text" data-first="ascending" '
             'data-label="Category"><button type="button" title="sort by category">Category'
             '</button></th>']
@@ -129,16 +135,18 @@ def render(block: dict, why: str = "its score file has none") -> str:
         rows.append(f'<tr data-index="{i}" data-category="{_esc(name)}"><th scope="row" '
                     f'data-sort="{_esc(name)}">{_esc(name)}</th>{cells}</tr>')
     t = block.get("thresholds", {})
-    limits = (f"OK: IoU &ge; {_esc(t.get('iou', 0.5))}, rotation &le; "
-              f"{_esc(t.get('degree', 10))}&deg;, translation &le; {_esc(t.get('cm', 5))} cm; "
-              f"flip: rotation &ge; {_esc(t.get('flip_degree', 150))}&deg;")
+    def g(key, default):
+        return _esc(f"{t.get(key, default):g}")
+
+    limits = (f"OK: IoU &ge; {g('iou', 0.5)}, rotation &le; {g('degree', 10)}&deg;, translation "
+              f"&le; {g('cm', 5)} cm; flip: rotation &ge; {g('flip_degree', 150)}&deg;")
     figs, missing = [], []
     for i, (key, (title, xlabel)) in enumerate(FIGURES.items()):
         b = block["by"].get(key)
         if b is None:
             continue
         if not b["available"]:
-            missing.append(f"{title.lower()}: not available ({b['reason']})")
+            missing.append(f"{title}: not available ({b['reason']})")
             continue
         bins, counts = list(b["bins"]), {k: list(v) for k, v in b["counts"].items()}
         if any(b["unknown"].values()):
@@ -152,7 +160,7 @@ def render(block: dict, why: str = "its score file has none") -> str:
     legend = "".join(
         f'<li><svg viewBox="0 0 10 10" aria-hidden="true"><rect width="10" height="10" '
         f'fill="{BREAKDOWN_COLORS[k]}" stroke="currentColor" stroke-width="0.5"/></svg>'
-        f'{_esc(CLASS_TEXT[k][0])}</li>' for k in CLASSES)
+        f'{_esc(CLASS_TEXT[k][1])}</li>' for k in CLASSES)
     figures = (f'<div class="charts">{"".join(figs)}</div><ul class="legend">{legend}</ul>'
                if figs else "")
     notes = "".join(f'<p class="legend-text">{_esc(m)}</p>' for m in missing)
@@ -161,7 +169,8 @@ def render(block: dict, why: str = "its score file has none") -> str:
 (<code>posebench score --breakdown</code>, protocol {_esc(block.get('protocol', ''))}'s pair
 values, one association for all criteria: OK is not the headline TP count). {limits}. Each GT
 and each prediction is in one class, so GT and Predictions are the sums of their classes (a
-matched pair counts on both sides).</p>
+matched pair counts on both sides). Column headers: hover for the class's rule; click to
+sort.</p>
 <div class="table-wrap"><table class="sortable breakdown" id="breakdown">
 <caption>Counts per category and in total, as the score file has them.</caption>
 <thead><tr>{''.join(head)}</tr></thead>
