@@ -53,3 +53,38 @@ def test_shape_table(demo):
     assert text.strip() == demo.shape_table.strip()
     rows = [line for line in text.splitlines() if line.startswith("| pca-box")]
     assert len(rows) == 1 and rows[0].startswith("| pca-box | 0 | – |")
+
+
+def test_scores_carry_the_breakdown_and_the_site_shows_it_with_thumbnails(demo, tmp_path):
+    import re
+
+    from posebench.tools.site.build import site_from_scores
+
+    for proto in ("exact", "nocs-fixed"):
+        for path in demo.scores[proto]:
+            rep = json.loads(path.read_text())
+            bd = rep["breakdown"]
+            assert bd["protocol"] == proto
+            n_gt = sum(v["gt"] for k, v in rep["breakdown"]["categories"].items() if k != "total")
+            assert n_gt == bd["categories"]["total"]["gt"] > 0
+    # per method and protocol, the worst frames of every category (2 each at most), PNG + JPEG
+    cats = json.loads(demo.scores["exact"][0].read_text())["breakdown"]["category_names"]
+    assert len(demo.thumbnails) == 4   # 2 methods x 2 protocols
+    for (dataset, proto, method), pics in demo.thumbnails.items():
+        assert dataset == "synth"
+        per_cat = {c: sum(1 for cap, _, _ in pics if cap.startswith(c + ":")) for c in cats}
+        assert all(1 <= n <= 2 for n in per_cat.values()), per_cat
+        for _, png, jpg in pics:
+            assert png[:8] == b"\x89PNG\r\n\x1a\n" and jpg[:3] == b"\xff\xd8\xff"
+    site = site_from_scores([p for v in demo.scores.values() for p in v], tmp_path / "site",
+                            boards_dir=tmp_path / "boards", log=lambda *a: None,
+                            thumbnails=demo.thumbnails)
+    assert site.counts["breakdowns"] == site.counts["entries"] == 4
+    assert site.counts["thumbnails"] == sum(len(v) for v in demo.thumbnails.values())
+    for p in site.pages:
+        for e in p.entries:
+            html = (tmp_path / "site" / e.href).read_text(encoding="utf-8")
+            assert 'id="breakdown"' in html and "Worst frames" in html
+            full = re.findall(r'<a class="full" href="([^"]+)"', html)
+            assert len(full) == len(e.thumbnails)
+            assert all((tmp_path / "site" / "methods" / f).is_file() for f in full)

@@ -394,3 +394,34 @@ def test_worst_thumbnails_one_per_category(synth_case):
         im = Image.open(io.BytesIO(data))
         assert im.width == 60 and ("deg" in caption or "missed" in caption)
     assert any("20.0 deg" in c for c, _ in pics)   # every prediction is turned 20 deg
+
+
+def test_worst_frame_pictures_full_size_and_a_few_per_category(synth_case):
+    import io
+
+    from PIL import Image
+
+    from posebench.datasets import load_eval_set
+    from posebench.errors import PosebenchError
+    from posebench.tools.show.pipeline import worst_frame_pictures
+
+    root, preds, gt = synth_case
+    evalset = load_eval_set("synth", preds, data_root=root)
+    one = worst_frame_pictures(evalset, "exact", root, width=60)
+    two = worst_frame_pictures(evalset, "exact", root, per_category=2, width=60, full=True)
+    assert all(len(p) == 2 for p in one) and all(len(p) == 3 for p in two)
+    # the first of each category is the same frame, drawn the same
+    firsts = {}
+    for cap, png, *_ in two:
+        firsts.setdefault(cap.split(":")[0], (cap, png))
+    assert sorted(firsts.values()) == sorted(one)
+    frames_per_cat = {}
+    for cap, png, jpg in two:
+        frames_per_cat.setdefault(cap.split(":")[0], []).append(cap.rsplit("(", 1)[1])
+        assert Image.open(io.BytesIO(png)).format == "PNG"
+        full = Image.open(io.BytesIO(jpg))
+        assert full.format == "JPEG" and full.size == (120, 160)   # the frame's own size
+    assert all(len(v) == len(set(v)) <= 2 for v in frames_per_cat.values())   # distinct frames
+    assert max(len(v) for v in frames_per_cat.values()) == 2   # one video of two frames per category
+    with pytest.raises(PosebenchError, match="positive"):
+        worst_frame_pictures(evalset, "exact", root, per_category=0)

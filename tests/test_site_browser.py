@@ -5,7 +5,10 @@ Checked through the real pages, opened from ``file://``: the table shows the boa
 exactly; clicking a column header (and pressing Enter on it) sorts numerically, both directions,
 missing values last; the method page has its SVG curves; hostile method names run nothing; no
 console errors; no request leaves ``file://``; the table page does not overflow a phone's width.
-Two control tests show that the console and network checks do catch a problem.
+The method page of a site built with thumbnails and a breakdown: every thumbnail image and every
+breakdown figure is loaded and drawn, as many as the site model says, and a thumbnail's link
+opens its full-size picture. Control tests show that the console, network and image checks do
+catch a problem.
 
 Skipped, saying why, only when no Chromium can be found (``.ci/run`` installs it when missing).
 """
@@ -18,7 +21,7 @@ import pytest
 from posebench.leaderboard import load_board
 from posebench.tools.site.build import build_site
 from posebench.tools.site.chromium import Chromium, find_chromium
-from site_boards import HOSTILE, SORT_IOU75, make_boards  # tests/site_boards.py
+from site_boards import HOSTILE, SORT_IOU75, WITH_BREAKDOWN, make_boards  # tests/site_boards.py
 
 pytestmark = [
     pytest.mark.slow,
@@ -35,6 +38,34 @@ def site(tmp_path_factory):
     out = root / "site"
     model = build_site(out, boards_dir=boards, published=[], log=lambda *a: None)
     return out, boards, model
+
+
+def _picture(fmt, size, colour):
+    import io
+
+    from PIL import Image, ImageDraw
+
+    im = Image.new("RGB", size, colour)
+    ImageDraw.Draw(im).rectangle([size[0] // 4, size[1] // 4, size[0] // 2, size[1] // 2],
+                                 outline=(0, 255, 255), width=2)
+    buf = io.BytesIO()
+    im.save(buf, format=fmt)
+    return buf.getvalue()
+
+
+@pytest.fixture(scope="module")
+def pictured(tmp_path_factory):
+    """A site whose breakdown entry also has thumbnails: three linked to a full-size JPEG, one
+    without a full-size picture."""
+    root = tmp_path_factory.mktemp("pictured")
+    boards, _ = make_boards(root)
+    pics = [(f"mug: {k} deg", _picture("PNG", (120, 160), (30 * k, 60, 90)),
+             _picture("JPEG", (480, 640), (30 * k, 60, 90))) for k in range(3)]
+    pics.append(("bowl: missed", _picture("PNG", (120, 160), (90, 90, 20))))
+    out = root / "site"
+    model = build_site(out, boards_dir=boards, published=[], log=lambda *a: None,
+                       thumbnails={("wild6d", "exact", WITH_BREAKDOWN): pics})
+    return out, model
 
 
 @pytest.fixture(scope="module")
@@ -282,3 +313,61 @@ def test_js_sort_agrees_with_the_generators_rule_on_random_values(site, tab):
             want = [e.index for e in sort_entries(entries, "k", descending=descending)]
             assert got == want, (trial, descending, vals)
     _clean(tab)
+
+
+# The method page's pictures: thumbnails and breakdown figures.
+
+IMAGES_JS = """Array.prototype.map.call(document.querySelectorAll('img'), function (i) {
+  return [i.getAttribute('src'), i.complete && i.naturalWidth > 0, i.naturalWidth,
+          Math.round(i.getBoundingClientRect().width)]; })"""
+FIGURES_JS = """Array.prototype.map.call(document.querySelectorAll('figure.breakdown-figure'),
+  function (f) { var s = f.querySelector('svg.bars'), r = s ? s.getBoundingClientRect() : null;
+    return [f.getAttribute('data-variable'), s !== null, r ? Math.round(r.width) : 0,
+            r ? Math.round(r.height) : 0, s ? s.querySelectorAll('rect').length : 0]; })"""
+
+
+def _bad_images(tab):
+    """The page's images that did not load (``[(src, ...)]``)."""
+    return [i for i in tab.eval(IMAGES_JS) if not i[1] or i[3] == 0]
+
+
+def test_thumbnails_and_breakdown_figures_load(pictured, tab):
+    from posebench.tools.site.failures import n_figures
+
+    out, model = pictured
+    e = next(x for p in model.pages for x in p.entries if x.method == WITH_BREAKDOWN and
+             x.protocol == "exact")
+    assert e.thumbnails and e.breakdown
+    _open(tab, out / e.href)
+    imgs = tab.eval(IMAGES_JS)
+    assert len(imgs) == len(e.thumbnails) == 4
+    assert _bad_images(tab) == [], imgs
+    assert [i[0] for i in imgs] == [rel[len("methods/"):] for rel, _, _ in e.thumbnails]
+    assert all(i[2] == 120 for i in imgs)   # the PNG's own width, loaded
+    figs = tab.eval(FIGURES_JS)
+    assert len(figs) == n_figures(e.breakdown) == 2
+    for var, has_svg, w, h, n_rects in figs:
+        assert has_svg and w > 200 and h > 100 and n_rects > 5, figs
+    rows = tab.eval("document.querySelectorAll('table#breakdown tbody tr').length")
+    assert rows == len(e.breakdown["categories"])
+    # the first thumbnail links to its full-size picture, which opens as an image
+    href = tab.eval("document.querySelector('figure.thumb a.full').href")
+    assert href.endswith(e.thumbnails[0][2][len("methods/"):])
+    assert tab.eval("document.querySelectorAll('figure.thumb a.full').length") == 3
+    _clean(tab)
+    tab.goto(href)
+    assert tab.eval("document.images.length === 1 && document.images[0].complete && "
+                    "document.images[0].naturalWidth") == 480
+
+
+def test_control_a_missing_thumbnail_is_caught(pictured, tab, tmp_path):
+    import shutil
+
+    out, model = pictured
+    e = next(x for p in model.pages for x in p.entries if x.thumbnails)
+    copy = tmp_path / "site"
+    shutil.copytree(out, copy)
+    (copy / e.thumbnails[1][0]).unlink()
+    _open(tab, copy / e.href)
+    bad = _bad_images(tab)
+    assert [b[0] for b in bad] == [e.thumbnails[1][0][len("methods/"):]]
