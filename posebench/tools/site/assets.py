@@ -98,6 +98,7 @@ svg.chart .label { fill: var(--fg); font-size: 12px; }
 svg.chart polyline.series { stroke-width: 1.6; stroke-linejoin: round; }
 svg.chart polyline.mean { stroke-width: 3; }
 svg.bars rect { stroke: var(--bg); stroke-width: .5; }
+.breakdown-figures { margin-top: .8rem; }
 table.breakdown tr[data-category="total"] th,
 table.breakdown tr[data-category="total"] td { font-weight: 700; }
 ul.legend { list-style: none; padding: 0; margin: .4rem 0 0; display: flex; flex-wrap: wrap;

@@ -161,14 +161,15 @@ def render(block: dict, why: str = "its score file has none") -> str:
         f'<li><svg viewBox="0 0 10 10" aria-hidden="true"><rect width="10" height="10" '
         f'fill="{BREAKDOWN_COLORS[k]}" stroke="currentColor" stroke-width="0.5"/></svg>'
         f'{_esc(CLASS_TEXT[k][1])}</li>' for k in CLASSES)
-    figures = (f'<div class="charts">{"".join(figs)}</div><ul class="legend">{legend}</ul>'
+    figures = (f'<div class="charts breakdown-figures">{"".join(figs)}</div>'
+               f'<ul class="legend">{legend}</ul>'
                if figs else "")
     notes = "".join(f'<p class="legend-text">{_esc(m)}</p>' for m in missing)
     return f"""<h2>Failure breakdown</h2>
 <p class="legend-text">Why each GT was missed and each prediction failed
 (<code>posebench score --breakdown</code>, protocol {_esc(block.get('protocol', ''))}'s pair
 values, one association for all criteria: OK is not the headline TP count). {limits}. Each GT
-and each prediction is in one class, so GT and Predictions are the sums of their classes (a
+and each prediction is in one class, so GT and Pred. are the sums of their classes (a
 matched pair counts on both sides). Column headers: hover for the class's rule; click to
 sort.</p>
 <div class="table-wrap"><table class="sortable breakdown" id="breakdown">
