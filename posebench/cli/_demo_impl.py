@@ -57,7 +57,7 @@ class DemoResult:
 def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int = 4,
              methods=DEMO_METHODS, protocols=DEMO_PROTOCOLS, reponet=None,
              progress: bool = True, log=print,
-             thumbnails: int = THUMBNAILS_PER_CATEGORY) -> DemoResult:
+             thumbnails: int = THUMBNAILS_PER_CATEGORY, jobs: int | None = 1) -> DemoResult:
     """Run the demo into ``out`` (replaced if it holds a previous demo).
 
     Args:
@@ -75,6 +75,9 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         log: where the narration goes.
         thumbnails: worst frames drawn per method, protocol and category for the site
             (``0``: none).
+        jobs: worker processes drawing them (one method and protocol each;
+            :func:`posebench.parallel.resolve_jobs`: ``0`` or ``None`` all cores; the command
+            passes its ``--jobs``, default 0).
     """
     from posebench.errors import make_folder
     from posebench.fileio import write_file
@@ -126,7 +129,7 @@ def run_demo(out="results/demo", *, seed: int = 0, videos: int = 2, frames: int 
         t0 = time.perf_counter()
         log(f"[5/{steps}] worst frames for the site ({thumbnails} per method, protocol and "
             f"category) ...")
-        _thumbnails(res, evalsets, data_root, thumbnails)
+        _thumbnails(res, evalsets, data_root, thumbnails, jobs)
         res.seconds["thumbnails"] = time.perf_counter() - t0
 
     write_file(out / "demo.json", json.dumps({
@@ -207,15 +210,24 @@ def _score(out: Path, data_root: Path, display: str, proto: str, shape: bool = F
     return path
 
 
-def _thumbnails(res: DemoResult, evalsets: dict, data_root: Path, per_category: int) -> None:
+def _thumbnails(res: DemoResult, evalsets: dict, data_root: Path, per_category: int,
+                jobs: int | None = 1) -> None:
     """``res.thumbnails``: the worst frames of each scored method per category, drawn by
-    ``posebench show``'s library (a thumbnail and the full-size frame each)."""
+    ``posebench show``'s library (a thumbnail and the full-size frame each), one method and
+    protocol per worker (``jobs``)."""
+    from posebench import parallel
     from posebench.tools.show.pipeline import worst_frame_pictures
 
-    for (proto, display), evalset in evalsets.items():
-        res.thumbnails[(evalset.dataset, proto, display)] = worst_frame_pictures(
-            evalset, proto, data_root, per_category=per_category, width=THUMBNAIL_WIDTH,
-            full=True)
+    keys = list(evalsets)
+
+    def draw(key):
+        return worst_frame_pictures(evalsets[key], key[0], data_root, per_category=per_category,
+                                    width=THUMBNAIL_WIDTH, full=True)
+
+    with parallel.using_jobs(jobs):
+        pictures = parallel.map_ordered(draw, keys)
+    for (proto, display), pics in zip(keys, pictures):
+        res.thumbnails[(evalsets[(proto, display)].dataset, proto, display)] = pics
 
 
 def _tables_and_plots(res: DemoResult, protocols) -> None:

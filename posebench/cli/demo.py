@@ -22,6 +22,9 @@ def register(sub):
         metavar="CHECKPOINT",
         help="also run RePoNet from this checkpoint (see `reponet predict --checkpoint`)",
     )
+    p.add_argument("--jobs", type=int, default=0, metavar="N",
+                   help="worker processes drawing the site's worst-frame thumbnails (default 0: "
+                        "all cores)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
     return p
@@ -31,10 +34,11 @@ def run(args) -> int:
     import time
 
     from posebench.cli._demo_impl import run_demo
+    from posebench.cli.options import jobs_value
 
     t0 = time.perf_counter()
     res = run_demo(args.out, seed=args.seed, videos=args.videos, frames=args.frames,
-                   reponet=args.reponet, progress=not args.quiet)
+                   reponet=args.reponet, progress=not args.quiet, jobs=jobs_value(args.jobs))
     for proto, text in res.tables.items():
         print(f"\n## Mean over categories, protocol `{proto}` (percent)\n")
         print(text)

@@ -80,6 +80,7 @@ tbody th a.short { white-space: nowrap; }
 figure.thumb { max-width: 320px; }
 figure.thumb img { max-width: 100%; height: auto; display: block; }
 figure.thumb a.full { display: block; line-height: 0; }
+figure.thumb figcaption { font-weight: 400; margin: .3rem 0 0; }
 dl.facts { display: grid; grid-template-columns: max-content 1fr; gap: .3rem 1rem;
   margin: .6rem 0 1rem; }
 dl.facts dt { font-weight: 600; color: var(--muted); }
