@@ -484,6 +484,22 @@ def test_method_page_shows_the_score_files_breakdown(built):
         if any(b["unknown"].values()):
             want.append(("unknown", sum(b["unknown"].values())))
     assert [(g["attrs"]["data-label"], int(g["attrs"]["data-total"])) for g in bars] == want
+    # each bar's segments: the bin's count of each class, in class order, none left out
+    segs, cur = [], None
+    for el in doc.elems:
+        if el["tag"] == "g" and el["attrs"].get("class") == "bar":
+            cur = []
+            segs.append(cur)
+        elif el["tag"] == "rect" and "data-class" in el["attrs"]:
+            cur.append((el["attrs"]["data-class"], int(el["attrs"]["data-n"])))
+    got = []
+    for var in figs:
+        b = by[var]
+        got += [[(c, b["counts"][c][j]) for c in CLASSES if b["counts"][c][j]]
+                for j in range(len(b["bins"]))]
+        if any(b["unknown"].values()):
+            got.append([(c, b["unknown"][c]) for c in CLASSES if b["unknown"][c]])
+    assert segs == got
     assert ("unknown", 3) in want   # the fixture's three rows without a distance
     text = "".join(doc.text)
     assert "Against visible fraction: not available (no visible fractions" in text

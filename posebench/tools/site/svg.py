@@ -153,7 +153,7 @@ def bars(labels, counts: dict, order, colors: dict, chart_id: str, title: str,
                 continue
             parts.append(f'<rect x="{x:.1f}" y="{py(y0 + v):.1f}" width="{bw:.1f}" '
                          f'height="{py(y0) - py(y0 + v):.1f}" fill="{colors[k]}" '
-                         f'data-class="{escape(k)}"><title>{escape(str(lab))}: '
+                         f'data-class="{escape(k)}" data-n="{v}"><title>{escape(str(lab))}: '
                          f'{escape(k.replace("_", " "))} {v}</title></rect>')
             y0 += v
         parts.append("</g>")
