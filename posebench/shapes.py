@@ -382,6 +382,7 @@ class GTShapes:
         self.seed = int(seed)
         self.notes: list[str] = []
         self._cache: dict = {}
+        self._meshes: dict = {}   # (cat, key) -> NOCS-normalised vertices, faces (for mesh())
         self._labels: dict = {}
         self._mug_meta = None
         self.available, self.reason = True, ""
@@ -426,15 +427,28 @@ class GTShapes:
         key = self.model_of(gt, i)
         cat = str(gt.category[i])
         nocs, diag = self._model(cat, key)
+        return nocs, nocs * self._scale(gt, i, nocs, diag)
+
+    def mesh(self, gt, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(vertices (V, 3), faces (F, 3))`` of GT row ``i``'s mesh, metres, in the object
+        frame of the GT pose: placed exactly as :meth:`points` places its points (the same axes,
+        normalisation, mug re-centring and scale), so ``R @ v + t`` is the posed GT mesh."""
+        key = self.model_of(gt, i)
+        cat = str(gt.category[i])
+        nocs, diag = self._model(cat, key)
+        verts, faces = self._meshes[(cat, key)]
+        return verts * self._scale(gt, i, nocs, diag), faces
+
+    def _scale(self, gt, i: int, nocs: np.ndarray, diag: float) -> float:
+        """The factor from NOCS-normalised to metric coordinates of GT row ``i``."""
         if self.source.metric_meshes:
-            scale = diag  # metric meshes: the GT box is the mesh's own box
-        else:
-            M = np.asarray(gt.RT[i][:3, :3], dtype=np.float64)
-            scale = float(np.cbrt(np.linalg.det(M)))
-            if abs(scale - 1.0) <= 1e-9:  # a pure rotation: metric scale from the box
-                scale = float(np.linalg.norm(gt.size[i])) / max(
-                    float(np.linalg.norm(2 * np.abs(nocs).max(axis=0))), 1e-12)
-        return nocs, nocs * scale
+            return diag  # metric meshes: the GT box is the mesh's own box
+        M = np.asarray(gt.RT[i][:3, :3], dtype=np.float64)
+        scale = float(np.cbrt(np.linalg.det(M)))
+        if abs(scale - 1.0) <= 1e-9:  # a pure rotation: metric scale from the box
+            scale = float(np.linalg.norm(gt.size[i])) / max(
+                float(np.linalg.norm(2 * np.abs(nocs).max(axis=0))), 1e-12)
+        return scale
 
     # -- models ---------------------------------------------------------------------------------
 
@@ -482,17 +496,20 @@ class GTShapes:
         except ValueError as exc:
             raise PosebenchError(str(exc), file=path) from None
         if src.normalised:
-            nocs = pts  # stored NOCS-normalised (ShapeNet)
+            nocs, vn = pts, verts  # stored NOCS-normalised (ShapeNet)
             diag = 1.0
         else:
-            nocs = pts / diag
+            nocs, vn = pts / diag, verts / diag
         if cat == "mug" and src.recentre_mugs:
-            nocs = self._recentre_mug(key, nocs)
+            shift, scale = self._mug_shift(key, nocs)
+            nocs, vn = scale * (nocs + shift), scale * (vn + shift)
+        self._meshes[(cat, key)] = (vn, faces)
         return nocs, diag
 
-    def _recentre_mug(self, key: str, nocs: np.ndarray) -> np.ndarray:
-        """Shape-Prior re-centres mugs on the body axis (and re-normalises); its GT poses are for
-        that frame. ``mug_meta.pkl`` holds its ``[shift, scale]``; else it is recomputed."""
+    def _mug_shift(self, key: str, nocs: np.ndarray) -> tuple[np.ndarray, float]:
+        """Shape-Prior re-centres mugs on the body axis (and re-normalises): ``x' = scale (x +
+        shift)``; its GT poses are for that frame. ``mug_meta.pkl`` holds its ``[shift,
+        scale]``; else it is recomputed from the points ``nocs``."""
         if self._mug_meta is None:
             self._mug_meta = {}
             mp = self.obj_models / "mug_meta.pkl"
@@ -514,7 +531,7 @@ class GTShapes:
                     "obj_models/mug_meta.pkl); Shape-Prior's own shift may differ slightly")
             if note not in self.notes:
                 self.notes.append(note)
-        return scale * (nocs + shift)
+        return shift, scale
 
     def _label(self, label_path: str):
         if label_path not in self._labels:

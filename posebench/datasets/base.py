@@ -224,6 +224,23 @@ class Dataset:
         when the dataset has none; see :mod:`posebench.shapes`."""
         return None, f"no ground-truth shapes known for dataset '{self.name}'"
 
+    def visible_fractions(self, data_root, gt):
+        """The visible fraction of each row of ``gt`` for the failure breakdown: a
+        :class:`posebench.visibility.Visibility` (``docs/breakdown.md``). Default: none, with
+        the reason (a dataset with per-instance masks and GT meshes overrides it)."""
+        from posebench.errors import PosebenchError
+        from posebench.visibility import Visibility
+
+        try:
+            src, why = self.gt_shapes(data_root)
+        except PosebenchError as err:
+            src, why = None, err.message
+        if src is None:
+            return Visibility(None, f"no visible fractions for {self.name}: the full silhouette "
+                              f"needs the GT meshes ({why or 'none known'})")
+        return Visibility(None, f"no visible fractions for {self.name}: posebench reads no "
+                          "per-instance visible masks of it")
+
     def rgb_reader(self, data_root):
         """This dataset's own reader of the RGB frames under ``data_root``: a function
         ``image_id -> (rgb (H, W, 3) uint8, K (3, 3))``, or ``None`` (the default): then

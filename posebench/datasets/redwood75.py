@@ -382,6 +382,30 @@ class Redwood75(Dataset):
         return ShapeSource(path.parent, mesh_path, model_from_image_id=True,
                            metric_meshes=True, axes=TO_NOCS.copy()), ""
 
+    def visible_fractions(self, data_root, gt):
+        """The visible fractions (:mod:`posebench.visibility`): the frame reader's GT mask
+        (:meth:`RedwoodFrameRef.observe`: the posed mesh minus the pixels the measured depth
+        shows more than :data:`OCCLUSION_MARGIN` in front of it) against the mesh's full
+        silhouette; truncation by the image border counts as not visible."""
+        from posebench.shapes import GTShapes
+        from posebench.visibility import Visibility, frame_fractions
+
+        shapes = GTShapes(self.name, data_root)
+        if not shapes.available:
+            return Visibility(None, f"no visible fractions for {self.name}: {shapes.reason}")
+        refs = {r.image_id: r for r in self.frame_refs(data_root)[0]}
+
+        def reader(image_id, rows):
+            from posebench.datasets.observation import FrameFailure
+
+            ref = refs.get(image_id)
+            if ref is None:
+                raise FrameFailure("missing_mask", f"{image_id} is not a sample here")
+            obs = self.read_observation(ref)
+            return ([obs.mask] if len(rows) == 1 else ["ambiguous_mask"] * len(rows)), obs.K
+
+        return frame_fractions(gt, reader, lambda i: shapes.mesh(gt, i), what=self.name)
+
     def rgb_reader(self, data_root):
         """Each sample's ``rgb/<rgb_file>`` with the fixed intrinsics :data:`K` (no depth read,
         no mask rendered)."""

@@ -249,6 +249,39 @@ class ShapePriorDataset(SceneDataset):
 
         return read
 
+    def visible_fractions(self, data_root, gt):
+        """The visible fractions (:mod:`posebench.visibility`): the instance's pixels of
+        ``<frame>_mask.png`` (:func:`posebench.datasets.nocs_train.read_instance_mask`, the id
+        from the label's ``instance_ids``, the ids of the mask) against the GT mesh of
+        :meth:`gt_shapes` rendered at the GT pose with the split's intrinsics."""
+        from posebench.datasets.nocs_train import nocs_intrinsics, read_instance_mask
+        from posebench.formats.safe_pickle import safe_load
+        from posebench.shapes import GTShapes
+        from posebench.visibility import Visibility, frame_fractions
+
+        shapes = GTShapes(self.name, data_root)
+        if not shapes.available:
+            return Visibility(None, f"no visible fractions for {self.name}: {shapes.reason}")
+        K = nocs_intrinsics(find_base(data_root, self.name), self.name)
+        src = np.asarray(gt.source, dtype=object)
+
+        def reader(image_id, rows):
+            label_path = str(src[rows[0]]).rpartition(":")[0]
+            stem = label_path[:-len("_label.pkl")] if label_path.endswith("_label.pkl") else ""
+            ids = read_instance_mask(f"{stem}_mask.png")
+            try:
+                inst = list(safe_load(label_path).get("instance_ids"))
+            except (PosebenchError, AttributeError, TypeError):
+                inst = []
+            out = []
+            for i in rows:
+                path, _, local = str(src[i]).rpartition(":")
+                k = int(local) if local.isdigit() and path == label_path else -1
+                out.append(ids == int(inst[k]) if 0 <= k < len(inst) else "no_instance")
+            return out, K
+
+        return frame_fractions(gt, reader, lambda i: shapes.mesh(gt, i), what=self.name)
+
 
 class Real275(ShapePriorDataset):
     def gt_shapes(self, data_root, obj_models=None):

@@ -96,6 +96,46 @@ class Synth(VideoDataset):
         folder = Path(obj_models) if obj_models is not None else Path(data_root) / "obj_models"
         return ShapeSource(folder, mesh, model_from_image_id=True, metric_meshes=True), ""
 
+    def visible_fractions(self, data_root, gt):
+        """The visible fractions (:mod:`posebench.visibility`) from each frame's
+        ``images/<frame>-mask.png`` (the annotated object's mask, read by the frame reader's
+        :func:`~posebench.datasets.observation.read_mask`) and the generated mesh. Only where the
+        masks are exact: a split written by a preset without mask noise (:data:`EXACT_MASKS`)
+        or with ``--clean-masks``; the other presets' masks are a segmenter's."""
+        from posebench.datasets.observation import FrameFailure, MetaCache, read_mask
+        from posebench.jsonio import read_json
+        from posebench.shapes import GTShapes
+        from posebench.visibility import Visibility, frame_fractions
+
+        root = Path(data_root)
+        sj = find_synth_json(root)
+        info = read_json(sj, what="synth.json") if sj is not None else {}
+        split = (info.get("splits") or {}).get("test") or {}
+        if not (split.get("clean_masks") or info.get("preset") in EXACT_MASKS):
+            return Visibility(None, "no visible fractions for this synth split: its masks are "
+                              f"the {info.get('preset')} preset's segmenter masks (`posebench "
+                              "synth --clean-masks` writes the exact visible masks)")
+        shapes = GTShapes(self.name, root)
+        if not shapes.available:
+            return Visibility(None, f"no visible fractions for synth: {shapes.reason}")
+        refs = {r.image_id: r for r in self.frame_refs(root)[0]}
+        cache = MetaCache()
+
+        def reader(image_id, rows):
+            ref = refs.get(image_id)
+            if ref is None:
+                raise FrameFailure("missing_mask", f"{image_id} is not an evaluation frame here")
+            mask = read_mask(ref.path("mask"))
+            K = cache.K(ref.video)
+            if len(rows) != 1:   # the mask is of the one annotated object of the frame
+                return ["ambiguous_mask"] * len(rows), K
+            return [mask], K
+
+        return frame_fractions(gt, reader, lambda i: shapes.mesh(gt, i), what="synth")
+
+
+#: The presets whose ``-mask.png`` are the exact visible masks (no segmenter noise).
+EXACT_MASKS = ("camera",)
 
 DATASET = Synth(
     "synth", NOCS_CATEGORIES, split="test", default_format="csv",

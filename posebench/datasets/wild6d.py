@@ -443,6 +443,14 @@ class Wild6D(VideoDataset):
         return None, ("Wild6D releases no ground-truth shapes (no instance meshes in its test "
                       "set): shape metrics are not computed")
 
+    def visible_fractions(self, data_root, gt):
+        """None: one segmenter mask of the visible object per frame and no instance meshes."""
+        from posebench.visibility import Visibility
+
+        return Visibility(None, "no visible fractions for wild6d: its frames have one segmenter "
+                          "mask of the visible object and it releases no meshes of the test "
+                          "objects (the full silhouette needs them)")
+
 
 DATASET = Wild6D(
     "wild6d", tuple(WILD6D_CATEGORIES), split="test", default_format="csv",

@@ -210,11 +210,17 @@ def breakdown_of(evalset, protocol="exact", *, visible=None, pairs=None,
         pairs = find_pairs(proto.prepare_evalset(evalset), proto)
     lay, pv = pairs.layout, pairs.values
     vis_gt = None
+    vis_reason, vis_extra = NO_VISIBILITY, {}
     if visible is None and data_root is not None:
         from posebench.datasets.registry import find_dataset
 
         fn = getattr(find_dataset(evalset.dataset), "visible_fractions", None)
         visible = fn(data_root, evalset.gt) if callable(fn) else None
+    if visible is not None and hasattr(visible, "values") and hasattr(visible, "reason"):
+        # a posebench.visibility.Visibility: the values, or why there are none
+        vis_reason = visible.reason or vis_reason
+        vis_extra = visible.block() if visible.values is not None else {}
+        visible = visible.values
     if visible is not None:
         v = np.asarray(visible, dtype=np.float64).reshape(-1)
         if len(v) != len(evalset.gt):
@@ -277,10 +283,11 @@ def breakdown_of(evalset, protocol="exact", *, visible=None, pairs=None,
                             "degrees"),
     }
     if vis_gt is None:
-        by["visible_fraction"] = {"available": False, "reason": NO_VISIBILITY}
+        by["visible_fraction"] = {"available": False, "reason": vis_reason}
     else:
         by["visible_fraction"] = _binned(cls, visible_r, VISIBLE_EDGES, "", "visible fraction "
                                          "of the GT object (rows without a GT: unknown)")
+        by["visible_fraction"].update(vis_extra)
     return {
         "version": BREAKDOWN_VERSION,
         "protocol": proto.name,
@@ -376,8 +383,23 @@ def format_breakdown_table(block: dict, title: str | None = None) -> str:
             cnt["pred"] = sum(cnt[c] for c in PRED_CLASSES)
             rows.append(["unknown"] + [cnt[k] for k in cols])
         out.append(table(rows, var))
+        if b.get("counts"):
+            out.append(_visible_cost_line(b))
     out.append("")
     out.append("gt = " + " + ".join(_SHORT[c] for c in GT_CLASSES) + "; pred = "
                + " + ".join(_SHORT[c] for c in PRED_CLASSES) + " (" + ", ".join(
                    f"{_SHORT[c]}: {c}" for c in CLASSES if _SHORT[c] != c) + "; docs/breakdown.md)")
     return "\n".join(out)
+
+
+def _visible_cost_line(b: dict) -> str:
+    """One line on how the visible fractions were computed and which GT have none."""
+    c = b["counts"]
+    missing = {k: v for k, v in c.items() if k not in ("frames", "renders") and v}
+    line = (f"visible fractions: {c.get('renders', 0)} GT objects rendered in "
+            f"{c.get('frames', 0)} frames, {b.get('seconds', 0.0):.1f} s")
+    if missing:
+        line += "; no fraction (unknown): " + ", ".join(f"{k} {v}" for k, v in missing.items())
+    for note in b.get("notes", []):
+        line += f"\n  {note}"
+    return line

@@ -1,0 +1,192 @@
+"""The visible fraction of a GT object: its visible (instance) mask against its full, unoccluded
+silhouette, the GT mesh rendered at the GT pose (``docs/breakdown.md``, "Visible fraction").
+
+Definition, per GT object::
+
+    fraction = |mask & S & image| / |S|,   clipped to [0, 1]
+
+with ``S`` the silhouette of the GT mesh posed at the GT pose (``x_cam = R @ x_obj + t``) and
+projected with the frame's intrinsics, rasterised by :func:`posebench.raster.render` (both faces,
+pixel centres) on an image *enlarged to hold the whole projection* (the frame's image extended
+to the bounding box of the projected vertices), ``image`` the frame's own pixels and ``mask``
+the dataset's visible mask of the instance. So occlusion (mask pixels missing inside the
+silhouette) and truncation by the image border (silhouette pixels outside the image) both count
+as not visible; mask pixels outside the silhouette (annotation noise) do not count.
+
+A GT object gets NaN, counted by reason in :attr:`Visibility.counts` (never silently), when its
+frame's mask file is missing or unreadable (``missing_mask``), its mesh is missing
+(``missing_mesh``), the mask has no instance id for it (``no_instance``), a mesh vertex is at or
+behind the camera's near plane (``behind_camera``), its silhouette is empty or larger than
+:data:`MAX_WINDOW` times the image (``no_silhouette``, ``too_close``).
+
+Cost: one read of each frame's mask and one render per GT object, in a window of the size of
+its projection (not the whole enlarged image); frames are spread over
+:func:`posebench.parallel.map_ordered` workers when the caller asked for jobs. No torch.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Visibility", "MAX_WINDOW", "silhouette_window", "visible_fraction",
+           "frame_fractions", "REASONS"]
+
+#: A projection whose bounding box holds more than this many times the image's pixels is not
+#: rendered (``too_close``).
+MAX_WINDOW = 16
+#: Why a GT object has no fraction (the keys of :attr:`Visibility.counts`).
+REASONS = ("missing_mask", "missing_mesh", "no_instance", "behind_camera", "no_silhouette",
+           "too_close", "ambiguous_mask")
+_NEAR = 1e-3
+#: Frames per work item of the parallel map (same chunks whatever the job count).
+_CHUNK = 32
+_MAX_NOTES = 3
+
+
+@dataclass
+class Visibility:
+    """What a dataset's ``visible_fractions(data_root, gt)`` returns.
+
+    Attributes:
+        values: ``(N,)`` fractions of the rows of ``gt`` (NaN where unknown), or ``None`` when
+            the dataset cannot give any (``reason`` says why).
+        reason: one line, why there are none.
+        counts: ``{reason: number of GT objects}`` without a fraction (:data:`REASONS`), and
+            ``frames``, ``renders`` (GT objects rendered).
+        notes: the first few files or rows behind those counts.
+        seconds: wall time of the computation.
+    """
+
+    values: np.ndarray | None
+    reason: str = ""
+    counts: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    def block(self) -> dict:
+        """What the breakdown's ``visible_fraction`` block adds: ``counts``, ``notes``,
+        ``seconds``."""
+        return {"counts": dict(self.counts), "notes": list(self.notes),
+                "seconds": round(float(self.seconds), 3)}
+
+
+def silhouette_window(verts, faces, R, t, K, image_size):
+    """The full silhouette of a posed mesh: ``(S, r0, c0)`` with ``S`` the ``(h, w)`` bool
+    silhouette on the window whose pixel ``[0, 0]`` is the image's pixel ``[r0, c0]`` (negative
+    or beyond the image where the projection leaves it). Raises ``ValueError`` with a reason of
+    :data:`REASONS` (``behind_camera``, ``too_close``, ``no_silhouette``)."""
+    from posebench.raster import render
+
+    v = np.asarray(verts, dtype=np.float64)
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64).reshape(3)
+    K = np.asarray(K, dtype=np.float64)
+    vc = v @ R.T + t
+    if len(vc) == 0:
+        raise ValueError("no_silhouette")
+    if not (vc[:, 2] > _NEAR).all():
+        raise ValueError("behind_camera")
+    x, y = vc[:, 0] / vc[:, 2], vc[:, 1] / vc[:, 2]
+    u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+    w_ = K[1, 1] * y + K[1, 2]
+    c0, c1 = int(np.floor(u.min())), int(np.ceil(u.max()))
+    r0, r1 = int(np.floor(w_.min())), int(np.ceil(w_.max()))
+    W, H = int(image_size[0]), int(image_size[1])
+    w, h = c1 - c0 + 1, r1 - r0 + 1
+    if w * h > MAX_WINDOW * W * H:
+        raise ValueError("too_close")
+    Kw = K.copy()
+    Kw[0, 2] -= c0
+    Kw[1, 2] -= r0
+    S = render([(v, np.asarray(faces))], [(R, t)], Kw, (w, h), cull_backfaces=False).mask
+    if not S.any():
+        raise ValueError("no_silhouette")
+    return S, r0, c0
+
+
+def visible_fraction(mask, verts, faces, R, t, K) -> float:
+    """The visible fraction (module docstring) of the mesh ``(verts, faces)`` (object frame,
+    metres) posed by ``R, t`` against the ``(H, W)`` bool visible ``mask`` of its frame with
+    intrinsics ``K``. Raises ``ValueError`` with a reason of :data:`REASONS`."""
+    mask = np.asarray(mask, dtype=bool)
+    H, W = mask.shape
+    S, r0, c0 = silhouette_window(verts, faces, R, t, K, (W, H))
+    h, w = S.shape
+    a0, a1 = max(r0, 0), min(r0 + h, H)
+    b0, b1 = max(c0, 0), min(c0 + w, W)
+    seen = 0
+    if a1 > a0 and b1 > b0:
+        seen = int((S[a0 - r0:a1 - r0, b0 - c0:b1 - c0] & mask[a0:a1, b0:b1]).sum())
+    return min(seen / int(S.sum()), 1.0)
+
+
+def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
+    """The visible fractions of every row of ``gt`` (a :class:`~posebench.records.BoxTable`).
+
+    Args:
+        frame_reader: ``(image_id, rows) -> (masks, K)``: per row of ``rows`` (indices into
+            ``gt``, the frame's GT objects) its ``(H, W)`` bool visible mask (or a reason of
+            :data:`REASONS` as a string: that row gets NaN), and the frame's intrinsics. It
+            raises :class:`posebench.datasets.observation.FrameFailure` (its ``detail`` names
+            the file) when the frame's files cannot be read: the frame's rows get NaN, counted
+            under its ``reason`` (``missing_mask``, ``missing_depth``, ...).
+        mesh_of: ``row -> (verts (V, 3), faces (F, 3))`` in the GT pose's object frame, metres;
+            a :class:`~posebench.errors.PosebenchError` is counted as ``missing_mesh``.
+        what: a name for the notes.
+
+    Frames are processed in chunks over :func:`posebench.parallel.map_ordered`.
+    """
+    from posebench.datasets.observation import FrameFailure
+    from posebench.errors import PosebenchError
+    from posebench.parallel import map_ordered
+
+    t0 = time.perf_counter()
+    n = len(gt)
+    ids = np.asarray(gt.image_id, dtype=object)
+    frames: dict = {}
+    for i, f in enumerate(ids.tolist()):
+        frames.setdefault(str(f), []).append(i)
+    items = list(frames.items())
+    chunks = [items[k:k + _CHUNK] for k in range(0, len(items), _CHUNK)]
+
+    def work(chunk):
+        out = []   # (row, value, reason, note)
+        for image_id, rows in chunk:
+            try:
+                masks, K = frame_reader(image_id, rows)
+            except FrameFailure as err:
+                note = err.detail or str(err)
+                out.extend((i, np.nan, err.reason or "missing_mask", note) for i in rows)
+                continue
+            for i, m in zip(rows, masks):
+                if isinstance(m, str):
+                    out.append((i, np.nan, m, f"{image_id}: GT row {i}"))
+                    continue
+                try:
+                    v, f = mesh_of(i)
+                except PosebenchError as err:
+                    out.append((i, np.nan, "missing_mesh", err.format()))
+                    continue
+                try:
+                    val = visible_fraction(m, v, f, gt.R[i], gt.t[i], K)
+                except ValueError as err:
+                    out.append((i, np.nan, str(err), f"{image_id}: GT row {i}"))
+                    continue
+                out.append((i, val, "", ""))
+        return out
+
+    values = np.full(n, np.nan)
+    counts = {"frames": len(items), "renders": 0}
+    notes: list[str] = []
+    for part in map_ordered(work, chunks):
+        for i, val, reason, note in part:
+            if reason:
+                counts[reason] = counts.get(reason, 0) + 1
+                if note not in notes and len(notes) < _MAX_NOTES:
+                    notes.append(f"{what + ': ' if what else ''}{reason}: {note}")
+            else:
+                values[i] = val
+                counts["renders"] += 1
+    return Visibility(values, counts=counts, notes=notes, seconds=time.perf_counter() - t0)
