@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RenderResult", "render", "backproject", "project"]
+__all__ = ["RenderResult", "render", "silhouette", "backproject", "project"]
 
 _EDGE_TOL = 1e-10
 
@@ -143,30 +143,8 @@ def render(meshes, poses, K, image_size, *, cull_backfaces: bool = True, near: f
     sel = np.flatnonzero(keep)
     tc, z = tc[sel], z[sel]
 
-    # screen coordinates and pre-normalised edge functions: b_k(p) = A_k u + B_k v + C_k
-    x, y = tc[..., 0] / z, tc[..., 1] / z
-    u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
-    v = K[1, 1] * y + K[1, 2]
-    u0, u1, u2 = u[:, 0], u[:, 1], u[:, 2]
-    v0, v1, v2 = v[:, 0], v[:, 1], v[:, 2]
-    area = (u1 - u0) * (v2 - v0) - (v1 - v0) * (u2 - u0)
-    umin = np.maximum(np.ceil(u.min(axis=1)), 0)
-    umax = np.minimum(np.floor(u.max(axis=1)), W - 1)
-    vmin = np.maximum(np.ceil(v.min(axis=1)), 0)
-    vmax = np.minimum(np.floor(v.max(axis=1)), H - 1)
-    ok = (area != 0) & (umax >= umin) & (vmax >= vmin)
-    ok &= np.isfinite(umin) & np.isfinite(vmin) & np.isfinite(umax) & np.isfinite(vmax)
-    sel2 = np.flatnonzero(ok)
+    sel2, umin, vmin, bw, counts, coef, iz = _screen(tc, z, K, W, H)
     sel = sel[sel2]
-    u0, u1, u2, v0, v1, v2, area = (a[sel2] for a in (u0, u1, u2, v0, v1, v2, area))
-    umin, umax, vmin, vmax = (a[sel2].astype(np.int64) for a in (umin, umax, vmin, vmax))
-    iz = 1.0 / z[sel2]
-    coef = np.stack([
-        (v1 - v2) / area, (u2 - u1) / area, (u1 * v2 - v1 * u2) / area,
-        (v2 - v0) / area, (u0 - u2) / area, (u2 * v0 - v2 * u0) / area,
-    ], axis=1)
-    bw = umax - umin + 1
-    counts = bw * (vmax - vmin + 1)
 
     zbuf = np.full(H * W, np.inf)
     owner = np.full(H * W, -1, dtype=np.int64)     # index into the kept triangles
@@ -199,6 +177,83 @@ def render(meshes, poses, K, image_size, *, cull_backfaces: bool = True, near: f
     out.bary.reshape(-1, 3)[pix] = lam
     out.points_obj.reshape(-1, 3)[pix] = np.einsum("nk,nkc->nc", lam, to[g])
     return out
+
+
+def _screen(tc, z, K, W, H):
+    """Screen setup of camera-frame triangles ``tc`` (T, 3, 3) with depths ``z`` (T, 3): the
+    triangles that cover some pixel centre's box (``sel2``, indices into ``tc``), their pixel
+    boxes (``umin``, ``vmin``, widths ``bw``, pixel counts), the pre-normalised edge functions
+    ``b_k(p) = A_k u + B_k v + C_k`` (``coef``, (T', 6)) and ``1/z`` of their vertices."""
+    x, y = tc[..., 0] / z, tc[..., 1] / z
+    u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+    v = K[1, 1] * y + K[1, 2]
+    u0, u1, u2 = u[:, 0], u[:, 1], u[:, 2]
+    v0, v1, v2 = v[:, 0], v[:, 1], v[:, 2]
+    area = (u1 - u0) * (v2 - v0) - (v1 - v0) * (u2 - u0)
+    umin = np.maximum(np.ceil(u.min(axis=1)), 0)
+    umax = np.minimum(np.floor(u.max(axis=1)), W - 1)
+    vmin = np.maximum(np.ceil(v.min(axis=1)), 0)
+    vmax = np.minimum(np.floor(v.max(axis=1)), H - 1)
+    ok = (area != 0) & (umax >= umin) & (vmax >= vmin)
+    ok &= np.isfinite(umin) & np.isfinite(vmin) & np.isfinite(umax) & np.isfinite(vmax)
+    sel2 = np.flatnonzero(ok)
+    u0, u1, u2, v0, v1, v2, area = (a[sel2] for a in (u0, u1, u2, v0, v1, v2, area))
+    umin, umax, vmin, vmax = (a[sel2].astype(np.int64) for a in (umin, umax, vmin, vmax))
+    iz = 1.0 / z[sel2]
+    coef = np.stack([
+        (v1 - v2) / area, (u2 - u1) / area, (u1 * v2 - v1 * u2) / area,
+        (v2 - v0) / area, (u0 - u2) / area, (u2 * v0 - v2 * u0) / area,
+    ], axis=1)
+    bw = umax - umin + 1
+    counts = bw * (vmax - vmin + 1)
+    return sel2, umin, vmin, bw, counts, coef, iz
+
+
+def silhouette(meshes, poses, K, image_size, *, near: float = 1e-3,
+               max_pairs: int = 1_500_000) -> np.ndarray:
+    """``(H, W)`` bool: the pixels any triangle of the posed ``meshes`` covers, both faces; the
+    same pixels as ``render(..., cull_backfaces=False).mask`` (the same coverage rule and
+    tolerance, module Convention) without depth or attributes, so several times cheaper.
+    Arguments as :func:`render`'s."""
+    W, H = (int(image_size[0]), int(image_size[1]))
+    if W <= 0 or H <= 0:
+        raise ValueError(f"image_size must be positive (width, height), got {image_size}")
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3):
+        raise ValueError(f"K must be (3, 3), got {K.shape}")
+    meshes = list(meshes)
+    R, t = _pose_arrays(poses, len(meshes))
+    hit = np.zeros(H * W, dtype=bool)
+    if not meshes:
+        return hit.reshape(H, W)
+    tris = []
+    for i, mesh in enumerate(meshes):
+        v, f = _mesh_arrays(mesh)
+        tris.append((v @ R[i].T + t[i])[f])
+    tc = np.concatenate(tris)
+    z = tc[..., 2]
+    keep = np.flatnonzero((z > near).all(axis=1))
+    _, umin, vmin, bw, counts, coef, _ = _screen(tc[keep], z[keep], K, W, H)
+    csum = np.cumsum(counts)
+    start, n_tri = 0, len(counts)
+    while start < n_tri:
+        base = csum[start - 1] if start else 0
+        stop = max(int(np.searchsorted(csum, base + max_pairs, side="right")), start + 1)
+        c = counts[start:stop]
+        tid = np.repeat(np.arange(start, stop), c)
+        offs = np.arange(int(csum[stop - 1] - base)) - np.repeat(csum[start:stop] - c - base, c)
+        w_t = bw[tid]
+        py = offs // w_t
+        px = offs - py * w_t
+        px += umin[tid]
+        py += vmin[tid]
+        fx, fy = px.astype(np.float64), py.astype(np.float64)
+        b0 = coef[tid, 0] * fx + coef[tid, 1] * fy + coef[tid, 2]
+        b1 = coef[tid, 3] * fx + coef[tid, 4] * fy + coef[tid, 5]
+        inside = (b0 >= -_EDGE_TOL) & (b1 >= -_EDGE_TOL) & (b0 + b1 <= 1.0 + _EDGE_TOL)
+        hit[py[inside] * W + px[inside]] = True
+        start = stop
+    return hit.reshape(H, W)
 
 
 def _raster_chunk(start, stop, counts, csum, base, bw, umin, vmin, coef, iz, W, zbuf, owner, b01):

@@ -77,7 +77,7 @@ def silhouette_window(verts, faces, R, t, K, image_size):
     silhouette on the window whose pixel ``[0, 0]`` is the image's pixel ``[r0, c0]`` (negative
     or beyond the image where the projection leaves it). Raises ``ValueError`` with a reason of
     :data:`REASONS` (``behind_camera``, ``too_close``, ``no_silhouette``)."""
-    from posebench.raster import render
+    from posebench.raster import silhouette
 
     v = np.asarray(verts, dtype=np.float64)
     R = np.asarray(R, dtype=np.float64)
@@ -100,7 +100,7 @@ def silhouette_window(verts, faces, R, t, K, image_size):
     Kw = K.copy()
     Kw[0, 2] -= c0
     Kw[1, 2] -= r0
-    S = render([(v, np.asarray(faces))], [(R, t)], Kw, (w, h), cull_backfaces=False).mask
+    S = silhouette([(v, np.asarray(faces))], [(R, t)], Kw, (w, h))
     if not S.any():
         raise ValueError("no_silhouette")
     return S, r0, c0
