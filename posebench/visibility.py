@@ -66,10 +66,14 @@ class Visibility:
     seconds: float = 0.0
 
     def block(self) -> dict:
-        """What the breakdown's ``visible_fraction`` block adds: ``counts``, ``notes``,
-        ``seconds``."""
-        return {"counts": dict(self.counts), "notes": list(self.notes),
-                "seconds": round(float(self.seconds), 3)}
+        """What the breakdown's ``visible_fraction`` block adds: ``{"computed": {"frames",
+        "renders", "seconds", "no_fraction": {reason: n}, "notes"}}``."""
+        c = dict(self.counts)
+        return {"computed": {"frames": int(c.pop("frames", 0)),
+                             "renders": int(c.pop("renders", 0)),
+                             "seconds": round(float(self.seconds), 3),
+                             "no_fraction": {k: int(v) for k, v in c.items()},
+                             "notes": list(self.notes)}}
 
 
 def silhouette_window(verts, faces, R, t, K, image_size):
@@ -184,8 +188,9 @@ def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
         for i, val, reason, note in part:
             if reason:
                 counts[reason] = counts.get(reason, 0) + 1
+                note = f"{what + ': ' if what else ''}{reason}: {note}"
                 if note not in notes and len(notes) < _MAX_NOTES:
-                    notes.append(f"{what + ': ' if what else ''}{reason}: {note}")
+                    notes.append(note)
             else:
                 values[i] = val
                 counts["renders"] += 1

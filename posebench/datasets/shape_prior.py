@@ -255,6 +255,7 @@ class ShapePriorDataset(SceneDataset):
         from the label's ``instance_ids``, the ids of the mask) against the GT mesh of
         :meth:`gt_shapes` rendered at the GT pose with the split's intrinsics."""
         from posebench.datasets.nocs_train import nocs_intrinsics, read_instance_mask
+        from posebench.datasets.observation import FrameFailure
         from posebench.formats.safe_pickle import safe_load
         from posebench.shapes import GTShapes
         from posebench.visibility import Visibility, frame_fractions
@@ -268,7 +269,10 @@ class ShapePriorDataset(SceneDataset):
         def reader(image_id, rows):
             label_path = str(src[rows[0]]).rpartition(":")[0]
             stem = label_path[:-len("_label.pkl")] if label_path.endswith("_label.pkl") else ""
-            ids = read_instance_mask(f"{stem}_mask.png")
+            mask_path = Path(f"{stem}_mask.png")
+            if not mask_path.is_file():   # (the reader would say so too, with a cv2 warning)
+                raise FrameFailure("missing_mask", f"cannot read {mask_path}")
+            ids = read_instance_mask(mask_path)
             try:
                 inst = list(safe_load(label_path).get("instance_ids"))
             except (PosebenchError, AttributeError, TypeError):

@@ -383,7 +383,7 @@ def format_breakdown_table(block: dict, title: str | None = None) -> str:
             cnt["pred"] = sum(cnt[c] for c in PRED_CLASSES)
             rows.append(["unknown"] + [cnt[k] for k in cols])
         out.append(table(rows, var))
-        if b.get("counts"):
+        if b.get("computed"):
             out.append(_visible_cost_line(b))
     out.append("")
     out.append("gt = " + " + ".join(_SHORT[c] for c in GT_CLASSES) + "; pred = "
@@ -394,12 +394,12 @@ def format_breakdown_table(block: dict, title: str | None = None) -> str:
 
 def _visible_cost_line(b: dict) -> str:
     """One line on how the visible fractions were computed and which GT have none."""
-    c = b["counts"]
-    missing = {k: v for k, v in c.items() if k not in ("frames", "renders") and v}
+    c = b["computed"]
     line = (f"visible fractions: {c.get('renders', 0)} GT objects rendered in "
-            f"{c.get('frames', 0)} frames, {b.get('seconds', 0.0):.1f} s")
-    if missing:
-        line += "; no fraction (unknown): " + ", ".join(f"{k} {v}" for k, v in missing.items())
-    for note in b.get("notes", []):
+            f"{c.get('frames', 0)} frames, {c.get('seconds', 0.0):.1f} s")
+    if c.get("no_fraction"):
+        line += "; no fraction (unknown): " + ", ".join(
+            f"{k} {v}" for k, v in c["no_fraction"].items())
+    for note in c.get("notes", []):
         line += f"\n  {note}"
     return line

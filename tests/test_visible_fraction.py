@@ -1,0 +1,239 @@
+"""Visible fractions for the failure breakdown (``posebench/visibility.py``, the datasets'
+``visible_fractions`` hooks, ``docs/breakdown.md``): the definition on hand-made masks, the
+REAL275 reader on a Shape-Prior layout written here, and ``posebench score --breakdown`` end
+to end on a synth split with exact masks."""
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from posebench.raster import render, silhouette
+from posebench.visibility import Visibility, visible_fraction
+
+K = np.array([[500.0, 0.0, 159.5], [0.0, 500.0, 119.5], [0.0, 0.0, 1.0]])
+W, H = 320, 240
+
+
+def _box(ext):
+    """A closed box mesh of full extents ``ext`` centred on the origin."""
+    import trimesh
+
+    m = trimesh.creation.box(extents=ext)
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+def _sphere(r=0.05):
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=3, radius=r)
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+def _rot(ax, ay):
+    cx, sx, cy, sy = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay)
+    return (np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+            @ np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]))
+
+
+R0 = _rot(0.4, 0.7)
+T0 = np.array([0.01, -0.02, 0.6])
+
+
+def test_silhouette_is_the_render_mask():
+    v, f = _box([0.08, 0.12, 0.05])
+    a = render([(v, f)], [(R0, T0)], K, (W, H), cull_backfaces=False).mask
+    b = silhouette([(v, f)], [(R0, T0)], K, (W, H))
+    assert a.sum() > 500 and np.array_equal(a, b)
+
+
+def test_an_unoccluded_object_in_its_own_mask_gives_one():
+    v, f = _box([0.08, 0.12, 0.05])
+    mask = render([(v, f)], [(R0, T0)], K, (W, H), cull_backfaces=False).mask
+    frac = visible_fraction(mask, v, f, R0, T0, K)
+    n = int(mask.sum())
+    assert abs(frac - 1.0) <= 4 * np.sqrt(n) / n          # a pixel-boundary tolerance
+    # the mask of another pose is not the object's
+    assert visible_fraction(np.roll(mask, 15, axis=1), v, f, R0, T0, K) < 0.9
+
+
+def test_a_known_occluder_gives_its_share():
+    v, f = _box([0.08, 0.12, 0.05])
+    sil = render([(v, f)], [(R0, T0)], K, (W, H), cull_backfaces=False).mask
+    ids = np.full((H, W), 255, dtype=np.int32)
+    ids[sil] = 1
+    rows, cols = np.nonzero(sil)
+    left = cols < np.median(cols)                       # the left half of its pixels
+    ids[rows[left], cols[left]] = 2                     # another instance in front
+    share = 1.0 - left.sum() / sil.sum()
+    assert 0.3 < share < 0.7
+    assert visible_fraction(ids == 1, v, f, R0, T0, K) == pytest.approx(share, abs=1e-2)
+    assert visible_fraction(ids == 2, v, f, R0, T0, K) == pytest.approx(1 - share, abs=1e-2)
+
+
+def test_an_object_half_outside_the_image():
+    v, f = _sphere(0.05)
+    z = 0.6
+    # centre on the last pixel column: about half of the silhouette is beyond the border
+    t = np.array([(W - 1 - K[0, 2]) * z / K[0, 0], 0.0, z])
+    wide = render([(v, f)], [(np.eye(3), t)], K, (2 * W, H), cull_backfaces=False).mask
+    expect = wide[:, :W].sum() / wide.sum()
+    mask = wide[:, :W]                                  # all its pixels in the image visible
+    frac = visible_fraction(mask, v, f, np.eye(3), t, K)
+    assert 0.4 < expect < 0.6
+    assert frac == pytest.approx(expect, abs=1e-2)
+    # entirely outside: nothing visible
+    t_out = t + np.array([0.3, 0.0, 0.0])
+    assert visible_fraction(np.zeros((H, W), bool), v, f, np.eye(3), t_out, K) == 0.0
+    with pytest.raises(ValueError, match="behind_camera"):
+        visible_fraction(mask, v, f, np.eye(3), np.array([0.0, 0.0, 0.01]), K)
+
+
+# ----- REAL275 (Shape-Prior test layout) -------------------------------------------------------
+
+def _write_real275(root, *, occlude=0.0, drop_mask=False):
+    """A Shape-Prior ``data/`` folder with one test frame of two bottles, masks from renders."""
+    import cv2
+
+    base = root / "Real"
+    scene = base / "test" / "scene_1"
+    scene.mkdir(parents=True)
+    models = root / "obj_models" / "real_test"
+    models.mkdir(parents=True)
+    ext = np.array([0.06, 0.16, 0.07])
+    v, f = _box(ext)
+    lines = [f"v {a} {b} {c}" for a, b, c in v] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
+    (models / "bottle_a.obj").write_text("\n".join(lines) + "\n")
+    diag = float(np.linalg.norm(ext))
+    poses, ts = [], [np.array([-0.08, 0.0, 0.7]), np.array([0.08, 0.02, 0.8])]
+    ids = np.full((480, 640), 255, dtype=np.uint8)
+    Kr = np.array([[591.0125, 0.0, 322.525], [0.0, 590.16775, 244.11084], [0, 0, 1]])
+    shares = []
+    for k, t in enumerate(ts):
+        R = _rot(0.3 * (k + 1), 0.5)
+        P = np.eye(4)
+        P[:3, :3], P[:3, 3] = diag * R, t   # NOCS model (unit diagonal) scaled by diag
+        poses.append(P)
+        sil = render([(v, f)], [(R, t)], Kr, (640, 480), cull_backfaces=False).mask
+        ids[sil] = k + 1
+        if occlude and k == 0:
+            rows, cols = np.nonzero(sil)
+            cut = cols < np.quantile(cols, occlude)
+            ids[rows[cut], cols[cut]] = 7          # an unannotated occluder
+            shares.append(1.0 - cut.sum() / sil.sum())
+        else:
+            shares.append(1.0)
+    label = {"class_ids": np.array([1, 1]), "instance_ids": [1, 2],
+             "model_list": ["bottle_a", "bottle_a"], "poses": np.stack(poses).astype(np.float32),
+             "size": np.tile(ext / diag, (2, 1)).astype(np.float32),
+             "handle_visibility": np.ones(2)}
+    (scene / "0000_label.pkl").write_bytes(pickle.dumps(label, protocol=4))
+    if not drop_mask:
+        cv2.imwrite(str(scene / "0000_mask.png"), ids)
+    (base / "test_list.txt").write_text("test/scene_1/0000\n")
+    return root, shares
+
+
+def test_real275_fractions_from_its_masks_and_meshes(tmp_path):
+    from posebench.datasets import get_dataset
+
+    root, shares = _write_real275(tmp_path, occlude=0.4)
+    ds = get_dataset("real275")
+    gt = ds.load_gt(root).gt
+    vis = ds.visible_fractions(root, gt)
+    assert isinstance(vis, Visibility) and vis.values is not None
+    assert vis.counts["renders"] == 2 and vis.counts["frames"] == 1
+    # float32 poses: a pixel-boundary tolerance on top of the share
+    np.testing.assert_allclose(vis.values, shares, atol=1e-2)
+    assert vis.values[0] < 0.7
+
+
+def test_a_missing_mask_is_nan_and_counted(tmp_path):
+    from posebench.datasets import get_dataset
+    from posebench.scoring.breakdown import breakdown_of, format_breakdown_table
+    from posebench.records import EvalSet
+
+    root, _ = _write_real275(tmp_path, drop_mask=True)
+    ds = get_dataset("real275")
+    g = ds.load_gt(root)
+    vis = ds.visible_fractions(root, g.gt)
+    assert np.isnan(vis.values).all()
+    assert vis.counts["missing_mask"] == 2 and vis.counts["renders"] == 0
+    assert len(vis.notes) == 1 and "0000_mask.png" in vis.notes[0] and "\n" not in vis.notes[0]
+    ev = EvalSet(dataset="real275", categories=g.categories, gt=g.gt, pred=g.gt,
+                 frames=g.frames)
+    b = breakdown_of(ev, "exact", data_root=root)
+    v = b["by"]["visible_fraction"]
+    assert v["available"] and v["computed"]["no_fraction"] == {"missing_mask": 2}
+    assert sum(v["unknown"][c] for c in ("correct", "missed")) == 2
+    text = format_breakdown_table(b)
+    assert "missing_mask 2" in text and "0000_mask.png" in text
+
+
+def test_datasets_without_masks_or_meshes_say_why(tmp_path):
+    from posebench.datasets import get_dataset
+    from posebench.records import BoxTable
+
+    for name, word in (("wild6d", "segmenter"), ("housecat6d", "meshes"),
+                       ("omni6dpose", "meshes")):
+        vis = get_dataset(name).visible_fractions(tmp_path, BoxTable.empty())
+        assert vis.values is None and word in vis.reason and "\n" not in vis.reason, name
+
+
+# ----- end to end ----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def camera_split(tmp_path_factory):
+    from posebench.tools.synth.generate import generate
+
+    out = tmp_path_factory.mktemp("vis") / "synth"
+    generate(out, "camera", "test", videos=1, frames=3, seed=3, categories=["bottle", "mug"],
+             progress=False)
+    return out / "test_set"
+
+
+def test_score_breakdown_bins_every_gt_once(camera_split, tmp_path):
+    from posebench.datasets import get_dataset
+    from posebench.formats.predictions import write_predictions
+    from posebench.records import BoxTable
+    from posebench.scorer import score_predictions
+    from posebench.scoring.breakdown import GT_CLASSES, format_breakdown_table
+
+    g = get_dataset("synth").load_gt(camera_split).gt
+    rng = np.random.default_rng(0)
+    t = g.t + rng.normal(0, 0.03, g.t.shape)            # some correct, some not
+    write_predictions(tmp_path / "preds", BoxTable.from_poses(
+        g.image_id, g.category, g.R, t, g.size, score=np.linspace(0.9, 0.5, len(g))),
+        meta={"method": "noisy-gt", "dataset": "synth"})
+    rep = score_predictions(tmp_path / "preds", "synth", data_root=camera_split,
+                            breakdown=True).report
+    v = rep["breakdown"]["by"]["visible_fraction"]
+    assert v["available"], v
+    n_gt = rep["breakdown"]["categories"]["total"]["gt"]
+    assert n_gt == len(g) == 6
+    binned = sum(sum(v["counts"][c]) for c in GT_CLASSES)
+    unknown = sum(v["unknown"][c] for c in GT_CLASSES)
+    assert binned + unknown == n_gt and unknown == 0
+    assert v["computed"]["renders"] == n_gt and v["computed"]["no_fraction"] == {}
+    vis = np.array(rep["breakdown"]["rows"]["visible"].split(), dtype=float)
+    assert np.all((vis[~np.isnan(vis)] >= 0) & (vis[~np.isnan(vis)] <= 1))
+    assert "visible fractions: 6 GT objects rendered in 6 frames" in format_breakdown_table(
+        rep["breakdown"])
+
+
+def test_a_segmenter_masked_synth_split_has_none(camera_split, tmp_path):
+    import json
+    import shutil
+
+    from posebench.datasets import get_dataset
+
+    root = tmp_path / "synth"
+    shutil.copytree(camera_split.parent, root)
+    sj = root / "synth.json"
+    info = json.loads(sj.read_text())
+    info["preset"] = "wild"
+    sj.write_text(json.dumps(info))
+    vis = get_dataset("synth").visible_fractions(root / "test_set",
+                                                 get_dataset("synth").load_gt(root / "test_set").gt)
+    assert vis.values is None and "segmenter" in vis.reason
