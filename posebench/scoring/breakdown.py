@@ -189,9 +189,10 @@ def breakdown_of(evalset, protocol="exact", *, visible=None, pairs=None,
         protocol: a protocol name or :class:`~posebench.protocols.base.Protocol`; its pair
             values (IoU, symmetry-aware errors) and matching order are used.
         visible: optional ``(N,)`` visible fraction in [0, 1] of each row of ``evalset.gt``
-            (NaN where unknown). Without it, a dataset object (``posebench.datasets``) that
-            has a method ``visible_fractions(data_root, gt) -> (N,) array or None`` gives
-            them, when ``data_root`` is given; else the block says why there are none.
+            (NaN where unknown), or a :class:`posebench.visibility.Visibility`. Without it,
+            the dataset object's (``posebench.datasets``) method ``visible_fractions(data_root,
+            gt)`` gives them (a ``Visibility``, an ``(N,)`` array or ``None``) when
+            ``data_root`` is given; else the block says why there are none.
         data_root: the dataset's root (for the dataset's ``visible_fractions``).
         pairs: the evaluation's stage-1 :class:`~posebench.scoring.engine.Pairs` when the caller
             has them (else they are computed here, as :func:`~posebench.scoring.evaluate` does).
