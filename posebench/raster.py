@@ -209,12 +209,14 @@ def _screen(tc, z, K, W, H):
     return sel2, umin, vmin, bw, counts, coef, iz
 
 
-def silhouette(meshes, poses, K, image_size, *, near: float = 1e-3,
-               max_pairs: int = 1_500_000) -> np.ndarray:
-    """``(H, W)`` bool: the pixels any triangle of the posed ``meshes`` covers, both faces; the
-    same pixels as ``render(..., cull_backfaces=False).mask`` (the same coverage rule and
-    tolerance, module Convention) without depth or attributes, so several times cheaper.
-    Arguments as :func:`render`'s."""
+def silhouette(meshes, poses, K, image_size, *, cull_backfaces: bool = False,
+               near: float = 1e-3, max_pairs: int = 1_500_000) -> np.ndarray:
+    """``(H, W)`` bool: the pixels a triangle of the posed ``meshes`` covers; the same pixels as
+    ``render(...).mask`` with the same ``cull_backfaces`` (the same coverage rule, tolerance and
+    culling, module Convention) without depth or attributes, so several times cheaper.
+    Arguments as :func:`render`'s. For a closed, outward-wound mesh the front faces cover what
+    all faces cover (the first surface a ray meets faces the camera), up to pixel centres on an
+    edge seen exactly edge-on: ``cull_backfaces`` then halves the work."""
     W, H = (int(image_size[0]), int(image_size[1]))
     if W <= 0 or H <= 0:
         raise ValueError(f"image_size must be positive (width, height), got {image_size}")
@@ -232,7 +234,11 @@ def silhouette(meshes, poses, K, image_size, *, near: float = 1e-3,
         tris.append((v @ R[i].T + t[i])[f])
     tc = np.concatenate(tris)
     z = tc[..., 2]
-    keep = np.flatnonzero((z > near).all(axis=1))
+    keep = (z > near).all(axis=1)
+    if cull_backfaces:
+        nrm = np.cross(tc[:, 1] - tc[:, 0], tc[:, 2] - tc[:, 0])
+        keep &= np.einsum("ij,ij->i", nrm, tc[:, 0]) < 0
+    keep = np.flatnonzero(keep)
     _, umin, vmin, bw, counts, coef, _ = _screen(tc[keep], z[keep], K, W, H)
     csum = np.cumsum(counts)
     start, n_tri = 0, len(counts)

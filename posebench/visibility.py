@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["Visibility", "MAX_WINDOW", "silhouette_window", "visible_fraction",
-           "frame_fractions", "REASONS"]
+           "frame_fractions", "is_closed_outward", "REASONS"]
 
 #: A projection whose bounding box holds more than this many times the image's pixels is not
 #: rendered (``too_close``).
@@ -76,11 +76,32 @@ class Visibility:
                              "notes": list(self.notes)}}
 
 
-def silhouette_window(verts, faces, R, t, K, image_size):
+def is_closed_outward(verts, faces) -> bool:
+    """Whether the mesh is closed and consistently wound outwards: every directed edge once and
+    its reverse once, and a positive signed volume (then its front faces cover its whole
+    silhouette, :func:`posebench.raster.silhouette`)."""
+    f = np.asarray(faces, dtype=np.int64)
+    if len(f) == 0:
+        return False
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    n = int(f.max()) + 1
+    fwd = np.unique(e[:, 0] * n + e[:, 1])
+    if len(fwd) != len(e):           # a directed edge twice: not consistently wound
+        return False
+    rev = e[:, 1] * n + e[:, 0]
+    if not np.isin(rev, fwd).all():  # an edge without its reverse: open
+        return False
+    v = np.asarray(verts, dtype=np.float64)[f]
+    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum()) > 0
+
+
+def silhouette_window(verts, faces, R, t, K, image_size, *, closed: bool = False):
     """The full silhouette of a posed mesh: ``(S, r0, c0)`` with ``S`` the ``(h, w)`` bool
     silhouette on the window whose pixel ``[0, 0]`` is the image's pixel ``[r0, c0]`` (negative
-    or beyond the image where the projection leaves it). Raises ``ValueError`` with a reason of
-    :data:`REASONS` (``behind_camera``, ``too_close``, ``no_silhouette``)."""
+    or beyond the image where the projection leaves it). ``closed``: the mesh is closed and
+    outward-wound (:func:`is_closed_outward`), so only its front faces are rasterised. Raises
+    ``ValueError`` with a reason of :data:`REASONS` (``behind_camera``, ``too_close``,
+    ``no_silhouette``)."""
     from posebench.raster import silhouette
 
     v = np.asarray(verts, dtype=np.float64)
@@ -104,19 +125,20 @@ def silhouette_window(verts, faces, R, t, K, image_size):
     Kw = K.copy()
     Kw[0, 2] -= c0
     Kw[1, 2] -= r0
-    S = silhouette([(v, np.asarray(faces))], [(R, t)], Kw, (w, h))
+    S = silhouette([(v, np.asarray(faces))], [(R, t)], Kw, (w, h), cull_backfaces=closed)
     if not S.any():
         raise ValueError("no_silhouette")
     return S, r0, c0
 
 
-def visible_fraction(mask, verts, faces, R, t, K) -> float:
+def visible_fraction(mask, verts, faces, R, t, K, *, closed: bool = False) -> float:
     """The visible fraction (module docstring) of the mesh ``(verts, faces)`` (object frame,
     metres) posed by ``R, t`` against the ``(H, W)`` bool visible ``mask`` of its frame with
-    intrinsics ``K``. Raises ``ValueError`` with a reason of :data:`REASONS`."""
+    intrinsics ``K`` (``closed``: as :func:`silhouette_window`'s). Raises ``ValueError`` with a
+    reason of :data:`REASONS`."""
     mask = np.asarray(mask, dtype=bool)
     H, W = mask.shape
-    S, r0, c0 = silhouette_window(verts, faces, R, t, K, (W, H))
+    S, r0, c0 = silhouette_window(verts, faces, R, t, K, (W, H), closed=closed)
     h, w = S.shape
     a0, a1 = max(r0, 0), min(r0 + h, H)
     b0, b1 = max(c0, 0), min(c0 + w, W)
@@ -144,7 +166,7 @@ def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
     """
     from posebench.datasets.observation import FrameFailure
     from posebench.errors import PosebenchError
-    from posebench.parallel import map_ordered
+    from posebench.parallel import get_jobs, map_ordered
 
     t0 = time.perf_counter()
     n = len(gt)
@@ -154,6 +176,14 @@ def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
         frames.setdefault(str(f), []).append(i)
     items = list(frames.items())
     chunks = [items[k:k + _CHUNK] for k in range(0, len(items), _CHUNK)]
+
+    closed: dict = {}   # id(faces) -> (faces, closed?): the meshes are cached by the caller
+
+    def is_closed(v, f):
+        k = id(f)
+        if k not in closed or closed[k][0] is not f:
+            closed[k] = (f, is_closed_outward(v, f))
+        return closed[k][1]
 
     def work(chunk):
         out = []   # (row, value, reason, note)
@@ -174,13 +204,21 @@ def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
                     out.append((i, np.nan, "missing_mesh", err.format()))
                     continue
                 try:
-                    val = visible_fraction(m, v, f, gt.R[i], gt.t[i], K)
+                    val = visible_fraction(m, v, f, gt.R[i], gt.t[i], K, closed=is_closed(v, f))
                 except ValueError as err:
                     out.append((i, np.nan, str(err), f"{image_id}: GT row {i}"))
                     continue
                 out.append((i, val, "", ""))
         return out
 
+    if get_jobs() > 1 and len(chunks) > 1:
+        # read every mesh here once, so that the forked workers share them
+        for i in range(n):
+            try:
+                v, f = mesh_of(i)
+                is_closed(v, f)
+            except PosebenchError:
+                pass   # counted by the worker that meets the row
     values = np.full(n, np.nan)
     counts = {"frames": len(items), "renders": 0}
     notes: list[str] = []
