@@ -48,6 +48,26 @@ def test_silhouette_is_the_render_mask():
     assert a.sum() > 500 and np.array_equal(a, b)
 
 
+def test_closed_meshes_are_found_and_their_front_faces_cover_the_silhouette():
+    from posebench.visibility import is_closed_outward
+
+    v, f = _sphere(0.05)
+    assert is_closed_outward(v, f)
+    assert not is_closed_outward(v, f[:, ::-1])          # wound inwards
+    assert not is_closed_outward(v, f[1:])               # a hole
+    t = np.array([0.02, 0.01, 0.4])
+    full = silhouette([(v, f)], [(R0, t)], K, (W, H))
+    front = silhouette([(v, f)], [(R0, t)], K, (W, H), cull_backfaces=True)
+    assert full.sum() > 1000 and np.array_equal(full, front)
+    # the culling is real: one triangle facing the camera is drawn, turned away it is not
+    tri = (np.array([[0.0, 0.0, 0.0], [0.0, 0.05, 0.0], [0.05, 0.0, 0.0]]), np.array([[0, 1, 2]]))
+    flipped = (tri[0], tri[1][:, ::-1])
+    pose = [(np.eye(3), t)]
+    assert silhouette([tri], pose, K, (W, H), cull_backfaces=True).sum() > 100
+    assert not silhouette([flipped], pose, K, (W, H), cull_backfaces=True).any()
+    assert silhouette([flipped], pose, K, (W, H)).sum() > 100
+
+
 def test_an_unoccluded_object_in_its_own_mask_gives_one():
     v, f = _box([0.08, 0.12, 0.05])
     mask = render([(v, f)], [(R0, T0)], K, (W, H), cull_backfaces=False).mask
