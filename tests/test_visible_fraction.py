@@ -257,3 +257,31 @@ def test_a_segmenter_masked_synth_split_has_none(camera_split, tmp_path):
     vis = get_dataset("synth").visible_fractions(root / "test_set",
                                                  get_dataset("synth").load_gt(root / "test_set").gt)
     assert vis.values is None and "segmenter" in vis.reason
+
+
+def test_redwood75_fractions_match_its_reader_and_the_mesh(tmp_path):
+    """The REDWOOD75 hook (GT mesh placed through the dataset's axes) against its frame
+    reader's mask over the sequence mesh rendered in its own frame on a 3x enlarged image."""
+    from posebench.datasets import get_dataset
+    from posebench.shapes import read_obj_triangles
+    from posebench.tools.synth.redwood75_layout import generate_redwood75_layout
+
+    generate_redwood75_layout(tmp_path / "d", 1, 2, 0, ["bottle", "mug"], progress=False)
+    red = tmp_path / "d" / "redwood"
+    ds = get_dataset("redwood75")
+    gt = ds.load_gt(red).gt
+    vis = ds.visible_fractions(red, gt)
+    assert vis.values is not None and vis.counts["renders"] == len(gt) == 4
+    refs = {r.image_id: r for r in ds.frame_refs(red)[0]}
+    for i in range(len(gt)):
+        ref = refs[str(gt.image_id[i])]
+        obs = ds.read_observation(ref)
+        v, f = read_obj_triangles(ref.mesh)
+        Kb = obs.K.copy()
+        Kb[0, 2] += 640
+        Kb[1, 2] += 480
+        big = render([(v, f)], [(np.asarray(ref.R), np.asarray(ref.t))], Kb, (3 * 640, 3 * 480),
+                     cull_backfaces=False).mask
+        assert not (big[0].any() or big[-1].any() or big[:, 0].any() or big[:, -1].any())
+        expect = (obs.mask & big[480:960, 640:1280]).sum() / big.sum()
+        assert vis.values[i] == pytest.approx(expect, abs=2e-3)

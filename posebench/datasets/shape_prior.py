@@ -263,8 +263,12 @@ class ShapePriorDataset(SceneDataset):
         shapes = GTShapes(self.name, data_root)
         if not shapes.available:
             return Visibility(None, f"no visible fractions for {self.name}: {shapes.reason}")
-        K = nocs_intrinsics(find_base(data_root, self.name), self.name)
         src = np.asarray(gt.source, dtype=object)
+        if not all(str(x).rpartition(":")[0].endswith("_label.pkl") for x in src.tolist()):
+            return Visibility(None, f"no visible fractions for {self.name}: they need the GT "
+                              "of the Shape-Prior labels (CSV predictions with --data-root), "
+                              "not the GT carried by results pickles")
+        K = nocs_intrinsics(find_base(data_root, self.name), self.name)
 
         def reader(image_id, rows):
             label_path = str(src[rows[0]]).rpartition(":")[0]
