@@ -39,6 +39,9 @@ MAX_WINDOW = 16
 #: Why a GT object has no fraction (the keys of :attr:`Visibility.counts`).
 REASONS = ("missing_mask", "missing_mesh", "no_instance", "behind_camera", "no_silhouette",
            "too_close", "ambiguous_mask")
+#: A GT object with more than this share of its mask outside its silhouette is counted as
+#: ``mask_outside_silhouette`` (its fraction is still given: the mask may be sloppy).
+OUTSIDE = 0.25
 _NEAR = 1e-3
 #: Frames per work item of the parallel map (same chunks whatever the job count).
 _CHUNK = 32
@@ -54,7 +57,9 @@ class Visibility:
             the dataset cannot give any (``reason`` says why).
         reason: one line, why there are none.
         counts: ``{reason: number of GT objects}`` without a fraction (:data:`REASONS`), and
-            ``frames``, ``renders`` (GT objects rendered).
+            ``frames``, ``renders`` (GT objects rendered), ``mask_outside_silhouette`` (GT
+            objects with a fraction and over :data:`OUTSIDE` of their mask outside their
+            silhouette: a misplaced mesh or a wrong mask would show here).
         notes: the first few files or rows behind those counts.
         seconds: wall time of the computation.
     """
@@ -67,10 +72,12 @@ class Visibility:
 
     def block(self) -> dict:
         """What the breakdown's ``visible_fraction`` block adds: ``{"computed": {"frames",
-        "renders", "seconds", "no_fraction": {reason: n}, "notes"}}``."""
+        "renders", "mask_outside_silhouette", "seconds", "no_fraction": {reason: n},
+        "notes"}}``."""
         c = dict(self.counts)
         return {"computed": {"frames": int(c.pop("frames", 0)),
                              "renders": int(c.pop("renders", 0)),
+                             "mask_outside_silhouette": int(c.pop("mask_outside_silhouette", 0)),
                              "seconds": round(float(self.seconds), 3),
                              "no_fraction": {k: int(v) for k, v in c.items()},
                              "notes": list(self.notes)}}
@@ -136,6 +143,12 @@ def visible_fraction(mask, verts, faces, R, t, K, *, closed: bool = False) -> fl
     metres) posed by ``R, t`` against the ``(H, W)`` bool visible ``mask`` of its frame with
     intrinsics ``K`` (``closed``: as :func:`silhouette_window`'s). Raises ``ValueError`` with a
     reason of :data:`REASONS`."""
+    seen, total = _counts(mask, verts, faces, R, t, K, closed)
+    return min(seen / total, 1.0)
+
+
+def _counts(mask, verts, faces, R, t, K, closed=False) -> tuple[int, int]:
+    """``(|mask & S & image|, |S|)`` (module docstring)."""
     mask = np.asarray(mask, dtype=bool)
     H, W = mask.shape
     S, r0, c0 = silhouette_window(verts, faces, R, t, K, (W, H), closed=closed)
@@ -145,7 +158,7 @@ def visible_fraction(mask, verts, faces, R, t, K, *, closed: bool = False) -> fl
     seen = 0
     if a1 > a0 and b1 > b0:
         seen = int((S[a0 - r0:a1 - r0, b0 - c0:b1 - c0] & mask[a0:a1, b0:b1]).sum())
-    return min(seen / int(S.sum()), 1.0)
+    return seen, int(S.sum())
 
 
 def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
@@ -204,11 +217,14 @@ def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
                     out.append((i, np.nan, "missing_mesh", err.format()))
                     continue
                 try:
-                    val = visible_fraction(m, v, f, gt.R[i], gt.t[i], K, closed=is_closed(v, f))
+                    seen, total = _counts(m, v, f, gt.R[i], gt.t[i], K, is_closed(v, f))
                 except ValueError as err:
                     out.append((i, np.nan, str(err), f"{image_id}: GT row {i}"))
                     continue
-                out.append((i, val, "", ""))
+                n_mask = int(np.count_nonzero(m))
+                off = n_mask - seen > OUTSIDE * n_mask   # a misplaced mesh or a wrong mask?
+                out.append((i, min(seen / total, 1.0), "", f"{image_id}: GT row {i}" if off
+                            else ""))
         return out
 
     if get_jobs() > 1 and len(chunks) > 1:
@@ -222,6 +238,7 @@ def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
     values = np.full(n, np.nan)
     counts = {"frames": len(items), "renders": 0}
     notes: list[str] = []
+    suspect, suspect_notes = 0, []
     for part in map_ordered(work, chunks):
         for i, val, reason, note in part:
             if reason:
@@ -232,4 +249,13 @@ def frame_fractions(gt, frame_reader, mesh_of, *, what: str = "") -> Visibility:
             else:
                 values[i] = val
                 counts["renders"] += 1
+                if note:
+                    suspect += 1
+                    if len(suspect_notes) < _MAX_NOTES:
+                        suspect_notes.append(note)
+    if suspect:
+        counts["mask_outside_silhouette"] = suspect
+        notes.append(f"{what + ': ' if what else ''}{suspect} GT object(s) with over "
+                     f"{OUTSIDE:.0%} of their mask outside the rendered silhouette (a misplaced "
+                     f"mesh or a wrong mask?), e.g. {'; '.join(suspect_notes)}")
     return Visibility(values, counts=counts, notes=notes, seconds=time.perf_counter() - t0)

@@ -285,3 +285,20 @@ def test_redwood75_fractions_match_its_reader_and_the_mesh(tmp_path):
         assert not (big[0].any() or big[-1].any() or big[:, 0].any() or big[:, -1].any())
         expect = (obs.mask & big[480:960, 640:1280]).sum() / big.sum()
         assert vis.values[i] == pytest.approx(expect, abs=2e-3)
+
+
+def test_a_mask_far_outside_its_silhouette_is_flagged():
+    """A misplaced mesh (or a wrong mask) clips to a plausible fraction; it is counted."""
+    from posebench.records import BoxTable
+    from posebench.visibility import frame_fractions
+
+    v, f = _box([0.08, 0.12, 0.05])
+    gt = BoxTable.from_poses(["a", "b"], ["bottle", "bottle"], np.stack([R0, R0]),
+                             np.stack([T0, T0]), np.tile([0.08, 0.12, 0.05], (2, 1)))
+    mask = render([(v, f)], [(R0, T0)], K, (W, H), cull_backfaces=False).mask
+    masks = {"a": mask, "b": np.roll(mask, 40, axis=1)}
+    vis = frame_fractions(gt, lambda image_id, rows: ([masks[image_id]], K), lambda i: (v, f))
+    assert vis.counts["renders"] == 2 and vis.counts["mask_outside_silhouette"] == 1
+    assert vis.values[0] == pytest.approx(1.0, abs=1e-2) and vis.values[1] < 0.8
+    assert "b: GT row 1" in vis.notes[0]
+    assert vis.block()["computed"]["mask_outside_silhouette"] == 1

@@ -398,6 +398,8 @@ def _visible_cost_line(b: dict) -> str:
     c = b["computed"]
     line = (f"visible fractions: {c.get('renders', 0)} GT objects rendered in "
             f"{c.get('frames', 0)} frames, {c.get('seconds', 0.0):.1f} s")
+    if c.get("mask_outside_silhouette"):
+        line += f"; {c['mask_outside_silhouette']} with much of the mask outside the silhouette"
     if c.get("no_fraction"):
         line += "; no fraction (unknown): " + ", ".join(
             f"{k} {v}" for k, v in c["no_fraction"].items())
