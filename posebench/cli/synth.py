@@ -114,12 +114,21 @@ def run(args) -> int:
               f"(redwood75 layout); score with: posebench score PREDS --dataset redwood75 "
               f"--data-root {r['root']}")
         return 0
+    if args.layout == "real275" and args.split == "test":
+        from posebench.tools.synth.real275_test_layout import generate_real275_test_layout
+
+        r = generate_real275_test_layout(args.out, args.preset, args.videos, args.frames,
+                                         args.seed, cats, progress=not args.quiet)
+        print(f"posebench synth: {r['frames']} frames in {r['scenes']} scenes (real275 test "
+              f"layout) under {r['base']}; score with: posebench score PREDS --dataset real275 "
+              f"--data-root {r['root']}")
+        return 0
     if args.layout != "wild6d":
         from posebench.tools.synth.nocs_layout import generate_nocs_layout
 
         if args.split not in (None, "train"):
             raise PosebenchError("--layout camera25/real275 writes the camera preset's train split "
-                                 "(no --split test)", field="layout")
+                                 "(and real275 a test split with --split test)", field="layout")
         r = generate_nocs_layout(args.out, args.layout, args.videos, args.frames, args.seed, cats,
                                  progress=not args.quiet, shape_prior=not args.no_labels)
         from posebench.text import plural
