@@ -302,3 +302,45 @@ def test_a_mask_far_outside_its_silhouette_is_flagged():
     assert vis.values[0] == pytest.approx(1.0, abs=1e-2) and vis.values[1] < 0.8
     assert "b: GT row 1" in vis.notes[0]
     assert vis.block()["computed"]["mask_outside_silhouette"] == 1
+
+
+def test_score_breakdown_cli_on_a_synth_real275_test_layout(tmp_path):
+    """``posebench synth --layout real275 --split test`` then ``posebench score --breakdown``
+    (subprocess): every GT binned once by its visible fraction, the mesh placed where the exact
+    masks are."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from posebench.datasets import get_dataset
+    from posebench.formats.predictions import write_predictions
+    from posebench.records import BoxTable
+    from posebench.scoring.breakdown import GT_CLASSES
+
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+
+    def cli(*args):
+        r = subprocess.run([sys.executable, "-m", "posebench", *map(str, args)], env=env,
+                           capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        return r.stdout
+
+    cli("synth", tmp_path / "d", "--layout", "real275", "--split", "test", "--preset", "camera",
+        "--videos", "1", "--frames", "2", "--categories", "bowl", "mug", "--quiet")
+    root = tmp_path / "d"
+    g = get_dataset("real275").load_gt(root).gt
+    assert len(g) == 4 and set(g.category.tolist()) == {"bowl", "mug"}
+    rng = np.random.default_rng(1)
+    write_predictions(tmp_path / "preds", BoxTable.from_poses(
+        g.image_id, g.category, g.R, g.t + rng.normal(0, 0.02, g.t.shape), g.size,
+        score=np.linspace(0.9, 0.6, len(g))), meta={"method": "noisy-gt", "dataset": "real275"})
+    out = cli("score", tmp_path / "preds", "--dataset", "real275", "--data-root", root,
+              "--breakdown", "--jobs", "1", "--out", tmp_path / "s.json")
+    assert "visible fractions: 4 GT objects rendered in 4 frames" in out
+    v = json.loads((tmp_path / "s.json").read_text())["breakdown"]["by"]["visible_fraction"]
+    assert v["available"] and v["computed"]["mask_outside_silhouette"] == 0
+    assert v["computed"]["no_fraction"] == {}
+    assert sum(sum(v["counts"][c]) for c in GT_CLASSES) == 4
+    assert sum(v["unknown"][c] for c in GT_CLASSES) == 0
