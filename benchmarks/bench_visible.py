@@ -1,13 +1,15 @@
 """Cost of the failure breakdown's visible fractions (``posebench/visibility.py``) on a synth
 split with exact masks, extrapolated to REAL275's test set.
 
-Input: a ``posebench synth --preset camera --split test`` split (one annotated object per
-frame, its exact visible mask, the generated mesh of about 4,000 faces), given with
-``--data-root OUT/test_set`` or generated here (``--videos`` per category x ``--frames``).
+Input: a ``posebench synth --layout real275 --split test --preset camera`` split (REAL275's
+preprocessed test layout: one annotated object per frame, its exact ``_mask.png``, the
+generated mesh of about 4,000 faces in ``obj_models/real_test/``), or with ``--dataset synth``
+the same in the Wild6D layout; given with ``--data-root`` or generated here (``--videos`` per
+category x ``--frames``).
 Timed, best of ``--repeat``, in one run:
 
-- ``synth.visible_fractions(data_root, gt)`` (mask reads, mesh reads, one silhouette render per
-  GT object) with 1 and with 2 jobs (``posebench.parallel``);
+- the dataset's ``visible_fractions(data_root, gt)`` (mask reads, mesh reads, one silhouette
+  render per GT object) with 1 and with 2 jobs (``posebench.parallel``);
 - the silhouette renders alone on the same windows (A/B/C, interleaved):
   ``render(..., cull_backfaces=False).mask``, :func:`posebench.raster.silhouette` (all faces)
   and ``silhouette(..., cull_backfaces=True)`` for the closed, outward-wound meshes (what
@@ -15,7 +17,7 @@ Timed, best of ``--repeat``, in one run:
 
 Then per GT object, and for REAL275's 7,863 GT objects in 2,754 frames at that rate.
 Usage (from the repository root): ``.venv/bin/python -m benchmarks.bench_visible
-[--data-root D] [--videos 10] [--frames 5] [--repeat 3]``.
+[--dataset real275|synth] [--data-root D] [--videos 10] [--frames 5] [--repeat 3]``.
 """
 from __future__ import annotations
 
@@ -44,6 +46,9 @@ def _best(fn, repeat):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dataset", default="real275", choices=("real275", "synth"),
+                    help="the layout: real275 (posebench synth --layout real275 --split test) "
+                         "or synth (the Wild6D layout)")
     ap.add_argument("--data-root", default=None)
     ap.add_argument("--videos", type=int, default=10)
     ap.add_argument("--frames", type=int, default=5)
@@ -56,15 +61,22 @@ def main(argv=None) -> int:
     from posebench.shapes import GTShapes
 
     if args.data_root is None:
-        from posebench.tools.synth.generate import generate
-
         out = Path(tempfile.mkdtemp(prefix="bench-visible-")) / "synth"
-        generate(out, "camera", "test", videos=args.videos, frames=args.frames, seed=2,
-                 progress=False)
-        root = out / "test_set"
+        if args.dataset == "real275":
+            from posebench.tools.synth.real275_test_layout import generate_real275_test_layout
+
+            generate_real275_test_layout(out, "camera", args.videos, args.frames, 2,
+                                         progress=False)
+            root = out
+        else:
+            from posebench.tools.synth.generate import generate
+
+            generate(out, "camera", "test", videos=args.videos, frames=args.frames, seed=2,
+                     progress=False)
+            root = out / "test_set"
     else:
         root = Path(args.data_root)
-    ds = get_dataset("synth")
+    ds = get_dataset(args.dataset)
     gt = ds.load_gt(root).gt
     n = len(gt)
     print(f"input: {n} GT objects in {len(set(gt.image_id.tolist()))} frames ({root})")
@@ -77,11 +89,23 @@ def main(argv=None) -> int:
               f"{1000 * res[jobs] / n:.1f} ms per GT object; {vis.counts}")
 
     # A/B of the renders alone, on the windows visible_fraction renders
-    shapes = GTShapes("synth", root)
-    refs = {r.image_id: r for r in ds.frame_refs(root)[0]}
-    from posebench.datasets.observation import MetaCache
+    shapes = GTShapes(args.dataset, root)
+    if args.dataset == "real275":
+        from posebench.datasets.nocs_train import nocs_intrinsics
+        from posebench.datasets.shape_prior import find_base
 
-    cache = MetaCache()
+        K_all = nocs_intrinsics(find_base(root, "real275"), "real275")
+
+        def K_of(image_id):
+            return K_all
+    else:
+        from posebench.datasets.observation import MetaCache
+
+        refs = {r.image_id: r for r in ds.frame_refs(root)[0]}
+        cache = MetaCache()
+
+        def K_of(image_id):
+            return cache.K(refs[image_id].video)
     t = time.perf_counter()
     models = {shapes.model_of(gt, i): shapes.mesh(gt, i) for i in range(n)}
     t_models = time.perf_counter() - t
@@ -90,7 +114,7 @@ def main(argv=None) -> int:
     jobs_ = []
     for i in range(n):
         v, f = shapes.mesh(gt, i)
-        K = cache.K(refs[str(gt.image_id[i])].video)
+        K = K_of(str(gt.image_id[i]))
         vc = v @ gt.R[i].T + gt.t[i]
         u = K[0, 0] * vc[:, 0] / vc[:, 2] + K[0, 2]
         w = K[1, 1] * vc[:, 1] / vc[:, 2] + K[1, 2]
