@@ -344,3 +344,40 @@ def test_score_breakdown_cli_on_a_synth_real275_test_layout(tmp_path):
     assert v["computed"]["no_fraction"] == {}
     assert sum(sum(v["counts"][c]) for c in GT_CLASSES) == 4
     assert sum(v["unknown"][c] for c in GT_CLASSES) == 0
+
+
+def test_camera25_meshes_are_placed_as_the_shape_metrics_place_them(tmp_path):
+    """CAMERA25: a ShapeNet-style mesh (NOCS-normalised, stored with z flipped) off-centre
+    along z, so that a mesh not flipped back would miss its mask."""
+    import cv2
+
+    from posebench.datasets import get_dataset
+    from posebench.shapes import NOCS_SYNSETS
+
+    v, f = _box([0.3, 0.8, 0.4])
+    v = v + np.array([0.0, 0.0, 0.25])          # NOCS frame, off-centre along z
+    v = v / np.linalg.norm(v.max(0) - v.min(0))  # stored NOCS-normalised
+    mdir = tmp_path / "obj_models" / "val" / NOCS_SYNSETS["can"] / "m1"
+    mdir.mkdir(parents=True)
+    stored = v * np.array([1.0, 1.0, -1.0])
+    (mdir / "model.obj").write_text(
+        "\n".join([f"v {a} {b} {c}" for a, b, c in stored]
+                  + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]) + "\n")
+    scene = tmp_path / "CAMERA" / "val" / "00000"
+    scene.mkdir(parents=True)
+    s, R, t = 0.2, _rot(0.2, 1.1), np.array([0.0, 0.01, 0.6])
+    Kc = np.array([[577.5, 0.0, 319.5], [0.0, 577.5, 239.5], [0.0, 0.0, 1.0]])
+    sil = render([(v * s, f)], [(R, t)], Kc, (640, 480), cull_backfaces=False).mask
+    cv2.imwrite(str(scene / "0000_mask.png"), np.where(sil, 3, 255).astype(np.uint8))
+    P = np.eye(4)
+    P[:3, :3], P[:3, 3] = s * R, t
+    label = {"class_ids": np.array([4]), "instance_ids": [3], "model_list": ["m1"],
+             "poses": P[None].astype(np.float32), "size": np.array([[0.3, 0.8, 0.4]]) / 0.95,
+             "handle_visibility": np.ones(1)}
+    (scene / "0000_label.pkl").write_bytes(pickle.dumps(label, protocol=4))
+    (tmp_path / "CAMERA" / "val_list.txt").write_text("val/00000/0000\n")
+    ds = get_dataset("camera25")
+    gt = ds.load_gt(tmp_path).gt
+    vis = ds.visible_fractions(tmp_path, gt)
+    assert vis.counts == {"frames": 1, "renders": 1}, vis.notes
+    assert vis.values[0] == pytest.approx(1.0, abs=1e-2)
