@@ -6,18 +6,24 @@ Definition, per GT object::
     fraction = |mask & S & image| / |S|,   clipped to [0, 1]
 
 with ``S`` the silhouette of the GT mesh posed at the GT pose (``x_cam = R @ x_obj + t``) and
-projected with the frame's intrinsics, rasterised by :func:`posebench.raster.render` (both faces,
-pixel centres) on an image *enlarged to hold the whole projection* (the frame's image extended
-to the bounding box of the projected vertices), ``image`` the frame's own pixels and ``mask``
-the dataset's visible mask of the instance. So occlusion (mask pixels missing inside the
-silhouette) and truncation by the image border (silhouette pixels outside the image) both count
-as not visible; mask pixels outside the silhouette (annotation noise) do not count.
+projected with the frame's intrinsics, rasterised by :func:`posebench.raster.silhouette` (the
+pixels of ``render(..., cull_backfaces=False).mask``: pixel centres, both faces; a closed,
+outward-wound mesh by its front faces, which cover the same pixels) on an image *enlarged to
+hold the whole projection* (the frame's image extended to the bounding box of the projected
+vertices), ``image`` the frame's own pixels and ``mask`` the dataset's visible mask of the
+instance. So occlusion (mask pixels missing inside the silhouette) and truncation by the image
+border (silhouette pixels outside the image) both count as not visible; mask pixels outside the
+silhouette (annotation noise) do not count.
 
 A GT object gets NaN, counted by reason in :attr:`Visibility.counts` (never silently), when its
-frame's mask file is missing or unreadable (``missing_mask``), its mesh is missing
-(``missing_mesh``), the mask has no instance id for it (``no_instance``), a mesh vertex is at or
-behind the camera's near plane (``behind_camera``), its silhouette is empty or larger than
-:data:`MAX_WINDOW` times the image (``no_silhouette``, ``too_close``).
+frame's mask file is missing or unreadable (``missing_mask``; another frame-file failure counts
+under its own reason, e.g. ``missing_depth``), its mesh is missing (``missing_mesh``), the label
+has no instance id for it (``no_instance``), a mesh vertex is at or behind the camera's near
+plane (``behind_camera``), its silhouette is empty (``no_silhouette``) or its projection's box
+larger than :data:`MAX_WINDOW` times the image (``too_close``), or a one-mask-per-frame layout
+has several GT objects in its frame (``ambiguous_mask``). A GT object with a fraction but over
+:data:`OUTSIDE` of its mask outside its silhouette is counted as ``mask_outside_silhouette``
+(a misplaced mesh would show there).
 
 Cost: one read of each frame's mask and one render per GT object, in a window of the size of
 its projection (not the whole enlarged image); frames are spread over
