@@ -12,8 +12,8 @@ install: $(STAMP)
 
 install-demo: $(DEMO_STAMP)
 
-# setup.py builds the optional compiled IoU kernel (metrics/_iou_c.c) in place
-$(DEMO_STAMP): pyproject.toml setup.py metrics/_iou_c.c
+# setup.py builds the optional compiled kernels (metrics/_iou_c.c, metrics/_kernels_c.c) in place
+$(DEMO_STAMP): pyproject.toml setup.py metrics/_iou_c.c metrics/_kernels_c.c
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -e .
 	touch $(DEMO_STAMP)

@@ -228,11 +228,31 @@ def average_precision_voc(scores: ArrayLike, is_tp: ArrayLike, n_gt: int | Array
     return _finish(out, batch)
 
 
+#: The compiled legacy AP rows (``metrics._kernels_c.legacy_ap_rows``): None before the first
+#: call, then the module or False (not built, or ``POSEBENCH_KERNEL=numpy``:
+#: :mod:`metrics.kernels`).
+_KERNEL = None
+
+
+def _kernel():
+    global _KERNEL
+    if _KERNEL is None:
+        from metrics import kernels
+
+        _KERNEL = kernels.load("_kernels_c") or False
+    return _KERNEL or None
+
+
 def _voc_legacy_rows(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray:
     """The legacy AP of each row of ``tp_sorted (R, M)`` (already in rank order).
 
-    Rows repeat a lot across thresholds (all false at tight ones, all matched at loose ones):
-    each distinct (row, ``n_gt``) is computed once (the per-row sum below is a Python loop)."""
+    Compiled (:func:`_voc_legacy_rows_compiled`): every row, the same numbers bit for bit.
+    Else rows repeat a lot across thresholds (all false at tight ones, all matched at loose
+    ones): each distinct (row, ``n_gt``) is computed once (the per-row sum below is a Python
+    loop)."""
+    kern = _kernel()
+    if kern is not None:
+        return _voc_legacy_rows_compiled(kern, tp_sorted, n_gt)
     r, m = tp_sorted.shape
     if r > 16:
         key = np.concatenate([np.packbits(tp_sorted.astype(bool, copy=False), axis=1),
@@ -287,6 +307,27 @@ def _voc_legacy_rows_each(tp_sorted: np.ndarray, n_gt: np.ndarray) -> np.ndarray
         if last != 1.0:                                             # the pad to recall 1
             terms = np.concatenate((terms, [(1.0 - last) * 0.0]))
         out[i] = np.sum(terms)
+    return out
+
+
+def _voc_legacy_rows_compiled(kern, tp_sorted: np.ndarray, n_gt) -> np.ndarray:
+    """:func:`_voc_legacy_rows_each` by the compiled kernel (rows with ``n_gt <= 0`` by
+    :func:`_voc_legacy_rows_dense`): the same terms in the same order, summed in numpy's
+    pairwise order, so the same numbers bit for bit."""
+    r, m = tp_sorted.shape
+    n_gt = np.broadcast_to(np.asarray(n_gt), (r,))
+    out = np.empty(r, dtype=np.float64)
+    dense = n_gt <= 0
+    live = ~dense
+    if dense.any():
+        out[dense] = _voc_legacy_rows_dense(tp_sorted[dense], n_gt[dense])
+        tp_sorted = tp_sorted[live]
+    if tp_sorted.shape[0]:
+        flags = np.ascontiguousarray(tp_sorted if tp_sorted.dtype == bool else tp_sorted != 0)
+        res = np.empty(flags.shape[0], dtype=np.float64)
+        kern.legacy_ap_rows(flags.view(np.uint8), m,
+                            np.ascontiguousarray(n_gt[live], dtype=np.int64), res)
+        out[live] = res
     return out
 
 

@@ -49,7 +49,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
-import os
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -82,8 +81,8 @@ _HUGE = 1e300
 _ORTHO_CLEAN = 1e-13
 
 #: The compiled kernel (``metrics._iou_c``, built by setup.py when a C compiler is there): None
-#: before the first call, then the module or False. ``POSEBENCH_IOU_KERNEL=numpy`` (read at
-#: the first call) keeps the numpy path.
+#: before the first call, then the module or False. ``POSEBENCH_IOU_KERNEL=numpy`` or
+#: ``POSEBENCH_KERNEL=numpy`` (read at the first call) keeps the numpy path.
 _KERNEL = None
 
 _NX = np.array([1, 2, 0])  # k -> k + 1 (mod 3)
@@ -792,16 +791,13 @@ def _volume_chunk(R, c, a, b, method="auto", ws=None):
 
 
 def _kernel():
-    """The compiled kernel module, or None (not built, or ``POSEBENCH_IOU_KERNEL=numpy``)."""
+    """The compiled kernel module, or None (not built, or ``POSEBENCH_IOU_KERNEL=numpy`` or
+    ``POSEBENCH_KERNEL=numpy``: :mod:`metrics.kernels`)."""
     global _KERNEL
     if _KERNEL is None:
-        _KERNEL = False
-        if os.environ.get("POSEBENCH_IOU_KERNEL", "").strip().lower() != "numpy":
-            try:
-                from metrics import _iou_c
-                _KERNEL = _iou_c
-            except ImportError:
-                pass
+        from metrics import kernels
+
+        _KERNEL = kernels.load("_iou_c") or False
     return _KERNEL or None
 
 

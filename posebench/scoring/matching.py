@@ -54,6 +54,14 @@ def greedy_match(layout: Layout, pref_keys: tuple[np.ndarray, ...],
         ``(tp, gt_hit)``: ``tp (T, M)`` bool, the prediction is matched (a true positive);
         ``gt_hit (T, N)`` bool, the GT is matched.
     """
+    kern = _kernel()
+    if kern is not None and layout.n_pairs and n_thr:
+        return _greedy_match_compiled(kern, layout, pref_keys, cond, n_thr)
+    return _greedy_match_numpy(layout, pref_keys, cond, n_thr)
+
+
+def _greedy_match_numpy(layout: Layout, pref_keys, cond, n_thr: int):
+    """:func:`greedy_match` in numpy (the reference of the compiled matcher)."""
     M, N = layout.n_pred, layout.n_gt
     # (T, M) views of (M, T) arrays: the matching writes whole columns (all thresholds of a
     # prediction), which are then contiguous (30 % less time at 61 x 101 pose thresholds)
@@ -131,6 +139,15 @@ def greedy_match_grid(layout: Layout, pref_keys: tuple[np.ndarray, ...],
     Returns:
         ``tp (n_a * n_b, M)`` bool (row-major thresholds), the prediction is matched.
     """
+    kern = _kernel()
+    if kern is not None and layout.n_pairs and n_a * n_b and n_b <= 64:
+        return _greedy_match_grid_compiled(kern, layout, pref_keys, factors, n_a, n_b, packed)
+    return _greedy_match_grid_numpy(layout, pref_keys, factors, n_a, n_b, packed)
+
+
+def _greedy_match_grid_numpy(layout: Layout, pref_keys, factors, n_a: int, n_b: int,
+                             packed: bool = False):
+    """:func:`greedy_match_grid` in numpy (the reference of the compiled matcher)."""
     M, T = layout.n_pred, n_a * n_b
     tp = np.zeros((M, (T + 7) // 8 if packed else T), dtype=np.uint8 if packed else bool)
 
@@ -297,6 +314,99 @@ def _match_slots(tp, gt_hit, cond, n_thr, n, PI, PR, GL, GID, p_of_slot):
     ok = PR >= 0
     tp[:, PR[ok]] = loc[ok].T
     gt_hit[:, GID.ravel()] = hit.reshape(n_thr, -1)
+
+
+# ----- the compiled matcher -----------------------------------------------------------------
+#: The compiled matcher (``metrics._kernels_c.greedy``): None before the first call, then the
+#: module or False (not built, or ``POSEBENCH_KERNEL=numpy``: :mod:`metrics.kernels`).
+_KERNEL = None
+#: Pairs per call of the compiled matcher (bounds the condition arrays of one call).
+_PAIR_CHUNK = 1 << 16
+
+
+def _kernel():
+    global _KERNEL
+    if _KERNEL is None:
+        from metrics import kernels
+
+        _KERNEL = kernels.load("_kernels_c") or False
+    return _KERNEL or None
+
+
+def _plan(layout: Layout, pref_keys):
+    """What the compiled matcher reads: ``(order, seg, newgrp, gl, maxn, chunks)``: the pairs
+    by prediction then preference (the reference's order), prediction ``p``'s run
+    ``order[seg[p]:seg[p + 1]]``, ``newgrp (M,)`` uint8 (``p`` starts a group), each pair's GT
+    by its index in the group, the most GTs of a group, and ``(p0, p1, k0, k1)`` chunks of whole
+    groups (predictions ``p0:p1`` own the pairs ``k0:k1``: pairs are ordered by prediction)."""
+    M = layout.n_pred
+    order = np.lexsort(tuple(pref_keys) + (layout.pair_pred,))
+    n_cand = np.bincount(layout.pair_pred, minlength=M)
+    seg = np.zeros(M + 1, dtype=np.int64)
+    np.cumsum(n_cand, out=seg[1:])
+    newgrp = np.ones(M, dtype=np.uint8)
+    newgrp[1:] = layout.pred_group[1:] != layout.pred_group[:-1]
+    gl = np.ascontiguousarray(layout.gt_rank[layout.pair_gt], dtype=np.int64)
+    starts = np.append(np.flatnonzero(newgrp), M)
+    at = seg[starts]
+    chunks, p0 = [], 0
+    while p0 < M:
+        i = int(np.searchsorted(at, seg[p0] + _PAIR_CHUNK, side="right")) - 1
+        p1 = int(starts[i])
+        if p1 <= p0:                              # one group above the chunk size: alone
+            p1 = int(starts[np.searchsorted(starts, p0, side="right")])
+        chunks.append((p0, p1, int(seg[p0]), int(seg[p1])))
+        p0 = p1
+    return order, seg, newgrp, gl, int(n_cand.max()) if M else 0, chunks
+
+
+def _run(kern, plan, n_thr, tp, cond_of, gid=None, hit=None, msb=False):
+    """The compiled matcher over the chunks of ``plan``; ``cond_of(k0, k1)`` gives
+    ``(cond, a, b, n_a, n_b)`` of the pairs ``k0:k1``."""
+    order, seg, newgrp, gl, maxn, chunks = plan
+    for p0, p1, k0, k1 in chunks:
+        cond, a, b, n_a, n_b = cond_of(k0, k1)
+        kern.greedy(order[k0:k1] - k0, seg[p0:p1 + 1] - k0, newgrp[p0:p1], gl[k0:k1], maxn,
+                    n_thr, cond, a, b, n_a, n_b, tp[p0:p1], msb,
+                    None if gid is None else gid[k0:k1], hit)
+
+
+def _greedy_match_compiled(kern, layout: Layout, pref_keys, cond, n_thr: int):
+    """:func:`greedy_match` by the compiled matcher: the same ``(tp, gt_hit)``."""
+    M, N = layout.n_pred, layout.n_gt
+    nb = (n_thr + 7) // 8
+    tp, hit = np.zeros((M, nb), dtype=np.uint8), np.zeros((N, nb), dtype=np.uint8)
+
+    def cond_of(k0, k1):
+        c = np.asarray(cond(np.arange(k0, k1)), dtype=bool).reshape(n_thr, k1 - k0)
+        bits = np.ascontiguousarray(np.packbits(c.T, axis=1, bitorder="little"))
+        return bits, None, None, 0, 0
+
+    gid = np.ascontiguousarray(layout.pair_gt, dtype=np.int64)
+    _run(kern, _plan(layout, pref_keys), n_thr, tp, cond_of, gid, hit)
+
+    def unpack(bits):                       # (T, rows) views of (rows, T) arrays, as before
+        return np.unpackbits(bits, axis=1, count=n_thr, bitorder="little").view(bool).T
+
+    return unpack(tp), unpack(hit)
+
+
+def _greedy_match_grid_compiled(kern, layout: Layout, pref_keys, factors, n_a: int, n_b: int,
+                                packed: bool):
+    """:func:`greedy_match_grid` by the compiled matcher: the same result."""
+    M, T = layout.n_pred, n_a * n_b
+    tp = np.zeros((M, (T + 7) // 8), dtype=np.uint8)
+
+    def cond_of(k0, k1):
+        a, b = factors(np.arange(k0, k1))
+        a = np.ascontiguousarray(np.asarray(a, dtype=bool).reshape(n_a, k1 - k0))
+        b = np.ascontiguousarray(np.asarray(b, dtype=bool).reshape(n_b, k1 - k0))
+        return None, a.view(np.uint8), b.view(np.uint8), n_a, n_b
+
+    _run(kern, _plan(layout, pref_keys), T, tp, cond_of, msb=True)
+    if packed:
+        return PackedRows(tp, T)
+    return np.unpackbits(tp, axis=1, count=T).view(bool).T
 
 
 # ----- stage 2 of the pipeline: per-threshold matches -------------------------------------
