@@ -93,6 +93,9 @@ def find_dataset(name: str):
     key = str(name).strip().lower()
     if key in _loaded:
         return _loaded[key]
+    if key in BUILTIN:    # a built-in name wins over any plugin: no need to read the plugins
+        _loaded[key] = _load(key)
+        return _loaded[key]
     names = dataset_names()
     misses = _misses.setdefault(tuple(names), set())
     if key in misses:
@@ -151,7 +154,7 @@ class _Datasets(Mapping):
 
     def __getitem__(self, name):
         key = str(name).strip().lower()
-        if key not in dataset_names():
+        if key not in BUILTIN and key not in dataset_names():
             raise KeyError(name)
         return get_dataset(key)
 

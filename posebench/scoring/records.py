@@ -61,10 +61,10 @@ def _rle(tp: np.ndarray) -> str:
     pad = np.zeros((M, T + 2), dtype=np.int8)
     pad[:, 1:-1] = tp.T
     m, pos = np.nonzero(np.diff(pad, axis=1))          # run starts and stops, by prediction
-    per = [[] for _ in range(M)]
-    for i in range(0, len(m), 2):
-        per[m[i]].append(f"{pos[i]}:{pos[i + 1]}")
-    return " ".join(",".join(r) if r else "-" for r in per)
+    runs = [f"{a}:{b}" for a, b in zip(pos[0::2].tolist(), pos[1::2].tolist())]
+    bounds = np.searchsorted(m[0::2], np.arange(M + 1)).tolist()   # runs of each prediction
+    return " ".join(",".join(runs[bounds[i]:bounds[i + 1]]) if bounds[i + 1] > bounds[i] else "-"
+                    for i in range(M))
 
 
 def ap_ranking(proto, scores: np.ndarray) -> tuple[np.ndarray, str]:

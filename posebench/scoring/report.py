@@ -25,10 +25,16 @@ def _pct(x) -> float | None:
 
 
 def _pct_list(a) -> list:
+    """Nested lists of :func:`_pct` (``100.0 * x``, ``None`` for NaN) of the array ``a``."""
     a = np.asarray(a, dtype=np.float64)
     if a.ndim == 0:
         return _pct(a)
-    return [_pct_list(v) for v in a]
+    out = a * 100.0                                 # the same product as _pct's, elementwise
+    nan = np.isnan(a)
+    if nan.any():
+        out = out.astype(object)
+        out[nan] = None
+    return out.tolist()
 
 
 def _headline(heads: dict, iou_row, pose_mat, keys=HEADLINE_KEYS) -> dict:
@@ -143,8 +149,81 @@ def to_json(scores, *, meta: dict | None = None) -> dict:
 
 
 def dumps(report: dict) -> str:
-    """Serialise a report (strict JSON: no NaN)."""
-    return json.dumps(report, indent=1, allow_nan=False)
+    """Serialise a report (strict JSON: no NaN): ``json.dumps(report, indent=1,
+    allow_nan=False)``, the same text, written by :func:`_encode` (the standard encoder takes a
+    pure-Python path with ``indent``; a report is ~1 MB of it). Anything :func:`_encode` does not
+    write itself (a non-string key, a NaN, a type other than the JSON ones) goes to
+    ``json.dumps``, which words the error or writes it."""
+    out: list = []
+    try:
+        _encode(report, "", out)
+    except _Other:
+        return json.dumps(report, indent=1, allow_nan=False)
+    return "".join(out)
+
+
+class _Other(Exception):
+    """A value :func:`_encode` leaves to ``json.dumps``."""
+
+
+_STR = json.encoder.encode_basestring_ascii
+
+
+def _encode(o, ind: str, out: list) -> None:
+    """Append the ``json.dumps(o, indent=1)`` text of ``o`` at indentation ``ind`` to ``out``."""
+    t = type(o)
+    if t is str:
+        out.append(_STR(o))
+    elif o is None:
+        out.append("null")
+    elif o is True:
+        out.append("true")
+    elif o is False:
+        out.append("false")
+    elif t is int:
+        out.append(int.__repr__(o))
+    elif t is float:
+        if not math.isfinite(o):
+            raise _Other
+        out.append(float.__repr__(o))
+    elif t is dict:
+        if not o:
+            out.append("{}")
+            return
+        inner = ind + " "
+        sep = ",\n" + inner
+        out.append("{\n" + inner)
+        first = True
+        for k, v in o.items():
+            if type(k) is not str:
+                raise _Other
+            if not first:
+                out.append(sep)
+            first = False
+            out.append(_STR(k))
+            out.append(": ")
+            _encode(v, inner, out)
+        out.append("\n" + ind + "}")
+    elif t is list or t is tuple:
+        if not o:
+            out.append("[]")
+            return
+        inner = ind + " "
+        sep = ",\n" + inner
+        if set(map(type, o)) == {float}:             # a row of numbers: one join
+            text = sep.join(map(float.__repr__, o))
+            if "n" in text:                          # nan or inf
+                raise _Other
+            out.append("[\n" + inner + text + "\n" + ind + "]")
+            return
+        out.append("[\n" + inner)
+        for i, v in enumerate(o):
+            if i:
+                out.append(sep)
+            _encode(v, inner, out)
+        out.append("\n" + ind + "]")
+    else:
+        raise _Other
 
 
 def format_table(report: dict) -> str:
