@@ -217,11 +217,12 @@ def _load_nocs_pkl(info: DatasetInfo, p: Path, data_root, problems, require_gt, 
     """Results pickles (GT and predictions together): ``(frames, gt, pred, meta,
     categories)``; fills ``counts``, ``notes`` and ``load_info``."""
     from posebench.formats.nocs_pkl import read_results
-    from posebench.formats.predictions import read_meta
 
     name = info.name
     meta = {}
     if p.is_dir() and (p / "meta.json").is_file():
+        from posebench.formats.predictions import read_meta
+
         meta = read_meta(p / "meta.json", problems=problems)
         _check_meta_dataset(meta, name, p / "meta.json", problems, notes, load_info)
     if data_root is not None:

@@ -40,7 +40,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 
@@ -51,9 +51,22 @@ from posebench.datasets.ids import (
 )
 from posebench.errors import PosebenchError, list_folder
 from posebench.formats.checks import box_problems, metric_from_legacy
-from posebench.formats.nocs_pkl_write import write_results  # the writer, re-exported
 from posebench.formats.safe_pickle import safe_load
 from posebench.records import NOCS_CATEGORIES, BoxTable
+
+if TYPE_CHECKING:   # imported when first asked for (module __getattr__)
+    from posebench.formats.nocs_pkl_write import write_results
+
+
+def __getattr__(name):
+    """``write_results``: the writer (:mod:`posebench.formats.nocs_pkl_write`), re-exported and
+    imported when first asked for (reading does not need it)."""
+    if name == "write_results":
+        from posebench.formats.nocs_pkl_write import write_results
+
+        return write_results
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["NocsResults", "find_result_files", "read_results", "parse_result", "write_results",
            "REQUIRED_KEYS"]
