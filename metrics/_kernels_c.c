@@ -7,6 +7,9 @@
  * takes that GT. Word-wide AND / OR over the thresholds: the same matches as the reference,
  * which processes one prediction rank of many groups at a time.
  *
+ * voc_rows(): the all-point AP (posebench's exact protocol) of rows of true-positive flags,
+ * the same terms as metrics.ap.average_precision_voc summed in numpy's pairwise order.
+ *
  * legacy_ap_rows(): the legacy (NOCS / SPD) AP of rows of true-positive flags in rank order,
  * from each row's true positives only (metrics.ap._voc_legacy_rows_each): float32 recall,
  * float64 precision, the suffix maximum over the true positives, and the sum of the selected
@@ -297,7 +300,91 @@ static PyObject *py_legacy_ap_rows(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* voc_rows(tp, m, order, ends, n_gt, out): the all-point AP of metrics.ap.average_precision_voc
+ * (legacy=False) per row of tp (R, m) uint8 (0/1, input order): cumulative TP in the rank order
+ * order (m,) int64, curve points after the ranks ends (G,) int64 (ascending, < m), precision
+ * TP_g / (end_g + 1), its suffix maximum env_g, and the pairwise sum (numpy's order) of all G
+ * terms (TP_g - TP_{g-1}) * env_g, divided by n_gt (R,) int64 (rows with n_gt 0 are the
+ * caller's: NaN). out (R,) float64. */
+static PyObject *py_voc_rows(PyObject *self, PyObject *args)
+{
+    PyObject *o_tp, *o_order, *o_ends, *o_n, *o_out;
+    Py_ssize_t m;
+    if (!PyArg_ParseTuple(args, "OnOOOO", &o_tp, &m, &o_order, &o_ends, &o_n, &o_out))
+        return NULL;
+    Py_buffer v[5];
+    int nv = 0;
+    if (PyObject_GetBuffer(o_n, &v[0], PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    nv = 1;
+    const Py_ssize_t R = v[0].len / 8;
+    if (PyObject_GetBuffer(o_ends, &v[1], PyBUF_C_CONTIGUOUS) < 0)
+        goto fail;
+    nv = 2;
+    const Py_ssize_t G = v[1].len / 8;
+    if (get(o_tp, &v[2], R * m, 0, "tp") < 0)
+        goto fail;
+    nv = 3;
+    if (get(o_order, &v[3], m * 8, 0, "order") < 0)
+        goto fail;
+    nv = 4;
+    if (get(o_out, &v[4], R * 8, 1, "out") < 0)
+        goto fail;
+    nv = 5;
+    const int64_t *n_gt = v[0].buf, *ends = v[1].buf, *order = v[3].buf;
+    const unsigned char *tp = v[2].buf;
+    double *out = v[4].buf;
+    for (Py_ssize_t x = 0; x < m; x++)
+        if (order[x] < 0 || order[x] >= m) {
+            PyErr_SetString(PyExc_ValueError, "order out of range");
+            goto fail;
+        }
+    for (Py_ssize_t g = 0; g < G; g++)
+        if (ends[g] < 0 || ends[g] >= m || (g && ends[g] <= ends[g - 1])) {
+            PyErr_SetString(PyExc_ValueError, "ends out of range");
+            goto fail;
+        }
+    double *buf = PyMem_Malloc((size_t)(2 * G + 1) * sizeof(double));
+    int64_t *cum = PyMem_Malloc((size_t)(G + 1) * sizeof(int64_t));
+    if (buf == NULL || cum == NULL) {
+        PyMem_Free(buf);
+        PyMem_Free(cum);
+        PyErr_NoMemory();
+        goto fail;
+    }
+    double *env = buf, *terms = buf + G;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < R; i++) {
+        const unsigned char *row = tp + i * m;
+        int64_t c = 0;
+        Py_ssize_t g = 0;
+        for (Py_ssize_t x = 0; x < m && g < G; x++) {
+            c += row[order[x]] != 0;
+            if (x == ends[g])
+                cum[g++] = c;
+        }
+        double run = 0.0;
+        for (Py_ssize_t j = G - 1; j >= 0; j--) {
+            double prec = (double)cum[j] / (double)(ends[j] + 1);
+            run = (j == G - 1 || prec > run) ? prec : run;
+            env[j] = run;
+        }
+        for (Py_ssize_t j = 0; j < G; j++)
+            terms[j] = (double)(cum[j] - (j ? cum[j - 1] : 0)) * env[j];
+        out[i] = (0.0 + pairwise(terms, G)) / (double)n_gt[i];
+    }
+    Py_END_ALLOW_THREADS
+    PyMem_Free(buf);
+    PyMem_Free(cum);
+    release(v, nv);
+    Py_RETURN_NONE;
+fail:
+    release(v, nv);
+    return NULL;
+}
+
 static PyMethodDef methods[] = {
+    {"voc_rows", py_voc_rows, METH_VARARGS, "All-point AP of rows of TP flags."},
     {"greedy", py_greedy, METH_VARARGS, "Greedy matching at every threshold (bit sets)."},
     {"legacy_ap_rows", py_legacy_ap_rows, METH_VARARGS, "Legacy AP of rows of TP flags."},
     {NULL, NULL, 0, NULL},

@@ -219,6 +219,15 @@ def average_precision_voc(scores: ArrayLike, is_tp: ArrayLike, n_gt: int | Array
             out[sl] = _voc_legacy_rows(tp[sl][:, order], n[sl])
         return _finish(out, batch)
     ends = _point_ends(s, order, ties)
+    kern = _kernel()
+    if kern is not None and m:   # the same terms, summed in the same order (C, no temporaries)
+        flags = np.ascontiguousarray(tp if tp.dtype == bool else tp != 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kern.voc_rows(flags.view(np.uint8), m, np.ascontiguousarray(order, dtype=np.int64),
+                          np.ascontiguousarray(ends, dtype=np.int64),
+                          np.ascontiguousarray(n, dtype=np.int64), out)
+        out[n == 0] = np.nan
+        return _finish(out, batch)
     for sl in _chunks(tp.shape[0], m):
         tp_g, env = _curve_points(tp[sl][:, order], ends)
         dtp = np.diff(tp_g, axis=1, prepend=0)

@@ -236,3 +236,28 @@ def test_reports_identical_with_either_path(protocol):
     finally:
         matching._KERNEL, ap_mod._KERNEL = saved
     assert got == ref
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10 ** 6), st.sampled_from([1, 2, 7, 8, 9, 128, 129, 300, 2000]),
+       st.sampled_from(["group", "stable", "stable-reversed"]))
+def test_voc_rows_compiled_bit_identical(seed, m, ties):
+    """The all-point AP (``exact``) by the kernel equals the numpy path bit for bit: scores
+    with many ties (curve points of tied groups), every TP density, ``n_gt`` 0 (NaN) and
+    above the TP count, numbers of points across the pairwise block sizes."""
+    rng = np.random.default_rng(seed)
+    r = 30
+    scores = rng.integers(0, int(rng.integers(1, 60)), m) / 7.0
+    tp = rng.random((r, m)) < rng.choice([0.0, 0.05, 0.5, 1.0], size=r)[:, None]
+    n_gt = tp.sum(axis=1) + rng.choice([0, 1, 4, 1000], size=r)
+    tp[0], n_gt[0] = False, 0
+    saved = ap_mod._KERNEL
+    try:
+        ap_mod._KERNEL = False
+        want = ap_mod.average_precision_voc(scores, tp, n_gt, ties=ties)
+        ap_mod._KERNEL = _kc
+        got = ap_mod.average_precision_voc(scores, tp, n_gt, ties=ties)
+    finally:
+        ap_mod._KERNEL = saved
+    assert np.isnan(got[0]) and np.isnan(want[0])
+    np.testing.assert_array_equal(_bits(got), _bits(want))
