@@ -46,6 +46,7 @@ from __future__ import annotations
 import io
 import os
 import pickle
+import threading
 
 from posebench.errors import PosebenchError, key_path
 
@@ -436,6 +437,22 @@ def allowed_globals(budget: "_Budget | None" = None) -> dict:
 
 
 _ALLOWED: dict | None = None  # the last allow-list built (nothing is built at import)
+#: Per thread, an idle ``(budget, allow-list)`` for the next load: building the allow-list
+#: (closures over the load's budget) cost ~15 % of unpickling a small results file, so a load
+#: takes the idle one and resets its budget, or builds one when none is idle (a load running in
+#: the same thread keeps its own); it gives it back when done.
+_IDLE = threading.local()
+
+
+def _take_allowed(nbytes) -> tuple:
+    """``(budget, allow-list)`` for one load, its budget set to ``nbytes``."""
+    kept = getattr(_IDLE, "kept", None)
+    if kept is None:
+        budget = _Budget(nbytes)
+        return budget, allowed_globals(budget)
+    _IDLE.kept = None
+    kept[0].left = int(nbytes)
+    return kept
 
 #: Human-readable allow-list, for documentation and error messages.
 ALLOWED_GLOBALS: tuple[str, ...] = (
@@ -451,7 +468,12 @@ class _RestrictedUnpickler(pickle.Unpickler):
     def __init__(self, file, source, nbytes=0):
         super().__init__(file, encoding="latin1", errors="strict", fix_imports=False)
         self._source = source
-        self._allowed = allowed_globals(_Budget(nbytes))
+        self._lease = _take_allowed(nbytes)
+        self._allowed = self._lease[1]
+
+    def give_back(self) -> None:
+        """The load is over: its allow-list becomes the thread's idle one."""
+        _IDLE.kept, self._lease = self._lease, None
 
     def find_class(self, module, name):  # called for every global, before anything is built
         obj = self._allowed.get((module, name))
@@ -531,6 +553,7 @@ def _load(fh, source, nbytes):
     try:
         with np.errstate(all="raise"):
             obj = unpickler.load()
+        unpickler.give_back()      # after a failed load a fresh allow-list is built next time
     except PickleReadError as exc:
         if exc.file is None:
             raise type(exc)(exc.message, file=source) from None

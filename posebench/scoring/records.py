@@ -40,12 +40,18 @@ def unit_of(dataset: str, frame_id: str) -> tuple[str, str]:
     """``(unit, kind)`` a frame is resampled with: ``("<cat>/<obj>/<seq>", "video")`` for
     Wild6D-layout ids, ``("scene_<n>", "scene")`` (REAL275), ``("<scene>", "scene")``
     (CAMERA25); otherwise the frame itself."""
+    return _unit_fn(dataset)(frame_id)
+
+
+def _unit_fn(dataset: str):
+    """:func:`unit_of` of ``dataset`` as a function of the frame id (the dataset looked up
+    once)."""
     from posebench.datasets.registry import find_dataset
 
     ds = find_dataset(dataset)
     if ds is None:               # an evaluation set under a name no dataset has: frames
-        return str(frame_id), "frame"
-    return ds.unit_of(frame_id)
+        return lambda frame_id: (str(frame_id), "frame")
+    return ds.unit_of
 
 
 def _join(a) -> str:
@@ -158,8 +164,9 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
     nc = max(len(lay.categories), 1)
     units, kinds, frame_unit = [], set(), []
     index = {}
+    unit = _unit_fn(dataset)
     for f in lay.frames:
-        u, kind = unit_of(dataset, f)
+        u, kind = unit(f)
         kinds.add(kind)
         if u not in index:
             index[u] = len(units)
