@@ -110,7 +110,8 @@ def test_greedy_match_grid_compiled_equals_numpy(seed, n_frames, max_gt, max_pre
         ta, tb = np.arange(n_a, dtype=float), np.arange(n_b, dtype=float)
     else:
         ta, tb = rng.integers(0, 5, n_a).astype(float), rng.integers(0, 5, n_b).astype(float)
-    keys = (lay.gt_rank[lay.pair_gt], np.nan_to_num(da + db, nan=99.0))
+    with np.errstate(invalid="ignore"):                    # inf + -inf: NaN, on purpose
+        keys = (lay.gt_rank[lay.pair_gt], np.nan_to_num(da + db, nan=99.0))
 
     def factors(pk):
         shape = (-1,) + (1,) * np.ndim(pk)
