@@ -209,6 +209,7 @@ def test_exact_protocol_numbers_agree():
 
 
 def test_environment_variable_keeps_the_numpy_path(monkeypatch):
+    monkeypatch.delenv("POSEBENCH_KERNEL", raising=False)   # the switch of every kernel
     monkeypatch.setattr(iou_mod, "_KERNEL", None)
     monkeypatch.setenv("POSEBENCH_IOU_KERNEL", "numpy")
     assert iou_mod._kernel() is None
