@@ -57,20 +57,11 @@ def predictions_fingerprint(pred) -> str:
     n = len(pred)
     nums = np.concatenate([pred.score.reshape(n, 1), pred.R.reshape(n, 9), pred.t.reshape(n, 3),
                            pred.size.reshape(n, 3)], axis=1) if n else np.zeros((0, 16))
-    ids, cats = pred.image_id.tolist(), pred.category.tolist()
-    lines = sorted(f"{ids[i]}\t{cats[i]}\t{row}" for i, row in enumerate(_repr_rows(nums)))
+    lines = sorted(
+        f"{pred.image_id[i]}\t{pred.category[i]}\t" + " ".join(map(repr, nums[i].tolist()))
+        for i in range(n)
+    )
     return _digest(None, lines)
-
-
-def _repr_rows(nums: np.ndarray) -> list:
-    """Per row of the float64 matrix ``nums``, ``" ".join(map(repr, row))``: the ``repr`` of
-    the whole nested list in one call (a float's ``repr`` has no comma, space or bracket),
-    split into rows."""
-    if nums.shape[0] == 0:
-        return []
-    if nums.shape[1] == 0:
-        return [""] * nums.shape[0]
-    return repr(nums.tolist())[2:-2].replace(", ", " ").split("] [")
 
 
 def gt_fingerprint(gt) -> str:
