@@ -67,10 +67,19 @@ def _rle(tp: np.ndarray) -> str:
     pad = np.zeros((M, T + 2), dtype=np.int8)
     pad[:, 1:-1] = tp.T
     m, pos = np.nonzero(np.diff(pad, axis=1))          # run starts and stops, by prediction
-    runs = [f"{a}:{b}" for a, b in zip(pos[0::2].tolist(), pos[1::2].tolist())]
-    bounds = np.searchsorted(m[0::2], np.arange(M + 1)).tolist()   # runs of each prediction
-    return " ".join(",".join(runs[bounds[i]:bounds[i + 1]]) if bounds[i + 1] > bounds[i] else "-"
-                    for i in range(M))
+    owner = m[0::2]
+    # one token per run, "-" for a prediction without one, in prediction order; each followed
+    # by "," (more runs of the same prediction) or " " (the next prediction)
+    n_runs = np.bincount(owner, minlength=M)
+    width = np.maximum(n_runs, 1)
+    first = np.cumsum(width) - width                    # each prediction's first token
+    tok = np.full(int(width.sum()), "-", dtype=object)
+    tok[first[owner] + np.arange(len(owner)) - (np.cumsum(n_runs) - n_runs)[owner]] = [
+        f"{a}:{b}," for a, b in zip(pos[0::2].tolist(), pos[1::2].tolist())]
+    tok[first[n_runs == 0]] = "-,"
+    last = first + width - 1
+    tok[last] = [t[:-1] + " " for t in tok[last].tolist()]
+    return "".join(tok.tolist())[:-1]
 
 
 def ap_ranking(proto, scores: np.ndarray) -> tuple[np.ndarray, str]:
