@@ -18,6 +18,12 @@ Pose thresholds form a grid (degree x cm) whose condition is a product;
 thresholds, against 62 x 22 grid points) and spreads the result over the grid: 3-4x less time
 than :func:`greedy_match` on the product, identical output (tested against it and the naive loop).
 
+Compiled (``metrics._kernels_c.greedy``, optional: ``docs/performance.md``, "Compiled scoring
+kernels"): when built, both matchers hand the same ordered pairs and the per-pair condition to
+the kernel, which walks the predictions in matching order with every threshold of a prediction
+as one bit set; the same matches bit for bit (``tests/test_kernels.py``). The numpy code here is
+the reference and runs when the kernel is absent or ``POSEBENCH_KERNEL=numpy``.
+
 Stage 2 of the scoring pipeline (:mod:`posebench.scoring.engine`) is :func:`match_pairs`: the
 IoU matching at every IoU threshold, the :class:`Gate` of the rows matched at the protocol's
 gate IoU, then the pose matching of every pose variant, as :class:`Matches`. The protocol's
