@@ -19,6 +19,7 @@ such a frame is not scored but counted (``pred_ignored_other_category_video`` /
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,8 +87,9 @@ class Layout:
 
 
 def _index(values: np.ndarray, mapping: dict) -> np.ndarray:
-    return np.fromiter((mapping.get(v, -1) for v in values.tolist()), dtype=np.int64,
-                       count=len(values))
+    n = len(values)
+    return np.fromiter(map(mapping.get, values.tolist(), itertools.repeat(-1, n)),
+                       dtype=np.int64, count=n)
 
 
 def _video_category(frame_id) -> str | None:
