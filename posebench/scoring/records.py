@@ -40,12 +40,18 @@ def unit_of(dataset: str, frame_id: str) -> tuple[str, str]:
     """``(unit, kind)`` a frame is resampled with: ``("<cat>/<obj>/<seq>", "video")`` for
     Wild6D-layout ids, ``("scene_<n>", "scene")`` (REAL275), ``("<scene>", "scene")``
     (CAMERA25); otherwise the frame itself."""
+    return _unit_fn(dataset)(frame_id)
+
+
+def _unit_fn(dataset: str):
+    """:func:`unit_of` of ``dataset`` as a function of the frame id (the dataset looked up
+    once)."""
     from posebench.datasets.registry import find_dataset
 
     ds = find_dataset(dataset)
     if ds is None:               # an evaluation set under a name no dataset has: frames
-        return str(frame_id), "frame"
-    return ds.unit_of(frame_id)
+        return lambda frame_id: (str(frame_id), "frame")
+    return ds.unit_of
 
 
 def _join(a) -> str:
@@ -61,10 +67,19 @@ def _rle(tp: np.ndarray) -> str:
     pad = np.zeros((M, T + 2), dtype=np.int8)
     pad[:, 1:-1] = tp.T
     m, pos = np.nonzero(np.diff(pad, axis=1))          # run starts and stops, by prediction
-    per = [[] for _ in range(M)]
-    for i in range(0, len(m), 2):
-        per[m[i]].append(f"{pos[i]}:{pos[i + 1]}")
-    return " ".join(",".join(r) if r else "-" for r in per)
+    owner = m[0::2]
+    # one token per run, "-" for a prediction without one, in prediction order; each followed
+    # by "," (more runs of the same prediction) or " " (the next prediction)
+    n_runs = np.bincount(owner, minlength=M)
+    width = np.maximum(n_runs, 1)
+    first = np.cumsum(width) - width                    # each prediction's first token
+    tok = np.full(int(width.sum()), "-", dtype=object)
+    tok[first[owner] + np.arange(len(owner)) - (np.cumsum(n_runs) - n_runs)[owner]] = [
+        f"{a}:{b}," for a, b in zip(pos[0::2].tolist(), pos[1::2].tolist())]
+    tok[first[n_runs == 0]] = "-,"
+    last = first + width - 1
+    tok[last] = [t[:-1] + " " for t in tok[last].tolist()]
+    return "".join(tok.tolist())[:-1]
 
 
 def ap_ranking(proto, scores: np.ndarray) -> tuple[np.ndarray, str]:
@@ -158,8 +173,9 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
     nc = max(len(lay.categories), 1)
     units, kinds, frame_unit = [], set(), []
     index = {}
+    unit = _unit_fn(dataset)
     for f in lay.frames:
-        u, kind = unit_of(dataset, f)
+        u, kind = unit(f)
         kinds.add(kind)
         if u not in index:
             index[u] = len(units)
