@@ -138,9 +138,10 @@ def test_installed_without_torch_from_the_wheel(venv, tmp_path):
 
 
 _KERNEL_CHECK = """
-import os, numpy as np, metrics.iou as m
+import os, numpy as np, metrics.iou as m, metrics.kernels as k
 K = m._kernel()
-print("kernel", None if K is None else K.__file__)
+S = k.load("_kernels_c")
+print("kernel", None if K is None else K.__file__, None if S is None else S.__file__)
 R = np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
 a = m.iou_3d(np.eye(3), np.zeros(3), np.ones(3), R, np.full(3, 0.1), np.array([1.0, 2.0, 0.5]))
 print("value", repr(float(a)))
@@ -150,18 +151,20 @@ print("value", repr(float(a)))
 @pytest.mark.skipif(not _has_c_compiler(), reason="no C compiler: the wheel is built without "
                     "the optional kernel")
 def test_wheel_carries_the_compiled_iou_kernel(venv, tmp_path):
-    """The optional extension is built into the wheel and loads from the install; it and the
-    numpy path give the same IoU there."""
+    """The optional extensions (IoU; matching and AP rows) are built into the wheel and load
+    from the install; the IoU kernel and the numpy path give the same value there."""
     r = _run(venv, [str(venv / "bin" / "python"), "-c", _KERNEL_CHECK], tmp_path)
     assert r.returncode == 0, r.stderr
     kern, val = r.stdout.split("\n")[:2]
-    assert kern.startswith(f"kernel {venv}") and "_iou_c" in kern, kern
+    _, iou_so, scoring_so = kern.split()
+    assert iou_so.startswith(str(venv)) and "_iou_c" in iou_so, kern
+    assert scoring_so.startswith(str(venv)) and "_kernels_c" in scoring_so, kern
     env_numpy = {**os.environ, "POSEBENCH_IOU_KERNEL": "numpy"}
     r2 = subprocess.run([str(venv / "bin" / "python"), "-c", _KERNEL_CHECK], cwd=tmp_path,
                         env={k: v for k, v in env_numpy.items() if k != "PYTHONPATH"},
                         capture_output=True, text=True, timeout=300)
     kern2, val2 = r2.stdout.split("\n")[:2]
-    assert kern2 == "kernel None", r2.stdout + r2.stderr
+    assert kern2.startswith("kernel None "), r2.stdout + r2.stderr
     assert abs(float(val.split()[1]) - float(val2.split()[1])) <= 1e-12, (val, val2)
 
 
@@ -179,7 +182,7 @@ def test_build_goes_on_without_a_c_compiler(tmp_path):
 
     names = zipfile.ZipFile(wheel).namelist()
     assert "metrics/iou.py" in names
-    assert not [n for n in names if "_iou_c" in n and n.endswith((".so", ".pyd"))], names
+    assert not [n for n in names if n.endswith((".so", ".pyd"))], names
 
 
 def test_published_tables_ship_with_the_package(venv, tmp_path):
