@@ -19,7 +19,6 @@ Imports stay light: the loaders are imported when used.
 """
 from __future__ import annotations
 
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -268,7 +267,8 @@ def _load_csv(info: DatasetInfo, p: Path, data_root, problems, require_gt, count
         _check_meta_dataset(_peek_json(p / "meta.json"), name, p / "meta.json", problems, notes,
                             load_info)
     pf = read_predictions(p, categories=info.accepted_categories(gtset),
-                          image_id=partial(canonical_image_id, name), problems=problems)
+                          image_id=get_dataset(name).canonical_image_id,
+                          problems=problems)
     counts.update(pf.counts)
     notes.extend(pf.notes)
     load_info["files"], load_info["skipped"] = pf.files, pf.skipped

@@ -228,6 +228,9 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
     except PosebenchError as err:
         col.add(err)
         return BoxTable.empty(), info
+    fast = _read_fast(raw, src, categories, image_id)
+    if fast is not None:
+        return fast
     try:
         text = _decode_text(raw, src)
     except PosebenchError as err:
@@ -299,26 +302,7 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         j = index[c]
         return [r[j] for r in recs]
 
-    cats = set(categories) if categories is not None else set(NOCS_CATEGORIES)
-
-    def parse_id(s):
-        st = s.strip()
-        if not st:
-            raise ValueError("empty image_id")
-        return st if image_id is None else image_id(st)
-
-    def parse_category(s):
-        c = s.strip().lower()
-        if not c:
-            raise ValueError("empty category")
-        if c not in cats:
-            from posebench.datasets.ids import CATEGORY_ALIASES   # cup: the NOCS name is mug
-            from posebench.text import unknown
-
-            raise ValueError(unknown("category", s.strip(), sorted(cats),
-                                     aliases=CATEGORY_ALIASES))
-        return c
-
+    parse_id, parse_category = _cell_parsers(categories, image_id)
     ids = _parse_strings(column("image_id"), parse_id, "image_id", good, bad)
     cat_vals = _parse_strings(column("category"), parse_category, "category", good, bad)
 
@@ -386,6 +370,49 @@ def read_csv(path, *, categories: Iterable[str] | None = None,
         source=[f"{src}:{int(r) + 1}" for r in rows], instance_id=inst[keep],
     )
     return table, info
+
+
+def _cell_parsers(categories, image_id):
+    """The parsers of the ``image_id`` and ``category`` cells (``ValueError`` on a bad cell)."""
+    cats = set(categories) if categories is not None else set(NOCS_CATEGORIES)
+
+    def parse_id(s):
+        st = s.strip()
+        if not st:
+            raise ValueError("empty image_id")
+        return st if image_id is None else image_id(st)
+
+    def parse_category(s):
+        c = s.strip().lower()
+        if not c:
+            raise ValueError("empty category")
+        if c not in cats:
+            from posebench.datasets.ids import CATEGORY_ALIASES   # cup: the NOCS name is mug
+            from posebench.text import unknown
+
+            raise ValueError(unknown("category", s.strip(), sorted(cats),
+                                     aliases=CATEGORY_ALIASES))
+        return c
+
+    return parse_id, parse_category
+
+
+def _read_fast(raw: bytes, src: str, categories, image_id):
+    """``read_csv``'s result for a large well-formed file (:mod:`posebench.formats.csv_fast`),
+    or ``None``: the careful reader then reads the file."""
+    from posebench.formats.csv_fast import FAST_MIN_BYTES, fast_columns
+
+    if len(raw) < FAST_MIN_BYTES:
+        return None
+    got = fast_columns(raw, *_cell_parsers(categories, image_id))
+    if got is None:
+        return None
+    ids, cats, score, R, t, size = got
+    n = len(ids)
+    table = BoxTable.from_poses(ids, cats, R, t, size, score=score, time=np.full(n, np.nan),
+                                source=[f"{src}:{r}" for r in range(1, n + 1)],
+                                instance_id=np.full(n, -1, dtype=np.int64))
+    return table, {"rows": n, "notes": []}
 
 
 #: Line breaks of ``str.splitlines`` that ``csv`` (reading ``newline=""``) does not break on.
