@@ -493,15 +493,19 @@ def symmetric_rows(gt) -> np.ndarray:
     none)."""
     from posebench.categories import SYMMETRY, default_symmetry
 
-    own = np.asarray(gt.symmetry, dtype=object) if gt.symmetry is not None else \
-        np.full(len(gt), None, dtype=object)
-    out = np.zeros(len(gt), dtype=bool)
-    for i, (label, cat, vis) in enumerate(zip(own.tolist(), gt.category.tolist(),
-                                              np.asarray(gt.handle_visible).tolist())):
-        if label is None:
-            label = str(default_symmetry(cat, bool(vis))) if cat in SYMMETRY else "none"
-        out[i] = label != "none"
-    return out
+    n = len(gt)
+    own = np.asarray(gt.symmetry, dtype=object).reshape(n) if gt.symmetry is not None else \
+        np.full(n, None, dtype=object)
+    cats = np.asarray(gt.category, dtype=object).reshape(n)
+    # the defaults, for every row at once (categories without an entry: none)
+    known = np.fromiter((c in SYMMETRY for c in cats.tolist()), dtype=bool, count=n)
+    label = np.full(n, "none", dtype=object)
+    if known.any():
+        vis = np.asarray(gt.handle_visible).reshape(n).astype(bool)
+        label[known] = default_symmetry(cats[known], vis[known])
+    mine = np.fromiter((x is not None for x in own.tolist()), dtype=bool, count=n)
+    label[mine] = own[mine]
+    return np.fromiter((bool(x != "none") for x in label.tolist()), dtype=bool, count=n)
 
 
 def check_evalset(evalset) -> list[SanityWarning]:

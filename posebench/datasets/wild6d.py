@@ -49,7 +49,8 @@ import numpy as np
 
 from posebench.datasets.common import GroundTruth, as_vector, group_order
 from posebench import categories as _categories
-from posebench.datasets.ids import canonical_category, frame_sort_key
+from posebench.datasets.ids import canonical_category
+from posebench.datasets.registry import get_dataset
 from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
 from posebench.formats.safe_pickle import safe_load
@@ -106,7 +107,7 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
                                             handle_from_annotation)
     gt = _gt_table(rows, col, counts)
 
-    frames.sort(key=lambda f: frame_sort_key(dataset, f))
+    frames.sort(key=get_dataset(dataset).legacy_result_name)  # ids.frame_sort_key
     gt = gt.take(group_order(gt.image_id, frames))
     counts["frames"] = len(frames)
     counts["gt_objects"] = len(gt)
@@ -135,14 +136,19 @@ def _read_test_lists(root: Path, cats: tuple, col, counts: dict, notes: list):
         except (OSError, UnicodeDecodeError) as exc:
             col.add(PosebenchError(f"cannot read the test list ({exc})", file=lp))
             continue
+        plain = _plain_list_line(cat)
         for lineno, line in enumerate(text.splitlines(), start=1):
-            if not line.strip():
-                continue
-            try:
-                obj, seq, frame = parse_test_list_line(line, cat)
-            except ValueError as exc:
-                col.add(PosebenchError(str(exc), file=lp, row=lineno, field="path"))
-                continue
+            m = plain(line)
+            if m is not None:  # the released spelling: what parse_test_list_line gives
+                obj, seq, frame = m.group(1), m.group(2), int(m.group(3))
+            else:
+                if not line.strip():
+                    continue
+                try:
+                    obj, seq, frame = parse_test_list_line(line, cat)
+                except ValueError as exc:
+                    col.add(PosebenchError(str(exc), file=lp, row=lineno, field="path"))
+                    continue
             iid = f"{cat}/{obj}/{seq}/{frame}"
             if iid in listed:
                 counts["test_list_duplicates"] += 1
@@ -158,6 +164,16 @@ def _read_test_lists(root: Path, cats: tuple, col, counts: dict, notes: list):
             "--data-root must be the Wild6D test_set/ folder", file=root)
     counts["frames_listed"] = len(listed)
     return videos, listed
+
+
+def _plain_list_line(cat: str):
+    """``match(line)`` of the plain spelling of a ``cat`` test-list line (no surrounding space,
+    no backslash, the category's own name, a lower-case extension; groups: object, sequence,
+    frame); ``None`` for any other line, which :func:`parse_test_list_line` then reads."""
+    import re
+
+    return re.compile(rf"(?:[^\\]*/)?{re.escape(cat)}/([^/\\\s]+)/([^/\\\s]+)/"
+                      r"(?:rgbd|images)/([0-9]+)\.(?:jpg|jpeg|png)").fullmatch
 
 
 def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,

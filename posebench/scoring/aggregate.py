@@ -161,11 +161,52 @@ def counted_numbers(proto, score: np.ndarray, tp: np.ndarray, ps: slice, gs: sli
     if gate is not None:
         pm = gate.pred[ps] if pm is None else pm & gate.pred[ps]
         gm = gate.gt[gs] if gm is None else gm & gate.gt[gs]
-    sc, t = score[ps], (tp.columns(ps) if isinstance(tp, PackedRows) else tp[:, ps])
+    n_gt = gs.stop - gs.start if gm is None else int(gm.sum())
+    if isinstance(tp, PackedRows):  # never unpacked whole (packed_category_numbers)
+        bits, sc = tp.bits[ps], score[ps]
+        if pm is not None:
+            bits, sc = bits[pm], sc[pm]
+        return packed_category_numbers(proto, sc, bits, tp.n_rows, n_gt)
+    sc, t = score[ps], tp[:, ps]
     if pm is not None:
         sc, t = sc[pm], t[:, pm]
-    n_gt = gs.stop - gs.start if gm is None else int(gm.sum())
     return category_numbers(proto, sc, t, n_gt)
+
+
+#: Predictions unpacked at a time by :func:`packed_category_numbers` (a multiple of 8).
+_PACKED_BLOCK = 1 << 15
+
+
+def packed_category_numbers(protocol, scores: np.ndarray, bits: np.ndarray, n_rows: int,
+                            n_gt: int) -> dict:
+    """:func:`category_numbers` of the true positives ``bits (M, ceil(T / 8))``, bit-packed per
+    prediction (:class:`~posebench.scoring.matching.PackedRows`, ``T = n_rows`` thresholds),
+    without the ``(T, M)`` bool matrix: blocks of :data:`_PACKED_BLOCK` predictions are
+    unpacked and packed again per threshold, which gives the very bytes
+    :func:`category_numbers` compares to find the distinct rows; only those rows are unpacked.
+    The same numbers as ``category_numbers(protocol, scores, PackedRows(bits, T).columns(...),
+    n_gt)``."""
+    M = bits.shape[0]
+    if n_rows <= _DEDUP_MIN_ROWS or M == 0:
+        tp = np.unpackbits(bits, axis=1, count=n_rows).view(bool).T
+        return category_numbers(protocol, scores, tp, n_gt)
+    by_row = np.empty((n_rows, (M + 7) // 8), dtype=np.uint8)
+    for lo in range(0, M, _PACKED_BLOCK):
+        block = np.unpackbits(bits[lo:lo + _PACKED_BLOCK], axis=1, count=n_rows).view(bool)
+        by_row[:, lo // 8:(lo + len(block) + 7) // 8] = np.packbits(block.T, axis=1)
+    n_tp = np.bitwise_count(by_row).sum(axis=1, dtype=np.int64)
+    keys = by_row.view(np.dtype((np.void, by_row.shape[1]))).ravel()
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    distinct = np.unpackbits(by_row[first], axis=1, count=M).view(bool)
+    ap = np.asarray(protocol.average_precision(np.asarray(scores, dtype=np.float64), distinct,
+                                               int(n_gt)), dtype=np.float64)[inverse.ravel()]
+    return {
+        "ap": ap,
+        "acc": _ratio(n_tp, M),
+        "recall": _ratio(n_tp, n_gt),
+        "n_pred": int(M),
+        "n_gt": int(n_gt),
+    }
 
 
 def category_numbers_of(pairs, matches, proto) -> CategoryNumbers:
@@ -239,18 +280,44 @@ def per_video_numbers(proto, lay, matches) -> dict | None:
     cat_index = {c: i for i, c in enumerate(lay.categories)}
     out = {}
     score = lay.pred.score
+    n_frames = np.bincount(frame_vid.reshape(-1), minlength=len(names))
+    rows = {}  # category -> its rows of each video (_video_rows)
     for v, name in enumerate(names.tolist()):
         c = cat_index.get(name.split("/")[0])
         if c is None:
             continue
-        ps, gs = lay.pred_slices[c], lay.gt_slices[c]
-        pm = frame_vid[lay.pred_frame[ps]] == v
-        gm = frame_vid[lay.gt_frame[gs]] == v
-        ri = counted_numbers(proto, score, tp_iou, ps, gs, None, pm, gm)
-        rp = counted_numbers(proto, score, tp_pose, ps, gs, gate, pm, gm)
+        if c not in rows:
+            rows[c] = _video_rows(lay, c, frame_vid, len(names), score, tp_iou, tp_pose, gate)
+        cr = rows[c]
+        # a video's rows, in layout order: what the mask frame_vid[...] == v selects
+        pi = cr["p_order"][cr["p_bounds"][v]:cr["p_bounds"][v + 1]]
+        gi = cr["g_order"][cr["g_bounds"][v]:cr["g_bounds"][v + 1]]
+        ri = category_numbers(proto, cr["score"][pi], cr["iou"][:, pi], len(gi))
+        pg = pi if cr["gate_p"] is None else pi[cr["gate_p"][pi]]
+        n_gt_pose = len(gi) if cr["gate_g"] is None else int(cr["gate_g"][gi].sum())
+        rp = category_numbers(proto, cr["score"][pg], cr["pose"][:, pg], n_gt_pose)
         keys = iou_keys + pose_keys
-        out[name] = {"category": lay.categories[c], "frames": int((frame_vid == v).sum()),
-                     "gt": int(gm.sum()), "pred": int(pm.sum()),
+        out[name] = {"category": lay.categories[c], "frames": int(n_frames[v]),
+                     "gt": len(gi), "pred": len(pi),
                      "ap": dict(zip(keys, np.concatenate([ri["ap"], rp["ap"]]))),
                      "acc": dict(zip(keys, np.concatenate([ri["acc"], rp["acc"]])))}
     return out
+
+
+def _video_rows(lay, c: int, frame_vid: np.ndarray, n_videos: int, score, tp_iou, tp_pose,
+                gate) -> dict:
+    """Category ``c``'s rows grouped by video (stable: layout order within a video), so that
+    each video's rows are one range instead of a mask over the category (which made the
+    per-video numbers quadratic in the input)."""
+    ps, gs = lay.pred_slices[c], lay.gt_slices[c]
+    pv = frame_vid[lay.pred_frame[ps]]
+    gv = frame_vid[lay.gt_frame[gs]]
+    p_order = np.argsort(pv, kind="stable")
+    g_order = np.argsort(gv, kind="stable")
+    edges = np.arange(n_videos + 1)
+    return {"score": score[ps], "iou": tp_iou[:, ps], "pose": tp_pose[:, ps],
+            "p_order": p_order, "g_order": g_order,
+            "p_bounds": np.searchsorted(pv[p_order], edges, side="left"),
+            "g_bounds": np.searchsorted(gv[g_order], edges, side="left"),
+            "gate_p": None if gate is None else gate.pred[ps],
+            "gate_g": None if gate is None else gate.gt[gs]}

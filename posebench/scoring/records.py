@@ -48,6 +48,15 @@ def unit_of(dataset: str, frame_id: str) -> tuple[str, str]:
     return ds.unit_of(frame_id)
 
 
+def _unit_function(dataset: str):
+    """:func:`unit_of` for ``dataset`` as a function of the frame id (the dataset looked up
+    once)."""
+    from posebench.datasets.registry import find_dataset
+
+    ds = find_dataset(dataset)
+    return ds.unit_of if ds is not None else (lambda frame_id: (str(frame_id), "frame"))
+
+
 def _join(a) -> str:
     return " ".join(map(str, np.asarray(a, dtype=np.int64).tolist()))
 
@@ -61,10 +70,23 @@ def _rle(tp: np.ndarray) -> str:
     pad = np.zeros((M, T + 2), dtype=np.int8)
     pad[:, 1:-1] = tp.T
     m, pos = np.nonzero(np.diff(pad, axis=1))          # run starts and stops, by prediction
-    per = [[] for _ in range(M)]
-    for i in range(0, len(m), 2):
-        per[m[i]].append(f"{pos[i]}:{pos[i + 1]}")
-    return " ".join(",".join(r) if r else "-" for r in per)
+    # one token per run ("start:stop") or per prediction without one ("-"), in prediction order,
+    # each followed by "," (the next run of the same prediction) or " " (the next prediction)
+    run_of = m[0::2]
+    n_runs = np.bincount(run_of, minlength=M)
+    width = np.maximum(n_runs, 1)
+    first = np.cumsum(width) - width                   # each prediction's first token
+    tokens = np.full(int(width.sum()), "-", dtype=object)
+    if len(run_of):
+        rank = np.arange(len(run_of)) - (np.cumsum(n_runs) - n_runs)[run_of]
+        tokens[first[run_of] + rank] = list(map("{}:{}".format, pos[0::2].tolist(),
+                                                 pos[1::2].tolist()))
+    seps = np.full(len(tokens), ",", dtype=object)
+    seps[first[1:] - 1] = " "
+    out = np.empty(2 * len(tokens) - 1, dtype=object)
+    out[0::2] = tokens
+    out[1::2] = seps[:-1]
+    return "".join(out.tolist())
 
 
 def ap_ranking(proto, scores: np.ndarray) -> tuple[np.ndarray, str]:
@@ -158,8 +180,9 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
     nc = max(len(lay.categories), 1)
     units, kinds, frame_unit = [], set(), []
     index = {}
+    unit = _unit_function(dataset)
     for f in lay.frames:
-        u, kind = unit_of(dataset, f)
+        u, kind = unit(f)
         kinds.add(kind)
         if u not in index:
             index[u] = len(units)
@@ -179,7 +202,7 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
         "outcome_bits": list(HEADLINE_KEYS),
         "pred": {
             "frame": _join(lay.pred_frame), "category": _join(lay.pred_cat),
-            "score": " ".join(repr(float(x)) for x in score.tolist()),
+            "score": " ".join(map(repr, np.asarray(score, dtype=np.float64).tolist())),
             "rank": _join(rank_iou), "rank_pose": _join(rank_pose),
             "outcome": _join(outcome),
         },
