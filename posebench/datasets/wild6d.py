@@ -297,7 +297,28 @@ def _read_video(ap: Path, key: tuple, frame_list: list, loaded,
         counts["annotated_frames_not_listed"] += max(0, len(anns) - sum(
             1 for fr in frame_list if fr < len(anns)))
     ap_s = str(ap)
+    n_anns = len(anns) if anns is not None else 0
+    f8 = np.dtype(np.float64)
     for fr, iid in zip(frame_list, ids):
+        # the usual entry (one object, its own name, float64 arrays of the right shapes): what
+        # the general steps below give for it, without them
+        e = anns[fr] if fr < n_anns else None
+        if type(e) is dict and e and not e.get("rejected") and not handle_from_annotation \
+                and e.get("name") == iid:
+            M, t, size = e.get("rotation"), e.get("translation"), e.get("size")
+            if type(M) is np.ndarray and type(t) is np.ndarray and type(size) is np.ndarray \
+                    and M.dtype == f8 and t.dtype == f8 and size.dtype == f8 \
+                    and M.shape == (3, 3) and t.shape == (3,) and size.shape == (3,):
+                frames.append(iid)
+                prefix = f"annotations[{fr}]"
+                r_hv.append(True)
+                r_iid.append(iid)
+                r_M.append(M)
+                r_t.append(t)
+                r_size.append(size)
+                r_src.append(f"{ap_s}:{prefix}")
+                r_prefix.append(prefix)
+                continue
         if fr >= len(anns):
             counts["frames_past_annotation_end"] += 1
             known.append(iid)

@@ -604,12 +604,20 @@ def _clean_fast(obj, guarded, nd):
             if id(v) not in seen:
                 seen.add(id(v))
                 new = None
+                leaf_ok = depth < MAX_DEPTH  # a value one level down is within the depth
                 for k, x in v.items():
                     tk = type(k)
                     if tk is not str and (tk is not int or not -MAX_INT <= k <= MAX_INT) \
                             and tk not in plain:
                         raise _Slow
-                    nx = walk(x, depth + 1)
+                    tx = type(x)
+                    if leaf_ok and tx in plain:  # what walk(x) returns for these, inline
+                        continue
+                    if leaf_ok and tx is guarded and (x.dtype.kind != "f"
+                                                      or x.dtype.itemsize <= 8):
+                        nx = x.view(nd)
+                    else:
+                        nx = walk(x, depth + 1)
                     if nx is not x:
                         new = new or []
                         new.append((k, nx))
