@@ -527,7 +527,11 @@ def _load(fh, source, nbytes):
         raise PickleReadError("empty file, not a pickle", file=source)
     import numpy as np
 
-    unpickler = _RestrictedUnpickler(fh, source, nbytes)
+    # through a buffered reader: the C unpickler then reads ahead in large chunks (with a bare
+    # BytesIO it calls read() for every opcode: twice the time of the load itself); ``fh``
+    # stays open and readable (_raise_if_text) while ``reader`` lives, to the end of this call
+    reader = io.BufferedReader(fh, buffer_size=1 << 17)
+    unpickler = _RestrictedUnpickler(reader, source, nbytes)
     try:
         with np.errstate(all="raise"):
             obj = unpickler.load()
