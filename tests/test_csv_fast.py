@@ -25,10 +25,11 @@ EYE = "1 0 0 0 1 0 0 0 1"
 HEADER = "image_id,category,score,R,t,size"
 
 
-def _read(path, fast: bool, monkeypatch, **kw):
-    """``read_csv`` with the fast path allowed (``fast``) or out of reach; also returns whether
-    the fast path produced the result."""
+def _read(path, fast: bool, monkeypatch, block: int = 32 << 20, **kw):
+    """``read_csv`` with the fast path allowed (``fast``, in blocks of ``block`` bytes) or out
+    of reach; also returns whether the fast path produced the result."""
     monkeypatch.setattr(csv_fast, "FAST_MIN_BYTES", 0 if fast else 1 << 62)
+    monkeypatch.setattr(csv_fast, "BLOCK_BYTES", block)
     used = []
     real = csv_fast.fast_columns
 
@@ -80,19 +81,25 @@ def _text(tab, ids, cats, fmt=repr, order=("image_id", "category", "score", "R",
 @settings(max_examples=20, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])  # _read sets both ways
 @given(st.integers(1, 60), st.integers(0, 10_000), st.permutations(range(6)), st.booleans(),
-       st.sampled_from(["repr", "short", "exp"]))
+       st.sampled_from(["repr", "short", "exp"]), st.sampled_from([1, 200, 1000, 32 << 20]))
 def test_fast_path_reads_what_the_careful_reader_reads(tmp_path_factory, monkeypatch, n, seed,
-                                                       perm, crlf, style):
-    """Any well-formed file (column order, header case, CRLF, number spellings) takes the fast
-    path and gives the careful reader's table bit for bit."""
+                                                       perm, crlf, style, block):
+    """Any well-formed file (column order, header case, CRLF, number spellings, blank lines,
+    read in one block or many) takes the fast path and gives the careful reader's table bit
+    for bit."""
     tab, ids, cats = _wild_table(n, seed)
     cols = ["image_id", "category", "score", "R", "t", "size"]
     order = [cols[i] for i in perm]
     fmt = {"repr": repr, "short": lambda x: f"{x:.6g}", "exp": lambda x: f"{x:.17e}"}[style]
     header = ",".join(c.upper() if k % 2 else c for k, c in enumerate(order))
     p = tmp_path_factory.mktemp("fast") / "p.csv"
-    p.write_bytes(_text(tab, ids, cats, fmt, order, "\r\n" if crlf else "\n", header).encode())
-    (fast, info_f), used = _read(p, True, monkeypatch, categories=CATS, image_id=WILD)
+    eol = "\r\n" if crlf else "\n"
+    lines = _text(tab, ids, cats, fmt, order, eol, header).split(eol)
+    if n > 3:  # blank lines (skipped and not counted), a run of them too
+        lines[2:2] = [""]
+        lines[n // 2:n // 2] = [""] * 40
+    p.write_bytes(eol.join(lines).encode())
+    (fast, info_f), used = _read(p, True, monkeypatch, block, categories=CATS, image_id=WILD)
     (slow, info_s), _ = _read(p, False, monkeypatch, categories=CATS, image_id=WILD)
     assert used, "a well-formed file takes the fast path"
     assert info_f == info_s and len(fast) == n
@@ -166,14 +173,14 @@ def test_any_problem_hands_the_file_to_the_careful_reader(tmp_path, monkeypatch,
     collected."""
     p = tmp_path / "p.csv"
     p.write_bytes(text.encode("utf-8"))
-    for problems in (None, []):
+    for problems, block in ((None, 32 << 20), ([], 32 << 20), (None, 100)):
         got = {}
         for fast in (True, False):
             kw = dict(categories=CATS, image_id=WILD)
             if problems is not None:
                 kw["problems"] = []
             try:
-                (tab, info), used = _read(p, fast, monkeypatch, **kw)
+                (tab, info), used = _read(p, fast, monkeypatch, block, **kw)
                 got[fast] = ("ok", [str(e) for e in kw.get("problems", [])], info, tab)
             except PosebenchError as err:
                 got[fast] = ("error", str(err), None, None)

@@ -12,6 +12,8 @@ reader's:
   ``\\r\\n`` line ends; a first line that is the header, exactly the six required columns (any
   order, any case, no spaces, no other column); every row with every field (pandas refuses a
   row with too many fields, an empty or non-numeric number cell makes the column fail);
+- parsed in blocks of whole lines (:data:`BLOCK_BYTES`), so that the parser's copy of the
+  text and its work space stay bounded;
 - checked as the careful reader checks them: ids and categories (the same parse functions,
   once per distinct string), the box values (:func:`posebench.formats.checks.box_problems`);
   one problem and the careful reader takes over.
@@ -68,24 +70,24 @@ def fast_columns(raw: bytes, parse_id, parse_category):
             parts = [name]
         cols += parts
         dtypes.update({p: (object if name in _STRINGS else np.float64) for p in parts})
+    caches: tuple = ({}, {})
+    blocks = []
     try:
-        frame = _read(raw.replace(b" ", b","), nl, cols, dtypes)
+        for lo, hi in _blocks(raw, nl + 1):
+            chunk = raw[lo:hi]
+            if not chunk.strip(b"\r\n"):  # blank lines only: skipped, as the careful reader does
+                continue
+            blocks.append(_block(_read(chunk.replace(b" ", b","), cols, dtypes), parse_id,
+                                 parse_category, caches))
+            del chunk
     except (ValueError, TypeError, OverflowError, MemoryError, _Handover):
         return None
-    n = len(frame)
-    if n == 0:
+    if not blocks:
         return None
-    try:
-        ids = _strings(frame["image_id"], parse_id)
-        cats = _strings(frame["category"], parse_category)
-    except _Handover:
-        return None
-
-    score = np.ascontiguousarray(frame["score"].to_numpy(dtype=np.float64))
-    R, t, size = (np.ascontiguousarray(frame[[f"{name}{j}" for j in range(k)]].to_numpy(
-        dtype=np.float64)) for name, k in _VECTOR_LEN.items())
-    R = R.reshape(n, 3, 3)
-    del frame
+    ids = [x for b in blocks for x in b[0]]
+    cats = [x for b in blocks for x in b[1]]
+    score, R, t, size = (np.concatenate([b[k] for b in blocks]) for k in range(2, 6))
+    del blocks
     from posebench.formats.checks import box_problems
 
     if box_problems(R, t, size, score=score):
@@ -93,7 +95,38 @@ def fast_columns(raw: bytes, parse_id, parse_category):
     return ids, cats, score, R, t, size
 
 
-def _read(data: bytes, header_end: int, cols: list, dtypes: dict):
+#: Bytes of the file parsed at a time (whole lines): the parser's copy and its work space are
+#: bounded by this, not by the file.
+BLOCK_BYTES = 32 << 20
+
+
+def _blocks(raw: bytes, start: int):
+    """``(lo, hi)`` ranges of whole lines of ``raw[start:]``, about :data:`BLOCK_BYTES` each."""
+    lo = start
+    while lo < len(raw):
+        hi = lo + BLOCK_BYTES
+        if hi >= len(raw):
+            hi = len(raw)
+        else:
+            j = raw.find(b"\n", hi)
+            hi = len(raw) if j < 0 else j + 1
+        yield lo, hi
+        lo = hi
+
+
+def _block(frame, parse_id, parse_category, caches) -> tuple:
+    """``(ids, categories, score (n,), R (n, 3, 3), t (n, 3), size (n, 3))`` of one parsed
+    block; a bad id or category hands over."""
+    n = len(frame)
+    ids = _strings(frame["image_id"], parse_id, caches[0])
+    cats = _strings(frame["category"], parse_category, caches[1])
+    score = np.ascontiguousarray(frame["score"].to_numpy(dtype=np.float64))
+    R, t, size = (np.ascontiguousarray(frame[[f"{name}{j}" for j in range(k)]].to_numpy(
+        dtype=np.float64)) for name, k in _VECTOR_LEN.items())
+    return ids, cats, score, R.reshape(n, 3, 3), t, size
+
+
+def _read(data: bytes, cols: list, dtypes: dict):
     import io
     import warnings
 
@@ -105,7 +138,7 @@ def _read(data: bytes, header_end: int, cols: list, dtypes: dict):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a dtype warning, a bad line: the careful reader
         try:
-            return pd.read_csv(io.BytesIO(data), engine="c", header=None, skiprows=1,
+            return pd.read_csv(io.BytesIO(data), engine="c", header=None,
                                names=cols, dtype=dtypes, na_filter=False, index_col=False,
                                skip_blank_lines=True, quoting=3, **kw)
         except Warning as exc:
@@ -114,13 +147,13 @@ def _read(data: bytes, header_end: int, cols: list, dtypes: dict):
             raise _Handover(str(exc)) from None
 
 
-def _strings(column, parse) -> list:
-    """``parse`` of every cell, once per distinct string; any problem hands over."""
+def _strings(column, parse, cache: dict) -> list:
+    """``parse`` of every cell, once per distinct string (``cache``: those already parsed);
+    any problem hands over."""
     values = column.tolist()
     if any(not isinstance(v, str) for v in values):
         raise _Handover("not a string cell")
-    cache = {}
-    for s in set(values):
+    for s in set(values).difference(cache):
         try:
             cache[s] = parse(s)
         except ValueError:

@@ -57,11 +57,17 @@ def predictions_fingerprint(pred) -> str:
     n = len(pred)
     nums = np.concatenate([pred.score.reshape(n, 1), pred.R.reshape(n, 9), pred.t.reshape(n, 3),
                            pred.size.reshape(n, 3)], axis=1) if n else np.zeros((0, 16))
-    lines = sorted(
-        f"{pred.image_id[i]}\t{pred.category[i]}\t" + " ".join(map(repr, nums[i].tolist()))
-        for i in range(n)
-    )
+    ids, cats = pred.image_id.tolist(), pred.category.tolist()
+    lines: list = []
+    for lo in range(0, n, _CHUNK):  # the floats as Python objects a chunk at a time
+        lines += map("{}\t{}\t{}".format, ids[lo:lo + _CHUNK], cats[lo:lo + _CHUNK],
+                     (" ".join(map(repr, row)) for row in nums[lo:lo + _CHUNK].tolist()))
+    lines.sort()
     return _digest(None, lines)
+
+
+#: Rows serialised, and lines hashed, at a time.
+_CHUNK = 1 << 14
 
 
 def gt_fingerprint(gt) -> str:
@@ -141,5 +147,6 @@ def _digest(header: str | None, lines: list) -> str:
     h = hashlib.sha256()
     if header is not None:
         h.update(header.encode("utf-8") + b"\n")
-    h.update("".join(line + "\n" for line in lines).encode("utf-8"))
+    for lo in range(0, len(lines), _CHUNK):  # the bytes of one update, in pieces
+        h.update(("\n".join(lines[lo:lo + _CHUNK]) + "\n").encode("utf-8"))
     return "sha256:" + h.hexdigest()
