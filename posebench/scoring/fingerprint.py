@@ -58,16 +58,49 @@ def predictions_fingerprint(pred) -> str:
     nums = np.concatenate([pred.score.reshape(n, 1), pred.R.reshape(n, 9), pred.t.reshape(n, 3),
                            pred.size.reshape(n, 3)], axis=1) if n else np.zeros((0, 16))
     ids, cats = pred.image_id.tolist(), pred.category.tolist()
-    lines: list = []
-    for lo in range(0, n, _CHUNK):  # the floats as Python objects a chunk at a time
-        lines += map("{}\t{}\t{}".format, ids[lo:lo + _CHUNK], cats[lo:lo + _CHUNK],
-                     (" ".join(map(repr, row)) for row in nums[lo:lo + _CHUNK].tolist()))
-    lines.sort()
-    return _digest(None, lines)
+
+    def lines_of(rows: list) -> list:
+        return list(map("{}\t{}\t{}".format, [ids[i] for i in rows], [cats[i] for i in rows],
+                        (" ".join(map(repr, r)) for r in nums[rows].tolist())))
+
+    return _digest_sorted(None, ids, cats, lines_of)
 
 
 #: Rows serialised, and lines hashed, at a time.
 _CHUNK = 1 << 14
+
+
+def _digest_sorted(header: str | None, ids: list, cats: list, lines_of) -> str:
+    """``_digest(header, sorted(lines_of(range(n))))`` for lines that begin ``ids[i] <TAB>
+    cats[i] <TAB>``, without holding every line at once.
+
+    Rows are ordered by that prefix, and the lines made and hashed a chunk of whole prefix
+    groups at a time, each chunk sorted: the same order, since with no tab inside an id or a
+    category no prefix is a proper prefix of another (each has exactly two tabs, the last one
+    its last character), so lines with different prefixes compare as their prefixes do.
+    Otherwise (a tab in an id, or not strings): every line, sorted."""
+    n = len(ids)
+    try:
+        plain = "\t" not in "".join(ids) and "\t" not in "".join(cats)
+    except TypeError:
+        plain = False
+    if not plain:
+        return _digest(header, sorted(lines_of(list(range(n)))))
+    prefixes = list(map("{}\t{}\t".format, ids, cats))
+    order = sorted(range(n), key=prefixes.__getitem__)
+    h = hashlib.sha256()
+    if header is not None:
+        h.update(header.encode("utf-8") + b"\n")
+    lo = 0
+    while lo < n:
+        hi = min(n, lo + _CHUNK)
+        while hi < n and prefixes[order[hi]] == prefixes[order[hi - 1]]:  # whole groups
+            hi += 1
+        lines = lines_of(order[lo:hi])
+        lines.sort()
+        h.update(("\n".join(lines) + "\n").encode("utf-8"))
+        lo = hi
+    return "sha256:" + h.hexdigest()
 
 
 def gt_fingerprint(gt) -> str:
@@ -83,15 +116,18 @@ def gt_fingerprint(gt) -> str:
         ``"sha256:<64 hex digits>"``; the same for any row order or memory layout of ``gt``.
     """
     n = len(gt)
-    nums = gt_values(gt)
-    width = nums.shape[1] * 16
-    hexes = np.ascontiguousarray(nums, dtype=">f8").tobytes().hex()
     flags = np.asarray(gt.handle_visible, dtype=bool).reshape(n).tolist()
     ids, cats = gt.image_id.tolist(), gt.category.tolist()
     extra = _label_suffixes(gt, n)
-    lines = sorted(f"{ids[i]}\t{cats[i]}\t{'1' if flags[i] else '0'}\t"
-                   f"{hexes[i * width:(i + 1) * width]}{extra[i]}" for i in range(n))
-    return _digest(GT_HEADER, lines)
+
+    def lines_of(rows: list) -> list:
+        nums = gt_values(gt, rows)
+        width = nums.shape[1] * 16
+        hexes = np.ascontiguousarray(nums, dtype=">f8").tobytes().hex()
+        return [f"{ids[i]}\t{cats[i]}\t{'1' if flags[i] else '0'}\t"
+                f"{hexes[k * width:(k + 1) * width]}{extra[i]}" for k, i in enumerate(rows)]
+
+    return _digest_sorted(GT_HEADER, ids, cats, lines_of)
 
 
 def _label_suffixes(gt, n: int) -> list:
@@ -122,19 +158,18 @@ def _label_suffixes(gt, n: int) -> list:
     return out
 
 
-def gt_values(gt) -> np.ndarray:
+def gt_values(gt, rows=None) -> np.ndarray:
     """``(N, 34)`` float64: per GT row the numbers :func:`gt_fingerprint` hashes, in its order:
-    R (9, row-major), t (3), size (3), RT (16, row-major), scale (3)."""
+    R (9, row-major), t (3), size (3), RT (16, row-major), scale (3). ``rows`` (optional): only
+    those rows, in that order."""
     n = len(gt)
     if not n:
         return np.zeros((0, 34))
-    return np.concatenate(
-        [
-            np.asarray(a, dtype=np.float64).reshape(n, k)
-            for a, k in ((gt.R, 9), (gt.t, 3), (gt.size, 3), (gt.RT, 16), (gt.scale, 3))
-        ],
-        axis=1,
-    )
+    parts = [np.asarray(a, dtype=np.float64).reshape(n, k)
+             for a, k in ((gt.R, 9), (gt.t, 3), (gt.size, 3), (gt.RT, 16), (gt.scale, 3))]
+    if rows is not None:
+        parts = [a[rows] for a in parts]
+    return np.concatenate(parts, axis=1)
 
 
 def frames_fingerprint(frames) -> str:
