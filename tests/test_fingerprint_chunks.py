@@ -2,17 +2,21 @@
 definition: every line made, all sorted, hashed at once."""
 from __future__ import annotations
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 import posebench.scoring.fingerprint as fp
 
-TEXT = st.text(alphabet=st.sampled_from(["a", "b", "\t", "\x01", "/", "é", "1"]), max_size=4)
+#: few letters: many equal prefixes (ties across chunk bounds), prefix-like ids ("a", "a1")
+TEXT = st.text(alphabet=st.sampled_from(["a", "b", "\x01", "/", "é", "1"]), max_size=3)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(st.lists(st.tuples(TEXT, TEXT, TEXT), max_size=40), st.integers(1, 5),
-       st.sampled_from([None, "header/1"]))
-def test_chunked_digest_is_the_sorted_digest(rows, chunk, header):
+       st.sampled_from([None, "header/1"]), st.booleans())
+@example(rows=[("a", "a", "b"), ("a", "a", "a")], chunk=1, header=None, tab=False)
+def test_chunked_digest_is_the_sorted_digest(rows, chunk, header, tab):
+    if tab and rows:  # a tab inside an id: the all-lines path
+        rows = [(rows[0][0] + "\t", *rows[0][1:]), *rows[1:]]
     ids = [r[0] for r in rows]
     cats = [r[1] for r in rows]
     rests = [r[2] for r in rows]
