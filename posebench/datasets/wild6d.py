@@ -49,7 +49,8 @@ import numpy as np
 
 from posebench.datasets.common import GroundTruth, as_vector, group_order
 from posebench import categories as _categories
-from posebench.datasets.ids import canonical_category, frame_sort_key
+from posebench.datasets.ids import canonical_category
+from posebench.datasets.registry import get_dataset
 from posebench.errors import Collector, PosebenchError
 from posebench.formats.checks import box_problems, metric_from_legacy
 from posebench.formats.safe_pickle import safe_load
@@ -106,7 +107,7 @@ def load_wild6d(data_root, *, categories: Iterable[str] = WILD6D_CATEGORIES,
                                             handle_from_annotation)
     gt = _gt_table(rows, col, counts)
 
-    frames.sort(key=lambda f: frame_sort_key(dataset, f))
+    frames.sort(key=get_dataset(dataset).legacy_result_name)  # ids.frame_sort_key
     gt = gt.take(group_order(gt.image_id, frames))
     counts["frames"] = len(frames)
     counts["gt_objects"] = len(gt)
@@ -135,14 +136,19 @@ def _read_test_lists(root: Path, cats: tuple, col, counts: dict, notes: list):
         except (OSError, UnicodeDecodeError) as exc:
             col.add(PosebenchError(f"cannot read the test list ({exc})", file=lp))
             continue
+        plain = _plain_list_line(cat)
         for lineno, line in enumerate(text.splitlines(), start=1):
-            if not line.strip():
-                continue
-            try:
-                obj, seq, frame = parse_test_list_line(line, cat)
-            except ValueError as exc:
-                col.add(PosebenchError(str(exc), file=lp, row=lineno, field="path"))
-                continue
+            m = plain(line)
+            if m is not None:  # the released spelling: what parse_test_list_line gives
+                obj, seq, frame = m.group(1), m.group(2), int(m.group(3))
+            else:
+                if not line.strip():
+                    continue
+                try:
+                    obj, seq, frame = parse_test_list_line(line, cat)
+                except ValueError as exc:
+                    col.add(PosebenchError(str(exc), file=lp, row=lineno, field="path"))
+                    continue
             iid = f"{cat}/{obj}/{seq}/{frame}"
             if iid in listed:
                 counts["test_list_duplicates"] += 1
@@ -158,6 +164,16 @@ def _read_test_lists(root: Path, cats: tuple, col, counts: dict, notes: list):
             "--data-root must be the Wild6D test_set/ folder", file=root)
     counts["frames_listed"] = len(listed)
     return videos, listed
+
+
+def _plain_list_line(cat: str):
+    """``match(line)`` of the plain spelling of a ``cat`` test-list line (no surrounding space,
+    no backslash, the category's own name, a lower-case extension; groups: object, sequence,
+    frame); ``None`` for any other line, which :func:`parse_test_list_line` then reads."""
+    import re
+
+    return re.compile(rf"(?:[^\\]*/)?{re.escape(cat)}/([^/\\\s]+)/([^/\\\s]+)/"
+                      r"(?:rgbd|images)/([0-9]+)\.(?:jpg|jpeg|png)").fullmatch
 
 
 def _read_annotations(root: Path, videos: dict, col, counts: dict, notes: list,
@@ -281,7 +297,28 @@ def _read_video(ap: Path, key: tuple, frame_list: list, loaded,
         counts["annotated_frames_not_listed"] += max(0, len(anns) - sum(
             1 for fr in frame_list if fr < len(anns)))
     ap_s = str(ap)
+    n_anns = len(anns) if anns is not None else 0
+    f8 = np.dtype(np.float64)
     for fr, iid in zip(frame_list, ids):
+        # the usual entry (one object, its own name, float64 arrays of the right shapes): what
+        # the general steps below give for it, without them
+        e = anns[fr] if fr < n_anns else None
+        if type(e) is dict and e and not e.get("rejected") and not handle_from_annotation \
+                and e.get("name") == iid:
+            M, t, size = e.get("rotation"), e.get("translation"), e.get("size")
+            if type(M) is np.ndarray and type(t) is np.ndarray and type(size) is np.ndarray \
+                    and M.dtype == f8 and t.dtype == f8 and size.dtype == f8 \
+                    and M.shape == (3, 3) and t.shape == (3,) and size.shape == (3,):
+                frames.append(iid)
+                prefix = f"annotations[{fr}]"
+                r_hv.append(True)
+                r_iid.append(iid)
+                r_M.append(M)
+                r_t.append(t)
+                r_size.append(size)
+                r_src.append(f"{ap_s}:{prefix}")
+                r_prefix.append(prefix)
+                continue
         if fr >= len(anns):
             counts["frames_past_annotation_end"] += 1
             known.append(iid)

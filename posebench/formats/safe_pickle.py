@@ -549,7 +549,11 @@ def _load(fh, source, nbytes):
         raise PickleReadError("empty file, not a pickle", file=source)
     import numpy as np
 
-    unpickler = _RestrictedUnpickler(fh, source, nbytes)
+    # through a buffered reader: the C unpickler then reads ahead in large chunks (with a bare
+    # BytesIO it calls read() for every opcode: twice the time of the load itself); ``fh``
+    # stays open and readable (_raise_if_text) while ``reader`` lives, to the end of this call
+    reader = io.BufferedReader(fh, buffer_size=1 << 17)
+    unpickler = _RestrictedUnpickler(reader, source, nbytes)
     try:
         with np.errstate(all="raise"):
             obj = unpickler.load()
@@ -627,12 +631,20 @@ def _clean_fast(obj, guarded, nd):
             if id(v) not in seen:
                 seen.add(id(v))
                 new = None
+                leaf_ok = depth < MAX_DEPTH  # a value one level down is within the depth
                 for k, x in v.items():
                     tk = type(k)
                     if tk is not str and (tk is not int or not -MAX_INT <= k <= MAX_INT) \
                             and tk not in plain:
                         raise _Slow
-                    nx = walk(x, depth + 1)
+                    tx = type(x)
+                    if leaf_ok and tx in plain:  # what walk(x) returns for these, inline
+                        continue
+                    if leaf_ok and tx is guarded and (x.dtype.kind != "f"
+                                                      or x.dtype.itemsize <= 8):
+                        nx = x.view(nd)
+                    else:
+                        nx = walk(x, depth + 1)
                     if nx is not x:
                         new = new or []
                         new.append((k, nx))

@@ -195,7 +195,7 @@ def records_of(pairs, matches, proto, dataset: str) -> dict:
         "outcome_bits": list(HEADLINE_KEYS),
         "pred": {
             "frame": _join(lay.pred_frame), "category": _join(lay.pred_cat),
-            "score": " ".join(repr(float(x)) for x in score.tolist()),
+            "score": " ".join(map(repr, np.asarray(score, dtype=np.float64).tolist())),
             "rank": _join(rank_iou), "rank_pose": _join(rank_pose),
             "outcome": _join(outcome),
         },
