@@ -12,7 +12,7 @@ written to a temporary folder. Timed: ``python -m posebench score DIR --dataset 
 
 Targets: ``nocs`` and ``nocs-fixed`` <= 1.0 s and >= 150x the literal re-implementation of the
 SPD / NOCS evaluator (``tests/test_scoring_reference.py``: ``legacy_compute_map``, per image,
-timed in this run on ``--subset`` images and extrapolated linearly), ``exact`` <= 3.0 s, peak
+timed in this run on ``--subset`` images and extrapolated linearly), ``exact`` <= 2.0 s, peak
 memory <= 1 GB. The ``nocs`` report's APs are checked against the reference on the subset.
 Exits 1 if a target is missed.
 """
@@ -33,7 +33,7 @@ import numpy as np
 from posebench.datasets.ids import legacy_result_name
 from posebench.testing.workloads import real275_like_results
 
-TARGET_S = {"nocs": 1.0, "nocs-fixed": 1.0, "exact": 3.0}
+TARGET_S = {"nocs": 1.0, "nocs-fixed": 1.0, "exact": 2.0}
 TARGET_RATIO = 150.0
 TARGET_MEM_MB = 1024.0
 
