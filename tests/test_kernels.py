@@ -17,33 +17,18 @@ from hypothesis import strategies as st
 
 from metrics import ap as ap_mod
 from metrics import kernels
-from posebench.protocols import get_protocol
-from posebench.records import BoxTable, EvalSet
 from posebench.scoring import matching
-from posebench.scoring.pairs import build_layout
+
+from test_scoring import _random_layout
 
 _kc = pytest.importorskip("metrics._kernels_c", reason="the compiled scoring kernels are not "
                           "built (python setup.py build_ext --inplace)")
 
 
 def _layout(rng, n_frames, max_gt, max_pred):
-    """The pairing (``exact``) of random GT and predictions of two categories."""
-    rows = {"gt": [], "pred": []}
-    for f in range(n_frames):
-        for kind, mx in (("gt", max_gt), ("pred", max_pred)):
-            for _ in range(int(rng.integers(0, mx + 1))):
-                rows[kind].append((f"f{f}", str(rng.choice(["mug", "can"]))))
-
-    def table(rs):
-        n = len(rs)
-        score = rng.integers(0, 3, n) / 2.0          # duplicate scores on purpose
-        return BoxTable.from_poses([r[0] for r in rs], [r[1] for r in rs],
-                                   np.tile(np.eye(3), (n, 1, 1)), rng.normal(size=(n, 3)),
-                                   rng.uniform(0.1, 1, size=(n, 3)), score=score)
-
-    es = EvalSet("synth", ("can", "mug"), [f"f{f}" for f in range(n_frames)],
-                 table(rows["gt"]), table(rows["pred"]))
-    return build_layout(es, get_protocol("exact"))
+    """The pairing (``exact``) of random GT and predictions of two categories, duplicate scores
+    on purpose."""
+    return _random_layout(rng, n_frames, max_gt, max_pred, tied_scores=True)
 
 
 def _errors(rng, k):

@@ -302,9 +302,10 @@ def _naive_match(lay, keys, cond_matrix):
     return tp
 
 
-def _random_layout(rng, n_frames, max_gt, max_pred):
+def _random_layout(rng, n_frames, max_gt, max_pred, tied_scores=False):
     """The pairing (``exact``) of random GT and predictions of two categories on ``n_frames``
-    frames: up to ``max_gt`` / ``max_pred`` rows per frame."""
+    frames: up to ``max_gt`` / ``max_pred`` rows per frame; with ``tied_scores`` the scores take
+    three values only (ties on purpose)."""
     rows = {"gt": [], "pred": []}
     for f in range(n_frames):
         for kind, mx in (("gt", max_gt), ("pred", max_pred)):
@@ -313,9 +314,10 @@ def _random_layout(rng, n_frames, max_gt, max_pred):
 
     def table(rs):
         n = len(rs)
+        score = rng.integers(0, 3, n) / 2.0 if tied_scores else rng.random(n)
         return BoxTable.from_poses([r[0] for r in rs], [r[1] for r in rs],
                                    np.tile(np.eye(3), (n, 1, 1)), rng.normal(size=(n, 3)),
-                                   rng.uniform(0.1, 1, size=(n, 3)), score=rng.random(n))
+                                   rng.uniform(0.1, 1, size=(n, 3)), score=score)
 
     es = EvalSet("synth", ("can", "mug"), [f"f{f}" for f in range(n_frames)],
                  table(rows["gt"]), table(rows["pred"]))

@@ -35,21 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from posebench.errors import PosebenchError, make_folder
+from posebench.tools.synth.encode import png_bytes
 from posebench.fileio import write_file
 
 __all__ = ["HOUSECAT_OF", "write_housecat6d_layout", "generate_housecat6d_layout"]
 
 #: synth (NOCS) category -> the HouseCat6D class it is written as.
 HOUSECAT_OF = {"bottle": "bottle", "can": "can", "mug": "cup", "camera": "box"}
-
-
-def _png(img: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise PosebenchError("PNG encoding failed")
-    return buf.tobytes()
 
 
 def write_housecat6d_layout(src, out) -> dict:
@@ -100,9 +92,9 @@ def write_housecat6d_layout(src, out) -> dict:
             depth = np.rint(read_depth(ref.path("depth")) * 1000.0).astype(np.uint16)
             mask = read_mask(ref.path("mask"))
             inst = np.repeat(np.where(mask, 1, 0).astype(np.uint8)[..., None], 3, axis=2)
-            write_file(sd / "rgb" / f"{stem}.png", _png(rgb))
-            write_file(sd / "depth" / f"{stem}.png", _png(depth))
-            write_file(sd / "instance" / f"{stem}.png", _png(inst))
+            write_file(sd / "rgb" / f"{stem}.png", png_bytes(rgb))
+            write_file(sd / "depth" / f"{stem}.png", png_bytes(depth))
+            write_file(sd / "instance" / f"{stem}.png", png_bytes(inst))
             ys, xs = np.nonzero(mask)
             bbox = ([int(ys.min()), int(xs.min()), int(ys.max()) + 1, int(xs.max()) + 1]
                     if ys.size else [0, 0, 0, 0])

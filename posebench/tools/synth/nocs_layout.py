@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from posebench.errors import PosebenchError, make_folder
+from posebench.tools.synth.encode import png_bytes
 from posebench.fileio import write_file
 
 __all__ = ["NOCS_LAYOUTS", "SYNSETS", "write_nocs_layout", "generate_nocs_layout"]
@@ -41,15 +42,6 @@ NOCS_LAYOUTS = {"camera25": "CAMERA", "real275": "Real"}
 #: ShapeNet synsets of the six NOCS categories (CAMERA25's _meta.txt third field).
 SYNSETS = {"bottle": "02876657", "bowl": "02880940", "camera": "02942699", "can": "02946921",
            "laptop": "03642806", "mug": "03797390"}
-
-
-def _png(img: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise PosebenchError("PNG encoding failed")
-    return buf.tobytes()
 
 
 def encode_camera_depth(depth_mm: np.ndarray) -> np.ndarray:
@@ -114,25 +106,25 @@ def write_nocs_layout(src, out, kind: str, *, shape_prior: bool = True, n_model_
                     str(layout.frame_path(src, cat, obj, seq, fr, "rgb")), cv2.IMREAD_COLOR
                 )
                 depth = np.rint(
-                    layout.read_depth_png(layout.frame_path(src, cat, obj, seq, fr, "depth"))
+                    layout.read_depthpng_bytes(layout.frame_path(src, cat, obj, seq, fr, "depth"))
                     * 1000.0
                 ).astype(np.uint16)
-                mask = layout.read_mask_png(layout.frame_path(src, cat, obj, seq, fr, "mask"))
-                nocs = layout.read_nocs_png(layout.frame_path(src, cat, obj, seq, fr, "nocs"))
-                write_file(f"{stem}_color.png", _png(rgb))
+                mask = layout.read_maskpng_bytes(layout.frame_path(src, cat, obj, seq, fr, "mask"))
+                nocs = layout.read_nocspng_bytes(layout.frame_path(src, cat, obj, seq, fr, "nocs"))
+                write_file(f"{stem}_color.png", png_bytes(rgb))
                 write_file(
                     f"{stem}_depth.png",
-                    _png(encode_camera_depth(depth) if kind == "camera25" else depth),
+                    png_bytes(encode_camera_depth(depth) if kind == "camera25" else depth),
                 )
                 ids = np.where(mask, 1, 255).astype(np.uint8)
-                write_file(f"{stem}_mask.png", _png(np.repeat(ids[..., None], 3, axis=2)))
+                write_file(f"{stem}_mask.png", png_bytes(np.repeat(ids[..., None], 3, axis=2)))
                 coord = np.zeros(nocs.shape, np.uint8)
                 q = np.clip(np.rint(nocs * 255.0), 0, 255)
                 coord[..., 2] = q[..., 0]                  # file R = x
                 coord[..., 1] = q[..., 1]                  # file G = y
                 coord[..., 0] = np.where(mask, 255 - q[..., 2], 0)   # file B = 1 - z
                 coord[~mask] = 0
-                write_file(f"{stem}_coord.png", _png(coord))
+                write_file(f"{stem}_coord.png", png_bytes(coord))
                 cid = NOCS_CATEGORIES.index(cat) + 1
                 meta = (
                     f"1 {cid} {SYNSETS[cat]} {model}\n"

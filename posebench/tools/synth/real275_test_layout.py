@@ -34,18 +34,10 @@ from pathlib import Path
 import numpy as np
 
 from posebench.errors import PosebenchError, make_folder
+from posebench.tools.synth.encode import png_bytes
 from posebench.fileio import write_file
 
 __all__ = ["write_real275_test_layout", "generate_real275_test_layout"]
-
-
-def _png(img: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise PosebenchError("PNG encoding failed")
-    return buf.tobytes()
 
 
 def write_real275_test_layout(src, out) -> dict:
@@ -97,9 +89,9 @@ def write_real275_test_layout(src, out) -> dict:
             depth = np.rint(read_depth(ref.path("depth")) * 1000.0).astype(np.uint16)
             mask = read_mask(ref.path("mask"))
             ids = np.where(mask, 1, 255).astype(np.uint8)
-            write_file(f"{stem}_color.png", _png(rgb))
-            write_file(f"{stem}_depth.png", _png(depth))
-            write_file(f"{stem}_mask.png", _png(np.repeat(ids[..., None], 3, axis=2)))
+            write_file(f"{stem}_color.png", png_bytes(rgb))
+            write_file(f"{stem}_depth.png", png_bytes(depth))
+            write_file(f"{stem}_mask.png", png_bytes(np.repeat(ids[..., None], 3, axis=2)))
             write_file(f"{stem}_meta.txt", f"1 {cid} {model}\n")
             ys, xs = np.nonzero(mask)
             bbox = ([int(ys.min()), int(xs.min()), int(ys.max()) + 1, int(xs.max()) + 1]

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from posebench.errors import PosebenchError, make_folder
+from posebench.tools.synth.encode import png_bytes
 from posebench.fileio import write_file
 
 __all__ = ["CATEGORIES", "resample_to", "write_redwood75_layout", "generate_redwood75_layout"]
@@ -53,15 +54,6 @@ def resample_to(image: np.ndarray, K_src, K_dst, size_dst, *, nearest: bool) -> 
     return cv2.remap(image, map_x, map_y,
                      interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-
-
-def _png(img: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise PosebenchError("PNG encoding failed")
-    return buf.tobytes()
 
 
 def write_redwood75_layout(src, out) -> dict:
@@ -96,7 +88,7 @@ def write_redwood75_layout(src, out) -> dict:
                 stem = f"{fr:07d}"
                 rgb = cv2.imread(str(layout.frame_path(src, cat, obj, seq, fr, "rgb")),
                                  cv2.IMREAD_COLOR)
-                depth = np.rint(layout.read_depth_png(layout.frame_path(src, cat, obj, seq, fr,
+                depth = np.rint(layout.read_depthpng_bytes(layout.frame_path(src, cat, obj, seq, fr,
                                                                         "depth")) * 1000.0
                                 ).astype(np.uint16)
                 size_dst = (rw.WIDTH, rw.HEIGHT)
@@ -106,7 +98,7 @@ def write_redwood75_layout(src, out) -> dict:
                     raise PosebenchError("JPEG encoding failed")
                 write_file(seq_dir / "rgb" / f"{stem}.jpg", jpg.tobytes())
                 write_file(seq_dir / "depth" / f"{stem}.png",
-                           _png(resample_to(depth, K, rw.K, size_dst, nearest=True)))
+                           png_bytes(resample_to(depth, K, rw.K, size_dst, nearest=True)))
                 a = ann[fr]
                 size = np.asarray(a["size"], np.float64)
                 R_red = np.asarray(a["rotation"], np.float64) @ rw.TO_NOCS
