@@ -106,11 +106,11 @@ def write_nocs_layout(src, out, kind: str, *, shape_prior: bool = True, n_model_
                     str(layout.frame_path(src, cat, obj, seq, fr, "rgb")), cv2.IMREAD_COLOR
                 )
                 depth = np.rint(
-                    layout.read_depthpng_bytes(layout.frame_path(src, cat, obj, seq, fr, "depth"))
+                    layout.read_depth_png(layout.frame_path(src, cat, obj, seq, fr, "depth"))
                     * 1000.0
                 ).astype(np.uint16)
-                mask = layout.read_maskpng_bytes(layout.frame_path(src, cat, obj, seq, fr, "mask"))
-                nocs = layout.read_nocspng_bytes(layout.frame_path(src, cat, obj, seq, fr, "nocs"))
+                mask = layout.read_mask_png(layout.frame_path(src, cat, obj, seq, fr, "mask"))
+                nocs = layout.read_nocs_png(layout.frame_path(src, cat, obj, seq, fr, "nocs"))
                 write_file(f"{stem}_color.png", png_bytes(rgb))
                 write_file(
                     f"{stem}_depth.png",

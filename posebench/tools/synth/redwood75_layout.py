@@ -88,7 +88,7 @@ def write_redwood75_layout(src, out) -> dict:
                 stem = f"{fr:07d}"
                 rgb = cv2.imread(str(layout.frame_path(src, cat, obj, seq, fr, "rgb")),
                                  cv2.IMREAD_COLOR)
-                depth = np.rint(layout.read_depthpng_bytes(layout.frame_path(src, cat, obj, seq, fr,
+                depth = np.rint(layout.read_depth_png(layout.frame_path(src, cat, obj, seq, fr,
                                                                         "depth")) * 1000.0
                                 ).astype(np.uint16)
                 size_dst = (rw.WIDTH, rw.HEIGHT)
