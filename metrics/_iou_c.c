@@ -422,6 +422,25 @@ static int get(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writable, const
     return 0;
 }
 
+static void release(Py_buffer *v, int n)
+{
+    for (int i = 0; i < n; i++)
+        PyBuffer_Release(&v[i]);
+}
+
+/* get() for the n objects o[0..n-1] into v[0..n-1] (writable from index first_writable on);
+ * on an error the views already taken are released and -1 returned. */
+static int get_all(PyObject **o, Py_buffer *v, const Py_ssize_t *len, int n, int first_writable,
+                   const char *const *names)
+{
+    for (int i = 0; i < n; i++)
+        if (get(o[i], &v[i], len[i], i >= first_writable, names[i]) < 0) {
+            release(v, i);
+            return -1;
+        }
+    return 0;
+}
+
 /* pairs(R1, t1, s1, R2, t2, s2, vol, L, iou, ok): C-contiguous float64 (n, 3, 3) / (n, 3)
  * inputs, float64 (n,) outputs and a uint8 (n,) flag (1: computed). Returns the number of
  * pairs left to the numpy path. */
@@ -436,16 +455,10 @@ static PyObject *py_pairs(PyObject *self, PyObject *args)
     const Py_ssize_t dsz = (Py_ssize_t)sizeof(double);
     const Py_ssize_t len[10] = {9 * n * dsz, 3 * n * dsz, 3 * n * dsz, 9 * n * dsz, 3 * n * dsz,
                                 3 * n * dsz, n * dsz, n * dsz, n * dsz, n};
-    static const char *names[10] = {"R1", "t1", "s1", "R2", "t2", "s2", "vol", "L", "iou", "ok"};
-    int got = 0;
-    for (; got < 10; got++)
-        if (get(o[got], &v[got], len[got], got >= 6, names[got]) < 0)
-            break;
-    if (got < 10) {
-        for (int i = 0; i < got; i++)
-            PyBuffer_Release(&v[i]);
+    static const char *const names[10] = {"R1", "t1", "s1", "R2", "t2", "s2", "vol", "L", "iou",
+                                          "ok"};
+    if (get_all(o, v, len, 10, 6, names) < 0)
         return NULL;
-    }
     const double *R1 = v[0].buf, *t1 = v[1].buf, *s1 = v[2].buf;
     const double *R2 = v[3].buf, *t2 = v[4].buf, *s2 = v[5].buf;
     double *vol = v[6].buf, *L = v[7].buf, *iou = v[8].buf;
@@ -458,8 +471,7 @@ static PyObject *py_pairs(PyObject *self, PyObject *args)
         left += !ok[i];
     }
     Py_END_ALLOW_THREADS
-    for (int i = 0; i < 10; i++)
-        PyBuffer_Release(&v[i]);
+    release(v, 10);
     return PyLong_FromSsize_t(left);
 }
 
@@ -475,16 +487,9 @@ static PyObject *py_rel(PyObject *self, PyObject *args)
     Py_buffer v[6];
     const Py_ssize_t dsz = (Py_ssize_t)sizeof(double);
     const Py_ssize_t len[6] = {9 * n * dsz, 3 * n * dsz, 3 * n * dsz, 3 * n * dsz, n * dsz, n};
-    static const char *names[6] = {"R", "c", "a", "b", "vol", "ok"};
-    int got = 0;
-    for (; got < 6; got++)
-        if (get(o[got], &v[got], len[got], got >= 4, names[got]) < 0)
-            break;
-    if (got < 6) {
-        for (int i = 0; i < got; i++)
-            PyBuffer_Release(&v[i]);
+    static const char *const names[6] = {"R", "c", "a", "b", "vol", "ok"};
+    if (get_all(o, v, len, 6, 4, names) < 0)
         return NULL;
-    }
     const double *Rp = v[0].buf, *cp = v[1].buf, *ap = v[2].buf, *bp = v[3].buf;
     double *vol = v[4].buf;
     unsigned char *ok = v[5].buf;
@@ -503,8 +508,7 @@ static PyObject *py_rel(PyObject *self, PyObject *args)
         left += !ok[i];
     }
     Py_END_ALLOW_THREADS
-    for (int i = 0; i < 6; i++)
-        PyBuffer_Release(&v[i]);
+    release(v, 6);
     return PyLong_FromSsize_t(left);
 }
 
@@ -606,16 +610,9 @@ static PyObject *py_bounds(PyObject *self, PyObject *args)
     Py_buffer v[6];
     const Py_ssize_t dsz = (Py_ssize_t)sizeof(double);
     const Py_ssize_t len[6] = {41 * n * dsz, n * dsz, n * dsz, n * dsz, n * dsz, n * dsz};
-    static const char *names[6] = {"G", "co", "si", "h", "L", "K"};
-    int got = 0;
-    for (; got < 6; got++)
-        if (get(o[got], &v[got], len[got], got >= 4, names[got]) < 0)
-            break;
-    if (got < 6) {
-        for (int i = 0; i < got; i++)
-            PyBuffer_Release(&v[i]);
+    static const char *const names[6] = {"G", "co", "si", "h", "L", "K"};
+    if (get_all(o, v, len, 6, 4, names) < 0)
         return NULL;
-    }
     const double *G = v[0].buf, *CO = v[1].buf, *SI = v[2].buf, *Hh = v[3].buf;
     double *Lo = v[4].buf, *Ko = v[5].buf;
     const int i_ = (ax + 1) % 3, j_ = (ax + 2) % 3;
@@ -735,8 +732,7 @@ static PyObject *py_bounds(PyObject *self, PyObject *args)
         Ko[p] = Kp;
     }
     Py_END_ALLOW_THREADS
-    for (int i = 0; i < 6; i++)
-        PyBuffer_Release(&v[i]);
+    release(v, 6);
     Py_RETURN_NONE;
 }
 

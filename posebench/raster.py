@@ -89,6 +89,20 @@ def _pose_arrays(poses, n):
     return P[:, :3, :3], P[:, :3, 3]
 
 
+def _scene_args(meshes, poses, K, image_size):
+    """The checked arguments of :func:`render` and :func:`silhouette`: ``(W, H, K float64
+    (3, 3), the meshes as a list, R (n, 3, 3), t (n, 3))``."""
+    W, H = (int(image_size[0]), int(image_size[1]))
+    if W <= 0 or H <= 0:
+        raise ValueError(f"image_size must be positive (width, height), got {image_size}")
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3):
+        raise ValueError(f"K must be (3, 3), got {K.shape}")
+    meshes = list(meshes)
+    R, t = _pose_arrays(poses, len(meshes))
+    return W, H, K, meshes, R, t
+
+
 def render(meshes, poses, K, image_size, *, cull_backfaces: bool = True, near: float = 1e-3,
            max_pairs: int = 1_500_000) -> RenderResult:
     """Rasterise ``meshes`` posed by ``poses`` into depth, instance, face and object coordinates.
@@ -107,14 +121,7 @@ def render(meshes, poses, K, image_size, *, cull_backfaces: bool = True, near: f
     Returns:
         :class:`RenderResult` with ``H = height`` rows and ``W = width`` columns.
     """
-    W, H = (int(image_size[0]), int(image_size[1]))
-    if W <= 0 or H <= 0:
-        raise ValueError(f"image_size must be positive (width, height), got {image_size}")
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3):
-        raise ValueError(f"K must be (3, 3), got {K.shape}")
-    meshes = list(meshes)
-    R, t = _pose_arrays(poses, len(meshes))
+    W, H, K, meshes, R, t = _scene_args(meshes, poses, K, image_size)
 
     tris_cam, tris_obj, inst, fidx = [], [], [], []
     for i, mesh in enumerate(meshes):
@@ -217,14 +224,7 @@ def silhouette(meshes, poses, K, image_size, *, cull_backfaces: bool = False,
     Arguments as :func:`render`'s. For a closed, outward-wound mesh the front faces cover what
     all faces cover (the first surface a ray meets faces the camera), up to pixel centres on an
     edge seen exactly edge-on: ``cull_backfaces`` then halves the work."""
-    W, H = (int(image_size[0]), int(image_size[1]))
-    if W <= 0 or H <= 0:
-        raise ValueError(f"image_size must be positive (width, height), got {image_size}")
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3):
-        raise ValueError(f"K must be (3, 3), got {K.shape}")
-    meshes = list(meshes)
-    R, t = _pose_arrays(poses, len(meshes))
+    W, H, K, meshes, R, t = _scene_args(meshes, poses, K, image_size)
     hit = np.zeros(H * W, dtype=bool)
     if not meshes:
         return hit.reshape(H, W)
